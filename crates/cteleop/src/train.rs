@@ -55,6 +55,10 @@ pub(crate) struct TrainArgs {
     /// Train a 5-member Gaussian ensemble instead.
     #[arg(long)]
     ensemble: bool,
+    /// Train on the raw inputs, as the authors did (by default inputs are standardised during
+    /// training and the scaling is folded into the first layer of the saved model).
+    #[arg(long)]
+    no_standardize: bool,
 }
 
 pub(crate) fn run(args: TrainArgs) -> Result<()> {
@@ -64,7 +68,8 @@ pub(crate) fn run(args: TrainArgs) -> Result<()> {
         .lr(args.lr)
         .alpha(args.alpha)
         .seed(args.seed)
-        .validation_fraction(args.validation_fraction);
+        .validation_fraction(args.validation_fraction)
+        .standardize_inputs(!args.no_standardize);
     if args.lr_step_size > 0 {
         options = options
             .lr_step_size(args.lr_step_size)

@@ -503,8 +503,11 @@ pub fn train_ensemble(
             opts.threads(),
             adam_config(&opts),
         )?;
-        let history = trainer.fit(data, &opts, &mut rng, &mut |r| progress(i, r))?;
-        nets.push(trainer.into_mlp());
+        let (history, mlp) =
+            crate::train::fit_maybe_standardized(&mut trainer, data, &opts, &mut rng, &mut |r| {
+                progress(i, r)
+            })?;
+        nets.push(mlp);
         histories.push(history);
     }
     let mut meta = ModelMetadata::new(NetworkKind::Gaussian, config);

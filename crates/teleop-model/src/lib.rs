@@ -46,6 +46,7 @@ pub mod ensemble;
 pub mod error;
 pub mod io;
 pub mod network;
+pub mod standardize;
 pub mod train;
 
 pub use adam::{Adam, AdamConfig};
@@ -57,6 +58,7 @@ pub use ensemble::{
 };
 pub use error::{Error, Result};
 pub use network::{ForwardScratch, Linear, Mlp, Model};
+pub use standardize::InputStandardizer;
 pub use train::{
     EpochReport, Objective, TrainOptions, Trained, Trainer, TrainingData, ValidTrainOptions,
     train_controller,

@@ -22,6 +22,7 @@ use crate::config::{ControllerConfig, NetworkKind, softplus_f64};
 use crate::controller::QuantileController;
 use crate::error::{Error, Result};
 use crate::network::{ACTIVATIONS, Activation, Mlp};
+use crate::standardize::InputStandardizer;
 
 /// Rows per work chunk of a batch.
 pub const CHUNK_ROWS: usize = 256;
@@ -60,6 +61,7 @@ pub struct TrainOptions {
     lr_gamma: f64,
     threads: usize,
     adam: AdamConfig,
+    standardize_inputs: bool,
 }
 
 impl Default for TrainOptions {
@@ -75,6 +77,7 @@ impl Default for TrainOptions {
             lr_gamma: 0.1,
             threads: 2,
             adam: AdamConfig::default(),
+            standardize_inputs: true,
         }
     }
 }
@@ -129,6 +132,13 @@ impl TrainOptions {
     /// Adam hyper-parameters. Default PyTorch's (0.9, 0.999, 1e-8).
     pub fn adam(mut self, v: AdamConfig) -> Self {
         self.adam = v;
+        self
+    }
+    /// Train on inputs standardised to mean 0 and unit spread, then fold the scaling into the
+    /// first layer so the saved network still takes raw inputs ([`InputStandardizer`]).
+    /// Default `true`; `false` trains on the raw inputs, as the authors did.
+    pub fn standardize_inputs(mut self, v: bool) -> Self {
+        self.standardize_inputs = v;
         self
     }
 
@@ -213,6 +223,10 @@ impl ValidTrainOptions {
     /// Worker threads.
     pub fn threads(&self) -> usize {
         self.0.threads
+    }
+    /// Whether inputs are standardised during training.
+    pub fn standardize_inputs(&self) -> bool {
+        self.0.standardize_inputs
     }
     /// Learning rate used in `epoch` (0-based) under the step schedule.
     pub fn lr_at_epoch(&self, epoch: usize) -> f64 {
@@ -844,13 +858,31 @@ pub fn train_controller(
         options.threads(),
         options.0.adam,
     )?;
-    let history = trainer.fit(data, options, &mut rng, progress)?;
+    let (history, mlp) = fit_maybe_standardized(&mut trainer, data, options, &mut rng, progress)?;
     let mut meta = crate::config::ModelMetadata::new(NetworkKind::Quantile, config);
     meta.alpha = Some(options.alpha());
     meta.seed = Some(options.seed());
     meta.epochs = Some(options.epochs());
-    let model = QuantileController::try_new(trainer.into_mlp(), meta)?;
+    let model = QuantileController::try_new(mlp, meta)?;
     Ok(Trained { model, history })
+}
+
+/// [`Trainer::fit`], on standardised inputs when the options ask for it; returns the history
+/// and the trained network, which always takes raw inputs.
+pub(crate) fn fit_maybe_standardized(
+    trainer: &mut Trainer,
+    data: &TrainingData,
+    options: &ValidTrainOptions,
+    rng: &mut ChaCha8Rng,
+    progress: &mut dyn FnMut(&EpochReport),
+) -> Result<(Vec<EpochReport>, Mlp)> {
+    if !options.standardize_inputs() {
+        let history = trainer.fit(data, options, rng, progress)?;
+        return Ok((history, trainer.mlp().clone()));
+    }
+    let standardizer = InputStandardizer::fit(data);
+    let history = trainer.fit(&standardizer.apply(data)?, options, rng, progress)?;
+    Ok((history, standardizer.fold_into(trainer.mlp())?))
 }
 
 /// Adam settings of validated options (crate-internal).
