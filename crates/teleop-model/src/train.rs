@@ -10,8 +10,6 @@
 //! threads; chunk gradients are summed in chunk order, so results do not depend on the
 //! number of threads and the same seed and data give bit-identical weights.
 
-use ndarray::linalg::general_mat_mul;
-use ndarray::{ArrayView2, ArrayViewMut2};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -368,16 +366,176 @@ pub struct Trained<M> {
     pub history: Vec<EpochReport>,
 }
 
-/// Per-chunk buffers for forward and backward.
+/// Rows per register block of the small-matrix kernels: two AVX2 vectors of `f32`.
+const RB: usize = 16;
+/// Row stride of the feature-major chunk buffers: [`CHUNK_ROWS`] plus one block, so that
+/// the same rows of consecutive features do not all fall into the same L1 cache sets.
+const STRIDE: usize = CHUNK_ROWS + RB;
+/// Row blocks per feature row.
+const SB: usize = STRIDE / RB;
+
+/// One layer's weights laid out for [`dense`]: outputs in blocks of `J`, and per block `kd`
+/// entries `[w(j0, k), ..., w(j0 + J - 1, k)]` (zero-padded past `od` outputs).
+#[derive(Debug, Clone, Default)]
+struct Packed {
+    /// Outputs per block (see [`block_width`]).
+    j: usize,
+    /// Outputs.
+    od: usize,
+    /// Inner dimension.
+    kd: usize,
+    /// `od.div_ceil(j) * kd * j` weights.
+    w: Vec<f32>,
+    /// Bias padded to whole blocks (zeros for the backward product).
+    b: Vec<f32>,
+}
+
+impl Packed {
+    /// Packs the `od x kd` matrix `m(o, k)` with bias `bias` (or zeros).
+    fn pack(
+        &mut self,
+        od: usize,
+        kd: usize,
+        m: impl Fn(usize, usize) -> f32,
+        bias: Option<&[f32]>,
+    ) {
+        let j = block_width(od);
+        let nb = od.div_ceil(j);
+        self.j = j;
+        self.od = od;
+        self.kd = kd;
+        self.w.clear();
+        self.b.clear();
+        for blk in 0..nb {
+            for k in 0..kd {
+                for jj in 0..j {
+                    let o = blk * j + jj;
+                    self.w.push(if o < od { m(o, k) } else { 0.0 });
+                }
+            }
+            for jj in 0..j {
+                let o = blk * j + jj;
+                self.b
+                    .push(bias.and_then(|b| b.get(o)).copied().unwrap_or(0.0));
+            }
+        }
+    }
+}
+
+/// Outputs per register block: a width that divides `od` if there is one (no wasted lanes),
+/// else 4 with padding. Up to 6 blocks of [`RB`] rows stay in the 16 AVX2 registers.
+fn block_width(od: usize) -> usize {
+    [6, 5, 4, 3]
+        .into_iter()
+        .find(|j| od.is_multiple_of(*j))
+        .unwrap_or(4)
+}
+
+/// What [`dense`] does with each finished output block before storing it.
+enum Epilogue<'a> {
+    /// Store as is.
+    Identity,
+    /// Store GELU, and its derivative into the slice.
+    Gelu(&'a mut [f32]),
+    /// Store tanh, and its derivative into the slice.
+    Tanh(&'a mut [f32]),
+    /// Store times the slice (the activation derivative in the backward pass).
+    Mul(&'a [f32]),
+}
+
+/// `out[o][r] = epilogue(b[o] + sum_k w(o, k) x[k][r])` for the first `blocks` row blocks,
+/// all buffers feature-major with row stride [`STRIDE`].
+fn dense(p: &Packed, x: &[f32], blocks: usize, out: &mut [f32], ep: Epilogue<'_>) {
+    match p.j {
+        6 => dense_j::<6>(p, x, blocks, out, ep),
+        5 => dense_j::<5>(p, x, blocks, out, ep),
+        3 => dense_j::<3>(p, x, blocks, out, ep),
+        _ => dense_j::<4>(p, x, blocks, out, ep),
+    }
+}
+
+/// [`dense`] for `J` outputs per block: `J x RB` accumulators live in registers while the
+/// inner dimension is swept; plain `a * b + c` (no fma, see `.cargo/config.toml`).
+fn dense_j<const J: usize>(
+    p: &Packed,
+    x: &[f32],
+    blocks: usize,
+    out: &mut [f32],
+    mut ep: Epilogue<'_>,
+) {
+    let (xb, _) = x.as_chunks::<RB>();
+    let (w, _) = p.w.as_chunks::<J>();
+    let (bias, _) = p.b.as_chunks::<J>();
+    let (ob, _) = out.as_chunks_mut::<RB>();
+    for rb in 0..blocks {
+        for (jb, (wj, bj)) in w.chunks_exact(p.kd).zip(bias).enumerate() {
+            let mut acc = [[0.0f32; RB]; J];
+            for (a, &b) in acc.iter_mut().zip(bj) {
+                *a = [b; RB];
+            }
+            for (k, wk) in wj.iter().enumerate() {
+                let xv = &xb[k * SB + rb];
+                for (a, &wv) in acc.iter_mut().zip(wk) {
+                    for (a, &xl) in a.iter_mut().zip(xv) {
+                        *a += wv * xl;
+                    }
+                }
+            }
+            for (jj, a) in acc.iter().enumerate() {
+                let o = jb * J + jj;
+                if o >= p.od {
+                    break;
+                }
+                let idx = o * SB + rb;
+                let dst = &mut ob[idx];
+                match &mut ep {
+                    Epilogue::Identity => *dst = *a,
+                    Epilogue::Gelu(d) => {
+                        let (db, _) = d.as_chunks_mut::<RB>();
+                        let dd = &mut db[idx];
+                        for l in 0..RB {
+                            let (g, gd) = gelu_and_grad_fast(a[l]);
+                            dst[l] = g;
+                            dd[l] = gd;
+                        }
+                    }
+                    Epilogue::Tanh(d) => {
+                        let (db, _) = d.as_chunks_mut::<RB>();
+                        let dd = &mut db[idx];
+                        for l in 0..RB {
+                            let t = tanh_fast(a[l]);
+                            dst[l] = t;
+                            dd[l] = 1.0 - t * t;
+                        }
+                    }
+                    Epilogue::Mul(d) => {
+                        let (db, _) = d.as_chunks::<RB>();
+                        let dd = &db[idx];
+                        for l in 0..RB {
+                            dst[l] = a[l] * dd[l];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Per-chunk buffers for forward and backward, feature-major (`buf[c * STRIDE + r]` for
+/// feature `c` of row `r`), so that the kernels vectorise over rows whatever the (small)
+/// layer widths. Rows past the chunk's end up to a whole [`RB`] block are computed and
+/// ignored.
 #[derive(Debug, Clone, Default)]
 struct Chunk {
-    /// `acts[l]` is the input to layer `l` (`acts[6]` the output), each `rows * width`.
+    /// `acts[l]` is the input to layer `l` (`acts[6]` the output).
     acts: Vec<Vec<f32>>,
     /// `derivs[l]`: activation derivative after layer `l` (`l < 5`).
     derivs: Vec<Vec<f32>>,
     /// `dz[l]`: gradient w.r.t. the pre-activation output of layer `l`.
     dz: Vec<Vec<f32>>,
     y: Vec<f32>,
+    /// Per-row loss sums (quantile objective).
+    row_loss: Vec<f32>,
     grads: Vec<f32>,
     loss_sum: f64,
 }
@@ -385,30 +543,26 @@ struct Chunk {
 impl Chunk {
     fn new(mlp: &Mlp) -> Self {
         let layers = mlp.layers();
-        let mut acts = vec![vec![0.0; CHUNK_ROWS * mlp.in_dim()]];
-        acts.extend(layers.iter().map(|l| vec![0.0; CHUNK_ROWS * l.out_dim()]));
-        let derivs = layers
-            .iter()
-            .map(|l| vec![0.0; CHUNK_ROWS * l.out_dim()])
-            .collect();
-        let dz = layers
-            .iter()
-            .map(|l| vec![0.0; CHUNK_ROWS * l.out_dim()])
-            .collect();
+        let buf = |w: usize| vec![0.0; STRIDE * w.next_multiple_of(ROW_PAD)];
+        let mut acts = vec![buf(mlp.in_dim())];
+        acts.extend(layers.iter().map(|l| buf(l.out_dim())));
         Self {
             acts,
-            derivs,
-            dz,
+            derivs: layers.iter().map(|l| buf(l.out_dim())).collect(),
+            dz: layers.iter().map(|l| buf(l.out_dim())).collect(),
             y: Vec::new(),
+            row_loss: vec![0.0; STRIDE],
             grads: vec![0.0; mlp.num_parameters()],
             loss_sum: 0.0,
         }
     }
 
     /// Gathers `rows` of `data`, runs forward, loss, and (if `backward`) backward.
+    #[allow(clippy::too_many_arguments)]
     fn run(
         &mut self,
         mlp: &Mlp,
+        packed: &[(Packed, Packed)],
         objective: Objective,
         data: &TrainingData,
         rows: &[usize],
@@ -416,49 +570,39 @@ impl Chunk {
         backward: bool,
     ) {
         let n = rows.len();
+        let blocks = n.div_ceil(RB);
         let (iw, ow) = (data.in_dim, data.out_dim);
-        let x0 = &mut self.acts[0][..n * iw];
-        self.y.resize(n * ow, 0.0);
-        for ((xr, yr), &r) in x0
-            .chunks_exact_mut(iw)
-            .zip(self.y.chunks_exact_mut(ow))
-            .zip(rows)
-        {
-            xr.copy_from_slice(&data.x[r * iw..(r + 1) * iw]);
-            yr.copy_from_slice(&data.y[r * ow..(r + 1) * ow]);
+        self.y.resize(STRIDE * ow, 0.0);
+        let x0 = &mut self.acts[0];
+        for (r, &row) in rows.iter().enumerate() {
+            for (k, &v) in data.x[row * iw..(row + 1) * iw].iter().enumerate() {
+                x0[k * STRIDE + r] = v;
+            }
+            for (k, &v) in data.y[row * ow..(row + 1) * ow].iter().enumerate() {
+                self.y[k * STRIDE + r] = v;
+            }
         }
         let layers = mlp.layers();
-        for (l, (layer, act)) in layers.iter().zip(ACTIVATIONS).enumerate() {
+        for (l, ((fwd, _), act)) in packed.iter().zip(ACTIVATIONS).enumerate() {
             let (lo, hi) = self.acts.split_at_mut(l + 1);
-            let (i, o) = (layer.in_dim(), layer.out_dim());
-            let input = &lo[l][..n * i];
-            let out = &mut hi[0][..n * o];
-            for row in out.chunks_exact_mut(o) {
-                row.copy_from_slice(layer.bias());
-            }
-            matmul_bt(input, n, i, layer.weight(), o, out);
-            let d = &mut self.derivs[l][..n * o];
-            match act {
-                Activation::Gelu => {
-                    for (v, dv) in out.iter_mut().zip(d.iter_mut()) {
-                        let (g, gd) = gelu_and_grad_fast(*v);
-                        *v = g;
-                        *dv = gd;
-                    }
-                }
-                Activation::Tanh => {
-                    for (v, dv) in out.iter_mut().zip(d.iter_mut()) {
-                        let t = tanh_fast(*v);
-                        *v = t;
-                        *dv = 1.0 - t * t;
-                    }
-                }
-                Activation::Identity => {}
-            }
+            let d = &mut self.derivs[l][..];
+            let ep = match act {
+                Activation::Gelu => Epilogue::Gelu(d),
+                Activation::Tanh => Epilogue::Tanh(d),
+                Activation::Identity => Epilogue::Identity,
+            };
+            dense(fwd, &lo[l], blocks, &mut hi[0], ep);
         }
-        let out = &self.acts[6][..n * layers[5].out_dim()];
-        let dz_out = &mut self.dz[5][..n * layers[5].out_dim()];
-        self.loss_sum = loss_and_output_grad(objective, out, &self.y, ow, scale, dz_out);
+        self.loss_sum = loss_and_output_grad(
+            objective,
+            &self.acts[6],
+            &self.y,
+            ow,
+            n,
+            scale,
+            &mut self.dz[5],
+            &mut self.row_loss,
+        );
         if !backward {
             return;
         }
@@ -473,126 +617,190 @@ impl Chunk {
             let (i, o) = (layer.in_dim(), layer.out_dim());
             let (gw, gb) = self.grads[offsets[l]..offsets[l] + o * i + o].split_at_mut(o * i);
             let (dz_lo, dz_hi) = self.dz.split_at_mut(l);
-            let dz = &dz_hi[0][..n * o];
-            // dW = dz^T x (o x i)
-            matmul_at(dz, n, o, &self.acts[l][..n * i], i, gw);
-            gb.fill(0.0);
-            for row in dz.chunks_exact(o) {
-                for (b, v) in gb.iter_mut().zip(row) {
-                    *b += v;
-                }
+            let dz = &dz_hi[0];
+            // dW = dz^T x (o x i).
+            weight_grad(dz, o, &self.acts[l], i, n, gw);
+            for (b, row) in gb.iter_mut().zip(dz.chunks_exact(STRIDE)) {
+                *b = sum_f32(&row[..n]);
             }
             if l > 0 {
-                let prev = &mut dz_lo[l - 1][..n * i];
-                // dx = dz W (n x i), then through the activation of layer l - 1.
-                matmul(dz, n, o, layer.weight(), i, prev);
-                for (p, d) in prev.iter_mut().zip(&self.derivs[l - 1][..n * i]) {
-                    *p *= d;
+                // dx = dz W (n x i), then times the activation derivative of layer l - 1.
+                let ep = Epilogue::Mul(&self.derivs[l - 1]);
+                dense(&packed[l].1, dz, blocks, &mut dz_lo[l - 1], ep);
+            }
+        }
+    }
+}
+
+/// Sum in eight lanes (vectorised), lanes then added in a fixed order.
+fn sum_f32(v: &[f32]) -> f32 {
+    let (blocks, rest) = v.as_chunks::<8>();
+    let mut acc = [0.0f32; 8];
+    for b in blocks {
+        for (a, x) in acc.iter_mut().zip(b) {
+            *a += x;
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for x in rest {
+        s += x;
+    }
+    s
+}
+
+/// Rows per feature of the chunk buffers, in blocks of 8 lanes.
+const SV: usize = STRIDE / 8;
+/// Feature rows of every chunk buffer are allocated in multiples of this, so that
+/// [`weight_grad`] may read whole blocks of rows (the extra rows stay zero).
+const ROW_PAD: usize = 12;
+
+/// `out (o x i) = dz^T x` over the first `n` rows, i.e. `out[j][k] = sum_r dz[j][r] x[k][r]`
+/// (feature-major inputs): the weight gradient. Blocks of `J x K` outputs are accumulated
+/// in 8-lane registers along the rows, then each is summed over its lanes in a fixed order.
+fn weight_grad(dz: &[f32], o: usize, x: &[f32], i: usize, n: usize, out: &mut [f32]) {
+    // The block shape with the fewest padded products for this layer.
+    let cost = |(j, k): (usize, usize)| o.next_multiple_of(j) * i.next_multiple_of(k);
+    let best = [(3, 3), (4, 2), (2, 4)]
+        .into_iter()
+        .min_by_key(|&s| cost(s))
+        .unwrap_or((3, 3));
+    match best {
+        (4, 2) => weight_grad_jk::<4, 2>(dz, o, x, i, n, out),
+        (2, 4) => weight_grad_jk::<2, 4>(dz, o, x, i, n, out),
+        _ => weight_grad_jk::<3, 3>(dz, o, x, i, n, out),
+    }
+}
+
+/// `a += x * y` lane-wise (one vector multiply and add).
+#[inline(always)]
+fn madd8(a: &mut [f32; 8], x: &[f32; 8], y: &[f32; 8]) {
+    for l in 0..8 {
+        a[l] += x[l] * y[l];
+    }
+}
+
+/// [`weight_grad`] with `J x K` output blocks (`J, K <= ROW_PAD`).
+fn weight_grad_jk<const J: usize, const K: usize>(
+    dz: &[f32],
+    o: usize,
+    x: &[f32],
+    i: usize,
+    n: usize,
+    out: &mut [f32],
+) {
+    let (dz_rows, _) = dz.as_chunks::<8>().0.as_chunks::<SV>();
+    let (x_rows, _) = x.as_chunks::<8>().0.as_chunks::<SV>();
+    let nv = (n / 8).min(SV);
+    let tail = nv * 8..n.min(STRIDE);
+    for j0 in (0..o).step_by(J) {
+        let Some(d) = dz_rows.get(j0..j0 + J) else {
+            debug_assert!(false, "weight_grad: dz rows not padded");
+            return;
+        };
+        for k0 in (0..i).step_by(K) {
+            let Some(xr) = x_rows.get(k0..k0 + K) else {
+                debug_assert!(false, "weight_grad: x rows not padded");
+                return;
+            };
+            let mut acc = [[[0.0f32; 8]; K]; J];
+            for v in 0..nv {
+                for jj in 0..J {
+                    for kk in 0..K {
+                        madd8(&mut acc[jj][kk], &d[jj][v], &xr[kk][v]);
+                    }
+                }
+            }
+            for (jj, (aj, dj)) in acc.iter().zip(d).enumerate() {
+                if j0 + jj >= o {
+                    break;
+                }
+                for (kk, (a, xk)) in aj.iter().zip(xr).enumerate() {
+                    if k0 + kk >= i {
+                        break;
+                    }
+                    let mut s = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
+                    for r in tail.clone() {
+                        s += dj[r / 8][r % 8] * xk[r / 8][r % 8];
+                    }
+                    out[(j0 + jj) * i + k0 + kk] = s;
                 }
             }
         }
     }
 }
 
-/// `out (n x o) += x (n x i) * w^T` where `w` is `o x i` row-major.
-fn matmul_bt(x: &[f32], n: usize, i: usize, w: &[f32], o: usize, out: &mut [f32]) {
-    let (Ok(xa), Ok(wa), Ok(mut oa)) = (
-        ArrayView2::from_shape((n, i), x),
-        ArrayView2::from_shape((o, i), w),
-        ArrayViewMut2::from_shape((n, o), out),
-    ) else {
-        debug_assert!(false, "matmul_bt shapes");
-        return;
-    };
-    general_mat_mul(1.0, &xa, &wa.t(), 1.0, &mut oa);
-}
-
-/// `out (o x i) = dz^T (o x n) * x (n x i)`.
-fn matmul_at(dz: &[f32], n: usize, o: usize, x: &[f32], i: usize, out: &mut [f32]) {
-    let (Ok(da), Ok(xa), Ok(mut oa)) = (
-        ArrayView2::from_shape((n, o), dz),
-        ArrayView2::from_shape((n, i), x),
-        ArrayViewMut2::from_shape((o, i), out),
-    ) else {
-        debug_assert!(false, "matmul_at shapes");
-        return;
-    };
-    general_mat_mul(1.0, &da.t(), &xa, 0.0, &mut oa);
-}
-
-/// `out (n x i) = dz (n x o) * w (o x i)`.
-fn matmul(dz: &[f32], n: usize, o: usize, w: &[f32], i: usize, out: &mut [f32]) {
-    let (Ok(da), Ok(wa), Ok(mut oa)) = (
-        ArrayView2::from_shape((n, o), dz),
-        ArrayView2::from_shape((o, i), w),
-        ArrayViewMut2::from_shape((n, i), out),
-    ) else {
-        debug_assert!(false, "matmul shapes");
-        return;
-    };
-    general_mat_mul(1.0, &da, &wa, 0.0, &mut oa);
-}
-
-/// Sum of the per-element loss terms of `out` against `y` (not yet divided by the element
-/// count) and the gradient `scale * d(sum)/d(out)` written to `grad`.
+/// Sum of the per-element loss terms of the first `n` rows of `out` against `y` (not yet
+/// divided by the element count; feature-major) and the gradient `scale * d(sum)/d(out)`
+/// written to `grad` (zero on the padding rows of the last block).
+#[allow(clippy::too_many_arguments)]
 fn loss_and_output_grad(
     objective: Objective,
     out: &[f32],
     y: &[f32],
     a: usize,
+    n: usize,
     scale: f32,
     grad: &mut [f32],
+    row_loss: &mut [f32],
 ) -> f64 {
+    let np = n.div_ceil(RB) * RB;
     let f = objective.output_factor();
-    let mut total = 0.0f64;
+    for g in grad.chunks_exact_mut(STRIDE).take(f * a) {
+        g[n..np].fill(0.0);
+    }
     match objective {
         Objective::Quantile { alpha } => {
             let tau_lo = (alpha / 2.0) as f32;
             let tau_hi = (1.0 - alpha / 2.0) as f32;
-            for ((o, yr), g) in out
-                .chunks_exact(f * a)
-                .zip(y.chunks_exact(a))
-                .zip(grad.chunks_exact_mut(f * a))
-            {
-                let mut row = 0.0f32;
-                for j in 0..a {
-                    let t = yr[j];
-                    let (ql, m, qh) = (o[j], o[a + j], o[2 * a + j]);
-                    let e = m - t;
-                    row += e * e;
-                    g[a + j] = scale * 2.0 * e;
-                    let (pl, gl) = pinball(tau_lo, t - ql);
-                    let (ph, gh) = pinball(tau_hi, t - qh);
-                    row += pl + ph;
-                    g[j] = scale * gl;
-                    g[2 * a + j] = scale * gh;
+            let rl = &mut row_loss[..n];
+            rl.fill(0.0);
+            // Per row, terms are added in the same order as a row-major loop over j would.
+            for j in 0..a {
+                let t = &y[j * STRIDE..][..n];
+                let ql = &out[j * STRIDE..][..n];
+                let m = &out[(a + j) * STRIDE..][..n];
+                let qh = &out[(2 * a + j) * STRIDE..][..n];
+                let (g_lo, rest) = grad.split_at_mut((a + j) * STRIDE);
+                let (g_m, g_hi) = rest.split_at_mut((a) * STRIDE);
+                let g_lo = &mut g_lo[j * STRIDE..][..n];
+                let g_m = &mut g_m[..n];
+                let g_hi = &mut g_hi[..n];
+                for r in 0..n {
+                    let e = m[r] - t[r];
+                    rl[r] += e * e;
+                    g_m[r] = scale * 2.0 * e;
+                    let (pl, gl) = pinball(tau_lo, t[r] - ql[r]);
+                    let (ph, gh) = pinball(tau_hi, t[r] - qh[r]);
+                    rl[r] += pl + ph;
+                    g_lo[r] = scale * gl;
+                    g_hi[r] = scale * gh;
                 }
-                total += f64::from(row);
             }
+            rl.iter().map(|&v| f64::from(v)).sum()
         }
         Objective::GaussianNll => {
-            for ((o, yr), g) in out
-                .chunks_exact(f * a)
-                .zip(y.chunks_exact(a))
-                .zip(grad.chunks_exact_mut(f * a))
-            {
+            let mut total = 0.0f64;
+            for r in 0..n {
                 let mut row = 0.0f64;
                 for j in 0..a {
-                    let (mu, raw) = (f64::from(o[j]), f64::from(o[a + j]));
+                    let (mu, raw) = (
+                        f64::from(out[j * STRIDE + r]),
+                        f64::from(out[(a + j) * STRIDE + r]),
+                    );
                     let var = softplus_f64(raw) + 1e-6;
-                    let e = f64::from(yr[j]) - mu;
+                    let e = f64::from(y[j * STRIDE + r]) - mu;
                     row += 0.5 * (var.ln() + e * e / var);
                     let s = f64::from(scale);
-                    g[j] = (s * (-e / var)) as f32;
+                    grad[j * STRIDE + r] = (s * (-e / var)) as f32;
                     let dvar = 0.5 * (1.0 / var - e * e / (var * var));
                     let sig = 1.0 / (1.0 + (-raw).exp());
-                    g[a + j] = (s * dvar * sig) as f32;
+                    grad[(a + j) * STRIDE + r] = (s * dvar * sig) as f32;
                 }
                 total += row;
             }
+            total
         }
     }
-    total
 }
 
 /// Pinball loss `max(tau u, (tau - 1) u)` at `u = y - q` and its derivative w.r.t. `q`
@@ -618,6 +826,8 @@ pub struct Trainer {
     adam: Adam,
     threads: usize,
     chunks: Vec<Chunk>,
+    /// Per layer, the weights packed for the forward and the backward (`W^T`) kernel.
+    packed: Vec<(Packed, Packed)>,
     grads: Vec<f32>,
 }
 
@@ -652,6 +862,7 @@ impl Trainer {
             objective,
             threads: threads.max(1),
             chunks: Vec::new(),
+            packed: Vec::new(),
             grads: vec![0.0; n],
             mlp,
         })
@@ -709,7 +920,14 @@ impl Trainer {
         }
         let elements = (rows.len() * data.out_dim) as f64;
         let scale = (1.0 / elements) as f32;
-        let (mlp, objective) = (&self.mlp, self.objective);
+        let layers = self.mlp.layers();
+        self.packed.resize_with(layers.len(), Default::default);
+        for (layer, (fwd, bwd)) in layers.iter().zip(&mut self.packed) {
+            let (i, o, w) = (layer.in_dim(), layer.out_dim(), layer.weight());
+            fwd.pack(o, i, |r, k| w[r * i + k], Some(layer.bias()));
+            bwd.pack(i, o, |r, k| w[k * i + r], None);
+        }
+        let (mlp, objective, packed) = (&self.mlp, self.objective, &self.packed[..]);
         let chunks = &mut self.chunks[..n_chunks];
         let threads = self.threads.min(n_chunks);
         let per_thread = n_chunks.div_ceil(threads);
@@ -717,7 +935,15 @@ impl Trainer {
             for (k, c) in group.iter_mut().enumerate() {
                 let start = (first + k) * CHUNK_ROWS;
                 let end = (start + CHUNK_ROWS).min(rows.len());
-                c.run(mlp, objective, data, &rows[start..end], scale, backward);
+                c.run(
+                    mlp,
+                    packed,
+                    objective,
+                    data,
+                    &rows[start..end],
+                    scale,
+                    backward,
+                );
             }
         };
         if threads <= 1 {
