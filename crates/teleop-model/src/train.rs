@@ -536,6 +536,12 @@ struct Chunk {
     y: Vec<f32>,
     /// Per-row loss sums (quantile objective).
     row_loss: Vec<f32>,
+}
+
+/// What one chunk contributes: its gradient and loss sum, kept apart so that they are
+/// reduced in chunk order.
+#[derive(Debug, Clone, Default)]
+struct ChunkResult {
     grads: Vec<f32>,
     loss_sum: f64,
 }
@@ -552,8 +558,6 @@ impl Chunk {
             dz: layers.iter().map(|l| buf(l.out_dim())).collect(),
             y: Vec::new(),
             row_loss: vec![0.0; STRIDE],
-            grads: vec![0.0; mlp.num_parameters()],
-            loss_sum: 0.0,
         }
     }
 
@@ -561,6 +565,7 @@ impl Chunk {
     #[allow(clippy::too_many_arguments)]
     fn run(
         &mut self,
+        res: &mut ChunkResult,
         mlp: &Mlp,
         packed: &[(Packed, Packed)],
         objective: Objective,
@@ -593,7 +598,7 @@ impl Chunk {
             };
             dense(fwd, &lo[l], blocks, &mut hi[0], ep);
         }
-        self.loss_sum = loss_and_output_grad(
+        res.loss_sum = loss_and_output_grad(
             objective,
             &self.acts[6],
             &self.y,
@@ -615,7 +620,7 @@ impl Chunk {
         for l in (0..6).rev() {
             let layer = &layers[l];
             let (i, o) = (layer.in_dim(), layer.out_dim());
-            let (gw, gb) = self.grads[offsets[l]..offsets[l] + o * i + o].split_at_mut(o * i);
+            let (gw, gb) = res.grads[offsets[l]..offsets[l] + o * i + o].split_at_mut(o * i);
             let (dz_lo, dz_hi) = self.dz.split_at_mut(l);
             let dz = &dz_hi[0];
             // dW = dz^T x (o x i).
@@ -825,7 +830,10 @@ pub struct Trainer {
     objective: Objective,
     adam: Adam,
     threads: usize,
-    chunks: Vec<Chunk>,
+    /// Per chunk of the batch, its result.
+    chunks: Vec<ChunkResult>,
+    /// Per worker thread, buffers reused from chunk to chunk (they stay in cache).
+    scratch: Vec<Chunk>,
     /// Per layer, the weights packed for the forward and the backward (`W^T`) kernel.
     packed: Vec<(Packed, Packed)>,
     grads: Vec<f32>,
@@ -862,6 +870,7 @@ impl Trainer {
             objective,
             threads: threads.max(1),
             chunks: Vec::new(),
+            scratch: Vec::new(),
             packed: Vec::new(),
             grads: vec![0.0; n],
             mlp,
@@ -916,7 +925,10 @@ impl Trainer {
         self.check(data, rows)?;
         let n_chunks = rows.len().div_ceil(CHUNK_ROWS);
         while self.chunks.len() < n_chunks {
-            self.chunks.push(Chunk::new(&self.mlp));
+            self.chunks.push(ChunkResult {
+                grads: vec![0.0; self.mlp.num_parameters()],
+                loss_sum: 0.0,
+            });
         }
         let elements = (rows.len() * data.out_dim) as f64;
         let scale = (1.0 / elements) as f32;
@@ -931,11 +943,16 @@ impl Trainer {
         let chunks = &mut self.chunks[..n_chunks];
         let threads = self.threads.min(n_chunks);
         let per_thread = n_chunks.div_ceil(threads);
-        let work = |first: usize, group: &mut [Chunk]| {
-            for (k, c) in group.iter_mut().enumerate() {
+        while self.scratch.len() < n_chunks.div_ceil(per_thread) {
+            self.scratch.push(Chunk::new(mlp));
+        }
+        let scratch = &mut self.scratch[..];
+        let work = |first: usize, group: &mut [ChunkResult], c: &mut Chunk| {
+            for (k, res) in group.iter_mut().enumerate() {
                 let start = (first + k) * CHUNK_ROWS;
                 let end = (start + CHUNK_ROWS).min(rows.len());
                 c.run(
+                    res,
                     mlp,
                     packed,
                     objective,
@@ -946,17 +963,19 @@ impl Trainer {
                 );
             }
         };
+        let mut groups = chunks.chunks_mut(per_thread).zip(scratch).enumerate();
         if threads <= 1 {
-            work(0, chunks);
+            if let Some((_, (group, c))) = groups.next() {
+                work(0, group, c);
+            }
         } else {
             let panicked = std::thread::scope(|s| {
-                let mut groups = chunks.chunks_mut(per_thread).enumerate();
                 let first = groups.next();
                 let handles: Vec<_> = groups
-                    .map(|(g, group)| s.spawn(move || work(g * per_thread, group)))
+                    .map(|(g, (group, c))| s.spawn(move || work(g * per_thread, group, c)))
                     .collect();
-                if let Some((_, group)) = first {
-                    work(0, group);
+                if let Some((_, (group, c))) = first {
+                    work(0, group, c);
                 }
                 let failed: Vec<bool> = handles.into_iter().map(|h| h.join().is_err()).collect();
                 failed.contains(&true)
