@@ -9,6 +9,8 @@
 //! The batch is cut into fixed chunks of [`CHUNK_ROWS`] rows, processed on up to `threads`
 //! threads; chunk gradients are summed in chunk order, so results do not depend on the
 //! number of threads and the same seed and data give bit-identical weights.
+//! Within a chunk the buffers are feature-major and the products use small register-blocked
+//! kernels that vectorise over rows (the layer widths are too small for packed GEMM to pay).
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
