@@ -150,6 +150,22 @@ impl Erf {
     }
 }
 
+/// `a * b + c`, fused (one rounding) where the target has FMA, which makes the training
+/// kernels and polynomials faster. Training only: the inference path must stay unfused.
+#[cfg(target_feature = "fma")]
+#[inline(always)]
+pub(crate) fn madd(a: f32, b: f32, c: f32) -> f32 {
+    a.mul_add(b, c)
+}
+
+/// `a * b + c` with two roundings (no FMA on this target: `mul_add` would be a slow
+/// library call).
+#[cfg(not(target_feature = "fma"))]
+#[inline(always)]
+pub(crate) fn madd(a: f32, b: f32, c: f32) -> f32 {
+    a * b + c
+}
+
 /// Fast `f32` error function (the rational approximation used by Eigen and XLA).
 ///
 /// `erf(x) ~ x P(x^2) / Q(x^2)` on `[-4, 4]`, clamped outside (where `|erf| = 1` in `f32`).
@@ -160,17 +176,17 @@ pub fn erf_fast(x: f32) -> f32 {
     let x = x.clamp(-4.0, 4.0);
     let x2 = x * x;
     let mut p = -2.726_142_2e-10_f32;
-    p = p * x2 + 2.770_681_4e-8;
-    p = p * x2 + -2.101_024e-6;
-    p = p * x2 + -5.692_506_4e-5;
-    p = p * x2 + -7.349_906_3e-4;
-    p = p * x2 + -2.954_600_1e-3;
-    p = p * x2 + -1.609_603_3e-2;
+    p = madd(p, x2, 2.770_681_4e-8);
+    p = madd(p, x2, -2.101_024e-6);
+    p = madd(p, x2, -5.692_506_4e-5);
+    p = madd(p, x2, -7.349_906_3e-4);
+    p = madd(p, x2, -2.954_600_1e-3);
+    p = madd(p, x2, -1.609_603_3e-2);
     let mut q = -1.456_607_2e-5_f32;
-    q = q * x2 + -2.133_740_6e-4;
-    q = q * x2 + -1.682_827e-3;
-    q = q * x2 + -7.373_329e-3;
-    q = q * x2 + -1.426_473_9e-2;
+    q = madd(q, x2, -2.133_740_6e-4);
+    q = madd(q, x2, -1.682_827e-3);
+    q = madd(q, x2, -7.373_329e-3);
+    q = madd(q, x2, -1.426_473_9e-2);
     x * p / q
 }
 
@@ -183,17 +199,17 @@ pub fn exp_fast(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer.
     let x = x.clamp(-87.0, 88.0);
-    let t = x * LOG2E + MAGIC;
+    let t = madd(x, LOG2E, MAGIC);
     let n = t - MAGIC;
     let ni = (t.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
-    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let r = madd(n, 2.121_944_4e-4, madd(n, -0.693_359_4, x));
     let mut p = 1.987_569_1e-4_f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
-    let e = p * r * r + r + 1.0;
+    p = madd(p, r, 1.398_199_9e-3);
+    p = madd(p, r, 8.333_452e-3);
+    p = madd(p, r, 4.166_579_6e-2);
+    p = madd(p, r, 1.666_666_5e-1);
+    p = madd(p, r, 5.000_000_1e-1);
+    let e = madd(p * r, r, r) + 1.0;
     let scale = f32::from_bits(((ni + 127) << 23) as u32);
     e * scale
 }
@@ -203,16 +219,16 @@ pub fn exp_fast(x: f32) -> f32 {
 pub fn gelu_and_grad_fast(x: f32) -> (f32, f32) {
     const S: f32 = std::f32::consts::FRAC_1_SQRT_2;
     const C: f32 = INV_SQRT_2PI as f32;
-    let cdf = 0.5 * (1.0 + erf_fast(x * S));
+    let cdf = madd(0.5, erf_fast(x * S), 0.5);
     let pdf = exp_fast(-0.5 * x * x) * C;
-    (x * cdf, cdf + x * pdf)
+    (x * cdf, madd(x, pdf, cdf))
 }
 
 /// Fast GELU (training path, forward only).
 #[inline(always)]
 pub fn gelu_fast(x: f32) -> f32 {
     const S: f32 = std::f32::consts::FRAC_1_SQRT_2;
-    0.5 * x * (1.0 + erf_fast(x * S))
+    x * madd(0.5, erf_fast(x * S), 0.5)
 }
 
 /// Fast `tanh` via `1 - 2 / (e^{2x} + 1)` (training path; absolute error about `1e-7`).

@@ -16,7 +16,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use crate::activations::{gelu_and_grad_fast, tanh_fast};
+use crate::activations::{gelu_and_grad_fast, madd, tanh_fast};
 use crate::adam::{Adam, AdamConfig};
 use crate::config::{ControllerConfig, NetworkKind, softplus_f64};
 use crate::controller::QuantileController;
@@ -471,7 +471,7 @@ fn dense(p: &Packed, x: &[f32], blocks: usize, out: &mut [f32], ep: Epilogue<'_>
 }
 
 /// [`dense`] for `J` outputs per block: `J x RB` accumulators live in registers while the
-/// inner dimension is swept; plain `a * b + c` (no fma, see `.cargo/config.toml`).
+/// inner dimension is swept (fused multiply-add where the target has it, see [`madd`]).
 fn dense_j<const J: usize>(
     p: &Packed,
     x: &[f32],
@@ -493,7 +493,7 @@ fn dense_j<const J: usize>(
                 let xv = &xb[k * SB + rb];
                 for (a, &wv) in acc.iter_mut().zip(wk) {
                     for (a, &xl) in a.iter_mut().zip(xv) {
-                        *a += wv * xl;
+                        *a = madd(wv, xl, *a);
                     }
                 }
             }
@@ -521,7 +521,7 @@ fn dense_j<const J: usize>(
                         for l in 0..RB {
                             let t = tanh_fast(a[l]);
                             dst[l] = t;
-                            dd[l] = 1.0 - t * t;
+                            dd[l] = madd(-t, t, 1.0);
                         }
                     }
                     Epilogue::Mul(d) => {
@@ -741,7 +741,7 @@ fn weight_grad_jk<const J: usize, const K: usize>(
                     }
                     let mut s = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
                     for r in tail.clone() {
-                        s += dj[r / 8][r % 8] * xk[r / 8][r % 8];
+                        s = madd(dj[r / 8][r % 8], xk[r / 8][r % 8], s);
                     }
                     out[(j0 + jj) * i + k0 + kk] = s;
                 }
