@@ -692,12 +692,32 @@ fn weight_grad(dz: &[f32], o: usize, x: &[f32], i: usize, n: usize, out: &mut [f
     }
 }
 
-/// `a += x * y` lane-wise (one vector multiply and add).
+/// `a += x * y` lane-wise (one vector fma, or a multiply and an add, see [`madd`]).
 #[inline(always)]
 fn madd8(a: &mut [f32; 8], x: &[f32; 8], y: &[f32; 8]) {
     for l in 0..8 {
-        a[l] += x[l] * y[l];
+        a[l] = madd(x[l], y[l], a[l]);
     }
+}
+
+/// Lane-wise products of `J` rows of `dz` with `K` rows of `x` summed over the first `nv`
+/// 8-row blocks, in `J x K` 8-lane accumulators. Not inlined: inside the caller, LLVM
+/// vectorised the fused multiply-adds badly (scalar, or with the accumulators in memory).
+#[inline(never)]
+fn block_products<const J: usize, const K: usize>(
+    d: &[[[f32; 8]; SV]; J],
+    xr: &[[[f32; 8]; SV]; K],
+    nv: usize,
+) -> [[[f32; 8]; K]; J] {
+    let mut acc = [[[0.0f32; 8]; K]; J];
+    for v in 0..nv.min(SV) {
+        for jj in 0..J {
+            for kk in 0..K {
+                madd8(&mut acc[jj][kk], &d[jj][v], &xr[kk][v]);
+            }
+        }
+    }
+    acc
 }
 
 /// [`weight_grad`] with `J x K` output blocks (`J, K <= ROW_PAD`).
@@ -714,23 +734,22 @@ fn weight_grad_jk<const J: usize, const K: usize>(
     let nv = (n / 8).min(SV);
     let tail = nv * 8..n.min(STRIDE);
     for j0 in (0..o).step_by(J) {
-        let Some(d) = dz_rows.get(j0..j0 + J) else {
+        let Some(d) = dz_rows
+            .get(j0..j0 + J)
+            .and_then(|d| <&[_; J]>::try_from(d).ok())
+        else {
             debug_assert!(false, "weight_grad: dz rows not padded");
             return;
         };
         for k0 in (0..i).step_by(K) {
-            let Some(xr) = x_rows.get(k0..k0 + K) else {
+            let Some(xr) = x_rows
+                .get(k0..k0 + K)
+                .and_then(|x| <&[_; K]>::try_from(x).ok())
+            else {
                 debug_assert!(false, "weight_grad: x rows not padded");
                 return;
             };
-            let mut acc = [[[0.0f32; 8]; K]; J];
-            for v in 0..nv {
-                for jj in 0..J {
-                    for kk in 0..K {
-                        madd8(&mut acc[jj][kk], &d[jj][v], &xr[kk][v]);
-                    }
-                }
-            }
+            let acc = block_products::<J, K>(d, xr, nv);
             for (jj, (aj, dj)) in acc.iter().zip(d).enumerate() {
                 if j0 + jj >= o {
                     break;
