@@ -3,9 +3,9 @@
 //! The exact versions compute in `f64` (`libm::erf`, `f64::tanh`) and round once to `f32`,
 //! which makes them correctly rounded in practice. The inference path uses the same formula
 //! with [`Erf`], a faster table-driven `f64` erf of the same accuracy, so that our outputs
-//! match PyTorch float32 inference to about one ulp. The fast versions are
-//! branch-free `f32` code that the compiler vectorises; they are used on the training path,
-//! where a few ulp do not matter but throughput does.
+//! match PyTorch float32 inference to about one ulp. The fast versions are branch-free `f32`
+//! code that the compiler vectorises (with fused multiply-adds where the target has FMA);
+//! they are used on the training path only, where a few ulp do not matter but throughput does.
 
 use std::f64::consts::FRAC_1_SQRT_2;
 

@@ -11,6 +11,10 @@
 //! number of threads and the same seed and data give bit-identical weights.
 //! Within a chunk the buffers are feature-major and the products use small register-blocked
 //! kernels that vectorise over rows (the layer widths are too small for packed GEMM to pay).
+//! Where the target has FMA (the default x86-64-v3 build, see `.cargo/config.toml`), the
+//! kernels and the fast activations use fused multiply-adds; a baseline build uses separate
+//! multiplies and adds, so it trains more slowly and its weights differ in the last bits
+//! (each build on its own is still deterministic and independent of the thread count).
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
