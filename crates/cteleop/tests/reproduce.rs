@@ -42,22 +42,53 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
             "scheme {s}"
         );
     }
-    // The paper's findings are checked and reported with their numbers. On
-    // the quick run with seed 0, ACQR's coverage is within [0.85, 0.95] on
-    // every in-distribution run; the other two findings are reported but do
-    // not hold on every simulated run (see the README).
+    // The paper's three findings hold on the quick run, each with its numbers: ACQR within
+    // [0.85, 0.95] on every in-distribution run, QR below ACQR under latent preferences,
+    // larger prediction error at flagged steps.
     let findings = results["findings"].as_array().unwrap();
     assert_eq!(findings.len(), 3);
-    for f in findings {
-        assert!(!f["detail"].as_str().unwrap().is_empty(), "{f}");
-    }
     assert!(
         findings[0]["claim"]
             .as_str()
             .unwrap()
             .contains("[0.85, 0.95]")
     );
-    assert_eq!(findings[0]["holds"], true, "{}", findings[0]);
+    for f in findings {
+        assert!(!f["detail"].as_str().unwrap().is_empty(), "{f}");
+        assert_eq!(f["holds"], true, "{f}");
+    }
+    // ... and the numbers behind them agree with the runs table.
+    let coverage = |setting: &str, user: &str, method: &str| {
+        runs.iter()
+            .find(|r| r["setting"] == setting && r["user"] == user && r["method"] == method)
+            .unwrap()["report"]["coverage"]
+            .as_f64()
+            .unwrap()
+    };
+    for env in ["gridworld", "goal", "cup"] {
+        let setting = format!("{env}/latent_prefs");
+        for user in ["alice", "bob"] {
+            assert!(coverage(&setting, user, "qr") < coverage(&setting, user, "acqr"));
+        }
+        for context in ["latent_prefs", "control_prec"] {
+            let c = coverage(&format!("{env}/{context}"), "alice", "acqr");
+            assert!((0.85..=0.95).contains(&c), "{env}/{context}: {c}");
+        }
+    }
+    // GridWorld rows pool several controllers: their step counts say so.
+    let grid_steps = runs
+        .iter()
+        .find(|r| r["setting"] == "gridworld/latent_prefs" && r["method"] == "qr")
+        .unwrap()["report"]["n_steps"]
+        .as_u64()
+        .unwrap();
+    let nets = results["gridworld_nets"].as_u64().unwrap();
+    assert!(nets > 1);
+    assert_eq!(
+        grid_steps,
+        nets * 18 * 42,
+        "18 trajectories of 42 steps per net"
+    );
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     for caption in [
@@ -72,6 +103,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     }
     // The paper's value stands beside ours: e.g. its ACQR goal coverage for Alice.
     assert!(md.contains("(0.919)"), "the paper's values are shown");
+    assert!(md.contains("GridWorld rows pool"), "the pooling is stated");
 
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("<svg") && html.contains("</html>"));

@@ -33,7 +33,7 @@ pub use paper_data::{
 pub use paper_tables::{PaperCell, PaperErrorRow, paper_coverage_cell, paper_error_row};
 pub use replay::{
     PERSISTENT_WINDOW, ReplayMethod, ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport,
-    TraceRow, replay, write_json, write_trace,
+    TraceRow, replay, replay_pooled, write_json, write_trace,
 };
 pub use report::{summary, write_report};
 pub use reproduce::{

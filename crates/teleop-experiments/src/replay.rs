@@ -404,140 +404,176 @@ pub fn replay(
     data: &Transitions,
     opts: &ReplayOptions,
 ) -> Result<ReplayOutcome> {
+    replay_pooled(std::slice::from_ref(model), data, opts)
+}
+
+/// Replays each of `models` (independently trained controllers of one setting) over every
+/// trajectory of `data` and pools the metrics: every (model, trajectory) pair counts as one
+/// trajectory. On short deterministic data (GridWorld: 42 identical steps per trajectory) one
+/// network's coverage is decided by a handful of steps; pooling several shows what the method
+/// does rather than what one initialisation happened to do. With several models the trace's
+/// trajectory keys are prefixed `net{k}/`, and a persistent method's state is the last one's.
+pub fn replay_pooled(
+    models: &[ReplayModel],
+    data: &Transitions,
+    opts: &ReplayOptions,
+) -> Result<ReplayOutcome> {
     opts.check()?;
-    let (s, l, a) = model.dims();
+    let Some(first) = models.first() else {
+        bail!("no model to replay");
+    };
+    let (s, l, a) = first.dims();
+    if let Some(m) = models.iter().find(|m| m.dims() != (s, l, a)) {
+        bail!(
+            "pooled models differ in their dimensions: {:?} and {:?}",
+            (s, l, a),
+            m.dims()
+        );
+    }
     check_columns(data, s, l, a)?;
     let monitor = UncertaintyMonitor::new(opts.beta)?;
     let mut metrics = RunMetrics::new();
-    let mut trace = Vec::with_capacity(data.len());
+    let mut trace = Vec::with_capacity(data.len() * models.len());
     let mut crossed = 0u64;
     let mut truth = Vec::with_capacity(a);
     let (mut lower, mut mean, mut upper) = (vec![0.0; a], vec![0.0; a], vec![0.0; a]);
-    let method_name;
+    let mut method_name = "";
     let mut persistent_state = None;
-    match model {
-        ReplayModel::Quantile(net) => {
-            if opts.method == ReplayMethod::Ensemble {
-                bail!("--method ensemble needs ensemble members (give --model once per member)");
-            }
-            let mut holder = calibrator(opts, a)?;
-            let cal = holder.get();
-            method_name = cal.name();
-            let mut scratch = ControllerScratch::default();
-            let mut out = teleop_model::Prediction::new(a);
-            for range in data.trajectories() {
-                cal.reset();
-                metrics.start_trajectory();
-                for i in range {
-                    net.forward_into(
-                        &data.state(i)[..s],
-                        &data.input(i)[..l],
-                        &mut scratch,
-                        &mut out,
-                    )
-                    .with_context(|| format!("{}: row {}", data.source().display(), i + 1))?;
-                    for d in 0..a {
-                        lower[d] = f64::from(out.lower()[d]);
-                        mean[d] = f64::from(out.mean()[d]);
-                        upper[d] = f64::from(out.upper()[d]);
-                    }
-                    crossed += u64::from(lower.iter().zip(&upper).any(|(lo, hi)| lo > hi));
-                    let y = &data.action(i)[..a];
-                    if opts.paper_exact {
-                        f32_round(y, &mut truth);
-                    } else {
-                        truth.clear();
-                        truth.extend_from_slice(y);
-                    }
-                    let interval = cal.interval(Prediction::new(&lower, &mean, &upper))?;
-                    let (ilo, ihi) = (interval.lower.clone(), interval.upper.clone());
-                    let step = cal.observe(&truth)?;
-                    let flagged = monitor.flags(step.uncertainty);
-                    metrics.record(
-                        &step,
-                        flagged,
-                        prediction_error(&mean, &truth, opts.paper_exact),
+    for (k, model) in models.iter().enumerate() {
+        let pass_start = trace.len();
+        match model {
+            ReplayModel::Quantile(net) => {
+                if opts.method == ReplayMethod::Ensemble {
+                    bail!(
+                        "--method ensemble needs ensemble members (give --model once per member)"
                     );
-                    trace.push(trace_row(data, i, &step, flagged, ilo, &mean, ihi, &truth));
+                }
+                let mut holder = calibrator(opts, a)?;
+                let cal = holder.get();
+                method_name = cal.name();
+                let mut scratch = ControllerScratch::default();
+                let mut out = teleop_model::Prediction::new(a);
+                for range in data.trajectories() {
+                    cal.reset();
+                    metrics.start_trajectory();
+                    for i in range {
+                        net.forward_into(
+                            &data.state(i)[..s],
+                            &data.input(i)[..l],
+                            &mut scratch,
+                            &mut out,
+                        )
+                        .with_context(|| format!("{}: row {}", data.source().display(), i + 1))?;
+                        for d in 0..a {
+                            lower[d] = f64::from(out.lower()[d]);
+                            mean[d] = f64::from(out.mean()[d]);
+                            upper[d] = f64::from(out.upper()[d]);
+                        }
+                        crossed += u64::from(lower.iter().zip(&upper).any(|(lo, hi)| lo > hi));
+                        let y = &data.action(i)[..a];
+                        if opts.paper_exact {
+                            f32_round(y, &mut truth);
+                        } else {
+                            truth.clear();
+                            truth.extend_from_slice(y);
+                        }
+                        let interval = cal.interval(Prediction::new(&lower, &mean, &upper))?;
+                        let (ilo, ihi) = (interval.lower.clone(), interval.upper.clone());
+                        let step = cal.observe(&truth)?;
+                        let flagged = monitor.flags(step.uncertainty);
+                        metrics.record(
+                            &step,
+                            flagged,
+                            prediction_error(&mean, &truth, opts.paper_exact),
+                        );
+                        trace.push(trace_row(data, i, &step, flagged, ilo, &mean, ihi, &truth));
+                    }
+                }
+                if let Cal::Persistent(p) = &holder {
+                    persistent_state = Some(p.state());
                 }
             }
-            if let Cal::Persistent(p) = &holder {
-                persistent_state = Some(p.state());
-            }
-        }
-        ReplayModel::Ensemble(ens) => {
-            if opts.method != ReplayMethod::Ensemble {
-                bail!("several --model files form an ensemble: use --method ensemble");
-            }
-            method_name = "ensemble";
-            let mut scratch = teleop_model::EnsembleScratch::default();
-            let mut out = teleop_model::EnsemblePrediction::default();
-            let mode = if opts.paper_exact {
-                teleop_model::CombineMode::PaperExact
-            } else {
-                teleop_model::CombineMode::Mixture { k: opts.ensemble_k }
-            };
-            for range in data.trajectories() {
-                metrics.start_trajectory();
-                for i in range {
-                    let (st, inp) = (&data.state(i)[..s], &data.input(i)[..l]);
-                    ens.predict_into(st, inp, mode, &mut scratch, &mut out)
-                        .with_context(|| format!("{}: row {}", data.source().display(), i + 1))?;
-                    let y = &data.action(i)[..a];
-                    if opts.paper_exact {
-                        f32_round(y, &mut truth);
-                    } else {
-                        truth.clear();
-                        truth.extend_from_slice(y);
-                    }
-                    lower.copy_from_slice(&out.lower);
-                    mean.copy_from_slice(&out.mean);
-                    upper.copy_from_slice(&out.upper);
-                    // NaN bounds (a negative pooled variance) cover nothing.
-                    let covered = out.covers(&truth);
-                    let size = if opts.paper_exact {
-                        out.size
-                    } else {
-                        lower
+            ReplayModel::Ensemble(ens) => {
+                if opts.method != ReplayMethod::Ensemble {
+                    bail!("several --model files form an ensemble: use --method ensemble");
+                }
+                method_name = "ensemble";
+                let mut scratch = teleop_model::EnsembleScratch::default();
+                let mut out = teleop_model::EnsemblePrediction::default();
+                let mode = if opts.paper_exact {
+                    teleop_model::CombineMode::PaperExact
+                } else {
+                    teleop_model::CombineMode::Mixture { k: opts.ensemble_k }
+                };
+                for range in data.trajectories() {
+                    metrics.start_trajectory();
+                    for i in range {
+                        let (st, inp) = (&data.state(i)[..s], &data.input(i)[..l]);
+                        ens.predict_into(st, inp, mode, &mut scratch, &mut out)
+                            .with_context(|| {
+                                format!("{}: row {}", data.source().display(), i + 1)
+                            })?;
+                        let y = &data.action(i)[..a];
+                        if opts.paper_exact {
+                            f32_round(y, &mut truth);
+                        } else {
+                            truth.clear();
+                            truth.extend_from_slice(y);
+                        }
+                        lower.copy_from_slice(&out.lower);
+                        mean.copy_from_slice(&out.mean);
+                        upper.copy_from_slice(&out.upper);
+                        // NaN bounds (a negative pooled variance) cover nothing.
+                        let covered = out.covers(&truth);
+                        let size = if opts.paper_exact {
+                            out.size
+                        } else {
+                            lower
+                                .iter()
+                                .zip(&upper)
+                                .map(|(lo, hi)| hi - lo)
+                                .sum::<f64>()
+                                / a as f64
+                        };
+                        let u = lower
                             .iter()
                             .zip(&upper)
-                            .map(|(lo, hi)| hi - lo)
+                            .map(|(lo, hi)| (hi - lo) * (hi - lo))
                             .sum::<f64>()
-                            / a as f64
-                    };
-                    let u = lower
-                        .iter()
-                        .zip(&upper)
-                        .map(|(lo, hi)| (hi - lo) * (hi - lo))
-                        .sum::<f64>()
-                        .sqrt();
-                    let step = Step {
-                        t: data.t(i),
-                        err: !covered,
-                        score: f64::NAN,
-                        alpha: f64::NAN,
-                        lambda: f64::NAN,
-                        kind: conformal::IntervalKind::Bounded,
-                        uncertainty: u,
-                        mean_length: size,
-                    };
-                    let flagged = monitor.flags(u);
-                    metrics.record(
-                        &step,
-                        flagged,
-                        prediction_error(&mean, &truth, opts.paper_exact),
-                    );
-                    trace.push(trace_row(
-                        data,
-                        i,
-                        &step,
-                        flagged,
-                        lower.clone(),
-                        &mean,
-                        upper.clone(),
-                        &truth,
-                    ));
+                            .sqrt();
+                        let step = Step {
+                            t: data.t(i),
+                            err: !covered,
+                            score: f64::NAN,
+                            alpha: f64::NAN,
+                            lambda: f64::NAN,
+                            kind: conformal::IntervalKind::Bounded,
+                            uncertainty: u,
+                            mean_length: size,
+                        };
+                        let flagged = monitor.flags(u);
+                        metrics.record(
+                            &step,
+                            flagged,
+                            prediction_error(&mean, &truth, opts.paper_exact),
+                        );
+                        trace.push(trace_row(
+                            data,
+                            i,
+                            &step,
+                            flagged,
+                            lower.clone(),
+                            &mean,
+                            upper.clone(),
+                            &truth,
+                        ));
+                    }
                 }
+            }
+        }
+        if models.len() > 1 {
+            for r in &mut trace[pass_start..] {
+                r.trajectory = format!("net{k}/{}", r.trajectory);
             }
         }
     }
@@ -621,4 +657,57 @@ pub fn write_trace(trace: &[TraceRow], path: &Path) -> Result<()> {
         Ok(())
     })
     .with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use teleop_sim::{Context, Env, GenerateSpec, Who, generate};
+
+    fn gridworld_alice() -> Transitions {
+        let spec = GenerateSpec::new(Env::GridWorld, Context::LatentPreferences, Who::Alice, 0);
+        generate(&spec).unwrap().to_transitions().unwrap()
+    }
+
+    fn net(seed: u64) -> ReplayModel {
+        ReplayModel::Quantile(
+            QuantileController::init(teleop_model::ControllerConfig::GRIDWORLD, seed).unwrap(),
+        )
+    }
+
+    #[test]
+    fn pooling_counts_every_model_trajectory_pair_once() {
+        let data = gridworld_alice();
+        let opts = ReplayOptions {
+            method: ReplayMethod::Acqr,
+            paper_exact: true,
+            beta: 1.5,
+            ..ReplayOptions::default()
+        };
+        let (a, b) = (net(1), net(2));
+        let ra = replay(&a, &data, &opts).unwrap().report;
+        let rb = replay(&b, &data, &opts).unwrap().report;
+        let pooled = replay_pooled(&[a, b], &data, &opts).unwrap();
+        let p = &pooled.report;
+        assert_eq!(p.n_steps, ra.n_steps + rb.n_steps);
+        assert_eq!(p.n_trajectories, ra.n_trajectories + rb.n_trajectories);
+        // Equal lengths: the pooled coverage is the mean of the two.
+        assert!((p.coverage - (ra.coverage + rb.coverage) / 2.0).abs() < 1e-12);
+        assert_eq!(p.n_flagged, ra.n_flagged + rb.n_flagged);
+        assert!(pooled.trace[0].trajectory.starts_with("net0/"));
+        assert!(pooled.trace.last().unwrap().trajectory.starts_with("net1/"));
+    }
+
+    #[test]
+    fn pooling_needs_a_model_and_equal_dimensions() {
+        let data = gridworld_alice();
+        let opts = ReplayOptions::default();
+        assert!(replay_pooled(&[], &data, &opts).is_err());
+        let seven = ReplayModel::Quantile(
+            QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 1).unwrap(),
+        );
+        let err = replay_pooled(&[net(1), seven], &data, &opts).unwrap_err();
+        assert!(err.to_string().contains("dimensions"), "{err}");
+    }
 }

@@ -326,6 +326,17 @@ fn tables(results: &Results) -> Vec<Table> {
     t
 }
 
+/// How the GridWorld rows were obtained (plain text, no markup).
+fn pool_note(results: &Results) -> String {
+    format!(
+        "GridWorld rows pool {} independently trained controllers, each replaying every \
+         trajectory of the user (a user's trajectories there are the same 42 steps, so one \
+         network decides a row by a handful of steps); the 7-DoF rows use one controller; \
+         figures show the first.",
+        results.gridworld_nets
+    )
+}
+
 fn markdown(results: &Results) -> String {
     let mut s = String::new();
     let _ = writeln!(
@@ -348,6 +359,7 @@ fn markdown(results: &Results) -> String {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    let _ = writeln!(s, "{}\n", pool_note(results));
     let _ = writeln!(s, "## Findings\n");
     for f in &results.findings {
         let _ = writeln!(
@@ -407,6 +419,7 @@ fn html(results: &Results) -> String {
             "full"
         }
     );
+    let _ = write!(s, "<p class=\"note\">{}</p>", pool_note(results));
     s.push_str("<h2>Findings</h2><ul>");
     for f in &results.findings {
         let _ = write!(

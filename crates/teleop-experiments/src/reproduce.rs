@@ -19,7 +19,9 @@ use crate::compare::{CompareMethod, CompareRow, CompareRun, compare, paper_compa
 use crate::figures;
 use crate::paper_data::{PublishedMethod, published_runs, read_published};
 use crate::paper_tables::{PaperCell, paper_coverage_cell, paper_error_row};
-use crate::replay::{ReplayMethod, ReplayModel, ReplayOptions, ReplayReport, TraceRow, replay};
+use crate::replay::{
+    ReplayMethod, ReplayModel, ReplayOptions, ReplayReport, TraceRow, replay, replay_pooled,
+};
 
 /// Settings of a reproduction.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -56,6 +58,10 @@ impl Progress for NoProgress {
 const FULL_STEPS: usize = 2000;
 /// Adam steps of a quick run's training.
 const QUICK_STEPS: usize = 400;
+/// Initial Adam learning rate (divided by 10 halfway through; see [`train`]).
+const TRAIN_LR: f64 = 0.003;
+/// Independently trained controllers pooled per GridWorld experiment.
+const GRIDWORLD_NETS: u64 = 16;
 
 /// One experiment setting: an environment under an uncertainty context.
 #[derive(Debug, Clone, Copy)]
@@ -237,6 +243,8 @@ pub struct Results {
     pub comparison_authors: Vec<CompareRow>,
     /// The paper's findings, checked.
     pub findings: Vec<Finding>,
+    /// Controllers pooled in every GridWorld run (the 7-DoF runs use one).
+    pub gridworld_nets: u64,
     /// Figures.
     pub figures: Vec<Figure>,
     /// Wall time in seconds (printed, not written: the files depend only on
@@ -279,7 +287,9 @@ fn training_data(t: &Transitions, c: &ControllerConfig) -> Result<TrainingData> 
 }
 
 struct Trained {
-    controller: QuantileController,
+    /// One controller, or [`GRIDWORLD_NETS`] of them on GridWorld (the first is saved as
+    /// `controller.safetensors`, the others as `controller_NN.safetensors`).
+    controllers: Vec<QuantileController>,
     ensemble: teleop_model::GaussianEnsemble,
 }
 
@@ -309,20 +319,32 @@ fn train(
         opts.seed,
         1000 + setting.label().len() as u64 * 31 + setting.beta.to_bits() % 997,
     );
-    // Constant lr 0.01, as the authors' training loop (their configs'
-    // lr_step_size is never used).
+    // Not the authors' recipe (constant lr 0.01 on raw inputs): on our simulated data it
+    // leaves the quantile heads far from converged (7-DoF training loss ~1e-3 against ~1e-4),
+    // their intervals wide or input-independent, and the QR baseline's coverage a matter of
+    // chance (0.004 to 1.0 across seeds). Inputs are standardised (folded back into the first
+    // layer), and the rate starts at 0.003 and drops by the authors' lr_gamma = 0.1 halfway
+    // (their configs name a step schedule that their loop never applied). README, "Training".
     let options = TrainOptions::default()
         .epochs(epochs)
         .batch_size(batch)
-        .lr(0.01)
+        .lr(TRAIN_LR)
+        .lr_step_size(epochs.div_ceil(2).max(1))
+        .lr_gamma(0.1)
+        .standardize_inputs(true)
         .seed(seed)
         .check()?;
-    // The tiny GridWorld net (H = 10, a 3-wide tanh bottleneck) sometimes
-    // settles in a poor minimum (loss ~0.42 instead of ~0.03 on the
-    // authors' data, for 2 of 4 seeds): keep the best of a few restarts.
-    let restarts: u64 = if setting.env == Env::GridWorld { 4 } else { 1 };
-    let mut best: Option<(f64, QuantileController)> = None;
-    for r in 0..restarts {
+    // GridWorld: every trajectory of a user is the same 42 steps, so one network's coverage
+    // is decided by a handful of steps (with the authors' own data, QR < ACQR held for 12 of
+    // 24 single nets on Alice). The experiment pools GRIDWORLD_NETS independently trained
+    // controllers ([`replay_pooled`]); the 7-DoF settings train one.
+    let nets: u64 = if setting.env == Env::GridWorld {
+        GRIDWORLD_NETS
+    } else {
+        1
+    };
+    let mut controllers = Vec::new();
+    for r in 0..nets {
         progress.start(
             &format!("train QR controller {} #{}", setting.label(), r + 1),
             epochs as u64,
@@ -332,17 +354,8 @@ fn train(
                 progress.advance(1, &format!("loss {:.4}", e.train_loss));
             })?;
         progress.finish();
-        let loss = trained
-            .history
-            .last()
-            .map_or(f64::INFINITY, |e| e.train_loss);
-        if best.as_ref().is_none_or(|(l, _)| loss < *l) {
-            best = Some((loss, trained.model));
-        }
+        controllers.push(trained.model);
     }
-    let Some((_, controller)) = best else {
-        anyhow::bail!("no training run finished");
-    };
     let members = teleop_model::DEFAULT_MEMBERS;
     progress.start(
         &format!("train 5-member ensemble {}", setting.label()),
@@ -355,10 +368,17 @@ fn train(
     let dir = model_dir(out, setting);
     std::fs::create_dir_all(dir.join("ensemble"))
         .with_context(|| format!("creating {}", dir.display()))?;
-    controller.save(dir.join("controller.safetensors"))?;
+    for (r, c) in controllers.iter().enumerate() {
+        let name = if r == 0 {
+            "controller.safetensors".to_string()
+        } else {
+            format!("controller_{r:02}.safetensors")
+        };
+        c.save(dir.join(name))?;
+    }
     ensemble.model.save_dir(dir.join("ensemble"))?;
     Ok(Trained {
-        controller,
+        controllers,
         ensemble: ensemble.model,
     })
 }
@@ -705,7 +725,12 @@ pub fn reproduce(
         training_rows.push((setting.label(), train_data.len()));
         let trained = train(setting, &train_data, opts, out, progress)?;
         let model_path = model_dir(out, setting).join("controller.safetensors");
-        let quantile = ReplayModel::Quantile(trained.controller.clone());
+        let pool: Vec<ReplayModel> = trained
+            .controllers
+            .iter()
+            .cloned()
+            .map(ReplayModel::Quantile)
+            .collect();
         let ensemble = ReplayModel::Ensemble(trained.ensemble);
         progress.start(
             &format!("calibrate {}", setting.label()),
@@ -743,17 +768,22 @@ pub fn reproduce(
             let mut traces = Vec::new();
             // "acqr" is the paper's algorithm (its published loop); "acqr-exact"
             // is our exact Gibbs-Candes calibrator on the same data.
-            for (name, method, paper_exact, model) in [
-                ("acqr", ReplayMethod::Acqr, true, &quantile),
-                ("qr", ReplayMethod::Qr, true, &quantile),
-                ("ensemble", ReplayMethod::Ensemble, false, &ensemble),
-                ("acqr-exact", ReplayMethod::Acqr, false, &quantile),
+            for (name, method, paper_exact, models) in [
+                ("acqr", ReplayMethod::Acqr, true, pool.as_slice()),
+                ("qr", ReplayMethod::Qr, true, pool.as_slice()),
+                (
+                    "ensemble",
+                    ReplayMethod::Ensemble,
+                    false,
+                    std::slice::from_ref(&ensemble),
+                ),
+                ("acqr-exact", ReplayMethod::Acqr, false, pool.as_slice()),
             ] {
                 let opts = ReplayOptions {
                     paper_exact,
                     ..replay_opts(method, setting.beta)
                 };
-                let outcome = replay(model, &data, &opts)?;
+                let outcome = replay_pooled(models, &data, &opts)?;
                 runs.push(RunResult {
                     setting: setting.label(),
                     env: env_key(setting.env).into(),
@@ -775,7 +805,7 @@ pub fn reproduce(
         }
         progress.finish();
         if setting.env == Env::Goal && setting.context == Context::LatentPreferences {
-            goal_model = Some(quantile);
+            goal_model = pool.into_iter().next();
         }
     }
 
@@ -888,6 +918,7 @@ pub fn reproduce(
         comparison_simulated,
         comparison_authors,
         findings,
+        gridworld_nets: GRIDWORLD_NETS,
         figures: figures_out,
         seconds: started.elapsed().as_secs_f64(),
     })

@@ -54,7 +54,8 @@ pub enum Style {
     /// Low control precision: large detours and noise in free space, precise
     /// within 8 cm of the goal.
     Imprecise,
-    /// Near-expert direct path (Alice in latent preferences).
+    /// Near-expert direct path (Alice in latent preferences): drawn like an
+    /// [`Style::Expert`] path, by a person outside the training population.
     Direct,
     /// Extremely indirect, wandering path (Bob) at the usual speed.
     Wandering,
@@ -119,7 +120,13 @@ pub fn motion(
         posture_offset: [0.0; crate::kinematics::DOF],
     };
     match style {
-        Style::Expert => {
+        // Alice is in-distribution: her direct paths come from the experts' own
+        // distribution (the mild bow of a via point within 4 cm of the straight line,
+        // the same noise), so the controller has seen paths like hers but never hers.
+        // A bow-free path at half the noise (an earlier version) made her the training
+        // population's centre, which the network's quantiles over-cover (QR 0.96 against
+        // the paper's 0.82 on goal Alice), unlike any real new user.
+        Style::Expert | Style::Direct => {
             let target = jitter_target(rng, 0.015);
             let f = uniform(rng, 0.3, 0.7);
             let via = via_between(rng, &p0, &target, f, Vector3::new(0.04, 0.04, 0.04));
@@ -130,10 +137,6 @@ pub fn motion(
             let f = uniform(rng, 0.3, 0.6);
             let via = via_between(rng, &p0, &target, f, Vector3::new(0.1, 0.1, 0.08));
             base(target, vec![via], speed, 0.0006, 0.08)
-        }
-        Style::Direct => {
-            let target = jitter_target(rng, 0.015);
-            base(target, vec![], speed, 0.00005, 0.05)
         }
         Style::Wandering => {
             let target = jitter_target(rng, 0.02);
