@@ -371,9 +371,15 @@ fn check_columns(data: &Transitions, s: usize, l: usize, a: usize) -> Result<()>
     Ok(())
 }
 
-fn f32_round(v: &[f64], out: &mut Vec<f64>) {
+/// The intended action `y` as compared with the interval: rounded to `f32` in paper-exact
+/// mode (the published code compares float32 tensors), as recorded otherwise.
+fn intended_action(y: &[f64], paper_exact: bool, out: &mut Vec<f64>) {
     out.clear();
-    out.extend(v.iter().map(|x| f64::from(*x as f32)));
+    if paper_exact {
+        out.extend(y.iter().map(|x| f64::from(*x as f32)));
+    } else {
+        out.extend_from_slice(y);
+    }
 }
 
 /// `||mean - truth||_2`; in paper-exact mode as `torch.norm` of a float32 difference.
@@ -470,13 +476,7 @@ pub fn replay_pooled(
                             upper[d] = f64::from(out.upper()[d]);
                         }
                         crossed += u64::from(lower.iter().zip(&upper).any(|(lo, hi)| lo > hi));
-                        let y = &data.action(i)[..a];
-                        if opts.paper_exact {
-                            f32_round(y, &mut truth);
-                        } else {
-                            truth.clear();
-                            truth.extend_from_slice(y);
-                        }
+                        intended_action(&data.action(i)[..a], opts.paper_exact, &mut truth);
                         let interval = cal.interval(Prediction::new(&lower, &mean, &upper))?;
                         let (ilo, ihi) = (interval.lower.clone(), interval.upper.clone());
                         let step = cal.observe(&truth)?;
@@ -513,13 +513,7 @@ pub fn replay_pooled(
                             .with_context(|| {
                                 format!("{}: row {}", data.source().display(), i + 1)
                             })?;
-                        let y = &data.action(i)[..a];
-                        if opts.paper_exact {
-                            f32_round(y, &mut truth);
-                        } else {
-                            truth.clear();
-                            truth.extend_from_slice(y);
-                        }
+                        intended_action(&data.action(i)[..a], opts.paper_exact, &mut truth);
                         lower.copy_from_slice(&out.lower);
                         mean.copy_from_slice(&out.mean);
                         upper.copy_from_slice(&out.upper);

@@ -322,9 +322,10 @@ fn train(
     // Not the authors' recipe (constant lr 0.01 on raw inputs): on our simulated data it
     // leaves the quantile heads far from converged (7-DoF training loss ~1e-3 against ~1e-4),
     // their intervals wide or input-independent, and the QR baseline's coverage a matter of
-    // chance (0.004 to 1.0 across seeds). Inputs are standardised (folded back into the first
+    // chance (0.004 to 0.997 across runs and seeds). Inputs are standardised (folded back into the first
     // layer), and the rate starts at 0.003 and drops by the authors' lr_gamma = 0.1 halfway
-    // (their configs name a step schedule that their loop never applied). README, "Training".
+    // (their configs name a step schedule that their loop never applied). Measurements: README,
+    // "Set up and run".
     let options = TrainOptions::default()
         .epochs(epochs)
         .batch_size(batch)
@@ -335,8 +336,8 @@ fn train(
         .seed(seed)
         .check()?;
     // GridWorld: every trajectory of a user is the same 42 steps, so one network's coverage
-    // is decided by a handful of steps (with the authors' own data, QR < ACQR held for 12 of
-    // 24 single nets on Alice). The experiment pools GRIDWORLD_NETS independently trained
+    // is decided by a handful of steps (on the GridWorld data, the authors' paths, QR < ACQR
+    // held for 12 of 24 single nets on Alice). The experiment pools GRIDWORLD_NETS independently trained
     // controllers ([`replay_pooled`]); the 7-DoF settings train one.
     let nets: u64 = if setting.env == Env::GridWorld {
         GRIDWORLD_NETS

@@ -15,6 +15,10 @@
 //! kernels and the fast activations use fused multiply-adds; a baseline build uses separate
 //! multiplies and adds, so it trains more slowly and its weights differ in the last bits
 //! (each build on its own is still deterministic and independent of the thread count).
+//!
+//! [`train_controller`] and [`train_ensemble`](crate::train_ensemble) standardise the inputs
+//! by default and fold the scaling back into the first layer ([`InputStandardizer`]), so the
+//! saved network takes raw inputs; [`Trainer`] itself trains on the data it is given.
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
