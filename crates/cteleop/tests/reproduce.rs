@@ -82,7 +82,13 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         .unwrap()["report"]["n_steps"]
         .as_u64()
         .unwrap();
-    let nets = results["gridworld_nets"].as_u64().unwrap();
+    let pools = results["pooled_nets"].as_array().unwrap();
+    let nets = pools
+        .iter()
+        .find(|p| p[0] == "gridworld/latent_prefs")
+        .unwrap()[1]
+        .as_u64()
+        .unwrap();
     assert!(nets > 1);
     assert_eq!(
         grid_steps,

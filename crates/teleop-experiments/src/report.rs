@@ -328,12 +328,17 @@ fn tables(results: &Results) -> Vec<Table> {
 
 /// How the GridWorld rows were obtained (plain text, no markup).
 fn pool_note(results: &Results) -> String {
+    let pools = results
+        .pooled_nets
+        .iter()
+        .map(|(setting, n)| format!("{n} for {setting}"))
+        .collect::<Vec<_>>()
+        .join(", ");
     format!(
-        "GridWorld rows pool {} independently trained controllers, each replaying every \
-         trajectory of the user (a user's trajectories there are the same 42 steps, so one \
-         network decides a row by a handful of steps); the 7-DoF rows use one controller; \
-         figures show the first.",
-        results.gridworld_nets
+        "GridWorld rows pool independently trained controllers ({pools}), each replaying \
+         every trajectory of the user (a user's trajectories there are the same 42 steps, so \
+         one network decides a row by a handful of steps); the 7-DoF rows use one controller; \
+         figures show the first."
     )
 }
 

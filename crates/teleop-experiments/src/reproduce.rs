@@ -8,8 +8,8 @@ use anyhow::{Context as _, Result};
 use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::{
-    ControllerConfig, QuantileController, TrainOptions, TrainingData, train_controller,
-    train_ensemble,
+    ControllerConfig, QuantileController, TrainOptions, TrainingData, ValidTrainOptions,
+    train_controller, train_ensemble,
 };
 use teleop_sim::{
     Context, Counts, Env, Gen3, GenerateSpec, Scheme, Who, generate, joints_from_slice,
@@ -60,8 +60,6 @@ const FULL_STEPS: usize = 2000;
 const QUICK_STEPS: usize = 400;
 /// Initial Adam learning rate (divided by 10 halfway through; see [`train`]).
 const TRAIN_LR: f64 = 0.003;
-/// Independently trained controllers pooled per GridWorld experiment.
-const GRIDWORLD_NETS: u64 = 16;
 
 /// One experiment setting: an environment under an uncertainty context.
 #[derive(Debug, Clone, Copy)]
@@ -87,6 +85,21 @@ impl Setting {
             _ => ControllerConfig::PAPER_7DOF,
         }
     }
+    /// Independently trained controllers whose replays are pooled ([`replay_pooled`]).
+    /// Every GridWorld trajectory of a user is the same 42 steps, so one network decides a
+    /// row by a handful of steps: on the GridWorld data (the authors' paths) QR < ACQR held
+    /// for 12 of 24 single networks on Alice, and pooled over 16 the two differed by 0.018
+    /// on average with a spread of 0.017 over seeds, hence 64 there. Under low control
+    /// precision the finding at stake is ACQR's coverage band, which 16 already keep (ACQR
+    /// 0.90-0.93 over quick seeds 0-15). The 7-DoF rows, thousands of steps each, use one.
+    fn pooled_nets(&self) -> u64 {
+        match (self.env, self.context) {
+            (Env::GridWorld, Context::LatentPreferences) => 64,
+            (Env::GridWorld, Context::ControlPrecision) => 16,
+            _ => 1,
+        }
+    }
+
     /// Epochs and batch size of the authors' configs (`experiment_configs/`).
     fn training(&self) -> (usize, usize) {
         match (self.env, self.context) {
@@ -243,8 +256,9 @@ pub struct Results {
     pub comparison_authors: Vec<CompareRow>,
     /// The paper's findings, checked.
     pub findings: Vec<Finding>,
-    /// Controllers pooled in every GridWorld run (the 7-DoF runs use one).
-    pub gridworld_nets: u64,
+    /// Controllers pooled per setting, for the settings that pool more than one
+    /// (GridWorld; see [`replay_pooled`]).
+    pub pooled_nets: Vec<(String, u64)>,
     /// Figures.
     pub figures: Vec<Figure>,
     /// Wall time in seconds (printed, not written: the files depend only on
@@ -287,7 +301,7 @@ fn training_data(t: &Transitions, c: &ControllerConfig) -> Result<TrainingData> 
 }
 
 struct Trained {
-    /// One controller, or [`GRIDWORLD_NETS`] of them on GridWorld (the first is saved as
+    /// The setting's pool of controllers (one on 7-DoF; the first is saved as
     /// `controller.safetensors`, the others as `controller_NN.safetensors`).
     controllers: Vec<QuantileController>,
     ensemble: teleop_model::GaussianEnsemble,
@@ -326,37 +340,33 @@ fn train(
     // layer), and the rate starts at 0.003 and drops by the authors' lr_gamma = 0.1 halfway
     // (their configs name a step schedule that their loop never applied). Measurements: README,
     // "Set up and run".
-    let options = TrainOptions::default()
-        .epochs(epochs)
-        .batch_size(batch)
-        .lr(TRAIN_LR)
-        .lr_step_size(epochs.div_ceil(2).max(1))
-        .lr_gamma(0.1)
-        .standardize_inputs(true)
-        .seed(seed)
-        .check()?;
-    // GridWorld: every trajectory of a user is the same 42 steps, so one network's coverage
-    // is decided by a handful of steps (on the GridWorld data, the authors' paths, QR < ACQR
-    // held for 12 of 24 single nets on Alice). The experiment pools GRIDWORLD_NETS independently trained
-    // controllers ([`replay_pooled`]); the 7-DoF settings train one.
-    let nets: u64 = if setting.env == Env::GridWorld {
-        GRIDWORLD_NETS
-    } else {
-        1
+    let options_on = |threads: usize| {
+        TrainOptions::default()
+            .epochs(epochs)
+            .batch_size(batch)
+            .lr(TRAIN_LR)
+            .lr_step_size(epochs.div_ceil(2).max(1))
+            .lr_gamma(0.1)
+            .standardize_inputs(true)
+            .threads(threads)
+            .seed(seed)
+            .check()
     };
-    let mut controllers = Vec::new();
-    for r in 0..nets {
+    let options = options_on(2)?;
+    let controllers = if setting.pooled_nets() > 1 {
+        train_pool(setting, config, &td, &options_on(1)?, seed, progress)?
+    } else {
         progress.start(
-            &format!("train QR controller {} #{}", setting.label(), r + 1),
+            &format!("train QR controller {}", setting.label()),
             epochs as u64,
         );
         let trained =
-            train_controller(config, &td, &options.with_seed(split(seed, r)), &mut |e| {
+            train_controller(config, &td, &options.with_seed(split(seed, 0)), &mut |e| {
                 progress.advance(1, &format!("loss {:.4}", e.train_loss));
             })?;
         progress.finish();
-        controllers.push(trained.model);
-    }
+        vec![trained.model]
+    };
     let members = teleop_model::DEFAULT_MEMBERS;
     progress.start(
         &format!("train 5-member ensemble {}", setting.label()),
@@ -382,6 +392,52 @@ fn train(
         controllers,
         ensemble: ensemble.model,
     })
+}
+
+/// Trains the setting's [`Setting::pooled_nets`] controllers, a few at a time on separate threads (each net
+/// single-threaded: the tiny GridWorld net gains nothing from splitting its batches). Net `r`
+/// has seed `split(seed, r)`; the result does not depend on the number of workers, since a
+/// trainer's result does not depend on its thread count.
+fn train_pool(
+    setting: &Setting,
+    config: ControllerConfig,
+    td: &TrainingData,
+    options: &ValidTrainOptions,
+    seed: u64,
+    progress: &mut dyn Progress,
+) -> Result<Vec<QuantileController>> {
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get().clamp(1, 8));
+    let nets = setting.pooled_nets();
+    progress.start(
+        &format!("train {nets} QR controllers {}", setting.label()),
+        nets,
+    );
+    let seeds: Vec<u64> = (0..nets).map(|r| split(seed, r)).collect();
+    let mut controllers = Vec::with_capacity(seeds.len());
+    for group in seeds.chunks(workers) {
+        let results: Vec<Option<teleop_model::Result<QuantileController>>> =
+            std::thread::scope(|s| {
+                let handles: Vec<_> = group
+                    .iter()
+                    .map(|&net_seed| {
+                        s.spawn(move || {
+                            train_controller(config, td, &options.with_seed(net_seed), &mut |_| {})
+                                .map(|t| t.model)
+                        })
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().ok()).collect()
+            });
+        for r in results {
+            let Some(r) = r else {
+                anyhow::bail!("a GridWorld training thread panicked");
+            };
+            controllers.push(r?);
+            progress.advance(1, "");
+        }
+    }
+    progress.finish();
+    Ok(controllers)
 }
 
 fn model_dir(out: &Path, setting: &Setting) -> PathBuf {
@@ -919,7 +975,11 @@ pub fn reproduce(
         comparison_simulated,
         comparison_authors,
         findings,
-        gridworld_nets: GRIDWORLD_NETS,
+        pooled_nets: settings()
+            .iter()
+            .filter(|s| s.pooled_nets() > 1)
+            .map(|s| (s.label(), s.pooled_nets()))
+            .collect(),
         figures: figures_out,
         seconds: started.elapsed().as_secs_f64(),
     })

@@ -124,8 +124,8 @@ pub fn motion(
         // distribution (the mild bow of a via point within 4 cm of the straight line,
         // the same noise), so the controller has seen paths like hers but never hers.
         // A bow-free path at half the noise (an earlier version) made her the training
-        // population's centre, which the network's quantiles over-cover (QR 0.96 against
-        // the paper's 0.82 on goal Alice), unlike any real new user.
+        // population's centre, which the network's quantiles over-cover (QR above ACQR at 2
+        // of 8 quick seeds, up to 0.961; the paper's QR: 0.821), unlike a real new user.
         Style::Expert | Style::Direct => {
             let target = jitter_target(rng, 0.015);
             let f = uniform(rng, 0.3, 0.7);
