@@ -493,6 +493,7 @@ pub fn train_ensemble(
     }
     let mut nets = Vec::with_capacity(members);
     let mut histories = Vec::with_capacity(members);
+    let prepared = crate::train::PreparedData::new(data, options)?;
     for i in 0..members {
         let opts = options.with_seed(options.seed().wrapping_add(i as u64));
         let mut rng = ChaCha8Rng::seed_from_u64(opts.seed());
@@ -503,11 +504,8 @@ pub fn train_ensemble(
             opts.threads(),
             adam_config(&opts),
         )?;
-        let (history, mlp) =
-            crate::train::fit_maybe_standardized(&mut trainer, data, &opts, &mut rng, &mut |r| {
-                progress(i, r)
-            })?;
-        nets.push(mlp);
+        let history = trainer.fit(prepared.data(), &opts, &mut rng, &mut |r| progress(i, r))?;
+        nets.push(prepared.raw_input_network(trainer.mlp())?);
         histories.push(history);
     }
     let mut meta = ModelMetadata::new(NetworkKind::Gaussian, config);

@@ -1132,7 +1132,9 @@ pub fn train_controller(
         options.threads(),
         options.0.adam,
     )?;
-    let (history, mlp) = fit_maybe_standardized(&mut trainer, data, options, &mut rng, progress)?;
+    let prepared = PreparedData::new(data, options)?;
+    let history = trainer.fit(prepared.data(), options, &mut rng, progress)?;
+    let mlp = prepared.raw_input_network(trainer.mlp())?;
     let mut meta = crate::config::ModelMetadata::new(NetworkKind::Quantile, config);
     meta.alpha = Some(options.alpha());
     meta.seed = Some(options.seed());
@@ -1141,22 +1143,40 @@ pub fn train_controller(
     Ok(Trained { model, history })
 }
 
-/// [`Trainer::fit`], on standardised inputs when the options ask for it; returns the history
-/// and the trained network, which always takes raw inputs.
-pub(crate) fn fit_maybe_standardized(
-    trainer: &mut Trainer,
-    data: &TrainingData,
-    options: &ValidTrainOptions,
-    rng: &mut ChaCha8Rng,
-    progress: &mut dyn FnMut(&EpochReport),
-) -> Result<(Vec<EpochReport>, Mlp)> {
-    if !options.standardize_inputs() {
-        let history = trainer.fit(data, options, rng, progress)?;
-        return Ok((history, trainer.mlp().clone()));
+/// The rows a trainer sees: standardised once when the options ask for it (an ensemble's
+/// members share them), and how to turn the trained network back into one on raw inputs.
+pub(crate) struct PreparedData<'a> {
+    data: std::borrow::Cow<'a, TrainingData>,
+    standardizer: Option<InputStandardizer>,
+}
+
+impl<'a> PreparedData<'a> {
+    pub(crate) fn new(data: &'a TrainingData, options: &ValidTrainOptions) -> Result<Self> {
+        if !options.standardize_inputs() {
+            return Ok(Self {
+                data: std::borrow::Cow::Borrowed(data),
+                standardizer: None,
+            });
+        }
+        let standardizer = InputStandardizer::fit(data);
+        Ok(Self {
+            data: std::borrow::Cow::Owned(standardizer.apply(data)?),
+            standardizer: Some(standardizer),
+        })
     }
-    let standardizer = InputStandardizer::fit(data);
-    let history = trainer.fit(&standardizer.apply(data)?, options, rng, progress)?;
-    Ok((history, standardizer.fold_into(trainer.mlp())?))
+
+    /// What to train on.
+    pub(crate) fn data(&self) -> &TrainingData {
+        &self.data
+    }
+
+    /// `mlp`, trained on [`Self::data`], as a network on raw inputs.
+    pub(crate) fn raw_input_network(&self, mlp: &Mlp) -> Result<Mlp> {
+        match &self.standardizer {
+            Some(st) => st.fold_into(mlp),
+            None => Ok(mlp.clone()),
+        }
+    }
 }
 
 /// Adam settings of validated options (crate-internal).
