@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrator::{Calibrator, Pending, Step};
+use crate::calibrator::{Calibrator, Pending, Step, finite_score};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, IntervalKind, Prediction, check_vector};
 use crate::params::AcqrValidParams;
@@ -212,7 +212,7 @@ impl Calibrator for AcqrCalibrator {
         }
         check_vector("truth", truth, self.dim)?;
         let err = !self.interval.contains(truth);
-        let score = self.params.score().score(&self.pending.prediction(), truth);
+        let score = finite_score(self.params.score().score(&self.pending.prediction(), truth))?;
         let step = Step {
             t: self.t,
             err,
@@ -221,7 +221,7 @@ impl Calibrator for AcqrCalibrator {
             lambda: self.interval.lambda,
             kind: self.interval.kind,
             uncertainty: self.interval.uncertainty(),
-            mean_length: self.interval.mean_length(),
+            interval_size: self.interval.size(),
         };
         self.store.push(score)?;
         let e = if err { 1.0 } else { 0.0 };
@@ -373,7 +373,14 @@ mod tests {
 
     #[test]
     fn bad_inputs_are_typed_errors() {
-        let mut c = calibrator(0.005, 2);
+        let mut c = AcqrCalibrator::new(
+            AcqrParams::new()
+                .reject_crossed_quantiles(true)
+                .check()
+                .unwrap(),
+            2,
+        )
+        .unwrap();
         assert!(matches!(
             c.observe(&[0.0, 0.0]),
             Err(Error::NoPendingPrediction)

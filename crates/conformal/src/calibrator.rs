@@ -22,8 +22,9 @@ pub struct Step {
     pub kind: IntervalKind,
     /// `U_t = ||upper - lower||_2` (paper eq. 11).
     pub uncertainty: f64,
-    /// Interval length averaged over dimensions (paper eq. 13).
-    pub mean_length: f64,
+    /// Interval size: the length averaged over dimensions (paper eq. 13;
+    /// `inf` if unbounded). A run's `mean_interval_size` averages it.
+    pub interval_size: f64,
 }
 
 /// An online calibrator: asked for an interval before the truth is known,
@@ -31,7 +32,8 @@ pub struct Step {
 ///
 /// The protocol per step is `interval(prediction)` then `observe(truth)`.
 /// Implementations keep their buffers between steps, so a steady-state step
-/// does not allocate.
+/// does not allocate. A call that returns an error changes nothing: every
+/// input is checked before any state is touched.
 pub trait Calibrator {
     /// Short method name (`acqr`, `qr`, ...).
     fn name(&self) -> &'static str;
@@ -52,6 +54,21 @@ pub trait Calibrator {
     fn step(&mut self, prediction: Prediction<'_>, truth: &[f64]) -> Result<Step> {
         self.interval(prediction)?;
         self.observe(truth)
+    }
+}
+
+/// A score that may enter a calibrator's state: finite (a truth far beyond
+/// any interval can overflow the multiplicative score). Checked before
+/// `observe` changes anything, so a refused truth leaves the state as it was.
+pub(crate) fn finite_score(score: f64) -> Result<f64> {
+    if score.is_finite() {
+        Ok(score)
+    } else {
+        Err(crate::error::Error::NonFinite {
+            what: "score",
+            index: 0,
+            value: score,
+        })
     }
 }
 

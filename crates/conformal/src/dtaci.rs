@@ -3,10 +3,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::acqr::conformal_quantile;
-use crate::calibrator::{Calibrator, Pending, Step};
+use crate::calibrator::{Calibrator, Pending, Step, finite_score};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
-use crate::params::DEFAULT_ALPHA;
+use crate::params::{DEFAULT_ALPHA, check_alpha};
 use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
 
@@ -32,8 +32,10 @@ pub enum DtAciOutput {
 }
 
 /// Unchecked settings of a [`DtAciCalibrator`]; `check()` turns them into
-/// [`DtAciValidParams`].
+/// [`DtAciValidParams`]. As JSON every field is optional (its default) and an
+/// unknown field is an error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DtAciParams {
     alpha: f64,
     gammas: Vec<f64>,
@@ -59,7 +61,7 @@ impl Default for DtAciParams {
             output: DtAciOutput::Mean,
             score: ScoreFunction::default(),
             window: None,
-            reject_crossed: true,
+            reject_crossed: false,
         }
     }
 }
@@ -130,7 +132,8 @@ impl DtAciParams {
         self
     }
 
-    /// Whether a prediction with `q_lo > q_hi` is an error (default `true`).
+    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
+    /// the multiplicative score's eps floor absorbs the crossing).
     pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
         self.reject_crossed = reject;
         self
@@ -139,9 +142,7 @@ impl DtAciParams {
     /// Checks every setting.
     pub fn check(self) -> Result<DtAciValidParams> {
         let a = self.alpha;
-        if !(a > 0.0 && a < 1.0) {
-            return Err(Error::InvalidAlpha { value: a });
-        }
+        check_alpha(a)?;
         if self.gammas.is_empty() {
             return Err(Error::EmptyGammaGrid);
         }
@@ -241,19 +242,7 @@ impl DtAciValidParams {
     }
 
     fn recheck(self) -> Result<Self> {
-        let mut p = DtAciParams::new()
-            .alpha(self.alpha)
-            .gammas(&self.gammas)
-            .alpha_init(self.alpha_init)
-            .sigma(self.sigma)
-            .eta(self.eta)
-            .output(self.output)
-            .score(self.score)
-            .reject_crossed_quantiles(self.reject_crossed);
-        if let Some(w) = self.window {
-            p = p.window(w);
-        }
-        p.check()
+        DtAciParams::from(self).check()
     }
 
     /// The bound on the experts' *expected* miscoverage after `steps` steps
@@ -266,6 +255,23 @@ impl DtAciValidParams {
         }
         let gmin = self.gammas.iter().copied().fold(f64::INFINITY, f64::min);
         (1.0 + 1.0 / (2.0 * gmin)) * (2.0 + drift) / steps as f64
+    }
+}
+
+impl From<DtAciValidParams> for DtAciParams {
+    fn from(p: DtAciValidParams) -> Self {
+        Self {
+            alpha: p.alpha,
+            gammas: p.gammas,
+            alpha_init: Some(p.alpha_init),
+            interval_length: DTACI_DEFAULT_INTERVAL,
+            sigma: Some(p.sigma),
+            eta: Some(p.eta),
+            output: p.output,
+            score: p.score,
+            window: p.window,
+            reject_crossed: p.reject_crossed,
+        }
     }
 }
 
@@ -609,7 +615,7 @@ impl Calibrator for DtAciCalibrator {
         }
         check_vector("truth", truth, self.dim)?;
         let err = !self.interval.contains(truth);
-        let score = self.params.score.score(&self.pending.prediction(), truth);
+        let score = finite_score(self.params.score.score(&self.pending.prediction(), truth))?;
         let step = Step {
             t: self.t,
             err,
@@ -618,7 +624,7 @@ impl Calibrator for DtAciCalibrator {
             lambda: self.interval.lambda,
             kind: self.interval.kind,
             uncertainty: self.interval.uncertainty(),
-            mean_length: self.interval.mean_length(),
+            interval_size: self.interval.size(),
         };
         let beta = self.beta(score);
         let alpha = self.params.alpha;

@@ -137,6 +137,57 @@ pub enum Error {
         /// The value given.
         value: f64,
     },
+    /// No calibration method has this name.
+    #[error(
+        "unknown calibration method `{name}` (one of: acqr, acqr-paper, qr, qr-paper, split-cqr, dtaci, pid, persistent-acqr, persistent-pid, persistent-dtaci)"
+    )]
+    UnknownMethod {
+        /// The name given.
+        name: String,
+    },
+    /// A parameter was set on a method that does not have it.
+    #[error("{method} has no parameter `{parameter}`")]
+    NotAParameter {
+        /// The method.
+        method: &'static str,
+        /// The parameter.
+        parameter: &'static str,
+    },
+    /// The published-code arithmetic was asked for a method the authors did
+    /// not publish.
+    #[error("the published code has no loop for {method} (only acqr and qr)")]
+    NoPaperLoop {
+        /// The method.
+        method: &'static str,
+    },
+    /// A setting the published loop does not have was asked of it.
+    #[error(
+        "the published loop has no `{setting}` setting (it uses alpha, gamma and the multiplicative score's epsilon)"
+    )]
+    NotInPaperLoop {
+        /// The setting.
+        setting: &'static str,
+    },
+    /// Warm-start scores were given to a method that does not take them.
+    #[error("{method} takes no warm start (only split-cqr and the persistent-* methods do)")]
+    NoWarmStart {
+        /// The method.
+        method: &'static str,
+    },
+    /// A saved state is for another method or dimension than expected.
+    #[error(
+        "the saved state is for {saved} with {saved_dim} outputs, not {expected} with {expected_dim}"
+    )]
+    StateMismatch {
+        /// The saved method.
+        saved: &'static str,
+        /// The saved output dimension.
+        saved_dim: usize,
+        /// The method expected.
+        expected: &'static str,
+        /// The output dimension expected.
+        expected_dim: usize,
+    },
     /// The initial quantile `q_1` is not finite.
     #[error("the initial quantile q_1 must be finite, got {value}")]
     InvalidInitialQuantile {

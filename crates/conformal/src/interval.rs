@@ -125,9 +125,9 @@ impl Interval {
         }
     }
 
-    /// Interval length averaged over dimensions (paper eq. 13): `inf` when
+    /// Interval size: the length averaged over dimensions (paper eq. 13): `inf` when
     /// unbounded, 0 when empty.
-    pub fn mean_length(&self) -> f64 {
+    pub fn size(&self) -> f64 {
         match self.kind {
             IntervalKind::Unbounded => f64::INFINITY,
             IntervalKind::Empty => 0.0,
@@ -180,13 +180,13 @@ mod tests {
         assert_eq!(i.uncertainty(), f64::INFINITY);
         i.set_empty(&[0.0, 0.0]);
         assert!(!i.contains(&[0.0, 0.0]));
-        assert_eq!(i.mean_length(), 0.0);
+        assert_eq!(i.size(), 0.0);
         i.lower = vec![-1.0, 0.0];
         i.upper = vec![2.0, 4.0];
         i.kind = IntervalKind::Bounded;
         assert!(i.contains(&[2.0, 0.0]), "closed at both ends");
         assert!(!i.contains(&[2.0 + 1e-12, 0.0]));
-        assert_eq!(i.mean_length(), 3.5);
+        assert_eq!(i.size(), 3.5);
         assert_eq!(i.uncertainty(), 5.0);
     }
 

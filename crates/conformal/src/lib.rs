@@ -26,7 +26,11 @@
 //! - [`RunMetrics`], [`student_ttest`], [`welch_ttest`]: what a run achieved.
 //!
 //! All calibrators implement the small [`Calibrator`] trait: `interval`
-//! before the truth is known, `observe` after.
+//! before the truth is known, `observe` after. [`MethodSpec`] names a method
+//! and its parameters once for every front end (`"persistent-pid".parse()`,
+//! or JSON `{"method": "pid", "lr": 0.05}`), checked into a
+//! [`ValidMethodSpec`] that builds an [`AnyCalibrator`] (any of the above,
+//! saved and restored as one [`CalibratorState`]).
 //!
 //! ```
 //! use conformal::{AcqrCalibrator, AcqrParams, Calibrator, Prediction, UncertaintyMonitor};
@@ -59,6 +63,7 @@ mod calibrator;
 mod dtaci;
 mod error;
 mod interval;
+mod method;
 mod metrics;
 mod monitor;
 mod paper;
@@ -78,9 +83,12 @@ pub use dtaci::{
 };
 pub use error::{Error, Result};
 pub use interval::{Interval, IntervalKind, Prediction, check_vector};
+pub use method::{
+    AnyCalibrator, CalibratorState, MethodKind, MethodSpec, PERSISTENT_WINDOW, ValidMethodSpec,
+};
 pub use metrics::{RunMetrics, RunSummary, rolling_coverage};
 pub use monitor::{Flag, UncertaintyMonitor};
-pub use paper::{PaperAcqr, PaperMethod, paper_round_up};
+pub use paper::{PaperAcqr, PaperAcqrState, PaperMethod, paper_round_up};
 pub use params::{AcqrParams, AcqrValidParams, DEFAULT_ALPHA, DEFAULT_GAMMA, aci_bound};
 pub use persistent::{
     PersistentCalibrator, PersistentInner, PersistentInnerState, PersistentState, TrajectoryPolicy,
@@ -90,7 +98,7 @@ pub use pid::{
     QuantileTrackerParams, QuantileTrackerState, QuantileTrackerValidParams,
 };
 pub use score::{DEFAULT_EPSILON, ScoreFunction};
-pub use split::FixedLambda;
+pub use split::{FixedKind, FixedLambda, FixedLambdaState, QrParams, QrValidParams};
 pub use stats::{TTest, student_ttest, welch_ttest};
 pub use store::ScoreStore;
 

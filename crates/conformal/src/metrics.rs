@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibrator::Step;
 use crate::error::{Error, Result};
-use crate::params::aci_bound;
+use crate::method::ValidMethodSpec;
 use crate::stats::{TTest, student_ttest, welch_ttest};
 
 /// Accumulates one run (any number of trajectories) step by step.
@@ -21,7 +21,7 @@ pub struct RunMetrics {
     n_flagged: u64,
     err_flagged: Vec<f64>,
     err_unflagged: Vec<f64>,
-    longest_miss_run: u64,
+    longest_miss_streak: u64,
     current_run: u64,
     trajectories: u64,
 }
@@ -44,11 +44,12 @@ pub struct RunSummary {
     /// Steps flagged by the monitor.
     pub n_flagged: u64,
     /// Longest run of consecutive misses within a trajectory.
-    pub longest_miss_run: u64,
+    pub longest_miss_streak: u64,
     /// `|miscoverage - alpha|`.
     pub miscoverage_gap: f64,
-    /// The ACI bound on that gap for this many steps and trajectories.
-    pub aci_bound: f64,
+    /// The ACI bound on that gap for this many steps and trajectories, for
+    /// the methods that have one ([`crate::ValidMethodSpec::aci_bound`]).
+    pub aci_bound: Option<f64>,
     /// Mean prediction error `||mean - truth||_2` at flagged steps.
     pub mean_prediction_error_at_uncertain_states: f64,
     /// Mean prediction error at unflagged steps.
@@ -94,12 +95,12 @@ impl RunMetrics {
         self.errs.push(step.err);
         if step.err {
             self.current_run += 1;
-            self.longest_miss_run = self.longest_miss_run.max(self.current_run);
+            self.longest_miss_streak = self.longest_miss_streak.max(self.current_run);
         } else {
             self.current_run = 0;
         }
-        if step.mean_length.is_finite() {
-            self.lengths.push(step.mean_length);
+        if step.interval_size.is_finite() {
+            self.lengths.push(step.interval_size);
         } else {
             self.n_unbounded += 1;
         }
@@ -116,9 +117,10 @@ impl RunMetrics {
         &self.errs
     }
 
-    /// Summarises the run for target miscoverage `alpha`, with the ACI
-    /// parameters `alpha_1` and `gamma` for the bound.
-    pub fn summary(&self, alpha: f64, alpha_init: f64, gamma: f64) -> RunSummary {
+    /// Summarises the run of `method` (its alpha, and its ACI bound where it
+    /// has one).
+    pub fn summary(&self, method: &ValidMethodSpec) -> RunSummary {
+        let alpha = method.alpha();
         let n = self.errs.len() as u64;
         let misses = self.errs.iter().filter(|e| **e).count() as f64;
         let coverage = if n == 0 {
@@ -130,8 +132,7 @@ impl RunMetrics {
         let (mean_len, std_len) = mean_std(&self.lengths);
         let (mu_f, sd_f) = mean_std(&self.err_flagged);
         let (mu_u, sd_u) = mean_std(&self.err_unflagged);
-        // K restarts pool K bounds of (max(a1, 1 - a1) + gamma) / gamma.
-        let bound = aci_bound(alpha_init, gamma, n) * self.trajectories.max(1) as f64;
+        let bound = method.aci_bound(n, self.trajectories);
         RunSummary {
             n_steps: n,
             n_trajectories: self.trajectories,
@@ -140,7 +141,7 @@ impl RunMetrics {
             std_interval_size: std_len,
             n_unbounded: self.n_unbounded,
             n_flagged: self.n_flagged,
-            longest_miss_run: self.longest_miss_run,
+            longest_miss_streak: self.longest_miss_streak,
             miscoverage_gap: ((1.0 - coverage) - alpha).abs(),
             aci_bound: bound,
             mean_prediction_error_at_uncertain_states: mu_f,
@@ -190,7 +191,7 @@ mod tests {
                 IntervalKind::Unbounded
             },
             uncertainty: len,
-            mean_length: len,
+            interval_size: len,
         }
     }
 
@@ -208,16 +209,20 @@ mod tests {
         }
         m.start_trajectory();
         m.record(&step(true, 2.0), false, 1.5);
-        let s = m.summary(0.1, 0.1, 0.005);
+        let acqr: ValidMethodSpec = "acqr".parse().unwrap();
+        let s = m.summary(&acqr);
         assert_eq!(s.n_steps, 5);
         assert_eq!(s.n_trajectories, 2);
         assert!((s.coverage - 0.2).abs() < 1e-15);
         assert_eq!(s.n_unbounded, 1);
         assert_eq!(s.mean_interval_size, 2.0);
         assert!((s.std_interval_size - 0.5f64.sqrt()).abs() < 1e-15);
-        assert_eq!(s.longest_miss_run, 2, "streaks do not span trajectories");
+        assert_eq!(s.longest_miss_streak, 2, "streaks do not span trajectories");
         assert_eq!(s.n_flagged, 3);
-        assert!((s.aci_bound - 2.0 * (0.9 + 0.005) / (5.0 * 0.005)).abs() < 1e-12);
+        let bound = s.aci_bound.unwrap();
+        assert!((bound - 2.0 * (0.9 + 0.005) / (5.0 * 0.005)).abs() < 1e-12);
+        let pid: ValidMethodSpec = "pid".parse().unwrap();
+        assert_eq!(m.summary(&pid).aci_bound, None, "no ACI bound for PID");
         assert_eq!(s.mean_prediction_error_at_uncertain_states, 2.0);
         assert!(s.ttest.is_some());
     }

@@ -1,5 +1,7 @@
 //! The authors' published calibration loop, reproduced bit for bit.
 
+use serde::{Deserialize, Serialize};
+
 use crate::calibrator::{Calibrator, Pending, Step};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, IntervalKind, Prediction, check_vector};
@@ -8,7 +10,8 @@ use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
 
 /// Which published loop to reproduce.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum PaperMethod {
     /// `calibrate_teleop_model_with_acqr`.
     Acqr,
@@ -42,8 +45,7 @@ pub fn paper_round_up(score: f64) -> f64 {
 #[derive(Debug, Clone)]
 pub struct PaperAcqr {
     method: PaperMethod,
-    alpha: f64,
-    gamma: f64,
+    params: AcqrValidParams,
     epsilon: f64,
     dim: usize,
     alpha_t: f64,
@@ -59,20 +61,17 @@ pub struct PaperAcqr {
 
 impl PaperAcqr {
     /// The published loop for `dim`-dimensional outputs. Uses `alpha`,
-    /// `gamma` and the multiplicative score's `epsilon` from `params`
-    /// (the published loop has no window and no other score).
+    /// `gamma` and the multiplicative score's `epsilon` from `params`; the
+    /// published loop has no window, no other score and no other `alpha_1`,
+    /// so asking for one is an error ([`Error::NotInPaperLoop`]).
     pub fn new(method: PaperMethod, params: AcqrValidParams, dim: usize) -> Result<Self> {
         if dim == 0 {
             return Err(Error::ZeroDimension);
         }
-        let epsilon = match params.score() {
-            ScoreFunction::Multiplicative { epsilon } => epsilon,
-            ScoreFunction::Additive => crate::score::DEFAULT_EPSILON,
-        };
+        let epsilon = paper_epsilon(&params)?;
         let mut c = Self {
             method,
-            alpha: params.alpha(),
-            gamma: params.gamma(),
+            params,
             epsilon,
             dim,
             alpha_t: 0.0,
@@ -93,6 +92,103 @@ impl PaperAcqr {
     pub fn alpha_t(&self) -> f64 {
         self.alpha_t
     }
+
+    /// Which published loop this is.
+    pub fn method(&self) -> PaperMethod {
+        self.method
+    }
+
+    /// The hyper-parameters.
+    pub fn params(&self) -> &AcqrValidParams {
+        &self.params
+    }
+
+    /// The state, for saving (serde).
+    pub fn state(&self) -> PaperAcqrState {
+        PaperAcqrState {
+            version: 1,
+            method: self.method,
+            params: self.params,
+            dim: self.dim,
+            alpha_t: self.alpha_t,
+            q: self.q,
+            lambda: self.lambda,
+            t: self.t,
+            scores: self.store.iter_arrival().collect(),
+            pending: self.pending.snapshot(),
+        }
+    }
+
+    /// Rebuilds the loop from a saved state; it continues exactly as the
+    /// saved one would have.
+    pub fn from_state(state: PaperAcqrState) -> Result<Self> {
+        let invalid = |reason| Error::InvalidState { reason };
+        if state.version != 1 {
+            return Err(invalid("unknown version"));
+        }
+        let params = state.params.recheck()?;
+        let mut c = Self::new(state.method, params, state.dim)?;
+        if !(state.alpha_t.is_finite() && state.q.is_finite() && state.lambda.is_finite()) {
+            return Err(invalid("alpha_t, q or lambda is not finite"));
+        }
+        c.alpha_t = state.alpha_t;
+        c.q = state.q;
+        c.lambda = state.lambda;
+        c.t = state.t;
+        for s in state.scores {
+            c.store
+                .push(s)
+                .map_err(|_| invalid("a stored score is not finite"))?;
+        }
+        if let Some([lower, mean, upper]) = state.pending {
+            c.interval(Prediction::new(&lower, &mean, &upper))
+                .map_err(|_| invalid("the pending prediction is malformed"))?;
+        }
+        Ok(c)
+    }
+}
+
+/// Everything a [`PaperAcqr`] knows, for saving and resuming.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PaperAcqrState {
+    /// Format version of this record.
+    pub version: u32,
+    /// ACQR or QR loop.
+    pub method: PaperMethod,
+    /// Hyper-parameters.
+    pub params: AcqrValidParams,
+    /// Output dimension.
+    pub dim: usize,
+    /// Current `alpha_t`.
+    pub alpha_t: f64,
+    /// The quantile level `clip(1 - alpha_t, 0, 1)` of the next lambda (one step behind).
+    pub q: f64,
+    /// The expansion of the next interval.
+    pub lambda: f64,
+    /// Steps since the last reset.
+    pub t: u64,
+    /// Stored (rounded) scores, oldest first.
+    pub scores: Vec<f64>,
+    /// A prediction whose truth has not been observed yet, if any.
+    pub pending: Option<[Vec<f64>; 3]>,
+}
+
+/// The published loop's one setting beyond alpha and gamma, its score floor;
+/// [`Error::NotInPaperLoop`] for any setting that loop does not have.
+pub(crate) fn paper_epsilon(params: &AcqrValidParams) -> Result<f64> {
+    let epsilon = match params.score() {
+        ScoreFunction::Multiplicative { epsilon } => epsilon,
+        ScoreFunction::Additive => return Err(Error::NotInPaperLoop { setting: "score" }),
+    };
+    if params.window().is_some() {
+        return Err(Error::NotInPaperLoop { setting: "window" });
+    }
+    if params.alpha_init().to_bits() != params.alpha().to_bits() {
+        return Err(Error::NotInPaperLoop {
+            setting: "alpha_init",
+        });
+    }
+    Ok(epsilon)
 }
 
 fn f32_diff(a: f64, b: f64) -> f64 {
@@ -144,6 +240,13 @@ impl Calibrator for PaperAcqr {
             down = down.max(f32_diff(m, truth[d]) / self.d_lo[d]);
         }
         let score = paper_round_up(up.max(down));
+        if !score.is_finite() {
+            return Err(Error::NonFinite {
+                what: "score",
+                index: 0,
+                value: score,
+            });
+        }
         let step = Step {
             t: self.t,
             err,
@@ -152,7 +255,7 @@ impl Calibrator for PaperAcqr {
             lambda: self.lambda,
             kind: IntervalKind::Bounded,
             uncertainty: i.uncertainty(),
-            mean_length: i.mean_length(),
+            interval_size: i.size(),
         };
         if self.method == PaperMethod::Acqr {
             self.store.push(score)?;
@@ -165,7 +268,7 @@ impl Calibrator for PaperAcqr {
                 self.lambda = l;
             }
             let e = if err { 1.0 } else { 0.0 };
-            self.alpha_t += self.gamma * (self.alpha - e);
+            self.alpha_t += self.params.gamma() * (self.params.alpha() - e);
             self.q = (1.0 - self.alpha_t).clamp(0.0, 1.0);
         }
         self.t += 1;
@@ -175,8 +278,8 @@ impl Calibrator for PaperAcqr {
 
     fn reset(&mut self) {
         self.store.clear();
-        self.alpha_t = self.alpha;
-        self.q = 1.0 - self.alpha;
+        self.alpha_t = self.params.alpha();
+        self.q = 1.0 - self.params.alpha();
         self.lambda = 1.0;
         self.t = 0;
         self.pending.full = false;

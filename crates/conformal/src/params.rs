@@ -10,9 +10,20 @@ pub const DEFAULT_ALPHA: f64 = 0.1;
 /// Default ACI step size `gamma` (the paper's 0.005, after Gibbs and Candes).
 pub const DEFAULT_GAMMA: f64 = 0.005;
 
+/// Checks a target miscoverage: `alpha` in (0, 1).
+pub(crate) fn check_alpha(alpha: f64) -> Result<()> {
+    if alpha > 0.0 && alpha < 1.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidAlpha { value: alpha })
+    }
+}
+
 /// Unchecked settings of an [`crate::AcqrCalibrator`]; `check()` turns them
-/// into [`AcqrValidParams`].
+/// into [`AcqrValidParams`]. As JSON every field is optional (its default)
+/// and an unknown field is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct AcqrParams {
     alpha: f64,
     gamma: f64,
@@ -30,14 +41,15 @@ impl Default for AcqrParams {
             alpha_init: None,
             score: ScoreFunction::default(),
             window: None,
-            reject_crossed: true,
+            reject_crossed: false,
         }
     }
 }
 
 impl AcqrParams {
     /// The paper's defaults: alpha 0.1, gamma 0.005, alpha_1 = alpha, the
-    /// multiplicative score with eps 0.001, every score kept.
+    /// multiplicative score with eps 0.001, every score kept, crossed
+    /// quantiles absorbed by the score's floor.
     pub fn new() -> Self {
         Self::default()
     }
@@ -73,8 +85,9 @@ impl AcqrParams {
         self
     }
 
-    /// Whether a prediction with `q_lo > q_hi` is an error (default `true`).
-    /// With `false` the multiplicative score's eps floor absorbs the crossing.
+    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
+    /// the multiplicative score's eps floor of eq. 5 absorbs the crossing,
+    /// which a network's outputs do now and then).
     pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
         self.reject_crossed = reject;
         self
@@ -82,9 +95,7 @@ impl AcqrParams {
 
     /// Checks every setting.
     pub fn check(self) -> Result<AcqrValidParams> {
-        if !(self.alpha > 0.0 && self.alpha < 1.0) {
-            return Err(Error::InvalidAlpha { value: self.alpha });
-        }
+        check_alpha(self.alpha)?;
         if !(self.gamma.is_finite() && self.gamma > 0.0) {
             return Err(Error::InvalidGamma { value: self.gamma });
         }
@@ -118,6 +129,20 @@ pub struct AcqrValidParams {
     reject_crossed: bool,
 }
 
+impl Default for AcqrValidParams {
+    /// The checked form of [`AcqrParams::new`].
+    fn default() -> Self {
+        Self {
+            alpha: DEFAULT_ALPHA,
+            gamma: DEFAULT_GAMMA,
+            alpha_init: DEFAULT_ALPHA,
+            score: ScoreFunction::default(),
+            window: None,
+            reject_crossed: false,
+        }
+    }
+}
+
 impl AcqrValidParams {
     /// Target miscoverage.
     pub fn alpha(&self) -> f64 {
@@ -146,22 +171,26 @@ impl AcqrValidParams {
 
     /// Re-checks values that came from outside (a saved state).
     pub(crate) fn recheck(self) -> Result<Self> {
-        let mut p = AcqrParams::new()
-            .alpha(self.alpha)
-            .gamma(self.gamma)
-            .alpha_init(self.alpha_init)
-            .score(self.score)
-            .reject_crossed_quantiles(self.reject_crossed);
-        if let Some(w) = self.window {
-            p = p.window(w);
-        }
-        p.check()
+        AcqrParams::from(self).check()
     }
 
     /// The ACI long-run bound of Gibbs and Candes (paper eq. 10's guarantee):
     /// `|mean err - alpha| <= (max(alpha_1, 1 - alpha_1) + gamma) / (T gamma)`.
     pub fn aci_bound(&self, steps: u64) -> f64 {
         aci_bound(self.alpha_init, self.gamma, steps)
+    }
+}
+
+impl From<AcqrValidParams> for AcqrParams {
+    fn from(p: AcqrValidParams) -> Self {
+        Self {
+            alpha: p.alpha,
+            gamma: p.gamma,
+            alpha_init: Some(p.alpha_init),
+            score: p.score,
+            window: p.window,
+            reject_crossed: p.reject_crossed,
+        }
     }
 }
 
@@ -210,6 +239,7 @@ mod tests {
     #[test]
     fn defaults_are_the_papers() {
         let p = AcqrParams::new().check().unwrap();
+        assert_eq!(p, AcqrValidParams::default());
         assert_eq!((p.alpha(), p.gamma(), p.alpha_init()), (0.1, 0.005, 0.1));
         assert_eq!(p.score(), ScoreFunction::Multiplicative { epsilon: 0.001 });
         assert!((p.aci_bound(1000) - (0.9 + 0.005) / 5.0).abs() < 1e-15);

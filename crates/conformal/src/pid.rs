@@ -4,10 +4,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::acqr::conformal_quantile;
-use crate::calibrator::{Calibrator, Pending, Step};
+use crate::calibrator::{Calibrator, Pending, Step, finite_score};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
-use crate::params::DEFAULT_ALPHA;
+use crate::params::{DEFAULT_ALPHA, check_alpha};
 use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
 
@@ -21,8 +21,10 @@ pub const PID_DEFAULT_KI: f64 = 1.0;
 pub const PID_DEFAULT_CSAT: f64 = 5.0;
 
 /// Unchecked settings of a [`QuantileTracker`]; `check()` turns them into
-/// [`QuantileTrackerValidParams`].
+/// [`QuantileTrackerValidParams`]. As JSON every field is optional (its
+/// default) and an unknown field is an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct QuantileTrackerParams {
     alpha: f64,
     lr: f64,
@@ -52,7 +54,7 @@ impl Default for QuantileTrackerParams {
             log_scores: None,
             scorecaster: true,
             score: ScoreFunction::default(),
-            reject_crossed: true,
+            reject_crossed: false,
         }
     }
 }
@@ -154,7 +156,8 @@ impl QuantileTrackerParams {
         self
     }
 
-    /// Whether a prediction with `q_lo > q_hi` is an error (default `true`).
+    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
+    /// the multiplicative score's eps floor absorbs the crossing).
     pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
         self.reject_crossed = reject;
         self
@@ -162,9 +165,7 @@ impl QuantileTrackerParams {
 
     /// Checks every setting.
     pub fn check(self) -> Result<QuantileTrackerValidParams> {
-        if !(self.alpha > 0.0 && self.alpha < 1.0) {
-            return Err(Error::InvalidAlpha { value: self.alpha });
-        }
+        check_alpha(self.alpha)?;
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(Error::InvalidLearningRate { value: self.lr });
         }
@@ -306,20 +307,7 @@ impl QuantileTrackerValidParams {
     }
 
     fn recheck(self) -> Result<Self> {
-        QuantileTrackerParams::new()
-            .alpha(self.alpha)
-            .lr(self.lr)
-            .adaptive_lr(self.adaptive_lr)
-            .lr_window(self.lr_window)
-            .scale(self.scale)
-            .q_init(self.q_init)
-            .integrator_gain(self.ki)
-            .saturation(self.csat)
-            .log_scores(self.log_scores)
-            .scorecaster(self.scorecaster)
-            .score(self.score)
-            .reject_crossed_quantiles(self.reject_crossed)
-            .check()
+        QuantileTrackerParams::from(self).check()
     }
 
     /// `h_t = (pi / 2) C_sat (t + 1) / ln(t + 1)`: the integrated error at
@@ -339,6 +327,25 @@ impl QuantileTrackerValidParams {
         // (t+1)/ln(t+1) decreases up to t + 1 = e and increases after.
         let h = self.saturation_level(1).max(self.saturation_level(steps));
         (h + 1.0) / steps as f64
+    }
+}
+
+impl From<QuantileTrackerValidParams> for QuantileTrackerParams {
+    fn from(p: QuantileTrackerValidParams) -> Self {
+        Self {
+            alpha: p.alpha,
+            lr: p.lr,
+            adaptive_lr: p.adaptive_lr,
+            lr_window: p.lr_window,
+            scale: p.scale,
+            q_init: Some(p.q_init),
+            ki: p.ki,
+            csat: p.csat,
+            log_scores: Some(p.log_scores),
+            scorecaster: p.scorecaster,
+            score: p.score,
+            reject_crossed: p.reject_crossed,
+        }
     }
 }
 
@@ -639,7 +646,7 @@ impl Calibrator for QuantileTracker {
         }
         check_vector("truth", truth, self.dim)?;
         let err = !self.interval.contains(truth);
-        let score = self.params.score.score(&self.pending.prediction(), truth);
+        let score = finite_score(self.params.score.score(&self.pending.prediction(), truth))?;
         let step = Step {
             t: self.t,
             err,
@@ -648,7 +655,7 @@ impl Calibrator for QuantileTracker {
             lambda: self.interval.lambda,
             kind: self.interval.kind,
             uncertainty: self.interval.uncertainty(),
-            mean_length: self.interval.mean_length(),
+            interval_size: self.interval.size(),
         };
         let e = if err { 1.0 } else { 0.0 };
         let eta = self.params.lr * self.scale_now();

@@ -1,11 +1,118 @@
 //! Fixed-expansion calibrators: the uncalibrated quantile regressor and
 //! split (offline) conformalized quantile regression.
 
+use serde::{Deserialize, Serialize};
+
 use crate::calibrator::{Calibrator, Pending, Step};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
+use crate::params::{DEFAULT_ALPHA, check_alpha};
 use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
+
+/// Unchecked settings of a [`FixedLambda`]; `check()` turns them into
+/// [`QrValidParams`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QrParams {
+    alpha: f64,
+    score: ScoreFunction,
+    reject_crossed: bool,
+}
+
+impl Default for QrParams {
+    fn default() -> Self {
+        Self {
+            alpha: DEFAULT_ALPHA,
+            score: ScoreFunction::default(),
+            reject_crossed: false,
+        }
+    }
+}
+
+impl QrParams {
+    /// Defaults: alpha 0.1, the multiplicative score with eps 0.001, crossed
+    /// quantiles absorbed by the score's floor.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Target miscoverage alpha, in (0, 1). Default 0.1. The uncalibrated
+    /// regressor does not use it to build intervals (its quantiles were trained
+    /// at `alpha/2` and `1 - alpha/2`); split CQR takes its conformal quantile
+    /// at this level, and reports measure miscoverage against it.
+    pub fn alpha(mut self, alpha: f64) -> Self {
+        self.alpha = alpha;
+        self
+    }
+
+    /// Nonconformity score. Default: multiplicative with eps 0.001.
+    pub fn score(mut self, score: ScoreFunction) -> Self {
+        self.score = score;
+        self
+    }
+
+    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
+    /// the multiplicative score's eps floor absorbs the crossing).
+    pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
+        self.reject_crossed = reject;
+        self
+    }
+
+    /// Checks every setting.
+    pub fn check(self) -> Result<QrValidParams> {
+        check_alpha(self.alpha)?;
+        self.score.check()?;
+        Ok(QrValidParams {
+            alpha: self.alpha,
+            score: self.score,
+            reject_crossed: self.reject_crossed,
+        })
+    }
+}
+
+/// Checked settings of a [`FixedLambda`]; build with [`QrParams::check`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct QrValidParams {
+    alpha: f64,
+    score: ScoreFunction,
+    reject_crossed: bool,
+}
+
+impl QrValidParams {
+    /// Target miscoverage.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+    /// Nonconformity score.
+    pub fn score(&self) -> ScoreFunction {
+        self.score
+    }
+    /// Whether crossed quantiles are rejected.
+    pub fn reject_crossed(&self) -> bool {
+        self.reject_crossed
+    }
+}
+
+impl From<QrValidParams> for QrParams {
+    fn from(p: QrValidParams) -> Self {
+        Self {
+            alpha: p.alpha,
+            score: p.score,
+            reject_crossed: p.reject_crossed,
+        }
+    }
+}
+
+/// Where a [`FixedLambda`]'s expansion comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FixedKind {
+    /// The network's own quantiles (the paper's QR baseline).
+    Uncalibrated,
+    /// Split CQR: the conformal quantile of held-out scores.
+    SplitCqr,
+}
 
 /// A calibrator whose expansion `lambda` never changes.
 ///
@@ -15,26 +122,66 @@ use crate::store::ScoreStore;
 /// al. 2019): `lambda` is the `ceil((1 - alpha)(n + 1))`-th smallest score of
 /// a held-out calibration set, which gives `P(y in C) >= 1 - alpha` when the
 /// test point is exchangeable with that set (and no guarantee otherwise).
+/// Without calibration scores split CQR's intervals are unbounded.
 #[derive(Debug, Clone)]
 pub struct FixedLambda {
-    name: &'static str,
-    score: ScoreFunction,
+    kind: FixedKind,
+    params: QrValidParams,
     lambda: Option<f64>,
     dim: usize,
     t: u64,
-    reject_crossed: bool,
     pending: Pending,
     interval: Interval,
 }
 
+/// Everything a [`FixedLambda`] knows, for saving and resuming.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FixedLambdaState {
+    /// Format version of this record.
+    pub version: u32,
+    /// Uncalibrated or split CQR.
+    pub kind: FixedKind,
+    /// Hyper-parameters.
+    pub params: QrValidParams,
+    /// The expansion (`None`: unbounded).
+    pub lambda: Option<f64>,
+    /// Output dimension.
+    pub dim: usize,
+    /// Steps since the last reset.
+    pub t: u64,
+    /// A prediction whose truth has not been observed yet, if any.
+    pub pending: Option<[Vec<f64>; 3]>,
+}
+
 impl FixedLambda {
     /// The uncalibrated quantile regressor (QR).
-    pub fn uncalibrated(score: ScoreFunction, dim: usize) -> Result<Self> {
-        let lambda = match score {
-            ScoreFunction::Multiplicative { .. } => 1.0,
-            ScoreFunction::Additive => 0.0,
+    pub fn new(kind: FixedKind, params: QrValidParams, dim: usize) -> Result<Self> {
+        if dim == 0 {
+            return Err(Error::ZeroDimension);
+        }
+        let lambda = match (kind, params.score) {
+            (FixedKind::SplitCqr, _) => None,
+            (FixedKind::Uncalibrated, ScoreFunction::Multiplicative { .. }) => Some(1.0),
+            (FixedKind::Uncalibrated, ScoreFunction::Additive) => Some(0.0),
         };
-        Self::with_lambda("qr", score, Some(lambda), dim)
+        Ok(Self {
+            kind,
+            params,
+            lambda,
+            dim,
+            t: 0,
+            pending: Pending::new(dim),
+            interval: Interval::new(dim),
+        })
+    }
+
+    /// The uncalibrated quantile regressor (QR) with the score `score`.
+    pub fn uncalibrated(score: ScoreFunction, dim: usize) -> Result<Self> {
+        Self::new(
+            FixedKind::Uncalibrated,
+            QrParams::new().score(score).check()?,
+            dim,
+        )
     }
 
     /// Split CQR calibrated once on held-out `(prediction, truth)` pairs.
@@ -44,45 +191,47 @@ impl FixedLambda {
         dim: usize,
         calibration: impl IntoIterator<Item = (Prediction<'a>, &'a [f64])>,
     ) -> Result<Self> {
-        if !(alpha > 0.0 && alpha < 1.0) {
-            return Err(Error::InvalidAlpha { value: alpha });
-        }
-        score.check()?;
-        let mut store = ScoreStore::new();
+        let params = QrParams::new().alpha(alpha).score(score).check()?;
+        let mut scores = Vec::new();
         for (p, y) in calibration {
             p.check(dim, true)?;
             check_vector("truth", y, dim)?;
-            store.push(score.score(&p, y))?;
+            scores.push(score.score(&p, y));
         }
-        let lambda = crate::acqr::conformal_quantile(&store, alpha).flatten();
-        Self::with_lambda("split-cqr", score, lambda, dim)
+        let mut c = Self::new(FixedKind::SplitCqr, params, dim)?;
+        c.calibrate(&scores)?;
+        Ok(c)
     }
 
-    fn with_lambda(
-        name: &'static str,
-        score: ScoreFunction,
-        lambda: Option<f64>,
-        dim: usize,
-    ) -> Result<Self> {
-        if dim == 0 {
-            return Err(Error::ZeroDimension);
+    /// Split CQR only: sets `lambda` to the conformal `(1 - alpha)(1 + 1/n)`
+    /// quantile of held-out `scores` (unbounded when there are too few).
+    /// The uncalibrated regressor has nothing to calibrate and refuses.
+    pub fn calibrate(&mut self, scores: &[f64]) -> Result<()> {
+        if self.kind != FixedKind::SplitCqr {
+            return Err(Error::NoWarmStart { method: "qr" });
         }
-        score.check()?;
-        Ok(Self {
-            name,
-            score,
-            lambda,
-            dim,
-            t: 0,
-            reject_crossed: true,
-            pending: Pending::new(dim),
-            interval: Interval::new(dim),
-        })
+        check_vector("calibration scores", scores, scores.len())?;
+        let mut store = ScoreStore::new();
+        for &s in scores {
+            store.push(s)?;
+        }
+        self.lambda = crate::acqr::conformal_quantile(&store, self.params.alpha).flatten();
+        Ok(())
     }
 
-    /// Whether `q_lo > q_hi` is an error (default `true`).
+    /// Uncalibrated or split CQR.
+    pub fn kind(&self) -> FixedKind {
+        self.kind
+    }
+
+    /// The hyper-parameters.
+    pub fn params(&self) -> &QrValidParams {
+        &self.params
+    }
+
+    /// Whether `q_lo > q_hi` is an error.
     pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
-        self.reject_crossed = reject;
+        self.params.reject_crossed = reject;
         self
     }
 
@@ -90,11 +239,63 @@ impl FixedLambda {
     pub fn lambda(&self) -> Option<f64> {
         self.lambda
     }
+
+    /// The state, for saving (serde).
+    pub fn state(&self) -> FixedLambdaState {
+        FixedLambdaState {
+            version: 1,
+            kind: self.kind,
+            params: self.params,
+            lambda: self.lambda,
+            dim: self.dim,
+            t: self.t,
+            pending: self.pending.snapshot(),
+        }
+    }
+
+    /// Rebuilds a calibrator from a saved state.
+    pub fn from_state(state: FixedLambdaState) -> Result<Self> {
+        let invalid = |reason| Error::InvalidState { reason };
+        if state.version != 1 {
+            return Err(invalid("unknown version"));
+        }
+        let params = QrParams::from(state.params).check()?;
+        let mut c = Self::new(state.kind, params, state.dim)?;
+        if state.lambda.is_some_and(|l| !l.is_finite()) {
+            return Err(invalid("lambda is not finite"));
+        }
+        if state.kind == FixedKind::Uncalibrated && state.lambda != c.lambda {
+            return Err(invalid("the uncalibrated regressor's lambda was changed"));
+        }
+        c.lambda = state.lambda;
+        c.t = state.t;
+        if let Some([lower, mean, upper]) = state.pending {
+            let p = Prediction::new(&lower, &mean, &upper);
+            p.check(c.dim, false)
+                .map_err(|_| invalid("the pending prediction is malformed"))?;
+            c.build_interval(p);
+        }
+        Ok(c)
+    }
+
+    fn build_interval(&mut self, prediction: Prediction<'_>) {
+        self.pending.set(&prediction);
+        match self.lambda {
+            Some(l) => self
+                .params
+                .score
+                .interval(&prediction, l, &mut self.interval),
+            None => self.interval.set_unbounded(),
+        }
+    }
 }
 
 impl Calibrator for FixedLambda {
     fn name(&self) -> &'static str {
-        self.name
+        match self.kind {
+            FixedKind::Uncalibrated => "qr",
+            FixedKind::SplitCqr => "split-cqr",
+        }
     }
 
     fn dim(&self) -> usize {
@@ -102,12 +303,8 @@ impl Calibrator for FixedLambda {
     }
 
     fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
-        prediction.check(self.dim, self.reject_crossed)?;
-        self.pending.set(&prediction);
-        match self.lambda {
-            Some(l) => self.score.interval(&prediction, l, &mut self.interval),
-            None => self.interval.set_unbounded(),
-        }
+        prediction.check(self.dim, self.params.reject_crossed)?;
+        self.build_interval(prediction);
         Ok(&self.interval)
     }
 
@@ -116,15 +313,16 @@ impl Calibrator for FixedLambda {
             return Err(Error::NoPendingPrediction);
         }
         check_vector("truth", truth, self.dim)?;
+        let score = self.params.score.score(&self.pending.prediction(), truth);
         let step = Step {
             t: self.t,
             err: !self.interval.contains(truth),
-            score: self.score.score(&self.pending.prediction(), truth),
+            score,
             alpha: f64::NAN,
             lambda: self.interval.lambda,
             kind: self.interval.kind,
             uncertainty: self.interval.uncertainty(),
-            mean_length: self.interval.mean_length(),
+            interval_size: self.interval.size(),
         };
         self.t += 1;
         self.pending.full = false;

@@ -3,57 +3,45 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
+use conformal::MethodKind;
 use teleop_data::Transitions;
 use teleop_experiments::{
-    ReplayMethod, ReplayModel, ReplayOptions, model_scores, replay, write_json, write_trace,
+    ReplayModel, ReplayOptions, model_scores, replay, write_json, write_trace,
 };
 use teleop_model::{GaussianEnsemble, QuantileController};
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub(crate) enum MethodArg {
-    /// Adaptive conformalized quantile regression.
-    Acqr,
-    /// The network's own quantiles, uncalibrated.
-    Qr,
-    /// Gaussian ensemble, mean +/- k sigma (give --model once per member).
-    Ensemble,
-    /// DtACI: ACI experts with several step sizes, re-weighted online.
-    Dtaci,
-    /// Conformal PID control: the quantile tracked on the (log-)score scale.
-    Pid,
-    /// Exact ACQR whose state carries over between trajectories.
-    PersistentAcqr,
-    /// Conformal PID whose state carries over between trajectories.
-    PersistentPid,
-    /// DtACI whose state carries over between trajectories.
-    PersistentDtaci,
-}
+use teleop_session::SessionSettings;
 
 /// Arguments of `cteleop replay`.
 #[derive(Debug, Args)]
 pub(crate) struct ReplayArgs {
-    /// Model weights (safetensors); repeat for the members of an ensemble.
+    /// Model weights (safetensors); give it once per member to replay an ensemble.
     #[arg(long = "model", required = true)]
     models: Vec<PathBuf>,
     /// Transitions CSV (columns s*, u*, a*, optional ids, t and next_s*).
     #[arg(long)]
     data: PathBuf,
-    /// Calibration method.
-    #[arg(long, value_enum, default_value = "acqr")]
-    method: MethodArg,
-    /// Reproduce the published code's arithmetic and quirks exactly.
+    /// Calibration method: acqr, acqr-paper, qr, qr-paper, split-cqr, dtaci, pid,
+    /// persistent-acqr, persistent-pid or persistent-dtaci. On an ensemble, qr is the
+    /// ensemble's own interval (the paper's ensemble baseline).
+    #[arg(long, default_value = "acqr")]
+    method: MethodKind,
+    /// Reproduce the published code's arithmetic and quirks exactly (acqr and qr:
+    /// the same as --method acqr-paper or qr-paper).
     #[arg(long)]
     paper_exact: bool,
     /// Uncertainty threshold: steps with U > beta are flagged.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = teleop_session::DEFAULT_BETA)]
     beta: f64,
-    /// Target miscoverage alpha, in (0, 1).
+    /// Target miscoverage alpha, in [0.001, 0.5].
     #[arg(long, default_value_t = conformal::DEFAULT_ALPHA)]
     alpha: f64,
-    /// ACI step size gamma, > 0.
-    #[arg(long, default_value_t = conformal::DEFAULT_GAMMA)]
-    gamma: f64,
+    /// ACI step size gamma, in (0, 1] (acqr, acqr-paper, persistent-acqr; default 0.005).
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Half-width floor epsilon of the multiplicative score, > 0 (default 0.001).
+    #[arg(long)]
+    epsilon: Option<f64>,
     /// Keep only rows whose `group` column equals this (e.g. 010).
     #[arg(long)]
     group: Option<String>,
@@ -72,47 +60,50 @@ pub(crate) struct ReplayArgs {
     #[arg(long)]
     state: Option<PathBuf>,
     /// Held-out transitions whose scores under the model warm-start a fresh
-    /// persistent-* method (ignored when --state resumes a saved state).
+    /// persistent-* method or calibrate split-cqr (ignored when --state resumes).
     #[arg(long)]
     warm_start: Option<PathBuf>,
 }
 
 pub(crate) fn run(args: ReplayArgs) -> Result<()> {
-    let method = match args.method {
-        MethodArg::Acqr => ReplayMethod::Acqr,
-        MethodArg::Qr => ReplayMethod::Qr,
-        MethodArg::Ensemble => ReplayMethod::Ensemble,
-        MethodArg::Dtaci => ReplayMethod::Dtaci,
-        MethodArg::Pid => ReplayMethod::Pid,
-        MethodArg::PersistentAcqr => ReplayMethod::PersistentAcqr,
-        MethodArg::PersistentPid => ReplayMethod::PersistentPid,
-        MethodArg::PersistentDtaci => ReplayMethod::PersistentDtaci,
+    let kind = match args.paper_exact {
+        true => args.method.paper().with_context(|| {
+            format!(
+                "--paper-exact applies to acqr and qr only, not {}",
+                args.method
+            )
+        })?,
+        false => args.method,
     };
-    let persistent = method.name().starts_with("persistent-");
-    if (args.state.is_some() || args.warm_start.is_some()) && !persistent {
-        bail!(
-            "--state and --warm-start need a persistent-* method, not {}",
-            method.name()
-        );
+    if args.state.is_some() && !kind.is_persistent() {
+        bail!("--state needs a persistent-* method, not {kind}");
     }
+    if args.warm_start.is_some() && !kind.takes_warm_start() {
+        bail!("--warm-start needs split-cqr or a persistent-* method, not {kind}");
+    }
+    let mut method = kind.spec().alpha(args.alpha);
+    if let Some(g) = args.gamma {
+        method = method.gamma(g)?;
+    }
+    if let Some(e) = args.epsilon {
+        method = method.epsilon(e);
+    }
+    let settings = SessionSettings::new()
+        .method(method)
+        .beta(args.beta)
+        .check()?;
+    let score = settings.method().score();
     let mut opts = ReplayOptions {
-        method,
-        paper_exact: args.paper_exact,
-        alpha: args.alpha,
-        gamma: args.gamma,
-        beta: args.beta,
         ensemble_k: args.ensemble_k,
-        ..ReplayOptions::default()
+        ..ReplayOptions::new(settings)
     };
-    opts.check()?;
-    let model = match (method, args.models.as_slice()) {
-        (ReplayMethod::Ensemble, members) => ReplayModel::Ensemble(
-            GaussianEnsemble::load_members(members).context("loading the ensemble members")?,
-        ),
-        (_, [one]) => ReplayModel::Quantile(
+    let model = match args.models.as_slice() {
+        [one] => ReplayModel::Quantile(
             QuantileController::load(one).with_context(|| format!("loading {}", one.display()))?,
         ),
-        (_, _) => bail!("--method {} takes exactly one --model", method.name()),
+        members => ReplayModel::Ensemble(
+            GaussianEnsemble::load_members(members).context("loading the ensemble members")?,
+        ),
     };
     let mut data = Transitions::read_csv(&args.data)?;
     if let Some(g) = &args.group {
@@ -125,16 +116,20 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
             serde_json::from_str(&text)
                 .with_context(|| format!("{}: not a saved calibrator state", path.display()))?,
         );
-    } else if let (Some(path), ReplayModel::Quantile(net)) = (&args.warm_start, &model) {
+    } else if let Some(path) = &args.warm_start {
         let held_out = Transitions::read_csv(path)?;
-        opts.warm_start = model_scores(net, &held_out, opts.epsilon)?;
+        opts.warm_start = match &model {
+            ReplayModel::Quantile(net) => model_scores(net, &held_out, score)?,
+            ReplayModel::Ensemble(ens) => model_scores(ens, &held_out, score)?,
+        };
     }
     let outcome = replay(&model, &data, &opts)?;
-    if let (Some(path), Some(state)) = (&args.state, &outcome.persistent_state) {
-        write_json(state, path)?;
+    if let Some(path) = &args.state {
+        write_json(&outcome.state, path)?;
         println!("saved the calibration state to {}", path.display());
     }
     let r = &outcome.report;
+    let m = &r.summary;
     println!(
         "{} ({}) on {}: {} steps in {} trajectories",
         r.method,
@@ -144,22 +139,22 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
             "exact ACI"
         },
         args.data.display(),
-        r.n_steps,
-        r.n_trajectories
+        m.n_steps,
+        m.n_trajectories
     );
-    println!("  coverage            {:.4}", r.coverage);
+    println!("  coverage            {:.4}", m.coverage);
     println!(
         "  mean interval size  {:.6} (std {:.6})",
-        r.mean_interval_size, r.std_interval_size
+        m.mean_interval_size, m.std_interval_size
     );
-    println!("  unbounded steps     {}", r.n_unbounded);
-    println!("  flagged (U > {})  {}", r.beta, r.n_flagged);
-    println!("  longest miss run    {}", r.longest_miss_run);
-    if let Some(t) = &r.ttest {
+    println!("  unbounded steps     {}", m.n_unbounded);
+    println!("  flagged (U > {})  {}", r.beta, m.n_flagged);
+    println!("  longest miss streak {}", m.longest_miss_streak);
+    if let Some(t) = &m.ttest {
         println!(
             "  error flagged {:.6} vs unflagged {:.6}: t({}) = {:.4}, p = {:.3e}",
-            r.mean_prediction_error_at_uncertain_states,
-            r.mean_prediction_error_at_certain_states,
+            m.mean_prediction_error_at_uncertain_states,
+            m.mean_prediction_error_at_certain_states,
             t.df,
             t.statistic,
             t.pvalue

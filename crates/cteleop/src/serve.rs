@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use teleop_runtime::{Durability, ServeConfig, TOKEN_ENV, UiConfig};
+use teleop_server::{Durability, ServeConfig, TOKEN_ENV, UiConfig};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub(crate) enum DurabilityArg {
@@ -38,7 +38,7 @@ pub(crate) struct ServeArgs {
     #[arg(long, default_value_t = 5000.0)]
     max_rate: f64,
     /// Steps between calibrator snapshots in the database.
-    #[arg(long, default_value_t = teleop_runtime::DEFAULT_SNAPSHOT_EVERY)]
+    #[arg(long, default_value_t = teleop_server::DEFAULT_SNAPSHOT_EVERY)]
     snapshot_every: u64,
     /// Folder of controllers listed in the web UI (repeatable; default out/models).
     #[arg(long = "models", value_name = "DIR")]
@@ -82,7 +82,7 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         data: or_default(args.data, "out"),
         labels: args.labels,
     };
-    teleop_runtime::serve_blocking_with_ui(config, ui, |addr| {
+    teleop_server::serve_blocking_with_ui(config, ui, |addr| {
         println!(
             "listening on http://{addr} (database {}; web UI at http://{addr}/)",
             args.db.display()

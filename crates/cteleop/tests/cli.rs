@@ -115,12 +115,13 @@ fn gridworld_replay_runs_every_method_from_the_fixtures() {
             ))
         })
         .collect();
+    // The ensemble baseline: the members' own interval (qr) in the published arithmetic.
     let mut args = vec![
         "replay",
         "--data",
         s(&data),
         "--method",
-        "ensemble",
+        "qr",
         "--paper-exact",
     ];
     for m in &members {

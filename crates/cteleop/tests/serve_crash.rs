@@ -9,9 +9,11 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_runtime::{Method, Session, SessionSettings};
+use teleop_server::Session;
+use teleop_session::SessionSettings;
 use tungstenite::Message;
 
 const TIMEOUT: Duration = Duration::from_secs(20);
@@ -172,7 +174,7 @@ fn a_killed_server_resumes_every_acknowledged_step_bit_identically() {
     let open = json!({"user": "alice", "model": model, "method": "acqr", "beta": 0.05});
     let net = Arc::new(QuantileController::load(&model).unwrap());
     let settings = SessionSettings::new()
-        .method(Method::Acqr)
+        .method(Method::Acqr.spec())
         .beta(0.05)
         .check()
         .unwrap();

@@ -9,7 +9,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use teleop_bench::{ControlLoop, Workload, replay_all, synthetic_scores};
+use teleop_bench::{Workload, control_session, replay_all, synthetic_scores};
 use teleop_experiments::find_paper_data;
 
 fn decision(c: &mut Criterion) {
@@ -17,19 +17,20 @@ fn decision(c: &mut Criterion) {
     let w = Workload::load(root.as_deref()).unwrap_or_else(|e| panic!("{e:#}"));
     let mut group = c.benchmark_group("decision");
     for n in [1_000usize, 1_000_000] {
-        let mut control =
-            ControlLoop::new(w.controller.clone(), n, 0.05).unwrap_or_else(|e| panic!("{e:#}"));
-        control
-            .warm_start(&synthetic_scores(n))
+        let mut control = control_session(w.controller.clone(), n, 0.05, &synthetic_scores(n))
             .unwrap_or_else(|e| panic!("{e:#}"));
         let mut k = 0usize;
         group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
             b.iter(|| {
                 k = (k + 1) % w.rows.len();
                 let r = &w.rows[k];
+                let d = control
+                    .decide(&r.state, &r.input)
+                    .unwrap_or_else(|e| panic!("{e:#}"));
+                black_box(d.flagged);
                 black_box(
                     control
-                        .step(&r.state, &r.input, &r.action)
+                        .feedback(&r.action)
                         .unwrap_or_else(|e| panic!("{e:#}")),
                 )
             })

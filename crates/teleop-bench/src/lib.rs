@@ -6,10 +6,11 @@
 //! - [`Timing`] and [`time_per_iter`]: a plain timing loop (repetitions of a fixed number
 //!   of iterations, median and spread of the per-iteration time) whose results print as
 //!   JSON [`Record`]s, the same shape `bench/reference.py` prints.
-//! - [`ControlLoop`]: the whole decision of one control step — the 7-DoF controller's
-//!   forward pass, the calibrated interval ([`conformal::AcqrCalibrator`] over a sliding
-//!   window), the uncertainty monitor — then the calibration update once the intended
-//!   action is known. `tests/alloc.rs` checks that its steady state never touches the heap.
+//! - [`control_session`]: the whole decision of one control step as every front end runs
+//!   it, a [`teleop_session::Session`] — the 7-DoF controller's forward pass, the calibrated
+//!   interval (persistent ACQR over a sliding window), the uncertainty monitor — then the
+//!   calibration update once the intended action is known. `tests/alloc.rs` checks that its
+//!   steady state never touches the heap.
 //! - [`Workload`]: the inputs a benchmark cycles through: the authors' 7-DoF model and
 //!   recorded transitions when `../shared/paper-data` is present, else a seeded random
 //!   controller and synthetic inputs of the same shapes.
@@ -17,15 +18,15 @@
 //!   [`memory`]: one benchmark each (the `teleop-bench` binary runs them).
 //!
 //! ```
-//! use teleop_bench::{ControlLoop, Workload};
+//! use teleop_bench::{Workload, control_session, scores_held};
 //!
 //! let w = Workload::synthetic(1)?;
-//! let mut control = ControlLoop::new(w.controller.clone(), 100, 0.05)?;
-//! control.warm_start(&[1.0; 100])?;
+//! let mut session = control_session(w.controller.clone(), 100, 0.05, &[1.0; 100])?;
 //! let row = &w.rows[0];
-//! let flag = control.decide(&row.state, &row.input)?;
-//! assert!(flag.uncertainty.is_finite());
-//! control.observe(&row.action)?;
+//! let d = session.decide(&row.state, &row.input)?;
+//! assert!(d.uncertainty.is_finite());
+//! session.feedback(&row.action)?;
+//! assert_eq!(scores_held(&session), 100);
 //! # Ok::<(), anyhow::Error>(())
 //! ```
 #![deny(missing_docs)]
@@ -36,7 +37,7 @@ mod replay;
 mod timing;
 mod workloads;
 
-pub use control::ControlLoop;
+pub use control::{control_session, scores_held};
 pub use memory::{MemoryRow, memory, resident_kib};
 pub use replay::{ReplayAll, replay_all};
 pub use timing::{Record, Timing, time_per_iter};

@@ -5,12 +5,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
-use teleop_data::Transitions;
-use teleop_experiments::{
-    PublishedMethod, ReplayMethod, ReplayModel, ReplayOptions, published_runs, read_published,
-    replay,
-};
-use teleop_model::{GaussianEnsemble, QuantileController};
+use teleop_experiments::{published_runs, read_published, replay};
 
 /// What one end-to-end replay of all published runs did and how long each phase took.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -47,40 +42,14 @@ pub fn replay_all(root: &Path) -> Result<ReplayAll> {
     for run in published_runs() {
         let label = run.label();
         let t0 = Instant::now();
-        let mut data = Transitions::read_csv(root.join(&run.data))?;
-        if let Some(g) = run.group {
-            data = data.filter_id("group", g)?;
-        }
+        let data = run.load_data(root)?;
         let t1 = Instant::now();
-        let files = run.model_files(root);
-        let (model, method) = match run.method {
-            PublishedMethod::Ensemble => (
-                ReplayModel::Ensemble(GaussianEnsemble::load_members(&files)?),
-                ReplayMethod::Ensemble,
-            ),
-            PublishedMethod::Acqr | PublishedMethod::Qr => {
-                let file = files.first().context("no model file")?;
-                let method = if run.method == PublishedMethod::Acqr {
-                    ReplayMethod::Acqr
-                } else {
-                    ReplayMethod::Qr
-                };
-                (
-                    ReplayModel::Quantile(QuantileController::load(file)?),
-                    method,
-                )
-            }
-        };
+        let model = run.load_model(root)?;
         let t2 = Instant::now();
-        let opts = ReplayOptions {
-            method,
-            beta: run.beta,
-            paper_exact: true,
-            ..ReplayOptions::default()
-        };
-        let report = replay(&model, &data, &opts)
+        let report = replay(&model, &data, &run.options(run.method.paper_method())?)
             .with_context(|| format!("replaying {label}"))?
-            .report;
+            .report
+            .summary;
         let t3 = Instant::now();
         let published = read_published(&root.join(&run.results))?;
         out.runs += 1;

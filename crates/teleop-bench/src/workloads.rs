@@ -14,7 +14,7 @@ use teleop_model::{
     QuantileController, Trainer, TrainingData,
 };
 
-use crate::control::ControlLoop;
+use crate::control::{control_session, scores_held};
 use crate::timing::{Record, time_per_iter};
 
 /// The authors' 7-DoF goal-reaching controller and its calibration file (Alice), relative
@@ -177,20 +177,21 @@ pub fn forward(w: &Workload, reps: usize) -> Result<Vec<Record>> {
 pub fn decision(w: &Workload, ns: &[usize], reps: usize) -> Result<Vec<Record>> {
     let mut records = Vec::new();
     for &n in ns {
-        let mut control = ControlLoop::new(w.controller.clone(), n, 0.05)?;
-        control.warm_start(&synthetic_scores(n))?;
+        let mut session = control_session(w.controller.clone(), n, 0.05, &synthetic_scores(n))?;
         let mut k = 0usize;
         let timing = time_per_iter(reps, iters_for(2e7, 1500.0), || {
             k = (k + 1) % w.rows.len();
             let r = &w.rows[k];
-            black_box(control.step(&r.state, &r.input, &r.action)?);
+            black_box(session.decide(&r.state, &r.input)?.flagged);
+            black_box(session.feedback(&r.action)?);
             Ok(())
         })?;
         records.push(Record::time(
             "decision",
             &format!("n={n}"),
             &timing,
-            json!({"model": w.source, "scores_held": control.scores_held()}),
+            json!({"model": w.source, "scores_held": scores_held(&session),
+                   "api": "teleop_session::Session (persistent-acqr, window n)"}),
         ));
     }
     Ok(records)

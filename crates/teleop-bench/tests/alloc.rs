@@ -16,25 +16,32 @@ use std::alloc::System;
 use std::hint::black_box;
 
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
-use teleop_bench::{ControlLoop, Workload, synthetic_scores};
+use teleop_bench::{Workload, control_session, scores_held, synthetic_scores};
 use teleop_experiments::find_paper_data;
+use teleop_model::QuantileController;
+use teleop_session::Session;
 
 #[global_allocator]
 static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 
 /// Allocations plus reallocations made by `steps` control steps of `control` on `w`, after
 /// `warm_up` steps that are not counted.
-fn allocations(control: &mut ControlLoop, w: &Workload, warm_up: usize, steps: usize) -> usize {
+fn allocations(
+    control: &mut Session<QuantileController>,
+    w: &Workload,
+    warm_up: usize,
+    steps: usize,
+) -> usize {
     let mut k = 0usize;
-    let mut run = |control: &mut ControlLoop, n: usize| {
+    let mut run = |control: &mut Session<QuantileController>, n: usize| {
         for _ in 0..n {
             k = (k + 1) % w.rows.len();
             let r = &w.rows[k];
-            black_box(
-                control
-                    .step(black_box(&r.state), black_box(&r.input), &r.action)
-                    .unwrap(),
-            );
+            let d = control
+                .decide(black_box(&r.state), black_box(&r.input))
+                .unwrap();
+            black_box(d.flagged);
+            black_box(control.feedback(&r.action).unwrap());
         }
     };
     run(control, warm_up);
@@ -53,15 +60,20 @@ fn steady_state_control_step_does_not_allocate() {
     }
     for w in &workloads {
         for window in [1_000usize, 50_000] {
-            let mut control = ControlLoop::new(w.controller.clone(), window, 0.05).unwrap();
-            control.warm_start(&synthetic_scores(window)).unwrap();
+            let mut control = control_session(
+                w.controller.clone(),
+                window,
+                0.05,
+                &synthetic_scores(window),
+            )
+            .unwrap();
             let n = allocations(&mut control, w, 3 * window, 20_000);
             assert_eq!(
                 n, 0,
                 "{}: window {window}: 20000 control steps allocated {n} times",
                 w.source
             );
-            assert_eq!(control.scores_held(), window);
+            assert_eq!(scores_held(&control), window);
         }
     }
 

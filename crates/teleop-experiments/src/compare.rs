@@ -4,13 +4,14 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use conformal::{Prediction, ScoreFunction};
+use conformal::{MethodKind, ScoreFunction, ValidMethodSpec};
 use serde::Serialize;
 use teleop_data::Transitions;
-use teleop_model::{ControllerScratch, QuantileController};
+use teleop_model::QuantileController;
+use teleop_session::SessionSettings;
 
 use crate::paper_data::{PublishedMethod, published_runs};
-use crate::replay::{ReplayMethod, ReplayModel, ReplayOptions, replay};
+use crate::replay::{ReplayModel, ReplayOptions, model_scores, replay};
 
 /// The goal-reaching latent-preference model used for the human annotations.
 pub const HUMAN_MODEL: &str = "models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors";
@@ -59,48 +60,22 @@ impl CompareRun {
     }
 }
 
-/// A method to compare: a [`ReplayMethod`], optionally in the published
-/// code's arithmetic.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub struct CompareMethod {
-    /// The method.
-    pub method: ReplayMethod,
-    /// Reproduce the published code (ACQR and QR only).
-    pub paper_exact: bool,
-}
-
-impl CompareMethod {
-    /// Exact semantics (not the published code).
-    pub fn exact(method: ReplayMethod) -> Self {
-        Self {
-            method,
-            paper_exact: false,
-        }
-    }
-
-    /// The published ACQR loop.
-    pub fn published_acqr() -> Self {
-        Self {
-            method: ReplayMethod::Acqr,
-            paper_exact: true,
-        }
-    }
-
-    /// Name in tables: the method name, `-paper` appended in paper-exact mode.
-    pub fn label(&self) -> String {
-        if self.paper_exact {
-            format!("{}-paper", self.method.name())
-        } else {
-            self.method.name().to_string()
-        }
-    }
-
-    /// The published ACQR, then every calibrating method with exact semantics.
-    pub fn all() -> Vec<CompareMethod> {
-        let mut v = vec![Self::published_acqr()];
-        v.extend(ReplayMethod::calibrators().into_iter().map(Self::exact));
-        v
-    }
+/// The methods compared, in table order: the published ACQR loop, then
+/// every calibrating method with exact semantics, all with default parameters.
+pub fn compared_methods() -> Vec<ValidMethodSpec> {
+    [
+        MethodKind::AcqrPaper,
+        MethodKind::Qr,
+        MethodKind::Acqr,
+        MethodKind::Dtaci,
+        MethodKind::Pid,
+        MethodKind::PersistentAcqr,
+        MethodKind::PersistentPid,
+        MethodKind::PersistentDtaci,
+    ]
+    .into_iter()
+    .filter_map(|k| k.spec().check().ok())
+    .collect()
 }
 
 /// What one method did on one run.
@@ -112,7 +87,7 @@ pub struct CompareRow {
     pub setting: String,
     /// User or input scheme.
     pub user: String,
-    /// Method label ([`CompareMethod::label`]).
+    /// Method name.
     pub method: String,
     /// Steps replayed.
     pub n_steps: u64,
@@ -120,8 +95,8 @@ pub struct CompareRow {
     pub n_trajectories: u64,
     /// Pooled coverage.
     pub coverage: f64,
-    /// Mean interval width over bounded steps.
-    pub mean_width: f64,
+    /// Mean interval size over bounded steps.
+    pub mean_interval_size: f64,
     /// Longest run of consecutive misses within a trajectory.
     pub longest_miss_streak: u64,
     /// Fraction of steps flagged (`U > beta`; unbounded steps are flagged).
@@ -143,8 +118,8 @@ pub struct PooledRow {
     pub n_steps: u64,
     /// Pooled coverage.
     pub coverage: f64,
-    /// Mean width over the bounded steps of every run.
-    pub mean_width: f64,
+    /// Mean interval size over the bounded steps of every run.
+    pub mean_interval_size: f64,
     /// Longest miss streak of any run.
     pub longest_miss_streak: u64,
     /// Fraction of steps flagged.
@@ -181,14 +156,14 @@ pub fn pool(
     let width: f64 = rows
         .iter()
         .filter(|r| r.n_steps > r.n_unbounded)
-        .map(|r| r.mean_width * bounded(r))
+        .map(|r| r.mean_interval_size * bounded(r))
         .sum();
     Some(PooledRow {
         method: method.to_string(),
         n_runs: rows.len(),
         n_steps: n,
         coverage: covered / nf,
-        mean_width: if nb > 0.0 { width / nb } else { f64::NAN },
+        mean_interval_size: if nb > 0.0 { width / nb } else { f64::NAN },
         longest_miss_streak: rows
             .iter()
             .map(|r| r.longest_miss_streak)
@@ -209,58 +184,13 @@ fn read_data(path: &Path, group: Option<&str>) -> Result<Transitions> {
     Ok(data)
 }
 
-/// The multiplicative scores (paper eq. 6, floor `epsilon`) of `model` on
-/// every row of `data`, in row order.
-pub fn model_scores(
-    model: &QuantileController,
-    data: &Transitions,
-    epsilon: f64,
-) -> Result<Vec<f64>> {
-    let c = *model.config();
-    let (s, l, a) = (c.state_dim, c.input_dim, c.action_dim);
-    let score = ScoreFunction::multiplicative(epsilon)?;
-    let mut scratch = ControllerScratch::default();
-    let mut out = teleop_model::Prediction::new(a);
-    let (mut lo, mut m, mut hi) = (vec![0.0; a], vec![0.0; a], vec![0.0; a]);
-    let mut scores = Vec::with_capacity(data.len());
-    for i in 0..data.len() {
-        if data.state(i).len() < s || data.input(i).len() < l || data.action(i).len() < a {
-            bail!(
-                "{}: row {} is narrower than the model",
-                data.source().display(),
-                i + 1
-            );
-        }
-        model
-            .forward_into(
-                &data.state(i)[..s],
-                &data.input(i)[..l],
-                &mut scratch,
-                &mut out,
-            )
-            .with_context(|| format!("{}: row {}", data.source().display(), i + 1))?;
-        for d in 0..a {
-            lo[d] = f64::from(out.lower()[d]);
-            m[d] = f64::from(out.mean()[d]);
-            hi[d] = f64::from(out.upper()[d]);
-        }
-        scores.push(score.score(&Prediction::new(&lo, &m, &hi), &data.action(i)[..a]));
-    }
-    Ok(scores)
-}
-
-/// Replays every run with every method (`base` gives alpha, gamma, epsilon;
-/// method, paper-exact mode, beta and warm start are set per row).
+/// Replays every run with every method (beta and warm start per run).
 ///
 /// Every run starts from a fresh calibrator; the persistent methods then
 /// keep their state across the run's trajectories (one file = one user),
 /// so only the first trajectory of a file starts cold, and not even that one
 /// when the run has a warm start.
-pub fn compare(
-    runs: &[CompareRun],
-    methods: &[CompareMethod],
-    base: &ReplayOptions,
-) -> Result<Vec<CompareRow>> {
+pub fn compare(runs: &[CompareRun], methods: &[ValidMethodSpec]) -> Result<Vec<CompareRow>> {
     let mut rows = Vec::with_capacity(runs.len() * methods.len());
     for run in runs {
         let [model_path] = run.models.as_slice() else {
@@ -275,39 +205,39 @@ pub fn compare(
         let warm = match &run.warm_start {
             Some(w) => {
                 let held_out = read_data(&w.data, w.group.as_deref())?;
-                model_scores(&net, &held_out, base.epsilon)?
+                model_scores(&net, &held_out, ScoreFunction::default())?
             }
             None => Vec::new(),
         };
         let model = ReplayModel::Quantile(net);
         for m in methods {
-            let persistent = matches!(
-                m.method,
-                ReplayMethod::PersistentAcqr
-                    | ReplayMethod::PersistentPid
-                    | ReplayMethod::PersistentDtaci
-            );
+            let settings = SessionSettings::new()
+                .method(m.clone().into())
+                .beta(run.beta)
+                .check()?;
             let opts = ReplayOptions {
-                method: m.method,
-                paper_exact: m.paper_exact,
-                beta: run.beta,
-                warm_start: if persistent { warm.clone() } else { Vec::new() },
-                ..base.clone()
+                warm_start: if m.is_persistent() {
+                    warm.clone()
+                } else {
+                    Vec::new()
+                },
+                ..ReplayOptions::new(settings)
             };
             let r = replay(&model, &data, &opts)
-                .with_context(|| format!("{}: replaying {}", run.label, m.label()))?
-                .report;
+                .with_context(|| format!("{}: replaying {}", run.label, m.name()))?
+                .report
+                .summary;
             let n = r.n_steps as f64;
             rows.push(CompareRow {
                 label: run.label.clone(),
                 setting: run.setting.clone(),
                 user: run.user.clone(),
-                method: m.label(),
+                method: m.name().to_string(),
                 n_steps: r.n_steps,
                 n_trajectories: r.n_trajectories,
                 coverage: r.coverage,
-                mean_width: r.mean_interval_size,
-                longest_miss_streak: r.longest_miss_run,
+                mean_interval_size: r.mean_interval_size,
+                longest_miss_streak: r.longest_miss_streak,
                 fraction_flagged: r.n_flagged as f64 / n,
                 fraction_unbounded: r.n_unbounded as f64 / n,
                 n_unbounded: r.n_unbounded,
@@ -375,7 +305,7 @@ pub fn markdown_table(rows: &[CompareRow]) -> String {
             r.method,
             r.n_steps,
             r.coverage,
-            r.mean_width,
+            r.mean_interval_size,
             r.longest_miss_streak,
             r.fraction_flagged,
             r.fraction_unbounded,
@@ -398,7 +328,7 @@ pub fn markdown_pooled(title: &str, rows: &[PooledRow]) -> String {
             r.n_runs,
             r.n_steps,
             r.coverage,
-            r.mean_width,
+            r.mean_interval_size,
             r.longest_miss_streak,
             r.fraction_flagged,
             r.fraction_unbounded,
@@ -421,7 +351,7 @@ mod tests {
             n_steps: n,
             n_trajectories: 1,
             coverage: cov,
-            mean_width: width,
+            mean_interval_size: width,
             longest_miss_streak: 2,
             fraction_flagged: 0.5,
             fraction_unbounded: unb as f64 / n as f64,
@@ -440,7 +370,7 @@ mod tests {
         assert_eq!(p.n_steps, 150);
         assert!((p.coverage - 0.8).abs() < 1e-12);
         // (100 * 1 + 40 * 4) / 140
-        assert!((p.mean_width - 260.0 / 140.0).abs() < 1e-12);
+        assert!((p.mean_interval_size - 260.0 / 140.0).abs() < 1e-12);
         assert_eq!(p.n_unbounded, 10);
         assert!(pool(&rows, "c", |_| true).is_none());
     }

@@ -22,18 +22,18 @@ mod report;
 mod reproduce;
 
 pub use compare::{
-    CompareMethod, CompareRow, CompareRun, HUMAN_MODEL, HUMAN_SCHEMES, HUMAN_WARM_START, PooledRow,
-    WarmStartSource, compare, markdown_pooled, markdown_table, model_scores, paper_compare_runs,
-    pool,
+    CompareRow, CompareRun, HUMAN_MODEL, HUMAN_SCHEMES, HUMAN_WARM_START, PooledRow,
+    WarmStartSource, compare, compared_methods, markdown_pooled, markdown_table,
+    paper_compare_runs, pool,
 };
 pub use paper_data::{
     PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, find_paper_data,
-    published_runs, read_published,
+    paper_data_for_test, published_runs, read_published,
 };
 pub use paper_tables::{PaperCell, PaperErrorRow, paper_coverage_cell, paper_error_row};
 pub use replay::{
-    PERSISTENT_WINDOW, ReplayMethod, ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport,
-    TraceRow, replay, replay_pooled, write_json, write_trace,
+    ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, model_scores, replay,
+    replay_pooled, write_json, write_trace,
 };
 pub use report::{summary, write_report};
 pub use reproduce::{

@@ -3,6 +3,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use conformal::MethodKind;
+use teleop_data::Transitions;
+use teleop_model::{GaussianEnsemble, QuantileController};
+use teleop_session::SessionSettings;
+
+use crate::replay::{ReplayModel, ReplayOptions};
 
 /// Environment variable that points at a copy of the paper's data folder.
 pub const PAPER_DATA_ENV: &str = "CTELEOP_PAPER_DATA";
@@ -23,6 +29,23 @@ pub fn find_paper_data() -> Option<PathBuf> {
     .find(|p| p.join("README.md").is_file())
 }
 
+/// The paper's data for a test that needs it: `Ok(Some(root))` when found;
+/// when absent, `Ok(None)` with a printed notice (the test skips), unless the
+/// `CI` environment variable is set, where the data is always provided and
+/// its absence is an error: a test must not pass because its data is missing.
+pub fn paper_data_for_test(what: &str) -> Result<Option<PathBuf>> {
+    if let Some(root) = find_paper_data() {
+        return Ok(Some(root));
+    }
+    if std::env::var_os("CI").is_some_and(|v| !v.is_empty()) {
+        bail!(
+            "CI is set but the paper's data is missing (../shared/paper-data or ${PAPER_DATA_ENV}): {what} cannot run"
+        );
+    }
+    eprintln!("notice: ../shared/paper-data not found; skipping {what}");
+    Ok(None)
+}
+
 /// Calibration method of a published run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -36,7 +59,24 @@ pub enum PublishedMethod {
 }
 
 impl PublishedMethod {
-    /// The name used in folders and on the command line.
+    /// Every published method.
+    pub const ALL: [PublishedMethod; 3] = [
+        PublishedMethod::Acqr,
+        PublishedMethod::Qr,
+        PublishedMethod::Ensemble,
+    ];
+
+    /// The method that replays this run in the published arithmetic: the
+    /// published ACQR or QR loop; for the ensemble, `qr-paper` on the
+    /// ensemble predictor (its own interval, float32 numpy semantics).
+    pub fn paper_method(self) -> MethodKind {
+        match self {
+            PublishedMethod::Acqr => MethodKind::AcqrPaper,
+            PublishedMethod::Qr | PublishedMethod::Ensemble => MethodKind::QrPaper,
+        }
+    }
+
+    /// The name used in the authors' folders.
     pub fn name(self) -> &'static str {
         match self {
             PublishedMethod::Acqr => "acqr",
@@ -79,6 +119,43 @@ impl PublishedRun {
             self.method.name(),
             self.user
         )
+    }
+
+    /// The run's model under `root`: its quantile controller, or the five
+    /// ensemble members.
+    pub fn load_model(&self, root: &Path) -> Result<ReplayModel> {
+        let files = self.model_files(root);
+        Ok(match (self.method, files.as_slice()) {
+            (PublishedMethod::Ensemble, _) => ReplayModel::Ensemble(
+                GaussianEnsemble::load_members(&files)
+                    .with_context(|| format!("loading the ensemble of {}", self.label()))?,
+            ),
+            (_, [file, ..]) => ReplayModel::Quantile(
+                QuantileController::load(file)
+                    .with_context(|| format!("loading {}", file.display()))?,
+            ),
+            (_, []) => bail!("{}: no model file", self.label()),
+        })
+    }
+
+    /// The run's calibration data under `root`, filtered to its group.
+    pub fn load_data(&self, root: &Path) -> Result<Transitions> {
+        let path = root.join(&self.data);
+        let mut data =
+            Transitions::read_csv(&path).with_context(|| format!("reading {}", path.display()))?;
+        if let Some(g) = self.group {
+            data = data.filter_id("group", g)?;
+        }
+        Ok(data)
+    }
+
+    /// Replay options of `method` at the run's beta.
+    pub fn options(&self, method: MethodKind) -> Result<ReplayOptions> {
+        let settings = SessionSettings::new()
+            .method(method.spec())
+            .beta(self.beta)
+            .check()?;
+        Ok(ReplayOptions::new(settings))
     }
 
     /// The model files of this run under `root` (five for the ensemble).
@@ -156,11 +233,7 @@ pub fn published_runs() -> Vec<PublishedRun> {
     ];
     let mut runs = Vec::new();
     for (env, context, data_dir, model_prefix, beta, users) in settings {
-        for method in [
-            PublishedMethod::Acqr,
-            PublishedMethod::Qr,
-            PublishedMethod::Ensemble,
-        ] {
+        for method in PublishedMethod::ALL {
             for &user in users {
                 let group = match (env, context, user) {
                     ("cup", "latent_prefs", "alice") => Some("010"),

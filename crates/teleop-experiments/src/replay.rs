@@ -1,155 +1,80 @@
 //! Replaying a controller over recorded transitions, step by step, as if the
-//! person were driving the robot live.
+//! person were driving the robot live: every row goes through one
+//! [`teleop_session::Session`] (decide, then feedback with the recorded
+//! intended action).
+//!
+//! Any method runs on any predictor. The ensemble baseline is the ensemble
+//! predictor with `qr` (its own `mean -+ k sigma`, uncalibrated): for an
+//! ensemble `qr` and `qr-paper` use the additive score at `lambda = 0`, so
+//! the interval is the ensemble's to the last bit (the multiplicative score's
+//! eps floor would widen half-widths below 0.001). With a paper method
+//! (`acqr-paper`, `qr-paper`) the replay reproduces the published code:
+//! intended actions rounded to `f32`, the ensemble combined in float32 numpy
+//! semantics and its size reported as the mean 1-sigma half-width, as the
+//! authors report it.
 
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use conformal::{
-    AcqrCalibrator, AcqrParams, Calibrator, DtAciCalibrator, DtAciParams, FixedLambda, PaperAcqr,
-    PaperMethod, PersistentCalibrator, PersistentInner, Prediction, QuantileTracker,
-    QuantileTrackerParams, RunMetrics, RunSummary, ScoreFunction, Step, TTest, TrajectoryPolicy,
-    UncertaintyMonitor,
+    AnyCalibrator, CalibratorState, MethodKind, MethodSpec, Prediction, QrParams, RunMetrics,
+    RunSummary, ScoreFunction, Step, ValidMethodSpec,
 };
 use serde::Serialize;
 use teleop_data::Transitions;
-use teleop_model::{ControllerScratch, QuantileController};
-
-/// How intervals are produced during a replay.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ReplayMethod {
-    /// Adaptive conformalized quantile regression.
-    Acqr,
-    /// The network's own quantiles, uncalibrated.
-    Qr,
-    /// The Gaussian ensemble's mean +/- k sigma.
-    Ensemble,
-    /// DtACI (Gibbs and Candes 2022): ACI experts re-weighted online.
-    Dtaci,
-    /// Conformal PID control: the quantile tracked on the score scale.
-    Pid,
-    /// Exact ACQR whose state persists across the trajectories of a replay,
-    /// warm-started from [`ReplayOptions::warm_start`].
-    PersistentAcqr,
-    /// Conformal PID whose state persists across trajectories, warm-started
-    /// from [`ReplayOptions::warm_start`].
-    PersistentPid,
-    /// DtACI whose state persists across trajectories, warm-started from
-    /// [`ReplayOptions::warm_start`].
-    PersistentDtaci,
-}
-
-impl ReplayMethod {
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            ReplayMethod::Acqr => "acqr",
-            ReplayMethod::Qr => "qr",
-            ReplayMethod::Ensemble => "ensemble",
-            ReplayMethod::Dtaci => "dtaci",
-            ReplayMethod::Pid => "pid",
-            ReplayMethod::PersistentAcqr => "persistent-acqr",
-            ReplayMethod::PersistentPid => "persistent-pid",
-            ReplayMethod::PersistentDtaci => "persistent-dtaci",
-        }
-    }
-
-    /// Every calibrating method (not the ensemble), in a fixed order.
-    pub fn calibrators() -> [ReplayMethod; 7] {
-        [
-            ReplayMethod::Qr,
-            ReplayMethod::Acqr,
-            ReplayMethod::Dtaci,
-            ReplayMethod::Pid,
-            ReplayMethod::PersistentAcqr,
-            ReplayMethod::PersistentPid,
-            ReplayMethod::PersistentDtaci,
-        ]
-    }
-}
-
-/// Score window of the persistent methods: the last this many scores
-/// (warm-start scores included) set the quantile.
-pub const PERSISTENT_WINDOW: usize = 500;
+use teleop_model::{
+    CombineMode, GaussianEnsemble, Predictor, PredictorKind, PredictorOutput, QuantileController,
+};
+use teleop_session::{Session, ValidSessionSettings};
 
 /// Settings of a replay.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ReplayOptions {
-    /// Calibration method.
-    pub method: ReplayMethod,
-    /// Reproduce the published code's arithmetic and quirks.
-    pub paper_exact: bool,
-    /// Target miscoverage (default 0.1).
-    pub alpha: f64,
-    /// ACI step size (default 0.005).
-    pub gamma: f64,
-    /// Uncertainty threshold of the monitor.
-    pub beta: f64,
-    /// Half-width floor of the multiplicative score (default 0.001).
-    pub epsilon: f64,
-    /// Ensemble interval half-width in standard deviations (default 1).
+    /// The method (a paper method reproduces the published arithmetic) and
+    /// the monitor's threshold.
+    pub settings: ValidSessionSettings,
+    /// Ensemble interval half-width in standard deviations (default 1; the
+    /// published arithmetic always uses 1).
     pub ensemble_k: f64,
-    /// Held-out scores that warm-start the persistent methods (default none).
-    #[serde(skip)]
+    /// Held-out scores that warm-start the methods that take them (default none).
     pub warm_start: Vec<f64>,
-    /// A persistent method's saved state to continue from (a returning
-    /// user); `warm_start` is then ignored.
-    #[serde(skip)]
-    pub resume: Option<conformal::PersistentState>,
+    /// A saved calibrator to continue from (a returning user); `warm_start`
+    /// is then ignored.
+    pub resume: Option<CalibratorState>,
 }
 
-impl Default for ReplayOptions {
-    fn default() -> Self {
+impl ReplayOptions {
+    /// Options for `settings`, with no warm start and `k = 1`.
+    pub fn new(settings: ValidSessionSettings) -> Self {
         Self {
-            method: ReplayMethod::Acqr,
-            paper_exact: false,
-            alpha: conformal::DEFAULT_ALPHA,
-            gamma: conformal::DEFAULT_GAMMA,
-            beta: 0.05,
-            epsilon: conformal::DEFAULT_EPSILON,
+            settings,
             ensemble_k: 1.0,
             warm_start: Vec::new(),
             resume: None,
         }
     }
-}
 
-impl ReplayOptions {
-    /// Checks every parameter (alpha in (0, 1), gamma > 0, beta >= 0,
-    /// epsilon > 0, k > 0) before any work is done.
-    pub fn check(&self) -> Result<()> {
-        AcqrParams::new()
-            .alpha(self.alpha)
-            .gamma(self.gamma)
-            .score(ScoreFunction::multiplicative(self.epsilon)?)
-            .check()?;
-        UncertaintyMonitor::new(self.beta)?;
-        if !(self.ensemble_k.is_finite() && self.ensemble_k > 0.0) {
-            bail!(
-                "the ensemble's k must be a positive number of standard deviations, got {}",
-                self.ensemble_k
-            );
-        }
-        Ok(())
+    /// Whether the published code's arithmetic is reproduced.
+    pub fn paper_exact(&self) -> bool {
+        self.settings.method().is_paper()
     }
 }
 
 /// The models a replay runs.
 #[derive(Debug, Clone)]
 pub enum ReplayModel {
-    /// One quantile controller (QR and ACQR).
+    /// One quantile controller.
     Quantile(QuantileController),
     /// Ensemble members.
-    Ensemble(teleop_model::GaussianEnsemble),
+    Ensemble(GaussianEnsemble),
 }
 
 impl ReplayModel {
-    fn dims(&self) -> (usize, usize, usize) {
-        let c = match self {
-            ReplayModel::Quantile(m) => *m.config(),
-            ReplayModel::Ensemble(e) => *e.config(),
-        };
-        (c.state_dim, c.input_dim, c.action_dim)
+    fn dims(&self) -> teleop_model::PredictorDims {
+        match self {
+            ReplayModel::Quantile(m) => m.dims(),
+            ReplayModel::Ensemble(e) => e.dims(),
+        }
     }
 }
 
@@ -180,77 +105,26 @@ pub struct TraceRow {
     pub truth: Vec<f64>,
 }
 
-/// What a replay measured; serialised as the `--json` output.
+/// What a replay measured; serialised as the `--json` output. The metrics
+/// (`coverage`, `mean_interval_size`, ... as in the authors' JSON) sit at
+/// the top level beside the method.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ReplayReport {
     /// Method name.
     pub method: &'static str,
+    /// What kind of model produced the predictions.
+    pub predictor: PredictorKind,
     /// Whether the published arithmetic was reproduced.
     pub paper_exact: bool,
     /// Monitor threshold.
     pub beta: f64,
-    /// Pooled coverage.
-    pub coverage: f64,
-    /// Mean interval size over bounded steps (ensemble in paper-exact mode:
-    /// the mean 1-sigma half-width, as published).
-    pub mean_interval_size: f64,
-    /// Population standard deviation of the interval size.
-    pub std_interval_size: f64,
-    /// Steps replayed.
-    pub n_steps: u64,
-    /// Trajectories replayed.
-    pub n_trajectories: u64,
-    /// Steps flagged by the monitor.
-    pub n_flagged: u64,
-    /// Steps whose interval was unbounded.
-    pub n_unbounded: u64,
-    /// Steps where the network's quantiles crossed (q_lo > q_hi somewhere).
+    /// The run's metrics. `mean_interval_size` is the mean interval size
+    /// (eq. 13) over bounded steps; for the ensemble in paper-exact mode the
+    /// mean 1-sigma half-width, as published.
+    #[serde(flatten)]
+    pub summary: RunSummary,
+    /// Steps where the predicted bounds crossed (lower > upper somewhere).
     pub n_crossed_quantiles: u64,
-    /// Longest run of consecutive misses within a trajectory.
-    pub longest_miss_run: u64,
-    /// `|miscoverage - alpha|`.
-    pub miscoverage_gap: f64,
-    /// The ACI bound on that gap (ACQR; pooled over trajectory restarts).
-    pub aci_bound: f64,
-    /// Mean `||mean - truth||_2` at flagged steps.
-    pub mean_prediction_error_at_uncertain_states: f64,
-    /// Mean `||mean - truth||_2` at unflagged steps.
-    pub mean_prediction_error_at_certain_states: f64,
-    /// Std of the error at flagged steps.
-    pub std_prediction_error_at_uncertain_states: f64,
-    /// Std of the error at unflagged steps.
-    pub std_prediction_error_at_certain_states: f64,
-    /// Student's t-test (as published).
-    pub ttest: Option<TTest>,
-    /// Welch's t-test.
-    pub welch_ttest: Option<TTest>,
-}
-
-impl ReplayReport {
-    fn new(method: &'static str, opts: &ReplayOptions, s: RunSummary, crossed: u64) -> Self {
-        Self {
-            method,
-            paper_exact: opts.paper_exact,
-            beta: opts.beta,
-            coverage: s.coverage,
-            mean_interval_size: s.mean_interval_size,
-            std_interval_size: s.std_interval_size,
-            n_steps: s.n_steps,
-            n_trajectories: s.n_trajectories,
-            n_flagged: s.n_flagged,
-            n_unbounded: s.n_unbounded,
-            n_crossed_quantiles: crossed,
-            longest_miss_run: s.longest_miss_run,
-            miscoverage_gap: s.miscoverage_gap,
-            aci_bound: s.aci_bound,
-            mean_prediction_error_at_uncertain_states: s.mean_prediction_error_at_uncertain_states,
-            mean_prediction_error_at_certain_states: s.mean_prediction_error_at_certain_states,
-            std_prediction_error_at_uncertain_states: s.std_prediction_error_at_uncertain_states,
-            std_prediction_error_at_certain_states: s.std_prediction_error_at_certain_states,
-            ttest: s.ttest,
-            welch_ttest: s.welch_ttest,
-        }
-    }
 }
 
 /// A replay's report and its per-step trace.
@@ -260,106 +134,18 @@ pub struct ReplayOutcome {
     pub report: ReplayReport,
     /// One row per step.
     pub trace: Vec<TraceRow>,
-    /// The persistent method's state after the replay, to save for the user.
-    pub persistent_state: Option<conformal::PersistentState>,
-}
-
-/// A calibrator of the replay, kept concrete where its state is wanted.
-enum Cal {
-    Any(Box<dyn Calibrator>),
-    Persistent(Box<PersistentCalibrator>),
-}
-
-impl Cal {
-    fn get(&mut self) -> &mut dyn Calibrator {
-        match self {
-            Cal::Any(c) => c.as_mut(),
-            Cal::Persistent(c) => c.as_mut(),
-        }
-    }
-}
-
-fn calibrator(opts: &ReplayOptions, dim: usize) -> Result<Cal> {
-    let score = ScoreFunction::multiplicative(opts.epsilon)?;
-    let params = AcqrParams::new()
-        .alpha(opts.alpha)
-        .gamma(opts.gamma)
-        .score(score)
-        // The eps floor of eq. 5 absorbs crossed network quantiles; they
-        // are counted in the report instead of aborting the replay.
-        .reject_crossed_quantiles(false);
-    let dtaci = DtAciParams::new()
-        .alpha(opts.alpha)
-        .score(score)
-        .reject_crossed_quantiles(false);
-    let pid = QuantileTrackerParams::new()
-        .alpha(opts.alpha)
-        .score(score)
-        .reject_crossed_quantiles(false);
-    let persistent = |inner: PersistentInner| -> Result<Cal> {
-        let fresh = PersistentCalibrator::new(inner, TrajectoryPolicy::KeepAll);
-        let c = match &opts.resume {
-            Some(state) => {
-                let c = PersistentCalibrator::from_state(state.clone())?;
-                if c.name() != fresh.name() || c.dim() != dim {
-                    bail!(
-                        "the saved state is for {} with {} outputs, not {} with {dim}",
-                        c.name(),
-                        c.dim(),
-                        fresh.name()
-                    );
-                }
-                c
-            }
-            None => {
-                let mut c = fresh;
-                c.warm_start(&opts.warm_start)?;
-                c
-            }
-        };
-        Ok(Cal::Persistent(Box::new(c)))
-    };
-    let acqr = params.check()?;
-    if opts.resume.is_some() && !opts.method.name().starts_with("persistent-") {
-        bail!(
-            "a saved state can only resume a persistent-* method, not {}",
-            opts.method.name()
-        );
-    }
-    let any = |c: Box<dyn Calibrator>| Ok(Cal::Any(c));
-    match (opts.method, opts.paper_exact) {
-        (ReplayMethod::Acqr, false) => any(Box::new(AcqrCalibrator::new(acqr, dim)?)),
-        (ReplayMethod::Acqr, true) => any(Box::new(PaperAcqr::new(PaperMethod::Acqr, acqr, dim)?)),
-        (ReplayMethod::Qr, false) => any(Box::new(
-            FixedLambda::uncalibrated(score, dim)?.reject_crossed_quantiles(false),
-        )),
-        (ReplayMethod::Qr, true) => any(Box::new(PaperAcqr::new(PaperMethod::Qr, acqr, dim)?)),
-        (ReplayMethod::Ensemble, _) => bail!("the ensemble is not a calibrator"),
-        (m, true) => bail!(
-            "--paper-exact applies to acqr and qr only, not {}",
-            m.name()
-        ),
-        (ReplayMethod::Dtaci, false) => any(Box::new(DtAciCalibrator::new(dtaci.check()?, dim)?)),
-        (ReplayMethod::Pid, false) => any(Box::new(QuantileTracker::new(pid.check()?, dim)?)),
-        (ReplayMethod::PersistentAcqr, false) => persistent(PersistentInner::Acqr(
-            AcqrCalibrator::new(params.window(PERSISTENT_WINDOW).check()?, dim)?,
-        )),
-        (ReplayMethod::PersistentPid, false) => persistent(PersistentInner::Pid(
-            QuantileTracker::new(pid.check()?, dim)?,
-        )),
-        (ReplayMethod::PersistentDtaci, false) => persistent(PersistentInner::DtAci(
-            DtAciCalibrator::new(dtaci.window(PERSISTENT_WINDOW).check()?, dim)?,
-        )),
-    }
+    /// The calibrator's state after the replay (the last model's, when
+    /// pooled), to save for a returning user.
+    pub state: CalibratorState,
 }
 
 /// Checks that `data` has the columns the model needs.
-fn check_columns(data: &Transitions, s: usize, l: usize, a: usize) -> Result<()> {
+fn check_columns(data: &Transitions, dims: teleop_model::PredictorDims) -> Result<()> {
     let d = data.dims();
     for (what, have, need) in [
-        ("state", d.state, s),
-        ("input", d.input, l),
-        ("action", d.action, a),
+        ("state", d.state, dims.state),
+        ("input", d.input, dims.input),
+        ("action", d.action, dims.action),
     ] {
         if have < need {
             bail!(
@@ -403,8 +189,48 @@ fn prediction_error(mean: &[f64], truth: &[f64], paper_exact: bool) -> f64 {
     }
 }
 
+/// The settings a replay of `kind` runs: on an ensemble, `qr` and `qr-paper`
+/// take the ensemble's own interval (additive score, `lambda = 0`).
+fn settings_for(kind: PredictorKind, opts: &ReplayOptions) -> Result<ValidSessionSettings> {
+    let method = opts.settings.method();
+    if kind != PredictorKind::Ensemble
+        || !matches!(method.kind(), MethodKind::Qr | MethodKind::QrPaper)
+    {
+        return Ok(opts.settings.clone());
+    }
+    let own = MethodSpec::Qr(
+        QrParams::new()
+            .alpha(method.alpha())
+            .score(ScoreFunction::Additive),
+    );
+    Ok(teleop_session::SessionSettings::new()
+        .method(own)
+        .beta(opts.settings.beta())
+        .check()?)
+}
+
+/// The calibrator a replay starts from: the saved one, or a fresh one warm-started.
+fn calibrator(method: &ValidMethodSpec, dim: usize, opts: &ReplayOptions) -> Result<AnyCalibrator> {
+    if let Some(state) = &opts.resume {
+        if !method.is_persistent() {
+            bail!(
+                "a saved state can only resume a persistent-* method, not {}",
+                method.name()
+            );
+        }
+        return AnyCalibrator::resume(state.clone(), method, dim)
+            .context("resuming the saved calibrator");
+    }
+    let mut c = method.build(dim)?;
+    if !opts.warm_start.is_empty() {
+        c.warm_start(&opts.warm_start)?;
+    }
+    Ok(c)
+}
+
 /// Replays `model` over every trajectory of `data`; calibration state is
-/// reset at the start of each trajectory, as in the paper.
+/// reset at the start of each trajectory, as in the paper (a persistent
+/// method keeps it).
 pub fn replay(
     model: &ReplayModel,
     data: &Transitions,
@@ -413,173 +239,181 @@ pub fn replay(
     replay_pooled(std::slice::from_ref(model), data, opts)
 }
 
+/// Everything one pass over the data accumulates, pooled across models.
+struct Pass<'a> {
+    data: &'a Transitions,
+    opts: &'a ReplayOptions,
+    metrics: RunMetrics,
+    trace: Vec<TraceRow>,
+    crossed: u64,
+    truth: Vec<f64>,
+}
+
+impl Pass<'_> {
+    /// Replays every trajectory through `session`; `size`, when given, is
+    /// the interval size recorded for a step (the published ensemble size).
+    fn run<P: Predictor>(
+        &mut self,
+        session: &mut Session<P>,
+        size: Option<fn(&Session<P>) -> f64>,
+    ) -> Result<()> {
+        let dims = session.dims();
+        let (s, l, a) = (dims.state, dims.input, dims.action);
+        let paper_exact = self.opts.paper_exact();
+        let data = self.data;
+        for range in data.trajectories() {
+            session.start_trajectory();
+            self.metrics.start_trajectory();
+            for i in range {
+                let row = || format!("{}: row {}", data.source().display(), i + 1);
+                let d = session
+                    .decide(&data.state(i)[..s], &data.input(i)[..l])
+                    .with_context(row)?;
+                let (lower, mean, upper) = (d.lower.to_vec(), d.action.to_vec(), d.upper.to_vec());
+                let flagged = d.flagged;
+                let published_size = size.map(|f| f(session));
+                let p = session.prediction();
+                self.crossed += u64::from(p.lower.iter().zip(&p.upper).any(|(lo, hi)| lo > hi));
+                intended_action(&data.action(i)[..a], paper_exact, &mut self.truth);
+                let mut step = session.feedback(&self.truth).with_context(row)?;
+                if let Some(s) = published_size {
+                    step.interval_size = s;
+                }
+                self.metrics.record(
+                    &step,
+                    flagged,
+                    prediction_error(&mean, &self.truth, paper_exact),
+                );
+                self.trace.push(trace_row(
+                    data,
+                    i,
+                    &step,
+                    flagged,
+                    lower,
+                    mean,
+                    upper,
+                    &self.truth,
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Replays each of `models` (independently trained controllers of one setting) over every
 /// trajectory of `data` and pools the metrics: every (model, trajectory) pair counts as one
 /// trajectory. On short deterministic data (GridWorld: 42 identical steps per trajectory) one
 /// network's coverage is decided by a handful of steps; pooling several shows what the method
 /// does rather than what one initialisation happened to do. With several models the trace's
-/// trajectory keys are prefixed `net{k}/`, and a persistent method's state is the last one's.
+/// trajectory keys are prefixed `net{k}/`.
 pub fn replay_pooled(
     models: &[ReplayModel],
     data: &Transitions,
     opts: &ReplayOptions,
 ) -> Result<ReplayOutcome> {
-    opts.check()?;
     let Some(first) = models.first() else {
         bail!("no model to replay");
     };
-    let (s, l, a) = first.dims();
-    if let Some(m) = models.iter().find(|m| m.dims() != (s, l, a)) {
+    let dims = first.dims();
+    if let Some(m) = models.iter().find(|m| m.dims() != dims) {
         bail!(
             "pooled models differ in their dimensions: {:?} and {:?}",
-            (s, l, a),
+            dims,
             m.dims()
         );
     }
-    check_columns(data, s, l, a)?;
-    let monitor = UncertaintyMonitor::new(opts.beta)?;
-    let mut metrics = RunMetrics::new();
-    let mut trace = Vec::with_capacity(data.len() * models.len());
-    let mut crossed = 0u64;
-    let mut truth = Vec::with_capacity(a);
-    let (mut lower, mut mean, mut upper) = (vec![0.0; a], vec![0.0; a], vec![0.0; a]);
-    let mut method_name = "";
-    let mut persistent_state = None;
+    check_columns(data, dims)?;
+    let mut pass = Pass {
+        data,
+        opts,
+        metrics: RunMetrics::new(),
+        trace: Vec::with_capacity(data.len() * models.len()),
+        crossed: 0,
+        truth: Vec::with_capacity(dims.action),
+    };
+    let mut last: Option<(ValidMethodSpec, PredictorKind, CalibratorState)> = None;
     for (k, model) in models.iter().enumerate() {
-        let pass_start = trace.len();
-        match model {
+        let pass_start = pass.trace.len();
+        let (settings, kind, state) = match model {
             ReplayModel::Quantile(net) => {
-                if opts.method == ReplayMethod::Ensemble {
-                    bail!(
-                        "--method ensemble needs ensemble members (give --model once per member)"
-                    );
-                }
-                let mut holder = calibrator(opts, a)?;
-                let cal = holder.get();
-                method_name = cal.name();
-                let mut scratch = ControllerScratch::default();
-                let mut out = teleop_model::Prediction::new(a);
-                for range in data.trajectories() {
-                    cal.reset();
-                    metrics.start_trajectory();
-                    for i in range {
-                        net.forward_into(
-                            &data.state(i)[..s],
-                            &data.input(i)[..l],
-                            &mut scratch,
-                            &mut out,
-                        )
-                        .with_context(|| format!("{}: row {}", data.source().display(), i + 1))?;
-                        for d in 0..a {
-                            lower[d] = f64::from(out.lower()[d]);
-                            mean[d] = f64::from(out.mean()[d]);
-                            upper[d] = f64::from(out.upper()[d]);
-                        }
-                        crossed += u64::from(lower.iter().zip(&upper).any(|(lo, hi)| lo > hi));
-                        intended_action(&data.action(i)[..a], opts.paper_exact, &mut truth);
-                        let interval = cal.interval(Prediction::new(&lower, &mean, &upper))?;
-                        let (ilo, ihi) = (interval.lower.clone(), interval.upper.clone());
-                        let step = cal.observe(&truth)?;
-                        let flagged = monitor.flags(step.uncertainty);
-                        metrics.record(
-                            &step,
-                            flagged,
-                            prediction_error(&mean, &truth, opts.paper_exact),
-                        );
-                        trace.push(trace_row(data, i, &step, flagged, ilo, &mean, ihi, &truth));
-                    }
-                }
-                if let Cal::Persistent(p) = &holder {
-                    persistent_state = Some(p.state());
-                }
+                let settings = settings_for(net.kind(), opts)?;
+                let cal = calibrator(settings.method(), dims.action, opts)?;
+                let mut session = Session::resume(net, settings.clone(), cal, 0)?;
+                pass.run(&mut session, None)?;
+                (settings, net.kind(), session.calibrator().state())
             }
             ReplayModel::Ensemble(ens) => {
-                if opts.method != ReplayMethod::Ensemble {
-                    bail!("several --model files form an ensemble: use --method ensemble");
-                }
-                method_name = "ensemble";
-                let mut scratch = teleop_model::EnsembleScratch::default();
-                let mut out = teleop_model::EnsemblePrediction::default();
-                let mode = if opts.paper_exact {
-                    teleop_model::CombineMode::PaperExact
+                let mode = if opts.paper_exact() {
+                    CombineMode::PaperExact
                 } else {
-                    teleop_model::CombineMode::Mixture { k: opts.ensemble_k }
+                    CombineMode::Mixture { k: opts.ensemble_k }
                 };
-                for range in data.trajectories() {
-                    metrics.start_trajectory();
-                    for i in range {
-                        let (st, inp) = (&data.state(i)[..s], &data.input(i)[..l]);
-                        ens.predict_into(st, inp, mode, &mut scratch, &mut out)
-                            .with_context(|| {
-                                format!("{}: row {}", data.source().display(), i + 1)
-                            })?;
-                        intended_action(&data.action(i)[..a], opts.paper_exact, &mut truth);
-                        lower.copy_from_slice(&out.lower);
-                        mean.copy_from_slice(&out.mean);
-                        upper.copy_from_slice(&out.upper);
-                        // NaN bounds (a negative pooled variance) cover nothing.
-                        let covered = out.covers(&truth);
-                        let size = if opts.paper_exact {
-                            out.size
-                        } else {
-                            lower
-                                .iter()
-                                .zip(&upper)
-                                .map(|(lo, hi)| hi - lo)
-                                .sum::<f64>()
-                                / a as f64
-                        };
-                        let u = lower
-                            .iter()
-                            .zip(&upper)
-                            .map(|(lo, hi)| (hi - lo) * (hi - lo))
-                            .sum::<f64>()
-                            .sqrt();
-                        let step = Step {
-                            t: data.t(i),
-                            err: !covered,
-                            score: f64::NAN,
-                            alpha: f64::NAN,
-                            lambda: f64::NAN,
-                            kind: conformal::IntervalKind::Bounded,
-                            uncertainty: u,
-                            mean_length: size,
-                        };
-                        let flagged = monitor.flags(u);
-                        metrics.record(
-                            &step,
-                            flagged,
-                            prediction_error(&mean, &truth, opts.paper_exact),
-                        );
-                        trace.push(trace_row(
-                            data,
-                            i,
-                            &step,
-                            flagged,
-                            lower.clone(),
-                            &mean,
-                            upper.clone(),
-                            &truth,
-                        ));
-                    }
-                }
+                let ens = ens.clone().with_combine(mode)?;
+                let settings = settings_for(ens.kind(), opts)?;
+                let cal = calibrator(settings.method(), dims.action, opts)?;
+                let mut session = Session::resume(&ens, settings.clone(), cal, 0)?;
+                // The published size: numpy's float32 mean of the 1-sigma half-widths.
+                let size: Option<fn(&Session<&GaussianEnsemble>) -> f64> = opts
+                    .paper_exact()
+                    .then_some(|s| s.scratch().prediction().size);
+                pass.run(&mut session, size)?;
+                (settings, ens.kind(), session.calibrator().state())
             }
-        }
+        };
         if models.len() > 1 {
-            for r in &mut trace[pass_start..] {
+            for r in &mut pass.trace[pass_start..] {
                 r.trajectory = format!("net{k}/{}", r.trajectory);
             }
         }
+        last = Some((settings.method().clone(), kind, state));
     }
-    if metrics.errs().is_empty() {
+    let Some((method, predictor, state)) = last else {
+        bail!("no model to replay");
+    };
+    if pass.metrics.errs().is_empty() {
         bail!("{}: no rows to replay", data.source().display());
     }
-    let summary = metrics.summary(opts.alpha, opts.alpha, opts.gamma);
     Ok(ReplayOutcome {
-        report: ReplayReport::new(method_name, opts, summary, crossed),
-        trace,
-        persistent_state,
+        report: ReplayReport {
+            method: opts.settings.method().name(),
+            predictor,
+            paper_exact: opts.paper_exact(),
+            beta: opts.settings.beta(),
+            summary: pass.metrics.summary(&method),
+            n_crossed_quantiles: pass.crossed,
+        },
+        trace: pass.trace,
+        state,
     })
+}
+
+/// The nonconformity scores (`score`) of `model` on every row of `data`, in
+/// row order: the warm start of a persistent method or split CQR's
+/// calibration set.
+pub fn model_scores(
+    model: &impl Predictor,
+    data: &Transitions,
+    score: ScoreFunction,
+) -> Result<Vec<f64>> {
+    let dims = model.dims();
+    check_columns(data, dims)?;
+    let (s, l, a) = (dims.state, dims.input, dims.action);
+    let mut scratch = Default::default();
+    let mut out = PredictorOutput::new(a);
+    let mut scores = Vec::with_capacity(data.len());
+    for i in 0..data.len() {
+        model
+            .predict_into(
+                &data.state(i)[..s],
+                &data.input(i)[..l],
+                &mut scratch,
+                &mut out,
+            )
+            .with_context(|| format!("{}: row {}", data.source().display(), i + 1))?;
+        let p = Prediction::new(&out.lower, &out.mean, &out.upper);
+        scores.push(score.score(&p, &data.action(i)[..a]));
+    }
+    Ok(scores)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -589,7 +423,7 @@ fn trace_row(
     step: &Step,
     flagged: bool,
     lower: Vec<f64>,
-    mean: &[f64],
+    mean: Vec<f64>,
     upper: Vec<f64>,
     truth: &[f64],
 ) -> TraceRow {
@@ -602,7 +436,7 @@ fn trace_row(
         uncertainty: step.uncertainty,
         flagged,
         lower,
-        mean: mean.to_vec(),
+        mean,
         upper,
         truth: truth.to_vec(),
     }
@@ -618,37 +452,44 @@ pub fn write_json(report: &impl Serialize, path: &Path) -> Result<()> {
     .with_context(|| format!("writing {}", path.display()))
 }
 
-/// Writes the per-step trace as CSV, atomically.
+/// Writes the per-step trace as CSV (quoted where a trajectory key needs
+/// it), atomically.
 pub fn write_trace(trace: &[TraceRow], path: &Path) -> Result<()> {
     let dim = trace.first().map_or(0, |r| r.truth.len());
     teleop_data::write_atomic(path, |w| {
-        let mut header = String::from("trajectory,t,err,alpha,lambda,U,flagged");
+        let mut out = csv::Writer::from_writer(w);
+        let mut header: Vec<String> = ["trajectory", "t", "err", "alpha", "lambda", "U", "flagged"]
+            .map(String::from)
+            .to_vec();
         for d in 0..dim {
-            header.push_str(&format!(",lower{d},mean{d},upper{d},truth{d}"));
+            header.extend([
+                format!("lower{d}"),
+                format!("mean{d}"),
+                format!("upper{d}"),
+                format!("truth{d}"),
+            ]);
         }
-        writeln!(w, "{header}")?;
+        out.write_record(&header)?;
+        let mut record = Vec::with_capacity(header.len());
         for r in trace {
-            write!(
-                w,
-                "{},{},{},{:?},{:?},{:?},{}",
-                r.trajectory,
-                r.t,
-                u8::from(r.err),
-                r.alpha,
-                r.lambda,
-                r.uncertainty,
-                u8::from(r.flagged)
-            )?;
+            record.clear();
+            record.extend([
+                r.trajectory.clone(),
+                r.t.to_string(),
+                u8::from(r.err).to_string(),
+                format!("{:?}", r.alpha),
+                format!("{:?}", r.lambda),
+                format!("{:?}", r.uncertainty),
+                u8::from(r.flagged).to_string(),
+            ]);
             for d in 0..dim {
-                write!(
-                    w,
-                    ",{:?},{:?},{:?},{:?}",
-                    r.lower[d], r.mean[d], r.upper[d], r.truth[d]
-                )?;
+                record.extend(
+                    [r.lower[d], r.mean[d], r.upper[d], r.truth[d]].map(|x| format!("{x:?}")),
+                );
             }
-            writeln!(w)?;
+            out.write_record(&record)?;
         }
-        Ok(())
+        out.flush()
     })
     .with_context(|| format!("writing {}", path.display()))
 }
@@ -657,6 +498,7 @@ pub fn write_trace(trace: &[TraceRow], path: &Path) -> Result<()> {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use teleop_session::SessionSettings;
     use teleop_sim::{Context, Env, GenerateSpec, Who, generate};
 
     fn gridworld_alice() -> Transitions {
@@ -670,25 +512,30 @@ mod tests {
         )
     }
 
+    fn opts(method: &str, beta: f64) -> ReplayOptions {
+        ReplayOptions::new(
+            SessionSettings::new()
+                .method(method.parse().unwrap())
+                .beta(beta)
+                .check()
+                .unwrap(),
+        )
+    }
+
     #[test]
     fn pooling_counts_every_model_trajectory_pair_once() {
         let data = gridworld_alice();
-        let opts = ReplayOptions {
-            method: ReplayMethod::Acqr,
-            paper_exact: true,
-            beta: 1.5,
-            ..ReplayOptions::default()
-        };
+        let opts = opts("acqr-paper", 1.5);
         let (a, b) = (net(1), net(2));
         let ra = replay(&a, &data, &opts).unwrap().report;
         let rb = replay(&b, &data, &opts).unwrap().report;
         let pooled = replay_pooled(&[a, b], &data, &opts).unwrap();
-        let p = &pooled.report;
-        assert_eq!(p.n_steps, ra.n_steps + rb.n_steps);
-        assert_eq!(p.n_trajectories, ra.n_trajectories + rb.n_trajectories);
+        let (p, sa, sb) = (&pooled.report.summary, &ra.summary, &rb.summary);
+        assert_eq!(p.n_steps, sa.n_steps + sb.n_steps);
+        assert_eq!(p.n_trajectories, sa.n_trajectories + sb.n_trajectories);
         // Equal lengths: the pooled coverage is the mean of the two.
-        assert!((p.coverage - (ra.coverage + rb.coverage) / 2.0).abs() < 1e-12);
-        assert_eq!(p.n_flagged, ra.n_flagged + rb.n_flagged);
+        assert!((p.coverage - (sa.coverage + sb.coverage) / 2.0).abs() < 1e-12);
+        assert_eq!(p.n_flagged, sa.n_flagged + sb.n_flagged);
         assert!(pooled.trace[0].trajectory.starts_with("net0/"));
         assert!(pooled.trace.last().unwrap().trajectory.starts_with("net1/"));
     }
@@ -696,12 +543,54 @@ mod tests {
     #[test]
     fn pooling_needs_a_model_and_equal_dimensions() {
         let data = gridworld_alice();
-        let opts = ReplayOptions::default();
+        let opts = opts("acqr", 0.05);
         assert!(replay_pooled(&[], &data, &opts).is_err());
         let seven = ReplayModel::Quantile(
             QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 1).unwrap(),
         );
         let err = replay_pooled(&[net(1), seven], &data, &opts).unwrap_err();
         assert!(err.to_string().contains("dimensions"), "{err}");
+    }
+
+    #[test]
+    fn the_ensembles_own_interval_is_replayed_exactly() {
+        let data = gridworld_alice();
+        let ens = GaussianEnsemble::init(
+            teleop_model::ControllerConfig::GRIDWORLD,
+            3,
+            9,
+            teleop_model::VarianceHead::Softplus,
+        )
+        .unwrap();
+        let out = replay(&ReplayModel::Ensemble(ens.clone()), &data, &opts("qr", 1.0)).unwrap();
+        assert_eq!(out.report.predictor, PredictorKind::Ensemble);
+        for (r, i) in out.trace.iter().zip(0..) {
+            let p = ens
+                .predict(data.state(i), data.input(i), CombineMode::default())
+                .unwrap();
+            assert_eq!(r.lower, p.lower, "row {i}");
+            assert_eq!(r.upper, p.upper, "row {i}");
+        }
+    }
+
+    #[test]
+    fn only_persistent_methods_resume_and_only_some_take_warm_starts() {
+        let data = gridworld_alice();
+        let model = net(3);
+        let mut o = opts("acqr", 1.0);
+        o.warm_start = vec![1.0; 10];
+        assert!(
+            replay(&model, &data, &o).is_err(),
+            "acqr takes no warm start"
+        );
+        let mut p = opts("persistent-pid", 1.0);
+        p.warm_start = vec![1.0; 10];
+        let first = replay(&model, &data, &p).unwrap();
+        let mut resumed = opts("persistent-pid", 1.0);
+        resumed.resume = Some(first.state.clone());
+        assert!(replay(&model, &data, &resumed).is_ok());
+        let mut wrong = opts("acqr", 1.0);
+        wrong.resume = Some(first.state);
+        assert!(replay(&model, &data, &wrong).is_err());
     }
 }

@@ -12,9 +12,9 @@ use crate::reproduce::{Results, RunResult, paper_error};
 fn cell(run: Option<&RunResult>, coverage: bool) -> String {
     let Some(r) = run else { return "-".into() };
     let ours = if coverage {
-        r.report.coverage
+        r.report.summary.coverage
     } else {
-        r.report.mean_interval_size
+        r.report.summary.mean_interval_size
     };
     let paper = r
         .paper
@@ -74,7 +74,7 @@ fn error_table(results: &Results, context: &str, caption: &str) -> Table {
         .iter()
         .filter(|r| r.context == context && r.method == "acqr")
     {
-        let ours_t = r.report.ttest.map_or("-".to_string(), |t| {
+        let ours_t = r.report.summary.ttest.map_or("-".to_string(), |t| {
             format!("t({:.0}) = {:.2}, p = {:.1e}", t.df, t.statistic, t.pvalue)
         });
         let paper = paper_error(r);
@@ -84,13 +84,13 @@ fn error_table(results: &Results, context: &str, caption: &str) -> Table {
             format!("{}", r.report.beta),
             format!(
                 "{:.4} ({:.4})",
-                r.report.mean_prediction_error_at_uncertain_states,
-                r.report.std_prediction_error_at_uncertain_states
+                r.report.summary.mean_prediction_error_at_uncertain_states,
+                r.report.summary.std_prediction_error_at_uncertain_states
             ),
             format!(
                 "{:.4} ({:.4})",
-                r.report.mean_prediction_error_at_certain_states,
-                r.report.std_prediction_error_at_certain_states
+                r.report.summary.mean_prediction_error_at_certain_states,
+                r.report.summary.std_prediction_error_at_certain_states
             ),
             ours_t,
             paper.map_or("-".into(), |p| {
@@ -238,7 +238,7 @@ fn comparison_table(rows: &[CompareRow], caption: &str, groups: &[RowFilter<'_>]
                     m.clone(),
                     p.n_steps.to_string(),
                     format!("{:.3}", p.coverage),
-                    format!("{:.4}", p.mean_width),
+                    format!("{:.4}", p.mean_interval_size),
                     p.longest_miss_streak.to_string(),
                     format!("{:.1}%", 100.0 * p.fraction_flagged),
                     format!("{:.1}% ({})", 100.0 * p.fraction_unbounded, p.n_unbounded),
@@ -511,7 +511,9 @@ pub fn summary(results: &Results) -> String {
                 .runs
                 .iter()
                 .find(|x| x.setting == key.0 && x.user == key.1 && x.method == m)
-                .map_or("-".to_string(), |x| format!("{:.3}", x.report.coverage))
+                .map_or("-".to_string(), |x| {
+                    format!("{:.3}", x.report.summary.coverage)
+                })
         };
         let _ = writeln!(
             s,

@@ -5,23 +5,23 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context as _, Result};
+use conformal::MethodKind;
 use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::{
     ControllerConfig, QuantileController, TrainOptions, TrainingData, ValidTrainOptions,
     train_controller, train_ensemble,
 };
+use teleop_session::SessionSettings;
 use teleop_sim::{
     Context, Counts, Env, Gen3, GenerateSpec, Scheme, Who, generate, joints_from_slice,
 };
 
-use crate::compare::{CompareMethod, CompareRow, CompareRun, compare, paper_compare_runs};
+use crate::compare::{CompareRow, CompareRun, compare, compared_methods, paper_compare_runs};
 use crate::figures;
 use crate::paper_data::{PublishedMethod, published_runs, read_published};
 use crate::paper_tables::{PaperCell, paper_coverage_cell, paper_error_row};
-use crate::replay::{
-    ReplayMethod, ReplayModel, ReplayOptions, ReplayReport, TraceRow, replay, replay_pooled,
-};
+use crate::replay::{ReplayModel, ReplayOptions, ReplayReport, TraceRow, replay, replay_pooled};
 
 /// Settings of a reproduction.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -548,12 +548,12 @@ fn figures_for(
     ])
 }
 
-fn replay_opts(method: ReplayMethod, beta: f64) -> ReplayOptions {
-    ReplayOptions {
-        method,
-        beta,
-        ..ReplayOptions::default()
-    }
+fn replay_opts(method: MethodKind, beta: f64) -> Result<ReplayOptions> {
+    let settings = SessionSettings::new()
+        .method(method.spec())
+        .beta(beta)
+        .check()?;
+    Ok(ReplayOptions::new(settings))
 }
 
 fn scheme_rows(
@@ -563,18 +563,14 @@ fn scheme_rows(
     beta: f64,
     model: &ReplayModel,
     data: &Transitions,
-    methods: &[(ReplayMethod, bool, &str)],
+    methods: &[(MethodKind, &str)],
 ) -> Result<Vec<SchemeResult>> {
     methods
         .iter()
-        .map(|&(method, paper_exact, name)| {
-            let opts = ReplayOptions {
-                method,
-                beta,
-                paper_exact,
-                ..ReplayOptions::default()
-            };
-            let r = replay(model, data, &opts)?.report;
+        .map(|&(method, name)| {
+            let r = replay(model, data, &replay_opts(method, beta)?)?
+                .report
+                .summary;
             let n = r.n_steps.max(1) as f64;
             Ok(SchemeResult {
                 source: source.into(),
@@ -619,9 +615,9 @@ fn authors_schemes(root: &Path) -> Result<Vec<SchemeResult>> {
                 &model,
                 &data,
                 &[
-                    (ReplayMethod::Acqr, false, "acqr"),
-                    (ReplayMethod::Acqr, true, "acqr-paper"),
-                    (ReplayMethod::Qr, true, "qr"),
+                    (MethodKind::Acqr, "acqr"),
+                    (MethodKind::AcqrPaper, "acqr-paper"),
+                    (MethodKind::QrPaper, "qr"),
                 ],
             )?);
         }
@@ -635,45 +631,15 @@ fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Vec<Conforman
     let mut rows = Vec::new();
     for run in runs {
         let published = read_published(&root.join(&run.results))?;
-        let mut data = Transitions::read_csv(root.join(&run.data))?;
-        if let Some(g) = run.group {
-            data = data.filter_id("group", g)?;
-        }
-        let files = run.model_files(root);
-        let (model, method) = match run.method {
-            PublishedMethod::Ensemble => (
-                ReplayModel::Ensemble(teleop_model::GaussianEnsemble::load_members(&files)?),
-                ReplayMethod::Ensemble,
-            ),
-            m => (
-                ReplayModel::Quantile(QuantileController::load(&files[0])?),
-                if m == PublishedMethod::Acqr {
-                    ReplayMethod::Acqr
-                } else {
-                    ReplayMethod::Qr
-                },
-            ),
-        };
-        let exact = ReplayOptions {
-            method,
-            beta: run.beta,
-            paper_exact: true,
-            ..ReplayOptions::default()
-        };
-        let r = replay(&model, &data, &exact)?.report;
-        let default = (method == ReplayMethod::Acqr)
-            .then(|| {
-                replay(
-                    &model,
-                    &data,
-                    &ReplayOptions {
-                        paper_exact: false,
-                        ..exact.clone()
-                    },
-                )
-            })
+        let data = run.load_data(root)?;
+        let model = run.load_model(root)?;
+        let r = replay(&model, &data, &run.options(run.method.paper_method())?)?
+            .report
+            .summary;
+        let default = (run.method == PublishedMethod::Acqr)
+            .then(|| replay(&model, &data, &run.options(MethodKind::Acqr)?))
             .transpose()?
-            .map(|o| o.report);
+            .map(|o| o.report.summary);
         rows.push(ConformanceRow {
             run: run.label(),
             published_coverage: published.coverage,
@@ -704,15 +670,15 @@ fn findings(runs: &[RunResult]) -> Vec<Finding> {
         .collect();
     let bad: Vec<String> = alice
         .iter()
-        .filter(|r| !(0.85..=0.95).contains(&r.report.coverage))
-        .map(|r| format!("{} {:.3}", r.setting, r.report.coverage))
+        .filter(|r| !(0.85..=0.95).contains(&r.report.summary.coverage))
+        .map(|r| format!("{} {:.3}", r.setting, r.report.summary.coverage))
         .collect();
     out.push(Finding {
         claim: "ACQR coverage is within [0.85, 0.95] on every in-distribution (Alice) run".into(),
         holds: bad.is_empty() && !alice.is_empty(),
         detail: alice
             .iter()
-            .map(|r| format!("{} {:.3}", r.setting, r.report.coverage))
+            .map(|r| format!("{} {:.3}", r.setting, r.report.summary.coverage))
             .collect::<Vec<_>>()
             .join(", "),
     });
@@ -724,10 +690,10 @@ fn findings(runs: &[RunResult]) -> Vec<Finding> {
         .filter(|r| r.context == "latent_prefs" && r.method == "acqr")
     {
         if let Some(q) = get(&r.setting, &r.user, "qr") {
-            holds &= q.report.coverage < r.report.coverage;
+            holds &= q.report.summary.coverage < r.report.summary.coverage;
             pairs.push(format!(
                 "{} {}: QR {:.3} vs ACQR {:.3}",
-                r.setting, r.user, q.report.coverage, r.report.coverage
+                r.setting, r.user, q.report.summary.coverage, r.report.summary.coverage
             ));
         }
     }
@@ -741,8 +707,8 @@ fn findings(runs: &[RunResult]) -> Vec<Finding> {
     let mut detail = Vec::new();
     for r in runs.iter().filter(|r| r.method == "acqr") {
         let (u, c) = (
-            r.report.mean_prediction_error_at_uncertain_states,
-            r.report.mean_prediction_error_at_certain_states,
+            r.report.summary.mean_prediction_error_at_uncertain_states,
+            r.report.summary.mean_prediction_error_at_certain_states,
         );
         if u.is_finite() && c.is_finite() {
             holds &= u > c;
@@ -825,21 +791,13 @@ pub fn reproduce(
             let mut traces = Vec::new();
             // "acqr" is the paper's algorithm (its published loop); "acqr-exact"
             // is our exact Gibbs-Candes calibrator on the same data.
-            for (name, method, paper_exact, models) in [
-                ("acqr", ReplayMethod::Acqr, true, pool.as_slice()),
-                ("qr", ReplayMethod::Qr, true, pool.as_slice()),
-                (
-                    "ensemble",
-                    ReplayMethod::Ensemble,
-                    false,
-                    std::slice::from_ref(&ensemble),
-                ),
-                ("acqr-exact", ReplayMethod::Acqr, false, pool.as_slice()),
+            for (name, method, models) in [
+                ("acqr", MethodKind::AcqrPaper, pool.as_slice()),
+                ("qr", MethodKind::QrPaper, pool.as_slice()),
+                ("ensemble", MethodKind::Qr, std::slice::from_ref(&ensemble)),
+                ("acqr-exact", MethodKind::Acqr, pool.as_slice()),
             ] {
-                let opts = ReplayOptions {
-                    paper_exact,
-                    ..replay_opts(method, setting.beta)
-                };
+                let opts = replay_opts(method, setting.beta)?;
                 let outcome = replay_pooled(models, &data, &opts)?;
                 runs.push(RunResult {
                     setting: setting.label(),
@@ -856,7 +814,7 @@ pub fn reproduce(
                     report: outcome.report,
                 });
                 traces.push(outcome.trace);
-                progress.advance(1, method.name());
+                progress.advance(1, name);
             }
             figures_out.extend(figures_for(setting, user, &data, &traces[0], &traces[1])?);
         }
@@ -894,9 +852,9 @@ pub fn reproduce(
                     model,
                     &part,
                     &[
-                        (ReplayMethod::Acqr, true, "acqr-paper"),
-                        (ReplayMethod::Acqr, false, "acqr"),
-                        (ReplayMethod::Qr, true, "qr"),
+                        (MethodKind::AcqrPaper, "acqr-paper"),
+                        (MethodKind::Acqr, "acqr"),
+                        (MethodKind::QrPaper, "qr"),
                     ],
                 )?);
             }
@@ -956,13 +914,12 @@ pub fn reproduce(
         }
     }
     progress.start("compare calibrators (simulators)", 1);
-    let base = ReplayOptions::default();
-    let comparison_simulated = compare(&compare_runs, &CompareMethod::all(), &base)?;
+    let comparison_simulated = compare(&compare_runs, &compared_methods())?;
     progress.finish();
     let mut comparison_authors = Vec::new();
     if let Some(root) = &opts.paper_data {
         progress.start("compare calibrators (authors' data)", 1);
-        comparison_authors = compare(&paper_compare_runs(root), &CompareMethod::all(), &base)?;
+        comparison_authors = compare(&paper_compare_runs(root), &compared_methods())?;
         progress.finish();
     }
     let findings = findings(&runs);

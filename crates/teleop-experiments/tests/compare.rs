@@ -3,12 +3,11 @@
 //! sessions with few unbounded intervals, stays narrow in distribution and
 //! keeps every published Alice/Bob run near 90 %.
 //!
-//! Reads `../shared/paper-data`; skipped, with a notice, where it is absent.
+//! Reads `../shared/paper-data`; skipped, with a notice, where it is absent
+//! (and failing where `CI` is set).
 
-use teleop_experiments::{
-    CompareMethod, CompareRow, ReplayMethod, ReplayOptions, compare, find_paper_data,
-    paper_compare_runs, pool,
-};
+use conformal::ValidMethodSpec;
+use teleop_experiments::{CompareRow, compare, paper_compare_runs, paper_data_for_test, pool};
 
 fn human(r: &CompareRow) -> bool {
     r.setting.starts_with("human/") && r.user != "hstar"
@@ -16,21 +15,13 @@ fn human(r: &CompareRow) -> bool {
 
 #[test]
 fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
-    let Some(root) = find_paper_data() else {
-        eprintln!("skipped: ../shared/paper-data not found (set CTELEOP_PAPER_DATA)");
+    let Some(root) = paper_data_for_test("the issue 6 targets").unwrap() else {
         return;
     };
-    let methods = [
-        CompareMethod::published_acqr(),
-        CompareMethod::exact(ReplayMethod::Acqr),
-        CompareMethod::exact(ReplayMethod::PersistentPid),
-    ];
-    let rows = compare(
-        &paper_compare_runs(&root),
-        &methods,
-        &ReplayOptions::default(),
-    )
-    .unwrap();
+    let methods: Vec<ValidMethodSpec> = ["acqr-paper", "acqr", "persistent-pid"]
+        .map(|m| m.parse().unwrap())
+        .to_vec();
+    let rows = compare(&paper_compare_runs(&root), &methods).unwrap();
 
     // The baselines of the issue, as quoted there.
     let paper = pool(&rows, "acqr-paper", human).unwrap();
@@ -71,10 +62,10 @@ fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
         pool(&rows, "acqr-paper", hstar).unwrap(),
     );
     assert!(
-        ours.mean_width <= 1.5 * theirs.mean_width,
+        ours.mean_interval_size <= 1.5 * theirs.mean_interval_size,
         "hstar width {} vs published ACQR {}",
-        ours.mean_width,
-        theirs.mean_width
+        ours.mean_interval_size,
+        theirs.mean_interval_size
     );
 
     // Target 3: every published Alice/Bob run within 0.90 +- 0.03.

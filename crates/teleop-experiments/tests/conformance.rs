@@ -9,33 +9,13 @@
 
 use std::path::{Path, PathBuf};
 
-use teleop_data::Transitions;
+use conformal::MethodKind;
 use teleop_experiments::{
-    PublishedMethod, PublishedRun, ReplayMethod, ReplayModel, ReplayOptions, find_paper_data,
-    published_runs, read_published, replay,
+    PublishedRun, paper_data_for_test, published_runs, read_published, replay,
 };
-use teleop_model::{GaussianEnsemble, QuantileController};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/paper-data")
-}
-
-fn load_model(run: &PublishedRun, root: &Path) -> ReplayModel {
-    let files = run.model_files(root);
-    match run.method {
-        PublishedMethod::Ensemble => {
-            ReplayModel::Ensemble(GaussianEnsemble::load_members(&files).unwrap())
-        }
-        _ => ReplayModel::Quantile(QuantileController::load(&files[0]).unwrap()),
-    }
-}
-
-fn method(m: PublishedMethod) -> ReplayMethod {
-    match m {
-        PublishedMethod::Acqr => ReplayMethod::Acqr,
-        PublishedMethod::Qr => ReplayMethod::Qr,
-        PublishedMethod::Ensemble => ReplayMethod::Ensemble,
-    }
 }
 
 fn close4(ours: f64, published: f64) -> bool {
@@ -46,17 +26,12 @@ fn close4(ours: f64, published: f64) -> bool {
 
 fn check_run(run: &PublishedRun, root: &Path) {
     let published = read_published(&root.join(&run.results)).unwrap();
-    let mut data = Transitions::read_csv(root.join(&run.data)).unwrap();
-    if let Some(g) = run.group {
-        data = data.filter_id("group", g).unwrap();
-    }
-    let opts = ReplayOptions {
-        method: method(run.method),
-        paper_exact: true,
-        beta: run.beta,
-        ..ReplayOptions::default()
-    };
-    let r = replay(&load_model(run, root), &data, &opts).unwrap().report;
+    let data = run.load_data(root).unwrap();
+    let opts = run.options(run.method.paper_method()).unwrap();
+    let r = replay(&run.load_model(root).unwrap(), &data, &opts)
+        .unwrap()
+        .report
+        .summary;
     let label = run.label();
     assert_eq!(r.coverage, published.coverage, "{label}: coverage");
     assert!(
@@ -109,8 +84,7 @@ fn gridworld_runs_reproduce_the_published_numbers() {
 
 #[test]
 fn seven_dof_runs_reproduce_the_published_numbers() {
-    let Some(root) = find_paper_data() else {
-        eprintln!("notice: ../shared/paper-data not found; skipping the 7-DoF conformance runs");
+    let Some(root) = paper_data_for_test("the 7-DoF conformance runs").unwrap() else {
         return;
     };
     let runs: Vec<_> = published_runs()
@@ -132,14 +106,12 @@ fn default_replay_uses_the_exact_calibrator() {
         .into_iter()
         .find(|r| r.label() == "gridworld/latent_prefs/acqr/alice")
         .unwrap();
-    let data = Transitions::read_csv(root.join(&run.data)).unwrap();
-    let opts = ReplayOptions {
-        beta: run.beta,
-        ..ReplayOptions::default()
-    };
-    let r = replay(&load_model(&run, &root), &data, &opts)
+    let data = run.load_data(&root).unwrap();
+    let opts = run.options(MethodKind::Acqr).unwrap();
+    let r = replay(&run.load_model(&root).unwrap(), &data, &opts)
         .unwrap()
-        .report;
+        .report
+        .summary;
     assert_eq!(r.n_unbounded, 9 * r.n_trajectories);
-    assert!(r.miscoverage_gap <= r.aci_bound);
+    assert!(r.miscoverage_gap <= r.aci_bound.unwrap());
 }

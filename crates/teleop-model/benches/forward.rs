@@ -32,7 +32,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("ensemble_predict_7dof_5_members", |b| {
         b.iter(|| {
             ensemble
-                .predict_into(
+                .combine_into(
                     black_box(&s),
                     black_box(&u),
                     CombineMode::PaperExact,

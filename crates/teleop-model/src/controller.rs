@@ -103,11 +103,14 @@ impl BatchPrediction {
     }
 }
 
-/// Scratch for [`QuantileController::forward_into`]: the trunk's buffers plus the raw output.
+/// Scratch for [`QuantileController::forward_into`]: the trunk's buffers plus the raw output
+/// (and, for [`crate::Predictor::predict_into`], the `f32` prediction).
 #[derive(Debug, Clone, Default)]
 pub struct ControllerScratch {
     trunk: ForwardScratch,
     raw: Vec<f32>,
+    /// The `f32` output of the [`crate::Predictor`] implementation.
+    pub(crate) out: Prediction,
 }
 
 impl QuantileController {

@@ -69,7 +69,8 @@ impl EnsemblePrediction {
     }
 }
 
-/// Reusable buffers for [`GaussianEnsemble::predict_into`].
+/// Reusable buffers for [`GaussianEnsemble::combine_into`] (and its
+/// [`crate::Predictor`] implementation, which combines into `out`).
 #[derive(Debug, Clone, Default)]
 pub struct EnsembleScratch {
     trunk: ForwardScratch,
@@ -77,6 +78,15 @@ pub struct EnsembleScratch {
     means: Vec<f32>,
     vars: Vec<f32>,
     flat: Vec<f32>,
+    pub(crate) out: EnsemblePrediction,
+}
+
+impl EnsembleScratch {
+    /// The combined prediction of the last [`crate::Predictor::predict_into`]
+    /// (its half-widths and the paper's size, beside the bounds).
+    pub fn prediction(&self) -> &EnsemblePrediction {
+        &self.out
+    }
 }
 
 /// `M` Gaussian members sharing dimensions and variance head.
@@ -84,6 +94,7 @@ pub struct EnsembleScratch {
 pub struct GaussianEnsemble {
     members: Vec<Mlp>,
     metadata: ModelMetadata,
+    combine: CombineMode,
 }
 
 /// A trained ensemble with one loss history per member.
@@ -124,7 +135,11 @@ impl GaussianEnsemble {
         }
         let mut metadata = metadata;
         metadata.kind = NetworkKind::Gaussian;
-        Ok(Self { members, metadata })
+        Ok(Self {
+            members,
+            metadata,
+            combine: CombineMode::default(),
+        })
     }
 
     /// `members` randomly initialised members (PyTorch default init), member `i` seeded by
@@ -247,6 +262,19 @@ impl GaussianEnsemble {
     pub fn metadata(&self) -> &ModelMetadata {
         &self.metadata
     }
+    /// How [`crate::Predictor::predict_into`] combines the members (default
+    /// [`CombineMode::Mixture`] with `k = 1`); a checked `k > 0`.
+    pub fn with_combine(mut self, mode: CombineMode) -> Result<Self> {
+        check_combine(mode)?;
+        self.combine = mode;
+        Ok(self)
+    }
+
+    /// The combine mode of [`crate::Predictor::predict_into`].
+    pub fn combine(&self) -> CombineMode {
+        self.combine
+    }
+
     /// Variance head.
     pub fn variance_head(&self) -> VarianceHead {
         self.metadata.variance_head
@@ -316,7 +344,7 @@ impl GaussianEnsemble {
     }
 
     /// Combined prediction for one input. Allocation-free once `scratch` and `out` are sized.
-    pub fn predict_into(
+    pub fn combine_into(
         &self,
         state: &[f64],
         input: &[f64],
@@ -324,15 +352,7 @@ impl GaussianEnsemble {
         scratch: &mut EnsembleScratch,
         out: &mut EnsemblePrediction,
     ) -> Result<()> {
-        if let CombineMode::Mixture { k } = mode
-            && !(k > 0.0 && k.is_finite())
-        {
-            return Err(Error::InvalidParameter {
-                name: "k",
-                value: k,
-                range: "(0, inf)",
-            });
-        }
+        check_combine(mode)?;
         self.member_outputs_into(state, input, scratch)?;
         let a = self.config().action_dim;
         for v in [
@@ -360,7 +380,7 @@ impl GaussianEnsemble {
         mode: CombineMode,
     ) -> Result<EnsemblePrediction> {
         let mut out = EnsemblePrediction::default();
-        self.predict_into(
+        self.combine_into(
             state,
             input,
             mode,
@@ -368,6 +388,17 @@ impl GaussianEnsemble {
             &mut out,
         )?;
         Ok(out)
+    }
+}
+
+fn check_combine(mode: CombineMode) -> Result<()> {
+    match mode {
+        CombineMode::Mixture { k } if !(k > 0.0 && k.is_finite()) => Err(Error::InvalidParameter {
+            name: "k",
+            value: k,
+            range: "(0, inf)",
+        }),
+        _ => Ok(()),
     }
 }
 

@@ -89,6 +89,16 @@ pub enum Error {
         /// The length given.
         got: usize,
     },
+    /// An input value is NaN, infinite or too large for the network's `f32`.
+    #[error("{what}[{index}] = {value} is not a finite f32 (|x| <= 3.4e38)")]
+    OutOfF32Range {
+        /// Which vector (`"state"`, `"input"`).
+        what: &'static str,
+        /// Index within it.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
     /// A flat row-major buffer is not a whole number of rows.
     #[error("{what}: length {len} is not a multiple of the row width {width}")]
     RaggedRows {

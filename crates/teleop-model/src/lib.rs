@@ -9,6 +9,9 @@
 //!   ([`ControllerScratch`], [`Prediction`]).
 //! - [`GaussianEnsemble`]: the deep-ensemble baseline, `M` members predicting
 //!   `[mean | variance]`, combined per [`CombineMode`] into an [`EnsemblePrediction`].
+//! - [`Predictor`]: what a calibrated session asks of any controller, `(state, input) ->
+//!   (lower, mean, upper)` in `f64` ([`PredictorOutput`], widths in [`PredictorDims`]);
+//!   both networks implement it.
 //! - [`ControllerConfig`] (dimensions `S, L, H, A`), [`ModelMetadata`] (stored in the
 //!   safetensors header), [`Mlp`] (the shared six-layer trunk) and the [`Model`] trait.
 //! - Training: [`TrainOptions`] checked into [`ValidTrainOptions`], [`TrainingData`],
@@ -46,6 +49,7 @@ pub mod ensemble;
 pub mod error;
 pub mod io;
 pub mod network;
+pub mod predictor;
 pub mod standardize;
 pub mod train;
 
@@ -58,6 +62,7 @@ pub use ensemble::{
 };
 pub use error::{Error, Result};
 pub use network::{ForwardScratch, Linear, Mlp, Model};
+pub use predictor::{Predictor, PredictorDims, PredictorKind, PredictorOutput, check_f32_range};
 pub use standardize::InputStandardizer;
 pub use train::{
     EpochReport, Objective, TrainOptions, Trained, Trainer, TrainingData, ValidTrainOptions,

@@ -72,7 +72,7 @@ fn steady_state_inference_does_not_allocate() {
         for mode in [CombineMode::PaperExact, CombineMode::Mixture { k: 1.0 }] {
             let n = allocations(|s, u| {
                 ensemble
-                    .predict_into(s, u, mode, &mut scratch, &mut out)
+                    .combine_into(s, u, mode, &mut scratch, &mut out)
                     .unwrap()
             });
             assert_eq!(

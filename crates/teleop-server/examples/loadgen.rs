@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_runtime::{Durability, ServeConfig, Server};
+use teleop_server::{Durability, ServeConfig, Server};
 use tungstenite::Message;
 
 /// Heading of the section in BENCHMARKS.md.

@@ -49,37 +49,6 @@ pub enum Error {
         /// The underlying error.
         source: std::io::Error,
     },
-    /// The calibration method name is not one this runtime can persist.
-    #[error(
-        "unknown calibration method {name:?} (expected acqr, pid, dtaci, persistent-acqr, persistent-pid or persistent-dtaci)"
-    )]
-    UnknownMethod {
-        /// The name given.
-        name: String,
-    },
-    /// A vector has the wrong length.
-    #[error("{what} has {got} values, expected {expected}")]
-    DimensionMismatch {
-        /// Which vector (`state`, `input`, `action`).
-        what: &'static str,
-        /// Expected length.
-        expected: usize,
-        /// Given length.
-        got: usize,
-    },
-    /// A value is NaN or infinite.
-    #[error("{what}[{index}] is not finite ({value})")]
-    NonFinite {
-        /// Which vector.
-        what: &'static str,
-        /// Index within it.
-        index: usize,
-        /// The value.
-        value: f64,
-    },
-    /// `feedback` was called with no pending decision.
-    #[error("feedback needs a decision first: call decide before feedback")]
-    NoPendingDecision,
     /// The feedback names a step other than the pending decision.
     #[error("feedback is for step {got}, but the pending decision is step {expected}")]
     StaleFeedback {
@@ -112,14 +81,6 @@ pub enum Error {
     ModelChanged {
         /// The controller path.
         path: PathBuf,
-    },
-    /// The controller's action dimension differs from the stored session's.
-    #[error("the stored session has {stored} action dimensions, the controller {model}")]
-    ModelDimensions {
-        /// Stored dimension.
-        stored: usize,
-        /// The controller's.
-        model: usize,
     },
     /// The step log does not replay to the values it recorded.
     #[error("session {id}: the step log is inconsistent at step {step}: {reason}")]
@@ -160,6 +121,24 @@ pub enum Error {
         addr: std::net::SocketAddr,
     },
     /// A lock was poisoned by a panic in another thread.
+    /// The database was written by another version of the schema.
+    #[error("{}: database schema version {found}, this server writes version {expected}; use a new --db file", path.display())]
+    SchemaVersion {
+        /// The database file.
+        path: PathBuf,
+        /// The version found.
+        found: i64,
+        /// The version this server writes.
+        expected: i64,
+    },
+    /// A session could not be stepped or configured.
+    #[error("{source}")]
+    Session {
+        /// The session's error.
+        #[from]
+        source: teleop_session::Error,
+    },
+    /// A lock was poisoned by a panicking thread (a bug).
     #[error("internal state lock poisoned")]
     Poisoned,
 }

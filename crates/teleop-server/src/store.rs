@@ -33,14 +33,18 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
+use conformal::{AnyCalibrator, CalibratorState};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 use teleop_data::{Transitions, TransitionsBuilder};
 use teleop_model::QuantileController;
+use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::error::{Error, Result};
-use crate::method::{CalibratorState, SessionCalibrator, SessionSettings, ValidSessionSettings};
-use crate::session::Session;
+
+/// A live session of the server: the quantile controller shared by every
+/// session on the same file.
+pub type Session = teleop_session::Session<Arc<QuantileController>>;
 
 /// How hard each commit is pushed to disk (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -138,7 +142,7 @@ pub struct SessionInfo {
     /// Controller path (canonical).
     pub model: PathBuf,
     /// Calibration settings.
-    pub settings: SessionSettings,
+    pub settings: ValidSessionSettings,
     /// Acknowledged steps.
     pub steps: u64,
     /// Creation time, milliseconds since the Unix epoch.
@@ -185,30 +189,28 @@ fn now_ms() -> i64 {
 }
 
 /// Checks that `new` keeps the calibration of a session stored with
-/// `stored`: the same method, alpha, gamma and epsilon (beta may differ).
+/// `stored`: the same method with the same parameters (beta, which only sets
+/// the flag, may differ).
 pub fn check_compatible(
     user: &str,
-    stored: &SessionSettings,
+    stored: &ValidSessionSettings,
     new: &ValidSessionSettings,
 ) -> Result<()> {
-    let stored = stored.check()?;
-    let fields = [
-        ("method", stored.method() == new.method()),
-        ("alpha", stored.alpha().to_bits() == new.alpha().to_bits()),
-        ("gamma", stored.gamma().to_bits() == new.gamma().to_bits()),
-        (
-            "epsilon",
-            stored.epsilon().to_bits() == new.epsilon().to_bits(),
-        ),
-    ];
-    match fields.iter().find(|(_, same)| !same) {
-        Some((field, _)) => Err(Error::SettingsConflict {
-            user: user.to_owned(),
-            field,
-        }),
-        None => Ok(()),
-    }
+    let field = if stored.method().kind() != new.method().kind() {
+        "method"
+    } else if stored.method() != new.method() {
+        "method parameters (alpha, gamma, epsilon, ...)"
+    } else {
+        return Ok(());
+    };
+    Err(Error::SettingsConflict {
+        user: user.to_owned(),
+        field,
+    })
 }
+
+/// The schema this version writes; an older file is refused, not migrated.
+const SCHEMA_VERSION: i64 = 2;
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS sessions (
@@ -242,7 +244,7 @@ CREATE TABLE IF NOT EXISTS snapshots (
     n INTEGER NOT NULL,
     state TEXT NOT NULL
 );
-PRAGMA user_version = 1;
+PRAGMA user_version = 2;
 ";
 
 struct Row {
@@ -275,6 +277,19 @@ impl Store {
         )?;
         conn.pragma_update(None, "foreign_keys", "ON")?;
         conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        let version: i64 = conn.query_row("PRAGMA user_version", [], |r| r.get(0))?;
+        let tables: i64 = conn.query_row(
+            "SELECT COUNT(*) FROM sqlite_master WHERE type = 'table'",
+            [],
+            |r| r.get(0),
+        )?;
+        if tables > 0 && version != SCHEMA_VERSION {
+            return Err(Error::SchemaVersion {
+                path: path.to_path_buf(),
+                found: version,
+                expected: SCHEMA_VERSION,
+            });
+        }
         conn.execute_batch(SCHEMA)?;
         Ok(Self {
             conn,
@@ -387,15 +402,14 @@ impl Store {
             });
         }
         if let Some(info) = self.find(user, model.path())? {
-            let stored = info.settings;
-            let new = settings.settings();
-            check_compatible(user, &stored, &settings)?;
-            if new != stored {
+            check_compatible(user, &info.settings, &settings)?;
+            if settings != info.settings {
                 self.update_settings(info.id, &settings)?;
             }
             let session = self.resume(info.id, model)?;
             return Ok((info.id, session));
         }
+        let json = serde_json::to_string(&settings)?;
         let session = Session::new(model.controller().clone(), settings)?;
         self.conn.execute(
             "INSERT INTO sessions (user, model, model_hash, action_dim, settings, created_ms) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
@@ -404,7 +418,7 @@ impl Store {
                 model.path().to_string_lossy(),
                 model.hash() as i64,
                 model.controller().config().action_dim as i64,
-                serde_json::to_string(&settings.settings())?,
+                json,
                 now_ms()
             ],
         )?;
@@ -453,7 +467,7 @@ impl Store {
     pub fn update_settings(&mut self, id: i64, settings: &ValidSessionSettings) -> Result<()> {
         self.conn.execute(
             "UPDATE sessions SET settings = ?2 WHERE id = ?1",
-            params![id, serde_json::to_string(&settings.settings())?],
+            params![id, serde_json::to_string(settings)?],
         )?;
         Ok(())
     }
@@ -467,8 +481,7 @@ impl Store {
                 path: model.path().to_path_buf(),
             });
         }
-        let settings: SessionSettings = serde_json::from_str(&row.settings)?;
-        let settings = settings.check()?;
+        let settings: ValidSessionSettings = serde_json::from_str(&row.settings)?;
         let dim = row.action_dim as usize;
         let snap: Option<(i64, String)> = self
             .conn
@@ -481,17 +494,17 @@ impl Store {
         let (mut n, mut calibrator) = match snap {
             Some((n, json)) => {
                 let state: CalibratorState = serde_json::from_str(&json)?;
-                (n as u64, SessionCalibrator::from_state(state)?)
+                let c = AnyCalibrator::resume(state, settings.method(), dim).map_err(|_| {
+                    Error::CorruptLog {
+                        id,
+                        step: n as u64,
+                        reason: "the snapshot is for another method or dimension",
+                    }
+                })?;
+                (n as u64, c)
             }
-            None => (0, SessionCalibrator::new(&settings, dim)?),
+            None => (0, settings.method().build(dim)?),
         };
-        if !calibrator.is(settings.method()) || calibrator.dim() != dim {
-            return Err(Error::CorruptLog {
-                id,
-                step: n,
-                reason: "the snapshot is for another method or dimension",
-            });
-        }
         let mut stmt = self.conn.prepare(
             "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty FROM steps WHERE session = ?1 AND n >= ?2 ORDER BY n",
         )?;
@@ -510,7 +523,7 @@ impl Store {
                 unblob(&b, dim, id, n)
             };
             let (lo, mean, hi, truth) = (v(1)?, v(2)?, v(3)?, v(4)?);
-            let step = Session::replay(&mut calibrator, &lo, &mean, &hi, &truth)?;
+            let step = replay_step(&mut calibrator, &lo, &mean, &hi, &truth)?;
             let f = |i: usize| -> Result<f64> {
                 let x: Option<f64> = r.get(i)?;
                 Ok(x.unwrap_or(f64::NAN))
@@ -529,7 +542,12 @@ impl Store {
             }
             n += 1;
         }
-        Session::resume(model.controller().clone(), settings, calibrator, n)
+        Ok(Session::resume(
+            model.controller().clone(),
+            settings,
+            calibrator,
+            n,
+        )?)
     }
 
     /// Commits the step just completed by `session.feedback` (one
@@ -537,7 +555,7 @@ impl Store {
     /// Returns once the commit is done: only then acknowledge the step.
     pub fn commit_step(&mut self, id: i64, session: &Session) -> Result<()> {
         let Some(rec) = session.last_step() else {
-            return Err(Error::NoPendingDecision);
+            return Err(teleop_session::Error::NoPendingDecision.into());
         };
         let tx = self.conn.transaction()?;
         {

@@ -5,9 +5,7 @@
 
 use conformal::{IntervalKind, Step};
 use serde::{Deserialize, Serialize};
-
-use crate::method::SessionSettings;
-use crate::session::Decision;
+use teleop_session::{Decision, SessionSettings};
 
 /// `POST /v1/sessions`: create or open the session of `user` with the
 /// controller at `model`. Omitted settings take the stored session's
@@ -18,13 +16,15 @@ pub struct OpenRequest {
     pub user: String,
     /// Controller path (safetensors) on the server's file system.
     pub model: String,
-    /// Calibration method name (`acqr`, `pid`, `dtaci`, `persistent-*`).
+    /// Calibration method name (`acqr`, `pid`, `dtaci`, `persistent-*`, ...;
+    /// the names of [`conformal::MethodKind`]).
     #[serde(default)]
     pub method: Option<String>,
     /// Target miscoverage.
     #[serde(default)]
     pub alpha: Option<f64>,
-    /// ACI step size.
+    /// ACI step size (only the methods that have one: `acqr`, `acqr-paper`,
+    /// `persistent-acqr`).
     #[serde(default)]
     pub gamma: Option<f64>,
     /// Score floor.
@@ -44,7 +44,9 @@ pub struct SessionReply {
     pub user: String,
     /// Controller path (canonical).
     pub model: String,
-    /// Calibration settings in force.
+    /// The calibration method's name.
+    pub method: &'static str,
+    /// Calibration settings in force: the method with every parameter, and beta.
     pub settings: SessionSettings,
     /// Acknowledged steps so far (the next decision is step `steps`).
     pub steps: u64,

@@ -1,4 +1,4 @@
-//! Steady-state decide + feedback does not touch the heap (issue 8, item 1).
+//! Steady-state decide + feedback does not touch the heap (issues 7 and 8).
 //!
 //! Its own test binary, so the counting allocator is global here only; one
 //! test function, so no other test thread allocates while it measures.
@@ -7,11 +7,11 @@
 
 use std::alloc::System;
 use std::hint::black_box;
-use std::sync::Arc;
 
+use conformal::MethodKind as Method;
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_runtime::{Method, Session, SessionSettings};
+use teleop_session::{Session, SessionSettings};
 
 #[global_allocator]
 static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
@@ -26,8 +26,11 @@ fn sample(k: usize) -> ([f64; 7], [f64; 2], [f64; 7]) {
 /// Allocations (plus reallocations) during `measured` decide + feedback
 /// steps after `warm` ones.
 fn allocations(method: Method, warm: usize, measured: usize) -> usize {
-    let net = Arc::new(QuantileController::init(ControllerConfig::PAPER_7DOF, 5).unwrap());
-    let settings = SessionSettings::new().method(method).check().unwrap();
+    let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 5).unwrap();
+    let settings = SessionSettings::new()
+        .method(method.spec())
+        .check()
+        .unwrap();
     let mut session = Session::new(net, settings).unwrap();
     let inputs: Vec<_> = (0..warm + measured).map(sample).collect();
     for (s, u, a) in &inputs[..warm] {
@@ -45,8 +48,11 @@ fn allocations(method: Method, warm: usize, measured: usize) -> usize {
 }
 
 /// Methods whose memory is bounded: a sliding score window (the persistent
-/// methods) or PID's learning-rate window.
-const BOUNDED: [Method; 4] = [
+/// methods), PID's learning-rate window, or no scores at all.
+const BOUNDED: [Method; 7] = [
+    Method::Qr,
+    Method::QrPaper,
+    Method::SplitCqr,
     Method::Pid,
     Method::PersistentAcqr,
     Method::PersistentPid,
@@ -63,7 +69,7 @@ fn steady_state_decide_and_feedback_do_not_allocate() {
     // guarantee needs), so their containers double now and then: a constant
     // number of reallocations per doubling of T, O(log T) in all, an
     // amortised per-step rate that goes to zero.
-    for method in [Method::Acqr, Method::Dtaci] {
+    for method in [Method::Acqr, Method::AcqrPaper, Method::Dtaci] {
         for warm in [2000, 16000] {
             let n = allocations(method, warm, warm);
             eprintln!("{method}: {n} allocations in steps {warm}..{}", 2 * warm);

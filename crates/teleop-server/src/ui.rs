@@ -272,7 +272,7 @@ fn catalog_json(s: &UiState) -> Value {
         ],
         "models": models,
         "data": data,
-        "methods": ["acqr", "pid", "dtaci", "persistent-acqr", "persistent-pid", "persistent-dtaci"],
+        "methods": conformal::MethodKind::ALL.map(|m| m.name()),
     })
 }
 

@@ -8,11 +8,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
+use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_runtime::{
-    Durability, Error, Method, ModelHandle, ServeConfig, Server, Session, SessionSettings, Store,
-};
+use teleop_server::{Durability, Error, ModelHandle, ServeConfig, Server, Session, Store};
+use teleop_session::SessionSettings;
 use tungstenite::Message;
 
 const TIMEOUT: Duration = Duration::from_secs(10);
@@ -57,12 +57,17 @@ fn resumed_sessions_continue_bit_identically_for_every_method() {
     let db = dir.path().join("sessions.db");
     for (i, method) in Method::ALL.into_iter().enumerate() {
         let user = format!("user-{i}");
-        let settings = SessionSettings::new().method(method).check().unwrap();
+        let settings = SessionSettings::new()
+            .method(method.spec())
+            .check()
+            .unwrap();
         let (id, mut live) = {
             let mut store = Store::open(&db, Durability::Normal)
                 .unwrap()
                 .with_snapshot_every(300);
-            let (id, mut s) = store.open_session(&user, &handle, settings).unwrap();
+            let (id, mut s) = store
+                .open_session(&user, &handle, settings.clone())
+                .unwrap();
             // 700 steps: two snapshots (300, 600) and 100 logged steps after.
             for k in 0..700 {
                 let (st, u, a) = sample(k);
@@ -108,8 +113,11 @@ fn settings_and_model_changes_are_refused() {
     let handle = ModelHandle::load(&path).unwrap();
     let mut store = Store::open(&dir.path().join("db"), Durability::Full).unwrap();
     let acqr = SessionSettings::new().check().unwrap();
-    store.open_session("bob", &handle, acqr).unwrap();
-    let pid = SessionSettings::new().method(Method::Pid).check().unwrap();
+    store.open_session("bob", &handle, acqr.clone()).unwrap();
+    let pid = SessionSettings::new()
+        .method(Method::Pid.spec())
+        .check()
+        .unwrap();
     assert!(matches!(
         store.open_session("bob", &handle, pid),
         Err(Error::SettingsConflict {
@@ -119,9 +127,9 @@ fn settings_and_model_changes_are_refused() {
     ));
     // beta only sets the flag: it may change.
     let beta = SessionSettings::new().beta(0.7).check().unwrap();
-    let (id, s) = store.open_session("bob", &handle, beta).unwrap();
+    let (id, s) = store.open_session("bob", &handle, beta.clone()).unwrap();
     assert_eq!(s.settings().beta(), 0.7);
-    assert_eq!(store.info(id).unwrap().settings, beta.settings());
+    assert_eq!(store.info(id).unwrap().settings, beta);
     assert!(matches!(
         store.open_session("", &handle, acqr),
         Err(Error::InvalidUser { .. })
@@ -144,7 +152,7 @@ fn a_session_is_recorded_as_a_transitions_csv() {
     let handle = ModelHandle::load(&model(dir.path(), 3)).unwrap();
     let mut store = Store::open(&dir.path().join("db"), Durability::Normal).unwrap();
     let settings = SessionSettings::new()
-        .method(Method::PersistentPid)
+        .method(Method::PersistentPid.spec())
         .check()
         .unwrap();
     let (id, mut s) = store.open_session("carol", &handle, settings).unwrap();
@@ -564,7 +572,7 @@ fn malformed_messages_get_error_replies_and_the_session_survives() {
         json!({"user": "x", "model": dir.path().join("missing")}),
     );
     assert_eq!((status, e["code"].as_str()), (400, Some("io")));
-    let (status, e) = open(addr, "x", &path, "qr");
+    let (status, e) = open(addr, "x", &path, "ensemble");
     assert_eq!((status, e["code"].as_str()), (400, Some("unknown_method")));
     let (status, _) = http_json(addr, "GET", "/v1/health", Value::Null);
     assert_eq!(status, 200, "the server is still up");
@@ -717,7 +725,7 @@ fn concurrent_sessions_and_reopenings_do_not_interfere() {
     // Every session holds exactly its own 150 steps, computed as in-process.
     let net = Arc::new(QuantileController::load(&path).unwrap());
     let settings = SessionSettings::new()
-        .method(Method::PersistentDtaci)
+        .method(Method::PersistentDtaci.spec())
         .check()
         .unwrap();
     let mut reference = Session::new(net, settings).unwrap();

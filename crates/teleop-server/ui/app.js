@@ -368,7 +368,7 @@ async function tStart() {
     T.session = s; T.env = env; document.body.dataset.sessionEnv = env.id; T.hist = { u: [], alpha: [], lambda: [], flags: [] }; T.last = null;
     T.nFlags = 0; T.nCovered = 0; T.nSteps = 0;
     $('m-beta').textContent = fmt(s.settings.beta, 3);
-    msg($('t-msg'), `Session ${s.session} (${s.settings.method}, ${s.steps} earlier steps). Drive with the arrow keys.`);
+    msg($('t-msg'), `Session ${s.session} (${s.method}, ${s.steps} earlier steps). Drive with the arrow keys.`);
     setStatus('ok', 'Ready: push the joystick');
     tResetRobot();
     document.activeElement && document.activeElement.blur();

@@ -18,14 +18,14 @@ use axum::routing::{get, post};
 use axum::serve::ListenerExt;
 use serde::Serialize;
 
+use teleop_session::{Error as SessionError, SessionSettings};
+
 use crate::error::{Error, Result};
-use crate::method::{Method, SessionSettings};
 use crate::protocol::{
     ClientMessage, DecideRequest, DecisionReply, ErrorReply, FeedbackRequest, OpenRequest,
     SessionReply, StepReply,
 };
-use crate::session::Session;
-use crate::store::{Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, ModelHandle, Store};
+use crate::store::{Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, ModelHandle, Session, Store};
 
 /// Environment variable read for the access token when `--token` is absent.
 pub const TOKEN_ENV: &str = "CTELEOP_TOKEN";
@@ -191,22 +191,39 @@ impl ApiError {
     }
 }
 
+/// The status and code of a calibration-core error.
+fn calibration_code(e: &conformal::Error) -> (StatusCode, &'static str) {
+    match e {
+        conformal::Error::UnknownMethod { .. } => (StatusCode::BAD_REQUEST, "unknown_method"),
+        conformal::Error::NotAParameter { .. } => (StatusCode::BAD_REQUEST, "not_a_parameter"),
+        _ => (StatusCode::UNPROCESSABLE_ENTITY, "calibration"),
+    }
+}
+
 impl From<Error> for ApiError {
     fn from(e: Error) -> Self {
         use StatusCode as S;
         let (status, code) = match &e {
-            Error::DimensionMismatch { .. } => (S::UNPROCESSABLE_ENTITY, "dimension_mismatch"),
-            Error::NonFinite { .. } => (S::UNPROCESSABLE_ENTITY, "non_finite"),
-            Error::NoPendingDecision => (S::CONFLICT, "no_pending_decision"),
+            Error::Session { source } => match source {
+                SessionError::DimensionMismatch { .. } => {
+                    (S::UNPROCESSABLE_ENTITY, "dimension_mismatch")
+                }
+                SessionError::NonFinite { .. } => (S::UNPROCESSABLE_ENTITY, "non_finite"),
+                SessionError::NoPendingDecision => (S::CONFLICT, "no_pending_decision"),
+                SessionError::ModelDimensions { .. } => (S::CONFLICT, "model_changed"),
+                SessionError::SettingOutOfRange { .. } => {
+                    (S::UNPROCESSABLE_ENTITY, "setting_out_of_range")
+                }
+                SessionError::Calibration { source } => calibration_code(source),
+                SessionError::Model { .. } => (S::UNPROCESSABLE_ENTITY, "model"),
+                _ => (S::INTERNAL_SERVER_ERROR, "internal"),
+            },
             Error::StaleFeedback { .. } => (S::CONFLICT, "stale_feedback"),
             Error::SessionNotFound { .. } => (S::NOT_FOUND, "not_found"),
             Error::SettingsConflict { .. } => (S::CONFLICT, "settings_conflict"),
-            Error::ModelChanged { .. } | Error::ModelDimensions { .. } => {
-                (S::CONFLICT, "model_changed")
-            }
-            Error::UnknownMethod { .. } => (S::BAD_REQUEST, "unknown_method"),
+            Error::ModelChanged { .. } => (S::CONFLICT, "model_changed"),
             Error::InvalidUser { .. } => (S::BAD_REQUEST, "invalid_user"),
-            Error::Calibration { .. } => (S::UNPROCESSABLE_ENTITY, "calibration"),
+            Error::Calibration { source } => calibration_code(source),
             Error::Model { .. } => (S::BAD_REQUEST, "model"),
             Error::Io { .. } => (S::BAD_REQUEST, "io"),
             _ => (S::INTERNAL_SERVER_ERROR, "internal"),
@@ -260,17 +277,53 @@ fn parse<T: serde::de::DeserializeOwned>(body: &[u8]) -> std::result::Result<T, 
 }
 
 fn reply_of(live: &Live) -> SessionReply {
-    let c = *live.model.controller().config();
+    let dims = live.session.dims();
+    let settings = live.session.settings();
     SessionReply {
         session: live.id,
         user: live.user.clone(),
         model: live.model.path().to_string_lossy().into_owned(),
-        settings: live.session.settings().settings(),
+        method: settings.method().name(),
+        settings: settings.clone().into(),
         steps: live.session.steps(),
-        state_dim: c.state_dim,
-        input_dim: c.input_dim,
-        action_dim: c.action_dim,
+        state_dim: dims.state,
+        input_dim: dims.input,
+        action_dim: dims.action,
     }
+}
+
+/// The settings an open request asks for: a named method takes its defaults
+/// (the stored spec when it is the same method), then the given alpha, gamma
+/// and epsilon; omitted values keep the stored session's, or the defaults.
+fn requested_settings(
+    req: &OpenRequest,
+    stored: Option<&SessionSettings>,
+) -> Result<teleop_session::ValidSessionSettings> {
+    let base = stored.cloned().unwrap_or_default();
+    let mut method = match &req.method {
+        Some(name) => {
+            let kind: conformal::MethodKind = name.parse()?;
+            if kind == base.method.kind() {
+                base.method
+            } else {
+                kind.spec()
+            }
+        }
+        None => base.method,
+    };
+    if let Some(v) = req.alpha {
+        method = method.alpha(v);
+    }
+    if let Some(v) = req.gamma {
+        method = method.gamma(v)?;
+    }
+    if let Some(v) = req.epsilon {
+        method = method.epsilon(v);
+    }
+    let settings = SessionSettings::new()
+        .method(method)
+        .beta(req.beta.unwrap_or(base.beta));
+    Ok(settings.check()?)
 }
 
 impl App {
@@ -304,25 +357,10 @@ impl App {
         // Lock order everywhere: sessions map, then a session, then the store.
         let mut sessions = lock(&self.sessions)?;
         let stored = lock(&self.store)?.find(&req.user, model.path())?;
-        let mut s = stored
+        let stored_settings = stored
             .as_ref()
-            .map_or_else(SessionSettings::new, |i| i.settings);
-        if let Some(m) = &req.method {
-            s = s.method(m.parse::<Method>()?);
-        }
-        if let Some(v) = req.alpha {
-            s = s.alpha(v);
-        }
-        if let Some(v) = req.gamma {
-            s = s.gamma(v);
-        }
-        if let Some(v) = req.epsilon {
-            s = s.epsilon(v);
-        }
-        if let Some(v) = req.beta {
-            s = s.beta(v);
-        }
-        let settings = s.check()?;
+            .map(|i| SessionSettings::from(i.settings.clone()));
+        let settings = requested_settings(req, stored_settings.as_ref())?;
         if let Some(info) = &stored
             && let Some(live) = sessions.get(&info.id)
             && !lock(live)?.broken
@@ -337,7 +375,7 @@ impl App {
             }
             crate::store::check_compatible(&req.user, &info.settings, &settings)?;
             lock(&self.store)?.update_settings(info.id, &settings)?;
-            l.session.set_beta(settings.beta())?;
+            l.session.set_beta(settings.beta()).map_err(Error::from)?;
             return Ok(reply_of(&l));
         }
         let (id, session) = lock(&self.store)?.open_session(&req.user, &model, settings)?;
@@ -365,7 +403,7 @@ impl App {
         let d = l
             .session
             .decide(&req.state, &req.input)
-            .map_err(|e| ApiError::from(e).seq(req.seq))?;
+            .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
         to_json(&DecisionReply::new(req.seq, &d))
     }
 
@@ -381,7 +419,11 @@ impl App {
         }
         if let Some(t) = req.t {
             match l.session.pending() {
-                None => return Err(ApiError::from(Error::NoPendingDecision).seq(req.seq)),
+                None => {
+                    return Err(
+                        ApiError::from(Error::from(SessionError::NoPendingDecision)).seq(req.seq)
+                    );
+                }
                 Some(p) if p != t => {
                     return Err(ApiError::from(Error::StaleFeedback {
                         expected: p,
@@ -395,7 +437,7 @@ impl App {
         let step = l
             .session
             .feedback(&req.action)
-            .map_err(|e| ApiError::from(e).seq(req.seq))?;
+            .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
         let flagged = l.session.last_step().is_some_and(|r| r.flagged);
         let n = l.session.steps() - 1;
         let mut store = match lock(&self.store) {
@@ -489,7 +531,7 @@ async fn session_state(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>) -
         "session": l.id,
         "steps": l.session.steps(),
         "pending": l.session.pending(),
-        "settings": l.session.settings().settings(),
+        "settings": l.session.settings(),
         "calibrator": l.session.calibrator().state(),
     }))?)
 }

@@ -1,0 +1,63 @@
+//! The live system: every user's calibrated sessions kept in SQLite and
+//! served over HTTP and WebSocket, with a web UI.
+//!
+//! A session itself ([`teleop_session::Session`]: decide, then feedback) lives
+//! in `teleop-session`; this crate persists and serves it.
+//!
+//! - [`Store`]: every user's sessions in SQLite (WAL): a step log committed
+//!   before each feedback is acknowledged, plus periodic snapshots, so a
+//!   killed server resumes every calibrator bit for bit; sessions export as
+//!   transitions CSV ([`Store::write_transitions`]). [`Session`] is a session
+//!   over a shared quantile controller ([`ModelHandle`]).
+//! - [`ServeConfig`], [`Server`], [`serve`]: the HTTP + WebSocket server of
+//!   `cteleop serve` (messages in [`protocol`]).
+//! - [`UiConfig`], [`ui_router`], [`serve_blocking_with_ui`]: the embedded
+//!   web page (teleoperate and label modes) and its helper endpoints under
+//!   `/v1/ui` (docs/ui.md); the simulators' helpers it needs stay here.
+//!
+//! ```
+//! use teleop_server::{Durability, ModelHandle, Store};
+//! use teleop_session::SessionSettings;
+//!
+//! let dir = tempfile::tempdir()?;
+//! let net = teleop_model::QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 7)?;
+//! net.save(dir.path().join("net.safetensors"))?;
+//! let model = ModelHandle::load(&dir.path().join("net.safetensors"))?;
+//! let mut store = Store::open(&dir.path().join("db.sqlite"), Durability::Normal)?;
+//! let settings = SessionSettings::new().method("persistent-pid".parse()?).check()?;
+//! let (id, mut session) = store.open_session("alice", &model, settings.clone())?;
+//! session.decide(&[0.0; 7], &[0.3, -0.1])?;
+//! session.feedback(&[0.001; 7])?;
+//! store.commit_step(id, &session)?; // acknowledged only once committed
+//! let resumed = store.resume(id, &model)?;
+//! assert_eq!(resumed.calibrator().state(), session.calibrator().state());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+mod error;
+pub mod protocol;
+mod server;
+mod store;
+mod ui;
+
+pub use error::{Error, Result};
+pub use server::{
+    MIN_TOKEN_LEN, ServeConfig, Server, TOKEN_ENV, ValidServeConfig, serve, serve_blocking,
+};
+pub use store::{
+    Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN, ModelHandle, Session,
+    SessionInfo, Store, check_compatible,
+};
+pub use ui::{UiConfig, serve_blocking_with_ui, ui_router};
+
+#[cfg(test)]
+mod tests {
+    fn assert_send_sync<T: Send + Sync>() {}
+
+    #[test]
+    fn sessions_are_send_and_sync() {
+        assert_send_sync::<super::Session>();
+        assert_send_sync::<super::Error>();
+    }
+}

@@ -1,0 +1,67 @@
+//! Errors of a session.
+
+/// What can go wrong configuring or stepping a session. A call that returns
+/// an error has changed nothing.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// The calibration core refused a setting or a value.
+    #[error("calibration: {source}")]
+    Calibration {
+        /// The calibrator's error.
+        #[from]
+        source: conformal::Error,
+    },
+    /// The controller refused its input or failed.
+    #[error("controller: {source}")]
+    Model {
+        /// The model's error.
+        #[from]
+        source: teleop_model::Error,
+    },
+    /// A vector has the wrong length.
+    #[error("{what} has {got} values, expected {expected}")]
+    DimensionMismatch {
+        /// Which vector (`state`, `input`, `action`, `lower`, ...).
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// A value is NaN, infinite, or beyond the `f32` range the controllers
+    /// compute in (`|x| > 3.4e38`).
+    #[error("{what}[{index}] = {value} is not a finite f32 value")]
+    NonFinite {
+        /// Which vector.
+        what: &'static str,
+        /// Index within it.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// `feedback` was called without a pending decision.
+    #[error("feedback needs a decision first: call decide before feedback")]
+    NoPendingDecision,
+    /// A saved calibrator has another action width than the controller.
+    #[error("the saved calibrator has {stored} action dimensions, the controller {model}")]
+    ModelDimensions {
+        /// The saved calibrator's width.
+        stored: usize,
+        /// The controller's width.
+        model: usize,
+    },
+    /// A setting is outside the range a live session accepts.
+    #[error("{name} = {value} is outside the range a session accepts ({range})")]
+    SettingOutOfRange {
+        /// The setting.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The accepted range, in words.
+        range: &'static str,
+    },
+}
+
+/// Result with this crate's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;

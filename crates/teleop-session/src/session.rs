@@ -1,0 +1,453 @@
+//! One user's session with one controller: decide, then feedback.
+
+use conformal::{AnyCalibrator, Calibrator, IntervalKind, Prediction, Step, UncertaintyMonitor};
+use teleop_model::{Predictor, PredictorDims, PredictorOutput};
+
+use crate::error::{Error, Result};
+use crate::settings::ValidSessionSettings;
+
+/// What the controller decided for one `(state, input)`: the action to
+/// execute, its calibrated interval and whether the robot should stop or
+/// ask for help.
+///
+/// Borrowed from the [`Session`]'s buffers, so producing it allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision<'a> {
+    /// Index of this step in the session (0-based); the feedback for it is
+    /// step `t` of the log.
+    pub t: u64,
+    /// The controller's point prediction (its mean head), per joint.
+    pub action: &'a [f64],
+    /// Calibrated lower bound per joint (`-inf` when unbounded).
+    pub lower: &'a [f64],
+    /// Calibrated upper bound per joint (`+inf` when unbounded).
+    pub upper: &'a [f64],
+    /// `U_t = ||upper - lower||_2` (paper eq. 11); `inf` when unbounded.
+    pub uncertainty: f64,
+    /// `U_t > beta`: stop, or ask the person for help.
+    pub flagged: bool,
+    /// Bounded, unbounded or empty.
+    pub kind: IntervalKind,
+}
+
+/// The last completed step, as the persistence layer records it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRecord<'a> {
+    /// Index of the step in the session.
+    pub n: u64,
+    /// Robot state given to `decide`.
+    pub state: &'a [f64],
+    /// Low-dimensional input given to `decide`.
+    pub input: &'a [f64],
+    /// The controller's predicted lower bound.
+    pub pred_lower: &'a [f64],
+    /// The controller's predicted mean.
+    pub pred_mean: &'a [f64],
+    /// The controller's predicted upper bound.
+    pub pred_upper: &'a [f64],
+    /// The intended action given to `feedback`.
+    pub truth: &'a [f64],
+    /// What the calibrator reported.
+    pub step: Step,
+    /// Whether the decision was flagged.
+    pub flagged: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    uncertainty: f64,
+    flagged: bool,
+    kind: IntervalKind,
+}
+
+/// The largest magnitude a value may have: the controllers compute in `f32`.
+const F32_MAX: f64 = f32::MAX as f64;
+
+/// Checks a vector's length and that every value is a finite `f32`.
+fn check(what: &'static str, v: &[f64], expected: usize) -> Result<()> {
+    if v.len() != expected {
+        return Err(Error::DimensionMismatch {
+            what,
+            expected,
+            got: v.len(),
+        });
+    }
+    match v
+        .iter()
+        .position(|x| !(x.is_finite() && x.abs() <= F32_MAX))
+    {
+        Some(index) => Err(Error::NonFinite {
+            what,
+            index,
+            value: v[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// One user's session with one controller: the control step every front
+/// end runs (the replays, the benchmarks, the server, the Python package).
+///
+/// Per control step call [`Session::decide`] with the robot state and the
+/// person's low-dimensional input, act on the [`Decision`], and once the
+/// intended action is known call [`Session::feedback`], which updates the
+/// calibrator. Every buffer is allocated at construction, so in steady state
+/// neither call allocates (checked by `tests/alloc.rs`).
+///
+/// A refused call (a wrong length, NaN, infinity or a value beyond `f32`, a
+/// feedback without a decision) returns a typed error and changes nothing:
+/// not the pending decision, not the calibrator. A second `decide` before
+/// `feedback` supersedes the first.
+///
+/// ```
+/// use teleop_model::{ControllerConfig, QuantileController};
+/// use teleop_session::{Session, SessionSettings};
+///
+/// let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 1)?;
+/// let settings = SessionSettings::new()
+///     .method("pid".parse()?)
+///     .beta(0.5)
+///     .check()?;
+/// let mut session = Session::new(net, settings)?;
+/// for k in 0..50 {
+///     let x = k as f64 * 0.01;
+///     let d = session.decide(&[x; 7], &[0.3, -0.1])?;
+///     assert_eq!(d.action.len(), 7);
+///     if d.flagged {
+///         // U_t > beta: stop the arm, or ask the person for help.
+///     }
+///     session.feedback(&[0.002 * x; 7])?; // the intended action, known after the fact
+/// }
+/// assert_eq!(session.steps(), 50);
+/// assert!(session.feedback(&[0.0; 7]).is_err(), "feedback needs a new decision");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug)]
+pub struct Session<P: Predictor> {
+    predictor: P,
+    scratch: P::Scratch,
+    dims: PredictorDims,
+    settings: ValidSessionSettings,
+    monitor: UncertaintyMonitor,
+    calibrator: AnyCalibrator,
+    /// The predictor's output of the decide in progress.
+    out: PredictorOutput,
+    /// The pending (or last) decision's inputs, prediction and interval.
+    state: Vec<f64>,
+    input: Vec<f64>,
+    pred: PredictorOutput,
+    ilower: Vec<f64>,
+    iupper: Vec<f64>,
+    truth: Vec<f64>,
+    pending: Option<Pending>,
+    last: Option<(Step, bool)>,
+    steps: u64,
+}
+
+impl<P: Predictor> Session<P> {
+    /// A fresh session for `predictor` with a new calibrator.
+    pub fn new(predictor: P, settings: ValidSessionSettings) -> Result<Self> {
+        let calibrator = settings.method().build(predictor.dims().action)?;
+        Self::resume(predictor, settings, calibrator, 0)
+    }
+
+    /// A session continuing from `calibrator`, which has seen `steps` feedbacks.
+    pub fn resume(
+        predictor: P,
+        settings: ValidSessionSettings,
+        calibrator: AnyCalibrator,
+        steps: u64,
+    ) -> Result<Self> {
+        let dims = predictor.dims();
+        if calibrator.dim() != dims.action {
+            return Err(Error::ModelDimensions {
+                stored: calibrator.dim(),
+                model: dims.action,
+            });
+        }
+        let a = dims.action;
+        let mut session = Self {
+            monitor: settings.monitor(),
+            predictor,
+            scratch: P::Scratch::default(),
+            dims,
+            settings,
+            calibrator,
+            out: PredictorOutput::new(a),
+            state: vec![0.0; dims.state],
+            input: vec![0.0; dims.input],
+            pred: PredictorOutput::new(a),
+            ilower: vec![0.0; a],
+            iupper: vec![0.0; a],
+            truth: vec![0.0; a],
+            pending: None,
+            last: None,
+            steps,
+        };
+        // One prediction sizes the scratch buffers, so the first real decide
+        // does not allocate either.
+        let (s, u) = (vec![0.0; dims.state], vec![0.0; dims.input]);
+        session
+            .predictor
+            .predict_into(&s, &u, &mut session.scratch, &mut session.out)?;
+        Ok(session)
+    }
+
+    /// The controller.
+    pub fn predictor(&self) -> &P {
+        &self.predictor
+    }
+
+    /// The controller's buffers after the last prediction, for what a model
+    /// reports beyond its bounds (e.g. an ensemble's half-widths).
+    pub fn scratch(&self) -> &P::Scratch {
+        &self.scratch
+    }
+
+    /// The controller's widths.
+    pub fn dims(&self) -> PredictorDims {
+        self.dims
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &ValidSessionSettings {
+        &self.settings
+    }
+
+    /// The calibrator.
+    pub fn calibrator(&self) -> &AnyCalibrator {
+        &self.calibrator
+    }
+
+    /// Feedbacks applied since the session was created (across restarts).
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The step index of the pending decision, if any.
+    pub fn pending(&self) -> Option<u64> {
+        self.pending.map(|_| self.steps)
+    }
+
+    /// Changes the monitor threshold (it does not affect calibration).
+    pub fn set_beta(&mut self, beta: f64) -> Result<()> {
+        let settings = self.settings.with_beta(beta)?;
+        self.monitor = settings.monitor();
+        self.settings = settings;
+        Ok(())
+    }
+
+    /// Starts a new trajectory: the calibrator resets as its method says (a
+    /// persistent method keeps what it learned); a pending decision is dropped.
+    pub fn start_trajectory(&mut self) {
+        self.calibrator.reset();
+        self.pending = None;
+    }
+
+    /// Warm-starts the calibrator from held-out scores (persistent methods
+    /// and split CQR; see [`conformal::AnyCalibrator::warm_start`]).
+    pub fn warm_start(&mut self, scores: &[f64]) -> Result<()> {
+        Ok(self.calibrator.warm_start(scores)?)
+    }
+
+    /// Runs the controller on `(state, input)` and calibrates its interval.
+    ///
+    /// `state` must have the controller's `S` values and `input` its `L`,
+    /// each a finite `f32`; otherwise the error names the vector and index,
+    /// and nothing changes.
+    pub fn decide(&mut self, state: &[f64], input: &[f64]) -> Result<Decision<'_>> {
+        check("state", state, self.dims.state)?;
+        check("input", input, self.dims.input)?;
+        self.predictor
+            .predict_into(state, input, &mut self.scratch, &mut self.out)?;
+        let interval = self.calibrator.interval(Prediction::new(
+            &self.out.lower,
+            &self.out.mean,
+            &self.out.upper,
+        ))?;
+        // Nothing failed: the decision becomes the pending one.
+        let flag = self.monitor.check(interval);
+        self.ilower.copy_from_slice(&interval.lower);
+        self.iupper.copy_from_slice(&interval.upper);
+        let kind = interval.kind;
+        self.state.copy_from_slice(state);
+        self.input.copy_from_slice(input);
+        self.pred.lower.copy_from_slice(&self.out.lower);
+        self.pred.mean.copy_from_slice(&self.out.mean);
+        self.pred.upper.copy_from_slice(&self.out.upper);
+        self.pending = Some(Pending {
+            uncertainty: flag.uncertainty,
+            flagged: flag.flagged,
+            kind,
+        });
+        Ok(self.decision())
+    }
+
+    /// The pending decision again, if there is one.
+    pub fn pending_decision(&self) -> Option<Decision<'_>> {
+        self.pending.map(|_| self.decision())
+    }
+
+    /// The controller's prediction behind the pending (or last) decision.
+    pub fn prediction(&self) -> &PredictorOutput {
+        &self.pred
+    }
+
+    fn decision(&self) -> Decision<'_> {
+        let p = self.pending.unwrap_or(Pending {
+            uncertainty: f64::INFINITY,
+            flagged: true,
+            kind: IntervalKind::Unbounded,
+        });
+        Decision {
+            t: self.steps,
+            action: &self.pred.mean,
+            lower: &self.ilower,
+            upper: &self.iupper,
+            uncertainty: p.uncertainty,
+            flagged: p.flagged,
+            kind: p.kind,
+        }
+    }
+
+    /// Tells the calibrator the action the person intended for the pending
+    /// decision; returns what the calibration step did. The action must have
+    /// `A` finite `f32` values; otherwise nothing changes.
+    pub fn feedback(&mut self, intended_action: &[f64]) -> Result<Step> {
+        let Some(p) = self.pending else {
+            return Err(Error::NoPendingDecision);
+        };
+        check("action", intended_action, self.truth.len())?;
+        let step = self.calibrator.observe(intended_action)?;
+        self.truth.copy_from_slice(intended_action);
+        self.pending = None;
+        self.last = Some((step, p.flagged));
+        self.steps += 1;
+        Ok(step)
+    }
+
+    /// The step completed by the last successful [`Session::feedback`].
+    pub fn last_step(&self) -> Option<StepRecord<'_>> {
+        self.last.map(|(step, flagged)| StepRecord {
+            n: self.steps - 1,
+            state: &self.state,
+            input: &self.input,
+            pred_lower: &self.pred.lower,
+            pred_mean: &self.pred.mean,
+            pred_upper: &self.pred.upper,
+            truth: &self.truth,
+            step,
+            flagged,
+        })
+    }
+}
+
+/// Re-applies a logged step to a calibrator without the controller (how a
+/// store resumes a session from its log).
+pub fn replay_step(
+    calibrator: &mut AnyCalibrator,
+    lower: &[f64],
+    mean: &[f64],
+    upper: &[f64],
+    truth: &[f64],
+) -> Result<Step> {
+    calibrator.interval(Prediction::new(lower, mean, upper))?;
+    Ok(calibrator.observe(truth)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::settings::SessionSettings;
+    use conformal::MethodKind;
+    use teleop_model::{ControllerConfig, QuantileController};
+
+    fn session(method: MethodKind) -> Session<QuantileController> {
+        let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 3).unwrap();
+        let settings = SessionSettings::new()
+            .method(method.spec())
+            .check()
+            .unwrap();
+        Session::new(net, settings).unwrap()
+    }
+
+    #[test]
+    fn bad_input_is_a_typed_error_and_changes_nothing() {
+        let mut s = session(MethodKind::Acqr);
+        assert!(matches!(
+            s.feedback(&[0.0; 7]),
+            Err(Error::NoPendingDecision)
+        ));
+        assert!(matches!(
+            s.decide(&[0.0; 6], &[0.0; 2]),
+            Err(Error::DimensionMismatch {
+                what: "state",
+                expected: 7,
+                got: 6
+            })
+        ));
+        assert!(matches!(
+            s.decide(&[0.0; 7], &[f64::NAN, 0.0]),
+            Err(Error::NonFinite {
+                what: "input",
+                index: 0,
+                ..
+            })
+        ));
+        let before = s.decide(&[0.1; 7], &[0.2, 0.3]).unwrap().action.to_vec();
+        assert!(s.decide(&[0.1; 7], &[0.2]).is_err());
+        assert!(matches!(
+            s.decide(&[1e39, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], &[0.2, 0.3]),
+            Err(Error::NonFinite {
+                what: "state",
+                index: 0,
+                ..
+            })
+        ));
+        assert_eq!(s.pending_decision().unwrap().action, &before[..]);
+        assert!(matches!(
+            s.feedback(&[0.0; 3]),
+            Err(Error::DimensionMismatch { what: "action", .. })
+        ));
+        assert!(matches!(
+            s.feedback(&[0.0, 0.0, 0.0, f64::INFINITY, 0.0, 0.0, 0.0]),
+            Err(Error::NonFinite {
+                what: "action",
+                index: 3,
+                ..
+            })
+        ));
+        assert!(s.feedback(&[1e39, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).is_err());
+        assert_eq!(s.steps(), 0);
+        assert_eq!(s.feedback(&[0.0; 7]).unwrap().t, 0);
+        assert_eq!(s.steps(), 1);
+        assert_eq!(s.calibrator().state(), {
+            let mut t = session(MethodKind::Acqr);
+            t.decide(&[0.1; 7], &[0.2, 0.3]).unwrap();
+            t.feedback(&[0.0; 7]).unwrap();
+            t.calibrator().state()
+        });
+    }
+
+    #[test]
+    fn decisions_are_flagged_by_beta() {
+        let mut s = session(MethodKind::Pid);
+        s.set_beta(1e6).unwrap();
+        let d = s.decide(&[0.0; 7], &[0.0; 2]).unwrap();
+        assert_eq!(d.kind, IntervalKind::Bounded, "PID is bounded from step 0");
+        assert!(!d.flagged);
+        s.set_beta(0.0).unwrap();
+        assert!(s.decide(&[0.0; 7], &[0.0; 2]).unwrap().flagged);
+        assert!(s.set_beta(-1.0).is_err());
+        assert_eq!(s.settings().beta(), 0.0, "a refused beta changes nothing");
+    }
+
+    #[test]
+    fn a_fresh_acqr_interval_is_unbounded_and_flagged() {
+        let mut s = session(MethodKind::Acqr);
+        let d = s.decide(&[0.0; 7], &[0.5, -0.2]).unwrap();
+        assert!(d.flagged);
+        assert_eq!(d.kind, IntervalKind::Unbounded);
+        assert_eq!(d.uncertainty, f64::INFINITY);
+    }
+}

@@ -1,0 +1,185 @@
+//! A session's settings: the calibration method and the monitor's threshold,
+//! checked once, with the ranges a live session accepts.
+
+use conformal::{MethodSpec, UncertaintyMonitor, ValidMethodSpec};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Default uncertainty threshold `beta` (the paper's goal-reaching value).
+pub const DEFAULT_BETA: f64 = 0.05;
+
+/// The ranges a live session accepts. They are narrower than what the
+/// calibration core allows: a value outside them is legal mathematics but no
+/// setting a person should be driven with (alpha 0.9999999999 never flags,
+/// gamma 1e308 leaves intervals unbounded for ever).
+pub mod ranges {
+    /// Target miscoverage alpha: `[ALPHA_MIN, ALPHA_MAX]`.
+    pub const ALPHA_MIN: f64 = 0.001;
+    /// See [`ALPHA_MIN`].
+    pub const ALPHA_MAX: f64 = 0.5;
+    /// ACI step size gamma: `(0, GAMMA_MAX]`.
+    pub const GAMMA_MAX: f64 = 1.0;
+    /// Uncertainty threshold beta, in action units: `[0, BETA_MAX]`.
+    pub const BETA_MAX: f64 = 1e6;
+    /// Score window of the windowed methods: `[1, WINDOW_MAX]` scores.
+    pub const WINDOW_MAX: usize = 10_000_000;
+}
+
+/// Unchecked settings of a session; [`SessionSettings::check`] turns them
+/// into [`ValidSessionSettings`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionSettings {
+    /// The calibration method and its parameters (default exact ACQR).
+    pub method: MethodSpec,
+    /// A step with `U_t > beta` is flagged (default [`DEFAULT_BETA`]).
+    pub beta: f64,
+}
+
+impl Default for SessionSettings {
+    fn default() -> Self {
+        Self {
+            method: MethodSpec::default(),
+            beta: DEFAULT_BETA,
+        }
+    }
+}
+
+impl SessionSettings {
+    /// The defaults: exact ACQR (alpha 0.1, gamma 0.005, eps 0.001), beta 0.05.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The calibration method.
+    pub fn method(mut self, method: MethodSpec) -> Self {
+        self.method = method;
+        self
+    }
+
+    /// The uncertainty threshold, in `[0, 1e6]`.
+    pub fn beta(mut self, beta: f64) -> Self {
+        self.beta = beta;
+        self
+    }
+
+    /// Checks every value once, against the calibration core and against
+    /// the session [`ranges`].
+    pub fn check(self) -> Result<ValidSessionSettings> {
+        let method = self.method.check()?;
+        let monitor = UncertaintyMonitor::new(self.beta)?;
+        check_ranges(&method, self.beta)?;
+        Ok(ValidSessionSettings { method, monitor })
+    }
+}
+
+fn check_ranges(method: &ValidMethodSpec, beta: f64) -> Result<()> {
+    use ranges::*;
+    let out = |name, value, range| Err(Error::SettingOutOfRange { name, value, range });
+    let alpha = method.alpha();
+    if !(ALPHA_MIN..=ALPHA_MAX).contains(&alpha) {
+        return out("alpha", alpha, "0.001 to 0.5");
+    }
+    if let Some(gamma) = method.gamma()
+        && gamma > GAMMA_MAX
+    {
+        return out("gamma", gamma, "above 0, at most 1");
+    }
+    if beta > BETA_MAX {
+        return out("beta", beta, "0 to 1e6");
+    }
+    if let Some(w) = method.window()
+        && w > WINDOW_MAX
+    {
+        return out("window", w as f64, "1 to 1e7 scores");
+    }
+    Ok(())
+}
+
+/// Checked [`SessionSettings`]. Serialises as the unchecked form and
+/// deserialises through [`SessionSettings::check`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "SessionSettings", into = "SessionSettings")]
+pub struct ValidSessionSettings {
+    method: ValidMethodSpec,
+    monitor: UncertaintyMonitor,
+}
+
+impl TryFrom<SessionSettings> for ValidSessionSettings {
+    type Error = Error;
+
+    fn try_from(s: SessionSettings) -> Result<Self> {
+        s.check()
+    }
+}
+
+impl From<ValidSessionSettings> for SessionSettings {
+    fn from(v: ValidSessionSettings) -> Self {
+        Self {
+            method: v.method.into(),
+            beta: v.monitor.beta(),
+        }
+    }
+}
+
+impl ValidSessionSettings {
+    /// The calibration method.
+    pub fn method(&self) -> &ValidMethodSpec {
+        &self.method
+    }
+
+    /// The uncertainty monitor (its threshold beta).
+    pub fn monitor(&self) -> UncertaintyMonitor {
+        self.monitor
+    }
+
+    /// The threshold beta.
+    pub fn beta(&self) -> f64 {
+        self.monitor.beta()
+    }
+
+    /// The same settings with another threshold (calibration unchanged).
+    pub fn with_beta(&self, beta: f64) -> Result<Self> {
+        SessionSettings::from(self.clone()).beta(beta).check()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_check_and_round_trip_through_json() {
+        let v = SessionSettings::new().check().unwrap();
+        assert_eq!(v.method().name(), "acqr");
+        assert_eq!(v.beta(), DEFAULT_BETA);
+        let json = serde_json::to_string(&v).unwrap();
+        let back: ValidSessionSettings = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, v);
+    }
+
+    #[test]
+    fn every_out_of_range_value_is_refused() {
+        let acqr = MethodSpec::default();
+        for s in [
+            SessionSettings::new().method(acqr.clone().alpha(0.9999999999)),
+            SessionSettings::new().method(acqr.clone().alpha(0.0001)),
+            SessionSettings::new().method(acqr.clone().alpha(1.5)),
+            SessionSettings::new().method(acqr.clone().gamma(1e308).unwrap()),
+            SessionSettings::new().method(acqr.clone().gamma(0.0).unwrap()),
+            SessionSettings::new().method(acqr.clone().epsilon(-1.0)),
+            SessionSettings::new().beta(f64::NAN),
+            SessionSettings::new().beta(-1.0),
+            SessionSettings::new().beta(1e7),
+        ] {
+            assert!(s.clone().check().is_err(), "{s:?}");
+        }
+        assert!(
+            SessionSettings::new()
+                .method(acqr.gamma(1.0).unwrap().alpha(0.5))
+                .beta(1e6)
+                .check()
+                .is_ok()
+        );
+    }
+}
