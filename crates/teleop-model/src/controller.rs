@@ -347,7 +347,11 @@ impl Model for QuantileController {
 }
 
 /// Where the paper data lives: `$CTELEOP_PAPER_DATA`, else `../../../shared/paper-data`
-/// relative to this crate. `None` if the folder does not exist (tests then skip).
+/// relative to this crate. Every test that reads the authors' data gets its folder here.
+///
+/// When the folder does not exist: outside CI, a notice on stderr and `None` (the test
+/// then skips); under CI (`$CI` set and non-empty) a panic, so that a test needing the data
+/// fails instead of passing without it.
 #[cfg(test)]
 pub(crate) fn paper_data_dir() -> Option<std::path::PathBuf> {
     let p = std::env::var_os("CTELEOP_PAPER_DATA")
@@ -355,15 +359,27 @@ pub(crate) fn paper_data_dir() -> Option<std::path::PathBuf> {
         .unwrap_or_else(|| {
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/paper-data")
         });
-    if p.is_dir() {
-        Some(p)
-    } else {
-        eprintln!(
-            "skipping: paper data not found at {} (set CTELEOP_PAPER_DATA)",
-            p.display()
-        );
-        None
+    let ci = std::env::var_os("CI").is_some_and(|v| !v.is_empty());
+    existing_paper_data(p, ci)
+}
+
+/// `dir` if it is a folder; else `None` after a notice, or a panic when `ci`.
+#[cfg(test)]
+fn existing_paper_data(dir: std::path::PathBuf, ci: bool) -> Option<std::path::PathBuf> {
+    if dir.is_dir() {
+        return Some(dir);
     }
+    assert!(
+        !ci,
+        "paper data not found at {} and CI is set: tests that need the authors' data must \
+         not pass without it (set CTELEOP_PAPER_DATA to the data folder)",
+        dir.display()
+    );
+    eprintln!(
+        "skipping: paper data not found at {} (set CTELEOP_PAPER_DATA)",
+        dir.display()
+    );
+    None
 }
 
 #[cfg(test)]
@@ -516,20 +532,19 @@ mod tests {
     }
 
     #[test]
-    fn single_forward_timing() {
-        let c = QuantileController::init(ControllerConfig::PAPER_7DOF, 5).unwrap();
-        let mut scratch = ControllerScratch::default();
-        let mut p = Prediction::new(7);
-        let (s, u) = sample_state(3);
-        let n = 20_000;
-        let t = std::time::Instant::now();
-        for _ in 0..n {
-            c.forward_into(std::hint::black_box(&s), &u, &mut scratch, &mut p)
-                .unwrap();
-        }
-        eprintln!(
-            "single forward (7-DoF): {:.2} us",
-            t.elapsed().as_secs_f64() * 1e6 / f64::from(n)
+    fn missing_paper_data_skips_outside_ci() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(existing_paper_data(dir.path().join("absent"), false), None);
+        assert_eq!(
+            existing_paper_data(dir.path().to_path_buf(), true).as_deref(),
+            Some(dir.path())
         );
+    }
+
+    #[test]
+    #[should_panic(expected = "paper data not found")]
+    fn missing_paper_data_fails_under_ci() {
+        let dir = tempfile::tempdir().unwrap();
+        let _ = existing_paper_data(dir.path().join("absent"), true);
     }
 }

@@ -7,10 +7,13 @@
 //! rescaled to mean 0 and standard deviation 1 is the same model under another
 //! parameterisation; after training, [`InputStandardizer::fold_into`] rewrites the first
 //! layer so the saved network takes raw inputs, exactly like the authors' weights.
+//!
+//! The standardiser works on plain row-major `f32` inputs (`rows * width` values) and
+//! knows nothing of training; [`TrainingData::standardized`](crate::TrainingData::standardized)
+//! applies it to a training set.
 
 use crate::error::{Error, Result};
 use crate::network::{Linear, Mlp};
-use crate::train::TrainingData;
 
 /// Per-column mean and scale of the training inputs.
 #[derive(Debug, Clone, PartialEq)]
@@ -24,18 +27,20 @@ pub struct InputStandardizer {
 const MIN_SCALE: f64 = 1e-12;
 
 impl InputStandardizer {
-    /// Mean and (population) standard deviation of every input column of `data`.
-    pub fn fit(data: &TrainingData) -> Self {
-        let (w, n) = (data.in_dim(), data.rows().max(1) as f64);
+    /// Mean and (population) standard deviation of every column of the row-major inputs `x`
+    /// (`rows * width` values, `width >= 1`). An empty `x` gives means 0 and scales 1.
+    pub fn fit(x: &[f32], width: usize) -> Result<Self> {
+        check_rows(x, width)?;
+        let (w, n) = (width, (x.len() / width).max(1) as f64);
         let mut mean = vec![0.0f64; w];
-        for row in data.x().chunks_exact(w) {
+        for row in x.chunks_exact(w) {
             for (m, &v) in mean.iter_mut().zip(row) {
                 *m += f64::from(v);
             }
         }
         mean.iter_mut().for_each(|m| *m /= n);
         let mut var = vec![0.0f64; w];
-        for row in data.x().chunks_exact(w) {
+        for row in x.chunks_exact(w) {
             for ((s, &v), m) in var.iter_mut().zip(row).zip(&mean) {
                 let d = f64::from(v) - m;
                 *s += d * d;
@@ -48,7 +53,7 @@ impl InputStandardizer {
                 if sd > MIN_SCALE { sd } else { 1.0 }
             })
             .collect();
-        Self { mean, scale }
+        Ok(Self { mean, scale })
     }
 
     /// Column means.
@@ -61,19 +66,24 @@ impl InputStandardizer {
         &self.scale
     }
 
-    /// `data` with every input column standardised; targets unchanged.
-    pub fn apply(&self, data: &TrainingData) -> Result<TrainingData> {
-        let w = self.check_width(data.in_dim())?;
-        let x: Vec<f32> = data
-            .x()
-            .chunks_exact(w)
+    /// Number of columns.
+    pub fn width(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// The row-major inputs `x` (`rows * width` values) with every column standardised,
+    /// `(x - mean) / scale` computed in `f64` and rounded to `f32`; `width` must be
+    /// [`Self::width`].
+    pub fn apply(&self, x: &[f32], width: usize) -> Result<Vec<f32>> {
+        let w = self.check_width(width)?;
+        check_rows(x, w)?;
+        Ok(x.chunks_exact(w)
             .flat_map(|row| {
                 row.iter()
                     .zip(self.mean.iter().zip(&self.scale))
                     .map(|(&v, (m, s))| ((f64::from(v) - m) / s) as f32)
             })
-            .collect();
-        TrainingData::from_f32(&x, data.y(), w, data.out_dim())
+            .collect())
     }
 
     /// The network that gives on raw inputs what `mlp` gives on standardised ones:
@@ -116,6 +126,24 @@ impl InputStandardizer {
     }
 }
 
+/// `x` must be whole rows of `width >= 1` values.
+fn check_rows(x: &[f32], width: usize) -> Result<()> {
+    if width == 0 {
+        return Err(Error::InvalidDimension {
+            field: "width",
+            value: 0,
+        });
+    }
+    if !x.len().is_multiple_of(width) {
+        return Err(Error::RaggedRows {
+            what: "x",
+            len: x.len(),
+            width,
+        });
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -123,27 +151,28 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn data() -> TrainingData {
+    /// 200 rows of 10 columns: joint-like columns near 2 rad, two tiny input columns and
+    /// one constant column.
+    fn inputs() -> Vec<f32> {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        // Joint-like columns near 2 rad, tiny input columns, one constant column.
-        let x: Vec<f32> = (0..200)
+        (0..200)
             .flat_map(|_| {
                 let mut row: Vec<f32> = (0..7).map(|_| 2.0 + 0.3 * rng.random::<f32>()).collect();
                 row.extend([0.01 * rng.random::<f32>(), -0.02 * rng.random::<f32>(), 1.0]);
                 row
             })
-            .collect();
-        let y = vec![0.0f32; 200 * 7];
-        TrainingData::from_f32(&x, &y, 10, 7).unwrap()
+            .collect()
     }
 
     #[test]
     fn standardised_columns_have_mean_zero_and_unit_spread() {
-        let d = data();
-        let st = InputStandardizer::fit(&d);
+        let x = inputs();
+        let st = InputStandardizer::fit(&x, 10).unwrap();
+        assert_eq!(st.width(), 10);
         assert_eq!(st.scale()[9], 1.0, "constant column only centred");
-        let z = st.apply(&d).unwrap();
-        let again = InputStandardizer::fit(&z);
+        let z = st.apply(&x, 10).unwrap();
+        assert_eq!(z.len(), x.len());
+        let again = InputStandardizer::fit(&z, 10).unwrap();
         for (m, s) in again.mean().iter().zip(again.scale()).take(9) {
             assert!(m.abs() < 1e-5, "mean {m}");
             assert!((s - 1.0).abs() < 1e-4, "scale {s}");
@@ -153,9 +182,9 @@ mod tests {
 
     #[test]
     fn folded_network_on_raw_inputs_matches_network_on_standardised_inputs() {
-        let d = data();
-        let st = InputStandardizer::fit(&d);
-        let z = st.apply(&d).unwrap();
+        let x = inputs();
+        let st = InputStandardizer::fit(&x, 10).unwrap();
+        let z = st.apply(&x, 10).unwrap();
         let config = ControllerConfig {
             state_dim: 7,
             input_dim: 3,
@@ -168,11 +197,11 @@ mod tests {
         );
         let folded = st.fold_into(&mlp).unwrap();
         for r in 0..20 {
-            let raw: Vec<f64> = d.x()[r * 10..(r + 1) * 10]
+            let raw: Vec<f64> = x[r * 10..(r + 1) * 10]
                 .iter()
                 .map(|&v| f64::from(v))
                 .collect();
-            let std: Vec<f64> = z.x()[r * 10..(r + 1) * 10]
+            let std: Vec<f64> = z[r * 10..(r + 1) * 10]
                 .iter()
                 .map(|&v| f64::from(v))
                 .collect();
@@ -185,50 +214,24 @@ mod tests {
     }
 
     #[test]
-    fn standardising_lets_training_use_a_tiny_input() {
-        // GridWorld-shaped net; the action is the sign of a 1e-2-scale input, as the
-        // joystick input u of the 7-DoF data.
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let (mut x, mut y) = (Vec::new(), Vec::new());
-        for _ in 0..2000 {
-            let u = 0.02 * (rng.random::<f32>() - 0.5);
-            x.extend([rng.random::<f32>() * 20.0, rng.random::<f32>() * 20.0, u]);
-            let a = if u > 0.0 { 1.0 } else { -1.0 };
-            y.extend([a, -a]);
-        }
-        let data = TrainingData::from_f32(&x, &y, 3, 2).unwrap();
-        let loss = |standardize: bool| {
-            let options = crate::train::TrainOptions::default()
-                .epochs(60)
-                .batch_size(256)
-                .seed(1)
-                .standardize_inputs(standardize)
-                .check()
-                .unwrap();
-            crate::train::train_controller(
-                ControllerConfig::GRIDWORLD,
-                &data,
-                &options,
-                &mut |_| {},
-            )
-            .unwrap()
-            .history
-            .last()
-            .unwrap()
-            .train_loss
-        };
-        let (raw, standardized) = (loss(false), loss(true));
-        assert!(
-            standardized < 0.5 * raw,
-            "standardised {standardized} vs raw {raw}"
-        );
-    }
-
-    #[test]
     fn widths_must_match() {
-        let st = InputStandardizer::fit(&data());
-        let other = TrainingData::from_f32(&[1.0, 2.0], &[0.0], 2, 1).unwrap();
-        assert!(st.apply(&other).is_err());
+        let st = InputStandardizer::fit(&inputs(), 10).unwrap();
+        assert!(matches!(
+            st.apply(&[1.0, 2.0], 2),
+            Err(Error::DimensionMismatch { .. })
+        ));
+        assert!(matches!(
+            st.apply(&[1.0; 15], 10),
+            Err(Error::RaggedRows { .. })
+        ));
+        assert!(matches!(
+            InputStandardizer::fit(&[1.0; 3], 0),
+            Err(Error::InvalidDimension { .. })
+        ));
+        assert!(matches!(
+            InputStandardizer::fit(&[1.0; 3], 2),
+            Err(Error::RaggedRows { .. })
+        ));
         let mlp = Mlp::init(
             &ControllerConfig::GRIDWORLD,
             NetworkKind::Quantile,

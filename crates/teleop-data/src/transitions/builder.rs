@@ -1,0 +1,118 @@
+//! [`TransitionsBuilder`]: a table assembled row by row, every row checked.
+
+use super::table::{Dims, Transitions};
+use crate::error::{Error, Result};
+
+/// Builds a [`Transitions`] table row by row, checking every row.
+#[derive(Debug, Clone)]
+pub struct TransitionsBuilder {
+    table: Transitions,
+}
+
+impl TransitionsBuilder {
+    /// A builder for a table with these id columns and widths.
+    pub fn new(
+        id_columns: &[&str],
+        state_dim: usize,
+        input_dim: usize,
+        action_dim: usize,
+        next_state_dim: usize,
+    ) -> Self {
+        Self {
+            table: Transitions::empty(
+                id_columns.iter().map(|s| s.to_string()).collect(),
+                Dims {
+                    state: state_dim,
+                    input: input_dim,
+                    action: action_dim,
+                    next_state: next_state_dim,
+                },
+            ),
+        }
+    }
+
+    /// Appends one row; every slice must have its declared width and every
+    /// value must be finite.
+    pub fn push(
+        &mut self,
+        ids: &[&str],
+        t: u64,
+        state: &[f64],
+        input: &[f64],
+        action: &[f64],
+        next_state: &[f64],
+    ) -> Result<()> {
+        let row = self.table.len();
+        let d = self.table.dims;
+        let k = self.table.id_columns.len();
+        let check = |what: &'static str, v: &[f64], expected: usize| -> Result<()> {
+            if v.len() != expected {
+                return Err(Error::DimensionMismatch {
+                    row,
+                    what,
+                    expected,
+                    got: v.len(),
+                });
+            }
+            if let Some((index, value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+                return Err(Error::NonFinite {
+                    row,
+                    what,
+                    index,
+                    value: *value,
+                });
+            }
+            Ok(())
+        };
+        if ids.len() != k {
+            return Err(Error::DimensionMismatch {
+                row,
+                what: "ids",
+                expected: k,
+                got: ids.len(),
+            });
+        }
+        check("state", state, d.state)?;
+        check("input", input, d.input)?;
+        check("action", action, d.action)?;
+        check("next_state", next_state, d.next_state)?;
+        let ids: Vec<String> = ids.iter().map(|s| s.to_string()).collect();
+        self.table
+            .push_unchecked(&ids, t, state, input, action, next_state);
+        Ok(())
+    }
+
+    /// Number of rows pushed so far.
+    pub fn len(&self) -> usize {
+        self.table.len()
+    }
+
+    /// Whether no row has been pushed.
+    pub fn is_empty(&self) -> bool {
+        self.table.is_empty()
+    }
+
+    /// The finished table.
+    pub fn build(self) -> Transitions {
+        self.table
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builder_rejects_bad_rows() {
+        let mut b = TransitionsBuilder::new(&["traj"], 2, 1, 1, 0);
+        assert!(matches!(
+            b.push(&["0"], 0, &[1.0], &[1.0], &[1.0], &[]),
+            Err(Error::DimensionMismatch { what: "state", .. })
+        ));
+        assert!(matches!(
+            b.push(&["0"], 0, &[1.0, f64::NAN], &[1.0], &[1.0], &[]),
+            Err(Error::NonFinite { index: 1, .. })
+        ));
+        assert!(b.is_empty());
+    }
+}

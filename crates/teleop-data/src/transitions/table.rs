@@ -1,0 +1,240 @@
+//! The table type: [`Transitions`], its widths ([`Dims`]) and the id columns that key a
+//! trajectory ([`ID_COLUMNS`]); reading, writing and building live beside it.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// Column names that key a trajectory, in the order they are written.
+///
+/// The authors' files use `episode,traj` (GridWorld) and `group,traj` (7-DoF);
+/// live sessions add `user` and `session`.
+pub const ID_COLUMNS: &[&str] = &["user", "session", "episode", "group", "traj"];
+
+/// Widths of the numbered column families of a table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Dims {
+    /// Number of `s<i>` columns.
+    pub state: usize,
+    /// Number of `u<i>` columns.
+    pub input: usize,
+    /// Number of `a<i>` columns.
+    pub action: usize,
+    /// Number of `next_s<i>` columns (0 when absent).
+    pub next_state: usize,
+}
+
+/// A table of transitions `(s_t, u_t, a_t, s_{t+1})` in the project's CSV schema.
+///
+/// Columns: optional id columns (see [`ID_COLUMNS`]), optional `t`, then
+/// `s0..`, `u0..`, `a0..` and optional `next_s0..`. Rows are stored flat,
+/// row-major, so `state(i)` is a slice. A trajectory is a run of consecutive
+/// rows with the same ids whose `t` keeps increasing; see
+/// [`Transitions::trajectories`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transitions {
+    pub(super) source: PathBuf,
+    pub(super) id_columns: Vec<String>,
+    pub(super) dims: Dims,
+    pub(super) ids: Vec<String>,
+    pub(super) t: Vec<u64>,
+    pub(super) states: Vec<f64>,
+    pub(super) inputs: Vec<f64>,
+    pub(super) actions: Vec<f64>,
+    pub(super) next_states: Vec<f64>,
+    pub(super) extended_columns: usize,
+}
+
+impl Transitions {
+    /// An empty in-memory table (source `<memory>`) with these id columns and widths.
+    pub(super) fn empty(id_columns: Vec<String>, dims: Dims) -> Self {
+        Self {
+            source: PathBuf::from("<memory>"),
+            id_columns,
+            dims,
+            ids: Vec::new(),
+            t: Vec::new(),
+            states: Vec::new(),
+            inputs: Vec::new(),
+            actions: Vec::new(),
+            next_states: Vec::new(),
+            extended_columns: 0,
+        }
+    }
+
+    /// Appends one row whose widths the caller has checked.
+    pub(super) fn push_unchecked(
+        &mut self,
+        ids: &[String],
+        t: u64,
+        state: &[f64],
+        input: &[f64],
+        action: &[f64],
+        next_state: &[f64],
+    ) {
+        self.ids.extend(ids.iter().cloned());
+        self.t.push(t);
+        self.states.extend_from_slice(state);
+        self.inputs.extend_from_slice(input);
+        self.actions.extend_from_slice(action);
+        self.next_states.extend_from_slice(next_state);
+    }
+
+    /// Where the table came from (the file path, or `<memory>`).
+    pub fn source(&self) -> &Path {
+        &self.source
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// How many unnamed trailing cells per row the reader took as a
+    /// continuation of the header's last numbered family (0 for a
+    /// well-formed file; 6 for the authors' cup-grasping files).
+    pub fn extended_columns(&self) -> usize {
+        self.extended_columns
+    }
+
+    /// Whether the table has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// Column widths.
+    pub fn dims(&self) -> Dims {
+        self.dims
+    }
+
+    /// Names of the id columns present.
+    pub fn id_columns(&self) -> &[String] {
+        &self.id_columns
+    }
+
+    /// Id values of row `i`, in the order of [`Transitions::id_columns`].
+    pub fn ids(&self, i: usize) -> &[String] {
+        let k = self.id_columns.len();
+        &self.ids[i * k..(i + 1) * k]
+    }
+
+    /// Value of id column `column` at row `i`, if the column exists.
+    pub fn id(&self, i: usize, column: &str) -> Option<&str> {
+        let c = self.id_columns.iter().position(|n| n == column)?;
+        Some(self.ids(i)[c].as_str())
+    }
+
+    /// Step index of row `i` within its trajectory.
+    pub fn t(&self, i: usize) -> u64 {
+        self.t[i]
+    }
+
+    /// State of row `i`.
+    pub fn state(&self, i: usize) -> &[f64] {
+        &self.states[i * self.dims.state..(i + 1) * self.dims.state]
+    }
+
+    /// Low-dimensional input of row `i`.
+    pub fn input(&self, i: usize) -> &[f64] {
+        &self.inputs[i * self.dims.input..(i + 1) * self.dims.input]
+    }
+
+    /// Intended action of row `i`.
+    pub fn action(&self, i: usize) -> &[f64] {
+        &self.actions[i * self.dims.action..(i + 1) * self.dims.action]
+    }
+
+    /// Next state of row `i` (empty when the table has none).
+    pub fn next_state(&self, i: usize) -> &[f64] {
+        &self.next_states[i * self.dims.next_state..(i + 1) * self.dims.next_state]
+    }
+
+    /// Row ranges of the trajectories, in file order.
+    ///
+    /// A new trajectory starts where the ids change or where `t` does not
+    /// increase (files without ids, such as the authors' GridWorld training
+    /// sets, restart `t` at 0 for each demonstration).
+    pub fn trajectories(&self) -> Vec<Range<usize>> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        for i in 1..self.len() {
+            let new_ids = self.ids(i) != self.ids(i - 1);
+            let restart = self.t[i] != u64::MAX && self.t[i] <= self.t[i - 1];
+            if new_ids || restart {
+                out.push(start..i);
+                start = i;
+            }
+        }
+        if !self.is_empty() {
+            out.push(start..self.len());
+        }
+        out
+    }
+
+    /// Keeps only the rows whose id column `column` equals `value`.
+    ///
+    /// Values compare as text, or as integers when both parse as integers,
+    /// so `--group 9` matches the authors' `009`.
+    pub fn filter_id(&self, column: &str, value: &str) -> Result<Self> {
+        let c = self
+            .id_columns
+            .iter()
+            .position(|n| n == column)
+            .ok_or_else(|| Error::MissingColumn {
+                path: self.source.clone(),
+                column: column.to_string(),
+            })?;
+        let want_int = value.trim().parse::<i64>().ok();
+        let matches = |v: &str| {
+            v == value || (want_int.is_some() && v.trim().parse::<i64>().ok() == want_int)
+        };
+        let mut out = Self::empty(self.id_columns.clone(), self.dims);
+        out.source = self.source.clone();
+        out.extended_columns = self.extended_columns;
+        for i in 0..self.len() {
+            if matches(&self.ids(i)[c]) {
+                out.push_unchecked(
+                    self.ids(i),
+                    self.t[i],
+                    self.state(i),
+                    self.input(i),
+                    self.action(i),
+                    self.next_state(i),
+                );
+            }
+        }
+        if out.is_empty() {
+            return Err(Error::NoMatchingRows {
+                path: self.source.clone(),
+                column: column.to_string(),
+                value: value.to_string(),
+            });
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::fixtures::read;
+    use super::*;
+
+    #[test]
+    fn trajectories_split_on_t_restart_without_ids() {
+        let t = read("t,s0,u0,a0\n0,1,1,1\n1,2,1,1\n0,1,1,1\n").unwrap();
+        assert_eq!(t.trajectories(), vec![0..2, 2..3]);
+    }
+
+    #[test]
+    fn filter_matches_zero_padded_groups() {
+        let t = read("group,traj,t,s0,u0,a0\n009,1,0,1,1,1\n010,2,0,1,1,1\n").unwrap();
+        let f = t.filter_id("group", "9").unwrap();
+        assert_eq!(f.len(), 1);
+        assert_eq!(f.id(0, "group"), Some("009"));
+        assert!(matches!(
+            t.filter_id("group", "11"),
+            Err(Error::NoMatchingRows { .. })
+        ));
+    }
+}
