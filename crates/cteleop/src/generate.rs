@@ -12,8 +12,8 @@ pub(crate) struct GenerateArgs {
     /// Environment: gridworld, goal or cup.
     #[arg(long)]
     env: String,
-    /// Uncertainty context: latent-prefs or control-precision.
-    #[arg(long, default_value = "latent-prefs")]
+    /// Uncertainty context: latent_prefs or control_prec (latent-prefs and control-precision also work).
+    #[arg(long, default_value = "latent_prefs")]
     context: String,
     /// Whose data: train, alice or bob.
     #[arg(long, default_value = "train")]

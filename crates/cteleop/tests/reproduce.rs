@@ -58,27 +58,38 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         assert_eq!(f["holds"], true, "{f}");
     }
     // ... and the numbers behind them agree with the runs table.
-    let coverage = |setting: &str, user: &str, method: &str| {
+    // The paper's ACQR and QR are its published loops (acqr-paper, qr-paper).
+    let coverage = |env: &str, context: &str, user: &str, method: &str| {
         runs.iter()
-            .find(|r| r["setting"] == setting && r["user"] == user && r["method"] == method)
+            .find(|r| {
+                r["env"] == env
+                    && r["context"] == context
+                    && r["user"] == user
+                    && r["method"] == method
+            })
             .unwrap()["report"]["coverage"]
             .as_f64()
             .unwrap()
     };
     for env in ["gridworld", "goal", "cup"] {
-        let setting = format!("{env}/latent_prefs");
         for user in ["alice", "bob"] {
-            assert!(coverage(&setting, user, "qr") < coverage(&setting, user, "acqr"));
+            let (qr, acqr) = (
+                coverage(env, "latent_prefs", user, "qr-paper"),
+                coverage(env, "latent_prefs", user, "acqr-paper"),
+            );
+            assert!(qr < acqr, "{env} {user}: QR {qr} vs ACQR {acqr}");
         }
         for context in ["latent_prefs", "control_prec"] {
-            let c = coverage(&format!("{env}/{context}"), "alice", "acqr");
+            let c = coverage(env, context, "alice", "acqr-paper");
             assert!((0.85..=0.95).contains(&c), "{env}/{context}: {c}");
         }
     }
     // GridWorld rows pool several controllers: their step counts say so.
     let grid_steps = runs
         .iter()
-        .find(|r| r["setting"] == "gridworld/latent_prefs" && r["method"] == "qr")
+        .find(|r| {
+            r["env"] == "gridworld" && r["context"] == "latent_prefs" && r["method"] == "qr-paper"
+        })
         .unwrap()["report"]["n_steps"]
         .as_u64()
         .unwrap();

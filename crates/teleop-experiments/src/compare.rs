@@ -10,6 +10,7 @@ use teleop_data::Transitions;
 use teleop_model::QuantileController;
 use teleop_session::SessionSettings;
 
+use crate::keys::{Goal, RunKey, SchemeKey};
 use crate::paper_data::{PublishedMethod, published_runs};
 use crate::replay::{ReplayModel, ReplayOptions, model_scores, replay};
 
@@ -19,8 +20,19 @@ pub const HUMAN_MODEL: &str = "models/7dof_goal_latent_prefs_acqr/epoch_final.sa
 /// human annotations: another user's (Alice's) calibration trajectories of
 /// the same model.
 pub const HUMAN_WARM_START: &str = "goal7dof/latent_prefs/calib_alice.csv";
-/// The human-annotation input schemes (`hstar` in distribution).
-pub const HUMAN_SCHEMES: [&str; 5] = ["hstar", "h1", "h2", "h3", "h4"];
+
+/// The authors' human-annotation trajectory of `scheme` on `goal`, under `root`.
+pub fn human_annotation(root: &Path, scheme: SchemeKey, goal: Goal) -> PathBuf {
+    root.join(format!("human_annotations/{scheme}_{}.csv", goal.label()))
+}
+
+/// The threshold beta the paper uses on the human annotations per goal.
+pub fn human_beta(goal: Goal) -> f64 {
+    match goal {
+        Goal::Blue => 0.2,
+        Goal::Red => 0.4,
+    }
+}
 
 /// Where the warm-start scores of a run come from: the run's own model
 /// scored on another file.
@@ -35,12 +47,8 @@ pub struct WarmStartSource {
 /// One recorded run to replay with every method.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CompareRun {
-    /// Unique label, e.g. `goal/latent_prefs/alice` or `human/h2/red`.
-    pub label: String,
-    /// Setting, e.g. `goal/latent_prefs` or `human/red`.
-    pub setting: String,
-    /// User or input scheme (`alice`, `bob`, `hstar`, `h1`..`h4`).
-    pub user: String,
+    /// Which run (its label is `key.to_string()`).
+    pub key: RunKey,
     /// Model weights (one quantile controller).
     pub models: Vec<PathBuf>,
     /// Transitions CSV.
@@ -51,13 +59,6 @@ pub struct CompareRun {
     pub beta: f64,
     /// Warm start of the persistent methods, if any.
     pub warm_start: Option<WarmStartSource>,
-}
-
-impl CompareRun {
-    /// Whether this is one of the human-annotation trajectories.
-    pub fn is_human(&self) -> bool {
-        self.setting.starts_with("human/")
-    }
 }
 
 /// The methods compared, in table order: the published ACQR loop, then
@@ -81,14 +82,11 @@ pub fn compared_methods() -> Vec<ValidMethodSpec> {
 /// What one method did on one run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CompareRow {
-    /// Run label.
-    pub label: String,
-    /// Run setting.
-    pub setting: String,
-    /// User or input scheme.
-    pub user: String,
-    /// Method name.
-    pub method: String,
+    /// Which run.
+    #[serde(flatten)]
+    pub key: RunKey,
+    /// The method.
+    pub method: MethodKind,
     /// Steps replayed.
     pub n_steps: u64,
     /// Trajectories replayed.
@@ -110,8 +108,8 @@ pub struct CompareRow {
 /// Rows pooled over several runs (weighted by steps; width by bounded steps).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PooledRow {
-    /// Method label.
-    pub method: String,
+    /// The method.
+    pub method: MethodKind,
     /// Runs pooled.
     pub n_runs: usize,
     /// Steps pooled.
@@ -133,7 +131,7 @@ pub struct PooledRow {
 /// Pools the rows of `method` that `keep` accepts; `None` if there are none.
 pub fn pool(
     rows: &[CompareRow],
-    method: &str,
+    method: MethodKind,
     keep: impl Fn(&CompareRow) -> bool,
 ) -> Option<PooledRow> {
     let rows: Vec<&CompareRow> = rows
@@ -159,7 +157,7 @@ pub fn pool(
         .map(|r| r.mean_interval_size * bounded(r))
         .sum();
     Some(PooledRow {
-        method: method.to_string(),
+        method,
         n_runs: rows.len(),
         n_steps: n,
         coverage: covered / nf,
@@ -196,7 +194,7 @@ pub fn compare(runs: &[CompareRun], methods: &[ValidMethodSpec]) -> Result<Vec<C
         let [model_path] = run.models.as_slice() else {
             bail!(
                 "{}: the comparison needs exactly one quantile model",
-                run.label
+                run.key
             );
         };
         let net = QuantileController::load(model_path)
@@ -224,15 +222,13 @@ pub fn compare(runs: &[CompareRun], methods: &[ValidMethodSpec]) -> Result<Vec<C
                 ..ReplayOptions::new(settings)
             };
             let r = replay(&model, &data, &opts)
-                .with_context(|| format!("{}: replaying {}", run.label, m.name()))?
+                .with_context(|| format!("{}: replaying {}", run.key, m.name()))?
                 .report
                 .summary;
             let n = r.n_steps as f64;
             rows.push(CompareRow {
-                label: run.label.clone(),
-                setting: run.setting.clone(),
-                user: run.user.clone(),
-                method: m.name().to_string(),
+                key: run.key,
+                method: m.kind(),
                 n_steps: r.n_steps,
                 n_trajectories: r.n_trajectories,
                 coverage: r.coverage,
@@ -260,11 +256,8 @@ pub fn paper_compare_runs(root: &Path) -> Vec<CompareRun> {
         .into_iter()
         .filter(|r| r.method == PublishedMethod::Acqr)
     {
-        let setting = format!("{}/{}", run.env, run.context);
         runs.push(CompareRun {
-            label: format!("{setting}/{}", run.user),
-            setting,
-            user: run.user.to_string(),
+            key: run.key(),
             models: run.model_files(root),
             data: root.join(&run.data),
             group: run.group.map(str::to_string),
@@ -272,16 +265,14 @@ pub fn paper_compare_runs(root: &Path) -> Vec<CompareRun> {
             warm_start: None,
         });
     }
-    for goal in ["blue", "red"] {
-        for scheme in HUMAN_SCHEMES {
+    for goal in Goal::ALL {
+        for scheme in SchemeKey::ALL {
             runs.push(CompareRun {
-                label: format!("human/{scheme}/{goal}"),
-                setting: format!("human/{goal}"),
-                user: scheme.to_string(),
+                key: RunKey::HumanLabels { scheme, goal },
                 models: vec![root.join(HUMAN_MODEL)],
-                data: root.join(format!("human_annotations/{scheme}_{goal}.csv")),
+                data: human_annotation(root, scheme, goal),
                 group: None,
-                beta: if goal == "blue" { 0.2 } else { 0.4 },
+                beta: human_beta(goal),
                 warm_start: Some(WarmStartSource {
                     data: root.join(HUMAN_WARM_START),
                     group: None,
@@ -301,7 +292,7 @@ pub fn markdown_table(rows: &[CompareRow]) -> String {
     for r in rows {
         s.push_str(&format!(
             "| {} | {} | {} | {:.3} | {:.4} | {} | {:.3} | {:.3} ({}) |\n",
-            r.label,
+            r.key,
             r.method,
             r.n_steps,
             r.coverage,
@@ -342,12 +333,13 @@ pub fn markdown_pooled(title: &str, rows: &[PooledRow]) -> String {
 mod tests {
     use super::*;
 
-    fn row(method: &str, n: u64, cov: f64, width: f64, unb: u64) -> CompareRow {
+    fn row(method: MethodKind, n: u64, cov: f64, width: f64, unb: u64) -> CompareRow {
         CompareRow {
-            label: "x".into(),
-            setting: "s".into(),
-            user: "u".into(),
-            method: method.into(),
+            key: RunKey::HumanLabels {
+                scheme: SchemeKey::H1,
+                goal: Goal::Blue,
+            },
+            method,
             n_steps: n,
             n_trajectories: 1,
             coverage: cov,
@@ -361,31 +353,36 @@ mod tests {
 
     #[test]
     fn pooling_weights_by_steps_and_bounded_steps() {
+        let (a, b) = (MethodKind::Acqr, MethodKind::Pid);
         let rows = [
-            row("a", 100, 0.9, 1.0, 0),
-            row("a", 50, 0.6, 4.0, 10),
-            row("b", 10, 0.0, 9.0, 0),
+            row(a, 100, 0.9, 1.0, 0),
+            row(a, 50, 0.6, 4.0, 10),
+            row(b, 10, 0.0, 9.0, 0),
         ];
-        let p = pool(&rows, "a", |_| true).unwrap();
+        let p = pool(&rows, a, |_| true).unwrap();
         assert_eq!(p.n_steps, 150);
         assert!((p.coverage - 0.8).abs() < 1e-12);
         // (100 * 1 + 40 * 4) / 140
         assert!((p.mean_interval_size - 260.0 / 140.0).abs() < 1e-12);
         assert_eq!(p.n_unbounded, 10);
-        assert!(pool(&rows, "c", |_| true).is_none());
+        assert!(pool(&rows, MethodKind::Dtaci, |_| true).is_none());
     }
 
     #[test]
     fn paper_runs_cover_published_acqr_and_human_annotations() {
         let runs = paper_compare_runs(Path::new("/data"));
-        assert_eq!(runs.iter().filter(|r| !r.is_human()).count(), 9);
-        assert_eq!(runs.iter().filter(|r| r.is_human()).count(), 10);
-        let h = runs.iter().find(|r| r.label == "human/h2/red").unwrap();
+        assert_eq!(runs.iter().filter(|r| !r.key.is_human()).count(), 9);
+        assert_eq!(runs.iter().filter(|r| r.key.is_human()).count(), 10);
+        let h = runs
+            .iter()
+            .find(|r| r.key.to_string() == "human/h2/red")
+            .unwrap();
         assert_eq!(h.beta, 0.4);
         assert!(h.warm_start.is_some());
         assert!(
             runs.iter()
-                .any(|r| r.label == "cup/latent_prefs/bob" && r.group.as_deref() == Some("009"))
+                .any(|r| r.key.to_string() == "cup/latent_prefs/bob"
+                    && r.group.as_deref() == Some("009"))
         );
     }
 }

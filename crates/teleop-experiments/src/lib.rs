@@ -15,17 +15,23 @@
 
 mod compare;
 mod figures;
+mod findings;
+mod keys;
 mod paper_data;
 mod paper_tables;
 mod replay;
 mod report;
 mod reproduce;
+#[cfg(test)]
+mod testing;
 
 pub use compare::{
-    CompareRow, CompareRun, HUMAN_MODEL, HUMAN_SCHEMES, HUMAN_WARM_START, PooledRow,
-    WarmStartSource, compare, compared_methods, markdown_pooled, markdown_table,
+    CompareRow, CompareRun, HUMAN_MODEL, HUMAN_WARM_START, PooledRow, WarmStartSource, compare,
+    compared_methods, human_annotation, human_beta, markdown_pooled, markdown_table,
     paper_compare_runs, pool,
 };
+pub use findings::{Finding, findings};
+pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use paper_data::{
     PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, find_paper_data,
     paper_data_for_test, published_runs, read_published,
@@ -37,6 +43,6 @@ pub use replay::{
 };
 pub use report::{summary, write_report};
 pub use reproduce::{
-    ConformanceRow, Figure, Finding, NoProgress, Progress, ReproduceOptions, Results, RunResult,
-    SchemeResult, context_key, env_key, reproduce,
+    ConformanceRow, Figure, NoProgress, Progress, ReproduceOptions, Results, RunResult,
+    SchemeResult, reproduce,
 };

@@ -2,12 +2,13 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context as _, Result, bail};
 use conformal::MethodKind;
 use teleop_data::Transitions;
 use teleop_model::{GaussianEnsemble, QuantileController};
 use teleop_session::SessionSettings;
 
+use crate::keys::{Context, Env, RunKey, Who};
 use crate::replay::{ReplayModel, ReplayOptions};
 
 /// Environment variable that points at a copy of the paper's data folder.
@@ -89,14 +90,14 @@ impl PublishedMethod {
 /// One run whose metrics the authors published.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PublishedRun {
-    /// Environment (`gridworld`, `goal`, `cup`).
-    pub env: &'static str,
-    /// Uncertainty context (`latent_prefs`, `control_prec`).
-    pub context: &'static str,
+    /// Environment.
+    pub env: Env,
+    /// Uncertainty context.
+    pub context: Context,
     /// Method.
     pub method: PublishedMethod,
-    /// Target user (`alice`, `bob`).
-    pub user: &'static str,
+    /// Target user (Alice or Bob).
+    pub user: Who,
     /// Model folder under `models/`.
     pub model_dir: String,
     /// Calibration file under the data root.
@@ -119,6 +120,15 @@ impl PublishedRun {
             self.method.name(),
             self.user
         )
+    }
+
+    /// Which user run this is.
+    pub fn key(&self) -> RunKey {
+        RunKey::User {
+            env: self.env,
+            context: self.context,
+            user: self.user,
+        }
     }
 
     /// The run's model under `root`: its quantile controller, or the five
@@ -173,71 +183,33 @@ impl PublishedRun {
 /// Every run with published metrics, with the betas and groups of the data
 /// README ("How the published numbers were computed").
 pub fn published_runs() -> Vec<PublishedRun> {
+    use Context::{ControlPrecision, LatentPreferences};
+    // (env, context, data folder, model folder prefix, beta, users)
     type Setting = (
-        &'static str,
-        &'static str,
+        Env,
+        Context,
         &'static str,
         &'static str,
         f64,
-        &'static [&'static str],
+        &'static [Who],
     );
+    #[rustfmt::skip]
     let settings: [Setting; 6] = [
-        (
-            "gridworld",
-            "latent_prefs",
-            "gridworld/latent_prefs",
-            "2d_nav_latent_prefs",
-            1.5,
-            &["alice", "bob"],
-        ),
-        (
-            "gridworld",
-            "control_prec",
-            "gridworld/control_prec",
-            "2d_nav_controlprec",
-            1.0,
-            &["alice"],
-        ),
-        (
-            "goal",
-            "latent_prefs",
-            "goal7dof/latent_prefs",
-            "7dof_goal_latent_prefs",
-            0.05,
-            &["alice", "bob"],
-        ),
-        (
-            "goal",
-            "control_prec",
-            "goal7dof/control_prec",
-            "7dof_goal_controlprec",
-            0.05,
-            &["alice"],
-        ),
-        (
-            "cup",
-            "latent_prefs",
-            "cup7dof/latent_prefs",
-            "7dof_cup_latent_prefs",
-            0.15,
-            &["alice", "bob"],
-        ),
-        (
-            "cup",
-            "control_prec",
-            "cup7dof/control_prec",
-            "7dof_cup_controlprec",
-            0.12,
-            &["alice"],
-        ),
+        (Env::GridWorld, LatentPreferences, "gridworld/latent_prefs", "2d_nav_latent_prefs", 1.5, &[Who::Alice, Who::Bob]),
+        (Env::GridWorld, ControlPrecision, "gridworld/control_prec", "2d_nav_controlprec", 1.0, &[Who::Alice]),
+        (Env::Goal, LatentPreferences, "goal7dof/latent_prefs", "7dof_goal_latent_prefs", 0.05, &[Who::Alice, Who::Bob]),
+        (Env::Goal, ControlPrecision, "goal7dof/control_prec", "7dof_goal_controlprec", 0.05, &[Who::Alice]),
+        (Env::Cup, LatentPreferences, "cup7dof/latent_prefs", "7dof_cup_latent_prefs", 0.15, &[Who::Alice, Who::Bob]),
+        (Env::Cup, ControlPrecision, "cup7dof/control_prec", "7dof_cup_controlprec", 0.12, &[Who::Alice]),
     ];
     let mut runs = Vec::new();
     for (env, context, data_dir, model_prefix, beta, users) in settings {
         for method in PublishedMethod::ALL {
             for &user in users {
+                // The cup-grasping files hold both users' trajectories.
                 let group = match (env, context, user) {
-                    ("cup", "latent_prefs", "alice") => Some("010"),
-                    ("cup", "latent_prefs", "bob") => Some("009"),
+                    (Env::Cup, LatentPreferences, Who::Alice) => Some("010"),
+                    (Env::Cup, LatentPreferences, Who::Bob) => Some("009"),
                     _ => None,
                 };
                 let model_dir = format!("{model_prefix}_{}", method.name());

@@ -1,116 +1,31 @@
 //! The values printed in the paper's tables, to show beside ours.
 //!
-//! Transcribed from the paper (Zhao et al., RSS 2024): the tables captioned
-//! "Latent Preferences: Coverage and Interval Size for D_calib^A" and
-//! "... for D_calib^B" (appendix), "Low-Control Precision: Coverage and
-//! Interval Size for D_calib^A" (section VI), and the two "Prediction Error
-//! in Contexts with Uncertainty Induced by ..." tables. These are reference
+//! The numbers live in `paper_tables.json` beside this file (transcribed from
+//! the paper; its `_source` says from which tables). They are reference
 //! values for the report, never expected outputs of our code.
 
-use serde::Serialize;
+use std::sync::OnceLock;
+
+use anyhow::{Context as _, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::keys::{Context, Env, Who};
+use crate::paper_data::PublishedMethod;
 
 /// The paper's coverage and interval length for one cell of its tables.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PaperCell {
     /// Coverage.
     pub coverage: f64,
-    /// Interval length (for the ensemble: its reported 1-sigma size).
+    /// Interval length (for the ensemble: its reported 1-sigma half-width).
     pub length: f64,
 }
 
-/// `(context, user, method, [grid, goal, cup] coverage, [grid, goal, cup] length)`.
-type CoverageRow = (&'static str, &'static str, &'static str, [f64; 3], [f64; 3]);
-const COVERAGE: [CoverageRow; 9] = [
-    (
-        "latent_prefs",
-        "alice",
-        "acqr",
-        [0.929, 0.919, 0.926],
-        [0.226, 0.018, 0.037],
-    ),
-    (
-        "latent_prefs",
-        "alice",
-        "ensemble",
-        [0.571, 1.0, 1.0],
-        [0.692, 1.675, 0.614],
-    ),
-    (
-        "latent_prefs",
-        "alice",
-        "qr",
-        [0.833, 0.821, 0.527],
-        [0.214, 0.016, 0.016],
-    ),
-    (
-        "latent_prefs",
-        "bob",
-        "acqr",
-        [0.929, 0.902, 0.883],
-        [0.199, 0.028, 0.055],
-    ),
-    (
-        "latent_prefs",
-        "bob",
-        "ensemble",
-        [0.619, 1.0, 1.0],
-        [0.697, 1.672, 0.653],
-    ),
-    (
-        "latent_prefs",
-        "bob",
-        "qr",
-        [0.833, 0.688, 0.404],
-        [0.189, 0.017, 0.019],
-    ),
-    (
-        "control_prec",
-        "alice",
-        "acqr",
-        [0.927, 0.890, 0.938],
-        [0.860, 0.009, 0.044],
-    ),
-    (
-        "control_prec",
-        "alice",
-        "ensemble",
-        [0.817, 1.0, 1.0],
-        [0.697, 0.745, 0.742],
-    ),
-    (
-        "control_prec",
-        "alice",
-        "qr",
-        [0.910, 0.994, 0.402],
-        [0.689, 0.012, 0.035],
-    ),
-];
-
-fn env_index(env: &str) -> Option<usize> {
-    ["gridworld", "goal", "cup"].iter().position(|e| *e == env)
-}
-
-/// The paper's cell for `env`, `context`, `user`, `method`, if it printed one.
-pub fn paper_coverage_cell(
-    env: &str,
-    context: &str,
-    user: &str,
-    method: &str,
-) -> Option<PaperCell> {
-    let e = env_index(env)?;
-    COVERAGE
-        .iter()
-        .find(|(c, u, m, _, _)| *c == context && *u == user && *m == method)
-        .map(|(_, _, _, cov, len)| PaperCell {
-            coverage: cov[e],
-            length: len[e],
-        })
-}
-
 /// One row of the paper's prediction-error tables.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PaperErrorRow {
-    /// The beta the paper prints.
+    /// The beta the paper prints (its GridWorld rows print 1 where the runs
+    /// used 1.5 under latent preferences).
     pub beta: f64,
     /// Mean (std) error at uncertain inputs.
     pub uncertain: (f64, f64),
@@ -122,33 +37,99 @@ pub struct PaperErrorRow {
     pub df: f64,
 }
 
-/// The paper's prediction-error row for `env`, `context`, `user`.
-pub fn paper_error_row(env: &str, context: &str, user: &str) -> Option<PaperErrorRow> {
-    let r = |beta, uncertain, certain, t, df| {
-        Some(PaperErrorRow {
-            beta,
-            uncertain,
-            certain,
-            t,
-            df,
+#[derive(Debug, Deserialize)]
+struct CoverageEntry {
+    env: Env,
+    context: Context,
+    user: Who,
+    method: PublishedMethod,
+    #[serde(flatten)]
+    cell: PaperCell,
+}
+
+#[derive(Debug, Deserialize)]
+struct ErrorEntry {
+    env: Env,
+    context: Context,
+    user: Who,
+    #[serde(flatten)]
+    row: PaperErrorRow,
+}
+
+#[derive(Debug, Deserialize)]
+struct PaperTables {
+    coverage: Vec<CoverageEntry>,
+    prediction_error: Vec<ErrorEntry>,
+}
+
+fn tables() -> Result<&'static PaperTables> {
+    static TABLES: OnceLock<std::result::Result<PaperTables, String>> = OnceLock::new();
+    TABLES
+        .get_or_init(|| {
+            serde_json::from_str(include_str!("paper_tables.json")).map_err(|e| e.to_string())
         })
-    };
-    match (env, context, user) {
-        ("gridworld", "latent_prefs", "alice") => {
-            r(1.0, (0.945, 0.0), (0.0725, 0.1927), 19.18, 754.0)
-        }
-        ("gridworld", "latent_prefs", "bob") => {
-            r(1.0, (1.055, 0.0), (0.0914, 0.27353), 14.93, 754.0)
-        }
-        ("goal", "latent_prefs", "alice") => r(0.05, (0.007, 0.002), (0.006, 0.002), 26.55, 5627.0),
-        ("goal", "latent_prefs", "bob") => r(0.05, (0.010, 0.006), (0.007, 0.003), 39.99, 9655.0),
-        ("cup", "latent_prefs", "alice") => r(0.15, (0.014, 0.009), (0.009, 0.007), 20.10, 4497.0),
-        ("cup", "latent_prefs", "bob") => r(0.15, (0.029, 0.007), (0.009, 0.008), 61.21, 2041.0),
-        ("gridworld", "control_prec", "alice") => {
-            r(1.0, (0.680, 0.415), (0.040, 0.073), 36.62, 966.0)
-        }
-        ("goal", "control_prec", "alice") => r(0.05, (0.014, 0.005), (0.006, 0.001), 55.47, 3109.0),
-        ("cup", "control_prec", "alice") => r(0.12, (0.018, 0.008), (0.010, 0.002), 36.57, 2041.0),
-        _ => None,
+        .as_ref()
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("parsing the embedded paper_tables.json")
+}
+
+/// The paper's coverage-table cell for `method` on `user` in `env` under
+/// `context`, if it printed one.
+pub fn paper_coverage_cell(
+    env: Env,
+    context: Context,
+    user: Who,
+    method: PublishedMethod,
+) -> Result<Option<PaperCell>> {
+    Ok(tables()?
+        .coverage
+        .iter()
+        .find(|c| c.env == env && c.context == context && c.user == user && c.method == method)
+        .map(|c| c.cell))
+}
+
+/// The paper's prediction-error row for `user` in `env` under `context`.
+pub fn paper_error_row(env: Env, context: Context, user: Who) -> Result<Option<PaperErrorRow>> {
+    Ok(tables()?
+        .prediction_error
+        .iter()
+        .find(|r| r.env == env && r.context == context && r.user == user)
+        .map(|r| r.row))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tables_parse_and_hold_every_cell_of_the_paper() {
+        let t = tables().unwrap();
+        // 3 environments x (Alice, Bob latent; Alice control) x 3 algorithms.
+        assert_eq!(t.coverage.len(), 27);
+        assert_eq!(t.prediction_error.len(), 9);
+        let c = paper_coverage_cell(
+            Env::Goal,
+            Context::LatentPreferences,
+            Who::Alice,
+            PublishedMethod::Acqr,
+        )
+        .unwrap()
+        .unwrap();
+        assert_eq!((c.coverage, c.length), (0.919, 0.018));
+        let e = paper_error_row(Env::GridWorld, Context::LatentPreferences, Who::Alice)
+            .unwrap()
+            .unwrap();
+        assert_eq!((e.t, e.df), (19.18, 754.0));
+        assert!(
+            paper_coverage_cell(
+                Env::Goal,
+                Context::ControlPrecision,
+                Who::Bob,
+                PublishedMethod::Qr
+            )
+            .unwrap()
+            .is_none(),
+            "the paper has no Bob under low control precision"
+        );
     }
 }

@@ -5,9 +5,11 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context as _, Result};
+use conformal::MethodKind;
 
 use crate::compare::{CompareRow, pool};
-use crate::reproduce::{Results, RunResult, paper_error};
+use crate::keys::{Context, DataSource, Env, SchemeKey, Who};
+use crate::reproduce::{Results, RunResult};
 
 fn cell(run: Option<&RunResult>, coverage: bool) -> String {
     let Some(r) = run else { return "-".into() };
@@ -33,24 +35,28 @@ struct Table {
     note: String,
 }
 
-fn coverage_table(results: &Results, context: &str, user: &str, caption: &str) -> Table {
-    let envs = ["gridworld", "goal", "cup"];
-    let find = |env: &str, method: &str| {
+/// The rows of the paper's coverage tables: its ACQR, ensemble and QR, then
+/// our exact ACQR.
+const COVERAGE_ROWS: [(MethodKind, &str); 4] = [
+    (MethodKind::AcqrPaper, "ACQR"),
+    (MethodKind::Qr, "Ensemble"),
+    (MethodKind::QrPaper, "QR"),
+    (MethodKind::Acqr, "ACQR, exact ACI (ours)"),
+];
+
+fn coverage_table(results: &Results, context: Context, user: Who, caption: &str) -> Table {
+    let envs = [Env::GridWorld, Env::Goal, Env::Cup];
+    let find = |env: Env, method: MethodKind| {
         results
             .runs
             .iter()
             .find(|r| r.env == env && r.context == context && r.user == user && r.method == method)
     };
     let mut rows = Vec::new();
-    for (method, name) in [
-        ("acqr", "ACQR"),
-        ("ensemble", "Ensemble"),
-        ("qr", "QR"),
-        ("acqr-exact", "ACQR, exact ACI (ours)"),
-    ] {
+    for (method, name) in COVERAGE_ROWS {
         let mut row = vec![name.to_string()];
-        row.extend(envs.iter().map(|e| cell(find(e, method), true)));
-        row.extend(envs.iter().map(|e| cell(find(e, method), false)));
+        row.extend(envs.iter().map(|&e| cell(find(e, method), true)));
+        row.extend(envs.iter().map(|&e| cell(find(e, method), false)));
         rows.push(row);
     }
     Table {
@@ -67,20 +73,20 @@ fn coverage_table(results: &Results, context: &str, user: &str, caption: &str) -
     }
 }
 
-fn error_table(results: &Results, context: &str, caption: &str) -> Table {
+fn error_table(results: &Results, context: Context, caption: &str) -> Result<Table> {
     let mut rows = Vec::new();
     for r in results
         .runs
         .iter()
-        .filter(|r| r.context == context && r.method == "acqr")
+        .filter(|r| r.context == context && r.method == MethodKind::AcqrPaper)
     {
         let ours_t = r.report.summary.ttest.map_or("-".to_string(), |t| {
             format!("t({:.0}) = {:.2}, p = {:.1e}", t.df, t.statistic, t.pvalue)
         });
-        let paper = paper_error(r);
+        let paper = r.paper_error()?;
         rows.push(vec![
-            r.env.clone(),
-            r.user.clone(),
+            r.env.to_string(),
+            r.user.to_string(),
             format!("{}", r.report.beta),
             format!(
                 "{:.4} ({:.4})",
@@ -101,17 +107,17 @@ fn error_table(results: &Results, context: &str, caption: &str) -> Table {
             }),
         ]);
     }
-    Table {
+    Ok(Table {
         caption: caption.into(),
         header: ["Environment", "Target user", "beta", "Error at uncertain inputs: mean (std)", "Error at certain inputs", "T-test (Student)", "Paper"]
             .map(String::from)
             .to_vec(),
         rows,
         note: "Prediction error ||a_hat - a||_2 at steps flagged by the monitor (U > beta) against the others, ACQR on the simulators.".into(),
-    }
+    })
 }
 
-fn scheme_table(results: &Results, source: &str, caption: &str) -> Option<Table> {
+fn scheme_table(results: &Results, source: DataSource, caption: &str) -> Option<Table> {
     let rows: Vec<_> = results
         .schemes
         .iter()
@@ -120,11 +126,11 @@ fn scheme_table(results: &Results, source: &str, caption: &str) -> Option<Table>
     if rows.is_empty() {
         return None;
     }
-    let methods: Vec<String> = {
-        let mut m: Vec<String> = Vec::new();
+    let methods: Vec<MethodKind> = {
+        let mut m: Vec<MethodKind> = Vec::new();
         for r in &rows {
             if !m.contains(&r.method) {
-                m.push(r.method.clone());
+                m.push(r.method);
             }
         }
         m
@@ -139,35 +145,35 @@ fn scheme_table(results: &Results, source: &str, caption: &str) -> Option<Table>
     header.push("flagged (acqr)".into());
     header.push("unbounded (acqr)".into());
     let mut out = Vec::new();
-    let mut keys: Vec<(String, String)> = Vec::new();
+    let mut keys = Vec::new();
     for r in &rows {
-        let k = (r.scheme.clone(), r.goal.clone());
+        let k = (r.scheme, r.goal);
         if !keys.contains(&k) {
             keys.push(k);
         }
     }
     for (scheme, goal) in keys {
-        let of = |m: &str| {
+        let of = |m: MethodKind| {
             rows.iter()
                 .find(|r| r.scheme == scheme && r.goal == goal && r.method == m)
         };
-        let first = of(&methods[0]);
+        let first = of(methods[0]);
         let mut row = vec![
-            scheme.clone(),
-            goal.clone(),
+            scheme.to_string(),
+            goal.label().to_string(),
             first.map_or("-".into(), |r| r.n_steps.to_string()),
             first.map_or("-".into(), |r| r.beta.to_string()),
         ];
         row.extend(
             methods
                 .iter()
-                .map(|m| of(m).map_or("-".into(), |r| format!("{:.3}", r.coverage))),
+                .map(|&m| of(m).map_or("-".into(), |r| format!("{:.3}", r.coverage))),
         );
-        row.push(of("acqr").map_or("-".into(), |r| {
-            format!("{:.0}%", 100.0 * r.flagged_fraction)
+        row.push(of(MethodKind::Acqr).map_or("-".into(), |r| {
+            format!("{:.0}%", 100.0 * r.fraction_flagged)
         }));
-        row.push(of("acqr").map_or("-".into(), |r| {
-            format!("{:.0}%", 100.0 * r.unbounded_fraction)
+        row.push(of(MethodKind::Acqr).map_or("-".into(), |r| {
+            format!("{:.0}%", 100.0 * r.fraction_unbounded)
         }));
         out.push(row);
     }
@@ -175,7 +181,7 @@ fn scheme_table(results: &Results, source: &str, caption: &str) -> Option<Table>
         caption: caption.into(),
         header,
         rows: out,
-        note: "acqr: our exact calibrator; acqr-paper: the published loop; qr: uncalibrated. One trajectory per goal, calibration reset per trajectory as in the paper."
+        note: "acqr: our exact calibrator; acqr-paper: the published ACQR loop; qr-paper: the published QR loop (uncalibrated). One trajectory per goal, calibration reset per trajectory as in the paper."
             .into(),
     })
 }
@@ -223,19 +229,19 @@ fn comparison_table(rows: &[CompareRow], caption: &str, groups: &[RowFilter<'_>]
     if rows.is_empty() {
         return None;
     }
-    let mut methods: Vec<String> = Vec::new();
+    let mut methods: Vec<MethodKind> = Vec::new();
     for r in rows {
         if !methods.contains(&r.method) {
-            methods.push(r.method.clone());
+            methods.push(r.method);
         }
     }
     let mut out = Vec::new();
     for (group, keep) in groups {
-        for m in &methods {
+        for &m in &methods {
             if let Some(p) = pool(rows, m, keep) {
                 out.push(vec![
                     group.to_string(),
-                    m.clone(),
+                    m.to_string(),
                     p.n_steps.to_string(),
                     format!("{:.3}", p.coverage),
                     format!("{:.4}", p.mean_interval_size),
@@ -259,61 +265,61 @@ fn comparison_table(rows: &[CompareRow], caption: &str, groups: &[RowFilter<'_>]
     })
 }
 
-fn tables(results: &Results) -> Vec<Table> {
+fn tables(results: &Results) -> Result<Vec<Table>> {
+    use Context::{ControlPrecision, LatentPreferences};
     let mut t = vec![
         coverage_table(
             results,
-            "latent_prefs",
-            "alice",
+            LatentPreferences,
+            Who::Alice,
             "Latent Preferences: Coverage and Interval Size for D_calib^A",
         ),
         coverage_table(
             results,
-            "latent_prefs",
-            "bob",
+            LatentPreferences,
+            Who::Bob,
             "Latent Preferences: Coverage and Interval Size for D_calib^B",
         ),
         coverage_table(
             results,
-            "control_prec",
-            "alice",
+            ControlPrecision,
+            Who::Alice,
             "Low-Control Precision: Coverage and Interval Size for D_calib^A",
         ),
         error_table(
             results,
-            "latent_prefs",
+            LatentPreferences,
             "Prediction Error in Contexts with Uncertainty Induced by Latent Preferences",
-        ),
+        )?,
         error_table(
             results,
-            "control_prec",
+            ControlPrecision,
             "Prediction Error in Contexts with Uncertainty Induced by Low-Precision",
-        ),
+        )?,
     ];
     t.extend(scheme_table(
         results,
-        "simulated",
+        DataSource::Simulated,
         "Coverage per input scheme: simulated people (goal reaching)",
     ));
     t.extend(scheme_table(
         results,
-        "authors",
+        DataSource::Authors,
         "Coverage per input scheme: the authors' real human labels (published weights)",
     ));
     t.extend(conformance_table(results));
     let all: &dyn Fn(&CompareRow) -> bool = &|_| true;
-    let alice: &dyn Fn(&CompareRow) -> bool = &|r| r.user == "alice";
-    let bob: &dyn Fn(&CompareRow) -> bool = &|r| r.user == "bob";
+    let alice: &dyn Fn(&CompareRow) -> bool = &|r| r.key.user() == Some(Who::Alice);
+    let bob: &dyn Fn(&CompareRow) -> bool = &|r| r.key.user() == Some(Who::Bob);
     t.extend(comparison_table(
         &results.comparison_simulated,
         "Calibrators compared on the simulators",
         &[("all users", all), ("Alice", alice), ("Bob", bob)],
     ));
-    let published: &dyn Fn(&CompareRow) -> bool = &|r| !r.setting.starts_with("human/");
+    let published: &dyn Fn(&CompareRow) -> bool = &|r| !r.key.is_human();
     let humans: &dyn Fn(&CompareRow) -> bool =
-        &|r| r.setting.starts_with("human/") && r.user != "hstar";
-    let hstar: &dyn Fn(&CompareRow) -> bool =
-        &|r| r.setting.starts_with("human/") && r.user == "hstar";
+        &|r| r.key.scheme().is_some_and(|s| !s.in_distribution());
+    let hstar: &dyn Fn(&CompareRow) -> bool = &|r| r.key.scheme() == Some(SchemeKey::HStar);
     t.extend(comparison_table(
         &results.comparison_authors,
         "Calibrators compared on the authors' data",
@@ -323,7 +329,7 @@ fn tables(results: &Results) -> Vec<Table> {
             ("in-distribution labels hstar", hstar),
         ],
     ));
-    t
+    Ok(t)
 }
 
 /// How the GridWorld rows were obtained (plain text, no markup).
@@ -342,7 +348,7 @@ fn pool_note(results: &Results) -> String {
     )
 }
 
-fn markdown(results: &Results) -> String {
+fn markdown(results: &Results) -> Result<String> {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -376,7 +382,7 @@ fn markdown(results: &Results) -> String {
         );
     }
     let _ = writeln!(s);
-    for t in tables(results) {
+    for t in tables(results)? {
         let _ = writeln!(s, "## {}\n", t.caption);
         let _ = writeln!(s, "| {} |", t.header.join(" | "));
         let _ = writeln!(s, "|{}", "---|".repeat(t.header.len()));
@@ -393,7 +399,7 @@ fn markdown(results: &Results) -> String {
             f.name, f.name, f.caption
         );
     }
-    s
+    Ok(s)
 }
 
 fn escape(s: &str) -> String {
@@ -402,7 +408,7 @@ fn escape(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
-fn html(results: &Results) -> String {
+fn html(results: &Results) -> Result<String> {
     let mut s = String::new();
     s.push_str(
         "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>conformal-teleop reproduction</title>\
@@ -437,7 +443,7 @@ fn html(results: &Results) -> String {
         );
     }
     s.push_str("</ul>");
-    for t in tables(results) {
+    for t in tables(results)? {
         let _ = write!(s, "<h2>{}</h2><table><tr>", escape(&t.caption));
         for h in &t.header {
             let _ = write!(s, "<th>{}</th>", escape(h));
@@ -467,7 +473,7 @@ fn html(results: &Results) -> String {
         );
     }
     s.push_str("</body></html>\n");
-    s
+    Ok(s)
 }
 
 /// Writes the report files into `dir` (created if needed), each atomically.
@@ -485,8 +491,8 @@ pub fn write_report(results: &Results, dir: &Path) -> Result<()> {
         &dir.join("results.json"),
         &(serde_json::to_string_pretty(results)? + "\n"),
     )?;
-    write(&dir.join("report.md"), &markdown(results))?;
-    write(&dir.join("report.html"), &html(results))?;
+    write(&dir.join("report.md"), &markdown(results)?)?;
+    write(&dir.join("report.html"), &html(results)?)?;
     Ok(())
 }
 
@@ -501,16 +507,16 @@ pub fn summary(results: &Results) -> String {
     );
     let mut seen = Vec::new();
     for r in &results.runs {
-        let key = (r.setting.clone(), r.user.clone());
+        let key = (r.env, r.context, r.user);
         if seen.contains(&key) {
             continue;
         }
-        seen.push(key.clone());
-        let cov = |m: &str| {
+        seen.push(key);
+        let cov = |m: MethodKind| {
             results
                 .runs
                 .iter()
-                .find(|x| x.setting == key.0 && x.user == key.1 && x.method == m)
+                .find(|x| (x.env, x.context, x.user) == key && x.method == m)
                 .map_or("-".to_string(), |x| {
                     format!("{:.3}", x.report.summary.coverage)
                 })
@@ -518,12 +524,12 @@ pub fn summary(results: &Results) -> String {
         let _ = writeln!(
             s,
             "{:<26} {:<6} {:>8} {:>8} {:>8} {:>10}",
-            key.0,
-            key.1,
-            cov("acqr"),
-            cov("qr"),
-            cov("ensemble"),
-            cov("acqr-exact")
+            r.setting(),
+            r.user.to_string(),
+            cov(MethodKind::AcqrPaper),
+            cov(MethodKind::QrPaper),
+            cov(MethodKind::Qr),
+            cov(MethodKind::Acqr)
         );
     }
     if !results.conformance.is_empty() {
@@ -542,4 +548,105 @@ pub fn summary(results: &Results) -> String {
         let _ = writeln!(s, "[{}] {}", if f.holds { "ok" } else { "NO" }, f.claim);
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::paper_tables::paper_coverage_cell;
+    use crate::reproduce::{Figure, ReproduceOptions};
+    use crate::testing::run;
+
+    fn results() -> Results {
+        let mut runs = Vec::new();
+        for (method, cov) in [
+            (MethodKind::AcqrPaper, 0.91),
+            (MethodKind::Qr, 1.0),
+            (MethodKind::QrPaper, 0.8),
+            (MethodKind::Acqr, 0.92),
+        ] {
+            let mut r = run(
+                Env::Goal,
+                Context::LatentPreferences,
+                Who::Alice,
+                method,
+                cov,
+                (0.02, 0.01),
+            );
+            r.paper = r
+                .paper_algorithm()
+                .and_then(|a| paper_coverage_cell(r.env, r.context, r.user, a).unwrap());
+            runs.push(r);
+        }
+        Results {
+            options: ReproduceOptions {
+                quick: true,
+                seed: 3,
+                paper_data: None,
+            },
+            training_rows: vec![("goal/latent_prefs".into(), 1234)],
+            runs,
+            schemes: Vec::new(),
+            conformance: Vec::new(),
+            comparison_simulated: Vec::new(),
+            comparison_authors: Vec::new(),
+            findings: Vec::new(),
+            pooled_nets: vec![("gridworld/latent_prefs".into(), 64)],
+            figures: vec![Figure {
+                name: "goal_latent_prefs_alice_state".into(),
+                caption: "A caption.".into(),
+                svg: "<svg></svg>".into(),
+            }],
+            seconds: 1.0,
+        }
+    }
+
+    #[test]
+    fn coverage_table_rows_are_the_papers_algorithms_with_its_values() {
+        let r = results();
+        let t = coverage_table(&r, Context::LatentPreferences, Who::Alice, "cap");
+        let names: Vec<&str> = t.rows.iter().map(|row| row[0].as_str()).collect();
+        assert_eq!(names, ["ACQR", "Ensemble", "QR", "ACQR, exact ACI (ours)"]);
+        // Goal column: ours with the paper's value beside it; the other
+        // environments have no run here.
+        assert_eq!(t.rows[0][2], "0.910 (0.919)");
+        assert_eq!(t.rows[1][2], "1.000 (1.000)");
+        assert_eq!(t.rows[2][2], "0.800 (0.821)");
+        assert_eq!(t.rows[3][2], "0.920", "our exact ACQR has no paper value");
+        assert_eq!(t.rows[0][1], "-");
+        // Bob has no runs at all.
+        let bob = coverage_table(&r, Context::LatentPreferences, Who::Bob, "cap");
+        assert!(bob.rows.iter().all(|row| row[1..].iter().all(|c| c == "-")));
+    }
+
+    #[test]
+    fn error_table_lists_the_papers_acqr_runs_with_its_row() {
+        let t = error_table(&results(), Context::LatentPreferences, "cap").unwrap();
+        assert_eq!(t.rows.len(), 1, "only the paper's ACQR");
+        assert_eq!(&t.rows[0][..3], ["goal", "alice", "0.05"]);
+        assert!(t.rows[0][6].contains("t(5627) = 26.55"), "{}", t.rows[0][6]);
+    }
+
+    #[test]
+    fn the_report_has_every_table_and_figure() {
+        let r = results();
+        let md = markdown(&r).unwrap();
+        for caption in [
+            "Latent Preferences: Coverage and Interval Size for D_calib^A",
+            "Latent Preferences: Coverage and Interval Size for D_calib^B",
+            "Low-Control Precision: Coverage and Interval Size for D_calib^A",
+            "Prediction Error in Contexts with Uncertainty Induced by Latent Preferences",
+            "Prediction Error in Contexts with Uncertainty Induced by Low-Precision",
+        ] {
+            assert!(md.contains(&format!("## {caption}")), "{caption}");
+        }
+        assert!(md.contains(
+            "![goal_latent_prefs_alice_state](figures/goal_latent_prefs_alice_state.svg)"
+        ));
+        assert!(md.contains("64 for gridworld/latent_prefs"));
+        let page = html(&r).unwrap();
+        assert!(page.contains("<svg></svg>") && page.contains("A caption."));
+        // No scheme, conformance or comparison rows: those tables are left out.
+        assert_eq!(tables(&r).unwrap().len(), 5);
+    }
 }

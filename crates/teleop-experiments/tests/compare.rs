@@ -6,11 +6,14 @@
 //! Reads `../shared/paper-data`; skipped, with a notice, where it is absent
 //! (and failing where `CI` is set).
 
-use conformal::ValidMethodSpec;
-use teleop_experiments::{CompareRow, compare, paper_compare_runs, paper_data_for_test, pool};
+use conformal::{MethodKind, ValidMethodSpec};
+use teleop_experiments::{
+    CompareRow, SchemeKey, compare, paper_compare_runs, paper_data_for_test, pool,
+};
 
+/// The human labels of the out-of-distribution schemes h1-h4.
 fn human(r: &CompareRow) -> bool {
-    r.setting.starts_with("human/") && r.user != "hstar"
+    r.key.scheme().is_some_and(|s| !s.in_distribution())
 }
 
 #[test]
@@ -24,20 +27,20 @@ fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
     let rows = compare(&paper_compare_runs(&root), &methods).unwrap();
 
     // The baselines of the issue, as quoted there.
-    let paper = pool(&rows, "acqr-paper", human).unwrap();
+    let paper = pool(&rows, MethodKind::AcqrPaper, human).unwrap();
     assert!(
         (paper.coverage - 0.755).abs() < 5e-4,
         "published ACQR: {}",
         paper.coverage
     );
-    let exact = pool(&rows, "acqr", human).unwrap();
+    let exact = pool(&rows, MethodKind::Acqr, human).unwrap();
     assert_eq!(
         exact.n_unbounded, 72,
         "exact ACQR: 9 unbounded steps per fresh trajectory"
     );
 
     // Target 1: pooled coverage >= 0.85 on h1-h4 with at most 2 % unbounded.
-    let best = pool(&rows, "persistent-pid", human).unwrap();
+    let best = pool(&rows, MethodKind::PersistentPid, human).unwrap();
     assert_eq!(best.n_steps, 534);
     assert!(
         best.coverage >= 0.85,
@@ -56,10 +59,10 @@ fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
     );
 
     // Target 2: in distribution (hstar) no wider than 1.5x the published ACQR.
-    let hstar = |r: &CompareRow| r.user == "hstar";
+    let hstar = |r: &CompareRow| r.key.scheme() == Some(SchemeKey::HStar);
     let (ours, theirs) = (
-        pool(&rows, "persistent-pid", hstar).unwrap(),
-        pool(&rows, "acqr-paper", hstar).unwrap(),
+        pool(&rows, MethodKind::PersistentPid, hstar).unwrap(),
+        pool(&rows, MethodKind::AcqrPaper, hstar).unwrap(),
     );
     assert!(
         ours.mean_interval_size <= 1.5 * theirs.mean_interval_size,
@@ -71,16 +74,16 @@ fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
     // Target 3: every published Alice/Bob run within 0.90 +- 0.03.
     let published: Vec<&CompareRow> = rows
         .iter()
-        .filter(|r| r.method == "persistent-pid" && !r.setting.starts_with("human/"))
+        .filter(|r| r.method == MethodKind::PersistentPid && !r.key.is_human())
         .collect();
     assert_eq!(published.len(), 9);
     for r in published {
         assert!(
             (r.coverage - 0.90).abs() <= 0.03,
             "{}: coverage {}",
-            r.label,
+            r.key,
             r.coverage
         );
-        assert_eq!(r.n_unbounded, 0, "{}: unbounded steps", r.label);
+        assert_eq!(r.n_unbounded, 0, "{}: unbounded steps", r.key);
     }
 }

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use conformal::MethodKind;
 use teleop_experiments::{
-    PublishedRun, paper_data_for_test, published_runs, read_published, replay,
+    Env, PublishedRun, paper_data_for_test, published_runs, read_published, replay,
 };
 
 fn fixtures() -> PathBuf {
@@ -74,7 +74,7 @@ fn gridworld_runs_reproduce_the_published_numbers() {
     let root = fixtures();
     let runs: Vec<_> = published_runs()
         .into_iter()
-        .filter(|r| r.env == "gridworld")
+        .filter(|r| r.env == Env::GridWorld)
         .collect();
     assert_eq!(runs.len(), 9);
     for run in &runs {
@@ -89,7 +89,7 @@ fn seven_dof_runs_reproduce_the_published_numbers() {
     };
     let runs: Vec<_> = published_runs()
         .into_iter()
-        .filter(|r| r.env != "gridworld")
+        .filter(|r| r.env != Env::GridWorld)
         .collect();
     assert_eq!(runs.len(), 18);
     for run in &runs {

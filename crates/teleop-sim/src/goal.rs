@@ -12,7 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::reaching::{Motion, uniform, via_between};
 
 /// Which goal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Goal {
     /// The goal at y = +0.2523 m.
     Blue,
@@ -21,6 +22,9 @@ pub enum Goal {
 }
 
 impl Goal {
+    /// Both goals, blue first (the order of the files).
+    pub const ALL: [Goal; 2] = [Goal::Blue, Goal::Red];
+
     /// Object position on the table (x, y), metres, base frame.
     pub fn object(&self) -> [f64; 2] {
         match self {

@@ -14,8 +14,8 @@ use crate::input::Scheme;
 use crate::kinematics::{Gen3, HOME, Joints};
 use crate::reaching::{Controller, rollout, uniform};
 
-/// The environment.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The environment. Serialises as its name (`gridworld`, `goal`, `cup`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Env {
     /// 25 x 25 GridWorld.
     GridWorld,
@@ -25,8 +25,9 @@ pub enum Env {
     Cup,
 }
 
-/// Where the uncertainty comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Where the uncertainty comes from. Serialises as its name
+/// (`latent_prefs`, `control_prec`: the authors' data folders).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Context {
     /// Demonstrators with two preferences (path, goal or grasp).
     LatentPreferences,
@@ -34,8 +35,8 @@ pub enum Context {
     ControlPrecision,
 }
 
-/// Whose data.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Whose data. Serialises as its name (`train`, `alice`, `bob`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Who {
     /// The training population.
     Train,
@@ -48,7 +49,10 @@ pub enum Who {
 macro_rules! names {
     ($ty:ty, $what:literal, $( $name:literal $(| $alias:literal)* => $v:expr ),+ $(,)?) => {
         impl $ty {
-            /// Parses the command-line name.
+            /// Every value.
+            pub const ALL: &'static [$ty] = &[$($v),+];
+
+            /// Parses the name (or an alias).
             pub fn parse(s: &str) -> Result<Self> {
                 match s.to_ascii_lowercase().as_str() {
                     $( $name $(| $alias)* => Ok($v), )+
@@ -59,18 +63,37 @@ macro_rules! names {
                     }),
                 }
             }
-            /// The command-line name.
+            /// The name (on the command line, in files and reports).
             pub fn name(&self) -> &'static str {
                 $( if *self == $v { return $name; } )+
                 ""
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+
+        impl serde::Serialize for $ty {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+                s.serialize_str(self.name())
+            }
+        }
+
+        impl<'de> serde::Deserialize<'de> for $ty {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+                let name = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+                Self::parse(&name).map_err(serde::de::Error::custom)
             }
         }
     };
 }
 
 names!(Env, "environment", "gridworld" | "grid" => Env::GridWorld, "goal" | "goal7dof" => Env::Goal, "cup" | "cup7dof" => Env::Cup);
-names!(Context, "context", "latent-prefs" | "latent_prefs" | "latent" => Context::LatentPreferences,
-       "control-precision" | "control_prec" | "control" => Context::ControlPrecision);
+names!(Context, "context", "latent_prefs" | "latent-prefs" | "latent" => Context::LatentPreferences,
+       "control_prec" | "control-precision" | "control" => Context::ControlPrecision);
 names!(Who, "user", "train" => Who::Train, "alice" => Who::Alice, "bob" => Who::Bob);
 
 /// Number of trajectories per preference. The preferences, in file order:

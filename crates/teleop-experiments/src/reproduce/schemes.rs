@@ -1,0 +1,173 @@
+//! Stage 3: coverage per input scheme (the paper's H*, H1-H4), on simulated
+//! people with our goal-reaching controller and on the authors' human
+//! labels with their published weights.
+
+use std::path::Path;
+
+use anyhow::{Context as _, Result};
+use conformal::MethodKind;
+use teleop_data::Transitions;
+use teleop_model::QuantileController;
+use teleop_sim::{Counts, GenerateSpec, generate};
+
+use super::calibrate::replay_opts;
+use super::setting::SeedKey;
+use super::{Figure, Progress, ReproduceOptions, SchemeResult};
+use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
+use crate::figures;
+use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who};
+use crate::replay::{ReplayModel, replay};
+
+fn scheme_rows(
+    source: DataSource,
+    scheme: SchemeKey,
+    goal: Goal,
+    model: &ReplayModel,
+    data: &Transitions,
+    methods: &[MethodKind],
+) -> Result<Vec<SchemeResult>> {
+    let beta = human_beta(goal);
+    methods
+        .iter()
+        .map(|&method| {
+            let r = replay(model, data, &replay_opts(method, beta)?)?
+                .report
+                .summary;
+            let n = r.n_steps.max(1) as f64;
+            Ok(SchemeResult {
+                source,
+                scheme,
+                goal,
+                method,
+                n_steps: r.n_steps,
+                coverage: r.coverage,
+                fraction_flagged: r.n_flagged as f64 / n,
+                fraction_unbounded: r.n_unbounded as f64 / n,
+                beta,
+            })
+        })
+        .collect()
+}
+
+/// Simulated people following each scheme reach both goals once; our
+/// goal-reaching controller calibrates each trajectory afresh.
+pub(crate) fn simulated(
+    model: &ReplayModel,
+    opts: &ReproduceOptions,
+    progress: &mut dyn Progress,
+) -> Result<Vec<SchemeResult>> {
+    let mut rows = Vec::new();
+    progress.start(
+        "input schemes (simulated people)",
+        SchemeKey::ALL.len() as u64,
+    );
+    for scheme in SchemeKey::ALL {
+        let mut spec = GenerateSpec::new(
+            Env::Goal,
+            Context::LatentPreferences,
+            Who::Alice,
+            SeedKey::SchemeData(scheme).seed(opts.seed),
+        );
+        spec.scheme = scheme.scheme()?;
+        spec.counts = Some(Counts {
+            first: 1,
+            second: 1,
+        });
+        let data = generate(&spec)?.to_transitions()?;
+        for goal in Goal::ALL {
+            let part = data.filter_id("group", goal.label())?;
+            rows.extend(scheme_rows(
+                DataSource::Simulated,
+                scheme,
+                goal,
+                model,
+                &part,
+                &[MethodKind::AcqrPaper, MethodKind::Acqr, MethodKind::QrPaper],
+            )?);
+        }
+        progress.advance(1, scheme.name());
+    }
+    progress.finish();
+    Ok(rows)
+}
+
+/// The authors' human-annotation trajectories with their goal-reaching
+/// latent-preference controller.
+pub(crate) fn authors(root: &Path) -> Result<Vec<SchemeResult>> {
+    let model_path = root.join(HUMAN_MODEL);
+    let model = ReplayModel::Quantile(
+        QuantileController::load(&model_path)
+            .with_context(|| format!("loading {}", model_path.display()))?,
+    );
+    let mut rows = Vec::new();
+    for scheme in SchemeKey::ALL {
+        for goal in Goal::ALL {
+            let path = human_annotation(root, scheme, goal);
+            let data = Transitions::read_csv(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            rows.extend(scheme_rows(
+                DataSource::Authors,
+                scheme,
+                goal,
+                &model,
+                &data,
+                &[MethodKind::Acqr, MethodKind::AcqrPaper, MethodKind::QrPaper],
+            )?);
+        }
+    }
+    Ok(rows)
+}
+
+/// Coverage bars per scheme, one figure per data source and goal.
+pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
+    let mut out = Vec::new();
+    for source in [DataSource::Simulated, DataSource::Authors] {
+        let rows: Vec<&SchemeResult> = schemes.iter().filter(|s| s.source == source).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        let mut methods: Vec<MethodKind> = Vec::new();
+        for r in &rows {
+            if !methods.contains(&r.method) {
+                methods.push(r.method);
+            }
+        }
+        for goal in Goal::ALL {
+            let mut groups: Vec<SchemeKey> = Vec::new();
+            for r in rows.iter().filter(|r| r.goal == goal) {
+                if !groups.contains(&r.scheme) {
+                    groups.push(r.scheme);
+                }
+            }
+            let series: Vec<(String, Vec<f64>)> = methods
+                .iter()
+                .map(|&m| {
+                    let v = groups
+                        .iter()
+                        .map(|&g| {
+                            rows.iter()
+                                .find(|r| r.goal == goal && r.scheme == g && r.method == m)
+                                .map_or(0.0, |r| r.coverage)
+                        })
+                        .collect();
+                    (m.name().to_string(), v)
+                })
+                .collect();
+            let names: Vec<String> = groups.iter().map(|g| g.name().to_string()).collect();
+            let goal = goal.label();
+            out.push(Figure {
+                name: format!("schemes_{source}_{goal}"),
+                caption: format!(
+                    "Coverage per input scheme, {goal} goal, {source} data (target 0.9)."
+                ),
+                svg: figures::bars_svg(
+                    &format!("{source} input schemes, {goal} goal"),
+                    &names,
+                    &series,
+                    0.9,
+                )?,
+            });
+        }
+    }
+    Ok(out)
+}

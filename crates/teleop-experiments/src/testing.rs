@@ -1,0 +1,58 @@
+//! Hand-built results for unit tests of the findings and the report.
+
+use conformal::{MethodKind, RunSummary};
+use teleop_model::PredictorKind;
+
+use crate::keys::{Context, Env, Who};
+use crate::replay::ReplayReport;
+use crate::reproduce::RunResult;
+
+/// A run with `coverage` and the mean prediction error at flagged and
+/// unflagged steps `errors`; the ensemble predictor for `qr`, as reproduce
+/// runs it.
+pub(crate) fn run(
+    env: Env,
+    context: Context,
+    user: Who,
+    method: MethodKind,
+    coverage: f64,
+    errors: (f64, f64),
+) -> RunResult {
+    let predictor = if method == MethodKind::Qr {
+        PredictorKind::Ensemble
+    } else {
+        PredictorKind::Quantile
+    };
+    RunResult {
+        env,
+        context,
+        user,
+        method,
+        report: ReplayReport {
+            method: method.name(),
+            predictor,
+            paper_exact: method.is_paper(),
+            beta: 0.05,
+            summary: RunSummary {
+                n_steps: 100,
+                n_trajectories: 2,
+                coverage,
+                mean_interval_size: 0.02,
+                std_interval_size: 0.01,
+                n_unbounded: 0,
+                n_flagged: 10,
+                longest_miss_streak: 3,
+                miscoverage_gap: ((1.0 - coverage) - 0.1f64).abs(),
+                aci_bound: None,
+                mean_prediction_error_at_uncertain_states: errors.0,
+                mean_prediction_error_at_certain_states: errors.1,
+                std_prediction_error_at_uncertain_states: 0.001,
+                std_prediction_error_at_certain_states: 0.001,
+                ttest: None,
+                welch_ttest: None,
+            },
+            n_crossed_quantiles: 0,
+        },
+        paper: None,
+    }
+}
