@@ -122,7 +122,7 @@ impl SeedKey {
                 let u = s.users().iter().position(|w| *w == who).unwrap_or(0) as u64;
                 10 * s.index() + 1 + u
             }
-            SeedKey::Training(s) => 1000 + s.label().len() as u64 * 31 + s.beta.to_bits() % 997,
+            SeedKey::Training(s) => 1000 + s.index(),
             SeedKey::SchemeData(k) => {
                 500 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
             }
@@ -141,4 +141,38 @@ pub(crate) fn split(seed: u64, k: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_random_choice_has_its_own_stream() {
+        let mut keys = Vec::new();
+        for s in SETTINGS {
+            keys.push(SeedKey::TrainingData(s));
+            keys.push(SeedKey::Training(s));
+            keys.extend(s.users().iter().map(|&u| SeedKey::UserData(s, u)));
+        }
+        keys.extend(SchemeKey::ALL.map(SeedKey::SchemeData));
+        let mut streams: Vec<u64> = keys.iter().map(|k| k.stream()).collect();
+        streams.sort_unstable();
+        let n = streams.len();
+        streams.dedup();
+        assert_eq!(streams.len(), n, "two random choices share a stream");
+        // The collision this replaced: goal reaching's two contexts trained
+        // from one seed (same label length, same beta).
+        let goal = |c| {
+            SETTINGS
+                .iter()
+                .find(|s| s.env == Env::Goal && s.context == c)
+                .copied()
+        };
+        let (a, b) = (
+            goal(Context::LatentPreferences).unwrap(),
+            goal(Context::ControlPrecision).unwrap(),
+        );
+        assert_ne!(SeedKey::Training(a).seed(0), SeedKey::Training(b).seed(0));
+    }
 }
