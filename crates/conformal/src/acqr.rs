@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrator::{Calibrator, Pending, Step, finite_score};
+use crate::calibrator::{Calibrator, Pending, Step, check_version, finite_score, restored};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, IntervalKind, Prediction, check_vector};
 use crate::params::AcqrValidParams;
@@ -145,11 +145,7 @@ impl AcqrCalibrator {
     /// Rebuilds a calibrator from a saved state; it continues exactly as the
     /// saved one would have.
     pub fn from_state(state: AcqrState) -> Result<Self> {
-        if state.version != 1 {
-            return Err(Error::InvalidState {
-                reason: "unknown version",
-            });
-        }
+        check_version(state.version)?;
         let params = state.params.recheck()?;
         let mut c = Self::new(params, state.dim)?;
         if !state.alpha_t.is_finite() {
@@ -171,11 +167,7 @@ impl AcqrCalibrator {
                 reason: "a stored score is not finite",
             })?;
         }
-        if let Some([lower, mean, upper]) = state.pending {
-            let p = Prediction::new(&lower, &mean, &upper);
-            p.check(c.dim, false).map_err(|_| Error::InvalidState {
-                reason: "the pending prediction is malformed",
-            })?;
+        if let Some(p) = restored(&state.pending, c.dim)? {
             c.build_interval(p);
         }
         Ok(c)
@@ -207,22 +199,10 @@ impl Calibrator for AcqrCalibrator {
     }
 
     fn observe(&mut self, truth: &[f64]) -> Result<Step> {
-        if !self.pending.full {
-            return Err(Error::NoPendingPrediction);
-        }
-        check_vector("truth", truth, self.dim)?;
+        let pending = self.pending.answered_by(truth, self.dim)?;
         let err = !self.interval.contains(truth);
-        let score = finite_score(self.params.score().score(&self.pending.prediction(), truth))?;
-        let step = Step {
-            t: self.t,
-            err,
-            score,
-            alpha: self.alpha_t,
-            lambda: self.interval.lambda,
-            kind: self.interval.kind,
-            uncertainty: self.interval.uncertainty(),
-            interval_size: self.interval.size(),
-        };
+        let score = finite_score(self.params.score().score(&pending, truth))?;
+        let step = Step::of(self.t, &self.interval, err, score, self.alpha_t);
         self.store.push(score)?;
         let e = if err { 1.0 } else { 0.0 };
         self.alpha_t += self.params.gamma() * (self.params.alpha() - e);
@@ -250,7 +230,9 @@ impl IntervalKind {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::any::AnyCalibrator;
     use crate::params::AcqrParams;
+    use crate::testing::assert_resumes_bit_for_bit;
     use proptest::prelude::*;
 
     fn calibrator(gamma: f64, dim: usize) -> AcqrCalibrator {
@@ -330,45 +312,15 @@ mod tests {
     #[test]
     fn save_and_resume_continue_bit_identically() {
         let params = AcqrParams::new().gamma(0.02).window(25).check().unwrap();
-        let mut a = AcqrCalibrator::new(params, 2).unwrap();
-        let mut steps_a = Vec::new();
-        let mut b_opt: Option<AcqrCalibrator> = None;
-        for t in 0..120u32 {
+        let a = AcqrCalibrator::new(params, 2).unwrap();
+        assert_resumes_bit_for_bit(AnyCalibrator::Acqr(a), 120, 60, None, |t| {
             let x = f64::from(t).sin();
-            let lo = [x - 0.5, -0.2];
-            let m = [x, 0.0];
-            let hi = [x + 0.3, 0.4];
-            let y = [
+            let y = vec![
                 x + (f64::from(t) * 0.7).cos() * 0.6,
                 (f64::from(t) * 1.3).sin() * 0.3,
             ];
-            if t == 60 {
-                // Save mid-step, between interval and observe.
-                a.interval(Prediction::new(&lo, &m, &hi)).unwrap();
-                let json = serde_json::to_string(&a.state()).unwrap();
-                let state: AcqrState = serde_json::from_str(&json).unwrap();
-                let mut b = AcqrCalibrator::from_state(state).unwrap();
-                let sa = a.observe(&y).unwrap();
-                let sb = b.observe(&y).unwrap();
-                assert_eq!(format!("{sa:?}"), format!("{sb:?}"));
-                steps_a.push(sa);
-                b_opt = Some(b);
-                continue;
-            }
-            let sa = a.step(Prediction::new(&lo, &m, &hi), &y).unwrap();
-            if let Some(b) = b_opt.as_mut() {
-                let sb = b.step(Prediction::new(&lo, &m, &hi), &y).unwrap();
-                assert_eq!(sa.alpha.to_bits(), sb.alpha.to_bits());
-                assert_eq!(sa.lambda.to_bits(), sb.lambda.to_bits());
-                assert_eq!(sa.err, sb.err);
-            }
-            steps_a.push(sa);
-        }
-        assert_eq!(
-            a.state(),
-            b_opt.unwrap().state(),
-            "final states agree exactly"
-        );
+            (vec![x - 0.5, -0.2], vec![x, 0.0], vec![x + 0.3, 0.4], y)
+        });
     }
 
     #[test]

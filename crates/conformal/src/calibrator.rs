@@ -27,6 +27,24 @@ pub struct Step {
     pub interval_size: f64,
 }
 
+impl Step {
+    /// Step `t` of a calibrator whose interval was `interval`, the truth's
+    /// miss indicator `err` and score `score`, at level `alpha` (NaN when
+    /// the method has none).
+    pub(crate) fn of(t: u64, interval: &Interval, err: bool, score: f64, alpha: f64) -> Self {
+        Self {
+            t,
+            err,
+            score,
+            alpha,
+            lambda: interval.lambda,
+            kind: interval.kind,
+            uncertainty: interval.uncertainty(),
+            interval_size: interval.size(),
+        }
+    }
+}
+
 /// An online calibrator: asked for an interval before the truth is known,
 /// then told the truth.
 ///
@@ -72,6 +90,34 @@ pub(crate) fn finite_score(score: f64) -> Result<f64> {
     }
 }
 
+/// The one format version of every saved state; another is refused.
+pub(crate) fn check_version(version: u32) -> Result<()> {
+    if version == 1 {
+        Ok(())
+    } else {
+        Err(crate::error::Error::InvalidState {
+            reason: "unknown version",
+        })
+    }
+}
+
+/// A saved pending prediction, checked against `dim` (a malformed one is an
+/// invalid state), ready to rebuild its interval.
+pub(crate) fn restored(
+    pending: &Option<[Vec<f64>; 3]>,
+    dim: usize,
+) -> Result<Option<Prediction<'_>>> {
+    let Some([lower, mean, upper]) = pending else {
+        return Ok(None);
+    };
+    let p = Prediction::new(lower, mean, upper);
+    p.check(dim, false)
+        .map_err(|_| crate::error::Error::InvalidState {
+            reason: "the pending prediction is malformed",
+        })?;
+    Ok(Some(p))
+}
+
 /// The pending prediction, copied so `observe` can score the truth.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(crate) struct Pending {
@@ -106,5 +152,15 @@ impl Pending {
 
     pub fn prediction(&self) -> Prediction<'_> {
         Prediction::new(&self.lower, &self.mean, &self.upper)
+    }
+
+    /// The pending prediction that `truth` answers: an error when there is
+    /// none, or when `truth` does not have `dim` finite values.
+    pub fn answered_by(&self, truth: &[f64], dim: usize) -> Result<Prediction<'_>> {
+        if !self.full {
+            return Err(crate::error::Error::NoPendingPrediction);
+        }
+        crate::interval::check_vector("truth", truth, dim)?;
+        Ok(self.prediction())
     }
 }

@@ -59,6 +59,7 @@
 #![deny(missing_docs)]
 
 mod acqr;
+mod any;
 mod calibrator;
 mod dtaci;
 mod error;
@@ -74,8 +75,11 @@ mod score;
 mod split;
 mod stats;
 mod store;
+#[cfg(test)]
+mod testing;
 
 pub use acqr::{AcqrCalibrator, AcqrState};
+pub use any::{AnyCalibrator, CalibratorState};
 pub use calibrator::{Calibrator, Step};
 pub use dtaci::{
     DTACI_DEFAULT_GAMMAS, DTACI_DEFAULT_INTERVAL, DtAciCalibrator, DtAciOutput, DtAciParams,
@@ -83,9 +87,7 @@ pub use dtaci::{
 };
 pub use error::{Error, Result};
 pub use interval::{Interval, IntervalKind, Prediction, check_vector};
-pub use method::{
-    AnyCalibrator, CalibratorState, MethodKind, MethodSpec, PERSISTENT_WINDOW, ValidMethodSpec,
-};
+pub use method::{MethodKind, MethodSpec, PERSISTENT_WINDOW, ValidMethodSpec};
 pub use metrics::{RunMetrics, RunSummary, rolling_coverage};
 pub use monitor::{Flag, UncertaintyMonitor};
 pub use paper::{PaperAcqr, PaperAcqrState, PaperMethod, paper_round_up};

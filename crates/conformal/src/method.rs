@@ -11,24 +11,47 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use crate::acqr::{AcqrCalibrator, AcqrState};
-use crate::calibrator::{Calibrator, Step};
-use crate::dtaci::{DtAciCalibrator, DtAciParams, DtAciState, DtAciValidParams};
+use crate::acqr::AcqrCalibrator;
+use crate::any::AnyCalibrator;
+use crate::dtaci::{DtAciCalibrator, DtAciParams, DtAciValidParams};
 use crate::error::{Error, Result};
-use crate::interval::{Interval, Prediction};
-use crate::paper::{PaperAcqr, PaperAcqrState, PaperMethod, paper_epsilon};
+use crate::paper::{PaperAcqr, PaperMethod, paper_epsilon};
 use crate::params::{AcqrParams, AcqrValidParams, aci_bound};
-use crate::persistent::{PersistentCalibrator, PersistentInner, PersistentState, TrajectoryPolicy};
-use crate::pid::{
-    QuantileTracker, QuantileTrackerParams, QuantileTrackerState, QuantileTrackerValidParams,
-};
+use crate::persistent::{PersistentCalibrator, PersistentInner, TrajectoryPolicy};
+use crate::pid::{QuantileTracker, QuantileTrackerParams, QuantileTrackerValidParams};
 use crate::score::ScoreFunction;
-use crate::split::{FixedKind, FixedLambda, FixedLambdaState, QrParams, QrValidParams};
+use crate::split::{FixedKind, FixedLambda, QrParams, QrValidParams};
 
 /// Score window of the persistent methods when none is given: the last this
 /// many scores (warm-start scores included) set the quantile. A persistent
 /// calibrator lives for a user's whole history, so its memory is bounded.
 pub const PERSISTENT_WINDOW: usize = 500;
+
+/// `match` arms over the ten method variants, which [`MethodKind`],
+/// [`MethodSpec`] and the checked parameters share by name.
+macro_rules! over_methods {
+    // The variant's kind.
+    (kind of $e:expr, $ty:ident) => {
+        over_methods!(@kind $e, $ty, Acqr AcqrPaper Qr QrPaper SplitCqr Dtaci Pid PersistentAcqr PersistentPid PersistentDtaci)
+    };
+    // The same variant of `$to` around `$body` of the parameters `$p`.
+    (map $e:expr, $from:ident => $to:ident, |$p:ident| $body:expr) => {
+        over_methods!(@map $e, $from, $to, $p, $body, Acqr AcqrPaper Qr QrPaper SplitCqr Dtaci Pid PersistentAcqr PersistentPid PersistentDtaci)
+    };
+    // `$body` of the parameters `$p`, whatever the variant.
+    (get $e:expr, $from:ident, |$p:ident| $body:expr) => {
+        over_methods!(@get $e, $from, $p, $body, Acqr AcqrPaper Qr QrPaper SplitCqr Dtaci Pid PersistentAcqr PersistentPid PersistentDtaci)
+    };
+    (@kind $e:expr, $ty:ident, $($v:ident)*) => {
+        match $e { $($ty::$v(_) => MethodKind::$v,)* }
+    };
+    (@map $e:expr, $from:ident, $to:ident, $p:ident, $body:expr, $($v:ident)*) => {
+        match $e { $($from::$v($p) => $to::$v($body),)* }
+    };
+    (@get $e:expr, $from:ident, $p:ident, $body:expr, $($v:ident)*) => {
+        match $e { $($from::$v($p) => $body,)* }
+    };
+}
 
 /// The calibration methods, by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -197,34 +220,12 @@ impl Default for MethodSpec {
 impl MethodSpec {
     /// Which method this is.
     pub fn kind(&self) -> MethodKind {
-        match self {
-            MethodSpec::Acqr(_) => MethodKind::Acqr,
-            MethodSpec::AcqrPaper(_) => MethodKind::AcqrPaper,
-            MethodSpec::Qr(_) => MethodKind::Qr,
-            MethodSpec::QrPaper(_) => MethodKind::QrPaper,
-            MethodSpec::SplitCqr(_) => MethodKind::SplitCqr,
-            MethodSpec::Dtaci(_) => MethodKind::Dtaci,
-            MethodSpec::Pid(_) => MethodKind::Pid,
-            MethodSpec::PersistentAcqr(_) => MethodKind::PersistentAcqr,
-            MethodSpec::PersistentPid(_) => MethodKind::PersistentPid,
-            MethodSpec::PersistentDtaci(_) => MethodKind::PersistentDtaci,
-        }
+        over_methods!(kind of self, MethodSpec)
     }
 
     /// Target miscoverage alpha, in (0, 1), for any method. Default 0.1.
     pub fn alpha(self, alpha: f64) -> Self {
-        match self {
-            MethodSpec::Acqr(p) => MethodSpec::Acqr(p.alpha(alpha)),
-            MethodSpec::AcqrPaper(p) => MethodSpec::AcqrPaper(p.alpha(alpha)),
-            MethodSpec::Qr(p) => MethodSpec::Qr(p.alpha(alpha)),
-            MethodSpec::QrPaper(p) => MethodSpec::QrPaper(p.alpha(alpha)),
-            MethodSpec::SplitCqr(p) => MethodSpec::SplitCqr(p.alpha(alpha)),
-            MethodSpec::Dtaci(p) => MethodSpec::Dtaci(p.alpha(alpha)),
-            MethodSpec::Pid(p) => MethodSpec::Pid(p.alpha(alpha)),
-            MethodSpec::PersistentAcqr(p) => MethodSpec::PersistentAcqr(p.alpha(alpha)),
-            MethodSpec::PersistentPid(p) => MethodSpec::PersistentPid(p.alpha(alpha)),
-            MethodSpec::PersistentDtaci(p) => MethodSpec::PersistentDtaci(p.alpha(alpha)),
-        }
+        over_methods!(map self, MethodSpec => MethodSpec, |p| p.alpha(alpha))
     }
 
     /// The ACI step size gamma (paper eq. 9), > 0, of the methods that have
@@ -254,18 +255,7 @@ impl MethodSpec {
     /// The nonconformity score, for any method (the published loops accept
     /// only the multiplicative one). Default: multiplicative, eps 0.001.
     pub fn score(self, score: ScoreFunction) -> Self {
-        match self {
-            MethodSpec::Acqr(p) => MethodSpec::Acqr(p.score(score)),
-            MethodSpec::AcqrPaper(p) => MethodSpec::AcqrPaper(p.score(score)),
-            MethodSpec::Qr(p) => MethodSpec::Qr(p.score(score)),
-            MethodSpec::QrPaper(p) => MethodSpec::QrPaper(p.score(score)),
-            MethodSpec::SplitCqr(p) => MethodSpec::SplitCqr(p.score(score)),
-            MethodSpec::Dtaci(p) => MethodSpec::Dtaci(p.score(score)),
-            MethodSpec::Pid(p) => MethodSpec::Pid(p.score(score)),
-            MethodSpec::PersistentAcqr(p) => MethodSpec::PersistentAcqr(p.score(score)),
-            MethodSpec::PersistentPid(p) => MethodSpec::PersistentPid(p.score(score)),
-            MethodSpec::PersistentDtaci(p) => MethodSpec::PersistentDtaci(p.score(score)),
-        }
+        over_methods!(map self, MethodSpec => MethodSpec, |p| p.score(score))
     }
 
     /// The same method in the published code's arithmetic (`acqr` ->
@@ -340,7 +330,7 @@ impl From<MethodKind> for MethodSpec {
 
 /// The checked parameters of each method.
 #[derive(Debug, Clone, PartialEq)]
-enum Checked {
+pub(crate) enum Checked {
     Acqr(AcqrValidParams),
     AcqrPaper(AcqrValidParams),
     Qr(QrValidParams),
@@ -359,7 +349,7 @@ enum Checked {
 /// deserialises through [`MethodSpec::check`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "MethodSpec", into = "MethodSpec")]
-pub struct ValidMethodSpec(Checked);
+pub struct ValidMethodSpec(pub(crate) Checked);
 
 impl TryFrom<MethodSpec> for ValidMethodSpec {
     type Error = Error;
@@ -371,18 +361,7 @@ impl TryFrom<MethodSpec> for ValidMethodSpec {
 
 impl From<ValidMethodSpec> for MethodSpec {
     fn from(v: ValidMethodSpec) -> Self {
-        match v.0 {
-            Checked::Acqr(p) => MethodSpec::Acqr(p.into()),
-            Checked::AcqrPaper(p) => MethodSpec::AcqrPaper(p.into()),
-            Checked::Qr(p) => MethodSpec::Qr(p.into()),
-            Checked::QrPaper(p) => MethodSpec::QrPaper(p.into()),
-            Checked::SplitCqr(p) => MethodSpec::SplitCqr(p.into()),
-            Checked::Dtaci(p) => MethodSpec::Dtaci(p.into()),
-            Checked::Pid(p) => MethodSpec::Pid(p.into()),
-            Checked::PersistentAcqr(p) => MethodSpec::PersistentAcqr(p.into()),
-            Checked::PersistentPid(p) => MethodSpec::PersistentPid(p.into()),
-            Checked::PersistentDtaci(p) => MethodSpec::PersistentDtaci(p.into()),
-        }
+        over_methods!(map v.0, Checked => MethodSpec, |p| p.into())
     }
 }
 
@@ -410,18 +389,7 @@ impl FromStr for ValidMethodSpec {
 impl ValidMethodSpec {
     /// Which method this is.
     pub fn kind(&self) -> MethodKind {
-        match &self.0 {
-            Checked::Acqr(_) => MethodKind::Acqr,
-            Checked::AcqrPaper(_) => MethodKind::AcqrPaper,
-            Checked::Qr(_) => MethodKind::Qr,
-            Checked::QrPaper(_) => MethodKind::QrPaper,
-            Checked::SplitCqr(_) => MethodKind::SplitCqr,
-            Checked::Dtaci(_) => MethodKind::Dtaci,
-            Checked::Pid(_) => MethodKind::Pid,
-            Checked::PersistentAcqr(_) => MethodKind::PersistentAcqr,
-            Checked::PersistentPid(_) => MethodKind::PersistentPid,
-            Checked::PersistentDtaci(_) => MethodKind::PersistentDtaci,
-        }
+        over_methods!(kind of &self.0, Checked)
     }
 
     /// The method's name (`acqr`, `persistent-pid`, ...).
@@ -441,13 +409,7 @@ impl ValidMethodSpec {
 
     /// The target miscoverage alpha.
     pub fn alpha(&self) -> f64 {
-        match &self.0 {
-            Checked::Acqr(p) | Checked::AcqrPaper(p) | Checked::QrPaper(p) => p.alpha(),
-            Checked::PersistentAcqr(p) => p.alpha(),
-            Checked::Qr(p) | Checked::SplitCqr(p) => p.alpha(),
-            Checked::Dtaci(p) | Checked::PersistentDtaci(p) => p.alpha(),
-            Checked::Pid(p) | Checked::PersistentPid(p) => p.alpha(),
-        }
+        over_methods!(get & self.0, Checked, |p| p.alpha())
     }
 
     /// The ACI step size gamma, for the methods that have one.
@@ -472,13 +434,7 @@ impl ValidMethodSpec {
 
     /// The nonconformity score.
     pub fn score(&self) -> ScoreFunction {
-        match &self.0 {
-            Checked::Acqr(p) | Checked::AcqrPaper(p) | Checked::QrPaper(p) => p.score(),
-            Checked::PersistentAcqr(p) => p.score(),
-            Checked::Qr(p) | Checked::SplitCqr(p) => p.score(),
-            Checked::Dtaci(p) | Checked::PersistentDtaci(p) => p.score(),
-            Checked::Pid(p) | Checked::PersistentPid(p) => p.score(),
-        }
+        over_methods!(get & self.0, Checked, |p| p.score())
     }
 
     /// The ACI long-run bound on `|mean err - alpha|` after `steps` steps of
@@ -529,176 +485,10 @@ impl ValidMethodSpec {
     }
 }
 
-/// A calibrator built from a [`ValidMethodSpec`]: any of the crate's
-/// calibrators behind one type, with one saved-state format
-/// ([`CalibratorState`]). Dispatch is a `match`, so a control loop over it
-/// stays allocation-free.
-// One per session, held inline on the hot path; the size difference is moot.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
-pub enum AnyCalibrator {
-    /// Exact ACQR.
-    Acqr(AcqrCalibrator),
-    /// The published ACQR or QR loop.
-    Paper(PaperAcqr),
-    /// The uncalibrated regressor or split CQR.
-    Fixed(FixedLambda),
-    /// DtACI.
-    Dtaci(DtAciCalibrator),
-    /// Conformal PID.
-    Pid(QuantileTracker),
-    /// One of the persistent methods.
-    Persistent(PersistentCalibrator),
-}
-
-/// The saved state of an [`AnyCalibrator`] (serde; bit-exact with
-/// `serde_json`'s `float_roundtrip`).
-// Built only when saving; boxing would buy nothing.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", content = "state", rename_all = "kebab-case")]
-pub enum CalibratorState {
-    /// Exact ACQR.
-    Acqr(AcqrState),
-    /// The published ACQR or QR loop.
-    Paper(PaperAcqrState),
-    /// The uncalibrated regressor or split CQR.
-    Fixed(FixedLambdaState),
-    /// Conformal PID.
-    Pid(QuantileTrackerState),
-    /// DtACI.
-    Dtaci(DtAciState),
-    /// A persistent method.
-    Persistent(PersistentState),
-}
-
-impl AnyCalibrator {
-    fn get(&self) -> &dyn Calibrator {
-        match self {
-            AnyCalibrator::Acqr(c) => c,
-            AnyCalibrator::Paper(c) => c,
-            AnyCalibrator::Fixed(c) => c,
-            AnyCalibrator::Dtaci(c) => c,
-            AnyCalibrator::Pid(c) => c,
-            AnyCalibrator::Persistent(c) => c,
-        }
-    }
-
-    fn get_mut(&mut self) -> &mut dyn Calibrator {
-        match self {
-            AnyCalibrator::Acqr(c) => c,
-            AnyCalibrator::Paper(c) => c,
-            AnyCalibrator::Fixed(c) => c,
-            AnyCalibrator::Dtaci(c) => c,
-            AnyCalibrator::Pid(c) => c,
-            AnyCalibrator::Persistent(c) => c,
-        }
-    }
-
-    /// The method this calibrator runs, with its parameters.
-    pub fn spec(&self) -> ValidMethodSpec {
-        ValidMethodSpec(match self {
-            AnyCalibrator::Acqr(c) => Checked::Acqr(*c.params()),
-            AnyCalibrator::Paper(c) => match c.method() {
-                PaperMethod::Acqr => Checked::AcqrPaper(*c.params()),
-                PaperMethod::Qr => Checked::QrPaper(*c.params()),
-            },
-            AnyCalibrator::Fixed(c) => match c.kind() {
-                FixedKind::Uncalibrated => Checked::Qr(*c.params()),
-                FixedKind::SplitCqr => Checked::SplitCqr(*c.params()),
-            },
-            AnyCalibrator::Dtaci(c) => Checked::Dtaci(c.params().clone()),
-            AnyCalibrator::Pid(c) => Checked::Pid(*c.params()),
-            AnyCalibrator::Persistent(c) => match c.inner() {
-                PersistentInner::Acqr(a) => Checked::PersistentAcqr(*a.params()),
-                PersistentInner::Pid(a) => Checked::PersistentPid(*a.params()),
-                PersistentInner::DtAci(a) => Checked::PersistentDtaci(a.params().clone()),
-            },
-        })
-    }
-
-    /// Learns from held-out scores before the first step: the persistent
-    /// methods add them to their state, split CQR takes its lambda from them
-    /// (see [`MethodKind::takes_warm_start`]); the others refuse with
-    /// [`Error::NoWarmStart`] (their guarantee or their reproduction of the
-    /// published numbers assumes a cold start).
-    pub fn warm_start(&mut self, scores: &[f64]) -> Result<()> {
-        match self {
-            AnyCalibrator::Persistent(c) => c.warm_start(scores),
-            AnyCalibrator::Fixed(c) if c.kind() == FixedKind::SplitCqr => c.calibrate(scores),
-            other => Err(Error::NoWarmStart {
-                method: other.spec().name(),
-            }),
-        }
-    }
-
-    /// The state, for saving.
-    pub fn state(&self) -> CalibratorState {
-        match self {
-            AnyCalibrator::Acqr(c) => CalibratorState::Acqr(c.state()),
-            AnyCalibrator::Paper(c) => CalibratorState::Paper(c.state()),
-            AnyCalibrator::Fixed(c) => CalibratorState::Fixed(c.state()),
-            AnyCalibrator::Dtaci(c) => CalibratorState::Dtaci(c.state()),
-            AnyCalibrator::Pid(c) => CalibratorState::Pid(c.state()),
-            AnyCalibrator::Persistent(c) => CalibratorState::Persistent(c.state()),
-        }
-    }
-
-    /// Rebuilds a calibrator that continues exactly as the saved one would.
-    pub fn from_state(state: CalibratorState) -> Result<Self> {
-        Ok(match state {
-            CalibratorState::Acqr(s) => AnyCalibrator::Acqr(AcqrCalibrator::from_state(s)?),
-            CalibratorState::Paper(s) => AnyCalibrator::Paper(PaperAcqr::from_state(s)?),
-            CalibratorState::Fixed(s) => AnyCalibrator::Fixed(FixedLambda::from_state(s)?),
-            CalibratorState::Dtaci(s) => AnyCalibrator::Dtaci(DtAciCalibrator::from_state(s)?),
-            CalibratorState::Pid(s) => AnyCalibrator::Pid(QuantileTracker::from_state(s)?),
-            CalibratorState::Persistent(s) => {
-                AnyCalibrator::Persistent(PersistentCalibrator::from_state(s)?)
-            }
-        })
-    }
-
-    /// Rebuilds a saved calibrator and checks that it runs `spec` with
-    /// `dim` outputs ([`Error::StateMismatch`] otherwise).
-    pub fn resume(state: CalibratorState, spec: &ValidMethodSpec, dim: usize) -> Result<Self> {
-        let c = Self::from_state(state)?;
-        if &c.spec() != spec || c.dim() != dim {
-            return Err(Error::StateMismatch {
-                saved: c.spec().name(),
-                saved_dim: c.dim(),
-                expected: spec.name(),
-                expected_dim: dim,
-            });
-        }
-        Ok(c)
-    }
-}
-
-impl Calibrator for AnyCalibrator {
-    fn name(&self) -> &'static str {
-        self.get().name()
-    }
-
-    fn dim(&self) -> usize {
-        self.get().dim()
-    }
-
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
-        self.get_mut().interval(prediction)
-    }
-
-    fn observe(&mut self, truth: &[f64]) -> Result<Step> {
-        self.get_mut().observe(truth)
-    }
-
-    fn reset(&mut self) {
-        self.get_mut().reset();
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::calibrator::Calibrator;
 
     #[test]
     fn every_method_round_trips_its_name_and_builds() {
@@ -792,64 +582,6 @@ mod tests {
                 .epsilon(f64::INFINITY),
         ] {
             assert!(spec.clone().check().is_err(), "{spec:?}");
-        }
-    }
-
-    #[test]
-    fn warm_start_only_where_it_is_meant() {
-        let scores = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0];
-        for kind in MethodKind::ALL {
-            let mut c = kind.spec().check().unwrap().build(1).unwrap();
-            let r = c.warm_start(&scores);
-            assert_eq!(r.is_ok(), kind.takes_warm_start(), "{kind}");
-        }
-        let mut split = "split-cqr"
-            .parse::<ValidMethodSpec>()
-            .unwrap()
-            .build(1)
-            .unwrap();
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
-        assert!(
-            !split.interval(p).unwrap().kind.is_bounded(),
-            "no scores yet"
-        );
-        split.warm_start(&scores).unwrap();
-        // n = 10: rank ceil(0.9 * 11) = 10 -> the largest score.
-        assert_eq!(split.interval(p).unwrap().lambda, 5.0);
-    }
-
-    #[test]
-    fn states_round_trip_and_resume_checks_the_method() {
-        let p = Prediction::new(&[-0.1, -0.2], &[0.0, 0.0], &[0.1, 0.3]);
-        for kind in MethodKind::ALL {
-            let spec = kind.spec().check().unwrap();
-            let mut a = spec.build(2).unwrap();
-            for t in 0..30 {
-                let y = [0.05 * f64::from(t).sin(), 0.1 * f64::from(t).cos()];
-                a.step(p, &y).unwrap();
-            }
-            a.interval(p).unwrap();
-            let json = serde_json::to_string(&a.state()).unwrap();
-            let state: CalibratorState = serde_json::from_str(&json).unwrap();
-            let mut b = AnyCalibrator::resume(state.clone(), &spec, 2).unwrap();
-            let y = [0.3, -0.4];
-            assert_eq!(
-                format!("{:?}", a.observe(&y).unwrap()),
-                format!("{:?}", b.observe(&y).unwrap()),
-                "{kind}"
-            );
-            let other: ValidMethodSpec = if kind == MethodKind::Pid {
-                "acqr"
-            } else {
-                "pid"
-            }
-            .parse()
-            .unwrap();
-            assert!(matches!(
-                AnyCalibrator::resume(state.clone(), &other, 2),
-                Err(Error::StateMismatch { .. })
-            ));
-            assert!(AnyCalibrator::resume(state, &spec, 3).is_err());
         }
     }
 }

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrator::{Calibrator, Pending, Step};
+use crate::calibrator::{Calibrator, Pending, Step, check_version};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, IntervalKind, Prediction, check_vector};
 use crate::params::AcqrValidParams;
@@ -123,9 +123,7 @@ impl PaperAcqr {
     /// saved one would have.
     pub fn from_state(state: PaperAcqrState) -> Result<Self> {
         let invalid = |reason| Error::InvalidState { reason };
-        if state.version != 1 {
-            return Err(invalid("unknown version"));
-        }
+        check_version(state.version)?;
         let params = state.params.recheck()?;
         let mut c = Self::new(state.method, params, state.dim)?;
         if !(state.alpha_t.is_finite() && state.q.is_finite() && state.lambda.is_finite()) {
@@ -247,16 +245,8 @@ impl Calibrator for PaperAcqr {
                 value: score,
             });
         }
-        let step = Step {
-            t: self.t,
-            err,
-            score,
-            alpha: self.alpha_t,
-            lambda: self.lambda,
-            kind: IntervalKind::Bounded,
-            uncertainty: i.uncertainty(),
-            interval_size: i.size(),
-        };
+        // The interval is bounded, its lambda this loop's `lambda`.
+        let step = Step::of(self.t, i, err, score, self.alpha_t);
         if self.method == PaperMethod::Acqr {
             self.store.push(score)?;
             let n = self.store.len();

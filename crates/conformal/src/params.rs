@@ -10,6 +10,72 @@ pub const DEFAULT_ALPHA: f64 = 0.1;
 /// Default ACI step size `gamma` (the paper's 0.005, after Gibbs and Candes).
 pub const DEFAULT_GAMMA: f64 = 0.005;
 
+/// Setters the parameter structs share, each documented once here.
+macro_rules! shared_setters {
+    ($($name:ident),+ $(,)?) => { $( shared_setters!(@ $name); )+ };
+    (@ alpha) => {
+        /// Target miscoverage alpha, in (0, 1). Default 0.1.
+        pub fn alpha(mut self, alpha: f64) -> Self {
+            self.alpha = alpha;
+            self
+        }
+    };
+    (@ score) => {
+        /// Nonconformity score. Default: multiplicative with eps 0.001.
+        pub fn score(mut self, score: $crate::ScoreFunction) -> Self {
+            self.score = score;
+            self
+        }
+    };
+    (@ window) => {
+        /// Keep only the last `window` scores (>= 1). Default: keep all.
+        pub fn window(mut self, window: usize) -> Self {
+            self.window = Some(window);
+            self
+        }
+    };
+    (@ reject_crossed) => {
+        /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
+        /// the multiplicative score's eps floor of eq. 5 absorbs the crossing,
+        /// which a network's outputs do now and then).
+        pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
+            self.reject_crossed = reject;
+            self
+        }
+    };
+}
+
+/// Getters the checked parameter structs share, each documented once here.
+macro_rules! shared_getters {
+    ($($name:ident),+ $(,)?) => { $( shared_getters!(@ $name); )+ };
+    (@ alpha) => {
+        /// Target miscoverage.
+        pub fn alpha(&self) -> f64 {
+            self.alpha
+        }
+    };
+    (@ score) => {
+        /// Nonconformity score.
+        pub fn score(&self) -> $crate::ScoreFunction {
+            self.score
+        }
+    };
+    (@ window) => {
+        /// Score window, if any.
+        pub fn window(&self) -> Option<usize> {
+            self.window
+        }
+    };
+    (@ reject_crossed) => {
+        /// Whether crossed quantiles are rejected.
+        pub fn reject_crossed(&self) -> bool {
+            self.reject_crossed
+        }
+    };
+}
+
+pub(crate) use {shared_getters, shared_setters};
+
 /// Checks a target miscoverage: `alpha` in (0, 1).
 pub(crate) fn check_alpha(alpha: f64) -> Result<()> {
     if alpha > 0.0 && alpha < 1.0 {
@@ -47,17 +113,13 @@ impl Default for AcqrParams {
 }
 
 impl AcqrParams {
+    shared_setters!(alpha, score, window, reject_crossed);
+
     /// The paper's defaults: alpha 0.1, gamma 0.005, alpha_1 = alpha, the
     /// multiplicative score with eps 0.001, every score kept, crossed
     /// quantiles absorbed by the score's floor.
     pub fn new() -> Self {
         Self::default()
-    }
-
-    /// Target miscoverage `alpha`, in (0, 1). Default 0.1.
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
     }
 
     /// Step size `gamma` of the update `alpha_{t+1} = alpha_t + gamma (alpha - err_t)`
@@ -70,26 +132,6 @@ impl AcqrParams {
     /// Initial `alpha_1`, in (0, 1). Default: `alpha`.
     pub fn alpha_init(mut self, alpha_init: f64) -> Self {
         self.alpha_init = Some(alpha_init);
-        self
-    }
-
-    /// Nonconformity score. Default: multiplicative with eps 0.001.
-    pub fn score(mut self, score: ScoreFunction) -> Self {
-        self.score = score;
-        self
-    }
-
-    /// Keep only the last `window` scores (>= 1). Default: keep all.
-    pub fn window(mut self, window: usize) -> Self {
-        self.window = Some(window);
-        self
-    }
-
-    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
-    /// the multiplicative score's eps floor of eq. 5 absorbs the crossing,
-    /// which a network's outputs do now and then).
-    pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
-        self.reject_crossed = reject;
         self
     }
 
@@ -144,10 +186,8 @@ impl Default for AcqrValidParams {
 }
 
 impl AcqrValidParams {
-    /// Target miscoverage.
-    pub fn alpha(&self) -> f64 {
-        self.alpha
-    }
+    shared_getters!(alpha, score, window, reject_crossed);
+
     /// Step size.
     pub fn gamma(&self) -> f64 {
         self.gamma
@@ -156,19 +196,6 @@ impl AcqrValidParams {
     pub fn alpha_init(&self) -> f64 {
         self.alpha_init
     }
-    /// Nonconformity score.
-    pub fn score(&self) -> ScoreFunction {
-        self.score
-    }
-    /// Score window, if any.
-    pub fn window(&self) -> Option<usize> {
-        self.window
-    }
-    /// Whether crossed quantiles are rejected.
-    pub fn reject_crossed(&self) -> bool {
-        self.reject_crossed
-    }
-
     /// Re-checks values that came from outside (a saved state).
     pub(crate) fn recheck(self) -> Result<Self> {
         AcqrParams::from(self).check()

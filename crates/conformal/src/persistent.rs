@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::acqr::{AcqrCalibrator, AcqrState};
-use crate::calibrator::{Calibrator, Step};
+use crate::calibrator::{Calibrator, Step, check_version};
 use crate::dtaci::{DtAciCalibrator, DtAciState};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
@@ -238,11 +238,7 @@ impl PersistentCalibrator {
     /// Restores a saved calibrator; it continues exactly as the saved one
     /// would have (a pending prediction included).
     pub fn from_state(state: PersistentState) -> Result<Self> {
-        if state.version != 1 {
-            return Err(Error::InvalidState {
-                reason: "unknown version",
-            });
-        }
+        check_version(state.version)?;
         let inner = PersistentInner::from_state(state.inner)?;
         // Validate the initial state too, so forget() cannot fail later.
         PersistentInner::from_state(state.initial.clone())?;
@@ -330,6 +326,8 @@ impl Calibrator for PersistentCalibrator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::any::AnyCalibrator;
+    use crate::testing::assert_resumes_bit_for_bit;
     use crate::{AcqrParams, DtAciParams, QuantileTrackerParams};
 
     fn inners() -> Vec<PersistentInner> {
@@ -432,38 +430,10 @@ mod tests {
         for inner in inners() {
             let mut a = PersistentCalibrator::new(inner, TrajectoryPolicy::KeepAll);
             a.warm_start(&[0.2, 0.9, 1.7, 0.4, 1.1]).unwrap();
-            let mut b: Option<PersistentCalibrator> = None;
-            for t in 0..160u32 {
-                if t % 37 == 0 {
-                    a.reset();
-                    if let Some(b) = b.as_mut() {
-                        b.reset();
-                    }
-                }
+            assert_resumes_bit_for_bit(AnyCalibrator::Persistent(a), 160, 80, Some(37), |t| {
                 let (lo, m, hi, y) = sample(t);
-                let p = Prediction::new(&lo, &m, &hi);
-                if t == 80 {
-                    // Save between interval and observe, as JSON.
-                    a.interval(p).unwrap();
-                    let json = serde_json::to_string(&a.state()).unwrap();
-                    let restored: PersistentState = serde_json::from_str(&json).unwrap();
-                    assert_eq!(restored, a.state(), "JSON round trip is exact");
-                    b = Some(PersistentCalibrator::from_state(restored).unwrap());
-                    let sa = a.observe(&y).unwrap();
-                    let sb = b.as_mut().unwrap().observe(&y).unwrap();
-                    assert_eq!(format!("{sa:?}"), format!("{sb:?}"));
-                    continue;
-                }
-                let sa = a.step(p, &y).unwrap();
-                if let Some(b) = b.as_mut() {
-                    assert_eq!(format!("{sa:?}"), format!("{:?}", b.step(p, &y).unwrap()));
-                }
-            }
-            let (sa, sb) = (a.state(), b.unwrap().state());
-            assert_eq!(
-                serde_json::to_string(&sa).unwrap(),
-                serde_json::to_string(&sb).unwrap()
-            );
+                (lo.to_vec(), m.to_vec(), hi.to_vec(), y.to_vec())
+            });
         }
     }
 

@@ -3,10 +3,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrator::{Calibrator, Pending, Step};
+use crate::calibrator::{Calibrator, Pending, Step, check_version, restored};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
-use crate::params::{DEFAULT_ALPHA, check_alpha};
+use crate::params::{DEFAULT_ALPHA, check_alpha, shared_getters, shared_setters};
 use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
 
@@ -31,32 +31,12 @@ impl Default for QrParams {
 }
 
 impl QrParams {
+    shared_setters!(alpha, score, reject_crossed);
+
     /// Defaults: alpha 0.1, the multiplicative score with eps 0.001, crossed
     /// quantiles absorbed by the score's floor.
     pub fn new() -> Self {
         Self::default()
-    }
-
-    /// Target miscoverage alpha, in (0, 1). Default 0.1. The uncalibrated
-    /// regressor does not use it to build intervals (its quantiles were trained
-    /// at `alpha/2` and `1 - alpha/2`); split CQR takes its conformal quantile
-    /// at this level, and reports measure miscoverage against it.
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
-    }
-
-    /// Nonconformity score. Default: multiplicative with eps 0.001.
-    pub fn score(mut self, score: ScoreFunction) -> Self {
-        self.score = score;
-        self
-    }
-
-    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
-    /// the multiplicative score's eps floor absorbs the crossing).
-    pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
-        self.reject_crossed = reject;
-        self
     }
 
     /// Checks every setting.
@@ -80,18 +60,7 @@ pub struct QrValidParams {
 }
 
 impl QrValidParams {
-    /// Target miscoverage.
-    pub fn alpha(&self) -> f64 {
-        self.alpha
-    }
-    /// Nonconformity score.
-    pub fn score(&self) -> ScoreFunction {
-        self.score
-    }
-    /// Whether crossed quantiles are rejected.
-    pub fn reject_crossed(&self) -> bool {
-        self.reject_crossed
-    }
+    shared_getters!(alpha, score, reject_crossed);
 }
 
 impl From<QrValidParams> for QrParams {
@@ -256,9 +225,7 @@ impl FixedLambda {
     /// Rebuilds a calibrator from a saved state.
     pub fn from_state(state: FixedLambdaState) -> Result<Self> {
         let invalid = |reason| Error::InvalidState { reason };
-        if state.version != 1 {
-            return Err(invalid("unknown version"));
-        }
+        check_version(state.version)?;
         let params = QrParams::from(state.params).check()?;
         let mut c = Self::new(state.kind, params, state.dim)?;
         if state.lambda.is_some_and(|l| !l.is_finite()) {
@@ -269,10 +236,7 @@ impl FixedLambda {
         }
         c.lambda = state.lambda;
         c.t = state.t;
-        if let Some([lower, mean, upper]) = state.pending {
-            let p = Prediction::new(&lower, &mean, &upper);
-            p.check(c.dim, false)
-                .map_err(|_| invalid("the pending prediction is malformed"))?;
+        if let Some(p) = restored(&state.pending, c.dim)? {
             c.build_interval(p);
         }
         Ok(c)
@@ -309,21 +273,10 @@ impl Calibrator for FixedLambda {
     }
 
     fn observe(&mut self, truth: &[f64]) -> Result<Step> {
-        if !self.pending.full {
-            return Err(Error::NoPendingPrediction);
-        }
-        check_vector("truth", truth, self.dim)?;
-        let score = self.params.score.score(&self.pending.prediction(), truth);
-        let step = Step {
-            t: self.t,
-            err: !self.interval.contains(truth),
-            score,
-            alpha: f64::NAN,
-            lambda: self.interval.lambda,
-            kind: self.interval.kind,
-            uncertainty: self.interval.uncertainty(),
-            interval_size: self.interval.size(),
-        };
+        let pending = self.pending.answered_by(truth, self.dim)?;
+        let score = self.params.score.score(&pending, truth);
+        let err = !self.interval.contains(truth);
+        let step = Step::of(self.t, &self.interval, err, score, f64::NAN);
         self.t += 1;
         self.pending.full = false;
         Ok(step)

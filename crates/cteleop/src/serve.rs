@@ -82,7 +82,7 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         data: or_default(args.data, "out"),
         labels: args.labels,
     };
-    teleop_server::serve_blocking_with_ui(config, ui, |addr| {
+    teleop_server::serve_blocking(config, Some(ui), |addr| {
         println!(
             "listening on http://{addr} (database {}; web UI at http://{addr}/)",
             args.db.display()

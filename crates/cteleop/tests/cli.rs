@@ -25,8 +25,8 @@ fn s(p: &Path) -> &str {
 
 #[test]
 fn the_issue_replay_call_prints_and_writes_the_published_numbers() {
-    let Some(root) = teleop_experiments_root() else {
-        eprintln!("notice: ../shared/paper-data not found; skipping the 7-DoF replay call");
+    let Some(root) = teleop_experiments::paper_data_for_test("the 7-DoF replay call").unwrap()
+    else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -73,13 +73,6 @@ fn the_issue_replay_call_prints_and_writes_the_published_numbers() {
         header.starts_with("trajectory,t,err,alpha,lambda,U,flagged,lower0,mean0,upper0,truth0")
     );
     assert_eq!(lines.count(), 5629);
-}
-
-fn teleop_experiments_root() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/paper-data");
-    std::env::var_os("CTELEOP_PAPER_DATA")
-        .map(PathBuf::from)
-        .or_else(|| p.join("README.md").is_file().then_some(p))
 }
 
 #[test]

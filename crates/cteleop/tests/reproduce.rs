@@ -108,14 +108,11 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     );
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for caption in [
-        "Latent Preferences: Coverage and Interval Size for D_calib^A",
-        "Latent Preferences: Coverage and Interval Size for D_calib^B",
-        "Low-Control Precision: Coverage and Interval Size for D_calib^A",
-        "Prediction Error in Contexts with Uncertainty Induced by Latent Preferences",
-        "Prediction Error in Contexts with Uncertainty Induced by Low-Precision",
-        "Coverage per input scheme",
-    ] {
+    let schemes = "Coverage per input scheme";
+    for caption in teleop_experiments::PAPER_TABLES
+        .into_iter()
+        .chain([schemes])
+    {
         assert!(md.contains(caption), "report.md lacks `{caption}`");
     }
     // The paper's value stands beside ours: e.g. its ACQR goal coverage for Alice.

@@ -2,8 +2,8 @@
 //! and the restarted server's calibrator continues bit-identically (issue 8).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -66,66 +66,22 @@ fn start(db: &Path) -> Server {
     Server { child, addr }
 }
 
+#[path = "../../teleop-server/tests/support/mod.rs"]
+mod support;
+use support::{Ws, recv, sample};
+
 fn post(addr: SocketAddr, path: &str, body: &Value) -> Value {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(TIMEOUT)).unwrap();
-    let body = body.to_string();
-    write!(
-        s,
-        "POST {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut out = String::new();
-    let _ = s.read_to_string(&mut out);
-    let body = out.split_once("\r\n\r\n").map_or("", |x| x.1);
-    assert!(out.starts_with("HTTP/1.1 200"), "{out}");
-    serde_json::from_str(body).unwrap()
+    let (status, v) = support::http_json(addr, "POST", path, body);
+    assert_eq!(status, 200, "{v}");
+    v
 }
 
 fn get(addr: SocketAddr, path: &str) -> Value {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(TIMEOUT)).unwrap();
-    write!(
-        s,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
-    )
-    .unwrap();
-    let mut out = String::new();
-    let _ = s.read_to_string(&mut out);
-    serde_json::from_str(out.split_once("\r\n\r\n").map_or("", |x| x.1)).unwrap()
+    support::http_json(addr, "GET", path, &Value::Null).1
 }
-
-type Ws = tungstenite::WebSocket<TcpStream>;
 
 fn stream(addr: SocketAddr, id: i64) -> Ws {
-    let tcp = TcpStream::connect(addr).unwrap();
-    tcp.set_read_timeout(Some(TIMEOUT)).unwrap();
-    tcp.set_nodelay(true).unwrap();
-    tungstenite::client(format!("ws://{addr}/v1/sessions/{id}/stream"), tcp)
-        .map_err(|e| format!("{e}"))
-        .unwrap()
-        .0
-}
-
-fn recv(ws: &mut Ws) -> tungstenite::Result<Value> {
-    loop {
-        if let Message::Text(t) = ws.read()? {
-            return Ok(serde_json::from_str(t.as_str()).unwrap());
-        }
-    }
-}
-
-fn sample(k: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let k = k as f64;
-    let s = (0..7).map(|i| (k * 0.011 + i as f64).sin()).collect();
-    let u = (0..2)
-        .map(|i| (k * 0.05 + i as f64 * 2.1).cos() * 0.5)
-        .collect();
-    let a = (0..7)
-        .map(|i| (k * 0.029 + i as f64 * 0.9).sin() * 0.04)
-        .collect();
-    (s, u, a)
+    support::ws(addr, &format!("/v1/sessions/{id}/stream")).unwrap()
 }
 
 fn decide(ws: &mut Ws, k: u64) -> tungstenite::Result<Value> {

@@ -17,7 +17,7 @@ use std::hint::black_box;
 
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 use teleop_bench::{Workload, control_session, scores_held, synthetic_scores};
-use teleop_experiments::find_paper_data;
+use teleop_experiments::paper_data_for_test;
 use teleop_model::QuantileController;
 use teleop_session::Session;
 
@@ -55,7 +55,9 @@ fn allocations(
 fn steady_state_control_step_does_not_allocate() {
     // The authors' controller and recordings where present, else a random controller.
     let mut workloads = vec![Workload::synthetic(1).unwrap()];
-    if let Some(root) = find_paper_data() {
+    if let Some(root) =
+        paper_data_for_test("the authors' controller in the allocation test").unwrap()
+    {
         workloads.push(Workload::paper(&root).unwrap());
     }
     for w in &workloads {

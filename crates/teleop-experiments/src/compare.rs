@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use conformal::{MethodKind, ScoreFunction, ValidMethodSpec};
+use conformal::{MethodKind, RunSummary, ScoreFunction, ValidMethodSpec};
 use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::QuantileController;
@@ -87,15 +87,23 @@ pub struct CompareRow {
     pub key: RunKey,
     /// The method.
     pub method: MethodKind,
-    /// Steps replayed.
-    pub n_steps: u64,
     /// Trajectories replayed.
     pub n_trajectories: u64,
+    /// What the method did.
+    #[serde(flatten)]
+    pub metrics: CompareMetrics,
+}
+
+/// What a method did over some steps (one run, or several pooled).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CompareMetrics {
+    /// Steps.
+    pub n_steps: u64,
     /// Pooled coverage.
     pub coverage: f64,
     /// Mean interval size over bounded steps.
     pub mean_interval_size: f64,
-    /// Longest run of consecutive misses within a trajectory.
+    /// Longest run of consecutive misses within a trajectory (of any run pooled).
     pub longest_miss_streak: u64,
     /// Fraction of steps flagged (`U > beta`; unbounded steps are flagged).
     pub fraction_flagged: f64,
@@ -105,27 +113,69 @@ pub struct CompareRow {
     pub n_unbounded: u64,
 }
 
-/// Rows pooled over several runs (weighted by steps; width by bounded steps).
+impl CompareMetrics {
+    /// A replay's metrics.
+    pub fn of(r: &RunSummary) -> Self {
+        let n = r.n_steps as f64;
+        Self {
+            n_steps: r.n_steps,
+            coverage: r.coverage,
+            mean_interval_size: r.mean_interval_size,
+            longest_miss_streak: r.longest_miss_streak,
+            fraction_flagged: r.n_flagged as f64 / n,
+            fraction_unbounded: r.n_unbounded as f64 / n,
+            n_unbounded: r.n_unbounded,
+        }
+    }
+
+    /// Several runs' metrics pooled: coverage and the flagged fraction
+    /// weighted by steps, the interval size by bounded steps; `None` for none.
+    pub fn pooled<'a>(runs: impl IntoIterator<Item = &'a CompareMetrics>) -> Option<Self> {
+        let runs: Vec<&CompareMetrics> = runs.into_iter().collect();
+        if runs.is_empty() {
+            return None;
+        }
+        let n: u64 = runs.iter().map(|r| r.n_steps).sum();
+        let nf = n as f64;
+        let covered: f64 = runs.iter().map(|r| r.coverage * r.n_steps as f64).sum();
+        let flagged: f64 = runs
+            .iter()
+            .map(|r| r.fraction_flagged * r.n_steps as f64)
+            .sum();
+        let n_unbounded: u64 = runs.iter().map(|r| r.n_unbounded).sum();
+        let bounded = |r: &CompareMetrics| (r.n_steps - r.n_unbounded) as f64;
+        let nb: f64 = runs.iter().map(|r| bounded(r)).sum();
+        let width: f64 = runs
+            .iter()
+            .filter(|r| r.n_steps > r.n_unbounded)
+            .map(|r| r.mean_interval_size * bounded(r))
+            .sum();
+        Some(Self {
+            n_steps: n,
+            coverage: covered / nf,
+            mean_interval_size: if nb > 0.0 { width / nb } else { f64::NAN },
+            longest_miss_streak: runs
+                .iter()
+                .map(|r| r.longest_miss_streak)
+                .max()
+                .unwrap_or(0),
+            fraction_flagged: flagged / nf,
+            fraction_unbounded: n_unbounded as f64 / nf,
+            n_unbounded,
+        })
+    }
+}
+
+/// Rows pooled over several runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PooledRow {
     /// The method.
     pub method: MethodKind,
     /// Runs pooled.
     pub n_runs: usize,
-    /// Steps pooled.
-    pub n_steps: u64,
-    /// Pooled coverage.
-    pub coverage: f64,
-    /// Mean interval size over the bounded steps of every run.
-    pub mean_interval_size: f64,
-    /// Longest miss streak of any run.
-    pub longest_miss_streak: u64,
-    /// Fraction of steps flagged.
-    pub fraction_flagged: f64,
-    /// Fraction of steps unbounded.
-    pub fraction_unbounded: f64,
-    /// Steps unbounded.
-    pub n_unbounded: u64,
+    /// What the method did over them.
+    #[serde(flatten)]
+    pub metrics: CompareMetrics,
 }
 
 /// Pools the rows of `method` that `keep` accepts; `None` if there are none.
@@ -138,38 +188,10 @@ pub fn pool(
         .iter()
         .filter(|r| r.method == method && keep(r))
         .collect();
-    if rows.is_empty() {
-        return None;
-    }
-    let n: u64 = rows.iter().map(|r| r.n_steps).sum();
-    let nf = n as f64;
-    let covered: f64 = rows.iter().map(|r| r.coverage * r.n_steps as f64).sum();
-    let flagged: f64 = rows
-        .iter()
-        .map(|r| r.fraction_flagged * r.n_steps as f64)
-        .sum();
-    let n_unbounded: u64 = rows.iter().map(|r| r.n_unbounded).sum();
-    let bounded = |r: &CompareRow| (r.n_steps - r.n_unbounded) as f64;
-    let nb: f64 = rows.iter().map(|r| bounded(r)).sum();
-    let width: f64 = rows
-        .iter()
-        .filter(|r| r.n_steps > r.n_unbounded)
-        .map(|r| r.mean_interval_size * bounded(r))
-        .sum();
     Some(PooledRow {
         method,
         n_runs: rows.len(),
-        n_steps: n,
-        coverage: covered / nf,
-        mean_interval_size: if nb > 0.0 { width / nb } else { f64::NAN },
-        longest_miss_streak: rows
-            .iter()
-            .map(|r| r.longest_miss_streak)
-            .max()
-            .unwrap_or(0),
-        fraction_flagged: flagged / nf,
-        fraction_unbounded: n_unbounded as f64 / nf,
-        n_unbounded,
+        metrics: CompareMetrics::pooled(rows.iter().map(|r| &r.metrics))?,
     })
 }
 
@@ -225,18 +247,11 @@ pub fn compare(runs: &[CompareRun], methods: &[ValidMethodSpec]) -> Result<Vec<C
                 .with_context(|| format!("{}: replaying {}", run.key, m.name()))?
                 .report
                 .summary;
-            let n = r.n_steps as f64;
             rows.push(CompareRow {
                 key: run.key,
                 method: m.kind(),
-                n_steps: r.n_steps,
                 n_trajectories: r.n_trajectories,
-                coverage: r.coverage,
-                mean_interval_size: r.mean_interval_size,
-                longest_miss_streak: r.longest_miss_streak,
-                fraction_flagged: r.n_flagged as f64 / n,
-                fraction_unbounded: r.n_unbounded as f64 / n,
-                n_unbounded: r.n_unbounded,
+                metrics: CompareMetrics::of(&r),
             });
         }
     }
@@ -283,52 +298,6 @@ pub fn paper_compare_runs(root: &Path) -> Vec<CompareRun> {
     runs
 }
 
-/// The rows as a markdown table.
-pub fn markdown_table(rows: &[CompareRow]) -> String {
-    let mut s = String::from(
-        "| run | method | steps | coverage | mean width | longest miss streak | flagged | unbounded (n) |\n\
-         |---|---|---:|---:|---:|---:|---:|---:|\n",
-    );
-    for r in rows {
-        s.push_str(&format!(
-            "| {} | {} | {} | {:.3} | {:.4} | {} | {:.3} | {:.3} ({}) |\n",
-            r.key,
-            r.method,
-            r.n_steps,
-            r.coverage,
-            r.mean_interval_size,
-            r.longest_miss_streak,
-            r.fraction_flagged,
-            r.fraction_unbounded,
-            r.n_unbounded
-        ));
-    }
-    s
-}
-
-/// Pooled rows as a markdown table.
-pub fn markdown_pooled(title: &str, rows: &[PooledRow]) -> String {
-    let mut s = format!(
-        "| {title} | runs | steps | coverage | mean width | longest miss streak | flagged | unbounded (n) |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|\n"
-    );
-    for r in rows {
-        s.push_str(&format!(
-            "| {} | {} | {} | {:.3} | {:.4} | {} | {:.3} | {:.3} ({}) |\n",
-            r.method,
-            r.n_runs,
-            r.n_steps,
-            r.coverage,
-            r.mean_interval_size,
-            r.longest_miss_streak,
-            r.fraction_flagged,
-            r.fraction_unbounded,
-            r.n_unbounded
-        ));
-    }
-    s
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -340,14 +309,16 @@ mod tests {
                 goal: Goal::Blue,
             },
             method,
-            n_steps: n,
             n_trajectories: 1,
-            coverage: cov,
-            mean_interval_size: width,
-            longest_miss_streak: 2,
-            fraction_flagged: 0.5,
-            fraction_unbounded: unb as f64 / n as f64,
-            n_unbounded: unb,
+            metrics: CompareMetrics {
+                n_steps: n,
+                coverage: cov,
+                mean_interval_size: width,
+                longest_miss_streak: 2,
+                fraction_flagged: 0.5,
+                fraction_unbounded: unb as f64 / n as f64,
+                n_unbounded: unb,
+            },
         }
     }
 
@@ -359,7 +330,7 @@ mod tests {
             row(a, 50, 0.6, 4.0, 10),
             row(b, 10, 0.0, 9.0, 0),
         ];
-        let p = pool(&rows, a, |_| true).unwrap();
+        let p = pool(&rows, a, |_| true).unwrap().metrics;
         assert_eq!(p.n_steps, 150);
         assert!((p.coverage - 0.8).abs() < 1e-12);
         // (100 * 1 + 40 * 4) / 140

@@ -24,6 +24,21 @@ fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow!("drawing a figure: {e}")
 }
 
+/// The series legend at `position` on a white box of opacity `fill`.
+fn legend<'a, 'b: 'a>(
+    chart: &mut Chart<'a, 'b>,
+    position: SeriesLabelPosition,
+    fill: f64,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(fill))
+        .border_style(GREY)
+        .position(position)
+        .draw()
+        .map_err(err)
+}
+
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite()) {
@@ -120,13 +135,7 @@ pub fn calibration_state_svg(title: &str, rows: &[&TraceRow], beta: f64) -> Resu
                     .map_err(err)?
                     .label(format!("beta = {beta}"))
                     .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(GREY)
-                    .position(SeriesLabelPosition::UpperRight)
-                    .draw()
-                    .map_err(err)?;
+                legend(&mut chart, SeriesLabelPosition::UpperRight, 0.8)?;
             }
         }
         root.present().map_err(err)?;
@@ -204,13 +213,7 @@ pub fn intervals_svg(
             .map_err(err)?
             .label("intended action")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK.stroke_width(2)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(GREY)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 0.8)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
@@ -287,13 +290,7 @@ pub fn path_svg(
                 .draw_series([Circle::new(*first, 6, GREEN.filled())])
                 .map_err(err)?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(GREY)
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()
-            .map_err(err)?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight, 0.8)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
@@ -360,13 +357,7 @@ pub fn bars_svg(
             .map_err(err)?
             .label(format!("target {target}"))
             .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(GREY)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 0.85)?;
         root.present().map_err(err)?;
     }
     Ok(svg)

@@ -26,9 +26,9 @@ mod reproduce;
 mod testing;
 
 pub use compare::{
-    CompareRow, CompareRun, HUMAN_MODEL, HUMAN_WARM_START, PooledRow, WarmStartSource, compare,
-    compared_methods, human_annotation, human_beta, markdown_pooled, markdown_table,
-    paper_compare_runs, pool,
+    CompareMetrics, CompareRow, CompareRun, HUMAN_MODEL, HUMAN_WARM_START, PooledRow,
+    WarmStartSource, compare, compared_methods, human_annotation, human_beta, paper_compare_runs,
+    pool,
 };
 pub use findings::{Finding, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
@@ -41,7 +41,7 @@ pub use replay::{
     ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, model_scores, replay,
     replay_pooled, write_json, write_trace,
 };
-pub use report::{summary, write_report};
+pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{
     ConformanceRow, Figure, NoProgress, Progress, ReproduceOptions, Results, RunResult,
     SchemeResult, reproduce,

@@ -126,15 +126,7 @@ fn scheme_table(results: &Results, source: DataSource, caption: &str) -> Option<
     if rows.is_empty() {
         return None;
     }
-    let methods: Vec<MethodKind> = {
-        let mut m: Vec<MethodKind> = Vec::new();
-        for r in &rows {
-            if !m.contains(&r.method) {
-                m.push(r.method);
-            }
-        }
-        m
-    };
+    let methods = first_appearance(rows.iter().map(|r| r.method));
     let mut header = vec![
         "Scheme".to_string(),
         "Goal".into(),
@@ -145,14 +137,7 @@ fn scheme_table(results: &Results, source: DataSource, caption: &str) -> Option<
     header.push("flagged (acqr)".into());
     header.push("unbounded (acqr)".into());
     let mut out = Vec::new();
-    let mut keys = Vec::new();
-    for r in &rows {
-        let k = (r.scheme, r.goal);
-        if !keys.contains(&k) {
-            keys.push(k);
-        }
-    }
-    for (scheme, goal) in keys {
+    for (scheme, goal) in first_appearance(rows.iter().map(|r| (r.scheme, r.goal))) {
         let of = |m: MethodKind| {
             rows.iter()
                 .find(|r| r.scheme == scheme && r.goal == goal && r.method == m)
@@ -229,16 +214,11 @@ fn comparison_table(rows: &[CompareRow], caption: &str, groups: &[RowFilter<'_>]
     if rows.is_empty() {
         return None;
     }
-    let mut methods: Vec<MethodKind> = Vec::new();
-    for r in rows {
-        if !methods.contains(&r.method) {
-            methods.push(r.method);
-        }
-    }
+    let methods = first_appearance(rows.iter().map(|r| r.method));
     let mut out = Vec::new();
     for (group, keep) in groups {
         for &m in &methods {
-            if let Some(p) = pool(rows, m, keep) {
+            if let Some(p) = pool(rows, m, keep).map(|p| p.metrics) {
                 out.push(vec![
                     group.to_string(),
                     m.to_string(),
@@ -265,37 +245,24 @@ fn comparison_table(rows: &[CompareRow], caption: &str, groups: &[RowFilter<'_>]
     })
 }
 
+/// The captions of the paper's tables that the report reproduces, in order.
+pub const PAPER_TABLES: [&str; 5] = [
+    "Latent Preferences: Coverage and Interval Size for D_calib^A",
+    "Latent Preferences: Coverage and Interval Size for D_calib^B",
+    "Low-Control Precision: Coverage and Interval Size for D_calib^A",
+    "Prediction Error in Contexts with Uncertainty Induced by Latent Preferences",
+    "Prediction Error in Contexts with Uncertainty Induced by Low-Precision",
+];
+
 fn tables(results: &Results) -> Result<Vec<Table>> {
     use Context::{ControlPrecision, LatentPreferences};
+    let [cov_a, cov_b, cov_prec, err_latent, err_prec] = PAPER_TABLES;
     let mut t = vec![
-        coverage_table(
-            results,
-            LatentPreferences,
-            Who::Alice,
-            "Latent Preferences: Coverage and Interval Size for D_calib^A",
-        ),
-        coverage_table(
-            results,
-            LatentPreferences,
-            Who::Bob,
-            "Latent Preferences: Coverage and Interval Size for D_calib^B",
-        ),
-        coverage_table(
-            results,
-            ControlPrecision,
-            Who::Alice,
-            "Low-Control Precision: Coverage and Interval Size for D_calib^A",
-        ),
-        error_table(
-            results,
-            LatentPreferences,
-            "Prediction Error in Contexts with Uncertainty Induced by Latent Preferences",
-        )?,
-        error_table(
-            results,
-            ControlPrecision,
-            "Prediction Error in Contexts with Uncertainty Induced by Low-Precision",
-        )?,
+        coverage_table(results, LatentPreferences, Who::Alice, cov_a),
+        coverage_table(results, LatentPreferences, Who::Bob, cov_b),
+        coverage_table(results, ControlPrecision, Who::Alice, cov_prec),
+        error_table(results, LatentPreferences, err_latent)?,
+        error_table(results, ControlPrecision, err_prec)?,
     ];
     t.extend(scheme_table(
         results,
@@ -332,6 +299,27 @@ fn tables(results: &Results) -> Result<Vec<Table>> {
     Ok(t)
 }
 
+/// `Seed 0, quick run`.
+fn run_line(results: &Results) -> String {
+    let kind = if results.options.quick {
+        "quick"
+    } else {
+        "full"
+    };
+    format!("Seed {}, {kind} run", results.options.seed)
+}
+
+/// The values of `items`, each once, in order of first appearance.
+pub(crate) fn first_appearance<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T> {
+    let mut out = Vec::new();
+    for x in items {
+        if !out.contains(&x) {
+            out.push(x);
+        }
+    }
+    out
+}
+
 /// How the GridWorld rows were obtained (plain text, no markup).
 fn pool_note(results: &Results) -> String {
     let pools = results
@@ -356,13 +344,8 @@ fn markdown(results: &Results) -> Result<String> {
     );
     let _ = writeln!(
         s,
-        "Seed {}, {} run. Alpha 0.1, gamma 0.005, the paper's beta per setting. Training rows: {}.\n",
-        results.options.seed,
-        if results.options.quick {
-            "quick"
-        } else {
-            "full"
-        },
+        "{}. Alpha 0.1, gamma 0.005, the paper's beta per setting. Training rows: {}.\n",
+        run_line(results),
         results
             .training_rows
             .iter()
@@ -422,13 +405,8 @@ fn html(results: &Results) -> Result<String> {
     );
     let _ = write!(
         s,
-        "<h1>Reproduction of &ldquo;Conformalized Teleoperation&rdquo;</h1><p>Seed {}, {} run. &alpha; = 0.1, &gamma; = 0.005, the paper's &beta; per setting.</p>",
-        results.options.seed,
-        if results.options.quick {
-            "quick"
-        } else {
-            "full"
-        }
+        "<h1>Reproduction of &ldquo;Conformalized Teleoperation&rdquo;</h1><p>{}. &alpha; = 0.1, &gamma; = 0.005, the paper's &beta; per setting.</p>",
+        run_line(results)
     );
     let _ = write!(s, "<p class=\"note\">{}</p>", pool_note(results));
     s.push_str("<h2>Findings</h2><ul>");
@@ -631,13 +609,7 @@ mod tests {
     fn the_report_has_every_table_and_figure() {
         let r = results();
         let md = markdown(&r).unwrap();
-        for caption in [
-            "Latent Preferences: Coverage and Interval Size for D_calib^A",
-            "Latent Preferences: Coverage and Interval Size for D_calib^B",
-            "Low-Control Precision: Coverage and Interval Size for D_calib^A",
-            "Prediction Error in Contexts with Uncertainty Induced by Latent Preferences",
-            "Prediction Error in Contexts with Uncertainty Induced by Low-Precision",
-        ] {
+        for caption in PAPER_TABLES {
             assert!(md.contains(&format!("## {caption}")), "{caption}");
         }
         assert!(md.contains(

@@ -27,20 +27,22 @@ fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
     let rows = compare(&paper_compare_runs(&root), &methods).unwrap();
 
     // The baselines of the issue, as quoted there.
-    let paper = pool(&rows, MethodKind::AcqrPaper, human).unwrap();
+    let paper = pool(&rows, MethodKind::AcqrPaper, human).unwrap().metrics;
     assert!(
         (paper.coverage - 0.755).abs() < 5e-4,
         "published ACQR: {}",
         paper.coverage
     );
-    let exact = pool(&rows, MethodKind::Acqr, human).unwrap();
+    let exact = pool(&rows, MethodKind::Acqr, human).unwrap().metrics;
     assert_eq!(
         exact.n_unbounded, 72,
         "exact ACQR: 9 unbounded steps per fresh trajectory"
     );
 
     // Target 1: pooled coverage >= 0.85 on h1-h4 with at most 2 % unbounded.
-    let best = pool(&rows, MethodKind::PersistentPid, human).unwrap();
+    let best = pool(&rows, MethodKind::PersistentPid, human)
+        .unwrap()
+        .metrics;
     assert_eq!(best.n_steps, 534);
     assert!(
         best.coverage >= 0.85,
@@ -61,8 +63,10 @@ fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
     // Target 2: in distribution (hstar) no wider than 1.5x the published ACQR.
     let hstar = |r: &CompareRow| r.key.scheme() == Some(SchemeKey::HStar);
     let (ours, theirs) = (
-        pool(&rows, MethodKind::PersistentPid, hstar).unwrap(),
-        pool(&rows, MethodKind::AcqrPaper, hstar).unwrap(),
+        pool(&rows, MethodKind::PersistentPid, hstar)
+            .unwrap()
+            .metrics,
+        pool(&rows, MethodKind::AcqrPaper, hstar).unwrap().metrics,
     );
     assert!(
         ours.mean_interval_size <= 1.5 * theirs.mean_interval_size,
@@ -79,11 +83,11 @@ fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
     assert_eq!(published.len(), 9);
     for r in published {
         assert!(
-            (r.coverage - 0.90).abs() <= 0.03,
+            (r.metrics.coverage - 0.90).abs() <= 0.03,
             "{}: coverage {}",
             r.key,
-            r.coverage
+            r.metrics.coverage
         );
-        assert_eq!(r.n_unbounded, 0, "{}: unbounded steps", r.key);
+        assert_eq!(r.metrics.n_unbounded, 0, "{}: unbounded steps", r.key);
     }
 }

@@ -402,30 +402,20 @@ fn check_combine(mode: CombineMode) -> Result<()> {
     }
 }
 
+/// Member `i`'s value of dimension `j`, for every member, widened.
+fn of_members(values: &[f32], j: usize, a: usize) -> impl Iterator<Item = f64> + '_ {
+    values.iter().skip(j).step_by(a).map(|&x| f64::from(x))
+}
+
 fn combine_mixture(means: &[f32], vars: &[f32], a: usize, k: f64, out: &mut EnsemblePrediction) {
     let m = (means.len() / a) as f64;
     for j in 0..a {
-        let mu = means
-            .iter()
-            .skip(j)
-            .step_by(a)
-            .map(|&x| f64::from(x))
+        let mu = of_members(means, j, a).sum::<f64>() / m;
+        let spread = of_members(means, j, a)
+            .map(|x| (x - mu).powi(2))
             .sum::<f64>()
             / m;
-        let spread = means
-            .iter()
-            .skip(j)
-            .step_by(a)
-            .map(|&x| (f64::from(x) - mu).powi(2))
-            .sum::<f64>()
-            / m;
-        let mean_var = vars
-            .iter()
-            .skip(j)
-            .step_by(a)
-            .map(|&x| f64::from(x))
-            .sum::<f64>()
-            / m;
+        let mean_var = of_members(vars, j, a).sum::<f64>() / m;
         let hw = k * (mean_var + spread).sqrt();
         out.mean[j] = mu;
         out.half_width[j] = hw;

@@ -11,6 +11,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::ControllerConfig;
 use crate::controller::{ControllerScratch, QuantileController};
 use crate::ensemble::{EnsembleScratch, GaussianEnsemble};
 use crate::error::{Error, Result};
@@ -24,6 +25,16 @@ pub struct PredictorDims {
     pub input: usize,
     /// Action width `A` (7 joint velocities on the arm).
     pub action: usize,
+}
+
+impl From<&ControllerConfig> for PredictorDims {
+    fn from(c: &ControllerConfig) -> Self {
+        Self {
+            state: c.state_dim,
+            input: c.input_dim,
+            action: c.action_dim,
+        }
+    }
 }
 
 impl PredictorDims {
@@ -165,16 +176,30 @@ pub fn check_f32_range(what: &'static str, values: &[f64]) -> Result<()> {
     }
 }
 
+/// Checks that `state` and `input` fit `f32`, then runs `forward` on the
+/// scratch with its output slot taken out of it (the forward pass borrows the
+/// rest of the scratch) and put back; returns that output.
+fn with_own_output<'s, S, O: Default>(
+    state: &[f64],
+    input: &[f64],
+    scratch: &'s mut S,
+    slot: fn(&mut S) -> &mut O,
+    forward: impl FnOnce(&mut S, &mut O) -> Result<()>,
+) -> Result<&'s O> {
+    check_f32_range("state", state)?;
+    check_f32_range("input", input)?;
+    let mut out = std::mem::take(slot(scratch));
+    let r = forward(scratch, &mut out);
+    *slot(scratch) = out;
+    r?;
+    Ok(slot(scratch))
+}
+
 impl Predictor for QuantileController {
     type Scratch = ControllerScratch;
 
     fn dims(&self) -> PredictorDims {
-        let c = self.config();
-        PredictorDims {
-            state: c.state_dim,
-            input: c.input_dim,
-            action: c.action_dim,
-        }
+        self.config().into()
     }
 
     fn kind(&self) -> PredictorKind {
@@ -189,13 +214,13 @@ impl Predictor for QuantileController {
         scratch: &mut ControllerScratch,
         out: &mut PredictorOutput,
     ) -> Result<()> {
-        check_f32_range("state", state)?;
-        check_f32_range("input", input)?;
-        let mut p = std::mem::take(&mut scratch.out);
-        let r = self.forward_into(state, input, scratch, &mut p);
-        scratch.out = p;
-        r?;
-        let p = &scratch.out;
+        let p = with_own_output(
+            state,
+            input,
+            scratch,
+            |s| &mut s.out,
+            |s, p| self.forward_into(state, input, s, p),
+        )?;
         out.resize(p.mean().len());
         for (o, v) in [
             (&mut out.lower, p.lower()),
@@ -214,12 +239,7 @@ impl Predictor for GaussianEnsemble {
     type Scratch = EnsembleScratch;
 
     fn dims(&self) -> PredictorDims {
-        let c = self.config();
-        PredictorDims {
-            state: c.state_dim,
-            input: c.input_dim,
-            action: c.action_dim,
-        }
+        self.config().into()
     }
 
     fn kind(&self) -> PredictorKind {
@@ -234,13 +254,13 @@ impl Predictor for GaussianEnsemble {
         scratch: &mut EnsembleScratch,
         out: &mut PredictorOutput,
     ) -> Result<()> {
-        check_f32_range("state", state)?;
-        check_f32_range("input", input)?;
-        let mut p = std::mem::take(&mut scratch.out);
-        let r = self.combine_into(state, input, self.combine(), scratch, &mut p);
-        scratch.out = p;
-        r?;
-        let p = &scratch.out;
+        let p = with_own_output(
+            state,
+            input,
+            scratch,
+            |s| &mut s.out,
+            |s, p| self.combine_into(state, input, self.combine(), s, p),
+        )?;
         out.resize(p.mean.len());
         out.lower.copy_from_slice(&p.lower);
         out.mean.copy_from_slice(&p.mean);
@@ -252,7 +272,6 @@ impl Predictor for GaussianEnsemble {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::ControllerConfig;
 
     #[test]
     fn quantile_output_is_the_networks_widened() {

@@ -2,10 +2,10 @@
 //! trips over WebSockets on 127.0.0.1, bounded in count and time.
 //!
 //! ```sh
-//! cargo run --release -p teleop-runtime --example loadgen            # full run (~30 s)
-//! cargo run --release -p teleop-runtime --example loadgen -- --quick # ~5 s
+//! cargo run --release -p teleop-server --example loadgen            # full run (~30 s)
+//! cargo run --release -p teleop-server --example loadgen -- --quick # ~5 s
 //! # write (or replace) the "Live server (issue 8)" section of BENCHMARKS.md:
-//! cargo run --release -p teleop-runtime --example loadgen -- --write BENCHMARKS.md
+//! cargo run --release -p teleop-server --example loadgen -- --write BENCHMARKS.md
 //! ```
 //!
 //! Starts an in-process server on an ephemeral loopback port with a fresh
@@ -26,14 +26,13 @@
 //! replacing an older copy of the section and keeping the rest of the file).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a benchmark binary
 
-use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::{Durability, ServeConfig, Server};
+use teleop_server::{Durability, ServeConfig};
 use tungstenite::Message;
 
 /// Heading of the section in BENCHMARKS.md.
@@ -42,73 +41,25 @@ const SECTION: &str = "## Live server (issue 8)";
 /// Wall-clock bound of any one scenario.
 const MAX_SCENARIO: Duration = Duration::from_secs(30);
 
-struct Running {
-    addr: SocketAddr,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
+#[path = "../tests/support/mod.rs"]
+mod support;
+use support::{InProcess, in_process, recv, sample};
 
-impl Drop for Running {
-    fn drop(&mut self) {
-        if let Some(tx) = self.stop.take() {
-            let _ = tx.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-fn start(db: &Path, durability: Durability) -> Running {
-    let config = ServeConfig {
-        addr: "127.0.0.1:0".parse().unwrap(),
+fn start(db: &Path, durability: Durability) -> InProcess {
+    in_process(ServeConfig {
         db: db.to_path_buf(),
         durability,
         max_messages_per_second: 1e9,
         message_burst: 1e6,
         ..ServeConfig::default()
-    }
-    .check()
-    .unwrap();
-    let (addr_tx, addr_rx) = std::sync::mpsc::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let thread = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async move {
-            let server = Server::bind(config).await.unwrap();
-            addr_tx.send(server.local_addr()).unwrap();
-            server
-                .run_until(async {
-                    let _ = stop_rx.await;
-                })
-                .await
-                .unwrap();
-        });
-    });
-    Running {
-        addr: addr_rx.recv_timeout(Duration::from_secs(10)).unwrap(),
-        stop: Some(stop_tx),
-        thread: Some(thread),
-    }
+    })
 }
 
+/// A request that must succeed; its body.
 fn http(addr: SocketAddr, method: &str, path: &str, body: &str) -> String {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut out = String::new();
-    let _ = s.read_to_string(&mut out);
-    assert!(out.starts_with("HTTP/1.1 200"), "{out}");
-    out.split_once("\r\n\r\n").map_or("", |x| x.1).to_owned()
+    let (status, body) = support::http(addr, method, path, body, &[]);
+    assert_eq!(status, 200, "{method} {path}: {body}");
+    body
 }
 
 fn open(addr: SocketAddr, user: &str, model: &Path) -> i64 {
@@ -119,28 +70,6 @@ fn open(addr: SocketAddr, user: &str, model: &Path) -> i64 {
     v["session"].as_i64().unwrap()
 }
 
-fn sample(k: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let k = k as f64;
-    let s = (0..7).map(|i| (k * 0.011 + i as f64).sin()).collect();
-    let u = (0..2)
-        .map(|i| (k * 0.05 + i as f64 * 2.1).cos() * 0.5)
-        .collect();
-    let a = (0..7)
-        .map(|i| (k * 0.029 + i as f64 * 0.9).sin() * 0.04)
-        .collect();
-    (s, u, a)
-}
-
-fn read_text(ws: &mut tungstenite::WebSocket<TcpStream>) -> Value {
-    loop {
-        if let Message::Text(t) = ws.read().unwrap() {
-            return serde_json::from_str(t.as_str()).unwrap();
-        }
-    }
-}
-
-/// Drives one session for up to `steps` round trips (at `rate` Hz if given);
-/// returns the round-trip latencies and the decide halves, in microseconds.
 fn drive(addr: SocketAddr, id: i64, steps: u64, rate: Option<f64>) -> Vec<(f64, f64)> {
     let tcp = TcpStream::connect(addr).unwrap();
     tcp.set_nodelay(true).unwrap();
@@ -175,7 +104,7 @@ fn drive(addr: SocketAddr, id: i64, steps: u64, rate: Option<f64>) -> Vec<(f64, 
         }
         let t0 = Instant::now();
         ws.send(Message::text(d)).unwrap();
-        let r = read_text(&mut ws);
+        let r = recv(&mut ws).unwrap();
         let half = t0.elapsed().as_secs_f64() * 1e6;
         assert_eq!(
             (r["seq"].as_u64(), r["t"].as_u64()),
@@ -183,7 +112,7 @@ fn drive(addr: SocketAddr, id: i64, steps: u64, rate: Option<f64>) -> Vec<(f64, 
             "{r}"
         );
         ws.send(Message::text(f)).unwrap();
-        let r = read_text(&mut ws);
+        let r = recv(&mut ws).unwrap();
         assert_eq!(r["type"], "step", "{r}");
         assert_eq!(
             (r["seq"].as_u64(), r["t"].as_u64()),

@@ -11,7 +11,7 @@
 //!   over a shared quantile controller ([`ModelHandle`]).
 //! - [`ServeConfig`], [`Server`], [`serve`]: the HTTP + WebSocket server of
 //!   `cteleop serve` (messages in [`protocol`]).
-//! - [`UiConfig`], [`ui_router`], [`serve_blocking_with_ui`]: the embedded
+//! - [`UiConfig`], [`ui_router`] (merged by [`serve_blocking`]): the embedded
 //!   web page (teleoperate and label modes) and its helper endpoints under
 //!   `/v1/ui` (docs/ui.md); the simulators' helpers it needs stay here.
 //!
@@ -49,7 +49,7 @@ pub use store::{
     Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN, ModelHandle, Session,
     SessionInfo, Store, check_compatible,
 };
-pub use ui::{UiConfig, serve_blocking_with_ui, ui_router};
+pub use ui::{UiConfig, ui_router};
 
 #[cfg(test)]
 mod tests {

@@ -3,7 +3,7 @@
 //! Non-finite numbers (an unbounded interval's `inf` bounds and `U`, PID's
 //! `NaN` alpha) are sent as `null`.
 
-use conformal::{IntervalKind, Step};
+use conformal::Step;
 use serde::{Deserialize, Serialize};
 use teleop_session::{Decision, SessionSettings};
 
@@ -94,7 +94,10 @@ pub struct FeedbackRequest {
     pub action: Vec<f64>,
 }
 
-/// Reply to a decide request.
+/// Reply to a decide request: `{"type": "decision", "seq": .., "t": ..,
+/// "action": [..], "lower": [..], "upper": [..], "uncertainty": .., "flagged":
+/// .., "kind": ..}` (the fields of [`Decision`]; `null` bounds and `U` when
+/// unbounded).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DecisionReply<'a> {
     /// Always `"decision"`.
@@ -102,20 +105,9 @@ pub struct DecisionReply<'a> {
     pub kind_tag: &'static str,
     /// The request's `seq`.
     pub seq: Option<u64>,
-    /// Step index of this decision.
-    pub t: u64,
-    /// Action to execute (the controller's mean).
-    pub action: &'a [f64],
-    /// Calibrated lower bounds (`null` when unbounded).
-    pub lower: &'a [f64],
-    /// Calibrated upper bounds (`null` when unbounded).
-    pub upper: &'a [f64],
-    /// `U_t` (`null` when unbounded).
-    pub uncertainty: f64,
-    /// `U_t > beta`: stop or ask for help.
-    pub flagged: bool,
-    /// `Bounded`, `Unbounded` or `Empty`.
-    pub kind: IntervalKind,
+    /// The decision.
+    #[serde(flatten)]
+    pub decision: Decision<'a>,
 }
 
 impl<'a> DecisionReply<'a> {
@@ -124,13 +116,7 @@ impl<'a> DecisionReply<'a> {
         Self {
             kind_tag: "decision",
             seq,
-            t: d.t,
-            action: d.action,
-            lower: d.lower,
-            upper: d.upper,
-            uncertainty: d.uncertainty,
-            flagged: d.flagged,
-            kind: d.kind,
+            decision: *d,
         }
     }
 }

@@ -802,9 +802,14 @@ pub async fn serve(config: ValidServeConfig) -> Result<()> {
     Server::bind(config).await?.run().await
 }
 
-/// Builds a multi-threaded runtime, binds, calls `on_bound` with the real
-/// address, and serves until Ctrl-C (for binaries without their own runtime).
-pub fn serve_blocking(config: ValidServeConfig, on_bound: impl FnOnce(SocketAddr)) -> Result<()> {
+/// Builds a multi-threaded runtime, binds, merges the web UI when `ui` is
+/// given, calls `on_bound` with the real address, and serves until Ctrl-C
+/// (for binaries without their own runtime).
+pub fn serve_blocking(
+    config: ValidServeConfig,
+    ui: Option<crate::UiConfig>,
+    on_bound: impl FnOnce(SocketAddr),
+) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -812,8 +817,13 @@ pub fn serve_blocking(config: ValidServeConfig, on_bound: impl FnOnce(SocketAddr
             path: PathBuf::from("tokio runtime"),
             source,
         })?;
+    let token = config.config().token.clone();
     rt.block_on(async {
-        let server = Server::bind(config).await?;
+        let mut server = Server::bind(config).await?;
+        if let Some(ui) = ui {
+            let router = server.router().clone().merge(crate::ui_router(ui, token));
+            server = server.with_router(router);
+        }
         on_bound(server.local_addr());
         server.run().await
     })

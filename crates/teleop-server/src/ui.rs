@@ -31,7 +31,7 @@ use teleop_sim::gridworld::{self, GridMap};
 use teleop_sim::{Gen3, HOME, cup, goal::Goal, joints_from_slice};
 
 use crate::error::{Error, Result};
-use crate::server::{Server, ValidServeConfig, constant_time_eq, presented_token};
+use crate::server::{constant_time_eq, presented_token};
 use crate::store::ModelHandle;
 
 const INDEX_HTML: &str = include_str!("../ui/index.html");
@@ -582,30 +582,6 @@ async fn save_labels(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> 
 
 async fn label_cost(State(s): State<Arc<UiState>>) -> Response {
     Json(json!({"table": cost_table(&s.config.labels)})).into_response()
-}
-
-/// [`crate::serve_blocking`] with the web UI merged in: builds a runtime,
-/// binds, calls `on_bound` with the real address and serves until Ctrl-C.
-pub fn serve_blocking_with_ui(
-    config: ValidServeConfig,
-    ui: UiConfig,
-    on_bound: impl FnOnce(std::net::SocketAddr),
-) -> Result<()> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|source| Error::Io {
-            path: PathBuf::from("tokio runtime"),
-            source,
-        })?;
-    let token = config.config().token.clone();
-    rt.block_on(async {
-        let server = Server::bind(config).await?;
-        let router = server.router().clone().merge(ui_router(ui, token));
-        let server = server.with_router(router);
-        on_bound(server.local_addr());
-        server.run().await
-    })
 }
 
 #[cfg(test)]

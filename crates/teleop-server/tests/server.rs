@@ -2,20 +2,16 @@
 //! session recording, and the HTTP + WebSocket server on 127.0.0.1.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
-use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Duration;
 
 use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::{Durability, Error, ModelHandle, ServeConfig, Server, Session, Store};
+use teleop_server::{Durability, Error, ModelHandle, ServeConfig, Session, Store};
 use teleop_session::SessionSettings;
 use tungstenite::Message;
-
-const TIMEOUT: Duration = Duration::from_secs(10);
 
 /// A tiny randomly initialised 7-DoF controller saved under `dir`.
 fn model(dir: &Path, seed: u64) -> PathBuf {
@@ -27,18 +23,7 @@ fn model(dir: &Path, seed: u64) -> PathBuf {
     path
 }
 
-/// Step `k` of a deterministic drive: state, input, intended action.
-fn sample(k: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let k = k as f64;
-    let s = (0..7).map(|i| (k * 0.013 + i as f64).sin() * 1.2).collect();
-    let u = (0..2)
-        .map(|i| (k * 0.07 + i as f64 * 1.9).cos() * 0.4)
-        .collect();
-    let a = (0..7)
-        .map(|i| (k * 0.031 + i as f64 * 0.7).sin() * 0.03)
-        .collect();
-    (s, u, a)
-}
+use support::sample;
 
 fn bits(x: f64) -> u64 {
     if x.is_nan() {
@@ -182,62 +167,21 @@ fn a_session_is_recorded_as_a_transitions_csv() {
 
 // ---------------------------------------------------------------- server
 
-/// A server on 127.0.0.1 with an ephemeral port, stopped on drop.
-struct Running {
-    addr: SocketAddr,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
+mod support;
+use support::{InProcess, Ws, in_process, ws};
 
-impl Drop for Running {
-    fn drop(&mut self) {
-        if let Some(tx) = self.stop.take() {
-            let _ = tx.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-fn start(config: ServeConfig) -> Running {
-    let config = config.check().unwrap();
-    let (addr_tx, addr_rx) = std::sync::mpsc::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let thread = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async move {
-            let server = Server::bind(config).await.unwrap();
-            addr_tx.send(server.local_addr()).unwrap();
-            server
-                .run_until(async {
-                    let _ = stop_rx.await;
-                })
-                .await
-                .unwrap();
-        });
-    });
-    let addr = addr_rx.recv_timeout(TIMEOUT).unwrap();
-    Running {
-        addr,
-        stop: Some(stop_tx),
-        thread: Some(thread),
-    }
+fn start(config: ServeConfig) -> InProcess {
+    in_process(config)
 }
 
 fn config(dir: &Path) -> ServeConfig {
     ServeConfig {
-        addr: "127.0.0.1:0".parse().unwrap(),
         db: dir.join("server.db"),
         ..ServeConfig::default()
     }
 }
 
-/// One HTTP/1.1 request; returns the status and the body.
+/// One request, with the access token when given.
 fn http(
     addr: SocketAddr,
     method: &str,
@@ -245,59 +189,24 @@ fn http(
     body: &str,
     auth: Option<&str>,
 ) -> (u16, String) {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(TIMEOUT)).unwrap();
-    let auth = auth.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut out = Vec::new();
-    let _ = s.read_to_end(&mut out);
-    let text = String::from_utf8_lossy(&out).into_owned();
-    let status = text
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = text.split_once("\r\n\r\n").map_or("", |x| x.1).to_owned();
-    (status, body)
+    let bearer = auth.map(|t| format!("Bearer {t}"));
+    let headers: Vec<(&str, &str)> = bearer
+        .iter()
+        .map(|b| ("Authorization", b.as_str()))
+        .collect();
+    support::http(addr, method, path, body, &headers)
 }
 
 fn http_json(addr: SocketAddr, method: &str, path: &str, body: Value) -> (u16, Value) {
-    let (status, text) = http(addr, method, path, &body.to_string(), None);
-    (status, serde_json::from_str(&text).unwrap_or(Value::Null))
-}
-
-type Ws = tungstenite::WebSocket<TcpStream>;
-
-fn ws(addr: SocketAddr, path: &str) -> tungstenite::Result<Ws> {
-    let stream = TcpStream::connect(addr).unwrap();
-    stream.set_read_timeout(Some(TIMEOUT)).unwrap();
-    stream.set_nodelay(true).unwrap();
-    tungstenite::client(format!("ws://{addr}{path}"), stream)
-        .map(|(ws, _)| ws)
-        .map_err(|e| match e {
-            tungstenite::HandshakeError::Failure(e) => e,
-            tungstenite::HandshakeError::Interrupted(_) => tungstenite::Error::ConnectionClosed,
-        })
+    support::http_json(addr, method, path, &body)
 }
 
 fn send(ws: &mut Ws, msg: Value) -> Value {
-    ws.send(Message::text(msg.to_string())).unwrap();
-    recv(ws)
+    support::send(ws, &msg).unwrap()
 }
 
 fn recv(ws: &mut Ws) -> Value {
-    loop {
-        match ws.read().unwrap() {
-            Message::Text(t) => return serde_json::from_str(t.as_str()).unwrap(),
-            Message::Ping(_) | Message::Pong(_) => {}
-            other => panic!("unexpected {other:?}"),
-        }
-    }
+    support::recv(ws).unwrap()
 }
 
 fn f64s(v: &Value) -> Vec<f64> {

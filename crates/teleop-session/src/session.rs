@@ -11,7 +11,9 @@ use crate::settings::ValidSessionSettings;
 /// ask for help.
 ///
 /// Borrowed from the [`Session`]'s buffers, so producing it allocates nothing.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Serialises with non-finite numbers (an unbounded interval's bounds and
+/// `U`) as `null`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Decision<'a> {
     /// Index of this step in the session (0-based); the feedback for it is
     /// step `t` of the log.

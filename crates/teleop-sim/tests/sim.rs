@@ -9,7 +9,8 @@ use teleop_sim::{
 };
 
 /// `shared/paper-data`, or `$CTELEOP_PAPER_DATA`; `None` (with a notice) when
-/// absent.
+/// absent, and a failure when `CI` is set (CI always has the data: a test must
+/// not pass because its data is missing).
 fn paper_data() -> Option<PathBuf> {
     let dir = std::env::var_os("CTELEOP_PAPER_DATA")
         .map(PathBuf::from)
@@ -19,6 +20,11 @@ fn paper_data() -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
+        assert!(
+            std::env::var_os("CI").is_none_or(|v| v.is_empty()),
+            "CI is set but the paper data is missing at {}",
+            dir.display()
+        );
         eprintln!(
             "paper data not found at {}: skipping (set CTELEOP_PAPER_DATA)",
             dir.display()

@@ -17,6 +17,7 @@ use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
 use crate::figures;
 use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who};
 use crate::replay::{ReplayModel, replay};
+use crate::report::first_appearance;
 
 fn scheme_rows(
     source: DataSource,
@@ -126,19 +127,9 @@ pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
         if rows.is_empty() {
             continue;
         }
-        let mut methods: Vec<MethodKind> = Vec::new();
-        for r in &rows {
-            if !methods.contains(&r.method) {
-                methods.push(r.method);
-            }
-        }
+        let methods = first_appearance(rows.iter().map(|r| r.method));
         for goal in Goal::ALL {
-            let mut groups: Vec<SchemeKey> = Vec::new();
-            for r in rows.iter().filter(|r| r.goal == goal) {
-                if !groups.contains(&r.scheme) {
-                    groups.push(r.scheme);
-                }
-            }
+            let groups = first_appearance(rows.iter().filter(|r| r.goal == goal).map(|r| r.scheme));
             let series: Vec<(String, Vec<f64>)> = methods
                 .iter()
                 .map(|&m| {

@@ -4,350 +4,14 @@
 use serde::{Deserialize, Serialize};
 
 use crate::acqr::conformal_quantile;
-use crate::calibrator::{Calibrator, Pending, Step, finite_score};
+use crate::calibrator::{Calibrator, Pending, Step, check_version, finite_score, restored};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
-use crate::params::{DEFAULT_ALPHA, check_alpha};
-use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
 
-/// Default relative learning rate: `eta_t = 0.1 x` the recent score range.
-pub const PID_DEFAULT_LR: f64 = 0.1;
-/// Default number of recent scores whose range scales the learning rate.
-pub const PID_DEFAULT_LR_WINDOW: usize = 300;
-/// Default integrator gain `K_I` (relative to the score scale).
-pub const PID_DEFAULT_KI: f64 = 1.0;
-/// Default saturation constant `C_sat`.
-pub const PID_DEFAULT_CSAT: f64 = 5.0;
+mod params;
 
-/// Unchecked settings of a [`QuantileTracker`]; `check()` turns them into
-/// [`QuantileTrackerValidParams`]. As JSON every field is optional (its
-/// default) and an unknown field is an error.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct QuantileTrackerParams {
-    alpha: f64,
-    lr: f64,
-    adaptive_lr: bool,
-    lr_window: usize,
-    scale: f64,
-    q_init: Option<f64>,
-    ki: f64,
-    csat: f64,
-    log_scores: Option<bool>,
-    scorecaster: bool,
-    score: ScoreFunction,
-    reject_crossed: bool,
-}
-
-impl Default for QuantileTrackerParams {
-    fn default() -> Self {
-        Self {
-            alpha: DEFAULT_ALPHA,
-            lr: PID_DEFAULT_LR,
-            adaptive_lr: true,
-            lr_window: PID_DEFAULT_LR_WINDOW,
-            scale: 1.0,
-            q_init: None,
-            ki: PID_DEFAULT_KI,
-            csat: PID_DEFAULT_CSAT,
-            log_scores: None,
-            scorecaster: true,
-            score: ScoreFunction::default(),
-            reject_crossed: false,
-        }
-    }
-}
-
-impl QuantileTrackerParams {
-    /// Defaults: alpha 0.1, relative learning rate 0.1 over the range of the
-    /// last 300 tracked values (fallback scale 1), `q_1` = 1 for the
-    /// multiplicative score (the network's own interval) and 0 for the
-    /// additive one, integrator `K_I = 1`, `C_sat = 5`, the naive
-    /// scorecaster on, log-scores for the multiplicative score. The
-    /// paper's plain P + I tracker is `.scorecaster(false).log_scores(false)`.
-    ///
-    /// How these were chosen: `lr` in {0.03, 0.05, 0.1, 0.2} x window in
-    /// {100, 300} on the nine published Alice/Bob runs (window 300 keeps
-    /// every run within 0.90 +- 0.015 for lr 0.03 to 0.1; lr 0.1 is the
-    /// fastest of those); log-scores and the scorecaster after seeing that
-    /// scores drift smoothly within the human-annotation trajectories.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Target miscoverage, in (0, 1). Default 0.1.
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
-    }
-
-    /// Learning rate `lr` > 0; the step is `eta_t = lr x scale_t`. Default 0.1.
-    pub fn lr(mut self, lr: f64) -> Self {
-        self.lr = lr;
-        self
-    }
-
-    /// Whether `scale_t` is the range (max - min) of the last `lr_window`
-    /// scores (the paper's "proportional" learning rate, default `true`), or
-    /// the fixed [`Self::scale`] (`false`).
-    pub fn adaptive_lr(mut self, adaptive: bool) -> Self {
-        self.adaptive_lr = adaptive;
-        self
-    }
-
-    /// Number of recent tracked values (>= 1) whose range scales the
-    /// learning rate. Default 300.
-    pub fn lr_window(mut self, window: usize) -> Self {
-        self.lr_window = window;
-        self
-    }
-
-    /// The score scale (> 0) used while fewer than 2 distinct recent scores
-    /// are known, and always when the learning rate is not adaptive. Default 1.
-    pub fn scale(mut self, scale: f64) -> Self {
-        self.scale = scale;
-        self
-    }
-
-    /// The initial quantile `q_1` (finite). Default: 1 for the
-    /// multiplicative score, 0 for the additive one; a warm start replaces it
-    /// by the conformal quantile of the warm-start scores.
-    pub fn q_init(mut self, q: f64) -> Self {
-        self.q_init = Some(q);
-        self
-    }
-
-    /// Integrator gain `K_I` >= 0 (relative to the score scale; 0 turns the
-    /// integrator, and its guarantee, off). Default 1.
-    pub fn integrator_gain(mut self, ki: f64) -> Self {
-        self.ki = ki;
-        self
-    }
-
-    /// Saturation constant `C_sat` > 0 of `r_t`. Default 5.
-    pub fn saturation(mut self, csat: f64) -> Self {
-        self.csat = csat;
-        self
-    }
-
-    /// Track `ln(max(score, 0.01))` instead of the score (default: `true`
-    /// for the multiplicative score, `false` for the additive one):
-    /// for the multiplicative score, whose spread grows with its level,
-    /// this makes every update a relative change of `lambda`. The bounds
-    /// hold on the log scale (coverage is unchanged by a monotone map).
-    pub fn log_scores(mut self, log: bool) -> Self {
-        self.log_scores = Some(log);
-        self
-    }
-
-    /// The D term of their eq. 9 with the naive scorecaster (default
-    /// `true`): forecast the next (log-)score by the last one and track
-    /// the quantile of the forecast residual. Helps when scores drift
-    /// smoothly within a trajectory; the integrator bound still holds.
-    pub fn scorecaster(mut self, on: bool) -> Self {
-        self.scorecaster = on;
-        self
-    }
-
-    /// Nonconformity score. Default: multiplicative with eps 0.001.
-    pub fn score(mut self, score: ScoreFunction) -> Self {
-        self.score = score;
-        self
-    }
-
-    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
-    /// the multiplicative score's eps floor absorbs the crossing).
-    pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
-        self.reject_crossed = reject;
-        self
-    }
-
-    /// Checks every setting.
-    pub fn check(self) -> Result<QuantileTrackerValidParams> {
-        check_alpha(self.alpha)?;
-        if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(Error::InvalidLearningRate { value: self.lr });
-        }
-        if self.lr_window == 0 {
-            return Err(Error::InvalidStepWindow {
-                what: "learning-rate",
-                value: 0,
-            });
-        }
-        if !(self.scale.is_finite() && self.scale > 0.0) {
-            return Err(Error::InvalidScale { value: self.scale });
-        }
-        self.score.check()?;
-        let log_scores = self
-            .log_scores
-            .unwrap_or(matches!(self.score, ScoreFunction::Multiplicative { .. }));
-        let q_init = self.q_init.unwrap_or(match self.score {
-            ScoreFunction::Multiplicative { .. } => 1.0,
-            ScoreFunction::Additive => 0.0,
-        });
-        if !q_init.is_finite() || (log_scores && q_init <= 0.0) {
-            return Err(Error::InvalidInitialQuantile { value: q_init });
-        }
-        if !(self.ki.is_finite() && self.ki >= 0.0) {
-            return Err(Error::InvalidIntegratorGain { value: self.ki });
-        }
-        if !(self.csat.is_finite() && self.csat > 0.0) {
-            return Err(Error::InvalidSaturation { value: self.csat });
-        }
-        Ok(QuantileTrackerValidParams {
-            alpha: self.alpha,
-            lr: self.lr,
-            adaptive_lr: self.adaptive_lr,
-            lr_window: self.lr_window,
-            scale: self.scale,
-            q_init,
-            ki: self.ki,
-            csat: self.csat,
-            log_scores,
-            scorecaster: self.scorecaster,
-            score: self.score,
-            reject_crossed: self.reject_crossed,
-        })
-    }
-}
-
-/// Checked settings of a [`QuantileTracker`]; build with
-/// [`QuantileTrackerParams::check`].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct QuantileTrackerValidParams {
-    alpha: f64,
-    lr: f64,
-    adaptive_lr: bool,
-    lr_window: usize,
-    scale: f64,
-    q_init: f64,
-    ki: f64,
-    csat: f64,
-    log_scores: bool,
-    scorecaster: bool,
-    score: ScoreFunction,
-    reject_crossed: bool,
-}
-
-/// Scores below this are floored before the log of [`QuantileTrackerParams::log_scores`].
-pub const PID_LOG_FLOOR: f64 = 0.01;
-
-impl QuantileTrackerValidParams {
-    /// Target miscoverage.
-    pub fn alpha(&self) -> f64 {
-        self.alpha
-    }
-    /// Relative learning rate.
-    pub fn lr(&self) -> f64 {
-        self.lr
-    }
-    /// Whether the learning rate follows the recent score range.
-    pub fn adaptive_lr(&self) -> bool {
-        self.adaptive_lr
-    }
-    /// Learning-rate window.
-    pub fn lr_window(&self) -> usize {
-        self.lr_window
-    }
-    /// Fallback score scale.
-    pub fn scale(&self) -> f64 {
-        self.scale
-    }
-    /// Initial quantile `q_1`.
-    pub fn q_init(&self) -> f64 {
-        self.q_init
-    }
-    /// Integrator gain.
-    pub fn integrator_gain(&self) -> f64 {
-        self.ki
-    }
-    /// Saturation constant.
-    pub fn saturation(&self) -> f64 {
-        self.csat
-    }
-    /// Whether log-scores are tracked.
-    pub fn log_scores(&self) -> bool {
-        self.log_scores
-    }
-    /// Whether the naive scorecaster is on.
-    pub fn scorecaster(&self) -> bool {
-        self.scorecaster
-    }
-    /// Nonconformity score.
-    pub fn score(&self) -> ScoreFunction {
-        self.score
-    }
-    /// Whether crossed quantiles are rejected.
-    pub fn reject_crossed(&self) -> bool {
-        self.reject_crossed
-    }
-
-    /// The tracked transform `g` of a score.
-    fn g(&self, s: f64) -> f64 {
-        if self.log_scores {
-            s.max(PID_LOG_FLOOR).ln()
-        } else {
-            s
-        }
-    }
-
-    /// `g^-1` of a finite tracked quantile.
-    fn g_inv(&self, q: f64) -> f64 {
-        if self.log_scores { q.exp() } else { q }
-    }
-
-    /// The initial proportional part.
-    fn q_p_init(&self) -> f64 {
-        if self.scorecaster {
-            0.0
-        } else {
-            self.g(self.q_init)
-        }
-    }
-
-    fn recheck(self) -> Result<Self> {
-        QuantileTrackerParams::from(self).check()
-    }
-
-    /// `h_t = (pi / 2) C_sat (t + 1) / ln(t + 1)`: the integrated error at
-    /// which `r_t` saturates after `t >= 1` steps.
-    pub fn saturation_level(&self, t: u64) -> f64 {
-        let t1 = t as f64 + 1.0;
-        std::f64::consts::FRAC_PI_2 * self.csat * t1 / t1.ln()
-    }
-
-    /// The integrator's long-run bound after `steps` steps (with `K_I > 0`):
-    /// `|mean err - alpha| <= (max_(s <= T) h_s + 1) / T`; `inf` without
-    /// the integrator or for `T = 0`.
-    pub fn integrator_bound(&self, steps: u64) -> f64 {
-        if steps == 0 || self.ki == 0.0 {
-            return f64::INFINITY;
-        }
-        // (t+1)/ln(t+1) decreases up to t + 1 = e and increases after.
-        let h = self.saturation_level(1).max(self.saturation_level(steps));
-        (h + 1.0) / steps as f64
-    }
-}
-
-impl From<QuantileTrackerValidParams> for QuantileTrackerParams {
-    fn from(p: QuantileTrackerValidParams) -> Self {
-        Self {
-            alpha: p.alpha,
-            lr: p.lr,
-            adaptive_lr: p.adaptive_lr,
-            lr_window: p.lr_window,
-            scale: p.scale,
-            q_init: Some(p.q_init),
-            ki: p.ki,
-            csat: p.csat,
-            log_scores: Some(p.log_scores),
-            scorecaster: p.scorecaster,
-            score: p.score,
-            reject_crossed: p.reject_crossed,
-        }
-    }
-}
+pub use params::*;
 
 /// The saturation function `r_t(x) = K_I tan(x ln(t + 1) / (C_sat (t + 1)))`
 /// of the paper (eq. 8 and the authors' `saturation_fn_log`), `+-inf` once
@@ -565,9 +229,7 @@ impl QuantileTracker {
     /// saved one would have.
     pub fn from_state(state: QuantileTrackerState) -> Result<Self> {
         let invalid = |reason| Error::InvalidState { reason };
-        if state.version != 1 {
-            return Err(invalid("unknown version"));
-        }
+        check_version(state.version)?;
         let params = state.params.recheck()?;
         let mut c = Self::new(params, state.dim)?;
         if !state.q_p.is_finite() {
@@ -592,10 +254,7 @@ impl QuantileTracker {
                 .map_err(|_| invalid("a stored score is not finite"))?;
         }
         c.q_t = c.next_quantile();
-        if let Some([lower, mean, upper]) = state.pending {
-            let p = Prediction::new(&lower, &mean, &upper);
-            p.check(c.dim, false)
-                .map_err(|_| invalid("the pending prediction is malformed"))?;
+        if let Some(p) = restored(&state.pending, c.dim)? {
             c.build_interval(p);
         }
         Ok(c)
@@ -641,22 +300,10 @@ impl Calibrator for QuantileTracker {
     }
 
     fn observe(&mut self, truth: &[f64]) -> Result<Step> {
-        if !self.pending.full {
-            return Err(Error::NoPendingPrediction);
-        }
-        check_vector("truth", truth, self.dim)?;
+        let pending = self.pending.answered_by(truth, self.dim)?;
         let err = !self.interval.contains(truth);
-        let score = finite_score(self.params.score.score(&self.pending.prediction(), truth))?;
-        let step = Step {
-            t: self.t,
-            err,
-            score,
-            alpha: f64::NAN,
-            lambda: self.interval.lambda,
-            kind: self.interval.kind,
-            uncertainty: self.interval.uncertainty(),
-            interval_size: self.interval.size(),
-        };
+        let score = finite_score(self.params.score.score(&pending, truth))?;
+        let step = Step::of(self.t, &self.interval, err, score, f64::NAN);
         let e = if err { 1.0 } else { 0.0 };
         let eta = self.params.lr * self.scale_now();
         self.q_p += eta * (e - self.params.alpha);
@@ -684,6 +331,8 @@ impl Calibrator for QuantileTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::any::AnyCalibrator;
+    use crate::testing::assert_resumes_bit_for_bit;
     use proptest::prelude::*;
 
     /// The paper's P + I tracker on the raw score.
@@ -767,29 +416,12 @@ mod tests {
 
     #[test]
     fn save_and_resume_continue_bit_identically() {
-        let mut a = tracker(QuantileTrackerParams::new().lr_window(20));
-        let mut b: Option<QuantileTracker> = None;
-        for t in 0..120u32 {
+        let a = tracker(QuantileTrackerParams::new().lr_window(20));
+        assert_resumes_bit_for_bit(AnyCalibrator::Pid(a), 120, 50, None, |t| {
             let x = f64::from(t);
-            let p = Prediction::new(&[-0.5], &[0.0], &[0.3]);
-            let y = [(x * 0.7).cos() * (0.5 + x / 60.0)];
-            if t == 50 {
-                a.interval(p).unwrap();
-                let json = serde_json::to_string(&a.state()).unwrap();
-                b = Some(
-                    QuantileTracker::from_state(serde_json::from_str(&json).unwrap()).unwrap(),
-                );
-                let sa = a.observe(&y).unwrap();
-                let sb = b.as_mut().unwrap().observe(&y).unwrap();
-                assert_eq!(format!("{sa:?}"), format!("{sb:?}"));
-                continue;
-            }
-            let sa = a.step(p, &y).unwrap();
-            if let Some(b) = b.as_mut() {
-                assert_eq!(format!("{sa:?}"), format!("{:?}", b.step(p, &y).unwrap()));
-            }
-        }
-        assert_eq!(a.state(), b.unwrap().state());
+            let y = vec![(x * 0.7).cos() * (0.5 + x / 60.0)];
+            (vec![-0.5], vec![0.0], vec![0.3], y)
+        });
     }
 
     #[test]

@@ -3,277 +3,14 @@
 use serde::{Deserialize, Serialize};
 
 use crate::acqr::conformal_quantile;
-use crate::calibrator::{Calibrator, Pending, Step, finite_score};
+use crate::calibrator::{Calibrator, Pending, Step, check_version, finite_score, restored};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
-use crate::params::{DEFAULT_ALPHA, check_alpha};
-use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
 
-/// The step-size grid of Gibbs and Candes (2022), section 4:
-/// `{0.001, 0.002, ..., 0.128}` (doubling).
-pub const DTACI_DEFAULT_GAMMAS: [f64; 8] = [0.001, 0.002, 0.004, 0.008, 0.016, 0.032, 0.064, 0.128];
+mod params;
 
-/// Default local interval length `I` from which `sigma` and `eta` follow.
-pub const DTACI_DEFAULT_INTERVAL: usize = 100;
-
-/// How DtACI turns its experts into one `alpha_t`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum DtAciOutput {
-    /// `alpha_t = sum_k p_t^k alpha_t^k`, the weighted mean (deterministic;
-    /// `meanAlphaSeq` of the authors' code). No exact coverage guarantee.
-    Mean,
-    /// `alpha_t = alpha_t^k` with probability `p_t^k` (Algorithm 1 of the
-    /// paper), drawn from a generator seeded with `seed`.
-    Sample {
-        /// Seed of the built-in SplitMix64 generator.
-        seed: u64,
-    },
-}
-
-/// Unchecked settings of a [`DtAciCalibrator`]; `check()` turns them into
-/// [`DtAciValidParams`]. As JSON every field is optional (its default) and an
-/// unknown field is an error.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DtAciParams {
-    alpha: f64,
-    gammas: Vec<f64>,
-    alpha_init: Option<f64>,
-    interval_length: usize,
-    sigma: Option<f64>,
-    eta: Option<f64>,
-    output: DtAciOutput,
-    score: ScoreFunction,
-    window: Option<usize>,
-    reject_crossed: bool,
-}
-
-impl Default for DtAciParams {
-    fn default() -> Self {
-        Self {
-            alpha: DEFAULT_ALPHA,
-            gammas: DTACI_DEFAULT_GAMMAS.to_vec(),
-            alpha_init: None,
-            interval_length: DTACI_DEFAULT_INTERVAL,
-            sigma: None,
-            eta: None,
-            output: DtAciOutput::Mean,
-            score: ScoreFunction::default(),
-            window: None,
-            reject_crossed: false,
-        }
-    }
-}
-
-impl DtAciParams {
-    /// Defaults: alpha 0.1, the paper's 8 step sizes, `I = 100` (so
-    /// `sigma = 0.005`, `eta ~ 5.7`), the weighted-mean output, the
-    /// multiplicative score, every score kept.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Target miscoverage, in (0, 1). Default 0.1.
-    pub fn alpha(mut self, alpha: f64) -> Self {
-        self.alpha = alpha;
-        self
-    }
-
-    /// The experts' step sizes `gamma_k` (each > 0, at least one). Default
-    /// [`DTACI_DEFAULT_GAMMAS`].
-    pub fn gammas(mut self, gammas: &[f64]) -> Self {
-        self.gammas = gammas.to_vec();
-        self
-    }
-
-    /// Every expert's `alpha_1`, in (0, 1). Default: `alpha`.
-    pub fn alpha_init(mut self, alpha_init: f64) -> Self {
-        self.alpha_init = Some(alpha_init);
-        self
-    }
-
-    /// The local interval length `I` (>= 2) for which the paper tunes
-    /// `sigma = 1 / (2I)` and
-    /// `eta = sqrt(3 / I) sqrt((ln(K I) + 2) / ((1 - a)^2 a^3 + a^2 (1 - a)^3))`.
-    /// Default 100 (the authors' code uses 500: `sigma = 0.001`, `eta = 2.72`).
-    pub fn interval_length(mut self, steps: usize) -> Self {
-        self.interval_length = steps;
-        self
-    }
-
-    /// Mixing weight `sigma` in [0, 1), overriding the value from `I`.
-    pub fn sigma(mut self, sigma: f64) -> Self {
-        self.sigma = Some(sigma);
-        self
-    }
-
-    /// Exponential-weights learning rate `eta` > 0, overriding the value from `I`.
-    pub fn eta(mut self, eta: f64) -> Self {
-        self.eta = Some(eta);
-        self
-    }
-
-    /// How the experts are combined. Default [`DtAciOutput::Mean`].
-    pub fn output(mut self, output: DtAciOutput) -> Self {
-        self.output = output;
-        self
-    }
-
-    /// Nonconformity score. Default: multiplicative with eps 0.001.
-    pub fn score(mut self, score: ScoreFunction) -> Self {
-        self.score = score;
-        self
-    }
-
-    /// Keep only the last `window` scores (>= 1). Default: keep all.
-    pub fn window(mut self, window: usize) -> Self {
-        self.window = Some(window);
-        self
-    }
-
-    /// Whether a prediction with `q_lo > q_hi` is an error (default `false`:
-    /// the multiplicative score's eps floor absorbs the crossing).
-    pub fn reject_crossed_quantiles(mut self, reject: bool) -> Self {
-        self.reject_crossed = reject;
-        self
-    }
-
-    /// Checks every setting.
-    pub fn check(self) -> Result<DtAciValidParams> {
-        let a = self.alpha;
-        check_alpha(a)?;
-        if self.gammas.is_empty() {
-            return Err(Error::EmptyGammaGrid);
-        }
-        if let Some(&g) = self.gammas.iter().find(|g| !(g.is_finite() && **g > 0.0)) {
-            return Err(Error::InvalidGamma { value: g });
-        }
-        let alpha_init = self.alpha_init.unwrap_or(a);
-        if !(alpha_init > 0.0 && alpha_init < 1.0) {
-            return Err(Error::InvalidInitialAlpha { value: alpha_init });
-        }
-        if self.interval_length < 2 {
-            return Err(Error::InvalidIntervalLength {
-                value: self.interval_length,
-            });
-        }
-        let i = self.interval_length as f64;
-        let k = self.gammas.len() as f64;
-        let sigma = self.sigma.unwrap_or(1.0 / (2.0 * i));
-        if !(0.0..1.0).contains(&sigma) {
-            return Err(Error::InvalidSigma { value: sigma });
-        }
-        let denom = (1.0 - a).powi(2) * a.powi(3) + a.powi(2) * (1.0 - a).powi(3);
-        let eta = self
-            .eta
-            .unwrap_or_else(|| (3.0 / i).sqrt() * (((k * i).ln() + 2.0) / denom).sqrt());
-        if !(eta.is_finite() && eta > 0.0) {
-            return Err(Error::InvalidEta { value: eta });
-        }
-        self.score.check()?;
-        if self.window == Some(0) {
-            return Err(Error::InvalidWindow { value: 0 });
-        }
-        Ok(DtAciValidParams {
-            alpha: a,
-            gammas: self.gammas,
-            alpha_init,
-            sigma,
-            eta,
-            output: self.output,
-            score: self.score,
-            window: self.window,
-            reject_crossed: self.reject_crossed,
-        })
-    }
-}
-
-/// Checked settings of DtACI; build with [`DtAciParams::check`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DtAciValidParams {
-    alpha: f64,
-    gammas: Vec<f64>,
-    alpha_init: f64,
-    sigma: f64,
-    eta: f64,
-    output: DtAciOutput,
-    score: ScoreFunction,
-    window: Option<usize>,
-    reject_crossed: bool,
-}
-
-impl DtAciValidParams {
-    /// Target miscoverage.
-    pub fn alpha(&self) -> f64 {
-        self.alpha
-    }
-    /// The experts' step sizes.
-    pub fn gammas(&self) -> &[f64] {
-        &self.gammas
-    }
-    /// Every expert's `alpha_1`.
-    pub fn alpha_init(&self) -> f64 {
-        self.alpha_init
-    }
-    /// Mixing weight.
-    pub fn sigma(&self) -> f64 {
-        self.sigma
-    }
-    /// Exponential-weights learning rate.
-    pub fn eta(&self) -> f64 {
-        self.eta
-    }
-    /// How experts are combined.
-    pub fn output(&self) -> DtAciOutput {
-        self.output
-    }
-    /// Nonconformity score.
-    pub fn score(&self) -> ScoreFunction {
-        self.score
-    }
-    /// Score window, if any.
-    pub fn window(&self) -> Option<usize> {
-        self.window
-    }
-    /// Whether crossed quantiles are rejected.
-    pub fn reject_crossed(&self) -> bool {
-        self.reject_crossed
-    }
-
-    fn recheck(self) -> Result<Self> {
-        DtAciParams::from(self).check()
-    }
-
-    /// The bound on the experts' *expected* miscoverage after `steps` steps
-    /// whose weights moved by `drift = sum_t ||p_t - p_(t-1)||_1` in total:
-    /// `|E_T / T - alpha| <= (1 + 1 / (2 gamma_min)) (2 + drift) / T`, see
-    /// [`DtAciCalibrator`].
-    pub fn expected_bound(&self, steps: u64, drift: f64) -> f64 {
-        if steps == 0 {
-            return f64::INFINITY;
-        }
-        let gmin = self.gammas.iter().copied().fold(f64::INFINITY, f64::min);
-        (1.0 + 1.0 / (2.0 * gmin)) * (2.0 + drift) / steps as f64
-    }
-}
-
-impl From<DtAciValidParams> for DtAciParams {
-    fn from(p: DtAciValidParams) -> Self {
-        Self {
-            alpha: p.alpha,
-            gammas: p.gammas,
-            alpha_init: Some(p.alpha_init),
-            interval_length: DTACI_DEFAULT_INTERVAL,
-            sigma: Some(p.sigma),
-            eta: Some(p.eta),
-            output: p.output,
-            score: p.score,
-            window: p.window,
-            reject_crossed: p.reject_crossed,
-        }
-    }
-}
+pub use params::*;
 
 /// SplitMix64 (Steele, Lea and Flood 2014): a tiny seeded generator whose
 /// whole state is one `u64`, so it saves and resumes exactly.
@@ -503,9 +240,7 @@ impl DtAciCalibrator {
     /// saved one would have.
     pub fn from_state(state: DtAciState) -> Result<Self> {
         let invalid = |reason| Error::InvalidState { reason };
-        if state.version != 1 {
-            return Err(invalid("unknown version"));
-        }
+        check_version(state.version)?;
         let params = state.params.recheck()?;
         let k = params.gammas.len();
         let mut c = Self::new(params, state.dim)?;
@@ -540,10 +275,7 @@ impl DtAciCalibrator {
                 .push(s)
                 .map_err(|_| invalid("a stored score is not finite"))?;
         }
-        if let Some([lower, mean, upper]) = state.pending {
-            let p = Prediction::new(&lower, &mean, &upper);
-            p.check(c.dim, false)
-                .map_err(|_| invalid("the pending prediction is malformed"))?;
+        if let Some(p) = restored(&state.pending, c.dim)? {
             // Rebuild with the saved alpha_t: the coin was already tossed.
             c.build_interval(p, c.alpha_t);
         }
@@ -610,22 +342,10 @@ impl Calibrator for DtAciCalibrator {
     }
 
     fn observe(&mut self, truth: &[f64]) -> Result<Step> {
-        if !self.pending.full {
-            return Err(Error::NoPendingPrediction);
-        }
-        check_vector("truth", truth, self.dim)?;
+        let pending = self.pending.answered_by(truth, self.dim)?;
         let err = !self.interval.contains(truth);
-        let score = finite_score(self.params.score.score(&self.pending.prediction(), truth))?;
-        let step = Step {
-            t: self.t,
-            err,
-            score,
-            alpha: self.alpha_t,
-            lambda: self.interval.lambda,
-            kind: self.interval.kind,
-            uncertainty: self.interval.uncertainty(),
-            interval_size: self.interval.size(),
-        };
+        let score = finite_score(self.params.score.score(&pending, truth))?;
+        let step = Step::of(self.t, &self.interval, err, score, self.alpha_t);
         let beta = self.beta(score);
         let alpha = self.params.alpha;
         let k = self.experts.len() as f64;
@@ -682,7 +402,10 @@ impl Calibrator for DtAciCalibrator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::any::AnyCalibrator;
     use crate::params::aci_bound;
+    use crate::score::ScoreFunction;
+    use crate::testing::assert_resumes_bit_for_bit;
     use proptest::prelude::*;
 
     fn cal(output: DtAciOutput) -> DtAciCalibrator {
@@ -764,35 +487,12 @@ mod tests {
                 .window(40)
                 .check()
                 .unwrap();
-            let mut a = DtAciCalibrator::new(params, 2).unwrap();
-            let mut b: Option<DtAciCalibrator> = None;
-            for t in 0..150u32 {
+            let a = DtAciCalibrator::new(params, 2).unwrap();
+            assert_resumes_bit_for_bit(AnyCalibrator::Dtaci(a), 150, 70, None, |t| {
                 let x = f64::from(t);
-                let (lo, m, hi) = ([-0.4, -0.2], [0.0, 0.0], [0.3, 0.5]);
-                let y = [(x * 0.7).cos() * 0.6, (x * 1.3).sin() * (0.2 + x / 200.0)];
-                let p = Prediction::new(&lo, &m, &hi);
-                if t == 70 {
-                    a.interval(p).unwrap();
-                    let json = serde_json::to_string(&a.state()).unwrap();
-                    b = Some(
-                        DtAciCalibrator::from_state(serde_json::from_str(&json).unwrap()).unwrap(),
-                    );
-                    let sa = a.observe(&y).unwrap();
-                    let sb = b.as_mut().unwrap().observe(&y).unwrap();
-                    assert_eq!(format!("{sa:?}"), format!("{sb:?}"));
-                    continue;
-                }
-                let sa = a.step(p, &y).unwrap();
-                if let Some(b) = b.as_mut() {
-                    let sb = b.step(p, &y).unwrap();
-                    assert_eq!(format!("{sa:?}"), format!("{sb:?}"));
-                }
-            }
-            let (sa, sb) = (a.state(), b.unwrap().state());
-            assert_eq!(
-                serde_json::to_string(&sa).unwrap(),
-                serde_json::to_string(&sb).unwrap()
-            );
+                let y = vec![(x * 0.7).cos() * 0.6, (x * 1.3).sin() * (0.2 + x / 200.0)];
+                (vec![-0.4, -0.2], vec![0.0, 0.0], vec![0.3, 0.5], y)
+            });
         }
     }
 
