@@ -3,10 +3,11 @@
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use teleop_server::{Durability, ServeConfig, TOKEN_ENV, UiConfig};
+use teleop_server::{Durability, ServeConfig, TOKEN_ENV};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub(crate) enum DurabilityArg {
@@ -22,15 +23,23 @@ pub(crate) struct ServeArgs {
     /// Address to listen on (port 0 picks a free port, printed at start).
     #[arg(long, default_value = "127.0.0.1:8787")]
     addr: SocketAddr,
-    /// SQLite database holding every user's calibration.
+    /// SQLite database holding every user's calibration (one server per file).
     #[arg(long, default_value = "cteleop.db")]
     db: PathBuf,
     /// Allow a non-loopback address (also needs an access token).
     #[arg(long)]
     allow_remote: bool,
-    /// Access token checked on every request (default: $CTELEOP_TOKEN).
-    #[arg(long)]
+    /// Access token checked on every request (default: $CTELEOP_TOKEN). Prefer
+    /// --token-file: a command line is visible to every user of the machine.
+    #[arg(long, conflicts_with = "token_file")]
     token: Option<String>,
+    /// File whose first line is the access token.
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<PathBuf>,
+    /// Another host name (or name:port) requests may be addressed to, e.g. a
+    /// TLS proxy's (repeatable). Loopback names with the bound port are always allowed.
+    #[arg(long = "allow-host", value_name = "HOST")]
+    allow_hosts: Vec<String>,
     /// How hard each acknowledged feedback is pushed to disk.
     #[arg(long, value_enum, default_value = "normal")]
     durability: DurabilityArg,
@@ -40,51 +49,111 @@ pub(crate) struct ServeArgs {
     /// Steps between calibrator snapshots in the database.
     #[arg(long, default_value_t = teleop_server::DEFAULT_SNAPSHOT_EVERY)]
     snapshot_every: u64,
-    /// Folder of controllers listed in the web UI (repeatable; default out/models).
+    /// Folder controllers may be opened from, by sessions and the web UI
+    /// (repeatable; default out/models). Nothing outside these folders is opened.
     #[arg(long = "models", value_name = "DIR")]
     models: Vec<PathBuf>,
-    /// Folder of transitions CSVs the web UI's label mode can replay
+    /// Folder of transitions CSVs the web UI's label mode may replay
     /// (repeatable; default out).
     #[arg(long = "data", value_name = "DIR")]
     data: Vec<PathBuf>,
     /// Folder the web UI's label mode writes labelled CSVs and costs to.
     #[arg(long, value_name = "DIR", default_value = "labels")]
     labels: PathBuf,
+    /// Serve the HTTP/WebSocket API only, without the web UI.
+    #[arg(long)]
+    no_ui: bool,
+    /// Largest controller file opened, in bytes.
+    #[arg(long, default_value_t = 64 << 20)]
+    max_model_bytes: u64,
+    /// Largest transitions CSV read, in bytes.
+    #[arg(long, default_value_t = 256 << 20)]
+    max_data_bytes: u64,
+    /// Most rows of a transitions CSV read.
+    #[arg(long, default_value_t = 200_000)]
+    max_data_rows: usize,
+    /// Sessions kept in memory; the least recently used idle one is evicted
+    /// beyond this (it reopens from the database bit for bit).
+    #[arg(long, default_value_t = 256)]
+    max_sessions: usize,
+    /// Open HTTP connections (and, separately, WebSockets) at once.
+    #[arg(long, default_value_t = 128)]
+    max_connections: usize,
+    /// Seconds a client has to send a request's headers (also ends idle
+    /// keep-alive connections).
+    #[arg(long, default_value_t = 10.0)]
+    header_timeout: f64,
+    /// Seconds a WebSocket may stay silent before it is closed.
+    #[arg(long, default_value_t = 60.0)]
+    idle_timeout: f64,
+}
+
+fn seconds(name: &str, s: f64) -> Result<Duration> {
+    if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
+        bail!("--{name} must be a number of seconds in (0, 86400], got {s}");
+    }
+    Ok(Duration::from_secs_f64(s))
+}
+
+fn token(args: &ServeArgs) -> Result<Option<String>> {
+    if let Some(path) = &args.token_file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the token file {}", path.display()))?;
+        let t = text.lines().next().unwrap_or("").trim().to_string();
+        if t.is_empty() {
+            bail!("{}: the token file is empty", path.display());
+        }
+        return Ok(Some(t));
+    }
+    Ok(args
+        .token
+        .clone()
+        .or_else(|| std::env::var(TOKEN_ENV).ok().filter(|t| !t.is_empty())))
 }
 
 pub(crate) fn run(args: ServeArgs) -> Result<()> {
-    let token = args
-        .token
-        .or_else(|| std::env::var(TOKEN_ENV).ok().filter(|t| !t.is_empty()));
+    let or_default = |dirs: &[PathBuf], default: &str| {
+        if dirs.is_empty() {
+            vec![PathBuf::from(default)]
+        } else {
+            dirs.to_vec()
+        }
+    };
     let config = ServeConfig {
         addr: args.addr,
         db: args.db.clone(),
         allow_remote: args.allow_remote,
-        token,
+        token: token(&args)?,
+        allowed_hosts: args.allow_hosts.clone(),
+        models: or_default(&args.models, "out/models"),
+        data: or_default(&args.data, "out"),
+        labels: args.labels.clone(),
+        ui: !args.no_ui,
         durability: match args.durability {
             DurabilityArg::Normal => Durability::Normal,
             DurabilityArg::Full => Durability::Full,
         },
+        max_model_bytes: args.max_model_bytes,
+        max_data_bytes: args.max_data_bytes,
+        max_data_rows: args.max_data_rows,
+        max_sessions: args.max_sessions,
+        max_connections: args.max_connections,
+        header_timeout: seconds("header-timeout", args.header_timeout)?,
+        idle_timeout: seconds("idle-timeout", args.idle_timeout)?,
         max_messages_per_second: args.max_rate,
         snapshot_every: args.snapshot_every,
         ..ServeConfig::default()
     }
     .check()?;
-    let or_default = |dirs: Vec<PathBuf>, default: &str| {
-        if dirs.is_empty() {
-            vec![PathBuf::from(default)]
+    let ui = config.config().ui;
+    teleop_server::serve_blocking(config, |addr| {
+        let page = if ui {
+            format!("; web UI at http://{addr}/")
         } else {
-            dirs
-        }
-    };
-    let ui = UiConfig {
-        models: or_default(args.models, "out/models"),
-        data: or_default(args.data, "out"),
-        labels: args.labels,
-    };
-    teleop_server::serve_blocking(config, Some(ui), |addr| {
+            String::new()
+        };
         println!(
-            "listening on http://{addr} (database {}; web UI at http://{addr}/)",
+            "listening on http://{addr} (database {}{page})",
             args.db.display()
         );
         let _ = std::io::stdout().flush();

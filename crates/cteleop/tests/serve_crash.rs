@@ -41,8 +41,10 @@ fn start(db: &Path) -> Server {
             "64",
             "--max-rate",
             "1000000",
-            "--db",
+            "--models",
         ])
+        .arg(db.parent().unwrap())
+        .arg("--db")
         .arg(db)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())

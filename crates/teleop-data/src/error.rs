@@ -37,6 +37,14 @@ pub enum Error {
         /// Cells expected.
         expected: usize,
     },
+    /// The file holds more data rows than the reader was allowed to take.
+    #[error("{path}: more than {max} data rows")]
+    TooManyRows {
+        /// The file.
+        path: PathBuf,
+        /// The most rows allowed.
+        max: usize,
+    },
     /// The file has no header or no data rows.
     #[error("{path}: empty file (no header or no data rows)")]
     Empty {

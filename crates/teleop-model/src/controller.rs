@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::{ControllerConfig, ModelMetadata, NetworkKind};
 use crate::error::{Error, Result};
-use crate::io::{infer_config, load_mlp, save_mlp};
+use crate::io::{LoadedMlp, infer_config, load_mlp, load_mlp_bytes, save_mlp};
 use crate::network::{ForwardScratch, Mlp, Model};
 
 /// The quantile controller `f(state, input) -> (q_lo, mean, q_hi)`, each `A` wide.
@@ -151,7 +151,17 @@ impl QuantileController {
     /// files are inferred from shapes (`L` = bottleneck / 3, `S` = in - `L`, `A` = out / 3).
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let loaded = load_mlp(path)?;
+        Self::from_loaded(load_mlp(path)?, path)
+    }
+
+    /// [`Self::load`] of a file's bytes, already read (read once, e.g. to hash
+    /// and parse the same bytes); `name` names the file in errors.
+    pub fn from_bytes(bytes: &[u8], name: impl AsRef<Path>) -> Result<Self> {
+        let name = name.as_ref();
+        Self::from_loaded(load_mlp_bytes(bytes, name)?, name)
+    }
+
+    fn from_loaded(loaded: LoadedMlp, path: &Path) -> Result<Self> {
         let metadata = match loaded.metadata {
             Some(m) if m.kind != NetworkKind::Quantile => {
                 return Err(Error::KindMismatch {

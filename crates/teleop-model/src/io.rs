@@ -42,14 +42,19 @@ pub fn load_mlp(path: &Path) -> Result<LoadedMlp> {
         path: path.to_path_buf(),
         source,
     })?;
+    load_mlp_bytes(&bytes, path)
+}
+
+/// [`load_mlp`] of a file's bytes, already read; `path` names it in errors.
+pub fn load_mlp_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
     let st_err = |source| Error::SafeTensors {
         path: path.to_path_buf(),
         source,
     };
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(st_err)?;
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(st_err)?;
     let raw_metadata = header.metadata().clone().unwrap_or_default();
     let metadata = ModelMetadata::from_map(path, &raw_metadata)?;
-    let tensors = SafeTensors::deserialize(&bytes).map_err(st_err)?;
+    let tensors = SafeTensors::deserialize(bytes).map_err(st_err)?;
 
     let expected: Option<[(usize, usize); 6]> =
         metadata.as_ref().map(|m| m.config.layer_shapes(m.kind));

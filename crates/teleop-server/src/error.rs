@@ -93,7 +93,9 @@ pub enum Error {
         reason: &'static str,
     },
     /// A user name is empty or too long.
-    #[error("the user name must be 1 to {max} bytes, got {got}")]
+    #[error(
+        "the user name must be 1 to {max} bytes of printable text without control characters or surrounding spaces (got {got} bytes)"
+    )]
     InvalidUser {
         /// Maximum length.
         max: usize,
@@ -137,6 +139,37 @@ pub enum Error {
         /// The session's error.
         #[from]
         source: teleop_session::Error,
+    },
+    /// Another server (or store) holds the database.
+    #[error("{}: the database is in use by another cteleop serve (one server per database file)", path.display())]
+    DatabaseInUse {
+        /// The database file.
+        path: PathBuf,
+    },
+    /// A file a client named was refused.
+    #[error("{kind} file {given:?}: {problem}")]
+    File {
+        /// What the file is (`model`, `data`).
+        kind: &'static str,
+        /// The path as the client gave it.
+        given: String,
+        /// What is wrong.
+        problem: crate::files::FileProblem,
+    },
+    /// A data file a client named is not a transitions CSV (the reason says
+    /// where, never what the file holds).
+    #[error("data file {given:?}: {reason}")]
+    InvalidData {
+        /// The path as the client gave it.
+        given: String,
+        /// What is wrong, without the file's contents.
+        reason: String,
+    },
+    /// Every live session is in use and none can be evicted.
+    #[error("too many live sessions ({max}) and all are in use; close one or raise --max-sessions")]
+    TooManySessions {
+        /// The cap.
+        max: usize,
     },
     /// A lock was poisoned by a panicking thread (a bug).
     #[error("internal state lock poisoned")]

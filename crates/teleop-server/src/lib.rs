@@ -10,10 +10,13 @@
 //!   transitions CSV ([`Store::write_transitions`]). [`Session`] is a session
 //!   over a shared quantile controller ([`ModelHandle`]).
 //! - [`ServeConfig`], [`Server`], [`serve`]: the HTTP + WebSocket server of
-//!   `cteleop serve` (messages in [`protocol`]).
-//! - [`UiConfig`], [`ui_router`] (merged by [`serve_blocking`]): the embedded
-//!   web page (teleoperate and label modes) and its helper endpoints under
-//!   `/v1/ui` (docs/ui.md); the simulators' helpers it needs stay here.
+//!   `cteleop serve` (messages in [`protocol`]), guarded against foreign
+//!   hosts and origins, opening files only in the folders it was given
+//!   ([`FileProblem`]), with caps on sessions, connections and sizes and
+//!   timeouts (docs/live-server.md says what it promises).
+//! - The embedded web page (teleoperate and label modes) and its helper
+//!   endpoints under `/v1/ui` (docs/ui.md); the simulators' helpers it needs
+//!   stay here.
 //!
 //! ```
 //! use teleop_server::{Durability, ModelHandle, Store};
@@ -35,21 +38,26 @@
 //! ```
 #![deny(missing_docs)]
 
+mod api_error;
+mod config;
 mod error;
+mod files;
+mod guard;
+mod listener;
 pub mod protocol;
 mod server;
+mod sessions;
 mod store;
 mod ui;
 
+pub use config::{MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
 pub use error::{Error, Result};
-pub use server::{
-    MIN_TOKEN_LEN, ServeConfig, Server, TOKEN_ENV, ValidServeConfig, serve, serve_blocking,
-};
+pub use files::FileProblem;
+pub use server::{Server, serve, serve_blocking};
 pub use store::{
     Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN, ModelHandle, Session,
-    SessionInfo, Store, check_compatible,
+    SessionInfo, Store, check_compatible, check_user,
 };
-pub use ui::{UiConfig, ui_router};
 
 #[cfg(test)]
 mod tests {

@@ -41,6 +41,7 @@ use teleop_model::QuantileController;
 use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::error::{Error, Result};
+use crate::files::{FileProblem, Folders};
 
 /// A live session of the server: the quantile controller shared by every
 /// session on the same file.
@@ -63,6 +64,21 @@ pub const DEFAULT_SNAPSHOT_EVERY: u64 = 1000;
 /// Longest user name accepted, in bytes.
 pub const MAX_USER_LEN: usize = 256;
 
+/// Checks a user name: 1 to [`MAX_USER_LEN`] bytes of printable text (no
+/// control characters, no leading or trailing space), so that it is stored,
+/// exported and read back exactly.
+pub fn check_user(user: &str) -> Result<()> {
+    let printable = !user.chars().any(char::is_control);
+    let trimmed = user.trim() == user;
+    if user.is_empty() || user.len() > MAX_USER_LEN || !printable || !trimmed {
+        return Err(Error::InvalidUser {
+            max: MAX_USER_LEN,
+            got: user.len(),
+        });
+    }
+    Ok(())
+}
+
 /// A controller loaded from a file, with a hash of the file's bytes so a
 /// session can tell when its weights changed.
 #[derive(Debug, Clone)]
@@ -83,20 +99,41 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 }
 
 impl ModelHandle {
-    /// Loads `path` (canonicalised) and hashes its bytes.
-    pub fn load(path: &Path) -> Result<Self> {
-        let io = |source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let path = std::fs::canonicalize(path).map_err(io)?;
-        let bytes = std::fs::read(&path).map_err(io)?;
-        let net = QuantileController::load(&path)?;
+    /// Opens the controller `given` names inside `folders` (a regular file of
+    /// at most `limit` bytes, read once: the hash and the weights come from
+    /// the same bytes). Errors name `given`, not where it resolved to.
+    pub(crate) fn open(folders: &Folders, given: &str, limit: u64) -> Result<Self> {
+        let (path, bytes) = folders.read(given, limit)?;
+        if path.extension().is_none_or(|e| e != "safetensors") {
+            return Err(folders.refuse(
+                given,
+                FileProblem::WrongExtension {
+                    expected: "safetensors",
+                },
+            ));
+        }
+        let net = QuantileController::from_bytes(&bytes, given)
+            .map_err(|_| folders.refuse(given, FileProblem::Malformed))?;
         Ok(Self {
             hash: fnv1a(&bytes),
             net: Arc::new(net),
             path,
         })
+    }
+
+    /// Loads the controller at `path` from anywhere (for tools and tests;
+    /// the server opens controllers only through its folders).
+    pub fn load(path: &Path) -> Result<Self> {
+        let real = std::fs::canonicalize(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let folder = real.parent().unwrap_or(Path::new("/")).to_path_buf();
+        Self::open(
+            &Folders::new("model", &[folder]),
+            &real.to_string_lossy(),
+            u64::MAX,
+        )
     }
 
     /// The canonical path.
@@ -155,6 +192,9 @@ pub struct Store {
     conn: Connection,
     path: PathBuf,
     snapshot_every: u64,
+    /// The writer's exclusive lock on `<db>.lock`, held while the store lives
+    /// (`None` for a read-only store).
+    _lock: Option<std::fs::File>,
 }
 
 fn blob(v: &[f64]) -> Vec<u8> {
@@ -257,9 +297,35 @@ struct Row {
     created_ms: i64,
 }
 
+/// The lock file of the database at `path`.
+fn lock_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".lock");
+    path.with_file_name(name)
+}
+
 impl Store {
-    /// Opens (creating if needed) the database at `path`.
+    /// Opens (creating if needed) the database at `path` as its one writer:
+    /// while this store lives, another [`Store::open`] of the same file, in
+    /// this process or another, fails with [`Error::DatabaseInUse`]
+    /// (an exclusive lock on `<db>.lock`). Readers ([`Store::open_reader`])
+    /// are not excluded.
     pub fn open(path: &Path, durability: Durability) -> Result<Self> {
+        let lock_file = lock_path(path);
+        let lock = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_file)
+            .map_err(|source| Error::Io {
+                path: lock_file.clone(),
+                source,
+            })?;
+        if lock.try_lock().is_err() {
+            return Err(Error::DatabaseInUse {
+                path: path.to_path_buf(),
+            });
+        }
         let conn = Connection::open(path)?;
         let mode: String = conn.query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))?;
         if !mode.eq_ignore_ascii_case("wal") {
@@ -295,6 +361,25 @@ impl Store {
             conn,
             path: path.to_path_buf(),
             snapshot_every: DEFAULT_SNAPSHOT_EVERY,
+            _lock: Some(lock),
+        })
+    }
+
+    /// A read-only view of the database at `path` on its own connection (WAL:
+    /// it reads a consistent snapshot while the writer commits), for long
+    /// reads such as a CSV export or the session list, so that they never
+    /// hold up a commit.
+    pub fn open_reader(path: &Path) -> Result<Self> {
+        let conn = Connection::open_with_flags(
+            path,
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        Ok(Self {
+            conn,
+            path: path.to_path_buf(),
+            snapshot_every: DEFAULT_SNAPSHOT_EVERY,
+            _lock: None,
         })
     }
 
@@ -395,12 +480,7 @@ impl Store {
         model: &ModelHandle,
         settings: ValidSessionSettings,
     ) -> Result<(i64, Session)> {
-        if user.is_empty() || user.len() > MAX_USER_LEN {
-            return Err(Error::InvalidUser {
-                max: MAX_USER_LEN,
-                got: user.len(),
-            });
-        }
+        check_user(user)?;
         if let Some(info) = self.find(user, model.path())? {
             check_compatible(user, &info.settings, &settings)?;
             if settings != info.settings {

@@ -12,16 +12,17 @@
 //!
 //! The page keeps the simulation; every step goes through the session API
 //! (`/v1/sessions/{id}/decide`, then `/feedback`). The static files need no
-//! token; the `/v1/ui` endpoints check it like the rest of `/v1`.
+//! token; the `/v1/ui` endpoints check it like the rest of `/v1` (the
+//! server's guard). Controllers are listed from the `--models` folders and
+//! recordings read from the `--data` folders only, as the session API does.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use axum::Json;
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, Query, Request, State};
+use axum::extract::{DefaultBodyLimit, Query, State};
 use axum::http::{HeaderValue, StatusCode, header};
-use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
@@ -30,8 +31,9 @@ use teleop_data::{Transitions, TransitionsBuilder};
 use teleop_sim::gridworld::{self, GridMap};
 use teleop_sim::{Gen3, HOME, cup, goal::Goal, joints_from_slice};
 
+use crate::config::ServeConfig;
 use crate::error::{Error, Result};
-use crate::server::{constant_time_eq, presented_token};
+use crate::files::{FileProblem, Folders};
 use crate::store::ModelHandle;
 
 const INDEX_HTML: &str = include_str!("../ui/index.html");
@@ -41,43 +43,13 @@ const STYLE_CSS: &str = include_str!("../ui/style.css");
 /// Largest request body of the `/v1/ui` endpoints (a label page's save).
 const MAX_UI_BODY: usize = 16 * 1024 * 1024;
 
-/// Largest trajectory file served to the label page, rows.
-const MAX_TRAJECTORY_ROWS: usize = 200_000;
-
-/// Where the web UI looks for controllers and recordings, and writes labels.
-#[derive(Debug, Clone, PartialEq)]
-pub struct UiConfig {
-    /// Folders searched (three levels deep) for `.safetensors` controllers
-    /// listed in the page (default none; any path can still be typed in).
-    pub models: Vec<PathBuf>,
-    /// Folders searched (three levels deep) for transitions `.csv` files to
-    /// replay in label mode (default none).
-    pub data: Vec<PathBuf>,
-    /// Folder the label page's CSVs and cost files are written to (default
-    /// `labels`, created when first needed).
-    pub labels: PathBuf,
-}
-
-impl Default for UiConfig {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl UiConfig {
-    /// No model or data folders; labels go to `labels/`.
-    pub fn new() -> Self {
-        Self {
-            models: Vec::new(),
-            data: Vec::new(),
-            labels: PathBuf::from("labels"),
-        }
-    }
-}
-
 struct UiState {
-    config: UiConfig,
-    token: Option<String>,
+    models: Folders,
+    data: Folders,
+    labels: PathBuf,
+    max_model_bytes: u64,
+    max_data_bytes: u64,
+    max_data_rows: usize,
     arm: Gen3,
 }
 
@@ -107,12 +79,16 @@ fn asset(content_type: &'static str, body: &'static str) -> Response {
         .into_response()
 }
 
-/// The UI's routes (no fallback, so they merge into [`Server::router`]).
-/// `token`, when set, is required on the `/v1/ui` endpoints.
-pub fn ui_router(config: UiConfig, token: Option<String>) -> Router {
+/// The UI's routes (no fallback and no guard: they merge into the server's
+/// router, whose guard checks host, origin and token).
+pub(crate) fn ui_router(config: &ServeConfig) -> Router {
     let state = Arc::new(UiState {
-        config,
-        token,
+        models: Folders::new("model", &config.models),
+        data: Folders::new("data", &config.data),
+        labels: config.labels.clone(),
+        max_model_bytes: config.max_model_bytes,
+        max_data_bytes: config.max_data_bytes,
+        max_data_rows: config.max_data_rows,
         arm: Gen3::new(),
     });
     let api = Router::new()
@@ -123,7 +99,6 @@ pub fn ui_router(config: UiConfig, token: Option<String>) -> Router {
         .route("/v1/ui/labels", post(save_labels))
         .route("/v1/ui/labels/cost", get(label_cost))
         .layer(DefaultBodyLimit::max(MAX_UI_BODY))
-        .layer(middleware::from_fn_with_state(state.clone(), auth))
         .with_state(state);
     Router::new()
         .route(
@@ -139,38 +114,6 @@ pub fn ui_router(config: UiConfig, token: Option<String>) -> Router {
             get(|| async { asset("text/css; charset=utf-8", STYLE_CSS) }),
         )
         .merge(api)
-}
-
-async fn auth(State(s): State<Arc<UiState>>, req: Request, next: Next) -> Response {
-    if let Some(token) = &s.token
-        && !presented_token(&req).is_some_and(|t| constant_time_eq(t.as_bytes(), token.as_bytes()))
-    {
-        return error(
-            StatusCode::UNAUTHORIZED,
-            "unauthorized",
-            "missing or wrong access token (Authorization: Bearer TOKEN, or ?token=TOKEN)",
-        );
-    }
-    next.run(req).await
-}
-
-/// Files under `dir` (at most `depth` levels down) whose name ends in `ext`,
-/// sorted.
-fn find_files(dir: &Path, ext: &str, depth: usize, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    let mut entries: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
-    entries.sort();
-    for p in entries {
-        if p.is_dir() {
-            if depth > 0 {
-                find_files(&p, ext, depth - 1, out);
-            }
-        } else if p.extension().is_some_and(|e| e == ext) {
-            out.push(p);
-        }
-    }
 }
 
 /// The environment a controller most likely belongs to, from its shape and
@@ -202,42 +145,26 @@ fn grid_rows(map: GridMap) -> Vec<String> {
 
 fn catalog_json(s: &UiState) -> Value {
     let mut models = Vec::new();
-    for dir in &s.config.models {
-        let mut files = Vec::new();
-        find_files(dir, "safetensors", 3, &mut files);
-        for f in files {
-            // Files that are not quantile controllers (ensemble members) are skipped.
-            if let Ok(m) = ModelHandle::load(&f) {
-                let c = *m.controller().config();
-                let shown = f
-                    .strip_prefix(dir)
-                    .unwrap_or(&f)
-                    .to_string_lossy()
-                    .into_owned();
-                models.push(json!({
-                    "path": m.path().to_string_lossy(),
-                    "name": shown,
-                    "state_dim": c.state_dim,
-                    "input_dim": c.input_dim,
-                    "action_dim": c.action_dim,
-                    "env": guess_env(&f, c.state_dim),
-                }));
-            }
+    for (path, shown) in s.models.list("safetensors", 3) {
+        // Files that are not quantile controllers (ensemble members) are skipped.
+        if let Ok(m) = ModelHandle::open(&s.models, &path.to_string_lossy(), s.max_model_bytes) {
+            let c = *m.controller().config();
+            models.push(json!({
+                "path": m.path().to_string_lossy(),
+                "name": shown,
+                "state_dim": c.state_dim,
+                "input_dim": c.input_dim,
+                "action_dim": c.action_dim,
+                "env": guess_env(&path, c.state_dim),
+            }));
         }
     }
-    let mut data = Vec::new();
-    for dir in &s.config.data {
-        let mut files = Vec::new();
-        find_files(dir, "csv", 3, &mut files);
-        for f in files {
-            let shown = f
-                .strip_prefix(dir)
-                .unwrap_or(&f)
-                .to_string_lossy()
-                .into_owned();
-            data.push(json!({"path": f.to_string_lossy(), "name": shown}));
-        }
-    }
+    let data: Vec<Value> = s
+        .data
+        .list("csv", 3)
+        .into_iter()
+        .map(|(path, shown)| json!({"path": path.to_string_lossy(), "name": shown}))
+        .collect();
     let goals: Vec<Value> = [Goal::Blue, Goal::Red]
         .iter()
         .map(|g| {
@@ -276,8 +203,12 @@ fn catalog_json(s: &UiState) -> Value {
     })
 }
 
-async fn catalog(State(s): State<Arc<UiState>>) -> Response {
-    Json(catalog_json(&s)).into_response()
+async fn catalog(State(s): State<Arc<UiState>>) -> Reply {
+    // Listing reads every controller file: off the runtime.
+    let v = tokio::task::spawn_blocking(move || catalog_json(&s))
+        .await
+        .map_err(|e| bad(e.to_string()))?;
+    Ok(Json(v).into_response())
 }
 
 #[derive(Deserialize)]
@@ -369,18 +300,38 @@ struct Row<'a> {
     next_state: &'a [f64],
 }
 
-fn trajectory_json(path: &Path) -> std::result::Result<String, Response> {
-    if path.extension().is_none_or(|e| e != "csv") {
-        return Err(bad("only .csv transitions files can be replayed"));
+/// What went wrong reading a transitions CSV, without the file's contents
+/// (a header or cell of an arbitrary file would otherwise be echoed).
+fn data_problem(e: &teleop_data::Error) -> String {
+    use teleop_data::Error as E;
+    match e {
+        E::TooManyRows { max, .. } => format!("more than {max} rows"),
+        E::Empty { .. } => "no header or no data rows".into(),
+        E::UnknownColumn { .. } => "a column outside the transitions schema".into(),
+        E::MissingColumn { .. } | E::DuplicateColumn { .. } => {
+            "missing or duplicate columns".into()
+        }
+        E::RowLength { row, .. } => format!("row {row} has the wrong number of cells"),
+        E::BadValue { row, reason, .. } => format!("row {row}: a cell is {reason}"),
+        E::Csv { row, .. } => format!("row {row} is not valid CSV"),
+        _ => "not a transitions CSV".into(),
     }
-    let t = Transitions::read_csv(path).map_err(|e| bad(e.to_string()))?;
-    if t.len() > MAX_TRAJECTORY_ROWS {
-        return Err(bad(format!(
-            "{} has {} rows; the label page takes at most {MAX_TRAJECTORY_ROWS}",
-            path.display(),
-            t.len()
-        )));
+}
+
+fn trajectory_json(s: &UiState, given: &str) -> Result<String> {
+    let real = s.data.resolve(given)?;
+    if real.extension().is_none_or(|e| e != "csv") {
+        return Err(s
+            .data
+            .refuse(given, FileProblem::WrongExtension { expected: "csv" }));
     }
+    let reader = s.data.open(&real, given, s.max_data_bytes)?;
+    let t = Transitions::from_reader_limited(given, reader, s.max_data_rows).map_err(|e| {
+        Error::InvalidData {
+            given: given.to_owned(),
+            reason: data_problem(&e),
+        }
+    })?;
     let rows: Vec<Row<'_>> = (0..t.len())
         .map(|i| Row {
             ids: t.ids(i),
@@ -392,20 +343,20 @@ fn trajectory_json(path: &Path) -> std::result::Result<String, Response> {
         })
         .collect();
     let d = t.dims();
-    serde_json::to_string(&json!({
-        "path": path.to_string_lossy(),
+    Ok(serde_json::to_string(&json!({
+        "path": given,
         "id_columns": t.id_columns(),
         "state_dim": d.state, "input_dim": d.input, "action_dim": d.action,
         "next_state_dim": d.next_state,
         "rows": rows,
-    }))
-    .map_err(|e| bad(e.to_string()))
+    }))?)
 }
 
-async fn trajectory(Query(q): Query<TrajectoryQuery>) -> Reply {
-    let body = tokio::task::spawn_blocking(move || trajectory_json(Path::new(&q.path)))
+async fn trajectory(State(s): State<Arc<UiState>>, Query(q): Query<TrajectoryQuery>) -> Reply {
+    let body = tokio::task::spawn_blocking(move || trajectory_json(&s, &q.path))
         .await
-        .map_err(|e| bad(e.to_string()))??;
+        .map_err(|e| bad(e.to_string()))?
+        .map_err(|e| crate::server::ApiError::from(e).into_response())?;
     Ok((
         [(
             header::CONTENT_TYPE,
@@ -443,24 +394,29 @@ struct LabelsRequest {
     labels: Vec<Label>,
 }
 
+/// Name of the labeling-cost summary in the labels folder.
+const COST_SUMMARY: &str = "labeling-cost.csv";
+
 /// Per person: queries and seconds, from the cost summary file.
 fn cost_table(dir: &Path) -> Vec<Value> {
-    let text = std::fs::read_to_string(dir.join("labeling-cost.csv")).unwrap_or_default();
     let mut people: Vec<(String, u64, f64)> = Vec::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() < 4 {
-            continue;
-        }
-        let (Ok(n), Ok(secs)) = (f[2].parse::<u64>(), f[3].parse::<f64>()) else {
+    let Ok(mut csv) = csv::Reader::from_path(dir.join(COST_SUMMARY)) else {
+        return Vec::new();
+    };
+    for record in csv.records().flatten() {
+        let (Some(person), Some(n), Some(secs)) = (record.get(0), record.get(2), record.get(3))
+        else {
             continue;
         };
-        match people.iter_mut().find(|p| p.0 == f[0]) {
+        let (Ok(n), Ok(secs)) = (n.parse::<u64>(), secs.parse::<f64>()) else {
+            continue;
+        };
+        match people.iter_mut().find(|p| p.0 == person) {
             Some(p) => {
                 p.1 += n;
                 p.2 += secs;
             }
-            None => people.push((f[0].to_string(), n, secs)),
+            None => people.push((person.to_string(), n, secs)),
         }
     }
     people
@@ -472,22 +428,38 @@ fn cost_table(dir: &Path) -> Vec<Value> {
         .collect()
 }
 
+/// Printable text without control characters or surrounding spaces (written
+/// quoted where needed, so it reads back as it is).
+fn printable(s: &str, max: usize) -> bool {
+    s.len() <= max && !s.chars().any(char::is_control) && s.trim() == s
+}
+
+fn invalid(reason: &'static str) -> Error {
+    Error::InvalidConfig { reason }
+}
+
 fn write_labels(dir: &Path, req: &LabelsRequest) -> Result<Value> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| Error::Io { path, source }
     };
-    let first = req.labels.first().ok_or(Error::InvalidConfig {
-        reason: "no labels to save",
-    })?;
+    let first = req.labels.first().ok_or(invalid("no labels to save"))?;
     let (s, l, a, n) = (
         first.state.len(),
         first.input.len(),
         first.action.len(),
         first.next_state.len(),
     );
+    if !printable(&req.source, 1024) {
+        return Err(invalid("source must be printable text"));
+    }
     let mut b = TransitionsBuilder::new(&["user", "group", "traj"], s, l, a, n);
     for x in &req.labels {
+        if !(printable(&x.group, 256) && printable(&x.traj, 256)) {
+            return Err(invalid(
+                "group and traj must be printable text of at most 256 bytes",
+            ));
+        }
         b.push(
             &[&req.person, &x.group, &x.traj],
             x.t,
@@ -496,60 +468,73 @@ fn write_labels(dir: &Path, req: &LabelsRequest) -> Result<Value> {
             &x.action,
             &x.next_state,
         )
-        .map_err(|_| Error::InvalidConfig {
-            reason: "every label must have the widths of the first and finite values",
-        })?;
+        .map_err(|_| invalid("every label must have the widths of the first and finite values"))?;
         if !(x.seconds.is_finite() && x.seconds >= 0.0) {
-            return Err(Error::InvalidConfig {
-                reason: "seconds must be finite and non-negative",
-            });
+            return Err(invalid("seconds must be finite and non-negative"));
         }
     }
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let stamp = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis());
-    let csv = dir.join(format!("{}-{stamp}.csv", req.person));
+    let csv_path = dir.join(format!("{}-{stamp}.csv", req.person));
     b.build()
-        .write_csv(&csv)
-        .map_err(|_| Error::InvalidConfig {
-            reason: "could not write the labels CSV",
-        })?;
+        .write_csv(&csv_path)
+        .map_err(|_| invalid("could not write the labels CSV"))?;
     let cost = dir.join(format!("{}-{stamp}-cost.csv", req.person));
-    let mut text = String::from("person,query,group,traj,t,seconds\n");
-    for (i, x) in req.labels.iter().enumerate() {
-        text.push_str(&format!(
-            "{},{i},{},{},{},{}\n",
-            req.person, x.group, x.traj, x.t, x.seconds
-        ));
-    }
-    teleop_data::write_atomic(&cost, |w| w.write_all(text.as_bytes())).map_err(io(&cost))?;
+    teleop_data::write_atomic(&cost, |w| {
+        let mut out = csv::Writer::from_writer(w);
+        out.write_record(["person", "query", "group", "traj", "t", "seconds"])?;
+        for (i, x) in req.labels.iter().enumerate() {
+            out.write_record([
+                req.person.clone(),
+                i.to_string(),
+                x.group.clone(),
+                x.traj.clone(),
+                x.t.to_string(),
+                x.seconds.to_string(),
+            ])?;
+        }
+        out.flush()
+    })
+    .map_err(io(&cost))?;
     let total: f64 = req.labels.iter().map(|x| x.seconds).sum();
     let queries = req.labels.len();
-    let summary = dir.join("labeling-cost.csv");
-    let mut line = String::new();
-    if !summary.exists() {
-        line.push_str("person,file,queries,seconds,seconds_per_query,source\n");
-    }
-    line.push_str(&format!(
-        "{},{},{queries},{total},{},{}\n",
-        req.person,
-        csv.file_name()
-            .map_or_else(String::new, |f| f.to_string_lossy().into_owned()),
-        total / queries as f64,
-        req.source.replace([',', '\n', '\r'], " "),
-    ));
-    {
-        use std::io::Write;
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&summary)
-            .map_err(io(&summary))?;
-        f.write_all(line.as_bytes()).map_err(io(&summary))?;
-    }
+    let summary = dir.join(COST_SUMMARY);
+    let new_file = !summary.exists();
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&summary)
+        .map_err(io(&summary))?;
+    let mut out = csv::Writer::from_writer(file);
+    let file_name = csv_path
+        .file_name()
+        .map_or_else(String::new, |f| f.to_string_lossy().into_owned());
+    (|| {
+        if new_file {
+            out.write_record([
+                "person",
+                "file",
+                "queries",
+                "seconds",
+                "seconds_per_query",
+                "source",
+            ])?;
+        }
+        out.write_record([
+            req.person.clone(),
+            file_name,
+            queries.to_string(),
+            total.to_string(),
+            (total / queries as f64).to_string(),
+            req.source.clone(),
+        ])?;
+        out.flush()
+    })()
+    .map_err(io(&summary))?;
     Ok(json!({
-        "csv": csv.to_string_lossy(),
+        "csv": csv_path.to_string_lossy(),
         "cost": cost.to_string_lossy(),
         "queries": queries,
         "seconds": total,
@@ -572,7 +557,7 @@ async fn save_labels(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> 
             "person must be 1 to 64 characters from A-Z a-z 0-9 - _",
         ));
     }
-    let dir = s.config.labels.clone();
+    let dir = s.labels.clone();
     let out = tokio::task::spawn_blocking(move || write_labels(&dir, &req))
         .await
         .map_err(|e| bad(e.to_string()))?
@@ -581,7 +566,7 @@ async fn save_labels(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> 
 }
 
 async fn label_cost(State(s): State<Arc<UiState>>) -> Response {
-    Json(json!({"table": cost_table(&s.config.labels)})).into_response()
+    Json(json!({"table": cost_table(&s.labels)})).into_response()
 }
 
 #[cfg(test)]

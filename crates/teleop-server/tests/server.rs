@@ -177,6 +177,9 @@ fn start(config: ServeConfig) -> InProcess {
 fn config(dir: &Path) -> ServeConfig {
     ServeConfig {
         db: dir.join("server.db"),
+        models: vec![dir.to_path_buf()],
+        data: vec![dir.to_path_buf()],
+        labels: dir.join("labels"),
         ..ServeConfig::default()
     }
 }
@@ -480,7 +483,7 @@ fn malformed_messages_get_error_replies_and_the_session_survives() {
         "/v1/sessions",
         json!({"user": "x", "model": dir.path().join("missing")}),
     );
-    assert_eq!((status, e["code"].as_str()), (400, Some("io")));
+    assert_eq!((status, e["code"].as_str()), (404, Some("file_not_found")));
     let (status, e) = open(addr, "x", &path, "ensemble");
     assert_eq!((status, e["code"].as_str()), (400, Some("unknown_method")));
     let (status, _) = http_json(addr, "GET", "/v1/health", Value::Null);

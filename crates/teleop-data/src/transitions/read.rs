@@ -87,6 +87,17 @@ impl Transitions {
 
     /// Reads a transitions CSV from any reader; `source` names it in errors.
     pub fn from_reader(source: impl AsRef<Path>, reader: impl Read) -> Result<Self> {
+        Self::from_reader_limited(source, reader, usize::MAX)
+    }
+
+    /// [`Transitions::from_reader`] that stops with [`Error::TooManyRows`] at
+    /// data row `max_rows + 1`, while parsing: memory stays bounded by
+    /// `max_rows` whatever the input holds.
+    pub fn from_reader_limited(
+        source: impl AsRef<Path>,
+        reader: impl Read,
+        max_rows: usize,
+    ) -> Result<Self> {
         let path = source.as_ref().to_path_buf();
         let mut csv = csv::ReaderBuilder::new()
             .has_headers(true)
@@ -211,6 +222,12 @@ impl Transitions {
             }
             first = false;
             row += 1;
+            if row > max_rows {
+                return Err(Error::TooManyRows {
+                    path,
+                    max: max_rows,
+                });
+            }
             if record.len() != columns.len() {
                 return Err(Error::RowLength {
                     path,
@@ -363,5 +380,22 @@ mod tests {
         // A header that does not end in a numbered family cannot be extended.
         let err = read("s0,u0,a0,t\n1,1,1,0,5\n").unwrap_err();
         assert!(matches!(err, Error::RowLength { row: 1, .. }), "{err}");
+    }
+
+    #[test]
+    fn the_row_limit_stops_while_parsing() {
+        let text = "t,s0,u0,a0\n0,1.0,2.0,3.0\n1,1.0,2.0,3.0\n2,1.0,2.0,3.0\n";
+        let t = Transitions::from_reader_limited("x.csv", text.as_bytes(), 3).unwrap();
+        assert_eq!(t.len(), 3);
+        assert!(matches!(
+            Transitions::from_reader_limited("x.csv", text.as_bytes(), 2),
+            Err(Error::TooManyRows { max: 2, .. })
+        ));
+        // A long stream stops at the limit, not at its end.
+        let long = format!("t,s0,u0,a0\n{}", "0,1.0,2.0,3.0\n".repeat(100_000));
+        assert!(matches!(
+            Transitions::from_reader_limited("x.csv", long.as_bytes(), 10),
+            Err(Error::TooManyRows { max: 10, .. })
+        ));
     }
 }

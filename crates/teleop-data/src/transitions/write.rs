@@ -19,44 +19,34 @@ impl Transitions {
         })
     }
 
-    /// Writes the table as CSV to a writer.
+    /// Writes the table as CSV to a writer. Id cells are quoted where they
+    /// need it (a comma, quote or line break in a name), so every cell reads
+    /// back as written.
     pub fn write_to(&self, w: &mut dyn Write) -> std::io::Result<()> {
-        let mut header: Vec<String> = self.id_columns.clone();
-        header.push("t".into());
-        header.extend((0..self.dims.state).map(|i| format!("s{i}")));
-        header.extend((0..self.dims.input).map(|i| format!("u{i}")));
-        header.extend((0..self.dims.action).map(|i| format!("a{i}")));
-        header.extend((0..self.dims.next_state).map(|i| format!("next_s{i}")));
-        writeln!(w, "{}", header.join(","))?;
+        let mut out = csv::WriterBuilder::new().flexible(true).from_writer(w);
+        let mut record: Vec<String> = self.id_columns.clone();
+        record.push("t".into());
+        record.extend((0..self.dims.state).map(|i| format!("s{i}")));
+        record.extend((0..self.dims.input).map(|i| format!("u{i}")));
+        record.extend((0..self.dims.action).map(|i| format!("a{i}")));
+        record.extend((0..self.dims.next_state).map(|i| format!("next_s{i}")));
+        out.write_record(&record)?;
         for i in 0..self.len() {
-            let mut first = true;
-            let mut sep = |w: &mut dyn Write| -> std::io::Result<()> {
-                if !first {
-                    w.write_all(b",")?;
-                }
-                first = false;
-                Ok(())
-            };
-            for id in self.ids(i) {
-                sep(w)?;
-                w.write_all(id.as_bytes())?;
-            }
-            sep(w)?;
-            write!(w, "{}", self.t[i])?;
-            for v in self
-                .state(i)
-                .iter()
-                .chain(self.input(i))
-                .chain(self.action(i))
-                .chain(self.next_state(i))
-            {
-                sep(w)?;
-                // `{:?}` is Rust's shortest round-trip form and keeps a `.0`.
-                write!(w, "{v:?}")?;
-            }
-            w.write_all(b"\n")?;
+            record.clear();
+            record.extend(self.ids(i).iter().cloned());
+            record.push(self.t[i].to_string());
+            // `{:?}` is Rust's shortest round-trip form and keeps a `.0`.
+            record.extend(
+                self.state(i)
+                    .iter()
+                    .chain(self.input(i))
+                    .chain(self.action(i))
+                    .chain(self.next_state(i))
+                    .map(|v| format!("{v:?}")),
+            );
+            out.write_record(&record)?;
         }
-        Ok(())
+        out.flush()
     }
 }
 
@@ -131,5 +121,27 @@ mod tests {
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1);
         assert_eq!(Transitions::read_csv(&path).unwrap().len(), 3);
+    }
+
+    #[test]
+    fn names_with_commas_quotes_and_line_breaks_round_trip() {
+        let hostile = ["evil,777,5\nforged", "say \"hi\"", "a\r\nb", "ünïcode ✓"];
+        let mut b = TransitionsBuilder::new(&["user", "session"], 1, 1, 1, 0);
+        for (k, name) in hostile.iter().enumerate() {
+            b.push(&[name, "1"], k as u64, &[0.5], &[1.0], &[-1.0], &[])
+                .unwrap();
+        }
+        let table = b.build();
+        let mut out = Vec::new();
+        table.write_to(&mut out).unwrap();
+        let back = read(std::str::from_utf8(&out).unwrap()).unwrap();
+        assert_eq!(
+            back.len(),
+            hostile.len(),
+            "one row per step, whatever the names"
+        );
+        for (i, name) in hostile.iter().enumerate() {
+            assert_eq!(back.ids(i), [name.to_string(), "1".to_string()]);
+        }
     }
 }

@@ -1,0 +1,129 @@
+//! Errors as a client sees them: an HTTP status, a stable code and a message.
+
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use teleop_session::Error as SessionError;
+
+use crate::error::Error;
+use crate::files::FileProblem;
+use crate::protocol::ErrorReply;
+
+/// An error as the client sees it.
+#[derive(Debug)]
+pub(crate) struct ApiError {
+    pub status: StatusCode,
+    pub code: &'static str,
+    pub message: String,
+    pub seq: Option<u64>,
+}
+
+impl ApiError {
+    pub(crate) fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+        Self {
+            status,
+            code,
+            message: message.into(),
+            seq: None,
+        }
+    }
+
+    /// The same error echoing the request's `seq`.
+    pub(crate) fn seq(mut self, seq: Option<u64>) -> Self {
+        self.seq = seq;
+        self
+    }
+
+    /// `{"type":"error","seq":..,"code":..,"message":..}`.
+    pub(crate) fn json(&self) -> String {
+        serde_json::to_string(&ErrorReply {
+            kind_tag: "error",
+            seq: self.seq,
+            code: self.code,
+            message: self.message.clone(),
+        })
+        .unwrap_or_else(|_| String::from(r#"{"type":"error","code":"internal"}"#))
+    }
+}
+
+/// The status and code of a calibration-core error.
+fn calibration_code(e: &conformal::Error) -> (StatusCode, &'static str) {
+    match e {
+        conformal::Error::UnknownMethod { .. } => (StatusCode::BAD_REQUEST, "unknown_method"),
+        conformal::Error::NotAParameter { .. } => (StatusCode::BAD_REQUEST, "not_a_parameter"),
+        _ => (StatusCode::UNPROCESSABLE_ENTITY, "calibration"),
+    }
+}
+
+fn file_code(p: FileProblem) -> (StatusCode, &'static str) {
+    use StatusCode as S;
+    match p {
+        FileProblem::NotFound => (S::NOT_FOUND, "file_not_found"),
+        FileProblem::OutsideFolders => (S::FORBIDDEN, "file_outside_folders"),
+        FileProblem::TooLarge { .. } => (S::PAYLOAD_TOO_LARGE, "file_too_large"),
+        FileProblem::NotRegular | FileProblem::WrongExtension { .. } => {
+            (S::BAD_REQUEST, "file_not_allowed")
+        }
+        _ => (S::UNPROCESSABLE_ENTITY, "file_malformed"),
+    }
+}
+
+impl From<Error> for ApiError {
+    fn from(e: Error) -> Self {
+        use StatusCode as S;
+        let (status, code) = match &e {
+            Error::Session { source } => match source {
+                SessionError::DimensionMismatch { .. } => {
+                    (S::UNPROCESSABLE_ENTITY, "dimension_mismatch")
+                }
+                SessionError::NonFinite { .. } => (S::UNPROCESSABLE_ENTITY, "non_finite"),
+                SessionError::NoPendingDecision => (S::CONFLICT, "no_pending_decision"),
+                SessionError::ModelDimensions { .. } => (S::CONFLICT, "model_changed"),
+                SessionError::SettingOutOfRange { .. } => {
+                    (S::UNPROCESSABLE_ENTITY, "setting_out_of_range")
+                }
+                SessionError::Calibration { source } => calibration_code(source),
+                SessionError::Model { .. } => (S::UNPROCESSABLE_ENTITY, "model"),
+                _ => (S::INTERNAL_SERVER_ERROR, "internal"),
+            },
+            Error::StaleFeedback { .. } => (S::CONFLICT, "stale_feedback"),
+            Error::SessionNotFound { .. } => (S::NOT_FOUND, "not_found"),
+            Error::SettingsConflict { .. } => (S::CONFLICT, "settings_conflict"),
+            Error::ModelChanged { .. } => (S::CONFLICT, "model_changed"),
+            Error::InvalidUser { .. } => (S::BAD_REQUEST, "invalid_user"),
+            Error::Calibration { source } => calibration_code(source),
+            Error::File { problem, .. } => file_code(*problem),
+            Error::TooManySessions { .. } => (S::SERVICE_UNAVAILABLE, "too_many_sessions"),
+            _ => (S::INTERNAL_SERVER_ERROR, "internal"),
+        };
+        // Internal failures (the database, a snapshot) can name server-side
+        // paths: the client gets the code and a generic message.
+        let message = if status == S::INTERNAL_SERVER_ERROR {
+            "internal error; see the server's log".to_string()
+        } else {
+            e.to_string()
+        };
+        if status == S::INTERNAL_SERVER_ERROR {
+            eprintln!("error: {e}");
+        }
+        ApiError::new(status, code, message)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        json_response(self.status, self.json())
+    }
+}
+
+/// A JSON body with `status`.
+pub(crate) fn json_response(status: StatusCode, body: String) -> Response {
+    (
+        status,
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        )],
+        body,
+    )
+        .into_response()
+}

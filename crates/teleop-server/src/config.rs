@@ -1,0 +1,273 @@
+//! The server's settings, checked once into [`ValidServeConfig`].
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::error::{Error, Result};
+use crate::store::{DEFAULT_SNAPSHOT_EVERY, Durability};
+
+/// Environment variable read for the access token when no token is given.
+pub const TOKEN_ENV: &str = "CTELEOP_TOKEN";
+
+/// Shortest access token accepted, in bytes.
+pub const MIN_TOKEN_LEN: usize = 16;
+
+/// Unchecked server settings; [`ServeConfig::check`] validates them. Every
+/// limit has a default that fits real controllers, recordings and a lab's
+/// clients; each can be changed from the command line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServeConfig {
+    /// Address to bind (default `127.0.0.1:8787`; port 0 picks a free one).
+    pub addr: SocketAddr,
+    /// SQLite database file (default `cteleop.db`). One server at a time may
+    /// hold it ([`Error::DatabaseInUse`]).
+    pub db: PathBuf,
+    /// Allow a non-loopback address (default false; needs a token too).
+    pub allow_remote: bool,
+    /// Access token, checked on every `/v1` request when set (default none;
+    /// required for a non-loopback address). At least 16 characters from
+    /// `A-Z a-z 0-9 - . _ ~`.
+    pub token: Option<String>,
+    /// Host names (optionally `name:port`) that requests may name besides the
+    /// bound address and, on loopback, `localhost`, `127.0.0.1` and `[::1]`:
+    /// e.g. the name of a TLS proxy in front (default none).
+    pub allowed_hosts: Vec<String>,
+    /// Folders controllers may be opened from (default `out/models`, where
+    /// `cteleop reproduce` writes them).
+    pub models: Vec<PathBuf>,
+    /// Folders transitions CSVs may be read from, for the web UI's label mode
+    /// (default `out`).
+    pub data: Vec<PathBuf>,
+    /// Folder the label mode writes its CSVs and cost files to (default `labels`).
+    pub labels: PathBuf,
+    /// Serve the web UI at `/` (default true).
+    pub ui: bool,
+    /// Commit durability (default [`Durability::Normal`]).
+    pub durability: Durability,
+    /// Largest controller file opened, bytes (default 64 MiB).
+    pub max_model_bytes: u64,
+    /// Largest transitions CSV read, bytes (default 256 MiB).
+    pub max_data_bytes: u64,
+    /// Most rows of a transitions CSV read (default 200 000), applied while parsing.
+    pub max_data_rows: usize,
+    /// Sessions kept in memory; the least recently used idle one is evicted
+    /// beyond this (its state is in the database) (default 256).
+    pub max_sessions: usize,
+    /// Open connections (HTTP and WebSocket each; default 128). A connection
+    /// beyond it is closed at once.
+    pub max_connections: usize,
+    /// Time a client has to send a request's headers (default 10 s).
+    pub header_timeout: Duration,
+    /// A WebSocket that sends nothing for this long is closed (default 60 s).
+    pub idle_timeout: Duration,
+    /// Largest HTTP request body, bytes (default 64 KiB).
+    pub max_body_bytes: usize,
+    /// Largest WebSocket message, bytes (default 64 KiB).
+    pub max_message_bytes: usize,
+    /// Sustained WebSocket messages per second per connection (default 5000:
+    /// a decide and a feedback per step at 1 kHz is 2000).
+    pub max_messages_per_second: f64,
+    /// Messages a connection may send in a burst above that rate (default 1000).
+    pub message_burst: f64,
+    /// Steps between calibrator snapshots (default 1000).
+    pub snapshot_every: u64,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 8787)),
+            db: PathBuf::from("cteleop.db"),
+            allow_remote: false,
+            token: None,
+            allowed_hosts: Vec::new(),
+            models: vec![PathBuf::from("out/models")],
+            data: vec![PathBuf::from("out")],
+            labels: PathBuf::from("labels"),
+            ui: true,
+            durability: Durability::Normal,
+            max_model_bytes: 64 << 20,
+            max_data_bytes: 256 << 20,
+            max_data_rows: 200_000,
+            max_sessions: 256,
+            max_connections: 128,
+            header_timeout: Duration::from_secs(10),
+            idle_timeout: Duration::from_secs(60),
+            max_body_bytes: 64 * 1024,
+            max_message_bytes: 64 * 1024,
+            max_messages_per_second: 5000.0,
+            message_burst: 1000.0,
+            snapshot_every: DEFAULT_SNAPSHOT_EVERY,
+        }
+    }
+}
+
+/// Checked [`ServeConfig`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidServeConfig(ServeConfig);
+
+impl ValidServeConfig {
+    /// The settings.
+    pub fn config(&self) -> &ServeConfig {
+        &self.0
+    }
+}
+
+fn invalid(reason: &'static str) -> Error {
+    Error::InvalidConfig { reason }
+}
+
+/// Whether `host` is a plausible host name or `name:port` (letters, digits,
+/// `-`, `.`, `:`, `[`, `]`).
+fn valid_host(host: &str) -> bool {
+    !host.is_empty()
+        && host.len() <= 253
+        && host
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-.:[]".contains(&b))
+}
+
+impl ServeConfig {
+    /// Checks the settings: a non-loopback address needs `allow_remote` and
+    /// a token; limits must be positive.
+    pub fn check(self) -> Result<ValidServeConfig> {
+        if !self.addr.ip().is_loopback() {
+            if !self.allow_remote {
+                return Err(Error::RemoteNotAllowed { addr: self.addr });
+            }
+            if self.token.is_none() {
+                return Err(Error::TokenRequired { addr: self.addr });
+            }
+        }
+        if let Some(t) = &self.token {
+            if t.len() < MIN_TOKEN_LEN {
+                return Err(invalid("the access token must be at least 16 characters"));
+            }
+            if !t
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b"-._~".contains(&b))
+            {
+                return Err(invalid("the access token may only use A-Z a-z 0-9 - . _ ~"));
+            }
+        }
+        if !self.allowed_hosts.iter().all(|h| valid_host(h)) {
+            return Err(invalid(
+                "an allowed host must be a host name or name:port (letters, digits, - . : [ ])",
+            ));
+        }
+        let sizes = [
+            self.max_body_bytes,
+            self.max_message_bytes,
+            self.max_data_rows,
+            self.max_sessions,
+            self.max_connections,
+        ];
+        if sizes.contains(&0) || self.max_model_bytes == 0 || self.max_data_bytes == 0 {
+            return Err(invalid("size and count limits must be positive"));
+        }
+        if self.header_timeout.is_zero() || self.idle_timeout.is_zero() {
+            return Err(invalid("timeouts must be positive"));
+        }
+        let rate_ok =
+            self.max_messages_per_second.is_finite() && self.max_messages_per_second > 0.0;
+        let burst_ok = self.message_burst.is_finite() && self.message_burst >= 1.0;
+        if !(rate_ok && burst_ok) {
+            return Err(invalid(
+                "the message rate must be positive and the burst at least 1",
+            ));
+        }
+        if self.snapshot_every == 0 {
+            return Err(invalid("snapshot_every must be at least 1"));
+        }
+        Ok(ValidServeConfig(self))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_loopback_needs_the_flag_and_a_token() {
+        let remote = ServeConfig {
+            addr: "0.0.0.0:0".parse().unwrap(),
+            ..ServeConfig::default()
+        };
+        assert!(matches!(
+            remote.clone().check(),
+            Err(Error::RemoteNotAllowed { .. })
+        ));
+        let flagged = ServeConfig {
+            allow_remote: true,
+            ..remote.clone()
+        };
+        assert!(matches!(
+            flagged.clone().check(),
+            Err(Error::TokenRequired { .. })
+        ));
+        let short = ServeConfig {
+            token: Some("short".into()),
+            ..flagged.clone()
+        };
+        assert!(matches!(short.check(), Err(Error::InvalidConfig { .. })));
+        let ok = ServeConfig {
+            token: Some("0123456789abcdef-XYZ".into()),
+            ..flagged
+        };
+        assert!(ok.check().is_ok());
+        assert!(
+            ServeConfig::default().check().is_ok(),
+            "loopback needs no token"
+        );
+    }
+
+    #[test]
+    fn every_limit_is_checked() {
+        let d = ServeConfig::default;
+        for bad in [
+            ServeConfig {
+                max_sessions: 0,
+                ..d()
+            },
+            ServeConfig {
+                max_connections: 0,
+                ..d()
+            },
+            ServeConfig {
+                max_model_bytes: 0,
+                ..d()
+            },
+            ServeConfig {
+                max_data_rows: 0,
+                ..d()
+            },
+            ServeConfig {
+                header_timeout: Duration::ZERO,
+                ..d()
+            },
+            ServeConfig {
+                idle_timeout: Duration::ZERO,
+                ..d()
+            },
+            ServeConfig {
+                max_messages_per_second: f64::NAN,
+                ..d()
+            },
+            ServeConfig {
+                message_burst: 0.5,
+                ..d()
+            },
+            ServeConfig {
+                snapshot_every: 0,
+                ..d()
+            },
+            ServeConfig {
+                allowed_hosts: vec!["evil host\r\n".into()],
+                ..d()
+            },
+        ] {
+            assert!(bad.clone().check().is_err(), "{bad:?}");
+        }
+    }
+}
