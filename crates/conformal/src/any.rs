@@ -235,4 +235,40 @@ mod tests {
             assert!(AnyCalibrator::resume(state, &spec, 3).is_err());
         }
     }
+
+    #[test]
+    fn a_refused_observe_or_interval_changes_nothing() {
+        let p = Prediction::new(&[-0.1, -0.2], &[0.0, 0.0], &[0.1, 0.3]);
+        let bad_truths: [&[f64]; 4] = [
+            &[1e308, 0.0],
+            &[f64::NAN, 0.0],
+            &[0.0],
+            &[0.0, f64::INFINITY],
+        ];
+        for kind in MethodKind::ALL {
+            let mut c = kind.spec().check().unwrap().build(2).unwrap();
+            for t in 0..12 {
+                c.step(p, &[0.01 * f64::from(t), -0.02]).unwrap();
+            }
+            c.interval(p).unwrap();
+            for truth in bad_truths {
+                let before = c.state();
+                if c.observe(truth).is_err() {
+                    assert_eq!(
+                        c.state(),
+                        before,
+                        "{kind}: a refused truth {truth:?} changed the state"
+                    );
+                }
+            }
+            let before = c.state();
+            let bad = Prediction::new(&[f64::NAN, 0.0], &[0.0, 0.0], &[0.1, 0.3]);
+            assert!(c.interval(bad).is_err());
+            assert_eq!(
+                c.state(),
+                before,
+                "{kind}: a refused prediction changed the state"
+            );
+        }
+    }
 }

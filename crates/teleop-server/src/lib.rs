@@ -48,6 +48,8 @@ pub mod protocol;
 mod server;
 mod sessions;
 mod store;
+#[cfg(test)]
+mod transactional;
 mod ui;
 
 pub use config::{MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};

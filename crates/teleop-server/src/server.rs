@@ -125,7 +125,7 @@ fn requested_settings(
 }
 
 impl App {
-    fn new(config: ServeConfig, store: Store) -> Self {
+    pub(crate) fn new(config: ServeConfig, store: Store) -> Self {
         Self {
             sessions: Mutex::new(LiveSessions::new(config.max_sessions)),
             models: Folders::new("model", &config.models),
@@ -140,7 +140,7 @@ impl App {
     }
 
     /// The live session `id`, resumed from the database if not in memory.
-    fn live(&self, id: i64) -> std::result::Result<Arc<Mutex<Live>>, ApiError> {
+    pub(crate) fn live(&self, id: i64) -> std::result::Result<Arc<Mutex<Live>>, ApiError> {
         let mut sessions = lock(&self.sessions)?;
         if let Some(l) = sessions.get(id) {
             if !lock(&l)?.broken {
@@ -168,7 +168,7 @@ impl App {
         }))
     }
 
-    fn open(&self, req: &OpenRequest) -> std::result::Result<SessionReply, ApiError> {
+    pub(crate) fn open(&self, req: &OpenRequest) -> std::result::Result<SessionReply, ApiError> {
         crate::store::check_user(&req.user)?;
         let model = self.open_model(&req.model)?;
         // Lock order everywhere: sessions map, then a session, then the store.
