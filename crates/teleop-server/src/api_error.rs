@@ -92,6 +92,8 @@ impl From<Error> for ApiError {
             Error::InvalidUser { .. } => (S::BAD_REQUEST, "invalid_user"),
             Error::Calibration { source } => calibration_code(source),
             Error::File { problem, .. } => file_code(*problem),
+            Error::InvalidData { .. } => (S::UNPROCESSABLE_ENTITY, "data_malformed"),
+            Error::InvalidConfig { .. } => (S::BAD_REQUEST, "bad_request"),
             Error::TooManySessions { .. } => (S::SERVICE_UNAVAILABLE, "too_many_sessions"),
             _ => (S::INTERNAL_SERVER_ERROR, "internal"),
         };

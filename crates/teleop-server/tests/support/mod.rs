@@ -160,3 +160,65 @@ pub fn sample(k: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         .collect();
     (s, u, a)
 }
+
+/// A `cteleop serve` process, killed on drop.
+pub struct Spawned {
+    /// The process.
+    pub child: std::process::Child,
+    /// The address it printed.
+    pub addr: SocketAddr,
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Spawned {
+    /// Resident memory of the process, KiB (Linux; 0 elsewhere).
+    pub fn rss_kib(&self) -> u64 {
+        std::fs::read_to_string(format!("/proc/{}/status", self.child.id()))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find_map(|l| l.strip_prefix("VmRSS:"))
+                    .and_then(|v| v.split_whitespace().next()?.parse().ok())
+            })
+            .unwrap_or(0)
+    }
+}
+
+/// Starts `exe serve --addr 127.0.0.1:0 ARGS...` and waits for the address
+/// it prints; `Err` with its stderr when it exits instead.
+pub fn spawn_serve(exe: &str, args: &[&std::ffi::OsStr]) -> Result<Spawned, String> {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(exe)
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the binary starts");
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = std::io::BufReader::new(stdout).read_line(&mut line);
+        let _ = tx.send(line);
+    });
+    let line = rx.recv_timeout(TIMEOUT).unwrap_or_default();
+    let addr = line
+        .strip_prefix("listening on http://")
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|a| a.parse().ok());
+    match addr {
+        Some(addr) => Ok(Spawned { child, addr }),
+        None => {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            Err(String::from_utf8_lossy(&out.stderr).into_owned())
+        }
+    }
+}
