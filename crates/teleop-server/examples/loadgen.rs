@@ -16,7 +16,9 @@
 //! 2. one connection as fast as it goes;
 //! 3. 32 concurrent sessions (one connection each) paced at 100 Hz, and as
 //!    fast as they go;
-//! 4. (1) again with `--durability full` (an fsync per feedback).
+//! 4. (1) while another client exports a 300 000-step session again and
+//!    again (60 000 with `--quick`);
+//! 5. (1) again with `--durability full` (an fsync per feedback).
 //!
 //! A round trip is: send decide, read the decision, send feedback, read the
 //! acknowledgement (sent after the SQLite commit). Every reply's `seq` and `t`
@@ -48,6 +50,8 @@ use support::{InProcess, in_process, recv, sample};
 fn start(db: &Path, durability: Durability) -> InProcess {
     in_process(ServeConfig {
         db: db.to_path_buf(),
+        // The controller sits beside the database.
+        models: db.parent().into_iter().map(Path::to_path_buf).collect(),
         durability,
         max_messages_per_second: 1e9,
         message_burst: 1e6,
@@ -195,6 +199,55 @@ fn scenario(
     }
 }
 
+/// Writes a session of `steps` steps of `model` into the database at `db`
+/// (before the server opens it), for the export scenario; its id.
+fn long_session(db: &Path, model: &Path, steps: u64) -> i64 {
+    let handle = teleop_server::ModelHandle::load(model).unwrap();
+    let mut store = teleop_server::Store::open(db, Durability::Normal).unwrap();
+    let settings = teleop_session::SessionSettings::new().check().unwrap();
+    let (id, mut session) = store.open_session("long", &handle, settings).unwrap();
+    for k in 0..steps {
+        let (s, u, a) = sample(k);
+        session.decide(&s, &u).unwrap();
+        session.feedback(&a).unwrap();
+        store.commit_step(id, &session).unwrap();
+    }
+    id
+}
+
+/// Scenario 1 while another client exports the session `long` again and
+/// again: the export reads on its own connection, so the stream's commits
+/// should not wait for it.
+fn scenario_during_export(addr: SocketAddr, model: &Path, long: i64, steps: u64) -> Row {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    let exporter = std::thread::spawn(move || {
+        let mut n = 0u32;
+        while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+            http(
+                addr,
+                "GET",
+                &format!("/v1/sessions/{long}/transitions.csv"),
+                "",
+            );
+            n += 1;
+        }
+        n
+    });
+    let mut row = scenario(
+        addr,
+        model,
+        "1 connection, paced 1 kHz, while another client exports a long session",
+        1,
+        steps,
+        Some(1000.0),
+    );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let exports = exporter.join().unwrap();
+    row.name = format!("{} ({exports} exports during the run)", row.name);
+    row
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     // Only scenario 1 (e.g. to try it under a real-time scheduler).
@@ -209,6 +262,8 @@ fn main() {
         .save(&model)
         .unwrap();
     let mut rows = Vec::new();
+    let long_steps = if quick { 60_000 } else { 300_000 };
+    let long = long_session(&dir.path().join("normal.db"), &model, long_steps);
     {
         let server = start(&dir.path().join("normal.db"), Durability::Normal);
         let a = server.addr;
@@ -229,6 +284,7 @@ fn main() {
             drop(server);
             return report(&rows, &load_start);
         }
+        rows.push(scenario_during_export(a, &model, long, n(10_000.0)));
         rows.push(scenario(
             a,
             &model,
