@@ -24,6 +24,30 @@ pub struct RunMetrics {
     longest_miss_streak: u64,
     current_run: u64,
     trajectories: u64,
+    /// Per trajectory: (steps, misses).
+    per_trajectory: Vec<(u64, u64)>,
+    alpha: Mean,
+    lambda: Mean,
+}
+
+/// A running mean of the finite values it is given.
+#[derive(Debug, Clone, Copy, Default)]
+struct Mean {
+    sum: f64,
+    n: u64,
+}
+
+impl Mean {
+    fn add(&mut self, x: f64) {
+        if x.is_finite() {
+            self.sum += x;
+            self.n += 1;
+        }
+    }
+
+    fn get(self) -> Option<f64> {
+        (self.n > 0).then(|| self.sum / self.n as f64)
+    }
 }
 
 /// The summary of a run.
@@ -63,6 +87,16 @@ pub struct RunSummary {
     pub ttest: Option<TTest>,
     /// Welch's t-test of the same.
     pub welch_ttest: Option<TTest>,
+    /// Mean `alpha_t` over the steps (`None` for a method without one).
+    #[serde(default)]
+    pub mean_alpha: Option<f64>,
+    /// Mean `lambda_t` over the bounded steps (`None` for a method without one).
+    #[serde(default)]
+    pub mean_lambda: Option<f64>,
+    /// Coverage of each trajectory, in order: the guarantee is long-run,
+    /// a user lives each trajectory.
+    #[serde(default)]
+    pub trajectory_coverage: Vec<f64>,
 }
 
 fn mean_std(x: &[f64]) -> (f64, f64) {
@@ -85,13 +119,20 @@ impl RunMetrics {
     pub fn start_trajectory(&mut self) {
         self.current_run = 0;
         self.trajectories += 1;
+        self.per_trajectory.push((0, 0));
     }
 
     /// Records a step, whether it was flagged and its prediction error.
     pub fn record(&mut self, step: &Step, flagged: bool, prediction_error: f64) {
         if self.trajectories == 0 {
-            self.trajectories = 1;
+            self.start_trajectory();
         }
+        if let Some((steps, misses)) = self.per_trajectory.last_mut() {
+            *steps += 1;
+            *misses += u64::from(step.err);
+        }
+        self.alpha.add(step.alpha);
+        self.lambda.add(step.lambda);
         self.errs.push(step.err);
         if step.err {
             self.current_run += 1;
@@ -150,6 +191,14 @@ impl RunMetrics {
             std_prediction_error_at_certain_states: sd_u,
             ttest: student_ttest(&self.err_flagged, &self.err_unflagged).ok(),
             welch_ttest: welch_ttest(&self.err_flagged, &self.err_unflagged).ok(),
+            mean_alpha: self.alpha.get(),
+            mean_lambda: self.lambda.get(),
+            trajectory_coverage: self
+                .per_trajectory
+                .iter()
+                .filter(|(steps, _)| *steps > 0)
+                .map(|&(steps, misses)| (steps - misses) as f64 / steps as f64)
+                .collect(),
         }
     }
 }
@@ -225,6 +274,9 @@ mod tests {
         assert_eq!(m.summary(&pid).aci_bound, None, "no ACI bound for PID");
         assert_eq!(s.mean_prediction_error_at_uncertain_states, 2.0);
         assert!(s.ttest.is_some());
+        assert_eq!(s.trajectory_coverage, vec![0.25, 0.0]);
+        assert_eq!(s.mean_alpha, Some(0.1));
+        assert_eq!(s.mean_lambda, Some(1.0));
     }
 
     #[test]

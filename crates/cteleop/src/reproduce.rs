@@ -27,6 +27,10 @@ pub(crate) struct ReproduceArgs {
     /// Ignore the authors' data even when it is present.
     #[arg(long, conflicts_with = "paper_data")]
     no_paper_data: bool,
+    /// The web UI's labels folder (`cteleop serve --labels`): its per-query
+    /// timings fill our column of the Labeling Cost table.
+    #[arg(long, value_name = "DIR")]
+    labels: Option<PathBuf>,
 }
 
 /// Progress bars on stderr (hidden when stderr is not a terminal).
@@ -68,6 +72,7 @@ pub(crate) fn run(args: ReproduceArgs) -> Result<()> {
         quick: args.quick,
         seed: args.seed,
         paper_data,
+        labels: args.labels.clone(),
     };
     eprintln!(
         "reproducing the paper ({} run, seed {}){}",

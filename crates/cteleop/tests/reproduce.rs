@@ -1,5 +1,5 @@
-//! `cteleop reproduce --quick` end to end: the report's content and the
-//! paper's findings, checked on the quick run; the same seed gives the same bytes.
+//! `cteleop reproduce --quick` end to end: the report's content, its
+//! statistics and the paper's takeaways, checked on the quick run.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
 use std::process::Command;
@@ -8,9 +8,19 @@ use std::process::Command;
 fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
+    // A labels folder as the web UI's label mode leaves it: one session's per-query timings.
+    let labels = dir.path().join("labels");
+    std::fs::create_dir(&labels).unwrap();
+    std::fs::write(
+        labels.join("ann-1700000000000-cost.csv"),
+        "person,query,group,traj,t,seconds\nann,0,blue,0,0,3.5\nann,1,blue,0,1,5.0\n",
+    )
+    .unwrap();
     let o = Command::new(env!("CARGO_BIN_EXE_cteleop"))
         .args(["reproduce", "--quick", "--seed", "0", "--out"])
         .arg(&out)
+        .arg("--labels")
+        .arg(&labels)
         .output()
         .expect("the binary runs");
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -42,23 +52,44 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
             "scheme {s}"
         );
     }
-    // The paper's three findings hold on the quick run, each with its numbers: ACQR within
-    // [0.85, 0.95] on every in-distribution run, QR below ACQR under latent preferences,
-    // larger prediction error at flagged steps.
+    // The five takeaways, each checked on the simulators (and on the authors' data when it is
+    // here, which CI guarantees), with a verdict and its numbers.
+    let paper_data = teleop_experiments::paper_data_for_test("the takeaways on the authors' data")
+        .unwrap()
+        .is_some();
     let findings = results["findings"].as_array().unwrap();
-    assert_eq!(findings.len(), 3);
-    assert!(
-        findings[0]["claim"]
-            .as_str()
-            .unwrap()
-            .contains("[0.85, 0.95]")
-    );
-    for f in findings {
-        assert!(!f["detail"].as_str().unwrap().is_empty(), "{f}");
-        assert_eq!(f["holds"], true, "{f}");
+    let ids = ["T1a", "T1b", "T2", "T3a", "T3b", "T3c", "T4a", "T4b", "T5"];
+    let mut sources = vec!["simulated"];
+    if paper_data {
+        sources.push("authors");
     }
-    // ... and the numbers behind them agree with the runs table.
-    // The paper's ACQR and QR are its published loops (acqr-paper, qr-paper).
+    for source in &sources {
+        for id in ids {
+            let of: Vec<_> = findings
+                .iter()
+                .filter(|f| f["source"] == *source && f["id"] == id)
+                .collect();
+            assert!(!of.is_empty(), "{id} on {source} data is missing");
+            for f in of {
+                assert!(f["holds"].is_boolean(), "{f}");
+                assert!(!f["detail"].as_str().unwrap().is_empty(), "{f}");
+                assert!(f["claim"].as_str().unwrap().contains("Takeaway"), "{f}");
+            }
+        }
+    }
+    // Claims that depend on the monitor's threshold are judged at both on the simulators.
+    for id in ["T2", "T3c", "T5"] {
+        for beta in ["paper", "derived"] {
+            assert!(
+                findings
+                    .iter()
+                    .any(|f| f["source"] == "simulated" && f["id"] == id && f["beta"] == beta),
+                "{id} at the {beta} beta"
+            );
+        }
+    }
+    // The verdicts agree with the runs table: T1a (QR below ACQR for every in-distribution
+    // user) recomputed from the runs. The paper's ACQR and QR are its published loops.
     let coverage = |env: &str, context: &str, user: &str, method: &str| {
         runs.iter()
             .find(|r| {
@@ -71,18 +102,58 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
             .as_f64()
             .unwrap()
     };
+    let mut t1a = true;
     for env in ["gridworld", "goal", "cup"] {
-        for user in ["alice", "bob"] {
-            let (qr, acqr) = (
-                coverage(env, "latent_prefs", user, "qr-paper"),
-                coverage(env, "latent_prefs", user, "acqr-paper"),
-            );
-            assert!(qr < acqr, "{env} {user}: QR {qr} vs ACQR {acqr}");
-        }
         for context in ["latent_prefs", "control_prec"] {
-            let c = coverage(env, context, "alice", "acqr-paper");
-            assert!((0.85..=0.95).contains(&c), "{env}/{context}: {c}");
+            t1a &= coverage(env, context, "alice", "qr-paper")
+                < coverage(env, context, "alice", "acqr-paper");
         }
+    }
+    let verdict = |id: &str| {
+        findings
+            .iter()
+            .find(|f| f["source"] == "simulated" && f["id"] == id)
+            .unwrap()["holds"]
+            .as_bool()
+            .unwrap()
+    };
+    assert_eq!(verdict("T1a"), t1a);
+    assert!(
+        verdict("T1b"),
+        "ACQR near target in distribution on the quick run"
+    );
+    // No t-test's degrees of freedom exceed the user's distinct steps: pooled networks are
+    // replicates of the same steps, tested one network at a time.
+    let derived = results["runs_at_derived_beta"].as_array().unwrap();
+    assert_eq!(
+        derived.len(),
+        9,
+        "the paper's ACQR per user at the derived beta"
+    );
+    let mut tests = 0;
+    for r in runs.iter().chain(derived) {
+        let e = &r["error_test"];
+        let steps = e["distinct_steps"].as_f64().unwrap();
+        for kind in ["student", "welch"] {
+            if let Some(df) = e[kind]["median"]["df"].as_f64() {
+                assert!(df <= steps - 2.0, "{kind} df {df} over {steps} steps: {r}");
+                tests += 1;
+            }
+        }
+        if r["per_network"].as_array().unwrap().len() > 1 {
+            assert!(
+                r["report"]["ttest"].is_null(),
+                "a pooled summary carries no t-test"
+            );
+        }
+    }
+    assert!(tests > 20, "{tests} tests");
+    // Each setting has both thresholds.
+    let betas = results["betas"].as_array().unwrap();
+    assert_eq!(betas.len(), 6);
+    for b in betas {
+        let d = b["derived"].as_f64().unwrap();
+        assert!(d.is_finite() && d > 0.0, "{b}");
     }
     // GridWorld rows pool several controllers: their step counts say so.
     let grid_steps = runs
@@ -109,12 +180,25 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let schemes = "Coverage per input scheme";
-    for caption in teleop_experiments::PAPER_TABLES
-        .into_iter()
-        .chain([schemes])
-    {
+    for caption in teleop_experiments::PAPER_TABLES.into_iter().chain([
+        schemes,
+        "Monitor thresholds",
+        "Per-trajectory coverage",
+        "Pooled GridWorld networks",
+    ]) {
         assert!(md.contains(caption), "report.md lacks `{caption}`");
     }
+    // Welch beside Student, and an empty group reads as such, never NaN.
+    assert!(md.contains("T-test (Student) | T-test (Welch)"));
+    assert!(!md.contains("NaN"), "report.md prints NaN");
+    assert!(md.contains("### Labeling Cost"));
+    assert!(md.contains("| H2 | 10 |"), "the paper's labeling cost");
+    assert!(
+        md.contains("| ann | - | 4.2 (median 4.2, 2 queries) |"),
+        "our labeling cost from --labels"
+    );
+    assert!(md.contains("Findings: the paper's five takeaways"));
+    assert!(md.contains("On our simulators"));
     // The paper's value stands beside ours: e.g. its ACQR goal coverage for Alice.
     assert!(md.contains("(0.919)"), "the paper's values are shown");
     assert!(md.contains("GridWorld rows pool"), "the pooling is stated");
@@ -125,11 +209,61 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     for needle in ["<script", "<link", "src=\"http", "href=\"http", "url(http"] {
         assert!(!html.contains(needle), "report.html references `{needle}`");
     }
-    let figures = std::fs::read_dir(out.join("figures")).unwrap().count();
-    // 3 figures per user run (9) and coverage bars per goal.
-    assert!(figures >= 29, "{figures} figures");
+    let figure = |name: &str| out.join("figures").join(format!("{name}.svg"));
+    // The joystick uncertainty map (fig. 1) for goal reaching and cup grasping, ours and,
+    // with the authors' data, theirs.
+    let mut expected = vec![
+        "joystick_goal_latent_prefs_alice_ours",
+        "joystick_cup_latent_prefs_alice_ours",
+        "dtrain_gridworld_latent_prefs",
+        "dtrain_cup_control_prec",
+        "goal_latent_prefs_bob_rolling",
+        "flags_simulated_blue_paper_beta",
+        "flags_simulated_red_derived_beta",
+        "trajectory_coverage_simulated",
+    ];
+    if paper_data {
+        expected.extend([
+            "joystick_authors_goal_latent_prefs_alice",
+            "joystick_authors_cup_latent_prefs_alice",
+            "authors_dtrain_gridworld_control_prec",
+            "authors_goal_latent_prefs_bob_path",
+            "flags_authors_red_paper_beta",
+            "trajectory_coverage_authors",
+        ]);
+        assert!(md.contains("Leave one scheme out"));
+        assert!(md.contains("On the authors' data"));
+    }
+    for name in expected {
+        let svg =
+            std::fs::read_to_string(figure(name)).unwrap_or_else(|e| panic!("{name}.svg: {e}"));
+        assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{name}");
+        assert!(
+            md.contains(&format!("(figures/{name}.svg)")),
+            "{name} not in the report"
+        );
+    }
+    assert!(md.contains("joystick uncertainty map"));
     assert!(
         out.join("models/goal_latent_prefs/controller.safetensors")
             .is_file()
     );
+}
+
+#[test]
+fn a_missing_labels_folder_fails_before_any_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let started = std::time::Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_cteleop"))
+        .args(["reproduce", "--quick", "--out"])
+        .arg(dir.path().join("out"))
+        .arg("--labels")
+        .arg(dir.path().join("no-such-folder"))
+        .output()
+        .expect("the binary runs");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(stderr.contains("no-such-folder"), "{stderr}");
+    assert!(started.elapsed().as_secs() < 10, "it trained first");
+    assert!(!dir.path().join("out/models").exists());
 }

@@ -63,6 +63,16 @@ pub enum Error {
         /// Accepted id column names.
         id_columns: &'static [&'static str],
     },
+    /// A header names a column a fixed-layout file does not have.
+    #[error("{path}: unknown column `{column}` (expected {expected:?})")]
+    UnexpectedColumn {
+        /// The file.
+        path: PathBuf,
+        /// The column name.
+        column: String,
+        /// The columns of the layout.
+        expected: &'static [&'static str],
+    },
     /// A numbered column family skips an index, or a required one is missing.
     #[error("{path}: missing column `{column}`")]
     MissingColumn {

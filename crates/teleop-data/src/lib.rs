@@ -25,7 +25,12 @@
 #![deny(missing_docs)]
 
 mod error;
+mod labeling_cost;
 mod transitions;
 
 pub use error::{Error, Result};
+pub use labeling_cost::{
+    COST_COLUMNS, COST_FILE_SUFFIX, PersonCost, QueryCost, cost_per_person, is_cost_file,
+    read_cost_file, read_query_costs,
+};
 pub use transitions::{Dims, ID_COLUMNS, Transitions, TransitionsBuilder, write_atomic};

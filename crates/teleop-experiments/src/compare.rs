@@ -111,6 +111,10 @@ pub struct CompareMetrics {
     pub fraction_unbounded: f64,
     /// Steps whose interval was unbounded.
     pub n_unbounded: u64,
+    /// Coverage of each trajectory (not written to results.json; the
+    /// report shows its distribution).
+    #[serde(skip)]
+    pub trajectory_coverage: Vec<f64>,
 }
 
 impl CompareMetrics {
@@ -125,6 +129,7 @@ impl CompareMetrics {
             fraction_flagged: r.n_flagged as f64 / n,
             fraction_unbounded: r.n_unbounded as f64 / n,
             n_unbounded: r.n_unbounded,
+            trajectory_coverage: r.trajectory_coverage.clone(),
         }
     }
 
@@ -162,6 +167,10 @@ impl CompareMetrics {
             fraction_flagged: flagged / nf,
             fraction_unbounded: n_unbounded as f64 / nf,
             n_unbounded,
+            trajectory_coverage: runs
+                .iter()
+                .flat_map(|r| r.trajectory_coverage.iter().copied())
+                .collect(),
         })
     }
 }
@@ -318,6 +327,7 @@ mod tests {
                 fraction_flagged: 0.5,
                 fraction_unbounded: unb as f64 / n as f64,
                 n_unbounded: unb,
+                trajectory_coverage: vec![cov],
             },
         }
     }

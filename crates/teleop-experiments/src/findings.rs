@@ -1,14 +1,27 @@
-//! The paper's findings, checked on a reproduction's runs.
+//! The paper's five takeaways (section "Results"), each checked as the paper
+//! states it, on the authors' data (their weights, recordings and human
+//! labels) and on our simulators. A claim that depends on the monitor's
+//! threshold is judged at the paper's beta and at the derived beta, each
+//! labelled. A claim with nothing to judge it on does not hold.
 
-use conformal::MethodKind;
 use serde::Serialize;
 
-use crate::keys::{Context, Who};
-use crate::reproduce::RunResult;
+use crate::error_test::ErrorTest;
+use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who, setting_label};
+use crate::paper_data::PublishedMethod;
+use crate::reproduce::{BetaSource, ConformanceRow, RunResult, SchemeResult};
 
-/// A finding of the paper, checked on this run.
+/// A claim of the paper, checked on one data source.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Finding {
+    /// `T1a`: the takeaway and, where it makes several claims, which.
+    pub id: &'static str,
+    /// The takeaway (1-5).
+    pub takeaway: u8,
+    /// Whose data.
+    pub source: DataSource,
+    /// The monitor's threshold, for a claim that depends on it.
+    pub beta: Option<BetaSource>,
     /// What is claimed.
     pub claim: String,
     /// Whether it held.
@@ -17,184 +30,748 @@ pub struct Finding {
     pub detail: String,
 }
 
-/// The paper's ACQR (its published loop) on the simulators.
-const ACQR: MethodKind = MethodKind::AcqrPaper;
-/// The paper's QR baseline.
-const QR: MethodKind = MethodKind::QrPaper;
+/// One user run of one of the paper's algorithms, as the takeaways read it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UserEvidence {
+    /// Environment.
+    pub env: Env,
+    /// Uncertainty context.
+    pub context: Context,
+    /// Target user.
+    pub user: Who,
+    /// The paper's algorithm.
+    pub method: PublishedMethod,
+    /// The monitor's threshold.
+    pub beta: BetaSource,
+    /// Coverage.
+    pub coverage: f64,
+    /// Fraction of steps flagged.
+    pub fraction_flagged: f64,
+    /// Mean `alpha_t`.
+    pub mean_alpha: Option<f64>,
+    /// Mean `lambda_t`.
+    pub mean_lambda: Option<f64>,
+    /// Mean prediction error at flagged / unflagged steps.
+    pub errors: (f64, f64),
+    /// The error test (ACQR).
+    pub error_test: Option<ErrorTest>,
+}
 
-fn find<'a>(runs: &'a [RunResult], of: &RunResult, method: MethodKind) -> Option<&'a RunResult> {
-    runs.iter().find(|r| {
-        r.env == of.env && r.context == of.context && r.user == of.user && r.method == method
+impl UserEvidence {
+    fn setting(&self) -> String {
+        setting_label(self.env, self.context)
+    }
+}
+
+/// One input scheme's trajectory to one goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SchemeEvidence {
+    /// Scheme.
+    pub scheme: SchemeKey,
+    /// Goal.
+    pub goal: Goal,
+    /// ACQR or QR.
+    pub method: PublishedMethod,
+    /// Coverage.
+    pub coverage: f64,
+    /// Fraction flagged at each threshold judged.
+    pub flagged: Vec<(BetaSource, f64)>,
+}
+
+/// Everything one data source offers the takeaways.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evidence {
+    /// Whose data.
+    pub source: DataSource,
+    /// The thresholds judged.
+    pub betas: Vec<BetaSource>,
+    /// User runs.
+    pub users: Vec<UserEvidence>,
+    /// Input-scheme runs.
+    pub schemes: Vec<SchemeEvidence>,
+}
+
+impl Evidence {
+    /// Our simulators: the runs at the paper's beta, the paper's ACQR at the
+    /// derived beta, and the simulated input schemes.
+    pub fn simulated(runs: &[RunResult], derived: &[RunResult], schemes: &[SchemeResult]) -> Self {
+        let users = runs
+            .iter()
+            .chain(derived)
+            .filter_map(|r| {
+                let s = &r.report.summary;
+                Some(UserEvidence {
+                    env: r.env,
+                    context: r.context,
+                    user: r.user,
+                    method: r.paper_algorithm()?,
+                    beta: r.beta_source,
+                    coverage: s.coverage,
+                    fraction_flagged: s.n_flagged as f64 / s.n_steps.max(1) as f64,
+                    mean_alpha: s.mean_alpha,
+                    mean_lambda: s.mean_lambda,
+                    errors: (
+                        s.mean_prediction_error_at_uncertain_states,
+                        s.mean_prediction_error_at_certain_states,
+                    ),
+                    error_test: Some(r.error_test.clone()),
+                })
+            })
+            .collect();
+        Self {
+            source: DataSource::Simulated,
+            betas: BetaSource::ALL.to_vec(),
+            users,
+            schemes: scheme_evidence(schemes, DataSource::Simulated, &BetaSource::ALL),
+        }
+    }
+
+    /// The authors' data: their published runs replayed, and their human labels.
+    pub fn authors(conformance: &[ConformanceRow], schemes: &[SchemeResult]) -> Self {
+        let users = conformance
+            .iter()
+            .map(|c| UserEvidence {
+                env: c.env,
+                context: c.context,
+                user: c.user,
+                method: c.method,
+                beta: BetaSource::Paper,
+                coverage: c.coverage,
+                fraction_flagged: c.fraction_flagged,
+                mean_alpha: c.mean_alpha,
+                mean_lambda: c.mean_lambda,
+                errors: (c.mean_error_flagged, c.mean_error_unflagged),
+                error_test: c.error_test.clone(),
+            })
+            .collect();
+        Self {
+            source: DataSource::Authors,
+            betas: vec![BetaSource::Paper],
+            users,
+            schemes: scheme_evidence(schemes, DataSource::Authors, &[BetaSource::Paper]),
+        }
+    }
+}
+
+/// The paper's ACQR and QR loops on the schemes of `source`.
+fn scheme_evidence(
+    schemes: &[SchemeResult],
+    source: DataSource,
+    betas: &[BetaSource],
+) -> Vec<SchemeEvidence> {
+    schemes
+        .iter()
+        .filter(|s| s.source == source)
+        .filter_map(|s| {
+            let method = match s.method {
+                conformal::MethodKind::AcqrPaper => PublishedMethod::Acqr,
+                conformal::MethodKind::QrPaper => PublishedMethod::Qr,
+                _ => return None,
+            };
+            Some(SchemeEvidence {
+                scheme: s.scheme,
+                goal: s.goal,
+                method,
+                coverage: s.coverage,
+                flagged: betas
+                    .iter()
+                    .filter_map(|&b| Some((b, s.fraction_flagged_at(b)?)))
+                    .collect(),
+            })
+        })
+        .collect()
+}
+
+/// The coverage target of every run (alpha = 0.1).
+const TARGET: f64 = 0.9;
+
+/// Checks the five takeaways on each source of `evidence`.
+pub fn findings(evidence: &[Evidence]) -> Vec<Finding> {
+    let mut out = Vec::new();
+    for e in evidence {
+        out.extend(takeaway_1(e));
+        for &b in &e.betas {
+            out.push(takeaway_2(e, b));
+        }
+        out.extend(takeaway_3_coverage(e));
+        for &b in &e.betas {
+            out.push(takeaway_3_flags(e, b));
+        }
+        out.extend(takeaway_4(e));
+        for &b in &e.betas {
+            out.push(takeaway_5(e, b));
+        }
+    }
+    out
+}
+
+fn finding(
+    e: &Evidence,
+    id: &'static str,
+    beta: Option<BetaSource>,
+    claim: &str,
+    checks: Vec<(bool, String)>,
+    empty: &str,
+) -> Finding {
+    let holds = !checks.is_empty() && checks.iter().all(|c| c.0);
+    let detail = if checks.is_empty() {
+        empty.to_string()
+    } else {
+        checks
+            .iter()
+            .map(|(ok, d)| if *ok { d.clone() } else { format!("NOT {d}") })
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+    Finding {
+        id,
+        takeaway: id.as_bytes().get(1).map_or(0, |b| b - b'0'),
+        source: e.source,
+        beta,
+        claim: claim.into(),
+        holds,
+        detail,
+    }
+}
+
+/// The run of `method` with the key of `of`, at `beta`.
+fn same_user<'a>(
+    e: &'a Evidence,
+    of: &UserEvidence,
+    method: PublishedMethod,
+    beta: BetaSource,
+) -> Option<&'a UserEvidence> {
+    e.users.iter().find(|u| {
+        (u.env, u.context, u.user, u.beta) == (of.env, of.context, of.user, beta)
+            && u.method == method
     })
 }
 
-/// Checks the paper's findings on `runs`: ACQR's coverage band on the
-/// in-distribution user, QR below ACQR under latent preferences, and larger
-/// prediction error at flagged steps. A finding with no run to judge it on
-/// does not hold.
-pub fn findings(runs: &[RunResult]) -> Vec<Finding> {
-    let mut out = Vec::new();
-    // 1. ACQR reaches about the target on in-distribution users.
-    let alice: Vec<&RunResult> = runs
+fn runs(e: &Evidence, method: PublishedMethod, beta: BetaSource) -> Vec<&UserEvidence> {
+    e.users
         .iter()
-        .filter(|r| r.user == Who::Alice && r.method == ACQR)
+        .filter(|u| u.method == method && u.beta == beta)
+        .collect()
+}
+
+/// Takeaway 1: even in distribution, QR miscovers more than ACQR; ACQR
+/// reaches about the target.
+fn takeaway_1(e: &Evidence) -> Vec<Finding> {
+    let alice: Vec<&UserEvidence> = runs(e, PublishedMethod::Acqr, BetaSource::Paper)
+        .into_iter()
+        .filter(|u| u.user == Who::Alice)
         .collect();
-    let in_band = alice
+    let below: Vec<(bool, String)> = alice
         .iter()
-        .all(|r| (0.85..=0.95).contains(&r.report.summary.coverage));
-    out.push(Finding {
-        claim: "ACQR coverage is within [0.85, 0.95] on every in-distribution (Alice) run".into(),
-        holds: in_band && !alice.is_empty(),
-        detail: alice
+        .filter_map(|a| {
+            let q = same_user(e, a, PublishedMethod::Qr, BetaSource::Paper)?;
+            Some((
+                q.coverage < a.coverage,
+                format!(
+                    "{}: QR {:.3} < ACQR {:.3}",
+                    a.setting(),
+                    q.coverage,
+                    a.coverage
+                ),
+            ))
+        })
+        .collect();
+    let band: Vec<(bool, String)> = alice
+        .iter()
+        .map(|a| {
+            (
+                (0.85..=0.95).contains(&a.coverage),
+                format!("{} {:.3} in [0.85, 0.95]", a.setting(), a.coverage),
+            )
+        })
+        .collect();
+    vec![
+        finding(
+            e,
+            "T1a",
+            None,
+            "Takeaway 1: even for an in-distribution user (Alice), the uncalibrated QR covers less than ACQR, on every setting",
+            below,
+            "no in-distribution runs",
+        ),
+        finding(
+            e,
+            "T1b",
+            None,
+            "Takeaway 1: ACQR's coverage is near the 0.9 target (within [0.85, 0.95]) on every in-distribution run",
+            band,
+            "no in-distribution runs",
+        ),
+    ]
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or("-".into(), |v| format!("{v:.3}"))
+}
+
+/// Takeaway 2: ACQR expands for the out-of-distribution user and contracts
+/// for the in-distribution one: Alice flagged less than Bob, with lower
+/// lambda_t and higher alpha_t (paper fig. 4).
+fn takeaway_2(e: &Evidence, beta: BetaSource) -> Finding {
+    let checks = runs(e, PublishedMethod::Acqr, beta)
+        .into_iter()
+        .filter(|a| a.user == Who::Alice && a.context == Context::LatentPreferences)
+        .filter_map(|a| {
+            let b = e.users.iter().find(|u| {
+                (u.env, u.context, u.method, u.beta) == (a.env, a.context, a.method, beta)
+                    && u.user == Who::Bob
+            })?;
+            let flags = a.fraction_flagged < b.fraction_flagged;
+            let lambda = matches!((a.mean_lambda, b.mean_lambda), (Some(x), Some(y)) if x < y);
+            let alpha = matches!((a.mean_alpha, b.mean_alpha), (Some(x), Some(y)) if x > y);
+            Some((
+                flags && lambda && alpha,
+                format!(
+                    "{}: flagged {:.1}% vs {:.1}%{}, mean lambda_t {} vs {}{}, mean alpha_t {} vs {}{}",
+                    a.setting(),
+                    100.0 * a.fraction_flagged,
+                    100.0 * b.fraction_flagged,
+                    if flags { "" } else { " (not fewer)" },
+                    opt(a.mean_lambda),
+                    opt(b.mean_lambda),
+                    if lambda { "" } else { " (not lower)" },
+                    opt(a.mean_alpha),
+                    opt(b.mean_alpha),
+                    if alpha { "" } else { " (not higher)" },
+                ),
+            ))
+        })
+        .collect();
+    finding(
+        e,
+        "T2",
+        Some(beta),
+        "Takeaway 2: under latent preferences ACQR flags the in-distribution Alice less often than the out-of-distribution Bob, with lower lambda_t and higher alpha_t (Alice vs Bob)",
+        checks,
+        "no Alice/Bob pairs",
+    )
+}
+
+fn scheme(
+    e: &Evidence,
+    scheme: SchemeKey,
+    goal: Goal,
+    method: PublishedMethod,
+) -> Option<&SchemeEvidence> {
+    e.schemes
+        .iter()
+        .find(|s| s.scheme == scheme && s.goal == goal && s.method == method)
+}
+
+/// Takeaway 3 (coverage): QR below 10% on H1-H4 to the blue goal (fig. 5)
+/// and below 40% on every scheme to the red goal (fig. 11); ACQR above QR on
+/// every scheme.
+fn takeaway_3_coverage(e: &Evidence) -> Vec<Finding> {
+    let mut low = Vec::new();
+    let mut above = Vec::new();
+    for goal in Goal::ALL {
+        for s in SchemeKey::ALL {
+            let Some(q) = scheme(e, s, goal, PublishedMethod::Qr) else {
+                continue;
+            };
+            let limit = match goal {
+                Goal::Blue if s.in_distribution() => None,
+                Goal::Blue => Some(0.10),
+                Goal::Red => Some(0.40),
+            };
+            if let Some(limit) = limit {
+                low.push((
+                    q.coverage < limit,
+                    format!("{s} {}: QR {:.3} < {limit:.2}", goal.label(), q.coverage),
+                ));
+            }
+            if let Some(a) = scheme(e, s, goal, PublishedMethod::Acqr) {
+                above.push((
+                    a.coverage > q.coverage,
+                    format!(
+                        "{s} {}: ACQR {:.3} > QR {:.3}",
+                        goal.label(),
+                        a.coverage,
+                        q.coverage
+                    ),
+                ));
+            }
+        }
+    }
+    vec![
+        finding(
+            e,
+            "T3a",
+            None,
+            "Takeaway 3: QR covers under 10% on H1-H4 to the blue goal (fig. 5) and under 40% on every scheme to the red goal (fig. 11)",
+            low,
+            "no input-scheme runs",
+        ),
+        finding(
+            e,
+            "T3b",
+            None,
+            "Takeaway 3: ACQR covers more than QR on every input scheme and goal",
+            above,
+            "no input-scheme runs",
+        ),
+    ]
+}
+
+/// Takeaway 3 (flags): the monitor flags more as schemes get more
+/// out-of-distribution: H* least, H1 below each of H2-H4, H4 most.
+fn takeaway_3_flags(e: &Evidence, beta: BetaSource) -> Finding {
+    let mut checks = Vec::new();
+    for goal in Goal::ALL {
+        let f = |s: SchemeKey| {
+            scheme(e, s, goal, PublishedMethod::Acqr)
+                .and_then(|x| x.flagged.iter().find(|(b, _)| *b == beta).map(|x| x.1))
+        };
+        let Some(all) = SchemeKey::ALL
             .iter()
-            .map(|r| format!("{} {:.3}", r.setting(), r.report.summary.coverage))
+            .map(|&s| f(s))
+            .collect::<Option<Vec<f64>>>()
+        else {
+            continue;
+        };
+        let [hstar, h1, h2, h3, h4] = all[..] else {
+            continue;
+        };
+        let ordered = all[1..].iter().all(|&x| hstar < x)
+            && [h2, h3, h4].iter().all(|&x| h1 < x)
+            && all.iter().all(|&x| h4 >= x);
+        checks.push((
+            ordered,
+            format!(
+                "{}: flagged H* {:.0}%, H1 {:.0}%, H2 {:.0}%, H3 {:.0}%, H4 {:.0}%",
+                goal.label(),
+                100.0 * hstar,
+                100.0 * h1,
+                100.0 * h2,
+                100.0 * h3,
+                100.0 * h4
+            ),
+        ));
+    }
+    finding(
+        e,
+        "T3c",
+        Some(beta),
+        "Takeaway 3: ACQR's monitor flags more as the input scheme gets more out-of-distribution (H* least, H1 below each of H2-H4, H4 most)",
+        checks,
+        "no input-scheme runs",
+    )
+}
+
+/// Takeaway 4: the ensemble is sensitive to the domain and without
+/// assurance: below target on GridWorld, 100% on cup grasping, both under low
+/// control precision (Table II).
+fn takeaway_4(e: &Evidence) -> Vec<Finding> {
+    let ensemble = runs(e, PublishedMethod::Ensemble, BetaSource::Paper);
+    let of = |env: Env| {
+        ensemble
+            .iter()
+            .filter(|u| u.env == env && u.context == Context::ControlPrecision)
+            .map(|u| (u.coverage, u.setting(), u.user))
             .collect::<Vec<_>>()
-            .join(", "),
-    });
-    // 2. QR miscovers more than ACQR under latent preferences.
-    let mut pairs = Vec::new();
-    let mut holds = true;
-    for r in runs
-        .iter()
-        .filter(|r| r.context == Context::LatentPreferences && r.method == ACQR)
-    {
-        if let Some(q) = find(runs, r, QR) {
-            let (qc, ac) = (q.report.summary.coverage, r.report.summary.coverage);
-            holds &= qc < ac;
-            pairs.push(format!(
-                "{} {}: QR {qc:.3} vs ACQR {ac:.3}",
-                r.setting(),
-                r.user
-            ));
+    };
+    let others = |env: Env| {
+        ensemble
+            .iter()
+            .filter(|u| u.env == env && u.context != Context::ControlPrecision)
+            .map(|u| format!("{} {} {:.3}", u.setting(), u.user, u.coverage))
+            .collect::<Vec<_>>()
+    };
+    let mut grid: Vec<(bool, String)> = of(Env::GridWorld)
+        .into_iter()
+        .map(|(c, s, u)| (c < TARGET, format!("{s} {u}: {c:.3} < {TARGET}")))
+        .collect();
+    if !grid.is_empty() {
+        let rest = others(Env::GridWorld);
+        if !rest.is_empty() {
+            grid.push((true, format!("(not judged: {})", rest.join(", "))));
         }
     }
-    out.push(Finding {
-        claim: "QR coverage is below ACQR's under latent preferences".into(),
-        holds: holds && !pairs.is_empty(),
-        detail: pairs.join("; "),
-    });
-    // 3. Flagged steps have larger prediction error.
-    let mut holds = true;
-    let mut detail = Vec::new();
-    for r in runs.iter().filter(|r| r.method == ACQR) {
-        let s = &r.report.summary;
-        let (u, c) = (
-            s.mean_prediction_error_at_uncertain_states,
-            s.mean_prediction_error_at_certain_states,
-        );
-        if u.is_finite() && c.is_finite() {
-            holds &= u > c;
-            detail.push(format!("{} {}: {:.4} vs {:.4}", r.setting(), r.user, u, c));
-        }
-    }
-    out.push(Finding {
-        claim: "prediction error at flagged steps is above that at unflagged ones (ACQR)".into(),
-        holds: holds && !detail.is_empty(),
-        detail: detail.join("; "),
-    });
-    out
+    let cup = of(Env::Cup)
+        .into_iter()
+        .map(|(c, s, u)| (c >= 1.0, format!("{s} {u}: {c:.3} = 1")))
+        .collect();
+    vec![
+        finding(
+            e,
+            "T4a",
+            None,
+            "Takeaway 4: the ensemble covers below the 0.9 target on GridWorld under low control precision",
+            grid,
+            "no ensemble runs",
+        ),
+        finding(
+            e,
+            "T4b",
+            None,
+            "Takeaway 4: the ensemble covers 100% on cup grasping under low control precision (its intervals are uninformatively wide there)",
+            cup,
+            "no ensemble runs",
+        ),
+    ]
+}
+
+/// Takeaway 5: prediction error at flagged steps is significantly above that
+/// at unflagged ones (Tables III and V), on every ACQR run.
+fn takeaway_5(e: &Evidence, beta: BetaSource) -> Finding {
+    let checks = runs(e, PublishedMethod::Acqr, beta)
+        .into_iter()
+        .map(|r| {
+            let who = format!("{} {}", r.setting(), r.user);
+            let Some(test) = &r.error_test else {
+                return (false, format!("{who}: no test"));
+            };
+            match (&test.student, &test.welch, test.significant()) {
+                (Some(s), Some(w), Some(sig)) => (
+                    sig && r.errors.0 > r.errors.1,
+                    format!(
+                        "{who}: {:.4} vs {:.4}, Student {}, Welch {}",
+                        r.errors.0,
+                        r.errors.1,
+                        s.describe(),
+                        w.describe()
+                    ),
+                ),
+                _ => (false, format!("{who}: no flagged steps")),
+            }
+        })
+        .collect();
+    finding(
+        e,
+        "T5",
+        Some(beta),
+        "Takeaway 5: on every ACQR run, prediction error at flagged steps is significantly above that at unflagged ones (Student's and Welch's t-tests, p < 0.001, one sample per user step)",
+        checks,
+        "no ACQR runs",
+    )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::keys::Env;
-    use crate::testing::run;
 
-    #[test]
-    fn all_three_hold_on_runs_built_to_satisfy_them() {
-        let runs = vec![
-            run(
-                Env::Goal,
-                Context::LatentPreferences,
-                Who::Alice,
-                ACQR,
-                0.91,
-                (0.02, 0.01),
-            ),
-            run(
-                Env::Goal,
-                Context::LatentPreferences,
-                Who::Alice,
-                QR,
-                0.80,
-                (0.03, 0.01),
-            ),
-            run(
-                Env::Goal,
-                Context::LatentPreferences,
-                Who::Bob,
-                ACQR,
-                0.88,
-                (0.02, 0.01),
-            ),
-            run(
-                Env::Goal,
-                Context::LatentPreferences,
-                Who::Bob,
-                QR,
-                0.70,
-                (0.02, 0.01),
-            ),
-            run(
-                Env::Cup,
-                Context::ControlPrecision,
-                Who::Alice,
-                ACQR,
-                0.93,
-                (f64::NAN, 0.01),
-            ),
-        ];
-        let f = findings(&runs);
-        assert_eq!(f.len(), 3);
-        assert!(f.iter().all(|f| f.holds), "{f:?}");
-        assert_eq!(
-            f[0].detail, "goal/latent_prefs 0.910, cup/control_prec 0.930",
-            "only the in-distribution ACQR runs"
-        );
-        assert_eq!(
-            f[1].detail,
-            "goal/latent_prefs alice: QR 0.800 vs ACQR 0.910; goal/latent_prefs bob: QR 0.700 vs ACQR 0.880"
-        );
-        assert!(
-            !f[2].detail.contains("cup"),
-            "a run without flagged steps is not judged: {}",
-            f[2].detail
-        );
+    fn user(
+        env: Env,
+        context: Context,
+        who: Who,
+        method: PublishedMethod,
+        coverage: f64,
+    ) -> UserEvidence {
+        UserEvidence {
+            env,
+            context,
+            user: who,
+            method,
+            beta: BetaSource::Paper,
+            coverage,
+            fraction_flagged: if who == Who::Alice { 0.05 } else { 0.3 },
+            mean_alpha: Some(if who == Who::Alice { 0.12 } else { 0.08 }),
+            mean_lambda: Some(if who == Who::Alice { 1.0 } else { 2.0 }),
+            errors: (0.02, 0.01),
+            error_test: None,
+        }
+    }
+
+    fn scheme_ev(
+        scheme: SchemeKey,
+        goal: Goal,
+        method: PublishedMethod,
+        cov: f64,
+        flagged: f64,
+    ) -> SchemeEvidence {
+        SchemeEvidence {
+            scheme,
+            goal,
+            method,
+            coverage: cov,
+            flagged: vec![(BetaSource::Paper, flagged)],
+        }
+    }
+
+    /// Evidence built to satisfy every claim.
+    fn good() -> Evidence {
+        use Context::*;
+        use PublishedMethod::*;
+        let mut users = Vec::new();
+        for env in [Env::GridWorld, Env::Goal, Env::Cup] {
+            for (ctx, whos) in [
+                (LatentPreferences, &[Who::Alice, Who::Bob][..]),
+                (ControlPrecision, &[Who::Alice][..]),
+            ] {
+                for &w in whos {
+                    users.push(user(env, ctx, w, Acqr, 0.91));
+                    users.push(user(env, ctx, w, Qr, 0.7));
+                    let ens = match (env, ctx) {
+                        (Env::GridWorld, _) => 0.8,
+                        _ => 1.0,
+                    };
+                    users.push(user(env, ctx, w, Ensemble, ens));
+                }
+            }
+        }
+        let mut schemes = Vec::new();
+        for goal in Goal::ALL {
+            for (k, s) in SchemeKey::ALL.into_iter().enumerate() {
+                let qr = if s.in_distribution() && goal == Goal::Blue {
+                    0.6
+                } else {
+                    0.05
+                };
+                schemes.push(scheme_ev(s, goal, Qr, qr, 0.0));
+                schemes.push(scheme_ev(s, goal, Acqr, 0.8, 0.1 + 0.2 * k as f64));
+            }
+        }
+        Evidence {
+            source: DataSource::Simulated,
+            betas: vec![BetaSource::Paper],
+            users,
+            schemes,
+        }
+    }
+
+    fn significant_test() -> ErrorTest {
+        use conformal::TTest;
+        let t = |df| TTest {
+            statistic: 20.0,
+            df,
+            pvalue: 1e-40,
+        };
+        let r = crate::error_test::ReplicateTest::of(&[t(754.0)]);
+        ErrorTest {
+            distinct_steps: 756,
+            n_networks: 1,
+            n_untested: 0,
+            student: r,
+            welch: crate::error_test::ReplicateTest::of(&[t(300.0)]),
+        }
+    }
+
+    fn by_id<'a>(f: &'a [Finding], id: &str) -> &'a Finding {
+        f.iter().find(|x| x.id == id).unwrap()
     }
 
     #[test]
-    fn each_fails_when_its_claim_is_broken() {
-        let broken = vec![
-            run(
-                Env::Goal,
-                Context::LatentPreferences,
-                Who::Alice,
-                ACQR,
-                0.97,
-                (0.01, 0.02),
-            ),
-            run(
-                Env::Goal,
-                Context::LatentPreferences,
-                Who::Alice,
-                QR,
-                0.98,
-                (0.01, 0.02),
-            ),
-        ];
-        assert!(findings(&broken).iter().all(|f| !f.holds));
+    fn every_takeaway_holds_on_evidence_built_to_satisfy_it() {
+        let mut e = good();
+        for u in &mut e.users {
+            if u.method == PublishedMethod::Acqr {
+                u.error_test = Some(significant_test());
+            }
+        }
+        let f = findings(&[e]);
+        let ids: Vec<&str> = f.iter().map(|x| x.id).collect();
+        assert_eq!(
+            ids,
+            ["T1a", "T1b", "T2", "T3a", "T3b", "T3c", "T4a", "T4b", "T5"]
+        );
+        for x in &f {
+            assert!(x.holds, "{x:?}");
+            assert!(!x.detail.is_empty());
+        }
+        assert_eq!(by_id(&f, "T3c").takeaway, 3);
+        assert!(by_id(&f, "T5").detail.contains("Welch t(300)"));
+    }
+
+    #[test]
+    fn each_claim_fails_when_its_numbers_break_it() {
+        // T1a: QR above ACQR for one in-distribution run.
+        let mut e = good();
+        let qr = e
+            .users
+            .iter_mut()
+            .find(|u| {
+                u.method == PublishedMethod::Qr
+                    && u.user == Who::Alice
+                    && u.env == Env::Goal
+                    && u.context == Context::ControlPrecision
+            })
+            .unwrap();
+        qr.coverage = 0.99;
+        let f = findings(&[e]);
+        assert!(!by_id(&f, "T1a").holds);
+        assert!(
+            by_id(&f, "T1a")
+                .detail
+                .contains("NOT goal/control_prec: QR 0.990"),
+            "{}",
+            by_id(&f, "T1a").detail
+        );
+        assert!(by_id(&f, "T1b").holds);
+        // T2: Alice's lambda above Bob's on one setting.
+        let mut e = good();
+        for u in e
+            .users
+            .iter_mut()
+            .filter(|u| u.user == Who::Alice && u.env == Env::Cup)
+        {
+            u.mean_lambda = Some(5.0);
+        }
+        let t2 = by_id(&findings(&[e]), "T2").clone();
+        assert!(
+            !t2.holds && t2.detail.contains("(not lower)"),
+            "{}",
+            t2.detail
+        );
+        // T3a: QR at 45% on H1 to the blue goal (the authors' labels do this).
+        let mut e = good();
+        e.schemes
+            .iter_mut()
+            .find(|s| {
+                s.scheme == SchemeKey::H1 && s.goal == Goal::Blue && s.method == PublishedMethod::Qr
+            })
+            .unwrap()
+            .coverage = 0.45;
+        assert!(!by_id(&findings(&[e]), "T3a").holds);
+        // T3c: H4 flagged less than H2.
+        let mut e = good();
+        e.schemes
+            .iter_mut()
+            .find(|s| s.scheme == SchemeKey::H4 && s.method == PublishedMethod::Acqr)
+            .unwrap()
+            .flagged = vec![(BetaSource::Paper, 0.2)];
+        assert!(!by_id(&findings(&[e]), "T3c").holds);
+        // T4: the GridWorld ensemble at target.
+        let mut e = good();
+        for u in e
+            .users
+            .iter_mut()
+            .filter(|u| u.method == PublishedMethod::Ensemble && u.env == Env::GridWorld)
+        {
+            u.coverage = 0.95;
+        }
+        assert!(!by_id(&findings(&[e]), "T4a").holds);
+        // T5: without flagged steps there is no test, and that is not a pass.
+        let f = findings(&[good()]);
+        let t5 = by_id(&f, "T5");
+        assert!(!t5.holds && t5.detail.contains("no test"), "{}", t5.detail);
         // Nothing to judge on is not a pass.
-        assert!(findings(&[]).iter().all(|f| !f.holds));
-        // Other methods (our exact ACQR) do not enter the paper's findings.
-        let exact = vec![run(
-            Env::Goal,
-            Context::LatentPreferences,
-            Who::Alice,
-            MethodKind::Acqr,
-            0.9,
-            (0.02, 0.01),
-        )];
-        assert!(findings(&exact).iter().all(|f| !f.holds));
+        let empty = Evidence {
+            source: DataSource::Authors,
+            betas: vec![BetaSource::Paper],
+            users: vec![],
+            schemes: vec![],
+        };
+        assert!(findings(&[empty]).iter().all(|f| !f.holds));
+    }
+
+    #[test]
+    fn beta_dependent_claims_are_judged_at_each_beta() {
+        let mut e = good();
+        e.betas = BetaSource::ALL.to_vec();
+        let f = findings(&[e]);
+        let t2: Vec<_> = f.iter().filter(|x| x.id == "T2").map(|x| x.beta).collect();
+        assert_eq!(t2, [Some(BetaSource::Paper), Some(BetaSource::Derived)]);
+        assert_eq!(by_id(&f, "T1a").beta, None);
+        // No derived-beta runs in this evidence: those claims have nothing to judge.
+        let t5d = f
+            .iter()
+            .find(|x| x.id == "T5" && x.beta == Some(BetaSource::Derived))
+            .unwrap();
+        assert!(!t5d.holds && t5d.detail == "no ACQR runs");
     }
 }

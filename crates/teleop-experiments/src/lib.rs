@@ -14,6 +14,7 @@
 #![deny(missing_docs)]
 
 mod compare;
+mod error_test;
 mod figures;
 mod findings;
 mod keys;
@@ -30,7 +31,8 @@ pub use compare::{
     WarmStartSource, compare, compared_methods, human_annotation, human_beta, paper_compare_runs,
     pool,
 };
-pub use findings::{Finding, findings};
+pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P};
+pub use findings::{Evidence, Finding, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use paper_data::{
     PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, find_paper_data,
@@ -43,6 +45,7 @@ pub use replay::{
 };
 pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{
-    ConformanceRow, Figure, NoProgress, Progress, ReproduceOptions, Results, RunResult,
-    SchemeResult, reproduce,
+    BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Figure, FigureGroup,
+    JoystickMapSummary, LabelingCost, Loso, LosoRow, NetworkSummary, NoProgress, PidSetting,
+    Progress, ReproduceOptions, Results, RunResult, SchemeResult, quantile, reproduce,
 };

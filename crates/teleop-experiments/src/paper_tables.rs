@@ -56,10 +56,20 @@ struct ErrorEntry {
     row: PaperErrorRow,
 }
 
+/// One row of the paper's Labeling Cost table (Table VI).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PaperLabelingCost {
+    /// The human operator (`h2`..`h4`).
+    pub operator: String,
+    /// Average query response time, seconds.
+    pub seconds_per_query: f64,
+}
+
 #[derive(Debug, Deserialize)]
 struct PaperTables {
     coverage: Vec<CoverageEntry>,
     prediction_error: Vec<ErrorEntry>,
+    labeling_cost: Vec<PaperLabelingCost>,
 }
 
 fn tables() -> Result<&'static PaperTables> {
@@ -97,6 +107,11 @@ pub fn paper_error_row(env: Env, context: Context, user: Who) -> Result<Option<P
         .map(|r| r.row))
 }
 
+/// The paper's Labeling Cost table (Table VI), in its order.
+pub fn paper_labeling_cost() -> Result<&'static [PaperLabelingCost]> {
+    Ok(&tables()?.labeling_cost)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -107,6 +122,12 @@ mod tests {
         // 3 environments x (Alice, Bob latent; Alice control) x 3 algorithms.
         assert_eq!(t.coverage.len(), 27);
         assert_eq!(t.prediction_error.len(), 9);
+        let cost = paper_labeling_cost().unwrap();
+        let ops: Vec<(&str, f64)> = cost
+            .iter()
+            .map(|c| (c.operator.as_str(), c.seconds_per_query))
+            .collect();
+        assert_eq!(ops, [("h2", 10.0), ("h3", 8.0), ("h4", 7.0)]);
         let c = paper_coverage_cell(
             Env::Goal,
             Context::LatentPreferences,

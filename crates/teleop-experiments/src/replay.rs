@@ -137,6 +137,9 @@ pub struct ReplayOutcome {
     /// The calibrator's state after the replay (the last model's, when
     /// pooled), to save for a returning user.
     pub state: CalibratorState,
+    /// Each model's own summary, in order (one entry for a single model).
+    /// The per-network t-tests live here: see [`replay_pooled`].
+    pub per_model: Vec<RunSummary>,
 }
 
 /// Checks that `data` has the columns the model needs.
@@ -243,7 +246,10 @@ pub fn replay(
 struct Pass<'a> {
     data: &'a Transitions,
     opts: &'a ReplayOptions,
+    /// Every model's steps.
     metrics: RunMetrics,
+    /// The current model's steps.
+    model_metrics: RunMetrics,
     trace: Vec<TraceRow>,
     crossed: u64,
     truth: Vec<f64>,
@@ -264,6 +270,7 @@ impl Pass<'_> {
         for range in data.trajectories() {
             session.start_trajectory();
             self.metrics.start_trajectory();
+            self.model_metrics.start_trajectory();
             for i in range {
                 let row = || format!("{}: row {}", data.source().display(), i + 1);
                 let d = session
@@ -279,11 +286,9 @@ impl Pass<'_> {
                 if let Some(s) = published_size {
                     step.interval_size = s;
                 }
-                self.metrics.record(
-                    &step,
-                    flagged,
-                    prediction_error(&mean, &self.truth, paper_exact),
-                );
+                let error = prediction_error(&mean, &self.truth, paper_exact);
+                self.metrics.record(&step, flagged, error);
+                self.model_metrics.record(&step, flagged, error);
                 self.trace.push(trace_row(
                     data,
                     i,
@@ -306,6 +311,10 @@ impl Pass<'_> {
 /// network's coverage is decided by a handful of steps; pooling several shows what the method
 /// does rather than what one initialisation happened to do. With several models the trace's
 /// trajectory keys are prefixed `net{k}/`.
+///
+/// The pooled (model, step) pairs are replicates of the same user steps, not independent
+/// samples, so with several models the pooled summary carries no t-test; each model's own
+/// summary (with its test over the user's steps) is in [`ReplayOutcome::per_model`].
 pub fn replay_pooled(
     models: &[ReplayModel],
     data: &Transitions,
@@ -327,11 +336,13 @@ pub fn replay_pooled(
         data,
         opts,
         metrics: RunMetrics::new(),
+        model_metrics: RunMetrics::new(),
         trace: Vec::with_capacity(data.len() * models.len()),
         crossed: 0,
         truth: Vec::with_capacity(dims.action),
     };
     let mut last: Option<(ValidMethodSpec, PredictorKind, CalibratorState)> = None;
+    let mut per_model = Vec::with_capacity(models.len());
     for (k, model) in models.iter().enumerate() {
         let pass_start = pass.trace.len();
         let (settings, kind, state) = match model {
@@ -365,6 +376,7 @@ pub fn replay_pooled(
                 r.trajectory = format!("net{k}/{}", r.trajectory);
             }
         }
+        per_model.push(std::mem::take(&mut pass.model_metrics).summary(settings.method()));
         last = Some((settings.method().clone(), kind, state));
     }
     let Some((method, predictor, state)) = last else {
@@ -373,17 +385,23 @@ pub fn replay_pooled(
     if pass.metrics.errs().is_empty() {
         bail!("{}: no rows to replay", data.source().display());
     }
+    let mut summary = pass.metrics.summary(&method);
+    if models.len() > 1 {
+        summary.ttest = None;
+        summary.welch_ttest = None;
+    }
     Ok(ReplayOutcome {
         report: ReplayReport {
             method: opts.settings.method().name(),
             predictor,
             paper_exact: opts.paper_exact(),
             beta: opts.settings.beta(),
-            summary: pass.metrics.summary(&method),
+            summary,
             n_crossed_quantiles: pass.crossed,
         },
         trace: pass.trace,
         state,
+        per_model,
     })
 }
 

@@ -3,9 +3,10 @@
 use conformal::{MethodKind, RunSummary};
 use teleop_model::PredictorKind;
 
+use crate::error_test::ErrorTest;
 use crate::keys::{Context, Env, Who};
 use crate::replay::ReplayReport;
-use crate::reproduce::RunResult;
+use crate::reproduce::{BetaSource, RunResult};
 
 /// A run with `coverage` and the mean prediction error at flagged and
 /// unflagged steps `errors`; the ensemble predictor for `qr`, as reproduce
@@ -28,6 +29,9 @@ pub(crate) fn run(
         context,
         user,
         method,
+        beta_source: BetaSource::Paper,
+        error_test: ErrorTest::of(&[], 100),
+        per_network: Vec::new(),
         report: ReplayReport {
             method: method.name(),
             predictor,
@@ -50,6 +54,9 @@ pub(crate) fn run(
                 std_prediction_error_at_certain_states: 0.001,
                 ttest: None,
                 welch_ttest: None,
+                mean_alpha: Some(0.1),
+                mean_lambda: Some(1.0),
+                trajectory_coverage: vec![coverage, coverage],
             },
             n_crossed_quantiles: 0,
         },

@@ -397,33 +397,20 @@ struct LabelsRequest {
 /// Name of the labeling-cost summary in the labels folder.
 const COST_SUMMARY: &str = "labeling-cost.csv";
 
-/// Per person: queries and seconds, from the cost summary file.
+/// Per person: queries and seconds, from the per-query cost files (the
+/// reader `cteleop reproduce --labels` uses for the paper's Table VI). An
+/// unreadable folder or file gives no rows: the table is informational, and
+/// the files themselves are the record.
 fn cost_table(dir: &Path) -> Vec<Value> {
-    let mut people: Vec<(String, u64, f64)> = Vec::new();
-    let Ok(mut csv) = csv::Reader::from_path(dir.join(COST_SUMMARY)) else {
-        return Vec::new();
+    let costs = match teleop_data::read_query_costs(dir) {
+        Ok(c) => c,
+        Err(_) => return Vec::new(),
     };
-    for record in csv.records().flatten() {
-        let (Some(person), Some(n), Some(secs)) = (record.get(0), record.get(2), record.get(3))
-        else {
-            continue;
-        };
-        let (Ok(n), Ok(secs)) = (n.parse::<u64>(), secs.parse::<f64>()) else {
-            continue;
-        };
-        match people.iter_mut().find(|p| p.0 == person) {
-            Some(p) => {
-                p.1 += n;
-                p.2 += secs;
-            }
-            None => people.push((person.to_string(), n, secs)),
-        }
-    }
-    people
+    teleop_data::cost_per_person(&costs)
         .into_iter()
-        .map(|(person, n, secs)| {
-            json!({"person": person, "queries": n, "seconds": secs,
-                   "seconds_per_query": if n > 0 { secs / n as f64 } else { 0.0 }})
+        .map(|p| {
+            json!({"person": p.person, "queries": p.queries, "seconds": p.seconds,
+                   "seconds_per_query": p.seconds_per_query, "median_seconds": p.median_seconds})
         })
         .collect()
 }
@@ -481,10 +468,14 @@ fn write_labels(dir: &Path, req: &LabelsRequest) -> Result<Value> {
     b.build()
         .write_csv(&csv_path)
         .map_err(|_| invalid("could not write the labels CSV"))?;
-    let cost = dir.join(format!("{}-{stamp}-cost.csv", req.person));
+    let cost = dir.join(format!(
+        "{}-{stamp}{}",
+        req.person,
+        teleop_data::COST_FILE_SUFFIX
+    ));
     teleop_data::write_atomic(&cost, |w| {
         let mut out = csv::Writer::from_writer(w);
-        out.write_record(["person", "query", "group", "traj", "t", "seconds"])?;
+        out.write_record(teleop_data::COST_COLUMNS)?;
         for (i, x) in req.labels.iter().enumerate() {
             out.write_record([
                 req.person.clone(),

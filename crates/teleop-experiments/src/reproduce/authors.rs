@@ -1,34 +1,56 @@
 //! Stage 4: replay every run the authors published, in their arithmetic and
-//! with our exact calibrator, beside their numbers.
+//! with our exact calibrator, beside their numbers; keep what the takeaways
+//! need (flags, alpha_t, lambda_t, the error test) and draw each ACQR run's
+//! figures from the replay.
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context as _, Result};
 use conformal::MethodKind;
+use teleop_data::Transitions;
 
-use super::{ConformanceRow, Progress};
+use super::beta::BetaSource;
+use super::joystick::{JoystickMapSummary, calibrated_lambda, has_joystick_map, joystick_map};
+use super::run_figures::{RunFigures, walls};
+use super::{ConformanceRow, Figure, FigureGroup, Progress};
+use crate::error_test::ErrorTest;
+use crate::figures::{self, BetaLine};
+use crate::keys::{Context, Env, setting_label};
 use crate::paper_data::{PublishedMethod, published_runs, read_published};
-use crate::replay::replay;
+use crate::replay::{ReplayModel, TraceRow, replay};
+
+/// What replaying the authors' runs produced.
+pub(crate) struct Replayed {
+    pub rows: Vec<ConformanceRow>,
+    pub figures: Vec<Figure>,
+    pub joystick_maps: Vec<JoystickMapSummary>,
+}
 
 /// Every published run under `root`, replayed paper-exactly (and, for ACQR,
 /// with the exact calibrator too).
-pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Vec<ConformanceRow>> {
+pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Replayed> {
     let runs = published_runs();
     progress.start("replay the authors' published runs", runs.len() as u64);
     let mut rows = Vec::new();
-    for run in runs {
+    let mut traces: Vec<(String, PublishedMethod, Vec<TraceRow>)> = Vec::new();
+    for run in &runs {
         let published = read_published(&root.join(&run.results))?;
         let data = run.load_data(root)?;
         let model = run.load_model(root)?;
-        let r = replay(&model, &data, &run.options(run.method.paper_method())?)?
-            .report
-            .summary;
+        let outcome = replay(&model, &data, &run.options(run.method.paper_method())?)?;
+        let r = &outcome.report.summary;
         let exact = (run.method == PublishedMethod::Acqr)
             .then(|| replay(&model, &data, &run.options(MethodKind::Acqr)?))
             .transpose()?
             .map(|o| o.report.summary);
+        let n = r.n_steps.max(1) as f64;
         rows.push(ConformanceRow {
             run: run.label(),
+            env: run.env,
+            context: run.context,
+            user: run.user,
+            method: run.method,
+            beta: run.beta,
             published_coverage: published.coverage,
             coverage: r.coverage,
             published_size: published.mean_interval_size,
@@ -37,9 +59,149 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Ve
             t: published.t_statistic.and(r.ttest.map(|t| t.statistic)),
             exact_aci_coverage: exact.as_ref().map(|d| d.coverage),
             exact_aci_unbounded: exact.as_ref().map(|d| d.n_unbounded),
+            fraction_flagged: r.n_flagged as f64 / n,
+            mean_alpha: r.mean_alpha,
+            mean_lambda: r.mean_lambda,
+            mean_error_flagged: r.mean_prediction_error_at_uncertain_states,
+            mean_error_unflagged: r.mean_prediction_error_at_certain_states,
+            error_test: (run.method == PublishedMethod::Acqr)
+                .then(|| ErrorTest::of(&outcome.per_model, data.len() as u64)),
+            trajectory_coverage: r.trajectory_coverage.clone(),
         });
+        if run.method != PublishedMethod::Ensemble {
+            traces.push((run.key().to_string(), run.method, outcome.trace));
+        }
         progress.advance(1, &run.label());
     }
     progress.finish();
-    Ok(rows)
+    let mut figures = Vec::new();
+    let mut joystick_maps = Vec::new();
+    for run in runs.iter().filter(|r| r.method == PublishedMethod::Acqr) {
+        let key = run.key().to_string();
+        let trace_of = |m: PublishedMethod| {
+            traces
+                .iter()
+                .find(|(k, method, _)| *k == key && *method == m)
+                .map(|t| t.2.as_slice())
+        };
+        let (Some(acqr), Some(qr)) = (
+            trace_of(PublishedMethod::Acqr),
+            trace_of(PublishedMethod::Qr),
+        ) else {
+            continue;
+        };
+        let data = run.load_data(root)?;
+        let stem = format!("authors_{}", key.replace('/', "_"));
+        if has_joystick_map(run.env, run.context, run.user)
+            && let (ReplayModel::Quantile(net), Some(lambda)) =
+                (run.load_model(root)?, calibrated_lambda(acqr))
+        {
+            let (figure, summary) = joystick_map(
+                &format!(
+                    "{} {} (authors')",
+                    setting_label(run.env, run.context),
+                    run.user
+                ),
+                &stem,
+                &net,
+                &data,
+                lambda,
+            )?;
+            figures.push(figure);
+            joystick_maps.push(summary);
+        }
+        figures.extend(
+            RunFigures {
+                label: format!(
+                    "authors' {} {}",
+                    setting_label(run.env, run.context),
+                    run.user
+                ),
+                stem,
+                env: run.env,
+                context: run.context,
+                data: &data,
+                acqr,
+                qr,
+                lines: vec![BetaLine {
+                    name: BetaSource::Paper.label().into(),
+                    value: run.beta,
+                }],
+                group: FigureGroup::AuthorsRuns,
+                rolling: vec![("ACQR".into(), acqr), ("QR".into(), qr)],
+            }
+            .draw()?,
+        );
+    }
+    figures.extend(training_panels(root)?);
+    Ok(Replayed {
+        rows,
+        figures,
+        joystick_maps,
+    })
+}
+
+/// The demonstrations of a GridWorld training file as cell paths. The
+/// authors' `train.csv` numbers its rows straight through (`t` never
+/// restarts), so a demonstration ends where the agent jumps: consecutive
+/// cells more than one move apart.
+fn demonstrations(data: &Transitions) -> Vec<Vec<(f64, f64)>> {
+    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+    for i in 0..data.len() {
+        let p = (data.state(i)[0], data.state(i)[1]);
+        match out.last_mut() {
+            Some(path)
+                if path
+                    .last()
+                    .is_some_and(|q| (p.0 - q.0).abs() + (p.1 - q.1).abs() <= 1.0) =>
+            {
+                path.push(p)
+            }
+            _ => out.push(vec![p]),
+        }
+    }
+    out
+}
+
+/// The authors' GridWorld training sets (the only D_train they published),
+/// each demonstration coloured by the side of the obstacle it passes (latent
+/// preferences) or in one colour (control precision).
+fn training_panels(root: &Path) -> Result<Vec<Figure>> {
+    let mut out = Vec::new();
+    for context in [Context::LatentPreferences, Context::ControlPrecision] {
+        let path = root
+            .join("gridworld")
+            .join(context.name())
+            .join("train.csv");
+        let data =
+            Transitions::read_csv(&path).with_context(|| format!("reading {}", path.display()))?;
+        let paths: Vec<(usize, Vec<(f64, f64)>)> = demonstrations(&data)
+            .into_iter()
+            .map(|pts| {
+                let above = pts.iter().any(|p| p.1 > 12.5);
+                let group = usize::from(context == Context::LatentPreferences && !above);
+                (group, pts)
+            })
+            .collect();
+        let label = setting_label(Env::GridWorld, context);
+        out.push(Figure {
+            group: FigureGroup::TrainingData,
+            name: format!("authors_dtrain_{}", label.replace('/', "_")),
+            caption: format!(
+                "D_train of {label} from the authors' data ({} demonstrations of their train.csv{}). They published no 7-DoF training trajectories.",
+                paths.len(),
+                if context == Context::LatentPreferences {
+                    "; blue above the obstacle, red below"
+                } else {
+                    ""
+                }
+            ),
+            svg: figures::grid_paths_svg(
+                &format!("authors' D_train, {label}"),
+                &paths,
+                &walls(context),
+            )?,
+        });
+    }
+    Ok(out)
 }

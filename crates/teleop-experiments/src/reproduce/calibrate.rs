@@ -5,20 +5,23 @@ use std::path::Path;
 
 use anyhow::{Context as _, Result};
 use conformal::MethodKind;
-use teleop_data::Transitions;
 use teleop_model::PredictorKind;
 use teleop_session::SessionSettings;
-use teleop_sim::{Gen3, GenerateSpec, generate, joints_from_slice};
+use teleop_sim::{GenerateSpec, generate};
 
+use super::beta::{BetaSource, DerivedBeta};
+use super::joystick::{JoystickMapSummary, calibrated_lambda, has_joystick_map, joystick_map};
+use super::run_figures::RunFigures;
 use super::setting::{SeedKey, Setting};
 use super::train::Trained;
-use super::{Figure, Progress, ReproduceOptions, RunResult};
+use super::{Figure, FigureGroup, NetworkSummary, Progress, ReproduceOptions, RunResult};
 use crate::compare::CompareRun;
-use crate::figures;
-use crate::keys::{Env, RunKey, Who};
+use crate::error_test::ErrorTest;
+use crate::figures::BetaLine;
+use crate::keys::{RunKey, Who};
 use crate::paper_data::PublishedMethod;
 use crate::paper_tables::paper_coverage_cell;
-use crate::replay::{ReplayModel, ReplayOptions, TraceRow, replay_pooled};
+use crate::replay::{ReplayModel, ReplayOptions, ReplayOutcome, replay_pooled};
 
 /// The runs of the paper's coverage tables, per user: its ACQR and QR (the
 /// published loops, on the setting's pool of controllers), its ensemble
@@ -45,6 +48,16 @@ pub(crate) fn paper_algorithm(
     }
 }
 
+/// How the report names a run of [`RUNS`].
+pub(crate) fn run_name(method: MethodKind, predictor: PredictorKind) -> &'static str {
+    match paper_algorithm(method, predictor) {
+        Some(PublishedMethod::Acqr) => "ACQR",
+        Some(PublishedMethod::Qr) => "QR",
+        Some(PublishedMethod::Ensemble) => "Ensemble",
+        None => "ACQR, exact ACI",
+    }
+}
+
 /// Replay options of `method` at `beta`.
 pub(crate) fn replay_opts(method: MethodKind, beta: f64) -> Result<ReplayOptions> {
     let settings = SessionSettings::new()
@@ -57,36 +70,81 @@ pub(crate) fn replay_opts(method: MethodKind, beta: f64) -> Result<ReplayOptions
 /// What calibrating one setting produced.
 pub(crate) struct Calibrated {
     pub runs: Vec<RunResult>,
+    /// The paper's ACQR per user at the derived beta.
+    pub derived_runs: Vec<RunResult>,
     pub figures: Vec<Figure>,
     /// Each user's data, as a comparison run of the setting's first controller.
     pub compare_runs: Vec<CompareRun>,
+    /// The joystick uncertainty maps drawn (goal and cup, latent preferences, Alice).
+    pub joystick_maps: Vec<JoystickMapSummary>,
+}
+
+/// A setting's pool of controllers as replay models.
+pub(crate) fn pool_of(trained: &Trained) -> Vec<ReplayModel> {
+    trained
+        .controllers
+        .iter()
+        .cloned()
+        .map(ReplayModel::Quantile)
+        .collect()
+}
+
+/// One run's result from its replay.
+fn run_result(
+    setting: &Setting,
+    user: Who,
+    method: MethodKind,
+    beta_source: BetaSource,
+    outcome: &ReplayOutcome,
+    distinct_steps: usize,
+) -> Result<RunResult> {
+    let predictor = outcome.report.predictor;
+    let paper = match (beta_source, paper_algorithm(method, predictor)) {
+        (BetaSource::Paper, Some(a)) => paper_coverage_cell(setting.env, setting.context, user, a)?,
+        _ => None,
+    };
+    let per_network = if outcome.per_model.len() > 1 {
+        outcome.per_model.iter().map(NetworkSummary::of).collect()
+    } else {
+        Vec::new()
+    };
+    Ok(RunResult {
+        env: setting.env,
+        context: setting.context,
+        user,
+        method,
+        beta_source,
+        report: outcome.report.clone(),
+        error_test: ErrorTest::of(&outcome.per_model, distinct_steps as u64),
+        per_network,
+        paper,
+    })
 }
 
 /// Generates each target user's data (saved under `out/data`), replays it
-/// with every method of [`RUNS`] and draws the user's figures.
+/// with every method of [`RUNS`] (and the paper's ACQR at the derived beta)
+/// and draws the user's figures.
 pub(crate) fn calibrate(
     setting: &Setting,
     trained: &Trained,
+    betas: &DerivedBeta,
     model_path: &Path,
     opts: &ReproduceOptions,
     out: &Path,
     progress: &mut dyn Progress,
 ) -> Result<Calibrated> {
-    let pool: Vec<ReplayModel> = trained
-        .controllers
-        .iter()
-        .cloned()
-        .map(ReplayModel::Quantile)
-        .collect();
+    let pool = pool_of(trained);
     let ensemble = [ReplayModel::Ensemble(trained.ensemble.clone())];
     let mut done = Calibrated {
         runs: Vec::new(),
+        derived_runs: Vec::new(),
         figures: Vec::new(),
         compare_runs: Vec::new(),
+        joystick_maps: Vec::new(),
     };
     progress.start(
         &format!("calibrate {}", setting.label()),
-        (setting.users().len() * RUNS.len()) as u64,
+        (setting.users().len() * (RUNS.len() + 1)) as u64,
     );
     for &user in setting.users() {
         let mut spec = GenerateSpec::new(
@@ -124,130 +182,75 @@ pub(crate) fn calibrate(
                 _ => pool.as_slice(),
             };
             let outcome = replay_pooled(models, &data, &replay_opts(method, setting.beta)?)?;
-            let paper = match paper_algorithm(method, predictor) {
-                Some(a) => paper_coverage_cell(setting.env, setting.context, user, a)?,
-                None => None,
-            };
-            done.runs.push(RunResult {
-                env: setting.env,
-                context: setting.context,
+            done.runs.push(run_result(
+                setting,
                 user,
                 method,
-                report: outcome.report,
-                paper,
-            });
+                BetaSource::Paper,
+                &outcome,
+                data.len(),
+            )?);
             traces.push(outcome.trace);
             progress.advance(1, method.name());
         }
-        done.figures
-            .extend(figures_for(setting, user, &data, &traces[0], &traces[1])?);
+        let derived = replay_pooled(
+            &pool,
+            &data,
+            &replay_opts(MethodKind::AcqrPaper, betas.derived)?,
+        )?;
+        done.derived_runs.push(run_result(
+            setting,
+            user,
+            MethodKind::AcqrPaper,
+            BetaSource::Derived,
+            &derived,
+            data.len(),
+        )?);
+        progress.advance(1, "acqr-paper at the derived beta");
+        let stem = format!("{}_{user}", setting.label().replace('/', "_"));
+        if has_joystick_map(setting.env, setting.context, user)
+            && let (Some(net), Some(lambda)) =
+                (trained.controllers.first(), calibrated_lambda(&traces[0]))
+        {
+            let (figure, summary) = joystick_map(
+                &format!("{} {user} (ours)", setting.label()),
+                &format!("{stem}_ours"),
+                net,
+                &data,
+                lambda,
+            )?;
+            done.figures.push(figure);
+            done.joystick_maps.push(summary);
+        }
+        done.figures.extend(
+            RunFigures {
+                label: format!("{} {user}", setting.label()),
+                stem,
+                env: setting.env,
+                context: setting.context,
+                data: &data,
+                acqr: &derived.trace,
+                qr: &traces[1],
+                lines: vec![
+                    BetaLine {
+                        name: BetaSource::Derived.label().into(),
+                        value: betas.derived,
+                    },
+                    BetaLine {
+                        name: BetaSource::Paper.label().into(),
+                        value: betas.paper,
+                    },
+                ],
+                group: FigureGroup::OurRuns,
+                rolling: RUNS
+                    .iter()
+                    .zip(&traces)
+                    .map(|(&(m, p), t)| (run_name(m, p).to_string(), t.as_slice()))
+                    .collect(),
+            }
+            .draw()?,
+        );
     }
     progress.finish();
     Ok(done)
-}
-
-fn first_trajectory(trace: &[TraceRow]) -> Vec<&TraceRow> {
-    match trace.first() {
-        Some(f) => trace
-            .iter()
-            .take_while(|r| r.trajectory == f.trajectory)
-            .collect(),
-        None => Vec::new(),
-    }
-}
-
-/// The joint whose intended action varies most over `rows`.
-fn busiest_joint(rows: &[&TraceRow]) -> usize {
-    let dim = rows.first().map_or(0, |r| r.truth.len());
-    (0..dim)
-        .max_by(|&a, &b| {
-            let var = |d: usize| {
-                let m = rows.iter().map(|r| r.truth[d]).sum::<f64>() / rows.len() as f64;
-                rows.iter().map(|r| (r.truth[d] - m).powi(2)).sum::<f64>()
-            };
-            var(a).total_cmp(&var(b))
-        })
-        .unwrap_or(0)
-}
-
-fn path_points(env: Env, data: &Transitions, rows: usize) -> Result<Vec<(f64, f64)>> {
-    let arm = Gen3::new();
-    (0..rows)
-        .map(|i| match env {
-            Env::GridWorld => Ok((data.state(i)[0], data.state(i)[1])),
-            _ => {
-                let q = joints_from_slice(&data.state(i)[..7])?;
-                let p = arm.position(&q);
-                Ok((p.x, p.y))
-            }
-        })
-        .collect()
-}
-
-/// A user's three figures: ACQR's calibration state, ACQR's against QR's
-/// intervals, the path with flagged steps.
-fn figures_for(
-    setting: &Setting,
-    user: Who,
-    data: &Transitions,
-    acqr: &[TraceRow],
-    qr: &[TraceRow],
-) -> Result<Vec<Figure>> {
-    let label = format!("{} {user}", setting.label());
-    let stem = format!("{}_{user}", setting.label().replace('/', "_"));
-    let a = first_trajectory(acqr);
-    let q = first_trajectory(qr);
-    let joint = busiest_joint(&a);
-    let flagged: Vec<bool> = a.iter().map(|r| r.flagged).collect();
-    let pts = path_points(setting.env, data, a.len())?;
-    let (x_desc, y_desc, square) = match setting.env {
-        Env::GridWorld => ("x (cell)", "y (cell)", Some((-0.5, 24.5))),
-        _ => ("x (m)", "y (m)", None),
-    };
-    Ok(vec![
-        Figure {
-            name: format!("{stem}_state"),
-            caption: format!(
-                "{label}: ACQR's alpha_t, lambda_t and U_t over the first trajectory; beta = {} and flagged steps (orange band) marked.",
-                setting.beta
-            ),
-            svg: figures::calibration_state_svg(
-                &format!("{label}: calibration over time"),
-                &a,
-                setting.beta,
-            )?,
-        },
-        Figure {
-            name: format!("{stem}_intervals"),
-            caption: format!(
-                "{label}: calibrated (ACQR) and uncalibrated (QR) intervals of action {joint} against the intended action."
-            ),
-            svg: figures::intervals_svg(
-                &format!("{label}: intervals, action {joint}"),
-                &a,
-                &q,
-                joint,
-            )?,
-        },
-        Figure {
-            name: format!("{stem}_path"),
-            caption: format!(
-                "{label}: the first trajectory ({}), flagged steps (U > {}) in orange.",
-                if setting.env == Env::GridWorld {
-                    "GridWorld cells"
-                } else {
-                    "end effector seen from above"
-                },
-                setting.beta
-            ),
-            svg: figures::path_svg(
-                &format!("{label}: flagged steps"),
-                &pts,
-                &flagged,
-                x_desc,
-                y_desc,
-                square,
-            )?,
-        },
-    ])
 }

@@ -10,9 +10,10 @@ use teleop_data::Transitions;
 use teleop_model::QuantileController;
 use teleop_sim::{Counts, GenerateSpec, generate};
 
+use super::beta::BetaSource;
 use super::calibrate::replay_opts;
 use super::setting::SeedKey;
-use super::{Figure, Progress, ReproduceOptions, SchemeResult};
+use super::{Figure, FigureGroup, Progress, ReproduceOptions, SchemeResult};
 use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
 use crate::figures;
 use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who};
@@ -26,15 +27,20 @@ fn scheme_rows(
     model: &ReplayModel,
     data: &Transitions,
     methods: &[MethodKind],
+    derived_beta: Option<f64>,
 ) -> Result<Vec<SchemeResult>> {
     let beta = human_beta(goal);
     methods
         .iter()
         .map(|&method| {
-            let r = replay(model, data, &replay_opts(method, beta)?)?
-                .report
-                .summary;
+            let outcome = replay(model, data, &replay_opts(method, beta)?)?;
+            let r = &outcome.report.summary;
             let n = r.n_steps.max(1) as f64;
+            let uncertainty: Vec<f64> = outcome.trace.iter().map(|t| t.uncertainty).collect();
+            // The monitor flags U_t > beta (unbounded steps included), so the
+            // trace gives the flags at any other beta exactly.
+            let at_derived =
+                derived_beta.map(|b| uncertainty.iter().filter(|u| **u > b).count() as f64 / n);
             Ok(SchemeResult {
                 source,
                 scheme,
@@ -45,6 +51,9 @@ fn scheme_rows(
                 fraction_flagged: r.n_flagged as f64 / n,
                 fraction_unbounded: r.n_unbounded as f64 / n,
                 beta,
+                derived_beta,
+                fraction_flagged_at_derived_beta: at_derived,
+                uncertainty,
             })
         })
         .collect()
@@ -54,6 +63,7 @@ fn scheme_rows(
 /// goal-reaching controller calibrates each trajectory afresh.
 pub(crate) fn simulated(
     model: &ReplayModel,
+    derived_beta: f64,
     opts: &ReproduceOptions,
     progress: &mut dyn Progress,
 ) -> Result<Vec<SchemeResult>> {
@@ -84,6 +94,7 @@ pub(crate) fn simulated(
                 model,
                 &part,
                 &[MethodKind::AcqrPaper, MethodKind::Acqr, MethodKind::QrPaper],
+                Some(derived_beta),
             )?);
         }
         progress.advance(1, scheme.name());
@@ -112,14 +123,17 @@ pub(crate) fn authors(root: &Path) -> Result<Vec<SchemeResult>> {
                 goal,
                 &model,
                 &data,
-                &[MethodKind::Acqr, MethodKind::AcqrPaper, MethodKind::QrPaper],
+                &[MethodKind::AcqrPaper, MethodKind::Acqr, MethodKind::QrPaper],
+                None,
             )?);
         }
     }
     Ok(rows)
 }
 
-/// Coverage bars per scheme, one figure per data source and goal.
+/// Coverage bars per scheme (paper figs. 5 and 11, right) and the monitor's
+/// flag timelines per scheme (their middle), one figure per data source and
+/// goal (the timelines once per threshold).
 pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
     let mut out = Vec::new();
     for source in [DataSource::Simulated, DataSource::Authors] {
@@ -145,20 +159,58 @@ pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
                 })
                 .collect();
             let names: Vec<String> = groups.iter().map(|g| g.name().to_string()).collect();
-            let goal = goal.label();
+            let label = goal.label();
             out.push(Figure {
-                name: format!("schemes_{source}_{goal}"),
+                group: FigureGroup::InputSchemes,
+                name: format!("schemes_{source}_{label}"),
                 caption: format!(
-                    "Coverage per input scheme, {goal} goal, {source} data (target 0.9)."
+                    "Coverage per input scheme, {label} goal, {source} data (target 0.9; paper figs. 5 and 11, right)."
                 ),
                 svg: figures::bars_svg(
-                    &format!("{source} input schemes, {goal} goal"),
+                    &format!("{source} input schemes, {label} goal"),
                     &names,
                     &series,
                     0.9,
                 )?,
             });
+            let acqr: Vec<&&SchemeResult> = rows
+                .iter()
+                .filter(|r| r.goal == goal && r.method == MethodKind::AcqrPaper)
+                .collect();
+            let Some(first) = acqr.first() else { continue };
+            let mut thresholds = vec![(BetaSource::Paper, first.beta)];
+            thresholds.extend(first.derived_beta.map(|b| (BetaSource::Derived, b)));
+            for (which, beta) in thresholds {
+                let lines: Vec<(String, Vec<bool>)> = acqr
+                    .iter()
+                    .map(|r| {
+                        (
+                            r.scheme.to_string(),
+                            r.uncertainty.iter().map(|u| *u > beta).collect(),
+                        )
+                    })
+                    .collect();
+                out.push(Figure {
+                group: FigureGroup::InputSchemes,
+                    name: format!("flags_{source}_{label}_{}", beta_stem(which)),
+                    caption: format!(
+                        "When ACQR's monitor flags, per input scheme, {label} goal, {source} data, at {which} {beta:.4} \
+                         (orange: U_t > beta; paper figs. 5 and 11, middle)."
+                    ),
+                    svg: figures::flag_timeline_svg(
+                        &format!("{source} input schemes, {label} goal: flagged steps at {which}"),
+                        &lines,
+                    )?,
+                });
+            }
         }
     }
     Ok(out)
+}
+
+fn beta_stem(b: BetaSource) -> &'static str {
+    match b {
+        BetaSource::Paper => "paper_beta",
+        BetaSource::Derived => "derived_beta",
+    }
 }

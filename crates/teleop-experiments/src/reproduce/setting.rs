@@ -111,6 +111,8 @@ pub(crate) enum SeedKey {
     Training(Setting),
     /// The simulated people of an input scheme.
     SchemeData(SchemeKey),
+    /// A fresh draw of a setting's training population, for its derived beta.
+    HeldOut(Setting),
 }
 
 impl SeedKey {
@@ -123,6 +125,7 @@ impl SeedKey {
                 10 * s.index() + 1 + u
             }
             SeedKey::Training(s) => 1000 + s.index(),
+            SeedKey::HeldOut(s) => 2000 + s.index(),
             SeedKey::SchemeData(k) => {
                 500 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
             }
@@ -153,6 +156,7 @@ mod tests {
         for s in SETTINGS {
             keys.push(SeedKey::TrainingData(s));
             keys.push(SeedKey::Training(s));
+            keys.push(SeedKey::HeldOut(s));
             keys.extend(s.users().iter().map(|&u| SeedKey::UserData(s, u)));
         }
         keys.extend(SchemeKey::ALL.map(SeedKey::SchemeData));

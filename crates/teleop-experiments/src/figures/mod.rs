@@ -6,6 +6,11 @@ use plotters::prelude::*;
 
 use crate::replay::TraceRow;
 
+mod maps;
+mod timeline;
+pub use maps::{MapPanel, heatmaps_svg};
+pub use timeline::{flag_timeline_svg, rolling_coverage_svg, strip_svg};
+
 const BLUE: RGBColor = RGBColor(31, 119, 180);
 const ORANGE: RGBColor = RGBColor(255, 127, 14);
 const RED: RGBColor = RGBColor(214, 39, 40);
@@ -20,7 +25,19 @@ type Chart<'a, 'b> = ChartContext<
 >;
 type Field = Box<dyn Fn(&TraceRow) -> f64>;
 
-fn err(e: impl std::fmt::Display) -> anyhow::Error {
+/// A threshold drawn across the U_t panel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BetaLine {
+    /// `the paper's beta`, `derived beta`.
+    pub name: String,
+    /// Its value.
+    pub value: f64,
+}
+
+/// Side of the GridWorld map in cells: its plots span -0.5 to this.
+const GRID_EXTENT: f64 = 24.5;
+
+pub(crate) fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow!("drawing a figure: {e}")
 }
 
@@ -52,9 +69,13 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// alpha_t, lambda_t and U_t over one trajectory, with beta and the flagged
-/// steps marked (paper figs. 3-6, right).
-pub fn calibration_state_svg(title: &str, rows: &[&TraceRow], beta: f64) -> Result<String> {
+/// alpha_t, lambda_t and U_t over one trajectory, with the thresholds
+/// `lines` and the flagged steps marked (paper figs. 3-6, right).
+pub fn calibration_state_svg(
+    title: &str,
+    rows: &[&TraceRow],
+    lines: &[BetaLine],
+) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (720, 520)).into_drawing_area();
@@ -75,8 +96,10 @@ pub fn calibration_state_svg(title: &str, rows: &[&TraceRow], beta: f64) -> Resu
                 .collect();
             let (mut lo, mut hi) = range(vals.iter().map(|v| v.1));
             if name == "U_t" {
-                lo = lo.min(beta * 0.9);
-                hi = hi.max(beta * 1.1);
+                for l in lines.iter().filter(|l| l.value.is_finite()) {
+                    lo = lo.min(l.value * 0.9);
+                    hi = hi.max(l.value * 1.1);
+                }
             }
             let mut chart = ChartBuilder::on(panel)
                 .margin(6)
@@ -126,15 +149,21 @@ pub fn calibration_state_svg(title: &str, rows: &[&TraceRow], beta: f64) -> Resu
                     .draw_series(LineSeries::new(segment, color.stroke_width(2)))
                     .map_err(err)?;
             }
-            if name == "U_t" {
-                chart
-                    .draw_series(LineSeries::new(
-                        [(0.0, beta), (n, beta)],
-                        BLACK.stroke_width(1),
-                    ))
-                    .map_err(err)?
-                    .label(format!("beta = {beta}"))
-                    .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
+            if name == "U_t" && !lines.is_empty() {
+                for (k, l) in lines.iter().enumerate() {
+                    // The threshold the band flags at is solid, the others dashed.
+                    let style = if k == 0 { BLACK } else { GREY };
+                    let ends = [(0.0, l.value), (n, l.value)];
+                    let drawn = if k == 0 {
+                        chart.draw_series(LineSeries::new(ends, style.stroke_width(1)))
+                    } else {
+                        chart.draw_series(DashedLineSeries::new(ends, 6, 4, style.stroke_width(1)))
+                    };
+                    drawn
+                        .map_err(err)?
+                        .label(format!("{} = {:.4}", l.name, l.value))
+                        .legend(move |(x, y)| PathElement::new([(x, y), (x + 15, y)], style));
+                }
                 legend(&mut chart, SeriesLabelPosition::UpperRight, 0.8)?;
             }
         }
@@ -220,21 +249,22 @@ pub fn intervals_svg(
 }
 
 /// A 2-D path (GridWorld cells or the end effector seen from above) with
-/// flagged steps in orange, unflagged in blue.
+/// flagged steps in orange, unflagged in blue; `walls`, for GridWorld, are
+/// the cells that cannot be entered (drawn grey on the 25 x 25 map).
 pub fn path_svg(
     title: &str,
     points: &[(f64, f64)],
     flagged: &[bool],
     x_desc: &str,
     y_desc: &str,
-    square: Option<(f64, f64)>,
+    walls: Option<&[(f64, f64)]>,
 ) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (520, 520)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let (xr, yr) = match square {
-            Some((lo, hi)) => ((lo, hi), (lo, hi)),
+        let (xr, yr) = match walls {
+            Some(_) => ((-0.5, GRID_EXTENT), (-0.5, GRID_EXTENT)),
             None => {
                 let (x0, x1) = range(points.iter().map(|p| p.0));
                 let (y0, y1) = range(points.iter().map(|p| p.1));
@@ -257,6 +287,7 @@ pub fn path_svg(
             .y_desc(y_desc)
             .draw()
             .map_err(err)?;
+        draw_walls(&mut chart, walls.unwrap_or_default())?;
         chart
             .draw_series(LineSeries::new(
                 points.iter().copied(),
@@ -294,6 +325,61 @@ pub fn path_svg(
         root.present().map_err(err)?;
     }
     Ok(svg)
+}
+
+/// Several 2-D paths on the GridWorld map (a D_train panel): each path in the
+/// colour of its group (`0` blue, `1` red), `walls` grey.
+pub fn grid_paths_svg(
+    title: &str,
+    paths: &[(usize, Vec<(f64, f64)>)],
+    walls: &[(f64, f64)],
+) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (520, 520)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(40)
+            .build_cartesian_2d(-0.5..GRID_EXTENT, -0.5..GRID_EXTENT)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x (cell)")
+            .y_desc("y (cell)")
+            .draw()
+            .map_err(err)?;
+        draw_walls(&mut chart, walls)?;
+        for (k, (group, pts)) in paths.iter().enumerate() {
+            // Small offsets keep overlapping demonstrations apart.
+            let off = (k % 7) as f64 * 0.05 - 0.15;
+            let color = if *group == 0 { BLUE } else { RED };
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|(x, y)| (x + off, y + off)),
+                    color.mix(0.6).stroke_width(2),
+                ))
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// GridWorld cells that cannot be entered, as grey squares.
+fn draw_walls(chart: &mut Chart<'_, '_>, walls: &[(f64, f64)]) -> Result<()> {
+    chart
+        .draw_series(walls.iter().map(|&(x, y)| {
+            Rectangle::new(
+                [(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)],
+                RGBColor(200, 200, 200).filled(),
+            )
+        }))
+        .map_err(err)?;
+    Ok(())
 }
 
 /// Grouped bars: one group per label, one bar per series, values in [0, 1],

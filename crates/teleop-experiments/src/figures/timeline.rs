@@ -1,0 +1,186 @@
+//! Figures over time and over trajectories: the per-scheme flag timelines
+//! (paper figs. 5 and 11, middle), rolling coverage, and the distribution of
+//! per-trajectory coverage.
+
+use anyhow::Result;
+use plotters::prelude::*;
+
+use super::{BLUE, GREEN, GREY, ORANGE, PINK, RED, err, legend};
+
+const SERIES: [RGBColor; 5] = [ORANGE, PINK, BLUE, GREEN, RED];
+
+/// One row per labelled sequence (e.g. an input scheme), one cell per step:
+/// orange where flagged, light grey where not.
+pub fn flag_timeline_svg(title: &str, rows: &[(String, Vec<bool>)]) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let height = 70 + 34 * rows.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (720, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let steps = rows.iter().map(|r| r.1.len()).max().unwrap_or(1).max(1) as f64;
+        let n = rows.len().max(1) as f64;
+        let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(26)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..steps, 0.0..n)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("step")
+            .y_labels(rows.len() * 2 + 1)
+            .y_label_formatter(&move |y| {
+                let i = y.floor() as usize;
+                if (y - i as f64 - 0.5).abs() < 0.26 {
+                    // Row 0 at the top, as read.
+                    names
+                        .get(names.len().saturating_sub(1 + i))
+                        .cloned()
+                        .unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .draw()
+            .map_err(err)?;
+        for (k, (_, flags)) in rows.iter().enumerate() {
+            let y = n - 1.0 - k as f64;
+            chart
+                .draw_series(flags.iter().enumerate().map(|(t, &f)| {
+                    let color = if f {
+                        ORANGE.filled()
+                    } else {
+                        RGBColor(225, 225, 225).filled()
+                    };
+                    Rectangle::new([(t as f64, y + 0.15), (t as f64 + 1.0, y + 0.85)], color)
+                }))
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// Lines of coverage over time (each a rolling window), with the target.
+pub fn rolling_coverage_svg(
+    title: &str,
+    series: &[(String, Vec<f64>)],
+    target: f64,
+) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 340)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let steps = series.iter().map(|s| s.1.len()).max().unwrap_or(1).max(1) as f64;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(26)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..steps, 0.0..1.05)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("step")
+            .y_desc("rolling coverage")
+            .draw()
+            .map_err(err)?;
+        for (k, (name, values)) in series.iter().enumerate() {
+            let color = SERIES[k % SERIES.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    values.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+                    color.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(name.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 15, y)], color.stroke_width(2))
+                });
+        }
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, target), (steps, target)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))
+            .map_err(err)?
+            .label(format!("target {target}"))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
+        legend(&mut chart, SeriesLabelPosition::LowerRight, 0.85)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// One column of dots per group (each dot a trajectory's coverage, spread
+/// sideways by a fixed pattern so equal values stay visible), the median as
+/// a black bar, and the target line.
+pub fn strip_svg(title: &str, groups: &[(String, Vec<f64>)], target: f64) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 360)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let n = groups.len().max(1);
+        let names: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..n as f64, 0.0..1.05)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(n * 2 + 1)
+            .x_label_formatter(&move |x| {
+                let i = x.floor() as usize;
+                if (x - i as f64 - 0.5).abs() < 0.26 {
+                    names.get(i).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("coverage of a trajectory")
+            .draw()
+            .map_err(err)?;
+        for (g, (_, values)) in groups.iter().enumerate() {
+            chart
+                .draw_series(values.iter().enumerate().map(|(k, v)| {
+                    let spread = ((k * 37) % 29) as f64 / 29.0 - 0.5;
+                    Circle::new(
+                        (g as f64 + 0.5 + 0.6 * spread, *v),
+                        2,
+                        BLUE.mix(0.5).filled(),
+                    )
+                }))
+                .map_err(err)?;
+            let mut sorted = values.clone();
+            sorted.sort_by(f64::total_cmp);
+            if let Some(m) = sorted.get(sorted.len().saturating_sub(1) / 2) {
+                chart
+                    .draw_series(LineSeries::new(
+                        [(g as f64 + 0.15, *m), (g as f64 + 0.85, *m)],
+                        BLACK.stroke_width(3),
+                    ))
+                    .map_err(err)?;
+            }
+        }
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, target), (n as f64, target)],
+                6,
+                4,
+                GREY.stroke_width(1),
+            ))
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}

@@ -1,0 +1,604 @@
+//! Writes a reproduction's `report.md`, `report.html`, `results.json` and
+//! `figures/*.svg`.
+//!
+//! The report is one list of [`Block`]s (headings, paragraphs, the
+//! findings, tables, figures) rendered twice: as Markdown and as a
+//! self-contained HTML page.
+
+mod beyond;
+mod paper;
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context as _, Result};
+use conformal::MethodKind;
+
+use crate::compare::CompareRow;
+use crate::findings::Finding;
+use crate::keys::{Context, DataSource, SchemeKey, Who};
+use crate::reproduce::{Figure, FigureGroup, Results};
+pub use paper::PAPER_TABLES;
+
+/// A table as header + rows of cells.
+pub(crate) struct Table {
+    caption: String,
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+    note: String,
+}
+
+/// One piece of the report.
+enum Block<'a> {
+    H2(String),
+    H3(String),
+    Para(String),
+    Findings(Vec<&'a Finding>),
+    Table(Table),
+    Figure(&'a Figure),
+}
+
+/// `Seed 0, quick run`.
+fn run_line(results: &Results) -> String {
+    let kind = if results.options.quick {
+        "quick"
+    } else {
+        "full"
+    };
+    format!("Seed {}, {kind} run", results.options.seed)
+}
+
+/// The values of `items`, each once, in order of first appearance.
+pub(crate) fn first_appearance<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T> {
+    let mut out = Vec::new();
+    for x in items {
+        if !out.contains(&x) {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// How the GridWorld rows were obtained, and the unit of the tests.
+fn pool_note(results: &Results) -> String {
+    let pools = results
+        .pooled_nets
+        .iter()
+        .map(|(setting, n)| format!("{n} for {setting}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!(
+        "GridWorld rows pool independently trained controllers ({pools}), each replaying \
+         every trajectory of the user (a user's trajectories there are the same 42 steps, so \
+         one network decides a row by a handful of steps); the 7-DoF rows use one controller; \
+         figures show the first. Statistics: the unit of every test is a user's step. The pooled \
+         (network, step) pairs are replicates of the same steps, not independent samples, so each \
+         network is tested on its own and a pooled row reports the median network's test, the \
+         range of t over the networks and the share with p < 0.001; no test's degrees of freedom \
+         exceed the user's steps. Student's test (as the paper's numbers were computed) and \
+         Welch's (the test its text names) are shown side by side."
+    )
+}
+
+/// A finding's line: verdict, id, threshold, claim, numbers.
+fn finding_line(f: &Finding) -> (bool, String, String) {
+    let at = f.beta.map(|b| format!(" (at {b})")).unwrap_or_default();
+    (
+        f.holds,
+        format!("{}{at}: {}", f.id, f.claim),
+        f.detail.clone(),
+    )
+}
+
+fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
+    use Context::{ControlPrecision, LatentPreferences};
+    let mut b = vec![
+        Block::Para(format!(
+            "{}. Alpha 0.1, gamma 0.005; the paper's beta per setting and a beta derived from each controller's own \
+             in-distribution data. Training rows: {}.",
+            run_line(results),
+            results
+                .training_rows
+                .iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+        Block::Para(pool_note(results)),
+        Block::H2("Findings: the paper's five takeaways".into()),
+    ];
+    for (source, heading) in [
+        (
+            DataSource::Authors,
+            "On the authors' data (their weights, recordings and human labels)",
+        ),
+        (DataSource::Simulated, "On our simulators and controllers"),
+    ] {
+        let of: Vec<&Finding> = results
+            .findings
+            .iter()
+            .filter(|f| f.source == source)
+            .collect();
+        b.push(Block::H3(heading.into()));
+        if of.is_empty() {
+            b.push(Block::Para(
+                "Not checked: the authors' data was not found (pass --paper-data DIR).".into(),
+            ));
+        } else {
+            b.push(Block::Findings(of));
+        }
+    }
+    b.extend(paper::thresholds_table(results).map(Block::Table));
+    let [cov_a, cov_b, cov_prec, err_latent, err_prec, _] = PAPER_TABLES;
+    b.push(Block::H2("The paper's tables".into()));
+    for t in [
+        paper::coverage_table(results, LatentPreferences, Who::Alice, cov_a),
+        paper::coverage_table(results, LatentPreferences, Who::Bob, cov_b),
+        paper::coverage_table(results, ControlPrecision, Who::Alice, cov_prec),
+        paper::error_table(results, LatentPreferences, err_latent)?,
+        paper::error_table(results, ControlPrecision, err_prec)?,
+        paper::labeling_cost_table(results)?,
+    ] {
+        b.push(Block::Table(t));
+    }
+    for (source, caption) in [
+        (
+            DataSource::Simulated,
+            "Coverage per input scheme: simulated people (goal reaching)",
+        ),
+        (
+            DataSource::Authors,
+            "Coverage per input scheme: the authors' real human labels (published weights)",
+        ),
+    ] {
+        b.extend(paper::scheme_table(results, source, caption).map(Block::Table));
+    }
+    b.extend(paper::conformance_table(results).map(Block::Table));
+    b.push(Block::H2("Beyond the paper".into()));
+    let all: &dyn Fn(&CompareRow) -> bool = &|_| true;
+    let alice: &dyn Fn(&CompareRow) -> bool = &|r| r.key.user() == Some(Who::Alice);
+    let bob: &dyn Fn(&CompareRow) -> bool = &|r| r.key.user() == Some(Who::Bob);
+    let published: &dyn Fn(&CompareRow) -> bool = &|r| !r.key.is_human();
+    let humans: &dyn Fn(&CompareRow) -> bool =
+        &|r| r.key.scheme().is_some_and(|s| !s.in_distribution());
+    let hstar: &dyn Fn(&CompareRow) -> bool = &|r| r.key.scheme() == Some(SchemeKey::HStar);
+    let sim_groups = [("all users", all), ("Alice", alice), ("Bob", bob)];
+    let authors_groups = [
+        ("published Alice/Bob runs", published),
+        ("human labels h1-h4", humans),
+        ("in-distribution labels hstar", hstar),
+    ];
+    b.extend(
+        beyond::trajectory_coverage_table(
+            &results.comparison_simulated,
+            "Per-trajectory coverage on the simulators",
+            &sim_groups,
+        )
+        .map(Block::Table),
+    );
+    b.extend(
+        beyond::trajectory_coverage_table(
+            &results.comparison_authors,
+            "Per-trajectory coverage on the authors' data",
+            &authors_groups,
+        )
+        .map(Block::Table),
+    );
+    b.extend(
+        results
+            .leave_one_scheme_out
+            .as_ref()
+            .map(|l| Block::Table(beyond::loso_table(l))),
+    );
+    b.extend(beyond::pooled_networks_table(results).map(Block::Table));
+    b.extend(
+        beyond::comparison_table(
+            &results.comparison_simulated,
+            "Calibrators compared on the simulators",
+            &sim_groups,
+        )
+        .map(Block::Table),
+    );
+    b.extend(
+        beyond::comparison_table(
+            &results.comparison_authors,
+            "Calibrators compared on the authors' data",
+            &authors_groups,
+        )
+        .map(Block::Table),
+    );
+    b.push(Block::H2("Figures".into()));
+    for group in FigureGroup::ALL {
+        let figs: Vec<&Figure> = results
+            .figures
+            .iter()
+            .filter(|f| f.group == group)
+            .collect();
+        if figs.is_empty() {
+            continue;
+        }
+        b.push(Block::H3(group.heading().into()));
+        b.extend(figs.into_iter().map(Block::Figure));
+    }
+    Ok(b)
+}
+
+fn markdown(results: &Results) -> Result<String> {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# conformal-teleop: reproduction of \"Conformalized Teleoperation\"\n"
+    );
+    for block in blocks(results)? {
+        match block {
+            Block::H2(h) => {
+                let _ = writeln!(s, "## {h}\n");
+            }
+            Block::H3(h) => {
+                let _ = writeln!(s, "### {h}\n");
+            }
+            Block::Para(p) => {
+                let _ = writeln!(s, "{p}\n");
+            }
+            Block::Findings(fs) => {
+                for f in fs {
+                    let (holds, claim, detail) = finding_line(f);
+                    let verdict = if holds { "holds" } else { "DOES NOT HOLD" };
+                    let _ = writeln!(s, "- {verdict} **{claim}**: {detail}");
+                }
+                let _ = writeln!(s);
+            }
+            Block::Table(t) => {
+                let _ = writeln!(s, "### {}\n", t.caption);
+                let _ = writeln!(s, "| {} |", t.header.join(" | "));
+                let _ = writeln!(s, "|{}", "---|".repeat(t.header.len()));
+                for r in &t.rows {
+                    let _ = writeln!(s, "| {} |", r.join(" | "));
+                }
+                let _ = writeln!(s, "\n{}\n", t.note);
+            }
+            Block::Figure(f) => {
+                let _ = writeln!(
+                    s,
+                    "![{}](figures/{}.svg)\n\n{}\n",
+                    f.name, f.name, f.caption
+                );
+            }
+        }
+    }
+    Ok(s)
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+fn html(results: &Results) -> Result<String> {
+    let mut s = String::new();
+    s.push_str(
+        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>conformal-teleop reproduction</title>\
+         <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><style>\
+         body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:2rem auto;max-width:1150px;padding:0 1rem;color:#222}\
+         h1{font-size:1.6rem}h2{font-size:1.2rem;margin-top:2rem;border-bottom:1px solid #ddd;padding-bottom:.2rem}h3{font-size:1rem;margin-top:1.4rem}\
+         table{border-collapse:collapse;font-size:.85rem;margin:.5rem 0}td,th{border:1px solid #ccc;padding:.25rem .5rem;text-align:right}\
+         th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}.note{color:#555;font-size:.85rem}\
+         .ok{color:#1a7f37}.bad{color:#b42318}figure{display:inline-block;margin:.5rem;vertical-align:top;max-width:740px}\
+         figcaption{font-size:.8rem;color:#444}svg{max-width:100%;height:auto}li{margin:.3rem 0}</style></head><body>\
+         <h1>Reproduction of &ldquo;Conformalized Teleoperation&rdquo;</h1>",
+    );
+    for block in blocks(results)? {
+        match block {
+            Block::H2(h) => {
+                let _ = write!(s, "<h2>{}</h2>", escape(&h));
+            }
+            Block::H3(h) => {
+                let _ = write!(s, "<h3>{}</h3>", escape(&h));
+            }
+            Block::Para(p) => {
+                let _ = write!(s, "<p class=\"note\">{}</p>", escape(&p));
+            }
+            Block::Findings(fs) => {
+                s.push_str("<ul>");
+                for f in fs {
+                    let (holds, claim, detail) = finding_line(f);
+                    let _ = write!(
+                        s,
+                        "<li><span class=\"{}\">{}</span> <b>{}</b>: {}</li>",
+                        if holds { "ok" } else { "bad" },
+                        if holds { "holds" } else { "does not hold" },
+                        escape(&claim),
+                        escape(&detail)
+                    );
+                }
+                s.push_str("</ul>");
+            }
+            Block::Table(t) => {
+                let _ = write!(s, "<h3>{}</h3><table><tr>", escape(&t.caption));
+                for h in &t.header {
+                    let _ = write!(s, "<th>{}</th>", escape(h));
+                }
+                s.push_str("</tr>");
+                for r in &t.rows {
+                    s.push_str("<tr>");
+                    for c in r {
+                        let _ = write!(s, "<td>{}</td>", escape(c));
+                    }
+                    s.push_str("</tr>");
+                }
+                let _ = write!(s, "</table><p class=\"note\">{}</p>", escape(&t.note));
+            }
+            Block::Figure(f) => {
+                // The SVG is inlined: the report opens from disk with no network.
+                let svg = match f.svg.find("<svg") {
+                    Some(i) => &f.svg[i..],
+                    None => f.svg.as_str(),
+                };
+                let _ = write!(
+                    s,
+                    "<figure>{svg}<figcaption>{}</figcaption></figure>",
+                    escape(&f.caption)
+                );
+            }
+        }
+    }
+    s.push_str("</body></html>\n");
+    Ok(s)
+}
+
+/// Writes the report files into `dir` (created if needed), each atomically.
+pub fn write_report(results: &Results, dir: &Path) -> Result<()> {
+    let figs = dir.join("figures");
+    std::fs::create_dir_all(&figs).with_context(|| format!("creating {}", figs.display()))?;
+    let write = |path: &Path, text: &str| -> Result<()> {
+        teleop_data::write_atomic(path, |w| w.write_all(text.as_bytes()))
+            .with_context(|| format!("writing {}", path.display()))
+    };
+    for f in &results.figures {
+        write(&figs.join(format!("{}.svg", f.name)), &f.svg)?;
+    }
+    write(
+        &dir.join("results.json"),
+        &(serde_json::to_string_pretty(results)? + "\n"),
+    )?;
+    write(&dir.join("report.md"), &markdown(results)?)?;
+    write(&dir.join("report.html"), &html(results)?)?;
+    Ok(())
+}
+
+/// A one-screen summary of the run, for the terminal.
+pub fn summary(results: &Results) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "coverage (target 0.9):");
+    let _ = writeln!(
+        s,
+        "{:<26} {:<6} {:>8} {:>8} {:>8} {:>10}",
+        "setting", "user", "ACQR", "QR", "Ensemble", "exact ACI"
+    );
+    let mut seen = Vec::new();
+    for r in &results.runs {
+        let key = (r.env, r.context, r.user);
+        if seen.contains(&key) {
+            continue;
+        }
+        seen.push(key);
+        let cov = |m: MethodKind| {
+            results
+                .runs
+                .iter()
+                .find(|x| (x.env, x.context, x.user) == key && x.method == m)
+                .map_or("-".to_string(), |x| {
+                    format!("{:.3}", x.report.summary.coverage)
+                })
+        };
+        let _ = writeln!(
+            s,
+            "{:<26} {:<6} {:>8} {:>8} {:>8} {:>10}",
+            r.setting(),
+            r.user.to_string(),
+            cov(MethodKind::AcqrPaper),
+            cov(MethodKind::QrPaper),
+            cov(MethodKind::Qr),
+            cov(MethodKind::Acqr)
+        );
+    }
+    if !results.conformance.is_empty() {
+        let exact = results
+            .conformance
+            .iter()
+            .filter(|c| c.coverage == c.published_coverage)
+            .count();
+        let _ = writeln!(
+            s,
+            "authors' published runs reproduced exactly: {exact}/{}",
+            results.conformance.len()
+        );
+    }
+    for f in &results.findings {
+        let at = f.beta.map(|b| format!(" at {b}")).unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "[{}] {} {} data{at}",
+            if f.holds { "ok" } else { "NO" },
+            f.id,
+            f.source
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error_test::ErrorTest;
+    use crate::keys::Env;
+    use crate::paper_tables::paper_coverage_cell;
+    use crate::reproduce::{BetaSource, DerivedBeta, LabelingCost, ReproduceOptions};
+    use crate::testing::run;
+    use conformal::TTest;
+    use paper::{coverage_table, error_table, labeling_cost_table};
+
+    fn results() -> Results {
+        let mut runs = Vec::new();
+        for (method, cov) in [
+            (MethodKind::AcqrPaper, 0.91),
+            (MethodKind::Qr, 1.0),
+            (MethodKind::QrPaper, 0.8),
+            (MethodKind::Acqr, 0.92),
+        ] {
+            let mut r = run(
+                Env::Goal,
+                Context::LatentPreferences,
+                Who::Alice,
+                method,
+                cov,
+                (0.02, 0.01),
+            );
+            r.paper = r
+                .paper_algorithm()
+                .and_then(|a| paper_coverage_cell(r.env, r.context, r.user, a).unwrap());
+            runs.push(r);
+        }
+        // The same user at the derived beta, where the monitor speaks and the
+        // test is significant; at the paper's beta it flags nothing.
+        let mut derived = runs[0].clone();
+        derived.beta_source = BetaSource::Derived;
+        derived.report.beta = 0.0123;
+        let t = |df| TTest {
+            statistic: 12.5,
+            df,
+            pvalue: 1e-30,
+        };
+        derived.error_test = ErrorTest {
+            distinct_steps: 100,
+            n_networks: 1,
+            n_untested: 0,
+            student: crate::error_test::ReplicateTest::of(&[t(98.0)]),
+            welch: crate::error_test::ReplicateTest::of(&[t(40.2)]),
+        };
+        let silent = &mut runs[0].report.summary;
+        silent.n_flagged = 0;
+        silent.mean_prediction_error_at_uncertain_states = f64::NAN;
+        Results {
+            options: ReproduceOptions {
+                quick: true,
+                seed: 3,
+                paper_data: None,
+                labels: None,
+            },
+            training_rows: vec![("goal/latent_prefs".into(), 1234)],
+            betas: vec![DerivedBeta {
+                env: Env::Goal,
+                context: Context::LatentPreferences,
+                paper: 0.05,
+                derived: 0.0123,
+                quantile: 0.95,
+                held_out_trajectories: 8,
+                held_out_steps: 800,
+            }],
+            runs,
+            runs_at_derived_beta: vec![derived],
+            schemes: Vec::new(),
+            conformance: Vec::new(),
+            comparison_simulated: Vec::new(),
+            comparison_authors: Vec::new(),
+            joystick_maps: Vec::new(),
+            leave_one_scheme_out: None,
+            labeling_cost: Vec::new(),
+            findings: Vec::new(),
+            pooled_nets: vec![("gridworld/latent_prefs".into(), 64)],
+            figures: vec![Figure {
+                name: "goal_latent_prefs_alice_state".into(),
+                caption: "A caption.".into(),
+                group: FigureGroup::OurRuns,
+                svg: "<svg></svg>".into(),
+            }],
+            seconds: 1.0,
+        }
+    }
+
+    #[test]
+    fn coverage_table_rows_are_the_papers_algorithms_with_its_values() {
+        let r = results();
+        let t = coverage_table(&r, Context::LatentPreferences, Who::Alice, "cap");
+        let names: Vec<&str> = t.rows.iter().map(|row| row[0].as_str()).collect();
+        assert_eq!(names, ["ACQR", "Ensemble", "QR", "ACQR, exact ACI (ours)"]);
+        // Goal column: ours with the paper's value beside it; the other
+        // environments have no run here.
+        assert_eq!(t.rows[0][2], "0.910 (0.919)");
+        assert_eq!(t.rows[1][2], "1.000 (1.000)");
+        assert_eq!(t.rows[2][2], "0.800 (0.821)");
+        assert_eq!(t.rows[3][2], "0.920", "our exact ACQR has no paper value");
+        assert_eq!(t.rows[0][1], "-");
+        // The ensemble's length: our 1-sigma half-width beside the paper's, then our width.
+        assert_eq!(t.rows[1][5], "0.010 (1.675); 2-sigma width 0.020");
+        // Bob has no runs at all.
+        let bob = coverage_table(&r, Context::LatentPreferences, Who::Bob, "cap");
+        assert!(bob.rows.iter().all(|row| row[1..].iter().all(|c| c == "-")));
+    }
+
+    #[test]
+    fn error_table_shows_both_betas_both_tests_and_never_nan() {
+        let t = error_table(&results(), Context::LatentPreferences, "cap").unwrap();
+        assert_eq!(t.rows.len(), 2, "the paper's ACQR at each beta");
+        assert_eq!(&t.rows[0][..2], ["goal", "alice"]);
+        assert!(
+            t.rows[0][2].starts_with("the paper's beta 0.05"),
+            "{}",
+            t.rows[0][2]
+        );
+        assert_eq!(t.rows[0][3], "no flagged steps");
+        assert!(t.rows[0][8].contains("t(5627) = 26.55"), "{}", t.rows[0][8]);
+        assert!(t.rows[1][2].starts_with("derived beta 0.0123"));
+        assert!(
+            t.rows[1][6].starts_with("t(98) = 12.50"),
+            "{}",
+            t.rows[1][6]
+        );
+        assert!(
+            t.rows[1][7].starts_with("t(40) = 12.50"),
+            "{}",
+            t.rows[1][7]
+        );
+        for row in &t.rows {
+            assert!(row.iter().all(|c| !c.contains("NaN")), "{row:?}");
+        }
+    }
+
+    #[test]
+    fn the_labeling_cost_table_has_the_papers_operators_and_ours() {
+        let mut r = results();
+        let t = labeling_cost_table(&r).unwrap();
+        let ops: Vec<&str> = t.rows.iter().map(|x| x[0].as_str()).collect();
+        assert_eq!(ops, ["H2", "H3", "H4", "ours"]);
+        assert_eq!(t.rows[0][1], "10");
+        assert!(t.rows[3][2].starts_with("not measured"));
+        r.labeling_cost = vec![LabelingCost {
+            person: "ann".into(),
+            queries: 12,
+            seconds_per_query: 4.25,
+            median_seconds: 4.0,
+        }];
+        let t = labeling_cost_table(&r).unwrap();
+        assert_eq!(t.rows[3], ["ann", "-", "4.2 (median 4.0, 12 queries)"]);
+    }
+
+    #[test]
+    fn the_report_has_every_table_and_figure() {
+        let r = results();
+        let md = markdown(&r).unwrap();
+        for caption in PAPER_TABLES {
+            assert!(md.contains(&format!("### {caption}")), "{caption}");
+        }
+        assert!(md.contains(
+            "![goal_latent_prefs_alice_state](figures/goal_latent_prefs_alice_state.svg)"
+        ));
+        assert!(md.contains("64 for gridworld/latent_prefs"));
+        assert!(md.contains("Monitor thresholds"));
+        assert!(md.contains("Not checked: the authors' data was not found"));
+        assert!(!md.contains("NaN"));
+        let page = html(&r).unwrap();
+        assert!(page.contains("<svg></svg>") && page.contains("A caption."));
+    }
+}
