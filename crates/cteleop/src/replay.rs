@@ -150,15 +150,20 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
     println!("  unbounded steps     {}", m.n_unbounded);
     println!("  flagged (U > {})  {}", r.beta, m.n_flagged);
     println!("  longest miss streak {}", m.longest_miss_streak);
-    if let Some(t) = &m.ttest {
+    if let (Some(t), Some(w)) = (&m.ttest, &m.welch_ttest) {
         println!(
-            "  error flagged {:.6} vs unflagged {:.6}: t({}) = {:.4}, p = {:.3e}",
+            "  error flagged {:.6} vs unflagged {:.6}: Student t({}) = {:.4}, p = {:.3e}; Welch t({:.1}) = {:.4}, p = {:.3e}",
             m.mean_prediction_error_at_uncertain_states,
             m.mean_prediction_error_at_certain_states,
             t.df,
             t.statistic,
-            t.pvalue
+            t.pvalue,
+            w.df,
+            w.statistic,
+            w.pvalue
         );
+    } else {
+        println!("  error test          none (fewer than two flagged or unflagged steps)");
     }
     if let Some(path) = &args.json {
         write_json(r, path)?;

@@ -66,6 +66,10 @@ fn the_issue_replay_call_prints_and_writes_the_published_numbers() {
     }
     assert_eq!(v["ttest"]["df"].as_f64(), Some(5627.0));
     assert!((v["ttest"]["statistic"].as_f64().unwrap() - 26.547).abs() < 1e-3);
+    // Welch's test (the one the paper's text names) beside Student's.
+    assert!(v["welch_ttest"]["df"].as_f64().unwrap() < 5627.0);
+    assert!(out.contains("Student t(5627) = 26.5"), "{out}");
+    assert!(out.contains("; Welch t("), "{out}");
     let trace = std::fs::read_to_string(&trace).unwrap();
     let mut lines = trace.lines();
     let header = lines.next().unwrap();

@@ -1,17 +1,27 @@
 //! The test behind Takeaway 5 (and the paper's prediction-error tables):
 //! is the prediction error at flagged steps above that at unflagged ones?
 //!
-//! The unit of the test is what is independent: a user's step. When a row
-//! pools several independently trained networks replaying the *same* user
-//! steps (GridWorld), the (network, step) pairs are replicates, not samples:
-//! testing them together multiplies the degrees of freedom by the number of
-//! networks (the `t(48382)` this replaced, where the paper has `t(754)`).
-//! So each network is tested on its own (one sample per user step, df as
-//! the paper's), and the row reports the median network's test, the range
-//! of t over the networks and the share of networks with `p < 0.001`. With
-//! one network that is exactly the paper's test.
+//! The unit of the test is what is independent: a distinct user step.
+//!
+//! - When a row pools several independently trained networks replaying the
+//!   *same* user steps (GridWorld), the (network, step) pairs are
+//!   replicates, not samples: testing them together multiplies the degrees
+//!   of freedom by the number of networks (the `t(48382)` this replaced).
+//!   So each network is tested on its own, and the row reports the median
+//!   network's test, the range of t over the networks and the share of
+//!   networks with `p < 0.001`.
+//! - Within one network, a step that recurs verbatim (the same state, input
+//!   and intended action: GridWorld users walk the same 42 cells on each of
+//!   their 18 trajectories, and every tunnel walk is the same) has the same
+//!   prediction error every time; its copies are not new observations. Each
+//!   distinct step is one sample, flagged if the monitor flagged most of its
+//!   occurrences. On the 7-DoF data almost every step is distinct and this
+//!   is the paper's test; on GridWorld its `t(754)` counts 18 copies of 42
+//!   steps.
 
-use conformal::{RunSummary, TTest};
+use std::collections::HashMap;
+
+use conformal::{TTest, student_ttest, welch_ttest};
 use serde::Serialize;
 
 /// The significance level the paper reports (`p < 0.001`).
@@ -78,16 +88,87 @@ impl ReplicateTest {
     }
 }
 
+/// One network's prediction errors, one entry per distinct user step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepErrors {
+    index: HashMap<Vec<u64>, usize>,
+    /// Per distinct step, in order of first appearance: its error, how often
+    /// it was flagged, how often it occurred.
+    steps: Vec<(f64, u32, u32)>,
+}
+
+impl StepErrors {
+    /// Records one occurrence of the step whose state, input and intended
+    /// action are `row` (compared bit for bit).
+    pub fn record(&mut self, row: impl Iterator<Item = f64>, error: f64, flagged: bool) {
+        let key: Vec<u64> = row.map(f64::to_bits).collect();
+        let k = *self.index.entry(key).or_insert_with(|| {
+            self.steps.push((error, 0, 0));
+            self.steps.len() - 1
+        });
+        let s = &mut self.steps[k];
+        s.1 += u32::from(flagged);
+        s.2 += 1;
+    }
+
+    /// The distinct steps recorded.
+    pub fn distinct(&self) -> usize {
+        self.steps.len()
+    }
+
+    /// The errors of the distinct steps flagged at most of their
+    /// occurrences, and of the others.
+    pub fn groups(&self) -> (Vec<f64>, Vec<f64>) {
+        let mut flagged = Vec::new();
+        let mut unflagged = Vec::new();
+        for &(e, f, n) in &self.steps {
+            if 2 * f > n {
+                flagged.push(e);
+            } else {
+                unflagged.push(e);
+            }
+        }
+        (flagged, unflagged)
+    }
+
+    /// Student's and Welch's tests of the two groups (`None` where a group
+    /// has fewer than two steps).
+    pub fn tests(&self) -> StepTests {
+        let (f, u) = self.groups();
+        StepTests {
+            distinct_steps: self.distinct() as u64,
+            n_flagged: f.len() as u64,
+            student: student_ttest(&f, &u).ok(),
+            welch: welch_ttest(&f, &u).ok(),
+        }
+    }
+}
+
+/// One network's tests over its distinct steps.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StepTests {
+    /// Distinct user steps (the samples).
+    pub distinct_steps: u64,
+    /// Of which flagged.
+    pub n_flagged: u64,
+    /// Student's test.
+    pub student: Option<TTest>,
+    /// Welch's test.
+    pub welch: Option<TTest>,
+}
+
 /// The flagged-vs-unflagged error test of one row, on the right unit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ErrorTest {
-    /// Independent samples: the user's steps (rows of the user's data). No
-    /// test's df reaches it.
+    /// Independent samples: the distinct steps of the user's data (a step
+    /// that recurs verbatim counts once). No test's df reaches it.
     pub distinct_steps: u64,
     /// Networks replayed (replicates of the same steps).
     pub n_networks: u64,
     /// Networks whose run had fewer than two flagged or two unflagged steps.
     pub n_untested: u64,
+    /// The most distinct flagged steps any network had.
+    pub max_flagged_steps: u64,
     /// Student's test (pooled variance), as the paper's numbers were computed.
     pub student: Option<ReplicateTest>,
     /// Welch's test (unequal variances), the test the paper's text names.
@@ -95,18 +176,35 @@ pub struct ErrorTest {
 }
 
 impl ErrorTest {
-    /// The test of a row from each network's own run over the user's
-    /// `distinct_steps` steps.
-    pub fn of(per_network: &[RunSummary], distinct_steps: u64) -> Self {
-        let student: Vec<TTest> = per_network.iter().filter_map(|s| s.ttest).collect();
-        let welch: Vec<TTest> = per_network.iter().filter_map(|s| s.welch_ttest).collect();
+    /// The test of a row from each network's own tests.
+    pub fn of(per_network: &[StepTests]) -> Self {
+        let student: Vec<TTest> = per_network.iter().filter_map(|s| s.student).collect();
+        let welch: Vec<TTest> = per_network.iter().filter_map(|s| s.welch).collect();
         Self {
-            distinct_steps,
+            distinct_steps: per_network
+                .iter()
+                .map(|s| s.distinct_steps)
+                .max()
+                .unwrap_or(0),
             n_networks: per_network.len() as u64,
             n_untested: (per_network.len() - student.len()) as u64,
+            max_flagged_steps: per_network.iter().map(|s| s.n_flagged).max().unwrap_or(0),
             student: ReplicateTest::of(&student),
             welch: ReplicateTest::of(&welch),
         }
+    }
+
+    /// Why there is no test, when there is none: `no flagged steps` or `1
+    /// distinct flagged step, too few to test`.
+    pub fn why_untested(&self) -> Option<String> {
+        if self.student.is_some() && self.welch.is_some() {
+            return None;
+        }
+        Some(match self.max_flagged_steps {
+            0 => "no flagged steps".into(),
+            1 => "1 distinct flagged step, too few to test".into(),
+            n => format!("{n} distinct flagged steps but under two unflagged, no test"),
+        })
     }
 
     /// Whether both tests show the claim (`None` when there is no test: too
@@ -122,75 +220,84 @@ impl ErrorTest {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use conformal::{IntervalKind, RunMetrics, Step, ValidMethodSpec};
 
-    fn step() -> Step {
-        Step {
-            t: 0,
-            err: false,
-            score: 0.0,
-            alpha: 0.1,
-            lambda: 1.0,
-            kind: IntervalKind::Bounded,
-            uncertainty: 1.0,
-            interval_size: 1.0,
+    /// One network's run over `n` distinct user steps repeated `copies`
+    /// times (identical trajectories): every fourth step flagged, with a
+    /// larger error there.
+    fn network(n: usize, copies: usize, shift: f64) -> StepErrors {
+        let mut m = StepErrors::default();
+        for _ in 0..copies {
+            for i in 0..n {
+                let flagged = i % 4 == 0;
+                let noise = ((i * 7919) % 13) as f64 / 13.0;
+                let e = if flagged { 1.0 + shift } else { 0.5 } + 0.3 * noise;
+                m.record([i as f64, 12.0, 1.0].into_iter(), e, flagged);
+            }
         }
-    }
-
-    /// One network's run over `n` user steps: every fourth step flagged,
-    /// with a larger error there.
-    fn network(n: usize, shift: f64) -> RunMetrics {
-        let mut m = RunMetrics::new();
-        record_network(&mut m, n, shift);
         m
-    }
-
-    fn record_network(m: &mut RunMetrics, n: usize, shift: f64) {
-        m.start_trajectory();
-        for i in 0..n {
-            let flagged = i % 4 == 0;
-            let noise = ((i * 7919) % 13) as f64 / 13.0;
-            let e = if flagged { 1.0 + shift } else { 0.5 } + 0.3 * noise;
-            m.record(&step(), flagged, e);
-        }
     }
 
     #[test]
     fn replicates_do_not_inflate_the_degrees_of_freedom() {
-        let acqr: ValidMethodSpec = "acqr".parse().unwrap();
         let n = 40;
-        let one = network(n, 0.0).summary(&acqr);
-        // 64 networks replaying the same 40 steps (here, identically).
-        let replicas = vec![one.clone(); 64];
-        let t = ErrorTest::of(&replicas, n as u64);
-        let s = t.student.unwrap();
-        assert_eq!(s.median.df, (n - 2) as f64, "df of one network's steps");
-        assert!(s.median.df < t.distinct_steps as f64);
-        assert_eq!(s.median.statistic, one.ttest.unwrap().statistic);
-        assert_eq!(s.n_tested, 64);
-        assert_eq!((s.t_min, s.t_max), (s.median.statistic, s.median.statistic));
-        let w = t.welch.unwrap();
-        assert!(w.median.df <= (n - 2) as f64);
-        // Testing the pooled (network, step) pairs, as before, claims 64x the df.
-        let mut pooled = RunMetrics::new();
-        for _ in 0..64 {
-            record_network(&mut pooled, n, 0.0);
+        // One network walking the same 40 steps 18 times: 40 samples, not 720.
+        let one = network(n, 18, 0.0).tests();
+        assert_eq!(one.distinct_steps, n as u64);
+        let s = one.student.unwrap();
+        assert_eq!(s.df, (n - 2) as f64);
+        assert_eq!(
+            s,
+            network(n, 1, 0.0).tests().student.unwrap(),
+            "copies add nothing"
+        );
+        // 64 networks replaying the same steps: still df n - 2.
+        let t = ErrorTest::of(&vec![one; 64]);
+        let r = t.student.unwrap();
+        assert_eq!(r.median.df, (n - 2) as f64);
+        assert!(r.median.df < t.distinct_steps as f64);
+        assert_eq!(
+            (r.t_min, r.t_max, r.n_tested),
+            (s.statistic, s.statistic, 64)
+        );
+        assert!(t.welch.unwrap().median.df <= (n - 2) as f64);
+        // Testing every (network, copy, step) triple, as before, claims 64 x 18 times the df.
+        let (mut f, mut u) = (Vec::new(), Vec::new());
+        for _ in 0..64 * 18 {
+            let (a, b) = network(n, 1, 0.0).groups();
+            f.extend(a);
+            u.extend(b);
         }
-        let naive = pooled.summary(&acqr).ttest.unwrap();
-        assert_eq!(naive.df, (64 * n - 2) as f64);
-        assert!(naive.statistic > 7.0 * s.median.statistic);
+        let naive = student_ttest(&f, &u).unwrap();
+        assert_eq!(naive.df, (64 * 18 * n - 2) as f64);
+        assert!(naive.statistic > 30.0 * s.statistic);
+    }
+
+    #[test]
+    fn a_step_counts_as_flagged_when_most_of_its_occurrences_were() {
+        let mut m = StepErrors::default();
+        let row = || [1.0, 2.0].into_iter();
+        m.record(row(), 0.7, true);
+        m.record(row(), 0.7, false);
+        m.record(row(), 0.7, true);
+        m.record([3.0, 2.0].into_iter(), 0.1, true);
+        m.record([3.0, 2.0].into_iter(), 0.1, false);
+        assert_eq!(m.distinct(), 2);
+        assert_eq!(
+            m.groups(),
+            (vec![0.7], vec![0.1]),
+            "a tie is not a majority"
+        );
     }
 
     #[test]
     fn the_median_network_and_the_range_are_reported() {
-        let acqr: ValidMethodSpec = "acqr".parse().unwrap();
-        let nets: Vec<RunSummary> = [0.0, -0.4, 0.3, -0.45, 0.2]
+        let nets: Vec<StepTests> = [0.0, -0.4, 0.3, -0.45, 0.2]
             .iter()
-            .map(|&shift| network(40, shift).summary(&acqr))
+            .map(|&shift| network(40, 1, shift).tests())
             .collect();
-        let mut ts: Vec<f64> = nets.iter().map(|s| s.ttest.unwrap().statistic).collect();
+        let mut ts: Vec<f64> = nets.iter().map(|s| s.student.unwrap().statistic).collect();
         ts.sort_by(f64::total_cmp);
-        let t = ErrorTest::of(&nets, 40);
+        let t = ErrorTest::of(&nets);
         let s = t.student.unwrap();
         assert_eq!(s.median.statistic, ts[2]);
         assert_eq!((s.t_min, s.t_max), (ts[0], ts[4]));
@@ -207,18 +314,18 @@ mod tests {
 
     #[test]
     fn a_network_without_flagged_steps_is_untested_and_none_is_no_test() {
-        let acqr: ValidMethodSpec = "acqr".parse().unwrap();
-        let mut silent = RunMetrics::new();
-        silent.start_trajectory();
-        for _ in 0..10 {
-            silent.record(&step(), false, 0.1);
+        let mut silent = StepErrors::default();
+        for i in 0..10 {
+            silent.record([f64::from(i)].into_iter(), 0.1, false);
         }
-        let silent = silent.summary(&acqr);
-        let t = ErrorTest::of(&[silent.clone(), network(40, 0.0).summary(&acqr)], 40);
+        let silent = silent.tests();
+        let t = ErrorTest::of(&[silent, network(40, 1, 0.0).tests()]);
         assert_eq!((t.n_networks, t.n_untested), (2, 1));
         assert_eq!(t.student.unwrap().n_tested, 1);
-        let none = ErrorTest::of(&[silent], 10);
+        let none = ErrorTest::of(&[silent]);
         assert_eq!(none.significant(), None);
+        assert_eq!(none.why_untested().as_deref(), Some("no flagged steps"));
+        assert_eq!(t.why_untested(), None);
         assert!(none.student.is_none() && none.welch.is_none());
     }
 }

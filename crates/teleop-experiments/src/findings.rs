@@ -346,7 +346,7 @@ fn takeaway_2(e: &Evidence, beta: BetaSource) -> Finding {
         e,
         "T2",
         Some(beta),
-        "Takeaway 2: under latent preferences ACQR flags the in-distribution Alice less often than the out-of-distribution Bob, with lower lambda_t and higher alpha_t (Alice vs Bob)",
+        "Takeaway 2: under latent preferences ACQR flags the in-distribution Alice less often than the out-of-distribution Bob, with lower lambda_t and higher alpha_t (Alice vs Bob; the paper shows it on goal reaching, judged here on every latent-preference setting)",
         checks,
         "no Alice/Bob pairs",
     )
@@ -537,7 +537,13 @@ fn takeaway_5(e: &Evidence, beta: BetaSource) -> Finding {
                         w.describe()
                     ),
                 ),
-                _ => (false, format!("{who}: no flagged steps")),
+                _ => (
+                    false,
+                    format!(
+                        "{who}: {}",
+                        test.why_untested().unwrap_or_else(|| "no test".into())
+                    ),
+                ),
             }
         })
         .collect();
@@ -545,7 +551,7 @@ fn takeaway_5(e: &Evidence, beta: BetaSource) -> Finding {
         e,
         "T5",
         Some(beta),
-        "Takeaway 5: on every ACQR run, prediction error at flagged steps is significantly above that at unflagged ones (Student's and Welch's t-tests, p < 0.001, one sample per user step)",
+        "Takeaway 5: on every ACQR run, prediction error at flagged steps is significantly above that at unflagged ones (Student's and Welch's t-tests, p < 0.001, one sample per distinct user step)",
         checks,
         "no ACQR runs",
     )
@@ -646,6 +652,7 @@ mod tests {
             distinct_steps: 756,
             n_networks: 1,
             n_untested: 0,
+            max_flagged_steps: 10,
             student: r,
             welch: crate::error_test::ReplicateTest::of(&[t(300.0)]),
         }

@@ -18,6 +18,7 @@ mod error_test;
 mod figures;
 mod findings;
 mod keys;
+mod order_stats;
 mod paper_data;
 mod paper_tables;
 mod replay;
@@ -31,9 +32,10 @@ pub use compare::{
     WarmStartSource, compare, compared_methods, human_annotation, human_beta, paper_compare_runs,
     pool,
 };
-pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P};
+pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests};
 pub use findings::{Evidence, Finding, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
+pub use order_stats::{median, quantile};
 pub use paper_data::{
     PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, find_paper_data,
     paper_data_for_test, published_runs, read_published,
@@ -47,5 +49,5 @@ pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{
     BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Figure, FigureGroup,
     JoystickMapSummary, LabelingCost, Loso, LosoRow, NetworkSummary, NoProgress, PidSetting,
-    Progress, ReproduceOptions, Results, RunResult, SchemeResult, quantile, reproduce,
+    Progress, ReproduceOptions, Results, RunResult, SchemeResult, reproduce,
 };

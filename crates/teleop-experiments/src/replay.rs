@@ -27,6 +27,8 @@ use teleop_model::{
 };
 use teleop_session::{Session, ValidSessionSettings};
 
+use crate::error_test::{StepErrors, StepTests};
+
 /// Settings of a replay.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReplayOptions {
@@ -138,8 +140,10 @@ pub struct ReplayOutcome {
     /// pooled), to save for a returning user.
     pub state: CalibratorState,
     /// Each model's own summary, in order (one entry for a single model).
-    /// The per-network t-tests live here: see [`replay_pooled`].
     pub per_model: Vec<RunSummary>,
+    /// Each model's error tests over the distinct user steps (see
+    /// [`crate::ErrorTest`]), in order.
+    pub per_model_tests: Vec<StepTests>,
 }
 
 /// Checks that `data` has the columns the model needs.
@@ -250,6 +254,8 @@ struct Pass<'a> {
     metrics: RunMetrics,
     /// The current model's steps.
     model_metrics: RunMetrics,
+    /// The current model's errors per distinct step.
+    step_errors: StepErrors,
     trace: Vec<TraceRow>,
     crossed: u64,
     truth: Vec<f64>,
@@ -289,6 +295,12 @@ impl Pass<'_> {
                 let error = prediction_error(&mean, &self.truth, paper_exact);
                 self.metrics.record(&step, flagged, error);
                 self.model_metrics.record(&step, flagged, error);
+                let key = data.state(i)[..s]
+                    .iter()
+                    .chain(&data.input(i)[..l])
+                    .chain(&self.truth)
+                    .copied();
+                self.step_errors.record(key, error, flagged);
                 self.trace.push(trace_row(
                     data,
                     i,
@@ -314,11 +326,39 @@ impl Pass<'_> {
 ///
 /// The pooled (model, step) pairs are replicates of the same user steps, not independent
 /// samples, so with several models the pooled summary carries no t-test; each model's own
-/// summary (with its test over the user's steps) is in [`ReplayOutcome::per_model`].
+/// tests over the distinct user steps are in [`ReplayOutcome::per_model_tests`].
 pub fn replay_pooled(
     models: &[ReplayModel],
     data: &Transitions,
     opts: &ReplayOptions,
+) -> Result<ReplayOutcome> {
+    replay_models(models, data, opts, None)
+}
+
+/// [`replay_pooled`] with each model's own monitor threshold: `betas[k]` for
+/// `models[k]` (a threshold derived from each network's own data). The
+/// report's `beta` is then the median of `betas`.
+pub fn replay_pooled_at(
+    models: &[ReplayModel],
+    data: &Transitions,
+    opts: &ReplayOptions,
+    betas: &[f64],
+) -> Result<ReplayOutcome> {
+    if betas.len() != models.len() {
+        bail!(
+            "{} thresholds for {} models: one per model",
+            betas.len(),
+            models.len()
+        );
+    }
+    replay_models(models, data, opts, Some(betas))
+}
+
+fn replay_models(
+    models: &[ReplayModel],
+    data: &Transitions,
+    opts: &ReplayOptions,
+    betas: Option<&[f64]>,
 ) -> Result<ReplayOutcome> {
     let Some(first) = models.first() else {
         bail!("no model to replay");
@@ -337,14 +377,27 @@ pub fn replay_pooled(
         opts,
         metrics: RunMetrics::new(),
         model_metrics: RunMetrics::new(),
+        step_errors: StepErrors::default(),
         trace: Vec::with_capacity(data.len() * models.len()),
         crossed: 0,
         truth: Vec::with_capacity(dims.action),
     };
     let mut last: Option<(ValidMethodSpec, PredictorKind, CalibratorState)> = None;
     let mut per_model = Vec::with_capacity(models.len());
+    let mut per_model_tests = Vec::with_capacity(models.len());
     for (k, model) in models.iter().enumerate() {
         let pass_start = pass.trace.len();
+        let own;
+        let opts = match betas {
+            Some(b) => {
+                own = ReplayOptions {
+                    settings: opts.settings.with_beta(b[k])?,
+                    ..opts.clone()
+                };
+                &own
+            }
+            None => opts,
+        };
         let (settings, kind, state) = match model {
             ReplayModel::Quantile(net) => {
                 let settings = settings_for(net.kind(), opts)?;
@@ -377,6 +430,7 @@ pub fn replay_pooled(
             }
         }
         per_model.push(std::mem::take(&mut pass.model_metrics).summary(settings.method()));
+        per_model_tests.push(std::mem::take(&mut pass.step_errors).tests());
         last = Some((settings.method().clone(), kind, state));
     }
     let Some((method, predictor, state)) = last else {
@@ -395,13 +449,17 @@ pub fn replay_pooled(
             method: opts.settings.method().name(),
             predictor,
             paper_exact: opts.paper_exact(),
-            beta: opts.settings.beta(),
+            beta: match betas {
+                Some(b) => crate::order_stats::median(b).unwrap_or(f64::NAN),
+                None => opts.settings.beta(),
+            },
             summary,
             n_crossed_quantiles: pass.crossed,
         },
         trace: pass.trace,
         state,
         per_model,
+        per_model_tests,
     })
 }
 
@@ -556,6 +614,43 @@ mod tests {
         assert_eq!(p.n_flagged, sa.n_flagged + sb.n_flagged);
         assert!(pooled.trace[0].trajectory.starts_with("net0/"));
         assert!(pooled.trace.last().unwrap().trajectory.starts_with("net1/"));
+    }
+
+    #[test]
+    fn pooled_models_each_get_their_own_beta_and_test() {
+        let data = gridworld_alice();
+        let o = opts("acqr-paper", 1.5);
+        let (a, b) = (net(1), net(2));
+        // Each model alone at its own beta ...
+        let sa = replay(&a, &data, &opts("acqr-paper", 0.5))
+            .unwrap()
+            .report
+            .summary;
+        let sb = replay(&b, &data, &opts("acqr-paper", 3.0))
+            .unwrap()
+            .report
+            .summary;
+        // ... is what the pooled replay does for it.
+        let pooled = replay_pooled_at(&[a.clone(), b.clone()], &data, &o, &[0.5, 3.0]).unwrap();
+        assert_eq!(pooled.report.summary.n_flagged, sa.n_flagged + sb.n_flagged);
+        assert_eq!(pooled.per_model[0].n_flagged, sa.n_flagged);
+        assert_eq!(pooled.per_model[1].n_flagged, sb.n_flagged);
+        let own = replay(&net(1), &data, &opts("acqr-paper", 0.5)).unwrap();
+        assert_eq!(
+            pooled.per_model_tests[0], own.per_model_tests[0],
+            "each model's own test"
+        );
+        // 18 identical trajectories of 42 steps: 42 samples.
+        assert_eq!(own.per_model_tests[0].distinct_steps, 42);
+        assert_eq!(
+            pooled.report.beta, 0.5,
+            "the median (lower middle) of the betas"
+        );
+        // The pooled summary carries no test: its (model, step) pairs are replicates.
+        assert!(
+            pooled.report.summary.ttest.is_none() && pooled.report.summary.welch_ttest.is_none()
+        );
+        assert!(replay_pooled_at(&[a, b], &data, &o, &[1.0]).is_err());
     }
 
     #[test]

@@ -30,7 +30,7 @@ pub(crate) fn run(
         user,
         method,
         beta_source: BetaSource::Paper,
-        error_test: ErrorTest::of(&[], 100),
+        error_test: ErrorTest::of(&[]),
         per_network: Vec::new(),
         report: ReplayReport {
             method: method.name(),

@@ -2,9 +2,9 @@
 //! PID scored out of sample, the pooled GridWorld networks, and every
 //! calibrator side by side.
 
-use super::paper::median;
 use super::{Table, first_appearance};
 use crate::compare::{CompareMetrics, CompareRow, pool};
+use crate::order_stats::{median, quantile};
 use crate::reproduce::{Loso, Results, RunResult};
 
 /// A GridWorld network whose mean interval exceeds this many times the
@@ -12,11 +12,6 @@ use crate::reproduce::{Loso, Results, RunResult};
 const COLLAPSE_FACTOR: f64 = 5.0;
 
 pub(super) type RowFilter<'a> = (&'a str, &'a dyn Fn(&CompareRow) -> bool);
-
-/// The `q` quantile (inverse empirical CDF) of `v`.
-fn quantile(v: &[f64], q: f64) -> Option<f64> {
-    crate::reproduce::quantile(v, q)
-}
 
 pub(super) fn trajectory_coverage_table(
     rows: &[CompareRow],

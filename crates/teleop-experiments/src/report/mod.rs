@@ -71,12 +71,13 @@ fn pool_note(results: &Results) -> String {
         "GridWorld rows pool independently trained controllers ({pools}), each replaying \
          every trajectory of the user (a user's trajectories there are the same 42 steps, so \
          one network decides a row by a handful of steps); the 7-DoF rows use one controller; \
-         figures show the first. Statistics: the unit of every test is a user's step. The pooled \
+         figures show the first. Statistics: the unit of every test is a distinct user step. The pooled \
          (network, step) pairs are replicates of the same steps, not independent samples, so each \
          network is tested on its own and a pooled row reports the median network's test, the \
-         range of t over the networks and the share with p < 0.001; no test's degrees of freedom \
-         exceed the user's steps. Student's test (as the paper's numbers were computed) and \
-         Welch's (the test its text names) are shown side by side."
+         range of t over the networks and the share with p < 0.001; within a network a step that \
+         recurs verbatim (a GridWorld user walks the same 42 cells on each of 18 trajectories) \
+         counts once. No test's degrees of freedom exceed the distinct steps. Student's test (as \
+         the paper's numbers were computed) and Welch's (the test its text names) are shown side by side."
     )
 }
 
@@ -474,6 +475,7 @@ mod tests {
             distinct_steps: 100,
             n_networks: 1,
             n_untested: 0,
+            max_flagged_steps: 10,
             student: crate::error_test::ReplicateTest::of(&[t(98.0)]),
             welch: crate::error_test::ReplicateTest::of(&[t(40.2)]),
         };
@@ -493,6 +495,7 @@ mod tests {
                 context: Context::LatentPreferences,
                 paper: 0.05,
                 derived: 0.0123,
+                per_network: Vec::new(),
                 quantile: 0.95,
                 held_out_trajectories: 8,
                 held_out_steps: 800,

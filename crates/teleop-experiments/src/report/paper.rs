@@ -7,6 +7,7 @@ use conformal::MethodKind;
 use super::{Table, first_appearance};
 use crate::error_test::ErrorTest;
 use crate::keys::{Context, DataSource, Env, Who};
+use crate::order_stats::median;
 use crate::paper_tables::paper_labeling_cost;
 use crate::reproduce::{BetaSource, ConformanceRow, Results, RunResult};
 
@@ -28,13 +29,6 @@ const COVERAGE_ROWS: [(MethodKind, &str); 4] = [
     (MethodKind::QrPaper, "QR"),
     (MethodKind::Acqr, "ACQR, exact ACI (ours)"),
 ];
-
-/// The middle value of `v` (the lower middle of an even count).
-pub(crate) fn median(v: &[f64]) -> Option<f64> {
-    let mut s: Vec<f64> = v.iter().copied().filter(|x| !x.is_nan()).collect();
-    s.sort_by(f64::total_cmp);
-    s.get(s.len().checked_sub(1)? / 2).copied()
-}
 
 fn coverage_cell(r: &RunResult) -> String {
     let ours = r.report.summary.coverage;
@@ -123,11 +117,10 @@ fn test_cells(t: Option<&ErrorTest>) -> [String; 2] {
     let Some(t) = t else {
         return ["-".into(), "-".into()];
     };
+    let why = t.why_untested().unwrap_or_default();
     let cell = |r: &Option<crate::error_test::ReplicateTest>| {
         r.as_ref()
-            .map_or("no test (fewer than 2 flagged steps)".into(), |r| {
-                r.describe()
-            })
+            .map_or_else(|| format!("no test: {why}"), |r| r.describe())
     };
     [cell(&t.student), cell(&t.welch)]
 }
@@ -199,8 +192,10 @@ pub(super) fn error_table(results: &Results, context: Context, caption: &str) ->
         note: "Prediction error ||a_hat - a||_2 at steps flagged by the monitor (U > beta) against the others, the paper's ACQR on the simulators, \
                at the paper's beta and at the beta derived from the controller's held-out training-population data. Tests are two-sided \
                two-sample t-tests, Student's (pooled variance, as the paper's numbers were computed) and Welch's (the test its text names), with \
-               one sample per user step: a pooled GridWorld row tests each network on its own and reports the median network's test, the range of \
-               t over the networks and the share with p < 0.001, so no df exceeds the user's steps. The paper prints beta 1 for GridWorld under \
+               one sample per distinct user step (a step that recurs verbatim, as a GridWorld user's 42 cells do on each of 18 \
+               trajectories, counts once, flagged if most of its occurrences were): a pooled GridWorld row tests each network on its \
+               own and reports the median network's test, the range of t over the networks and the share with p < 0.001, so no df \
+               exceeds the distinct steps. Means and standard deviations are over every step, as the paper's. The paper prints beta 1 for GridWorld under \
                latent preferences where its runs (and ours) used 1.5."
             .into(),
     })
@@ -281,7 +276,21 @@ pub(super) fn thresholds_table(results: &Results) -> Option<Table> {
             vec![
                 crate::keys::setting_label(b.env, b.context),
                 format!("{}", b.paper),
-                format!("{:.4}", b.derived),
+                if b.per_network.is_empty() {
+                    format!("{:.4}", b.derived)
+                } else {
+                    let lo = b.per_network.iter().copied().fold(f64::INFINITY, f64::min);
+                    let hi = b
+                        .per_network
+                        .iter()
+                        .copied()
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    format!(
+                        "{:.4} (median of {} networks' own, {lo:.4} to {hi:.4})",
+                        b.derived,
+                        b.per_network.len()
+                    )
+                },
                 format!(
                     "{} steps ({} trajectories)",
                     b.held_out_steps, b.held_out_trajectories
@@ -307,7 +316,7 @@ pub(super) fn thresholds_table(results: &Results) -> Option<Table> {
         rows,
         note: format!(
             "The derived beta is the {} quantile of U_t when the paper's ACQR calibrates our controllers on a fresh draw of the \
-             setting's training population (never the target users). Our converged intervals are narrower than the authors', so at \
+             setting's training population (never the target users); a pooled GridWorld network gets its own, from its own U_t. Our converged intervals are narrower than the authors', so at \
              the paper's beta the monitor can stay silent for an in-distribution user; every finding that depends on beta is judged \
              at both.",
             crate::reproduce::DERIVED_BETA_QUANTILE
@@ -399,6 +408,7 @@ pub(super) fn conformance_table(results: &Results) -> Option<Table> {
                 format!("{:.5}", c.published_size),
                 format!("{:.5}", c.size),
                 c.published_t.map_or("-".into(), |t| format!("{t:.3}")),
+                c.t.map_or("-".into(), |t| format!("{t:.3}")),
                 student,
                 welch,
                 c.exact_aci_coverage
@@ -409,12 +419,14 @@ pub(super) fn conformance_table(results: &Results) -> Option<Table> {
         .collect();
     Some(Table {
         caption: "Reproduction of the authors' published runs (their weights and recordings)".into(),
-        header: ["Run", "Published coverage", "Ours (paper-exact)", "", "Published size", "Ours", "Published t (Student)", "Ours: Student", "Ours: Welch", "Exact-ACI coverage", "Exact-ACI unbounded steps"]
+        header: ["Run", "Published coverage", "Ours (paper-exact)", "", "Published size", "Ours", "Published t (Student)", "Ours, every step", "Ours, distinct steps: Student", "Ours, distinct steps: Welch", "Exact-ACI coverage", "Exact-ACI unbounded steps"]
             .map(String::from)
             .to_vec(),
         rows,
         note: "`--paper-exact` replays every published run; the last two columns are our default exact Gibbs-Candes calibrator on the same data. \
-               The authors' runs use one network each, so their tests have one sample per user step."
+               Published t is Student's over every step, as the authors computed it; ours on the same unit reproduces it. A \
+               sound test counts each distinct step once: the authors' GridWorld users repeat the same 42 steps on each of their \
+               18 trajectories, so their t(754) counts 18 copies of each step."
             .into(),
     })
 }

@@ -65,7 +65,7 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
             mean_error_flagged: r.mean_prediction_error_at_uncertain_states,
             mean_error_unflagged: r.mean_prediction_error_at_certain_states,
             error_test: (run.method == PublishedMethod::Acqr)
-                .then(|| ErrorTest::of(&outcome.per_model, data.len() as u64)),
+                .then(|| ErrorTest::of(&outcome.per_model_tests)),
             trajectory_coverage: r.trajectory_coverage.clone(),
         });
         if run.method != PublishedMethod::Ensemble {

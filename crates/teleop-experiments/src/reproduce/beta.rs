@@ -11,6 +11,10 @@
 //! population* (a new draw, never the target users). About 5% of
 //! in-distribution steps are then flagged by construction; what the takeaways
 //! test is how the target users compare.
+//!
+//! A pooled GridWorld setting derives one beta per network, each from its own
+//! held-out `U_t`: the networks are different controllers, and one whose
+//! intervals blow up would otherwise set the threshold for all of them.
 
 use anyhow::{Result, bail};
 use conformal::MethodKind;
@@ -21,6 +25,7 @@ use super::calibrate::replay_opts;
 use super::setting::{SeedKey, Setting};
 use super::{Progress, ReproduceOptions};
 use crate::keys::{Context, Env, Who};
+use crate::order_stats::{median, quantile};
 use crate::replay::{ReplayModel, replay_pooled};
 
 /// The quantile of the held-out `U_t` that becomes the derived beta.
@@ -64,8 +69,10 @@ pub struct DerivedBeta {
     pub context: Context,
     /// The paper's beta.
     pub paper: f64,
-    /// The derived beta.
+    /// The derived beta (the median over networks, for a pooled setting).
     pub derived: f64,
+    /// Each pooled network's own derived beta (empty for one network).
+    pub per_network: Vec<f64>,
     /// The quantile of `U_t` it is.
     pub quantile: f64,
     /// Held-out training-population trajectories it was computed on (per
@@ -76,26 +83,10 @@ pub struct DerivedBeta {
 }
 
 impl DerivedBeta {
-    /// The threshold of `source`.
-    pub fn beta(&self, source: BetaSource) -> f64 {
-        match source {
-            BetaSource::Paper => self.paper,
-            BetaSource::Derived => self.derived,
-        }
+    /// The derived threshold of network `k` of the setting's pool.
+    pub fn for_network(&self, k: usize) -> f64 {
+        self.per_network.get(k).copied().unwrap_or(self.derived)
     }
-}
-
-/// The `q` quantile of the finite values of `values`: the smallest value
-/// with at least a fraction `q` of them at or below it (the inverse of the
-/// empirical CDF, so it is one of the values).
-pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() || !(0.0..=1.0).contains(&q) {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    Some(v[rank - 1])
 }
 
 /// The held-out population's counts: a quarter of the training population's,
@@ -130,42 +121,40 @@ pub(crate) fn derive(
         &data,
         &replay_opts(MethodKind::AcqrPaper, setting.beta)?,
     )?;
-    let u: Vec<f64> = outcome.trace.iter().map(|r| r.uncertainty).collect();
-    let Some(derived) = quantile(&u, DERIVED_BETA_QUANTILE) else {
-        bail!(
-            "{}: no finite U_t on the held-out training population",
-            setting.label()
-        );
+    // The trace holds each network's rows in turn, one per row of the data.
+    let mut per_network = Vec::with_capacity(pool.len());
+    for rows in outcome.trace.chunks(data.len().max(1)) {
+        let u: Vec<f64> = rows.iter().map(|r| r.uncertainty).collect();
+        let Some(beta) = quantile(&u, DERIVED_BETA_QUANTILE) else {
+            bail!(
+                "{}: no finite U_t on the held-out training population",
+                setting.label()
+            );
+        };
+        per_network.push(beta);
+    }
+    let Some(derived) = median(&per_network) else {
+        bail!("{}: no network to derive beta for", setting.label());
     };
+    if per_network.len() < 2 {
+        per_network.clear();
+    }
     progress.finish();
     Ok(DerivedBeta {
         env: setting.env,
         context: setting.context,
         paper: setting.beta,
         derived,
+        per_network,
         quantile: DERIVED_BETA_QUANTILE,
         held_out_trajectories: data.trajectories().len() as u64,
-        held_out_steps: u.len() as u64,
+        held_out_steps: outcome.trace.len() as u64,
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn quantile_is_the_inverse_empirical_cdf() {
-        let v: Vec<f64> = (1..=100).map(f64::from).collect();
-        assert_eq!(quantile(&v, 0.95), Some(95.0));
-        assert_eq!(quantile(&v, 1.0), Some(100.0));
-        assert_eq!(quantile(&v, 0.0), Some(1.0));
-        assert_eq!(
-            quantile(&[3.0, f64::INFINITY, 1.0, f64::NAN], 0.5),
-            Some(1.0)
-        );
-        assert_eq!(quantile(&[f64::INFINITY], 0.5), None);
-        assert_eq!(quantile(&v, 1.5), None);
-    }
 
     #[test]
     fn the_held_out_population_is_a_quarter_with_the_same_preferences() {

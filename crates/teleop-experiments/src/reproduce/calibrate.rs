@@ -21,7 +21,7 @@ use crate::figures::BetaLine;
 use crate::keys::{RunKey, Who};
 use crate::paper_data::PublishedMethod;
 use crate::paper_tables::paper_coverage_cell;
-use crate::replay::{ReplayModel, ReplayOptions, ReplayOutcome, replay_pooled};
+use crate::replay::{ReplayModel, ReplayOptions, ReplayOutcome, replay_pooled, replay_pooled_at};
 
 /// The runs of the paper's coverage tables, per user: its ACQR and QR (the
 /// published loops, on the setting's pool of controllers), its ensemble
@@ -96,7 +96,6 @@ fn run_result(
     method: MethodKind,
     beta_source: BetaSource,
     outcome: &ReplayOutcome,
-    distinct_steps: usize,
 ) -> Result<RunResult> {
     let predictor = outcome.report.predictor;
     let paper = match (beta_source, paper_algorithm(method, predictor)) {
@@ -115,7 +114,7 @@ fn run_result(
         method,
         beta_source,
         report: outcome.report.clone(),
-        error_test: ErrorTest::of(&outcome.per_model, distinct_steps as u64),
+        error_test: ErrorTest::of(&outcome.per_model_tests),
         per_network,
         paper,
     })
@@ -188,23 +187,22 @@ pub(crate) fn calibrate(
                 method,
                 BetaSource::Paper,
                 &outcome,
-                data.len(),
             )?);
             traces.push(outcome.trace);
             progress.advance(1, method.name());
         }
-        let derived = replay_pooled(
-            &pool,
-            &data,
-            &replay_opts(MethodKind::AcqrPaper, betas.derived)?,
-        )?;
+        let opts = replay_opts(MethodKind::AcqrPaper, betas.derived)?;
+        let derived = if betas.per_network.is_empty() {
+            replay_pooled(&pool, &data, &opts)?
+        } else {
+            replay_pooled_at(&pool, &data, &opts, &betas.per_network)?
+        };
         done.derived_runs.push(run_result(
             setting,
             user,
             MethodKind::AcqrPaper,
             BetaSource::Derived,
             &derived,
-            data.len(),
         )?);
         progress.advance(1, "acqr-paper at the derived beta");
         let stem = format!("{}_{user}", setting.label().replace('/', "_"));
@@ -234,7 +232,8 @@ pub(crate) fn calibrate(
                 lines: vec![
                     BetaLine {
                         name: BetaSource::Derived.label().into(),
-                        value: betas.derived,
+                        // The figures show the first network.
+                        value: betas.for_network(0),
                     },
                     BetaLine {
                         name: BetaSource::Paper.label().into(),

@@ -20,7 +20,7 @@ mod schemes;
 mod setting;
 mod train;
 
-pub use beta::{BetaSource, DERIVED_BETA_QUANTILE, DerivedBeta, quantile};
+pub use beta::{BetaSource, DERIVED_BETA_QUANTILE, DerivedBeta};
 pub use joystick::JoystickMapSummary;
 pub use loso::{Loso, LosoRow, PidSetting};
 
