@@ -1,5 +1,6 @@
 //! `cteleop reproduce --quick` end to end: the report's content, its
-//! statistics and the paper's takeaways, checked on the quick run.
+//! statistics and the paper's takeaways, checked on the quick run; a second
+//! run of the same seed gives the same bytes.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
 use std::process::Command;
@@ -16,13 +17,16 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         "person,query,group,traj,t,seconds\nann,0,blue,0,0,3.5\nann,1,blue,0,1,5.0\n",
     )
     .unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_cteleop"))
-        .args(["reproduce", "--quick", "--seed", "0", "--out"])
-        .arg(&out)
-        .arg("--labels")
-        .arg(&labels)
-        .output()
-        .expect("the binary runs");
+    let run = |out: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_cteleop"))
+            .args(["reproduce", "--quick", "--seed", "0", "--out"])
+            .arg(out)
+            .arg("--labels")
+            .arg(&labels)
+            .output()
+            .expect("the binary runs")
+    };
+    let o = run(&out);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -248,6 +252,28 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         out.join("models/goal_latent_prefs/controller.safetensors")
             .is_file()
     );
+
+    // The same seed gives the same bytes: results, report, every figure and model.
+    let again = dir.path().join("again");
+    assert!(run(&again).status.success());
+    let mut files = vec![
+        "results.json".to_string(),
+        "report.md".into(),
+        "report.html".into(),
+        "models/goal_latent_prefs/controller.safetensors".into(),
+        "models/gridworld_latent_prefs/controller_63.safetensors".into(),
+    ];
+    for f in std::fs::read_dir(out.join("figures")).unwrap() {
+        let name = f.unwrap().file_name().into_string().unwrap();
+        files.push(format!("figures/{name}"));
+    }
+    for f in &files {
+        let (a, b) = (std::fs::read(out.join(f)), std::fs::read(again.join(f)));
+        assert!(
+            a.is_ok() && a.ok() == b.ok(),
+            "{f} differs between two runs of seed 0"
+        );
+    }
 }
 
 #[test]

@@ -110,6 +110,23 @@ fn post(s: &Spawned, path: &str, body: &Value) -> (u16, Value) {
 
 /// Items 1 and 2: a refused decide or feedback changes nothing, for every
 /// method, in memory and after a restart.
+/// One decide and its feedback on session `id`, with the `k`-th sample step.
+fn step(s: &Spawned, id: i64, k: u64) {
+    let (state, input, action) = sample(k);
+    let (st, out) = post(
+        s,
+        &format!("/v1/sessions/{id}/decide"),
+        &json!({"state": state, "input": input}),
+    );
+    assert_eq!(st, 200, "{out}");
+    let (st, out) = post(
+        s,
+        &format!("/v1/sessions/{id}/feedback"),
+        &json!({"action": action}),
+    );
+    assert_eq!(st, 200, "{out}");
+}
+
 #[test]
 fn refused_decides_and_feedbacks_change_nothing_for_every_method() {
     let lab = Lab::new();
@@ -209,30 +226,20 @@ fn requests_from_other_origins_and_hosts_are_refused() {
     let mut out = String::new();
     s.read_to_string(&mut out).unwrap();
     assert!(out.starts_with("HTTP/1.1 415"), "{out}");
-    let (st, _) = http(
-        a,
-        "GET",
-        "/v1/health",
-        "",
-        &[("Host", "rebind.attacker.test")],
+    let health = |header: (&str, &str)| http(a, "GET", "/v1/health", "", &[header]).0;
+    assert_eq!(
+        health(("Host", "rebind.attacker.test")),
+        421,
+        "a rebinding host"
     );
-    assert_eq!(st, 421, "a rebinding host");
-    let (st, _) = http(
-        a,
-        "GET",
-        "/v1/health",
-        "",
-        &[("Host", &format!("localhost:{}", a.port()))],
+    let local = format!("localhost:{}", a.port());
+    assert_eq!(
+        health(("Host", &local)),
+        200,
+        "localhost with the bound port"
     );
-    assert_eq!(st, 200, "localhost with the bound port");
-    let (st, _) = http(
-        a,
-        "GET",
-        "/v1/health",
-        "",
-        &[("Origin", &format!("http://127.0.0.1:{}", a.port()))],
-    );
-    assert_eq!(st, 200, "the server's own origin");
+    let own = format!("http://127.0.0.1:{}", a.port());
+    assert_eq!(health(("Origin", &own)), 200, "the server's own origin");
     // The WebSocket upgrade from a foreign origin gets no 101.
     let (_, info) = open(&server, "ws", &lab.model(), "pid");
     let id = info["session"].as_i64().unwrap();
@@ -380,17 +387,7 @@ fn names_round_trip_and_csvs_cannot_be_forged() {
     assert_eq!(st, 200, "{info}");
     let id = info["session"].as_i64().unwrap();
     for k in 0..3 {
-        let (s, u, a) = sample(k);
-        post(
-            &server,
-            &format!("/v1/sessions/{id}/decide"),
-            &json!({"state": s, "input": u}),
-        );
-        post(
-            &server,
-            &format!("/v1/sessions/{id}/feedback"),
-            &json!({"action": a}),
-        );
+        step(&server, id, k);
     }
     let (st, csv) = http(
         server.addr,
@@ -454,17 +451,7 @@ fn sessions_connections_and_idle_clients_are_bounded() {
         assert_eq!(st, 200, "{info}");
         let id = info["session"].as_i64().unwrap();
         for k in 0..20 {
-            let (s, u, act) = sample(k + i * 7);
-            post(
-                &server,
-                &format!("/v1/sessions/{id}/decide"),
-                &json!({"state": s, "input": u}),
-            );
-            post(
-                &server,
-                &format!("/v1/sessions/{id}/feedback"),
-                &json!({"action": act}),
-            );
+            step(&server, id, k + i * 7);
         }
         expected.push((id, state(&server, id)["calibrator"].clone()));
     }

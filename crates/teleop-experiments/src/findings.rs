@@ -207,6 +207,7 @@ pub fn findings(evidence: &[Evidence]) -> Vec<Finding> {
 
 fn finding(
     e: &Evidence,
+    takeaway: u8,
     id: &'static str,
     beta: Option<BetaSource>,
     claim: &str,
@@ -225,7 +226,7 @@ fn finding(
     };
     Finding {
         id,
-        takeaway: id.as_bytes().get(1).map_or(0, |b| b - b'0'),
+        takeaway,
         source: e.source,
         beta,
         claim: claim.into(),
@@ -288,6 +289,7 @@ fn takeaway_1(e: &Evidence) -> Vec<Finding> {
     vec![
         finding(
             e,
+            1,
             "T1a",
             None,
             "Takeaway 1: even for an in-distribution user (Alice), the uncalibrated QR covers less than ACQR, on every setting",
@@ -296,6 +298,7 @@ fn takeaway_1(e: &Evidence) -> Vec<Finding> {
         ),
         finding(
             e,
+            1,
             "T1b",
             None,
             "Takeaway 1: ACQR's coverage is near the 0.9 target (within [0.85, 0.95]) on every in-distribution run",
@@ -344,6 +347,7 @@ fn takeaway_2(e: &Evidence, beta: BetaSource) -> Finding {
         .collect();
     finding(
         e,
+        2,
         "T2",
         Some(beta),
         "Takeaway 2: under latent preferences ACQR flags the in-distribution Alice less often than the out-of-distribution Bob, with lower lambda_t and higher alpha_t (Alice vs Bob; the paper shows it on goal reaching, judged here on every latent-preference setting)",
@@ -401,6 +405,7 @@ fn takeaway_3_coverage(e: &Evidence) -> Vec<Finding> {
     vec![
         finding(
             e,
+            3,
             "T3a",
             None,
             "Takeaway 3: QR covers under 10% on H1-H4 to the blue goal (fig. 5) and under 40% on every scheme to the red goal (fig. 11)",
@@ -409,6 +414,7 @@ fn takeaway_3_coverage(e: &Evidence) -> Vec<Finding> {
         ),
         finding(
             e,
+            3,
             "T3b",
             None,
             "Takeaway 3: ACQR covers more than QR on every input scheme and goal",
@@ -455,6 +461,7 @@ fn takeaway_3_flags(e: &Evidence, beta: BetaSource) -> Finding {
     }
     finding(
         e,
+        3,
         "T3c",
         Some(beta),
         "Takeaway 3: ACQR's monitor flags more as the input scheme gets more out-of-distribution (H* least, H1 below each of H2-H4, H4 most)",
@@ -499,6 +506,7 @@ fn takeaway_4(e: &Evidence) -> Vec<Finding> {
     vec![
         finding(
             e,
+            4,
             "T4a",
             None,
             "Takeaway 4: the ensemble covers below the 0.9 target on GridWorld under low control precision",
@@ -507,6 +515,7 @@ fn takeaway_4(e: &Evidence) -> Vec<Finding> {
         ),
         finding(
             e,
+            4,
             "T4b",
             None,
             "Takeaway 4: the ensemble covers 100% on cup grasping under low control precision (its intervals are uninformatively wide there)",
@@ -549,6 +558,7 @@ fn takeaway_5(e: &Evidence, beta: BetaSource) -> Finding {
         .collect();
     finding(
         e,
+        5,
         "T5",
         Some(beta),
         "Takeaway 5: on every ACQR run, prediction error at flagged steps is significantly above that at unflagged ones (Student's and Welch's t-tests, p < 0.001, one sample per distinct user step)",

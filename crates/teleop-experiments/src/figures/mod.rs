@@ -369,6 +369,19 @@ pub fn grid_paths_svg(
     Ok(svg)
 }
 
+/// The x-axis labels of a chart with one unit-wide slot per group: the
+/// group's name at the middle of its slot, nothing elsewhere.
+pub(crate) fn group_labels(names: Vec<String>) -> impl Fn(&f64) -> String {
+    move |x| {
+        let i = x.floor() as usize;
+        if (x - i as f64 - 0.5).abs() < 0.26 {
+            names.get(i).cloned().unwrap_or_default()
+        } else {
+            String::new()
+        }
+    }
+}
+
 /// GridWorld cells that cannot be entered, as grey squares.
 fn draw_walls(chart: &mut Chart<'_, '_>, walls: &[(f64, f64)]) -> Result<()> {
     chart
@@ -402,19 +415,12 @@ pub fn bars_svg(
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..n as f64, 0.0..1.3)
             .map_err(err)?;
-        let labels = groups.to_vec();
+        let labels = group_labels(groups.to_vec());
         chart
             .configure_mesh()
             .disable_mesh()
             .x_labels(n * 2 + 1)
-            .x_label_formatter(&move |x| {
-                let i = x.floor() as usize;
-                if (x - i as f64 - 0.5).abs() < 0.26 {
-                    labels.get(i).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&labels)
             .y_desc("coverage")
             .draw()
             .map_err(err)?;

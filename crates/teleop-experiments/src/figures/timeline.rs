@@ -5,7 +5,7 @@
 use anyhow::Result;
 use plotters::prelude::*;
 
-use super::{BLUE, GREEN, GREY, ORANGE, PINK, RED, err, legend};
+use super::{BLUE, GREEN, GREY, ORANGE, PINK, RED, err, group_labels, legend};
 
 const SERIES: [RGBColor; 5] = [ORANGE, PINK, BLUE, GREEN, RED];
 
@@ -135,18 +135,12 @@ pub fn strip_svg(title: &str, groups: &[(String, Vec<f64>)], target: f64) -> Res
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..n as f64, 0.0..1.05)
             .map_err(err)?;
+        let labels = group_labels(names);
         chart
             .configure_mesh()
             .disable_mesh()
             .x_labels(n * 2 + 1)
-            .x_label_formatter(&move |x| {
-                let i = x.floor() as usize;
-                if (x - i as f64 - 0.5).abs() < 0.26 {
-                    names.get(i).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&labels)
             .y_desc("coverage of a trajectory")
             .draw()
             .map_err(err)?;

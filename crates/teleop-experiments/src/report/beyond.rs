@@ -4,6 +4,8 @@
 
 use super::{Table, first_appearance};
 use crate::compare::{CompareMetrics, CompareRow, pool};
+use conformal::MethodKind;
+
 use crate::order_stats::{median, quantile};
 use crate::reproduce::{Loso, Results, RunResult};
 
@@ -13,11 +15,13 @@ const COLLAPSE_FACTOR: f64 = 5.0;
 
 pub(super) type RowFilter<'a> = (&'a str, &'a dyn Fn(&CompareRow) -> bool);
 
-pub(super) fn trajectory_coverage_table(
+/// One row per group and method (methods in order of first appearance),
+/// built by `row` from the method's pooled metrics; `None` for no rows.
+fn pooled_rows(
     rows: &[CompareRow],
-    caption: &str,
     groups: &[RowFilter<'_>],
-) -> Option<Table> {
+    row: impl Fn(&str, MethodKind, &CompareMetrics) -> Vec<String>,
+) -> Option<Vec<Vec<String>>> {
     if rows.is_empty() {
         return None;
     }
@@ -25,24 +29,34 @@ pub(super) fn trajectory_coverage_table(
     let mut out = Vec::new();
     for (group, keep) in groups {
         for &m in &methods {
-            let Some(p) = pool(rows, m, keep) else {
-                continue;
-            };
-            let v = &p.metrics.trajectory_coverage;
-            let f = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.3}"));
-            let below = v.iter().filter(|c| **c < 0.8).count();
-            out.push(vec![
-                group.to_string(),
-                m.to_string(),
-                v.len().to_string(),
-                f(quantile(v, 0.0)),
-                f(quantile(v, 0.1)),
-                f(median(v)),
-                f(quantile(v, 0.9)),
-                format!("{:.0}%", 100.0 * below as f64 / v.len().max(1) as f64),
-            ]);
+            if let Some(p) = pool(rows, m, keep) {
+                out.push(row(group, m, &p.metrics));
+            }
         }
     }
+    Some(out)
+}
+
+pub(super) fn trajectory_coverage_table(
+    rows: &[CompareRow],
+    caption: &str,
+    groups: &[RowFilter<'_>],
+) -> Option<Table> {
+    let out = pooled_rows(rows, groups, |group, m, p| {
+        let v = &p.trajectory_coverage;
+        let f = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.3}"));
+        let below = v.iter().filter(|c| **c < 0.8).count();
+        vec![
+            group.to_string(),
+            m.to_string(),
+            v.len().to_string(),
+            f(quantile(v, 0.0)),
+            f(quantile(v, 0.1)),
+            f(median(v)),
+            f(quantile(v, 0.9)),
+            format!("{:.0}%", 100.0 * below as f64 / v.len().max(1) as f64),
+        ]
+    })?;
     Some(Table {
         caption: caption.into(),
         header: ["Runs", "Method", "Trajectories", "Min", "10th percentile", "Median", "90th percentile", "Below 0.8"]
@@ -182,27 +196,18 @@ pub(super) fn comparison_table(
     caption: &str,
     groups: &[RowFilter<'_>],
 ) -> Option<Table> {
-    if rows.is_empty() {
-        return None;
-    }
-    let methods = first_appearance(rows.iter().map(|r| r.method));
-    let mut out = Vec::new();
-    for (group, keep) in groups {
-        for &m in &methods {
-            if let Some(p) = pool(rows, m, keep).map(|p| p.metrics) {
-                out.push(vec![
-                    group.to_string(),
-                    m.to_string(),
-                    p.n_steps.to_string(),
-                    format!("{:.3}", p.coverage),
-                    format!("{:.4}", p.mean_interval_size),
-                    p.longest_miss_streak.to_string(),
-                    format!("{:.1}%", 100.0 * p.fraction_flagged),
-                    format!("{:.1}% ({})", 100.0 * p.fraction_unbounded, p.n_unbounded),
-                ]);
-            }
-        }
-    }
+    let out = pooled_rows(rows, groups, |group, m, p| {
+        vec![
+            group.to_string(),
+            m.to_string(),
+            p.n_steps.to_string(),
+            format!("{:.3}", p.coverage),
+            format!("{:.4}", p.mean_interval_size),
+            p.longest_miss_streak.to_string(),
+            format!("{:.1}%", 100.0 * p.fraction_flagged),
+            format!("{:.1}% ({})", 100.0 * p.fraction_unbounded, p.n_unbounded),
+        ]
+    })?;
     Some(Table {
         caption: caption.into(),
         header: ["Runs", "Method", "Steps", "Coverage", "Mean width", "Longest miss streak", "Flagged", "Unbounded (steps)"]
