@@ -121,6 +121,13 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
             .filter(|f| f.source == source)
             .collect();
         b.push(Block::H3(heading.into()));
+        if source == DataSource::Authors && !of.is_empty() {
+            b.push(Block::Para(
+                "A claim that does not hold here is one the authors' own weights, recordings and labels do not \
+                 support as the paper states it; its numbers say where."
+                    .into(),
+            ));
+        }
         if of.is_empty() {
             b.push(Block::Para(
                 "Not checked: the authors' data was not found (pass --paper-data DIR).".into(),
