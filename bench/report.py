@@ -178,7 +178,7 @@ def main():
 
     # --- decision
     md.append("## Whole decision per control step (forward + calibrated interval + monitor, then the update)\n")
-    md.append("Rust: `ControlLoop::step` on the authors' goal-reaching controller and recorded "
+    md.append("Rust: `Session::decide` then `Session::feedback` (crate `teleop-session`) on the authors' goal-reaching controller and recorded "
               "rows (when the paper data is present). Python: torch forward (1 thread) + the "
               "published numpy step with the same n held.\n")
     md.append("| n held | Rust median | Rust spread | torch + numpy median | speed-up (median, range) |")
