@@ -5,7 +5,9 @@
 //! state. The authors' recordings, our simulators' output and a user's own
 //! files all load through [`Transitions::read_csv`]; [`TransitionsBuilder`]
 //! assembles a table row by row and [`Transitions::write_csv`] writes it
-//! atomically.
+//! atomically. The web UI's label page also leaves per-query timing files
+//! beside its labels; [`read_query_costs`] reads them (the paper's Labeling
+//! Cost table).
 //!
 //! ```
 //! use teleop_data::{Transitions, TransitionsBuilder};
