@@ -37,7 +37,7 @@ pub use findings::{Evidence, Finding, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use order_stats::{median, quantile};
 pub use paper_data::{
-    PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, find_paper_data,
+    PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, WeightFormat, find_paper_data,
     paper_data_for_test, published_runs, read_published,
 };
 pub use paper_tables::{PaperCell, PaperErrorRow, paper_coverage_cell, paper_error_row};

@@ -132,9 +132,15 @@ impl PublishedRun {
     }
 
     /// The run's model under `root`: its quantile controller, or the five
-    /// ensemble members.
+    /// ensemble members (from the safetensors copies).
     pub fn load_model(&self, root: &Path) -> Result<ReplayModel> {
-        let files = self.model_files(root);
+        self.load_model_as(root, WeightFormat::Safetensors)
+    }
+
+    /// [`Self::load_model`] from the files of `format`: the authors' original
+    /// `.pt` checkpoints hold the same weights as the safetensors copies.
+    pub fn load_model_as(&self, root: &Path, format: WeightFormat) -> Result<ReplayModel> {
+        let files = self.model_files_as(root, format);
         Ok(match (self.method, files.as_slice()) {
             (PublishedMethod::Ensemble, _) => ReplayModel::Ensemble(
                 GaussianEnsemble::load_members(&files)
@@ -168,14 +174,40 @@ impl PublishedRun {
         Ok(ReplayOptions::new(settings))
     }
 
-    /// The model files of this run under `root` (five for the ensemble).
+    /// The model files of this run under `root` (five for the ensemble), the
+    /// safetensors copies.
     pub fn model_files(&self, root: &Path) -> Vec<PathBuf> {
+        self.model_files_as(root, WeightFormat::Safetensors)
+    }
+
+    /// The model files of this run under `root` in `format`.
+    pub fn model_files_as(&self, root: &Path, format: WeightFormat) -> Vec<PathBuf> {
         let dir = root.join("models").join(&self.model_dir);
+        let ext = format.extension();
         match self.method {
             PublishedMethod::Ensemble => (0..5)
-                .map(|i| dir.join(format!("remapping_{i}_epoch_final.safetensors")))
+                .map(|i| dir.join(format!("remapping_{i}_epoch_final.{ext}")))
                 .collect(),
-            _ => vec![dir.join("epoch_final.safetensors")],
+            _ => vec![dir.join(format!("epoch_final.{ext}"))],
+        }
+    }
+}
+
+/// The two files the authors' weights come in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightFormat {
+    /// The safetensors copies.
+    Safetensors,
+    /// The original PyTorch checkpoints (`torch.save` of a `state_dict`).
+    PyTorch,
+}
+
+impl WeightFormat {
+    /// The file extension.
+    pub fn extension(self) -> &'static str {
+        match self {
+            WeightFormat::Safetensors => "safetensors",
+            WeightFormat::PyTorch => "pt",
         }
     }
 }

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use conformal::MethodKind;
 use teleop_experiments::{
-    Env, PublishedRun, paper_data_for_test, published_runs, read_published, replay,
+    Env, PublishedRun, WeightFormat, paper_data_for_test, published_runs, read_published, replay,
 };
 
 fn fixtures() -> PathBuf {
@@ -25,10 +25,14 @@ fn close4(ours: f64, published: f64) -> bool {
 }
 
 fn check_run(run: &PublishedRun, root: &Path) {
+    check_run_as(run, root, WeightFormat::Safetensors);
+}
+
+fn check_run_as(run: &PublishedRun, root: &Path, format: WeightFormat) {
     let published = read_published(&root.join(&run.results)).unwrap();
     let data = run.load_data(root).unwrap();
     let opts = run.options(run.method.paper_method()).unwrap();
-    let r = replay(&run.load_model(root).unwrap(), &data, &opts)
+    let r = replay(&run.load_model_as(root, format).unwrap(), &data, &opts)
         .unwrap()
         .report
         .summary;
@@ -114,4 +118,56 @@ fn default_replay_uses_the_exact_calibrator() {
         .summary;
     assert_eq!(r.n_unbounded, 9 * r.n_trajectories);
     assert!(r.miscoverage_gap <= r.aci_bound.unwrap());
+}
+
+#[test]
+fn the_authors_pytorch_checkpoints_equal_their_safetensors_and_reproduce_every_run() {
+    let Some(root) = paper_data_for_test("the authors' .pt checkpoints").unwrap() else {
+        return;
+    };
+    let runs = published_runs();
+    let mut files = 0;
+    for run in &runs {
+        let pt = run.model_files_as(&root, WeightFormat::PyTorch);
+        let st = run.model_files_as(&root, WeightFormat::Safetensors);
+        for (p, s) in pt.iter().zip(&st) {
+            let (a, b) = (
+                teleop_model::io::load_mlp(p).unwrap(),
+                teleop_model::io::load_mlp(s).unwrap(),
+            );
+            assert_eq!(a.mlp, b.mlp, "{} differs from {}", p.display(), s.display());
+            files += 1;
+        }
+        check_run_as(run, &root, WeightFormat::PyTorch);
+    }
+    assert_eq!(runs.len(), 27);
+    assert_eq!(files, 9 * 2 + 9 * 5, "every checkpoint of every run");
+}
+
+#[test]
+fn a_truncated_or_foreign_checkpoint_is_a_typed_error() {
+    let Some(root) = paper_data_for_test("the authors' .pt checkpoints").unwrap() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let good =
+        std::fs::read(root.join("models/7dof_goal_latent_prefs_acqr/epoch_final.pt")).unwrap();
+    let cases: [(&str, Vec<u8>); 3] = [
+        ("truncated.pt", good[..good.len() / 2].to_vec()),
+        ("empty.pt", Vec::new()),
+        ("text.pt", b"not a checkpoint".to_vec()),
+    ];
+    for (name, bytes) in cases {
+        let p = dir.path().join(name);
+        std::fs::write(&p, bytes).unwrap();
+        let err = teleop_model::QuantileController::load(&p).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                teleop_model::Error::Checkpoint { .. } | teleop_model::Error::MissingTensor { .. }
+            ),
+            "{name}: {err:?}"
+        );
+        assert!(err.to_string().contains(name), "{err}");
+    }
 }

@@ -7,7 +7,10 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::{ControllerConfig, ModelMetadata, NetworkKind};
 use crate::error::{Error, Result};
-use crate::io::{LoadedMlp, infer_config, load_mlp, load_mlp_bytes, save_mlp};
+use crate::io::{
+    LoadedMlp, infer_config, is_pytorch_checkpoint, load_mlp, load_mlp_bytes,
+    load_mlp_pytorch_bytes, save_mlp,
+};
 use crate::network::{ForwardScratch, Mlp, Model};
 
 /// The quantile controller `f(state, input) -> (q_lo, mean, q_hi)`, each `A` wide.
@@ -155,10 +158,17 @@ impl QuantileController {
     }
 
     /// [`Self::load`] of a file's bytes, already read (read once, e.g. to hash
-    /// and parse the same bytes); `name` names the file in errors.
+    /// and parse the same bytes); `name` names the file in errors, and its
+    /// extension (`.pt`, `.pth`: a PyTorch checkpoint; otherwise safetensors)
+    /// says how to read them.
     pub fn from_bytes(bytes: &[u8], name: impl AsRef<Path>) -> Result<Self> {
         let name = name.as_ref();
-        Self::from_loaded(load_mlp_bytes(bytes, name)?, name)
+        let loaded = if is_pytorch_checkpoint(name) {
+            load_mlp_pytorch_bytes(bytes, name)?
+        } else {
+            load_mlp_bytes(bytes, name)?
+        };
+        Self::from_loaded(loaded, name)
     }
 
     fn from_loaded(loaded: LoadedMlp, path: &Path) -> Result<Self> {

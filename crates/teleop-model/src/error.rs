@@ -27,6 +27,15 @@ pub enum Error {
         #[source]
         source: safetensors::SafeTensorError,
     },
+    /// A PyTorch checkpoint could not be read (not a zip or pickle torch
+    /// wrote, a truncated or corrupted storage).
+    #[error("{path}: not a readable PyTorch checkpoint: {reason}")]
+    Checkpoint {
+        /// The file involved.
+        path: PathBuf,
+        /// What the reader said.
+        reason: String,
+    },
     /// A required tensor is absent from the file.
     #[error("{path}: missing tensor `{key}`")]
     MissingTensor {

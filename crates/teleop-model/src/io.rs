@@ -1,4 +1,7 @@
-//! Safetensors loading and saving of the six-layer trunk.
+//! Loading and saving of the six-layer trunk: safetensors (ours and the
+//! authors' copies) and PyTorch checkpoints (the authors' `.pt` files, a zip
+//! holding a pickled `state_dict`, read by the `pytorch-reader` crate without
+//! PyTorch).
 //!
 //! Keys are PyTorch's: `enc.{0,2,4,6,8,10}.{weight,bias}`, `F32`, weight shape `(out, in)`.
 //! Files written here carry a `__metadata__` block ([`ModelMetadata`]) so that loading needs no
@@ -33,11 +36,22 @@ fn bias_key(i: usize) -> String {
     format!("enc.{i}.bias")
 }
 
-/// Reads a trunk from a safetensors file, checking every key, dtype and shape.
+/// Whether `path` names a PyTorch checkpoint (`.pt` or `.pth`).
+pub fn is_pytorch_checkpoint(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("pt") || e.eq_ignore_ascii_case("pth"))
+}
+
+/// Reads a trunk from a safetensors file or, for `.pt`/`.pth`, a PyTorch
+/// checkpoint, checking every key, dtype and shape.
 ///
 /// With our metadata the shapes must match the recorded dimensions; without it the six
 /// layers must chain (`in` of each = `out` of the previous, hidden layers square).
 pub fn load_mlp(path: &Path) -> Result<LoadedMlp> {
+    if is_pytorch_checkpoint(path) {
+        return load_mlp_pytorch(path, path);
+    }
     let bytes = fs::read(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
@@ -45,7 +59,86 @@ pub fn load_mlp(path: &Path) -> Result<LoadedMlp> {
     load_mlp_bytes(&bytes, path)
 }
 
-/// [`load_mlp`] of a file's bytes, already read; `path` names it in errors.
+/// Reads a trunk from the PyTorch checkpoint at `file` (a `state_dict` saved
+/// with `torch.save`, or one nested under `state_dict` / `model`); `path`
+/// names it in errors (the server opens a checked descriptor's
+/// `/proc/self/fd` path). The tensors' bytes are PyTorch's float32, so the
+/// result equals the same weights' safetensors copy bit for bit.
+pub fn load_mlp_pytorch(file: &Path, path: &Path) -> Result<LoadedMlp> {
+    let bad = |reason: String| Error::Checkpoint {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let open = |key: Option<&str>| {
+        match key {
+            None => pytorch_reader::PytorchReader::new(file),
+            Some(k) => pytorch_reader::PytorchReader::with_top_level_key(file, k),
+        }
+        .map_err(|e| bad(e.to_string()))
+    };
+    let mut reader = open(None)?;
+    // A training checkpoint nests the weights: `{"state_dict": {...}, "epoch": ...}`.
+    if reader.get(&weight_key(0)).is_none()
+        && let Some(k) = ["state_dict", "model"].into_iter().find(|k| {
+            let prefix = format!("{k}.");
+            reader.keys().iter().any(|n| n.starts_with(&prefix))
+        })
+    {
+        reader = open(Some(k))?;
+    }
+    let read = |key: &str| -> Result<(Vec<usize>, Vec<f32>)> {
+        let t = reader.get(key).ok_or_else(|| Error::MissingTensor {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+        })?;
+        if t.dtype() != pytorch_reader::DType::F32 {
+            return Err(Error::WrongDtype {
+                path: path.to_path_buf(),
+                key: key.to_string(),
+                expected: "F32",
+                got: format!("{:?}", t.dtype()),
+            });
+        }
+        let bytes = t.read().map_err(|e| bad(format!("tensor `{key}`: {e}")))?;
+        let values = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_ne_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        Ok((t.shape().to_vec(), values))
+    };
+    Ok(LoadedMlp {
+        mlp: build_mlp(path, None, &read)?,
+        metadata: None,
+        raw_metadata: HashMap::new(),
+    })
+}
+
+/// [`load_mlp_pytorch`] of a checkpoint's bytes, already read (the reader
+/// needs a file: the bytes go to an unnamed temporary file, so what is parsed
+/// is exactly what was read and hashed); `path` names it in errors.
+pub fn load_mlp_pytorch_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut file = tempfile::tempfile().map_err(io)?;
+    file.write_all(bytes).map_err(io)?;
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        let fd = PathBuf::from(format!("/proc/self/fd/{}", file.as_raw_fd()));
+        load_mlp_pytorch(&fd, path)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let named = tempfile::NamedTempFile::new().map_err(io)?;
+        std::fs::write(named.path(), bytes).map_err(io)?;
+        drop(file);
+        load_mlp_pytorch(named.path(), path)
+    }
+}
+
+/// [`load_mlp`] of a safetensors file's bytes, already read; `path` names it in errors.
 pub fn load_mlp_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
     let st_err = |source| Error::SafeTensors {
         path: path.to_path_buf(),
@@ -55,15 +148,31 @@ pub fn load_mlp_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
     let raw_metadata = header.metadata().clone().unwrap_or_default();
     let metadata = ModelMetadata::from_map(path, &raw_metadata)?;
     let tensors = SafeTensors::deserialize(bytes).map_err(st_err)?;
+    let read = |key: &str| read_f32(path, &tensors, key);
+    Ok(LoadedMlp {
+        mlp: build_mlp(path, metadata.as_ref(), &read)?,
+        metadata,
+        raw_metadata,
+    })
+}
 
-    let expected: Option<[(usize, usize); 6]> =
-        metadata.as_ref().map(|m| m.config.layer_shapes(m.kind));
+/// Reads one `F32` tensor by name: its shape and values.
+type TensorReader<'a> = dyn Fn(&str) -> Result<(Vec<usize>, Vec<f32>)> + 'a;
+
+/// The six layers, each read by `read` (shape, values) and checked against
+/// `metadata`'s dimensions, or against the chain when there is none.
+fn build_mlp(
+    path: &Path,
+    metadata: Option<&ModelMetadata>,
+    read: &TensorReader<'_>,
+) -> Result<Mlp> {
+    let expected: Option<[(usize, usize); 6]> = metadata.map(|m| m.config.layer_shapes(m.kind));
     let mut layers = Vec::with_capacity(6);
     let mut prev_out: Option<usize> = None;
     let mut hidden: Option<usize> = None;
     for (l, &seq) in SEQUENTIAL_INDICES.iter().enumerate() {
         let wkey = weight_key(seq);
-        let (wshape, weight) = read_f32(path, &tensors, &wkey)?;
+        let (wshape, weight) = read(&wkey)?;
         // Expected weight shape: from metadata, or from the chain with the free dims taken
         // from the file itself.
         let exp_w: Vec<usize> = match expected {
@@ -91,7 +200,7 @@ pub fn load_mlp_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
             hidden = Some(out_dim);
         }
         let bkey = bias_key(seq);
-        let (bshape, bias) = read_f32(path, &tensors, &bkey)?;
+        let (bshape, bias) = read(&bkey)?;
         if bshape != [out_dim] {
             return Err(Error::ShapeMismatch {
                 path: path.to_path_buf(),
@@ -103,11 +212,7 @@ pub fn load_mlp_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
         layers.push(Linear::try_new(out_dim, in_dim, weight, bias)?);
         prev_out = Some(out_dim);
     }
-    Ok(LoadedMlp {
-        mlp: Mlp::try_new(layers)?,
-        metadata,
-        raw_metadata,
-    })
+    Mlp::try_new(layers)
 }
 
 fn read_f32(path: &Path, tensors: &SafeTensors<'_>, key: &str) -> Result<(Vec<usize>, Vec<f32>)> {

@@ -88,6 +88,10 @@ pub struct ModelHandle {
     net: Arc<QuantileController>,
 }
 
+/// The controller files a server opens: safetensors, and PyTorch
+/// checkpoints of the same network (a `state_dict` saved by `torch.save`).
+pub const MODEL_EXTENSIONS: [&str; 3] = ["safetensors", "pt", "pth"];
+
 /// FNV-1a, 64 bits.
 fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -104,15 +108,19 @@ impl ModelHandle {
     /// the same bytes). Errors name `given`, not where it resolved to.
     pub(crate) fn open(folders: &Folders, given: &str, limit: u64) -> Result<Self> {
         let (path, bytes) = folders.read(given, limit)?;
-        if path.extension().is_none_or(|e| e != "safetensors") {
+        if !MODEL_EXTENSIONS
+            .iter()
+            .any(|x| path.extension().is_some_and(|e| e == *x))
+        {
             return Err(folders.refuse(
                 given,
                 FileProblem::WrongExtension {
-                    expected: "safetensors",
+                    expected: "safetensors, pt or pth",
                 },
             ));
         }
-        let net = QuantileController::from_bytes(&bytes, given)
+        // The extension of the resolved file says how to parse the bytes.
+        let net = QuantileController::from_bytes(&bytes, &path)
             .map_err(|_| folders.refuse(given, FileProblem::Malformed))?;
         Ok(Self {
             hash: fnv1a(&bytes),

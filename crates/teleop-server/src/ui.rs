@@ -145,7 +145,10 @@ fn grid_rows(map: GridMap) -> Vec<String> {
 
 fn catalog_json(s: &UiState) -> Value {
     let mut models = Vec::new();
-    for (path, shown) in s.models.list("safetensors", 3) {
+    let files = crate::store::MODEL_EXTENSIONS
+        .iter()
+        .flat_map(|ext| s.models.list(ext, 3));
+    for (path, shown) in files {
         // Files that are not quantile controllers (ensemble members) are skipped.
         if let Ok(m) = ModelHandle::open(&s.models, &path.to_string_lossy(), s.max_model_bytes) {
             let c = *m.controller().config();

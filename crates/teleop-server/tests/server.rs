@@ -658,3 +658,48 @@ fn concurrent_sessions_and_reopenings_do_not_interfere() {
         assert_eq!(state["calibrator"], expected, "session {id}");
     }
 }
+
+#[test]
+fn a_pytorch_checkpoint_serves_the_same_decisions_as_its_safetensors_copy() {
+    // The authors' GridWorld controller as they saved it (torch.save of a state_dict) and
+    // its safetensors copy, both from tests/fixtures/paper-data.
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/paper-data/models/2d_nav_latent_prefs_acqr");
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["epoch_final.pt", "epoch_final.safetensors"] {
+        std::fs::copy(fixtures.join(f), dir.path().join(f)).unwrap();
+    }
+    let server = start(config(dir.path()));
+    let mut replies = Vec::new();
+    for (user, f) in [("pt", "epoch_final.pt"), ("st", "epoch_final.safetensors")] {
+        let (st, info) = open(server.addr, user, &dir.path().join(f), "acqr");
+        assert_eq!(st, 200, "{f}: {info}");
+        let id = info["session"].as_i64().unwrap();
+        let mut out = Vec::new();
+        for k in 0..30 {
+            let x = f64::from(k % 24);
+            let (st, d) = http_json(
+                server.addr,
+                "POST",
+                &format!("/v1/sessions/{id}/decide"),
+                json!({"state": [x, 12.0], "input": [1.0]}),
+            );
+            assert_eq!(st, 200, "{d}");
+            out.push(d["action"].clone());
+            let (st, a) = http_json(
+                server.addr,
+                "POST",
+                &format!("/v1/sessions/{id}/feedback"),
+                json!({"action": [1.0, 0.0]}),
+            );
+            assert_eq!(st, 200, "{a}");
+        }
+        replies.push(out);
+    }
+    assert_eq!(replies[0], replies[1], "the same weights, bit for bit");
+    // A file that is not a checkpoint is refused without its contents echoed.
+    std::fs::write(dir.path().join("broken.pt"), b"secret text, not a zip").unwrap();
+    let (st, err) = open(server.addr, "x", &dir.path().join("broken.pt"), "acqr");
+    assert_eq!(st, 422, "{err}");
+    assert!(!err.to_string().contains("secret"), "{err}");
+}
