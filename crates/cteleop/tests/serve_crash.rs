@@ -12,7 +12,7 @@ use std::time::Duration;
 use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::Session;
+use teleop_server::{ServedPredictor, Session};
 use teleop_session::SessionSettings;
 use tungstenite::Message;
 
@@ -137,7 +137,7 @@ fn a_killed_server_resumes_every_acknowledged_step_bit_identically() {
         .check()
         .unwrap();
     let mut reference = Reference {
-        session: Session::new(net, settings).unwrap(),
+        session: Session::new(ServedPredictor::Model(net), settings).unwrap(),
     };
 
     // Round 0: SIGKILL with a feedback in flight, at a known step.

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use conformal::MethodKind;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::Session;
+use teleop_server::{ServedPredictor, Session};
 use teleop_session::SessionSettings;
 
 #[path = "../../teleop-server/tests/support/mod.rs"]
@@ -101,7 +101,7 @@ fn reference(lab: &Lab, method: MethodKind) -> Session {
         .beta(0.05)
         .check()
         .unwrap();
-    Session::new(net, settings).unwrap()
+    Session::new(ServedPredictor::Model(net), settings).unwrap()
 }
 
 fn post(s: &Spawned, path: &str, body: &Value) -> (u16, Value) {

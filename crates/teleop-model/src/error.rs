@@ -27,6 +27,20 @@ pub enum Error {
         #[source]
         source: safetensors::SafeTensorError,
     },
+    /// A client predictor was asked to predict: its predictions come with
+    /// each decision.
+    #[error("this controller runs in the client: send lower, mean and upper with each decision")]
+    ClientPredictions,
+    /// A declared width is out of range.
+    #[error("{what} = {value} is out of range (1 to {max} for action_dim, 0 to {max} otherwise)")]
+    InvalidWidth {
+        /// Which width.
+        what: &'static str,
+        /// The value given.
+        value: usize,
+        /// The largest allowed.
+        max: usize,
+    },
     /// A PyTorch checkpoint could not be read (not a zip or pickle torch
     /// wrote, a truncated or corrupted storage).
     #[error("{path}: not a readable PyTorch checkpoint: {reason}")]

@@ -62,7 +62,10 @@ pub use ensemble::{
 };
 pub use error::{Error, Result};
 pub use network::{ForwardScratch, Linear, Mlp, Model};
-pub use predictor::{Predictor, PredictorDims, PredictorKind, PredictorOutput, check_f32_range};
+pub use predictor::{
+    ClientPredictor, MAX_CLIENT_WIDTH, Predictor, PredictorDims, PredictorKind, PredictorOutput,
+    check_f32_range,
+};
 pub use standardize::InputStandardizer;
 pub use train::{
     EpochReport, Objective, TrainOptions, Trained, Trainer, TrainingData, ValidTrainOptions,

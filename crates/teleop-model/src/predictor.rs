@@ -52,6 +52,9 @@ pub enum PredictorKind {
     Quantile,
     /// The Gaussian ensemble: `mean -+ k sigma`.
     Ensemble,
+    /// Predictions computed elsewhere (the client's own controller), given
+    /// with each decision ([`ClientPredictor`]).
+    Client,
 }
 
 impl PredictorKind {
@@ -60,6 +63,7 @@ impl PredictorKind {
         match self {
             PredictorKind::Quantile => "quantile",
             PredictorKind::Ensemble => "ensemble",
+            PredictorKind::Client => "client",
         }
     }
 }
@@ -159,6 +163,63 @@ macro_rules! forward_predictor {
 }
 
 forward_predictor!(Arc<P>, &P, Box<P>);
+
+/// The predictor of a session whose controller runs somewhere else: the
+/// client computes `(lower, mean, upper)` itself and hands them over with
+/// each decision (`teleop_session::Session::decide_with`). It declares the
+/// widths (`S` and `L` may be 0 when the client logs no state or input) and
+/// cannot predict on its own: [`Predictor::predict_into`] is an
+/// [`Error::ClientPredictions`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClientPredictor {
+    dims: PredictorDims,
+}
+
+/// The largest width a client predictor may declare.
+pub const MAX_CLIENT_WIDTH: usize = 4096;
+
+impl ClientPredictor {
+    /// A client predictor of these widths: `action` in 1 to
+    /// [`MAX_CLIENT_WIDTH`], `state` and `input` at most that.
+    pub fn new(dims: PredictorDims) -> Result<Self> {
+        for (what, v, min) in [
+            ("action_dim", dims.action, 1),
+            ("state_dim", dims.state, 0),
+            ("input_dim", dims.input, 0),
+        ] {
+            if !(min..=MAX_CLIENT_WIDTH).contains(&v) {
+                return Err(Error::InvalidWidth {
+                    what,
+                    value: v,
+                    max: MAX_CLIENT_WIDTH,
+                });
+            }
+        }
+        Ok(Self { dims })
+    }
+}
+
+impl Predictor for ClientPredictor {
+    type Scratch = ();
+
+    fn dims(&self) -> PredictorDims {
+        self.dims
+    }
+
+    fn kind(&self) -> PredictorKind {
+        PredictorKind::Client
+    }
+
+    fn predict_into(
+        &self,
+        _state: &[f64],
+        _input: &[f64],
+        _scratch: &mut (),
+        _out: &mut PredictorOutput,
+    ) -> Result<()> {
+        Err(Error::ClientPredictions)
+    }
+}
 
 /// Checks that every value fits the `f32` a network computes in: finite
 /// and at most `f32::MAX` in magnitude (a larger one would become infinite).

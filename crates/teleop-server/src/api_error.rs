@@ -94,6 +94,7 @@ impl From<Error> for ApiError {
             Error::File { problem, .. } => file_code(*problem),
             Error::InvalidData { .. } => (S::UNPROCESSABLE_ENTITY, "data_malformed"),
             Error::InvalidConfig { .. } => (S::BAD_REQUEST, "bad_request"),
+            Error::InvalidRequest { .. } => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
             Error::TooManySessions { .. } => (S::SERVICE_UNAVAILABLE, "too_many_sessions"),
             _ => (S::INTERNAL_SERVER_ERROR, "internal"),
         };

@@ -102,6 +102,14 @@ pub enum Error {
         /// Given length.
         got: usize,
     },
+    /// A request asks for something its session cannot do (a prediction
+    /// sent to a session whose controller predicts, or none to one whose
+    /// client predicts).
+    #[error("invalid request: {reason}")]
+    InvalidRequest {
+        /// What is wrong.
+        reason: &'static str,
+    },
     /// A server setting is invalid.
     #[error("invalid server setting: {reason}")]
     InvalidConfig {

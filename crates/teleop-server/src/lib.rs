@@ -44,6 +44,7 @@ mod error;
 mod files;
 mod guard;
 mod listener;
+mod model;
 pub mod protocol;
 mod server;
 mod sessions;
@@ -57,8 +58,8 @@ pub use error::{Error, Result};
 pub use files::FileProblem;
 pub use server::{Server, serve, serve_blocking};
 pub use store::{
-    Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN, ModelHandle, Session,
-    SessionInfo, Store, check_compatible, check_user,
+    Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN, MODEL_EXTENSIONS, ModelHandle,
+    ServedPredictor, Session, SessionInfo, Store, check_compatible, check_user,
 };
 
 #[cfg(test)]

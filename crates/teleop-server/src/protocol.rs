@@ -8,14 +8,30 @@ use serde::{Deserialize, Serialize};
 use teleop_session::{Decision, SessionSettings};
 
 /// `POST /v1/sessions`: create or open the session of `user` with the
-/// controller at `model`. Omitted settings take the stored session's
-/// values, or the defaults for a new session.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// controller at `model`, or (`"predictor": "client"`) with the client's own
+/// predictions of `action_dim` values. Omitted settings take the stored
+/// session's values, or the defaults for a new session.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct OpenRequest {
     /// User name (1 to 256 bytes).
     pub user: String,
-    /// Controller path (safetensors) on the server's file system.
+    /// Controller path (safetensors, `.pt` or `.pth`) inside the server's
+    /// model folders; empty or absent with `"predictor": "client"`.
+    #[serde(default)]
     pub model: String,
+    /// Where the predictions come from: `model` (default) or `client`.
+    #[serde(default)]
+    pub predictor: PredictorSource,
+    /// Action width `A` of a client predictor's predictions (required with
+    /// `"predictor": "client"`, 1 to 4096).
+    #[serde(default)]
+    pub action_dim: Option<usize>,
+    /// State width a client sends with each decision for the log (default 0).
+    #[serde(default)]
+    pub state_dim: Option<usize>,
+    /// Input width a client sends with each decision for the log (default 0).
+    #[serde(default)]
+    pub input_dim: Option<usize>,
     /// Calibration method name (`acqr`, `pid`, `dtaci`, `persistent-*`, ...;
     /// the names of [`conformal::MethodKind`]).
     #[serde(default)]
@@ -35,6 +51,18 @@ pub struct OpenRequest {
     pub beta: Option<f64>,
 }
 
+/// Where a session's predictions come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PredictorSource {
+    /// The controller file named by `model`.
+    #[default]
+    Model,
+    /// The client's own controller: `lower`, `mean` and `upper` come with
+    /// each decide.
+    Client,
+}
+
 /// The reply to [`OpenRequest`] and `GET /v1/sessions/{id}`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SessionReply {
@@ -42,8 +70,10 @@ pub struct SessionReply {
     pub session: i64,
     /// User name.
     pub user: String,
-    /// Controller path (canonical).
+    /// Controller path (canonical), or `client:SxLxA` for a client predictor.
     pub model: String,
+    /// What kind of predictor: `quantile` (a controller file) or `client`.
+    pub predictor: &'static str,
     /// The calibration method's name.
     pub method: &'static str,
     /// Calibration settings in force: the method with every parameter, and beta.
@@ -70,15 +100,27 @@ pub enum ClientMessage {
 }
 
 /// Body of a decide request.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
 pub struct DecideRequest {
     /// Echoed in the reply, to match replies to requests.
     #[serde(default)]
     pub seq: Option<u64>,
-    /// Robot state, `S` values.
+    /// Robot state, `S` values (for a client predictor, what it declared;
+    /// default none).
+    #[serde(default)]
     pub state: Vec<f64>,
-    /// Low-dimensional input, `L` values.
+    /// Low-dimensional input, `L` values (likewise).
+    #[serde(default)]
     pub input: Vec<f64>,
+    /// A client predictor's prediction: lower bound, `A` values.
+    #[serde(default)]
+    pub lower: Option<Vec<f64>>,
+    /// A client predictor's point prediction, `A` values.
+    #[serde(default)]
+    pub mean: Option<Vec<f64>>,
+    /// A client predictor's upper bound, `A` values.
+    #[serde(default)]
+    pub upper: Option<Vec<f64>>,
 }
 
 /// Body of a feedback request.

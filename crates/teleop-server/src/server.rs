@@ -16,6 +16,7 @@ use axum::middleware;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde::Serialize;
+use teleop_model::{Predictor, PredictorDims};
 use teleop_session::{Error as SessionError, SessionSettings, ValidSessionSettings};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
@@ -27,8 +28,8 @@ use crate::files::Folders;
 use crate::guard::{Guard, guard};
 use crate::listener::{ConnLimits, serve_connections};
 use crate::protocol::{
-    ClientMessage, DecideRequest, DecisionReply, FeedbackRequest, OpenRequest, SessionReply,
-    StepReply,
+    ClientMessage, DecideRequest, DecisionReply, FeedbackRequest, OpenRequest, PredictorSource,
+    SessionReply, StepReply,
 };
 use crate::sessions::{Live, LiveSessions};
 use crate::store::{Checkpointer, Durability, ModelHandle, Store};
@@ -81,6 +82,7 @@ fn reply_of(live: &Live) -> SessionReply {
         session: live.id,
         user: live.user.clone(),
         model: live.model.path().to_string_lossy().into_owned(),
+        predictor: live.session.predictor().kind().name(),
         method: settings.method().name(),
         settings: settings.clone().into(),
         steps: live.session.steps(),
@@ -139,6 +141,39 @@ impl App {
         ModelHandle::open(&self.models, given, self.config.max_model_bytes)
     }
 
+    /// The predictor an open request names: a controller file, or the
+    /// client's own predictions of the declared widths.
+    fn requested_predictor(&self, req: &OpenRequest) -> Result<ModelHandle> {
+        let widths = [req.action_dim, req.state_dim, req.input_dim];
+        match req.predictor {
+            PredictorSource::Model => {
+                if widths.iter().any(Option::is_some) {
+                    return Err(Error::InvalidRequest {
+                        reason: "action_dim, state_dim and input_dim are for \"predictor\": \"client\"; a model file has its own",
+                    });
+                }
+                self.open_model(&req.model)
+            }
+            PredictorSource::Client => {
+                if !req.model.is_empty() {
+                    return Err(Error::InvalidRequest {
+                        reason: "a \"predictor\": \"client\" session names no model file",
+                    });
+                }
+                let Some(action) = req.action_dim else {
+                    return Err(Error::InvalidRequest {
+                        reason: "\"predictor\": \"client\" needs action_dim (the width of lower, mean and upper)",
+                    });
+                };
+                ModelHandle::client(PredictorDims {
+                    state: req.state_dim.unwrap_or(0),
+                    input: req.input_dim.unwrap_or(0),
+                    action,
+                })
+            }
+        }
+    }
+
     /// The live session `id`, resumed from the database if not in memory.
     pub(crate) fn live(&self, id: i64) -> std::result::Result<Arc<Mutex<Live>>, ApiError> {
         let mut sessions = lock(&self.sessions)?;
@@ -157,7 +192,11 @@ impl App {
         }
         let mut store = lock(&self.store)?;
         let info = store.info(id)?;
-        let model = self.open_model(&info.model.to_string_lossy())?;
+        let model = ModelHandle::reopen(
+            &self.models,
+            &info.model.to_string_lossy(),
+            self.config.max_model_bytes,
+        )?;
         let session = store.resume(id, &model)?;
         Ok(sessions.insert(Live {
             id,
@@ -170,7 +209,7 @@ impl App {
 
     pub(crate) fn open(&self, req: &OpenRequest) -> std::result::Result<SessionReply, ApiError> {
         crate::store::check_user(&req.user)?;
-        let model = self.open_model(&req.model)?;
+        let model = self.requested_predictor(req)?;
         // Lock order everywhere: sessions map, then a session, then the store.
         let mut sessions = lock(&self.sessions)?;
         let stored = lock(&self.store)?.find(&req.user, model.path())?;
@@ -224,10 +263,25 @@ impl App {
         if l.broken {
             return Err(broken());
         }
-        let d = l
-            .session
-            .decide(&req.state, &req.input)
-            .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
+        let client = l.model.controller().is_none();
+        let d = match (&req.lower, &req.mean, &req.upper) {
+            (None, None, None) if !client => l.session.decide(&req.state, &req.input),
+            (Some(lower), Some(mean), Some(upper)) if client => {
+                l.session
+                    .decide_with(&req.state, &req.input, lower, mean, upper)
+            }
+            _ => {
+                return Err(ApiError::from(Error::InvalidRequest {
+                    reason: if client {
+                        "this session's controller runs in the client: send lower, mean and upper"
+                    } else {
+                        "this session's controller predicts: send state and input, not lower, mean or upper"
+                    },
+                })
+                .seq(req.seq));
+            }
+        }
+        .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
         to_json(&DecisionReply::new(req.seq, &d))
     }
 

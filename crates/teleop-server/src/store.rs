@@ -37,15 +37,15 @@ use conformal::{AnyCalibrator, CalibratorState};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 use teleop_data::{Transitions, TransitionsBuilder};
-use teleop_model::QuantileController;
+use teleop_model::Predictor;
 use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::error::{Error, Result};
-use crate::files::{FileProblem, Folders};
+pub use crate::model::{MODEL_EXTENSIONS, ModelHandle, ServedPredictor};
 
 /// A live session of the server: the quantile controller shared by every
-/// session on the same file.
-pub type Session = teleop_session::Session<Arc<QuantileController>>;
+/// session on the same file, or the client's own predictions.
+pub type Session = teleop_session::Session<ServedPredictor>;
 
 /// How hard each commit is pushed to disk (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -77,87 +77,6 @@ pub fn check_user(user: &str) -> Result<()> {
         });
     }
     Ok(())
-}
-
-/// A controller loaded from a file, with a hash of the file's bytes so a
-/// session can tell when its weights changed.
-#[derive(Debug, Clone)]
-pub struct ModelHandle {
-    path: PathBuf,
-    hash: u64,
-    net: Arc<QuantileController>,
-}
-
-/// The controller files a server opens: safetensors, and PyTorch
-/// checkpoints of the same network (a `state_dict` saved by `torch.save`).
-pub const MODEL_EXTENSIONS: [&str; 3] = ["safetensors", "pt", "pth"];
-
-/// FNV-1a, 64 bits.
-fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= u64::from(*b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
-impl ModelHandle {
-    /// Opens the controller `given` names inside `folders` (a regular file of
-    /// at most `limit` bytes, read once: the hash and the weights come from
-    /// the same bytes). Errors name `given`, not where it resolved to.
-    pub(crate) fn open(folders: &Folders, given: &str, limit: u64) -> Result<Self> {
-        let (path, bytes) = folders.read(given, limit)?;
-        if !MODEL_EXTENSIONS
-            .iter()
-            .any(|x| path.extension().is_some_and(|e| e == *x))
-        {
-            return Err(folders.refuse(
-                given,
-                FileProblem::WrongExtension {
-                    expected: "safetensors, pt or pth",
-                },
-            ));
-        }
-        // The extension of the resolved file says how to parse the bytes.
-        let net = QuantileController::from_bytes(&bytes, &path)
-            .map_err(|_| folders.refuse(given, FileProblem::Malformed))?;
-        Ok(Self {
-            hash: fnv1a(&bytes),
-            net: Arc::new(net),
-            path,
-        })
-    }
-
-    /// Loads the controller at `path` from anywhere (for tools and tests;
-    /// the server opens controllers only through its folders).
-    pub fn load(path: &Path) -> Result<Self> {
-        let real = std::fs::canonicalize(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let folder = real.parent().unwrap_or(Path::new("/")).to_path_buf();
-        Self::open(
-            &Folders::new("model", &[folder]),
-            &real.to_string_lossy(),
-            u64::MAX,
-        )
-    }
-
-    /// The canonical path.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    /// FNV-1a hash of the file.
-    pub fn hash(&self) -> u64 {
-        self.hash
-    }
-
-    /// The controller.
-    pub fn controller(&self) -> &Arc<QuantileController> {
-        &self.net
-    }
 }
 
 /// The background WAL checkpoint thread of [`Store::checkpointer`]; stops
@@ -498,14 +417,14 @@ impl Store {
             return Ok((info.id, session));
         }
         let json = serde_json::to_string(&settings)?;
-        let session = Session::new(model.controller().clone(), settings)?;
+        let session = Session::new(model.predictor().clone(), settings)?;
         self.conn.execute(
             "INSERT INTO sessions (user, model, model_hash, action_dim, settings, created_ms) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
             params![
                 user,
                 model.path().to_string_lossy(),
                 model.hash() as i64,
-                model.controller().config().action_dim as i64,
+                model.predictor().dims().action as i64,
                 json,
                 now_ms()
             ],
@@ -631,7 +550,7 @@ impl Store {
             n += 1;
         }
         Ok(Session::resume(
-            model.controller().clone(),
+            model.predictor().clone(),
             settings,
             calibrator,
             n,

@@ -66,6 +66,7 @@ fn bad_decide(what: usize, poison: usize) -> DecideRequest {
         seq: None,
         state: s,
         input: u,
+        ..DecideRequest::default()
     }
 }
 
@@ -123,6 +124,7 @@ fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError>
         gamma: None,
         epsilon: None,
         beta: Some(0.05),
+        ..OpenRequest::default()
     };
     let server = app(dir.path());
     let id = server.open(&open).unwrap().session;
@@ -135,6 +137,7 @@ fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError>
                     seq: None,
                     state: s.clone(),
                     input: u.clone(),
+                    ..DecideRequest::default()
                 };
                 let ours = server.decide(&live, &req).is_ok();
                 prop_assert_eq!(ours, reference.decide(&s, &u).is_ok());

@@ -150,8 +150,10 @@ fn catalog_json(s: &UiState) -> Value {
         .flat_map(|ext| s.models.list(ext, 3));
     for (path, shown) in files {
         // Files that are not quantile controllers (ensemble members) are skipped.
-        if let Ok(m) = ModelHandle::open(&s.models, &path.to_string_lossy(), s.max_model_bytes) {
-            let c = *m.controller().config();
+        if let Ok(m) = ModelHandle::open(&s.models, &path.to_string_lossy(), s.max_model_bytes)
+            && let Some(net) = m.controller()
+        {
+            let c = *net.config();
             models.push(json!({
                 "path": m.path().to_string_lossy(),
                 "name": shown,

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::{Durability, Error, ModelHandle, ServeConfig, Session, Store};
+use teleop_server::{Durability, Error, ModelHandle, ServeConfig, ServedPredictor, Session, Store};
 use teleop_session::SessionSettings;
 use tungstenite::Message;
 
@@ -250,7 +250,7 @@ fn http_and_websocket_drive_a_session_like_the_library() {
     // The same steps through an in-process session, for comparison.
     let net = Arc::new(QuantileController::load(&path).unwrap());
     let settings = SessionSettings::new().beta(0.05).check().unwrap();
-    let mut reference = Session::new(net, settings).unwrap();
+    let mut reference = Session::new(ServedPredictor::Model(net), settings).unwrap();
 
     // Step 0 over plain HTTP.
     let (st, u, a) = sample(0);
@@ -379,9 +379,10 @@ fn malformed_messages_get_error_replies_and_the_session_survives() {
             "bad_request",
         ),
         (json!({"type": "bogus"}).to_string(), "bad_request"),
+        // A missing input is an empty one (a client predictor may send none).
         (
             json!({"type": "decide", "state": st}).to_string(),
-            "bad_request",
+            "dimension_mismatch",
         ),
         (
             json!({"type": "decide", "state": [1.0, 2.0], "input": u}).to_string(),
@@ -640,7 +641,7 @@ fn concurrent_sessions_and_reopenings_do_not_interfere() {
         .method(Method::PersistentDtaci.spec())
         .check()
         .unwrap();
-    let mut reference = Session::new(net, settings).unwrap();
+    let mut reference = Session::new(ServedPredictor::Model(net), settings).unwrap();
     for k in 0..150 {
         let (st, u, a) = sample(k);
         reference.decide(&st, &u).unwrap();
@@ -702,4 +703,170 @@ fn a_pytorch_checkpoint_serves_the_same_decisions_as_its_safetensors_copy() {
     let (st, err) = open(server.addr, "x", &dir.path().join("broken.pt"), "acqr");
     assert_eq!(st, 422, "{err}");
     assert!(!err.to_string().contains("secret"), "{err}");
+}
+
+#[test]
+fn a_client_predictor_session_calibrates_the_clients_own_predictions() {
+    let dir = tempfile::tempdir().unwrap();
+    // The client's controller, running in the client's own process.
+    let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 9).unwrap();
+    let settings = SessionSettings::new()
+        .method(Method::Pid.spec())
+        .beta(0.05)
+        .check()
+        .unwrap();
+    let mut reference =
+        Session::new(ServedPredictor::Model(Arc::new(net.clone())), settings).unwrap();
+    let predict = |k: u64| {
+        let (s, u, a) = sample(k);
+        let p = net.predict(&s, &u).unwrap();
+        let f = |v: &[f32]| v.iter().map(|x| f64::from(*x)).collect::<Vec<f64>>();
+        (s, u, a, f(p.lower()), f(p.mean()), f(p.upper()))
+    };
+    let open_client = |addr, body: Value| http_json(addr, "POST", "/v1/sessions", body);
+    let request = json!({"user": "remote", "predictor": "client", "action_dim": 7,
+                         "state_dim": 7, "input_dim": 2, "method": "pid", "beta": 0.05});
+    let id;
+    {
+        let server = start(config(dir.path()));
+        let addr = server.addr;
+        // Wrong requests are refused before any session exists.
+        for (body, why) in [
+            (json!({"user": "x", "predictor": "client"}), "no action_dim"),
+            (
+                json!({"user": "x", "predictor": "client", "action_dim": 0}),
+                "action_dim 0",
+            ),
+            (
+                json!({"user": "x", "predictor": "client", "action_dim": 5000}),
+                "too wide",
+            ),
+            (
+                json!({"user": "x", "predictor": "client", "action_dim": 7, "model": "m.safetensors"}),
+                "and a model",
+            ),
+            (
+                json!({"user": "x", "action_dim": 7, "model": "m.safetensors"}),
+                "widths for a model",
+            ),
+        ] {
+            let (st, err) = open_client(addr, body);
+            assert_eq!(st, 422, "{why}: {err}");
+        }
+        let (st, info) = open_client(addr, request.clone());
+        assert_eq!(st, 200, "{info}");
+        assert_eq!(info["predictor"], "client");
+        assert_eq!(info["model"], "client:7x2x7");
+        assert_eq!(info["action_dim"], 7);
+        id = info["session"].as_i64().unwrap();
+        let decide =
+            |body: Value| http_json(addr, "POST", &format!("/v1/sessions/{id}/decide"), body);
+        for k in 0..10 {
+            let (s, u, a, lower, mean, upper) = predict(k);
+            // A decide without the prediction, or a malformed one, changes nothing.
+            let (st, e) = decide(json!({"state": s, "input": u}));
+            assert_eq!(
+                (st, e["code"].as_str()),
+                (422, Some("invalid_request")),
+                "{e}"
+            );
+            let mut huge = mean.clone();
+            huge[3] = 1e39; // beyond f32
+            let (st, e) = decide(
+                json!({"state": s, "input": u, "lower": lower, "mean": huge, "upper": upper}),
+            );
+            assert_eq!((st, e["code"].as_str()), (422, Some("non_finite")), "{e}");
+            let (st, e) = decide(
+                json!({"state": s, "input": u, "lower": &lower[..6], "mean": mean, "upper": upper}),
+            );
+            assert_eq!(
+                (st, e["code"].as_str()),
+                (422, Some("dimension_mismatch")),
+                "{e}"
+            );
+            let (st, d) = decide(
+                json!({"state": s, "input": u, "lower": lower, "mean": mean, "upper": upper}),
+            );
+            assert_eq!(st, 200, "{d}");
+            let r = reference.decide(&s, &u).unwrap();
+            assert_eq!(f64s(&d["action"]), r.action, "step {k}");
+            assert_eq!(d["flagged"].as_bool(), Some(r.flagged));
+            let (st, step) = http_json(
+                addr,
+                "POST",
+                &format!("/v1/sessions/{id}/feedback"),
+                json!({"action": a}),
+            );
+            assert_eq!(st, 200, "{step}");
+            reference.feedback(&a).unwrap();
+        }
+        // The WebSocket takes the same messages.
+        let mut w = ws(addr, &format!("/v1/sessions/{id}/stream")).unwrap();
+        for k in 10..20 {
+            let (s, u, a, lower, mean, upper) = predict(k);
+            let d = send(
+                &mut w,
+                json!({"type": "decide", "state": s, "input": u, "lower": lower, "mean": mean, "upper": upper}),
+            );
+            let r = reference.decide(&s, &u).unwrap();
+            assert_eq!(f64s(&d["action"]), r.action, "step {k}");
+            let st = send(&mut w, json!({"type": "feedback", "action": a}));
+            assert_eq!(st["type"], "step", "{st}");
+            reference.feedback(&a).unwrap();
+        }
+        w.close(None).unwrap();
+        // The log exports like any session's.
+        let (st, csv) = http(
+            addr,
+            "GET",
+            &format!("/v1/sessions/{id}/transitions.csv"),
+            "",
+            None,
+        );
+        assert_eq!(st, 200);
+        assert_eq!(csv.lines().count(), 21, "a header and 20 steps");
+    }
+    // After a restart the session resumes from the database, bit for bit.
+    let server = start(config(dir.path()));
+    let (st, info) = open_client(server.addr, request);
+    assert_eq!(
+        (st, info["session"].as_i64(), info["steps"].as_u64()),
+        (200, Some(id), Some(20))
+    );
+    let (_, state) = http_json(
+        server.addr,
+        "GET",
+        &format!("/v1/sessions/{id}/state"),
+        Value::Null,
+    );
+    assert_eq!(
+        state["calibrator"],
+        serde_json::to_value(reference.calibrator().state()).unwrap()
+    );
+    let (s, u, _, lower, mean, upper) = predict(20);
+    let (st, d) = http_json(
+        server.addr,
+        "POST",
+        &format!("/v1/sessions/{id}/decide"),
+        json!({"state": s, "input": u, "lower": lower, "mean": mean, "upper": upper}),
+    );
+    assert_eq!(st, 200, "{d}");
+    assert_eq!(f64s(&d["action"]), reference.decide(&s, &u).unwrap().action);
+    // A session whose controller predicts refuses a client's prediction.
+    let file = model(dir.path(), 3);
+    let (st, info) = open(server.addr, "local", &file, "pid");
+    assert_eq!(st, 200, "{info}");
+    assert_eq!(info["predictor"], "quantile");
+    let local = info["session"].as_i64().unwrap();
+    let (st, e) = http_json(
+        server.addr,
+        "POST",
+        &format!("/v1/sessions/{local}/decide"),
+        json!({"state": s, "input": u, "lower": lower, "mean": mean, "upper": upper}),
+    );
+    assert_eq!(
+        (st, e["code"].as_str()),
+        (422, Some("invalid_request")),
+        "{e}"
+    );
 }

@@ -187,11 +187,13 @@ impl<P: Predictor> Session<P> {
             steps,
         };
         // One prediction sizes the scratch buffers, so the first real decide
-        // does not allocate either.
+        // does not allocate either. A predictor that cannot predict here (a
+        // client predictor, whose predictions come with each decision) says
+        // so again at the first decide.
         let (s, u) = (vec![0.0; dims.state], vec![0.0; dims.input]);
-        session
+        let _ = session
             .predictor
-            .predict_into(&s, &u, &mut session.scratch, &mut session.out)?;
+            .predict_into(&s, &u, &mut session.scratch, &mut session.out);
         Ok(session)
     }
 
@@ -262,6 +264,38 @@ impl<P: Predictor> Session<P> {
         check("input", input, self.dims.input)?;
         self.predictor
             .predict_into(state, input, &mut self.scratch, &mut self.out)?;
+        self.calibrate(state, input)
+    }
+
+    /// The control step with a prediction computed elsewhere (the client's
+    /// own controller, a [`teleop_model::ClientPredictor`] session): calibrates
+    /// `(lower, mean, upper)`, `A` finite `f32` values each, exactly as
+    /// [`Session::decide`] calibrates the predictor's. `state` and `input`
+    /// (the declared `S` and `L` values) are kept for the log. A refused call
+    /// changes nothing.
+    pub fn decide_with(
+        &mut self,
+        state: &[f64],
+        input: &[f64],
+        lower: &[f64],
+        mean: &[f64],
+        upper: &[f64],
+    ) -> Result<Decision<'_>> {
+        check("state", state, self.dims.state)?;
+        check("input", input, self.dims.input)?;
+        let a = self.dims.action;
+        check("lower", lower, a)?;
+        check("mean", mean, a)?;
+        check("upper", upper, a)?;
+        self.out.lower.copy_from_slice(lower);
+        self.out.mean.copy_from_slice(mean);
+        self.out.upper.copy_from_slice(upper);
+        self.calibrate(state, input)
+    }
+
+    /// Calibrates the prediction in `out` for `(state, input)`: the interval
+    /// and the monitor's flag become the pending decision.
+    fn calibrate(&mut self, state: &[f64], input: &[f64]) -> Result<Decision<'_>> {
         let interval = self.calibrator.interval(Prediction::new(
             &self.out.lower,
             &self.out.mean,
@@ -371,6 +405,65 @@ mod tests {
             .check()
             .unwrap();
         Session::new(net, settings).unwrap()
+    }
+
+    #[test]
+    fn a_client_predictors_session_calibrates_the_predictions_it_is_given() {
+        let settings = SessionSettings::new()
+            .method(MethodKind::Pid.spec())
+            .beta(0.5)
+            .check()
+            .unwrap();
+        let mut model = session(MethodKind::Pid);
+        let client = teleop_model::ClientPredictor::new(PredictorDims {
+            state: 0,
+            input: 0,
+            action: 7,
+        })
+        .unwrap();
+        let mut remote = Session::new(client, settings).unwrap();
+        // The client sends what the model would have predicted: the same decisions.
+        for k in 0..40 {
+            let x = f64::from(k) * 0.01;
+            let d = model.decide(&[x; 7], &[0.3, -0.1]).unwrap();
+            let (lower, upper, action) = (d.lower.to_vec(), d.upper.to_vec(), d.action.to_vec());
+            let p = model.prediction().clone();
+            let r = remote
+                .decide_with(&[], &[], &p.lower, &p.mean, &p.upper)
+                .unwrap();
+            assert_eq!(
+                (r.lower, r.upper, r.action),
+                (&lower[..], &upper[..], &action[..])
+            );
+            let truth = [0.002 * x; 7];
+            // PID has no alpha (NaN): compare the steps as printed.
+            let (a, b) = (
+                model.feedback(&truth).unwrap(),
+                remote.feedback(&truth).unwrap(),
+            );
+            assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        }
+        // Without a prediction it cannot decide; a bad prediction changes nothing.
+        assert!(remote.decide(&[], &[]).is_err());
+        let before = remote.calibrator().state();
+        let nan = [f64::NAN; 7];
+        assert!(
+            remote
+                .decide_with(&[], &[], &nan, &[0.0; 7], &[0.1; 7])
+                .is_err()
+        );
+        assert!(
+            remote
+                .decide_with(&[], &[], &[0.0; 6], &[0.0; 7], &[0.1; 7])
+                .is_err()
+        );
+        assert!(
+            remote
+                .decide_with(&[1.0], &[], &[0.0; 7], &[0.0; 7], &[0.1; 7])
+                .is_err()
+        );
+        assert!(remote.feedback(&[0.0; 7]).is_err(), "no pending decision");
+        assert_eq!(remote.calibrator().state(), before);
     }
 
     #[test]

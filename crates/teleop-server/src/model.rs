@@ -1,0 +1,187 @@
+//! What a session's decisions come from: a controller file the server
+//! opened from its model folders, or the client's own predictions
+//! (`"predictor": "client"`).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use teleop_model::{
+    ClientPredictor, ControllerScratch, Predictor, PredictorDims, PredictorKind, PredictorOutput,
+    QuantileController,
+};
+
+use crate::error::{Error, Result};
+use crate::files::{FileProblem, Folders};
+
+/// The controller files a server opens: safetensors, and PyTorch
+/// checkpoints of the same network (a `state_dict` saved by `torch.save`).
+pub const MODEL_EXTENSIONS: [&str; 3] = ["safetensors", "pt", "pth"];
+
+/// The predictor behind a served session.
+#[derive(Debug, Clone)]
+pub enum ServedPredictor {
+    /// A controller file, shared by every session on it.
+    Model(Arc<QuantileController>),
+    /// Predictions computed by the client and sent with each decision.
+    Client(ClientPredictor),
+}
+
+impl Predictor for ServedPredictor {
+    type Scratch = ControllerScratch;
+
+    fn dims(&self) -> PredictorDims {
+        match self {
+            ServedPredictor::Model(m) => m.dims(),
+            ServedPredictor::Client(c) => c.dims(),
+        }
+    }
+
+    fn kind(&self) -> PredictorKind {
+        match self {
+            ServedPredictor::Model(m) => m.kind(),
+            ServedPredictor::Client(c) => c.kind(),
+        }
+    }
+
+    fn predict_into(
+        &self,
+        state: &[f64],
+        input: &[f64],
+        scratch: &mut ControllerScratch,
+        out: &mut PredictorOutput,
+    ) -> teleop_model::Result<()> {
+        match self {
+            ServedPredictor::Model(m) => m.predict_into(state, input, scratch, out),
+            ServedPredictor::Client(c) => c.predict_into(state, input, &mut (), out),
+        }
+    }
+}
+
+/// A session's predictor with its identity: a controller loaded from a file,
+/// with a hash of the file's bytes so a session can tell when its weights
+/// changed; or a client predictor, named `client:SxLxA` by its widths.
+#[derive(Debug, Clone)]
+pub struct ModelHandle {
+    path: PathBuf,
+    hash: u64,
+    predictor: ServedPredictor,
+}
+
+/// The prefix of a client predictor's name.
+const CLIENT_PREFIX: &str = "client:";
+
+/// FNV-1a, 64 bits.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+impl ModelHandle {
+    /// Opens the controller `given` names inside `folders` (a regular file of
+    /// at most `limit` bytes, read once: the hash and the weights come from
+    /// the same bytes). Errors name `given`, not where it resolved to.
+    pub(crate) fn open(folders: &Folders, given: &str, limit: u64) -> Result<Self> {
+        let (path, bytes) = folders.read(given, limit)?;
+        if !MODEL_EXTENSIONS
+            .iter()
+            .any(|x| path.extension().is_some_and(|e| e == *x))
+        {
+            return Err(folders.refuse(
+                given,
+                FileProblem::WrongExtension {
+                    expected: "safetensors, pt or pth",
+                },
+            ));
+        }
+        // The extension of the resolved file says how to parse the bytes.
+        let net = QuantileController::from_bytes(&bytes, &path)
+            .map_err(|_| folders.refuse(given, FileProblem::Malformed))?;
+        Ok(Self {
+            hash: fnv1a(&bytes),
+            predictor: ServedPredictor::Model(Arc::new(net)),
+            path,
+        })
+    }
+
+    /// The predictor of a session whose controller runs in the client, of
+    /// these widths (see [`ClientPredictor::new`]).
+    pub fn client(dims: PredictorDims) -> Result<Self> {
+        let predictor = ClientPredictor::new(dims).map_err(|_| Error::InvalidRequest {
+            reason: "action_dim must be 1 to 4096, state_dim and input_dim at most 4096",
+        })?;
+        Ok(Self {
+            path: PathBuf::from(format!(
+                "{CLIENT_PREFIX}{}x{}x{}",
+                dims.state, dims.input, dims.action
+            )),
+            hash: 0,
+            predictor: ServedPredictor::Client(predictor),
+        })
+    }
+
+    /// The predictor a stored session names: `client:SxLxA`, or a controller
+    /// file opened through `folders`.
+    pub(crate) fn reopen(folders: &Folders, stored: &str, limit: u64) -> Result<Self> {
+        let dims = stored.strip_prefix(CLIENT_PREFIX).and_then(|d| {
+            let v: Vec<usize> = d
+                .split('x')
+                .map(str::parse)
+                .collect::<std::result::Result<_, _>>()
+                .ok()?;
+            match v[..] {
+                [state, input, action] => Some(PredictorDims {
+                    state,
+                    input,
+                    action,
+                }),
+                _ => None,
+            }
+        });
+        match dims {
+            Some(d) => Self::client(d),
+            None => Self::open(folders, stored, limit),
+        }
+    }
+
+    /// Loads the controller at `path` from anywhere (for tools and tests;
+    /// the server opens controllers only through its folders).
+    pub fn load(path: &Path) -> Result<Self> {
+        let real = std::fs::canonicalize(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let folder = real.parent().unwrap_or(Path::new("/")).to_path_buf();
+        Self::open(
+            &Folders::new("model", &[folder]),
+            &real.to_string_lossy(),
+            u64::MAX,
+        )
+    }
+
+    /// The canonical path (`client:SxLxA` for a client predictor).
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// FNV-1a hash of the file (0 for a client predictor).
+    pub fn hash(&self) -> u64 {
+        self.hash
+    }
+
+    /// The predictor.
+    pub fn predictor(&self) -> &ServedPredictor {
+        &self.predictor
+    }
+
+    /// The controller file's network, unless the client predicts.
+    pub fn controller(&self) -> Option<&Arc<QuantileController>> {
+        match &self.predictor {
+            ServedPredictor::Model(m) => Some(m),
+            ServedPredictor::Client(_) => None,
+        }
+    }
+}
