@@ -6,10 +6,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use conformal::MethodKind;
 use teleop_data::Transitions;
-use teleop_experiments::{
-    ReplayModel, ReplayOptions, model_scores, replay, write_json, write_trace,
-};
-use teleop_model::{GaussianEnsemble, QuantileController};
+use teleop_experiments::{ReplayModel, ReplayOptions, replay, write_json, write_trace};
+use teleop_model::{GaussianEnsemble, PredictorKind};
 use teleop_session::SessionSettings;
 
 /// Arguments of `cteleop replay`.
@@ -98,9 +96,7 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         ..ReplayOptions::new(settings)
     };
     let model = match args.models.as_slice() {
-        [one] => ReplayModel::Quantile(
-            QuantileController::load(one).with_context(|| format!("loading {}", one.display()))?,
-        ),
+        [one] => ReplayModel::load(one)?,
         members => ReplayModel::Ensemble(
             GaussianEnsemble::load_members(members).context("loading the ensemble members")?,
         ),
@@ -118,10 +114,12 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         );
     } else if let Some(path) = &args.warm_start {
         let held_out = Transitions::read_csv(path)?;
-        opts.warm_start = match &model {
-            ReplayModel::Quantile(net) => model_scores(net, &held_out, score)?,
-            ReplayModel::Ensemble(ens) => model_scores(ens, &held_out, score)?,
+        // A point predictor is calibrated with the additive score.
+        let score = match model.kind() {
+            PredictorKind::Point => conformal::ScoreFunction::Additive,
+            _ => score,
         };
+        opts.warm_start = model.scores(&held_out, score)?;
     }
     let outcome = replay(&model, &data, &opts)?;
     if let Some(path) = &args.state {
@@ -142,6 +140,9 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         m.n_steps,
         m.n_trajectories
     );
+    if r.predictor == PredictorKind::Point {
+        println!("  a point predictor: its interval is mean +- lambda_t (the additive score)");
+    }
     println!("  coverage            {:.4}", m.coverage);
     println!(
         "  mean interval size  {:.6} (std {:.6})",

@@ -328,3 +328,107 @@ fn a_users_state_carries_over_between_sessions_exactly() {
     ]);
     assert!(!o.status.success() && stderr(&o).contains("persistent"));
 }
+
+#[test]
+fn your_own_mlp_replays_with_its_sidecar_and_a_point_predictor_calibrates_additively() {
+    use teleop_model::{Activation, ChainController, Linear, OutputLayout};
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("alice.csv");
+    let o = cteleop(&[
+        "generate",
+        "--env",
+        "gridworld",
+        "--context",
+        "latent-prefs",
+        "--who",
+        "alice",
+        "--seed",
+        "3",
+        "--out",
+        s(&data),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // A ReLU chain 3 -> 8 -> 6 ([lower | mean | upper] of 2 actions) and a point predictor 3 -> 2.
+    let lin = |o: usize, i: usize| {
+        let w = (0..o * i)
+            .map(|k| ((k * 37) % 11) as f32 / 11.0 - 0.5)
+            .collect();
+        Linear::try_new(o, i, w, vec![0.05; o]).unwrap()
+    };
+    let quantile = ChainController::try_new(
+        std::path::Path::new("q"),
+        vec![lin(8, 3), lin(6, 8)],
+        vec![Activation::Relu, Activation::Identity],
+        2,
+        1,
+        OutputLayout::Quantile,
+    )
+    .unwrap();
+    let point = ChainController::try_new(
+        std::path::Path::new("p"),
+        vec![lin(2, 3)],
+        vec![Activation::Identity],
+        2,
+        1,
+        OutputLayout::Point,
+    )
+    .unwrap();
+    for (name, net, kind) in [
+        ("q.safetensors", &quantile, "quantile"),
+        ("p.safetensors", &point, "point"),
+    ] {
+        let path = dir.path().join(name);
+        net.save(&path).unwrap();
+        assert!(
+            path.with_extension("json").is_file(),
+            "the sidecar is written beside"
+        );
+        let json = dir.path().join(format!("{name}.out.json"));
+        let o = cteleop(&[
+            "replay",
+            "--model",
+            s(&path),
+            "--data",
+            s(&data),
+            "--method",
+            "acqr",
+            "--beta",
+            "1",
+            "--json",
+            s(&json),
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(v["predictor"], kind, "{v}");
+        let score = &v["score"];
+        if kind == "point" {
+            assert_eq!(
+                score, "Additive",
+                "a point predictor is calibrated additively: {v}"
+            );
+        } else {
+            assert!(score["Multiplicative"].is_object(), "{v}");
+        }
+        assert!((0.0..=1.0).contains(&v["coverage"].as_f64().unwrap()));
+    }
+    // A sidecar that does not fit its tensors is an error naming the file.
+    let bad = dir.path().join("q.json");
+    let text = std::fs::read_to_string(&bad)
+        .unwrap()
+        .replace("\"input_dim\": 1", "\"input_dim\": 2");
+    std::fs::write(&bad, text).unwrap();
+    let o = cteleop(&[
+        "replay",
+        "--model",
+        s(&dir.path().join("q.safetensors")),
+        "--data",
+        s(&data),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("q.safetensors") && !stderr(&o).contains("panicked"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -23,7 +23,8 @@ use conformal::{
 use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::{
-    CombineMode, GaussianEnsemble, Predictor, PredictorKind, PredictorOutput, QuantileController,
+    ChainController, CombineMode, GaussianEnsemble, Predictor, PredictorKind, PredictorOutput,
+    QuantileController, Sidecar,
 };
 use teleop_session::{Session, ValidSessionSettings};
 
@@ -65,10 +66,12 @@ impl ReplayOptions {
 /// The models a replay runs.
 #[derive(Debug, Clone)]
 pub enum ReplayModel {
-    /// One quantile controller.
+    /// One quantile controller (the paper's network).
     Quantile(QuantileController),
     /// Ensemble members.
     Ensemble(GaussianEnsemble),
+    /// Your own chain MLP (a weight file with its JSON sidecar): quantile or point.
+    Chain(ChainController),
 }
 
 impl ReplayModel {
@@ -76,6 +79,37 @@ impl ReplayModel {
         match self {
             ReplayModel::Quantile(m) => m.dims(),
             ReplayModel::Ensemble(e) => e.dims(),
+            ReplayModel::Chain(c) => c.dims(),
+        }
+    }
+
+    /// What kind of predictor this is.
+    pub fn kind(&self) -> PredictorKind {
+        match self {
+            ReplayModel::Quantile(m) => m.kind(),
+            ReplayModel::Ensemble(e) => e.kind(),
+            ReplayModel::Chain(c) => c.kind(),
+        }
+    }
+
+    /// The controller at `path`: a chain MLP when a sidecar (`path` with
+    /// `.json`) sits beside it, the paper's network otherwise; safetensors or
+    /// a PyTorch checkpoint (`.pt`, `.pth`).
+    pub fn load(path: &Path) -> Result<Self> {
+        let loaded = if Sidecar::path_for(path).is_file() {
+            ChainController::load(path).map(ReplayModel::Chain)
+        } else {
+            QuantileController::load(path).map(ReplayModel::Quantile)
+        };
+        loaded.with_context(|| format!("loading {}", path.display()))
+    }
+
+    /// The nonconformity scores of this model on `data` (see [`model_scores`]).
+    pub fn scores(&self, data: &Transitions, score: ScoreFunction) -> Result<Vec<f64>> {
+        match self {
+            ReplayModel::Quantile(m) => model_scores(m, data, score),
+            ReplayModel::Ensemble(e) => model_scores(e, data, score),
+            ReplayModel::Chain(c) => model_scores(c, data, score),
         }
     }
 }
@@ -118,6 +152,9 @@ pub struct ReplayReport {
     pub predictor: PredictorKind,
     /// Whether the published arithmetic was reproduced.
     pub paper_exact: bool,
+    /// The nonconformity score calibrated (a point predictor's is always
+    /// the additive one: `mean -+ lambda_t` around its zero-width interval).
+    pub score: ScoreFunction,
     /// Monitor threshold.
     pub beta: f64,
     /// The run's metrics. `mean_interval_size` is the mean interval size
@@ -197,9 +234,17 @@ fn prediction_error(mean: &[f64], truth: &[f64], paper_exact: bool) -> f64 {
 }
 
 /// The settings a replay of `kind` runs: on an ensemble, `qr` and `qr-paper`
-/// take the ensemble's own interval (additive score, `lambda = 0`).
+/// take the ensemble's own interval (additive score, `lambda = 0`); a point
+/// predictor's zero-width interval is calibrated with the additive score
+/// (`mean -+ lambda_t`, lambda in action units), whatever score was asked.
 fn settings_for(kind: PredictorKind, opts: &ReplayOptions) -> Result<ValidSessionSettings> {
     let method = opts.settings.method();
+    if kind == PredictorKind::Point {
+        return Ok(teleop_session::SessionSettings::new()
+            .method(MethodSpec::from(method.clone()).score(ScoreFunction::Additive))
+            .beta(opts.settings.beta())
+            .check()?);
+    }
     if kind != PredictorKind::Ensemble
         || !matches!(method.kind(), MethodKind::Qr | MethodKind::QrPaper)
     {
@@ -406,6 +451,13 @@ fn replay_models(
                 pass.run(&mut session, None)?;
                 (settings, net.kind(), session.calibrator().state())
             }
+            ReplayModel::Chain(net) => {
+                let settings = settings_for(net.kind(), opts)?;
+                let cal = calibrator(settings.method(), dims.action, opts)?;
+                let mut session = Session::resume(net, settings.clone(), cal, 0)?;
+                pass.run(&mut session, None)?;
+                (settings, net.kind(), session.calibrator().state())
+            }
             ReplayModel::Ensemble(ens) => {
                 let mode = if opts.paper_exact() {
                     CombineMode::PaperExact
@@ -449,6 +501,7 @@ fn replay_models(
             method: opts.settings.method().name(),
             predictor,
             paper_exact: opts.paper_exact(),
+            score: method.score(),
             beta: match betas {
                 Some(b) => crate::order_stats::median(b).unwrap_or(f64::NAN),
                 None => opts.settings.beta(),

@@ -36,6 +36,7 @@ pub(crate) fn run(
             method: method.name(),
             predictor,
             paper_exact: method.is_paper(),
+            score: conformal::ScoreFunction::default(),
             beta: 0.05,
             summary: RunSummary {
                 n_steps: 100,

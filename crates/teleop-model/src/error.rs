@@ -27,6 +27,14 @@ pub enum Error {
         #[source]
         source: safetensors::SafeTensorError,
     },
+    /// A chain MLP's sidecar is missing, malformed, or does not fit its tensors.
+    #[error("{path}: {reason}")]
+    Sidecar {
+        /// The sidecar or weight file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// A client predictor was asked to predict: its predictions come with
     /// each decision.
     #[error("this controller runs in the client: send lower, mean and upper with each decision")]

@@ -36,6 +36,91 @@ fn bias_key(i: usize) -> String {
     format!("enc.{i}.bias")
 }
 
+/// Named `F32` tensors of a weight file: safetensors, or a PyTorch
+/// checkpoint.
+pub(crate) enum TensorFile {
+    /// A safetensors file's bytes.
+    Safetensors { path: PathBuf, bytes: Vec<u8> },
+    /// An open PyTorch checkpoint.
+    PyTorch {
+        path: PathBuf,
+        reader: Box<pytorch_reader::PytorchReader>,
+    },
+}
+
+impl TensorFile {
+    /// Opens `path` by its extension (`.pt`, `.pth`: PyTorch; otherwise safetensors).
+    pub(crate) fn open(path: &Path) -> Result<Self> {
+        if is_pytorch_checkpoint(path) {
+            let reader =
+                pytorch_reader::PytorchReader::new(path).map_err(|e| Error::Checkpoint {
+                    path: path.to_path_buf(),
+                    reason: e.to_string(),
+                })?;
+            return Ok(Self::PyTorch {
+                path: path.to_path_buf(),
+                reader: Box::new(reader),
+            });
+        }
+        let bytes = fs::read(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        SafeTensors::deserialize(&bytes).map_err(|source| Error::SafeTensors {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self::Safetensors {
+            path: path.to_path_buf(),
+            bytes,
+        })
+    }
+
+    /// The `F32` tensor `key`: its shape and values.
+    pub(crate) fn read_f32(&self, key: &str) -> Result<(Vec<usize>, Vec<f32>)> {
+        match self {
+            TensorFile::Safetensors { path, bytes } => {
+                let tensors =
+                    SafeTensors::deserialize(bytes).map_err(|source| Error::SafeTensors {
+                        path: path.clone(),
+                        source,
+                    })?;
+                read_f32(path, &tensors, key)
+            }
+            TensorFile::PyTorch { path, reader } => read_pytorch_f32(path, reader, key),
+        }
+    }
+}
+
+/// The `F32` tensor `key` of a PyTorch checkpoint (native-endian bytes).
+fn read_pytorch_f32(
+    path: &Path,
+    reader: &pytorch_reader::PytorchReader,
+    key: &str,
+) -> Result<(Vec<usize>, Vec<f32>)> {
+    let t = reader.get(key).ok_or_else(|| Error::MissingTensor {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+    })?;
+    if t.dtype() != pytorch_reader::DType::F32 {
+        return Err(Error::WrongDtype {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            expected: "F32",
+            got: format!("{:?}", t.dtype()),
+        });
+    }
+    let bytes = t.read().map_err(|e| Error::Checkpoint {
+        path: path.to_path_buf(),
+        reason: format!("tensor `{key}`: {e}"),
+    })?;
+    let values = bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_ne_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    Ok((t.shape().to_vec(), values))
+}
+
 /// Whether `path` names a PyTorch checkpoint (`.pt` or `.pth`).
 pub fn is_pytorch_checkpoint(path: &Path) -> bool {
     path.extension()
@@ -86,26 +171,7 @@ pub fn load_mlp_pytorch(file: &Path, path: &Path) -> Result<LoadedMlp> {
     {
         reader = open(Some(k))?;
     }
-    let read = |key: &str| -> Result<(Vec<usize>, Vec<f32>)> {
-        let t = reader.get(key).ok_or_else(|| Error::MissingTensor {
-            path: path.to_path_buf(),
-            key: key.to_string(),
-        })?;
-        if t.dtype() != pytorch_reader::DType::F32 {
-            return Err(Error::WrongDtype {
-                path: path.to_path_buf(),
-                key: key.to_string(),
-                expected: "F32",
-                got: format!("{:?}", t.dtype()),
-            });
-        }
-        let bytes = t.read().map_err(|e| bad(format!("tensor `{key}`: {e}")))?;
-        let values = bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_ne_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        Ok((t.shape().to_vec(), values))
-    };
+    let read = |key: &str| read_pytorch_f32(path, &reader, key);
     Ok(LoadedMlp {
         mlp: build_mlp(path, None, &read)?,
         metadata: None,
@@ -299,12 +365,19 @@ pub fn to_safetensors_bytes(mlp: &Mlp, metadata: &ModelMetadata) -> Vec<u8> {
         ));
         tensors.push((bias_key(seq), vec![layer.out_dim()], layer.bias()));
     }
+    safetensors_bytes(tensors, &metadata.to_map().into_iter().collect())
+}
+
+/// Named `F32` tensors and metadata as a safetensors file, deterministically
+/// (see [`to_safetensors_bytes`]).
+pub(crate) fn safetensors_bytes(
+    mut tensors: Vec<(String, Vec<usize>, &[f32])>,
+    metadata: &BTreeMap<String, String>,
+) -> Vec<u8> {
     tensors.sort_by(|a, b| a.0.cmp(&b.0));
     let json_str = |s: &str| serde_json::Value::String(s.to_owned()).to_string();
-
-    let sorted: BTreeMap<String, String> = metadata.to_map().into_iter().collect();
     let mut header = String::from("{\"__metadata__\":{");
-    for (i, (k, v)) in sorted.iter().enumerate() {
+    for (i, (k, v)) in metadata.iter().enumerate() {
         if i > 0 {
             header.push(',');
         }
@@ -337,7 +410,7 @@ pub fn to_safetensors_bytes(mlp: &Mlp, metadata: &ModelMetadata) -> Vec<u8> {
     bytes
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let io_err = |p: &Path| {
         let p = p.to_path_buf();
         move |source| Error::Io { path: p, source }

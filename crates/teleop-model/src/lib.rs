@@ -43,6 +43,7 @@
 
 pub mod activations;
 pub mod adam;
+pub mod chain;
 pub mod config;
 pub mod controller;
 pub mod ensemble;
@@ -54,6 +55,7 @@ pub mod standardize;
 pub mod train;
 
 pub use adam::{Adam, AdamConfig};
+pub use chain::{ChainController, ChainScratch, OutputLayout, Sidecar};
 pub use config::{ControllerConfig, ModelMetadata, NetworkKind, VarianceHead};
 pub use controller::{BatchPrediction, ControllerScratch, Prediction, QuantileController};
 pub use ensemble::{
@@ -61,7 +63,7 @@ pub use ensemble::{
     TrainedEnsemble, train_ensemble,
 };
 pub use error::{Error, Result};
-pub use network::{ForwardScratch, Linear, Mlp, Model};
+pub use network::{Activation, ForwardScratch, Linear, Mlp, Model};
 pub use predictor::{
     ClientPredictor, MAX_CLIENT_WIDTH, Predictor, PredictorDims, PredictorKind, PredictorOutput,
     check_f32_range,

@@ -7,14 +7,110 @@ use crate::config::{ControllerConfig, NetworkKind};
 use crate::error::{Error, Result};
 
 /// Activation applied after a layer.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Activation {
     /// Exact (erf) GELU.
     Gelu,
     /// Hyperbolic tangent.
     Tanh,
+    /// `max(0, x)`.
+    Relu,
+    /// `1 / (1 + e^-x)`.
+    Sigmoid,
     /// No activation (the output layer).
     Identity,
+}
+
+impl Activation {
+    /// Applies the activation in place to values held as `f64`, each result
+    /// rounded to `f32` as PyTorch stores it.
+    fn apply_f32_rounded(self, erf: &Erf, y: &mut [f64]) {
+        match self {
+            Activation::Gelu => y
+                .iter_mut()
+                .for_each(|v| *v = f64::from(erf.gelu(*v) as f32)),
+            Activation::Tanh => y.iter_mut().for_each(|v| *v = f64::from(v.tanh() as f32)),
+            Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Activation::Sigmoid => y
+                .iter_mut()
+                .for_each(|v| *v = f64::from((1.0 / (1.0 + (-*v).exp())) as f32)),
+            Activation::Identity => {}
+        }
+    }
+
+    /// Applies the activation in place, in `f64` (the reference pass).
+    fn apply_f64(self, y: &mut [f64]) {
+        match self {
+            Activation::Gelu => y.iter_mut().for_each(|v| *v = gelu_f64(*v)),
+            Activation::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
+            Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Activation::Sigmoid => y.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-*v).exp())),
+            Activation::Identity => {}
+        }
+    }
+}
+
+/// The PyTorch-faithful `f32` forward pass of one row through any chain of
+/// `layers`, each followed by its activation: every layer and activation
+/// output rounded to `f32` (computed in `f64` first). `fill` writes the
+/// input into the scratch; `out` must hold the last layer's width.
+pub(crate) fn forward_chain(
+    layers: &[Linear],
+    activations: &[Activation],
+    fill: impl FnOnce(&mut [f32]),
+    scratch: &mut ForwardScratch,
+    out: &mut [f32],
+) -> Result<()> {
+    let in_dim = layers.first().map_or(0, Linear::in_dim);
+    let out_dim = layers.last().map_or(0, Linear::out_dim);
+    if out.len() != out_dim {
+        return Err(Error::DimensionMismatch {
+            what: "network output",
+            expected: out_dim,
+            got: out.len(),
+        });
+    }
+    let max_width = layers
+        .iter()
+        .map(|l| l.out_dim.max(l.in_dim))
+        .max()
+        .unwrap_or(0);
+    scratch.reserve(max_width, in_dim);
+    fill(&mut scratch.input[..in_dim]);
+    let (a, b) = (&mut scratch.a, &mut scratch.b);
+    for (v, &x) in a.iter_mut().zip(&scratch.input[..in_dim]) {
+        *v = f64::from(x);
+    }
+    let erf = Erf::new();
+    let mut width = in_dim;
+    for (layer, act) in layers.iter().zip(activations) {
+        let y = &mut b[..layer.out_dim];
+        layer.apply_exact(&a[..width], y);
+        act.apply_f32_rounded(&erf, y);
+        width = layer.out_dim;
+        std::mem::swap(a, b);
+    }
+    for (o, &v) in out.iter_mut().zip(&a[..width]) {
+        *o = v as f32;
+    }
+    Ok(())
+}
+
+/// The reference pass of [`forward_chain`], entirely in `f64`.
+pub(crate) fn forward_chain_f64(
+    layers: &[Linear],
+    activations: &[Activation],
+    x: &[f64],
+) -> Vec<f64> {
+    let mut cur = x.to_vec();
+    for (layer, act) in layers.iter().zip(activations) {
+        let mut y = vec![0.0; layer.out_dim];
+        layer.apply_f64(&cur, &mut y);
+        act.apply_f64(&mut y);
+        cur = y;
+    }
+    cur
 }
 
 /// The activation after each of the six layers (`enc.0`, `enc.2`, ..., `enc.10`).
@@ -301,39 +397,7 @@ impl Mlp {
         scratch: &mut ForwardScratch,
         out: &mut [f32],
     ) -> Result<()> {
-        if out.len() != self.out_dim() {
-            return Err(Error::DimensionMismatch {
-                what: "network output",
-                expected: self.out_dim(),
-                got: out.len(),
-            });
-        }
-        let in_dim = self.in_dim();
-        scratch.reserve(self.max_width(), in_dim);
-        fill(&mut scratch.input[..in_dim]);
-        let (a, b) = (&mut scratch.a, &mut scratch.b);
-        for (v, &x) in a.iter_mut().zip(&scratch.input[..in_dim]) {
-            *v = f64::from(x);
-        }
-        let erf = Erf::new();
-        let mut width = in_dim;
-        for (layer, act) in self.layers.iter().zip(ACTIVATIONS) {
-            let y = &mut b[..layer.out_dim];
-            layer.apply_exact(&a[..width], y);
-            match act {
-                Activation::Gelu => y
-                    .iter_mut()
-                    .for_each(|v| *v = f64::from(erf.gelu(*v) as f32)),
-                Activation::Tanh => y.iter_mut().for_each(|v| *v = f64::from(v.tanh() as f32)),
-                Activation::Identity => {}
-            }
-            width = layer.out_dim;
-            std::mem::swap(a, b);
-        }
-        for (o, &v) in out.iter_mut().zip(&a[..width]) {
-            *o = v as f32;
-        }
-        Ok(())
+        forward_chain(&self.layers, &ACTIVATIONS, fill, scratch, out)
     }
 
     /// Reference forward pass entirely in `f64` (weights widened, nothing rounded).
@@ -345,18 +409,7 @@ impl Mlp {
                 got: x.len(),
             });
         }
-        let mut cur = x.to_vec();
-        for (layer, act) in self.layers.iter().zip(ACTIVATIONS) {
-            let mut y = vec![0.0; layer.out_dim];
-            layer.apply_f64(&cur, &mut y);
-            match act {
-                Activation::Gelu => y.iter_mut().for_each(|v| *v = gelu_f64(*v)),
-                Activation::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
-                Activation::Identity => {}
-            }
-            cur = y;
-        }
-        Ok(cur)
+        Ok(forward_chain_f64(&self.layers, &ACTIVATIONS, x))
     }
 }
 
@@ -503,7 +556,8 @@ mod tests {
             match act {
                 Activation::Gelu => next.iter_mut().for_each(|v| *v = gelu_exact(*v)),
                 Activation::Tanh => next.iter_mut().for_each(|v| *v = tanh_exact(*v)),
-                Activation::Identity => {}
+                // The paper's trunk has neither.
+                Activation::Relu | Activation::Sigmoid | Activation::Identity => {}
             }
             cur = next;
         }

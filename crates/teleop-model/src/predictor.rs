@@ -55,6 +55,9 @@ pub enum PredictorKind {
     /// Predictions computed elsewhere (the client's own controller), given
     /// with each decision ([`ClientPredictor`]).
     Client,
+    /// A point predictor: its interval has zero width, so it is calibrated
+    /// with the additive score (`mean -+ lambda_t`, lambda in action units).
+    Point,
 }
 
 impl PredictorKind {
@@ -64,6 +67,7 @@ impl PredictorKind {
             PredictorKind::Quantile => "quantile",
             PredictorKind::Ensemble => "ensemble",
             PredictorKind::Client => "client",
+            PredictorKind::Point => "point",
         }
     }
 }
@@ -90,7 +94,7 @@ impl PredictorOutput {
         }
     }
 
-    fn resize(&mut self, a: usize) {
+    pub(crate) fn resize(&mut self, a: usize) {
         for v in [&mut self.lower, &mut self.mean, &mut self.upper] {
             v.resize(a, 0.0);
         }

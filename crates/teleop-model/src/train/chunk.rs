@@ -85,6 +85,8 @@ impl Chunk {
             let ep = match act {
                 Activation::Gelu => Epilogue::Gelu(d),
                 Activation::Tanh => Epilogue::Tanh(d),
+                Activation::Relu => Epilogue::Relu(d),
+                Activation::Sigmoid => Epilogue::Sigmoid(d),
                 Activation::Identity => Epilogue::Identity,
             };
             dense(fwd, &lo[l], blocks, &mut hi[0], ep);
@@ -166,6 +168,10 @@ mod tests {
                 match ACTIVATIONS[l] {
                     Activation::Gelu => next.iter_mut().for_each(|v| *v = gelu_f64(*v)),
                     Activation::Tanh => next.iter_mut().for_each(|v| *v = v.tanh()),
+                    Activation::Relu => next.iter_mut().for_each(|v| *v = v.max(0.0)),
+                    Activation::Sigmoid => {
+                        next.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-*v).exp()))
+                    }
                     Activation::Identity => {}
                 }
                 cur = next;

@@ -82,6 +82,10 @@ pub(super) enum Epilogue<'a> {
     Gelu(&'a mut [f32]),
     /// Store tanh, and its derivative into the slice.
     Tanh(&'a mut [f32]),
+    /// Store `max(0, x)`, and its derivative (0 or 1) into the slice.
+    Relu(&'a mut [f32]),
+    /// Store the logistic sigmoid, and its derivative into the slice.
+    Sigmoid(&'a mut [f32]),
     /// Store times the slice (the activation derivative in the backward pass).
     Mul(&'a [f32]),
 }
@@ -149,6 +153,24 @@ fn dense_j<const J: usize>(
                             let t = tanh_fast(a[l]);
                             dst[l] = t;
                             dd[l] = madd(-t, t, 1.0);
+                        }
+                    }
+                    Epilogue::Relu(d) => {
+                        let (db, _) = d.as_chunks_mut::<RB>();
+                        let dd = &mut db[idx];
+                        for l in 0..RB {
+                            let pos = a[l] > 0.0;
+                            dst[l] = if pos { a[l] } else { 0.0 };
+                            dd[l] = f32::from(u8::from(pos));
+                        }
+                    }
+                    Epilogue::Sigmoid(d) => {
+                        let (db, _) = d.as_chunks_mut::<RB>();
+                        let dd = &mut db[idx];
+                        for l in 0..RB {
+                            let sg = 1.0 / (1.0 + (-a[l]).exp());
+                            dst[l] = sg;
+                            dd[l] = sg * (1.0 - sg);
                         }
                     }
                     Epilogue::Mul(d) => {
