@@ -27,6 +27,14 @@ pub enum Error {
         #[source]
         source: safetensors::SafeTensorError,
     },
+    /// An ONNX model cannot be read, or does not follow a controller's conventions.
+    #[error("{path}: {reason}")]
+    Onnx {
+        /// The file involved.
+        path: PathBuf,
+        /// What is wrong: names the graph's inputs and outputs and their shapes, or the op.
+        reason: String,
+    },
     /// A chain MLP's sidecar is missing, malformed, or does not fit its tensors.
     #[error("{path}: {reason}")]
     Sidecar {

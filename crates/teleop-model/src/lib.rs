@@ -50,6 +50,8 @@ pub mod ensemble;
 pub mod error;
 pub mod io;
 pub mod network;
+#[cfg(feature = "onnx")]
+pub mod onnx;
 pub mod predictor;
 pub mod standardize;
 pub mod train;
@@ -64,6 +66,8 @@ pub use ensemble::{
 };
 pub use error::{Error, Result};
 pub use network::{Activation, ForwardScratch, Linear, Mlp, Model};
+#[cfg(feature = "onnx")]
+pub use onnx::{OnnxController, OnnxEngine, OnnxScratch};
 pub use predictor::{
     ClientPredictor, MAX_CLIENT_WIDTH, Predictor, PredictorDims, PredictorKind, PredictorOutput,
     check_f32_range,
