@@ -13,7 +13,9 @@ use teleop_session::SessionSettings;
 /// Arguments of `cteleop replay`.
 #[derive(Debug, Args)]
 pub(crate) struct ReplayArgs {
-    /// Model weights (safetensors); give it once per member to replay an ensemble.
+    /// The controller: the paper's network (safetensors, .pt, .pth), your own chain MLP
+    /// (weights with a `<name>.json` sidecar beside them) or an ONNX graph (.onnx, in a
+    /// build with the `onnx` feature); give it once per member to replay an ensemble.
     #[arg(long = "model", required = true)]
     models: Vec<PathBuf>,
     /// Transitions CSV (columns s*, u*, a*, optional ids, t and next_s*).
@@ -140,7 +142,16 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         m.n_steps,
         m.n_trajectories
     );
-    if r.predictor == PredictorKind::Point {
+    let p = &r.predictor;
+    println!(
+        "  predictor           {} ({}, state {}, input {}, action {})",
+        p.engine.name(),
+        p.kind.name(),
+        p.state_dim,
+        p.input_dim,
+        p.action_dim
+    );
+    if r.predictor.kind == PredictorKind::Point {
         println!("  a point predictor: its interval is mean +- lambda_t (the additive score)");
     }
     println!("  coverage            {:.4}", m.coverage);

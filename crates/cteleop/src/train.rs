@@ -7,7 +7,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use teleop_data::Transitions;
 use teleop_model::{
-    ControllerConfig, TrainOptions, TrainingData, train_controller, train_ensemble,
+    ChainShape, ControllerConfig, TrainOptions, TrainingData, train_chain, train_controller,
+    train_ensemble,
 };
 
 /// Arguments of `cteleop train`.
@@ -25,9 +26,15 @@ pub(crate) struct TrainArgs {
     /// Input columns fed to the network (default: all u* columns).
     #[arg(long)]
     input_dim: Option<usize>,
-    /// Hidden width H.
-    #[arg(long, default_value_t = 30)]
-    hidden: usize,
+    /// Hidden width H of the paper's network; or, with several widths (`64,64`) or
+    /// --activation, the hidden layers of your own chain MLP, saved with its
+    /// `<out>.json` sidecar (the paper's network needs none).
+    #[arg(long, value_delimiter = ',', default_value = "30")]
+    hidden: Vec<usize>,
+    /// The activation after every hidden layer of your own chain MLP: gelu, tanh, relu,
+    /// sigmoid or identity (makes a chain MLP; the output layer is linear).
+    #[arg(long)]
+    activation: Option<teleop_model::Activation>,
     /// Epochs.
     #[arg(long, default_value_t = 20)]
     epochs: usize,
@@ -88,7 +95,22 @@ pub(crate) fn run(args: TrainArgs) -> Result<()> {
             d.input
         );
     }
-    let config = ControllerConfig::try_new(s, l, args.hidden, d.action)?;
+    if args.hidden.is_empty() || args.hidden.contains(&0) {
+        bail!("--hidden: every width must be at least 1");
+    }
+    let wants_chain = args.activation.is_some() || args.hidden.len() > 1;
+    if wants_chain && args.ensemble {
+        bail!("--ensemble trains the paper's trunk: one --hidden width and no --activation");
+    }
+    let chain = wants_chain.then(|| ChainShape {
+        state_dim: s,
+        input_dim: l,
+        action_dim: d.action,
+        hidden: args.hidden.clone(),
+        activation: args.activation.unwrap_or(teleop_model::Activation::Gelu),
+    });
+    let paper_hidden = if wants_chain { 30 } else { args.hidden[0] };
+    let config = ControllerConfig::try_new(s, l, paper_hidden, d.action)?;
     let mut x = Vec::with_capacity(data.len() * (s + l));
     let mut y = Vec::with_capacity(data.len() * d.action);
     for i in 0..data.len() {
@@ -121,6 +143,14 @@ pub(crate) fn run(args: TrainArgs) -> Result<()> {
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
         trained.model.save_dir(&args.out)?;
+    } else if let Some(shape) = &chain {
+        let trained = train_chain(shape, &td, &options, &mut |r| {
+            bar.inc(1);
+            last = r.train_loss;
+            bar.set_message(format!("loss {:.5}", r.train_loss));
+        })?;
+        bar.finish();
+        trained.model.save(&args.out)?;
     } else {
         let trained = train_controller(config, &td, &options, &mut |r| {
             bar.inc(1);
@@ -133,12 +163,20 @@ pub(crate) fn run(args: TrainArgs) -> Result<()> {
         bar.finish();
         trained.model.save(&args.out)?;
     }
+    let shape = match &chain {
+        Some(c) => format!("a chain MLP, hidden {:?} {}", c.hidden, c.activation.name()),
+        None => format!("H={paper_hidden}"),
+    };
     println!(
-        "trained on {} rows (S={s}, L={l}, H={}, A={}), final loss {last:.5}; wrote {}",
+        "trained on {} rows (S={s}, L={l}, {shape}, A={}), final loss {last:.5}; wrote {}{}",
         data.len(),
-        args.hidden,
         d.action,
-        args.out.display()
+        args.out.display(),
+        if chain.is_some() {
+            " and its sidecar"
+        } else {
+            ""
+        }
     );
     Ok(())
 }

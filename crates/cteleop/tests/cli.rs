@@ -400,7 +400,9 @@ fn your_own_mlp_replays_with_its_sidecar_and_a_point_predictor_calibrates_additi
         assert!(o.status.success(), "{name}: {}", stderr(&o));
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        assert_eq!(v["predictor"], kind, "{v}");
+        assert_eq!(v["predictor"]["kind"], kind, "{v}");
+        assert_eq!(v["predictor"]["engine"], "chain", "{v}");
+        assert_eq!(v["predictor"]["action_dim"], 2, "{v}");
         let score = &v["score"];
         if kind == "point" {
             assert_eq!(
@@ -431,4 +433,146 @@ fn your_own_mlp_replays_with_its_sidecar_and_a_point_predictor_calibrates_additi
         "{}",
         stderr(&o)
     );
+}
+
+#[test]
+fn train_with_hidden_widths_and_an_activation_writes_a_chain_and_its_sidecar() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("alice.csv");
+    let o = cteleop(&[
+        "generate",
+        "--env",
+        "gridworld",
+        "--context",
+        "latent-prefs",
+        "--who",
+        "alice",
+        "--seed",
+        "4",
+        "--out",
+        s(&data),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let net = dir.path().join("mine.safetensors");
+    let o = cteleop(&[
+        "train",
+        "--data",
+        s(&data),
+        "--out",
+        s(&net),
+        "--hidden",
+        "16,16",
+        "--activation",
+        "relu",
+        "--epochs",
+        "5",
+        "--batch-size",
+        "64",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(net.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        sidecar["activations"],
+        serde_json::json!(["relu", "relu", "identity"])
+    );
+    assert_eq!(sidecar["output"], "quantile");
+    let json = dir.path().join("out.json");
+    let o = cteleop(&[
+        "replay",
+        "--model",
+        s(&net),
+        "--data",
+        s(&data),
+        "--json",
+        s(&json),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["predictor"]["engine"], "chain", "{v}");
+    // Bad shapes are refused before any training.
+    for (hidden, act) in [("16,0", "relu"), ("16,x", "relu"), ("16", "swish")] {
+        let o = cteleop(&[
+            "train",
+            "--data",
+            s(&data),
+            "--out",
+            s(&dir.path().join("bad.safetensors")),
+            "--hidden",
+            hidden,
+            "--activation",
+            act,
+            "--epochs",
+            "1",
+        ]);
+        assert!(!o.status.success(), "--hidden {hidden} --activation {act}");
+        assert!(!dir.path().join("bad.safetensors").exists());
+    }
+}
+
+/// `cteleop replay --model net.onnx` (feature `onnx`): the authors' network
+/// exported by torch.onnx.export takes the fast path and gives the same
+/// replay as its safetensors copy; a graph that is not a chain runs with tract.
+#[cfg(feature = "onnx")]
+#[test]
+fn replay_takes_onnx_files_and_says_which_engine_ran_them() {
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures");
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("goal.csv");
+    let o = cteleop(&[
+        "generate",
+        "--env",
+        "goal",
+        "--context",
+        "latent-prefs",
+        "--who",
+        "alice",
+        "--seed",
+        "1",
+        "--out",
+        s(&data),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = |model: &std::path::Path, name: &str| -> serde_json::Value {
+        let json = dir.path().join(format!("{name}.json"));
+        let o = cteleop(&[
+            "replay",
+            "--model",
+            s(model),
+            "--data",
+            s(&data),
+            "--json",
+            s(&json),
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+    };
+    let fast = run(&fixtures.join("onnx/goal_acqr.onnx"), "fast");
+    assert_eq!(fast["predictor"]["engine"], "onnx-fast-path", "{fast}");
+    let tract = run(&fixtures.join("onnx/residual.onnx"), "tract");
+    assert_eq!(tract["predictor"]["engine"], "onnx-tract", "{tract}");
+    let point = run(&fixtures.join("onnx/point.onnx"), "point");
+    assert_eq!(point["predictor"]["kind"], "point", "{point}");
+    assert_eq!(point["score"], "Additive", "{point}");
+    if let Some(root) =
+        teleop_experiments::paper_data_for_test("the authors' goal network").unwrap()
+    {
+        let st = run(
+            &root.join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors"),
+            "st",
+        );
+        for k in [
+            "coverage",
+            "mean_interval_size",
+            "n_flagged",
+            "trajectory_coverage",
+        ] {
+            assert_eq!(
+                fast[k], st[k],
+                "{k}: the fast path is our network, bit for bit"
+            );
+        }
+    }
 }

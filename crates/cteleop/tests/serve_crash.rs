@@ -130,7 +130,9 @@ fn a_killed_server_resumes_every_acknowledged_step_bit_identically() {
         .unwrap();
     let db = dir.path().join("live.db");
     let open = json!({"user": "alice", "model": model, "method": "acqr", "beta": 0.05});
-    let net = Arc::new(QuantileController::load(&model).unwrap());
+    let net = Arc::new(teleop_model::AnyController::from(
+        QuantileController::load(&model).unwrap(),
+    ));
     let settings = SessionSettings::new()
         .method(Method::Acqr.spec())
         .beta(0.05)

@@ -95,7 +95,9 @@ fn state(s: &Spawned, id: i64) -> Value {
 }
 
 fn reference(lab: &Lab, method: MethodKind) -> Session {
-    let net = Arc::new(QuantileController::load(lab.model()).unwrap());
+    let net = Arc::new(teleop_model::AnyController::from(
+        QuantileController::load(lab.model()).unwrap(),
+    ));
     let settings = SessionSettings::new()
         .method(method.spec())
         .beta(0.05)

@@ -238,7 +238,7 @@ pub fn compare(runs: &[CompareRun], methods: &[ValidMethodSpec]) -> Result<Vec<C
             }
             None => Vec::new(),
         };
-        let model = ReplayModel::Quantile(net);
+        let model = ReplayModel::from(net);
         for m in methods {
             let settings = SessionSettings::new()
                 .method(m.clone().into())

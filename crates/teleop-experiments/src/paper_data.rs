@@ -146,7 +146,7 @@ impl PublishedRun {
                 GaussianEnsemble::load_members(&files)
                     .with_context(|| format!("loading the ensemble of {}", self.label()))?,
             ),
-            (_, [file, ..]) => ReplayModel::Quantile(
+            (_, [file, ..]) => ReplayModel::from(
                 QuantileController::load(file)
                     .with_context(|| format!("loading {}", file.display()))?,
             ),

@@ -23,8 +23,8 @@ use conformal::{
 use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::{
-    ChainController, CombineMode, GaussianEnsemble, Predictor, PredictorKind, PredictorOutput,
-    QuantileController, Sidecar,
+    AnyController, CombineMode, Engine, GaussianEnsemble, Predictor, PredictorInfo, PredictorKind,
+    PredictorOutput, QuantileController,
 };
 use teleop_session::{Session, ValidSessionSettings};
 
@@ -66,50 +66,65 @@ impl ReplayOptions {
 /// The models a replay runs.
 #[derive(Debug, Clone)]
 pub enum ReplayModel {
-    /// One quantile controller (the paper's network).
-    Quantile(QuantileController),
+    /// A controller file: the paper's network, your own chain MLP, or an
+    /// ONNX graph (see [`AnyController`]).
+    Controller(AnyController),
     /// Ensemble members.
     Ensemble(GaussianEnsemble),
-    /// Your own chain MLP (a weight file with its JSON sidecar): quantile or point.
-    Chain(ChainController),
+}
+
+impl From<QuantileController> for ReplayModel {
+    fn from(q: QuantileController) -> Self {
+        ReplayModel::Controller(AnyController::Paper(q))
+    }
 }
 
 impl ReplayModel {
     fn dims(&self) -> teleop_model::PredictorDims {
         match self {
-            ReplayModel::Quantile(m) => m.dims(),
+            ReplayModel::Controller(m) => m.dims(),
             ReplayModel::Ensemble(e) => e.dims(),
-            ReplayModel::Chain(c) => c.dims(),
         }
     }
 
     /// What kind of predictor this is.
     pub fn kind(&self) -> PredictorKind {
         match self {
-            ReplayModel::Quantile(m) => m.kind(),
+            ReplayModel::Controller(m) => m.kind(),
             ReplayModel::Ensemble(e) => e.kind(),
-            ReplayModel::Chain(c) => c.kind(),
         }
     }
 
-    /// The controller at `path`: a chain MLP when a sidecar (`path` with
-    /// `.json`) sits beside it, the paper's network otherwise; safetensors or
-    /// a PyTorch checkpoint (`.pt`, `.pth`).
+    /// Engine, kind and widths (the replay JSON's `predictor`).
+    pub fn info(&self) -> PredictorInfo {
+        match self {
+            ReplayModel::Controller(m) => m.info(),
+            ReplayModel::Ensemble(e) => PredictorInfo::of(e, Engine::Ensemble),
+        }
+    }
+
+    /// The paper's network, when this is one.
+    pub fn as_paper(&self) -> Option<&QuantileController> {
+        match self {
+            ReplayModel::Controller(m) => m.as_paper(),
+            ReplayModel::Ensemble(_) => None,
+        }
+    }
+
+    /// The controller at `path`, whatever it is ([`AnyController::load`]):
+    /// ONNX (with the `onnx` feature), a chain MLP when a sidecar (`path`
+    /// with `.json`) sits beside it, the paper's network otherwise.
     pub fn load(path: &Path) -> Result<Self> {
-        let loaded = if Sidecar::path_for(path).is_file() {
-            ChainController::load(path).map(ReplayModel::Chain)
-        } else {
-            QuantileController::load(path).map(ReplayModel::Quantile)
-        };
-        loaded.with_context(|| format!("loading {}", path.display()))
+        AnyController::load(path)
+            .map(ReplayModel::Controller)
+            .with_context(|| format!("loading {}", path.display()))
     }
 
     /// The nonconformity scores of this model on `data` (see [`model_scores`]).
     pub fn scores(&self, data: &Transitions, score: ScoreFunction) -> Result<Vec<f64>> {
         match self {
-            ReplayModel::Quantile(m) => model_scores(m, data, score),
+            ReplayModel::Controller(m) => model_scores(m, data, score),
             ReplayModel::Ensemble(e) => model_scores(e, data, score),
-            ReplayModel::Chain(c) => model_scores(c, data, score),
         }
     }
 }
@@ -148,8 +163,10 @@ pub struct TraceRow {
 pub struct ReplayReport {
     /// Method name.
     pub method: &'static str,
-    /// What kind of model produced the predictions.
-    pub predictor: PredictorKind,
+    /// What produced the predictions: `engine` (`paper-network`, `chain`,
+    /// `onnx-fast-path`, `onnx-tract`, `ensemble`), `kind` (`quantile`,
+    /// `point`, `ensemble`) and the widths.
+    pub predictor: PredictorInfo,
     /// Whether the published arithmetic was reproduced.
     pub paper_exact: bool,
     /// The nonconformity score calibrated (a point predictor's is always
@@ -240,10 +257,7 @@ fn prediction_error(mean: &[f64], truth: &[f64], paper_exact: bool) -> f64 {
 fn settings_for(kind: PredictorKind, opts: &ReplayOptions) -> Result<ValidSessionSettings> {
     let method = opts.settings.method();
     if kind == PredictorKind::Point {
-        return Ok(teleop_session::SessionSettings::new()
-            .method(MethodSpec::from(method.clone()).score(ScoreFunction::Additive))
-            .beta(opts.settings.beta())
-            .check()?);
+        return Ok(opts.settings.for_kind(kind)?);
     }
     if kind != PredictorKind::Ensemble
         || !matches!(method.kind(), MethodKind::Qr | MethodKind::QrPaper)
@@ -427,7 +441,7 @@ fn replay_models(
         crossed: 0,
         truth: Vec::with_capacity(dims.action),
     };
-    let mut last: Option<(ValidMethodSpec, PredictorKind, CalibratorState)> = None;
+    let mut last: Option<(ValidMethodSpec, PredictorInfo, CalibratorState)> = None;
     let mut per_model = Vec::with_capacity(models.len());
     let mut per_model_tests = Vec::with_capacity(models.len());
     for (k, model) in models.iter().enumerate() {
@@ -443,20 +457,13 @@ fn replay_models(
             }
             None => opts,
         };
-        let (settings, kind, state) = match model {
-            ReplayModel::Quantile(net) => {
+        let (settings, info, state) = match model {
+            ReplayModel::Controller(net) => {
                 let settings = settings_for(net.kind(), opts)?;
                 let cal = calibrator(settings.method(), dims.action, opts)?;
                 let mut session = Session::resume(net, settings.clone(), cal, 0)?;
                 pass.run(&mut session, None)?;
-                (settings, net.kind(), session.calibrator().state())
-            }
-            ReplayModel::Chain(net) => {
-                let settings = settings_for(net.kind(), opts)?;
-                let cal = calibrator(settings.method(), dims.action, opts)?;
-                let mut session = Session::resume(net, settings.clone(), cal, 0)?;
-                pass.run(&mut session, None)?;
-                (settings, net.kind(), session.calibrator().state())
+                (settings, model.info(), session.calibrator().state())
             }
             ReplayModel::Ensemble(ens) => {
                 let mode = if opts.paper_exact() {
@@ -473,7 +480,7 @@ fn replay_models(
                     .paper_exact()
                     .then_some(|s| s.scratch().prediction().size);
                 pass.run(&mut session, size)?;
-                (settings, ens.kind(), session.calibrator().state())
+                (settings, model.info(), session.calibrator().state())
             }
         };
         if models.len() > 1 {
@@ -483,7 +490,7 @@ fn replay_models(
         }
         per_model.push(std::mem::take(&mut pass.model_metrics).summary(settings.method()));
         per_model_tests.push(std::mem::take(&mut pass.step_errors).tests());
-        last = Some((settings.method().clone(), kind, state));
+        last = Some((settings.method().clone(), info, state));
     }
     let Some((method, predictor, state)) = last else {
         bail!("no model to replay");
@@ -636,7 +643,7 @@ mod tests {
     }
 
     fn net(seed: u64) -> ReplayModel {
-        ReplayModel::Quantile(
+        ReplayModel::from(
             QuantileController::init(teleop_model::ControllerConfig::GRIDWORLD, seed).unwrap(),
         )
     }
@@ -711,7 +718,7 @@ mod tests {
         let data = gridworld_alice();
         let opts = opts("acqr", 0.05);
         assert!(replay_pooled(&[], &data, &opts).is_err());
-        let seven = ReplayModel::Quantile(
+        let seven = ReplayModel::from(
             QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 1).unwrap(),
         );
         let err = replay_pooled(&[net(1), seven], &data, &opts).unwrap_err();
@@ -729,7 +736,8 @@ mod tests {
         )
         .unwrap();
         let out = replay(&ReplayModel::Ensemble(ens.clone()), &data, &opts("qr", 1.0)).unwrap();
-        assert_eq!(out.report.predictor, PredictorKind::Ensemble);
+        assert_eq!(out.report.predictor.kind, PredictorKind::Ensemble);
+        assert_eq!(out.report.predictor.engine, Engine::Ensemble);
         for (r, i) in out.trace.iter().zip(0..) {
             let p = ens
                 .predict(data.state(i), data.input(i), CombineMode::default())

@@ -1,7 +1,7 @@
 //! Hand-built results for unit tests of the findings and the report.
 
 use conformal::{MethodKind, RunSummary};
-use teleop_model::PredictorKind;
+use teleop_model::{Engine, PredictorInfo, PredictorKind};
 
 use crate::error_test::ErrorTest;
 use crate::keys::{Context, Env, Who};
@@ -19,10 +19,17 @@ pub(crate) fn run(
     coverage: f64,
     errors: (f64, f64),
 ) -> RunResult {
-    let predictor = if method == MethodKind::Qr {
-        PredictorKind::Ensemble
+    let (engine, kind) = if method == MethodKind::Qr {
+        (Engine::Ensemble, PredictorKind::Ensemble)
     } else {
-        PredictorKind::Quantile
+        (Engine::PaperNetwork, PredictorKind::Quantile)
+    };
+    let predictor = PredictorInfo {
+        engine,
+        kind,
+        state_dim: 7,
+        input_dim: 2,
+        action_dim: 7,
     };
     RunResult {
         env,

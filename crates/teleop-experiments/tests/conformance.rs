@@ -29,13 +29,14 @@ fn check_run(run: &PublishedRun, root: &Path) {
 }
 
 fn check_run_as(run: &PublishedRun, root: &Path, format: WeightFormat) {
+    check_run_with(run, root, &run.load_model_as(root, format).unwrap());
+}
+
+fn check_run_with(run: &PublishedRun, root: &Path, model: &teleop_experiments::ReplayModel) {
     let published = read_published(&root.join(&run.results)).unwrap();
     let data = run.load_data(root).unwrap();
     let opts = run.options(run.method.paper_method()).unwrap();
-    let r = replay(&run.load_model_as(root, format).unwrap(), &data, &opts)
-        .unwrap()
-        .report
-        .summary;
+    let r = replay(model, &data, &opts).unwrap().report.summary;
     let label = run.label();
     assert_eq!(r.coverage, published.coverage, "{label}: coverage");
     assert!(
@@ -169,5 +170,31 @@ fn a_truncated_or_foreign_checkpoint_is_a_typed_error() {
             "{name}: {err:?}"
         );
         assert!(err.to_string().contains(name), "{err}");
+    }
+}
+
+/// The authors' goal-reaching ACQR network exported by `torch.onnx.export`
+/// (`tests/fixtures/onnx/goal_acqr.onnx`) goes through the fast path into our
+/// own network and reproduces the published goal-reaching ACQR runs exactly.
+#[cfg(feature = "onnx")]
+#[test]
+fn the_exported_onnx_network_reproduces_the_published_goal_reaching_runs() {
+    let Some(root) = paper_data_for_test("the goal-reaching data").unwrap() else {
+        return;
+    };
+    let onnx =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/onnx/goal_acqr.onnx");
+    let model = teleop_experiments::ReplayModel::load(&onnx).unwrap();
+    assert_eq!(model.info().engine, teleop_model::Engine::OnnxFastPath);
+    let runs: Vec<_> = published_runs()
+        .into_iter()
+        .filter(|r| {
+            r.model_files_as(&root, WeightFormat::Safetensors)
+                == [root.join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors")]
+        })
+        .collect();
+    assert!(!runs.is_empty(), "the runs of that network");
+    for run in &runs {
+        check_run_with(run, &root, &model);
     }
 }

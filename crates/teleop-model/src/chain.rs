@@ -66,7 +66,12 @@ impl Sidecar {
             path: path.to_path_buf(),
             source,
         })?;
-        serde_json::from_str(&text).map_err(|e| Error::Sidecar {
+        Self::parse(&text, path)
+    }
+
+    /// Parses a sidecar's text; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        serde_json::from_str(text).map_err(|e| Error::Sidecar {
             path: path.to_path_buf(),
             reason: e.to_string(),
         })
@@ -160,7 +165,16 @@ impl ChainController {
 
     /// Loads the weights at `path` chained as `sidecar` says.
     pub fn load_with(path: &Path, sidecar: &Sidecar) -> Result<Self> {
-        let file = TensorFile::open(path)?;
+        Self::from_tensors(&TensorFile::open(path)?, path, sidecar)
+    }
+
+    /// [`Self::load_with`] of a weight file's bytes, already read; `path`
+    /// names it in errors and its extension says the format.
+    pub fn from_bytes(bytes: &[u8], path: &Path, sidecar: &Sidecar) -> Result<Self> {
+        Self::from_tensors(&TensorFile::from_bytes(bytes, path)?, path, sidecar)
+    }
+
+    fn from_tensors(file: &TensorFile, path: &Path, sidecar: &Sidecar) -> Result<Self> {
         let mut layers = Vec::with_capacity(sidecar.layers.len());
         for name in &sidecar.layers {
             let (wkey, bkey) = (format!("{name}.weight"), format!("{name}.bias"));

@@ -41,10 +41,12 @@ fn bias_key(i: usize) -> String {
 pub(crate) enum TensorFile {
     /// A safetensors file's bytes.
     Safetensors { path: PathBuf, bytes: Vec<u8> },
-    /// An open PyTorch checkpoint.
+    /// An open PyTorch checkpoint (and the unnamed temporary file holding
+    /// its bytes, when it was read from bytes: the reader reads through it).
     PyTorch {
         path: PathBuf,
         reader: Box<pytorch_reader::PytorchReader>,
+        _file: Option<fs::File>,
     },
 }
 
@@ -60,6 +62,7 @@ impl TensorFile {
             return Ok(Self::PyTorch {
                 path: path.to_path_buf(),
                 reader: Box::new(reader),
+                _file: None,
             });
         }
         let bytes = fs::read(path).map_err(|source| Error::Io {
@@ -76,6 +79,32 @@ impl TensorFile {
         })
     }
 
+    /// [`Self::open`] of a file's bytes, already read; `path` names it in
+    /// errors and its extension says the format.
+    pub(crate) fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+        if is_pytorch_checkpoint(path) {
+            let (file, fd) = unnamed_copy(bytes, path)?;
+            let reader =
+                pytorch_reader::PytorchReader::new(&fd).map_err(|e| Error::Checkpoint {
+                    path: path.to_path_buf(),
+                    reason: e.to_string(),
+                })?;
+            return Ok(Self::PyTorch {
+                path: path.to_path_buf(),
+                reader: Box::new(reader),
+                _file: Some(file),
+            });
+        }
+        SafeTensors::deserialize(bytes).map_err(|source| Error::SafeTensors {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Self::Safetensors {
+            path: path.to_path_buf(),
+            bytes: bytes.to_vec(),
+        })
+    }
+
     /// The `F32` tensor `key`: its shape and values.
     pub(crate) fn read_f32(&self, key: &str) -> Result<(Vec<usize>, Vec<f32>)> {
         match self {
@@ -87,7 +116,7 @@ impl TensorFile {
                     })?;
                 read_f32(path, &tensors, key)
             }
-            TensorFile::PyTorch { path, reader } => read_pytorch_f32(path, reader, key),
+            TensorFile::PyTorch { path, reader, .. } => read_pytorch_f32(path, reader, key),
         }
     }
 }
@@ -179,10 +208,10 @@ pub fn load_mlp_pytorch(file: &Path, path: &Path) -> Result<LoadedMlp> {
     })
 }
 
-/// [`load_mlp_pytorch`] of a checkpoint's bytes, already read (the reader
-/// needs a file: the bytes go to an unnamed temporary file, so what is parsed
-/// is exactly what was read and hashed); `path` names it in errors.
-pub fn load_mlp_pytorch_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
+/// `bytes` in an unnamed temporary file, and a path that opens it (the
+/// checkpoint reader needs a file: what it parses is exactly what was read
+/// and hashed). The path lives as long as the file.
+fn unnamed_copy(bytes: &[u8], path: &Path) -> Result<(fs::File, PathBuf)> {
     let io = |source| Error::Io {
         path: path.to_path_buf(),
         source,
@@ -193,15 +222,23 @@ pub fn load_mlp_pytorch_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
     {
         use std::os::fd::AsRawFd;
         let fd = PathBuf::from(format!("/proc/self/fd/{}", file.as_raw_fd()));
-        load_mlp_pytorch(&fd, path)
+        Ok((file, fd))
     }
     #[cfg(not(target_os = "linux"))]
     {
+        // Without /proc: a named temporary file, left to the system's cleaning.
         let named = tempfile::NamedTempFile::new().map_err(io)?;
         std::fs::write(named.path(), bytes).map_err(io)?;
-        drop(file);
-        load_mlp_pytorch(named.path(), path)
+        let (_, p) = named.keep().map_err(|e| io(e.error))?;
+        Ok((file, p))
     }
+}
+
+/// [`load_mlp_pytorch`] of a checkpoint's bytes, already read (through an
+/// unnamed temporary file); `path` names it in errors.
+pub fn load_mlp_pytorch_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMlp> {
+    let (_file, fd) = unnamed_copy(bytes, path)?;
+    load_mlp_pytorch(&fd, path)
 }
 
 /// [`load_mlp`] of a safetensors file's bytes, already read; `path` names it in errors.

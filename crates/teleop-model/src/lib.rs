@@ -12,6 +12,9 @@
 //! - [`Predictor`]: what a calibrated session asks of any controller, `(state, input) ->
 //!   (lower, mean, upper)` in `f64` ([`PredictorOutput`], widths in [`PredictorDims`]);
 //!   both networks implement it.
+//! - [`AnyController`]: whatever controller file you have (the paper's network, your own
+//!   chain MLP with a JSON sidecar, an ONNX graph with the `onnx` feature), chosen by the
+//!   file; [`Engine`] says what computes it.
 //! - [`ControllerConfig`] (dimensions `S, L, H, A`), [`ModelMetadata`] (stored in the
 //!   safetensors header), [`Mlp`] (the shared six-layer trunk) and the [`Model`] trait.
 //! - Training: [`TrainOptions`] checked into [`ValidTrainOptions`], [`TrainingData`],
@@ -43,6 +46,7 @@
 
 pub mod activations;
 pub mod adam;
+pub mod any;
 pub mod chain;
 pub mod config;
 pub mod controller;
@@ -57,6 +61,7 @@ pub mod standardize;
 pub mod train;
 
 pub use adam::{Adam, AdamConfig};
+pub use any::{AnyController, AnyScratch, CONTROLLER_EXTENSIONS, Engine, PredictorInfo, is_onnx};
 pub use chain::{ChainController, ChainScratch, OutputLayout, Sidecar};
 pub use config::{ControllerConfig, ModelMetadata, NetworkKind, VarianceHead};
 pub use controller::{BatchPrediction, ControllerScratch, Prediction, QuantileController};
@@ -74,8 +79,8 @@ pub use predictor::{
 };
 pub use standardize::InputStandardizer;
 pub use train::{
-    EpochReport, Objective, TrainOptions, Trained, Trainer, TrainingData, ValidTrainOptions,
-    train_controller,
+    ChainShape, EpochReport, Objective, TrainOptions, Trained, Trainer, TrainingData,
+    ValidTrainOptions, train_chain, train_controller,
 };
 
 #[cfg(test)]
@@ -86,6 +91,7 @@ mod tests {
     fn public_types_are_send_and_sync() {
         assert_send_sync::<super::QuantileController>();
         assert_send_sync::<super::GaussianEnsemble>();
+        assert_send_sync::<super::AnyController>();
         assert_send_sync::<super::Trainer>();
         assert_send_sync::<super::Error>();
     }

@@ -23,6 +23,41 @@ pub enum Activation {
 }
 
 impl Activation {
+    /// Every activation, by the name in sidecars and on the command line.
+    pub const ALL: [Activation; 5] = [
+        Activation::Gelu,
+        Activation::Tanh,
+        Activation::Relu,
+        Activation::Sigmoid,
+        Activation::Identity,
+    ];
+
+    /// The name in sidecars and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Activation::Gelu => "gelu",
+            Activation::Tanh => "tanh",
+            Activation::Relu => "relu",
+            Activation::Sigmoid => "sigmoid",
+            Activation::Identity => "identity",
+        }
+    }
+}
+
+impl std::str::FromStr for Activation {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        Activation::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| {
+                format!("unknown activation `{s}`: gelu, tanh, relu, sigmoid or identity")
+            })
+    }
+}
+
+impl Activation {
     /// Applies the activation in place to values held as `f64`, each result
     /// rounded to `f32` as PyTorch stores it.
     fn apply_f32_rounded(self, erf: &Erf, y: &mut [f64]) {
@@ -282,12 +317,15 @@ impl Linear {
     }
 }
 
-/// The six-layer trunk shared by the quantile controller and the ensemble members.
-///
-/// Layers `enc.{0,2,4,6,8,10}` with activations [`ACTIVATIONS`].
+/// A chain of linear layers, each followed by its activation: the paper's
+/// six-layer trunk shared by the quantile controller and the ensemble members
+/// (layers `enc.{0,2,4,6,8,10}` with activations [`ACTIVATIONS`],
+/// [`Mlp::try_new`]), or any other chain ([`Mlp::chain`]), which the trainer
+/// trains alike.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mlp {
     layers: Vec<Linear>,
+    activations: Vec<Activation>,
 }
 
 impl Mlp {
@@ -309,7 +347,62 @@ impl Mlp {
                 });
             }
         }
-        Ok(Self { layers })
+        Ok(Self {
+            layers,
+            activations: ACTIVATIONS.to_vec(),
+        })
+    }
+
+    /// Any chain: at least one layer, one activation per layer, shapes that
+    /// chain (`in` of each = `out` of the previous).
+    pub fn chain(layers: Vec<Linear>, activations: Vec<Activation>) -> Result<Self> {
+        if layers.is_empty() || layers.len() != activations.len() {
+            return Err(Error::DimensionMismatch {
+                what: "activations (one per layer, at least one layer)",
+                expected: layers.len().max(1),
+                got: activations.len(),
+            });
+        }
+        for w in layers.windows(2) {
+            if w[1].in_dim != w[0].out_dim {
+                return Err(Error::DimensionMismatch {
+                    what: "layer input width",
+                    expected: w[0].out_dim,
+                    got: w[1].in_dim,
+                });
+            }
+        }
+        Ok(Self {
+            layers,
+            activations,
+        })
+    }
+
+    /// A randomly initialised chain through `widths` (input first, output
+    /// last; PyTorch default init, layers drawn in order) with `activations`,
+    /// one per layer.
+    pub fn init_chain<R: Rng + ?Sized>(
+        widths: &[usize],
+        activations: Vec<Activation>,
+        rng: &mut R,
+    ) -> Result<Self> {
+        if widths.len() < 2 || widths.contains(&0) {
+            return Err(Error::DimensionMismatch {
+                what: "chain widths (input, hidden..., output; none zero)",
+                expected: 2,
+                got: widths.len(),
+            });
+        }
+        let layers = widths
+            .windows(2)
+            .map(|w| Linear::init_uniform(w[1], w[0], rng))
+            .collect();
+        Self::chain(layers, activations)
+    }
+
+    /// The activation after each layer.
+    pub fn activations(&self) -> &[Activation] {
+        &self.activations
     }
 
     /// A randomly initialised trunk of the given kind (PyTorch default init, see
@@ -324,10 +417,13 @@ impl Mlp {
             .iter()
             .map(|&(o, i)| Linear::init_uniform(o, i, rng))
             .collect();
-        Self { layers }
+        Self {
+            layers,
+            activations: ACTIVATIONS.to_vec(),
+        }
     }
 
-    /// The six layers.
+    /// The layers, input first.
     pub fn layers(&self) -> &[Linear] {
         &self.layers
     }
@@ -397,7 +493,7 @@ impl Mlp {
         scratch: &mut ForwardScratch,
         out: &mut [f32],
     ) -> Result<()> {
-        forward_chain(&self.layers, &ACTIVATIONS, fill, scratch, out)
+        forward_chain(&self.layers, &self.activations, fill, scratch, out)
     }
 
     /// Reference forward pass entirely in `f64` (weights widened, nothing rounded).
@@ -409,7 +505,7 @@ impl Mlp {
                 got: x.len(),
             });
         }
-        Ok(forward_chain_f64(&self.layers, &ACTIVATIONS, x))
+        Ok(forward_chain_f64(&self.layers, &self.activations, x))
     }
 }
 

@@ -110,7 +110,7 @@ impl InputStandardizer {
             bias.push((f64::from(b) - shift) as f32);
         }
         layers[0] = Linear::try_new(o, i, weight, bias)?;
-        Mlp::try_new(layers)
+        Mlp::chain(layers, mlp.activations().to_vec())
     }
 
     fn check_width(&self, width: usize) -> Result<usize> {

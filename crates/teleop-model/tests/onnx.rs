@@ -138,7 +138,10 @@ fn bad_files_and_layouts_are_errors_naming_the_file_and_the_graph() {
     let p = dir.path().join("unknown-op.onnx");
     std::fs::write(&p, prost::Message::encode_to_vec(&unknown)).unwrap();
     let err = OnnxController::load(&p).unwrap_err().to_string();
-    assert!(err.contains("NoSuchNorm") && err.contains("unknown-op.onnx"), "{err}");
+    assert!(
+        err.contains("NoSuchNorm") && err.contains("unknown-op.onnx"),
+        "{err}"
+    );
     // Outputs that follow no convention, and a missing S/L split, name the graph's values.
     let proto = tract_onnx::onnx()
         .proto_model_for_path(fixture("point.onnx"))

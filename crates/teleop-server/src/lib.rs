@@ -58,8 +58,8 @@ pub use error::{Error, Result};
 pub use files::FileProblem;
 pub use server::{Server, serve, serve_blocking};
 pub use store::{
-    Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN, MODEL_EXTENSIONS, ModelHandle,
-    ServedPredictor, Session, SessionInfo, Store, check_compatible, check_user,
+    CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
+    ModelHandle, ServedPredictor, Session, SessionInfo, Store, check_compatible, check_user,
 };
 
 #[cfg(test)]

@@ -6,28 +6,39 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use teleop_model::{
-    ClientPredictor, ControllerScratch, Predictor, PredictorDims, PredictorKind, PredictorOutput,
-    QuantileController,
+    AnyController, AnyScratch, ClientPredictor, Engine, Predictor, PredictorDims, PredictorKind,
+    PredictorOutput, Sidecar,
 };
 
 use crate::error::{Error, Result};
 use crate::files::{FileProblem, Folders};
 
-/// The controller files a server opens: safetensors, and PyTorch
-/// checkpoints of the same network (a `state_dict` saved by `torch.save`).
-pub const MODEL_EXTENSIONS: [&str; 3] = ["safetensors", "pt", "pth"];
+/// The controller files a server opens: safetensors and PyTorch checkpoints
+/// (the paper's network, or your own chain MLP with its `<name>.json`
+/// sidecar), and ONNX graphs in a build with the `onnx` feature.
+pub use teleop_model::CONTROLLER_EXTENSIONS;
 
 /// The predictor behind a served session.
 #[derive(Debug, Clone)]
 pub enum ServedPredictor {
     /// A controller file, shared by every session on it.
-    Model(Arc<QuantileController>),
+    Model(Arc<AnyController>),
     /// Predictions computed by the client and sent with each decision.
     Client(ClientPredictor),
 }
 
+impl ServedPredictor {
+    /// What computes the predictions.
+    pub fn engine(&self) -> Engine {
+        match self {
+            ServedPredictor::Model(m) => m.engine(),
+            ServedPredictor::Client(_) => Engine::Client,
+        }
+    }
+}
+
 impl Predictor for ServedPredictor {
-    type Scratch = ControllerScratch;
+    type Scratch = AnyScratch;
 
     fn dims(&self) -> PredictorDims {
         match self {
@@ -47,7 +58,7 @@ impl Predictor for ServedPredictor {
         &self,
         state: &[f64],
         input: &[f64],
-        scratch: &mut ControllerScratch,
+        scratch: &mut AnyScratch,
         out: &mut PredictorOutput,
     ) -> teleop_model::Result<()> {
         match self {
@@ -86,22 +97,43 @@ impl ModelHandle {
     /// the same bytes). Errors name `given`, not where it resolved to.
     pub(crate) fn open(folders: &Folders, given: &str, limit: u64) -> Result<Self> {
         let (path, bytes) = folders.read(given, limit)?;
-        if !MODEL_EXTENSIONS
+        if !CONTROLLER_EXTENSIONS
             .iter()
             .any(|x| path.extension().is_some_and(|e| e == *x))
         {
             return Err(folders.refuse(
                 given,
                 FileProblem::WrongExtension {
-                    expected: "safetensors, pt or pth",
+                    expected: if CONTROLLER_EXTENSIONS.contains(&"onnx") {
+                        "safetensors, pt, pth or onnx"
+                    } else {
+                        "safetensors, pt or pth"
+                    },
                 },
             ));
         }
+        // A chain MLP's sidecar sits beside its weights, inside the folders
+        // too; it is part of the model, so it is part of the hash.
+        let mut hash = fnv1a(&bytes);
+        let sidecar_path = Sidecar::path_for(&path);
+        let sidecar = if !teleop_model::is_onnx(&path) && sidecar_path.is_file() {
+            let shown = sidecar_path.to_string_lossy();
+            let (_, text) = folders.read(&shown, limit)?;
+            hash = hash.rotate_left(1) ^ fnv1a(&text);
+            let text = String::from_utf8(text)
+                .map_err(|_| folders.refuse(&shown, FileProblem::Malformed))?;
+            Some(
+                Sidecar::parse(&text, &sidecar_path)
+                    .map_err(|_| folders.refuse(&shown, FileProblem::Malformed))?,
+            )
+        } else {
+            None
+        };
         // The extension of the resolved file says how to parse the bytes.
-        let net = QuantileController::from_bytes(&bytes, &path)
+        let net = AnyController::from_bytes(&bytes, &path, sidecar.as_ref())
             .map_err(|_| folders.refuse(given, FileProblem::Malformed))?;
         Ok(Self {
-            hash: fnv1a(&bytes),
+            hash,
             predictor: ServedPredictor::Model(Arc::new(net)),
             path,
         })
@@ -178,7 +210,7 @@ impl ModelHandle {
     }
 
     /// The controller file's network, unless the client predicts.
-    pub fn controller(&self) -> Option<&Arc<QuantileController>> {
+    pub fn controller(&self) -> Option<&Arc<AnyController>> {
         match &self.predictor {
             ServedPredictor::Model(m) => Some(m),
             ServedPredictor::Client(_) => None,

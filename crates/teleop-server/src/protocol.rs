@@ -72,8 +72,12 @@ pub struct SessionReply {
     pub user: String,
     /// Controller path (canonical), or `client:SxLxA` for a client predictor.
     pub model: String,
-    /// What kind of predictor: `quantile` (a controller file) or `client`.
+    /// What kind of predictor: `quantile` or `point` (a controller file), or
+    /// `client`.
     pub predictor: &'static str,
+    /// What computes the predictions: `paper-network`, `chain`,
+    /// `onnx-fast-path`, `onnx-tract` or `client`.
+    pub engine: &'static str,
     /// The calibration method's name.
     pub method: &'static str,
     /// Calibration settings in force: the method with every parameter, and beta.

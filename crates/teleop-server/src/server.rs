@@ -83,6 +83,7 @@ fn reply_of(live: &Live) -> SessionReply {
         user: live.user.clone(),
         model: live.model.path().to_string_lossy().into_owned(),
         predictor: live.session.predictor().kind().name(),
+        engine: live.session.predictor().engine().name(),
         method: settings.method().name(),
         settings: settings.clone().into(),
         steps: live.session.steps(),
@@ -216,7 +217,9 @@ impl App {
         let stored_settings = stored
             .as_ref()
             .map(|i| SessionSettings::from(i.settings.clone()));
-        let settings = requested_settings(req, stored_settings.as_ref())?;
+        let settings = requested_settings(req, stored_settings.as_ref())?
+            .for_kind(model.predictor().kind())
+            .map_err(Error::from)?;
         if let Some(info) = &stored
             && let Some(live) = sessions.get(info.id)
             && !lock(&live)?.broken

@@ -41,7 +41,7 @@ use teleop_model::Predictor;
 use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::error::{Error, Result};
-pub use crate::model::{MODEL_EXTENSIONS, ModelHandle, ServedPredictor};
+pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor};
 
 /// A live session of the server: the quantile controller shared by every
 /// session on the same file, or the client's own predictions.

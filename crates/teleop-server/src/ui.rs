@@ -18,6 +18,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use teleop_model::Predictor;
 
 use axum::Json;
 use axum::Router;
@@ -145,22 +146,25 @@ fn grid_rows(map: GridMap) -> Vec<String> {
 
 fn catalog_json(s: &UiState) -> Value {
     let mut models = Vec::new();
-    let files = crate::store::MODEL_EXTENSIONS
+    let files = crate::store::CONTROLLER_EXTENSIONS
         .iter()
         .flat_map(|ext| s.models.list(ext, 3));
     for (path, shown) in files {
-        // Files that are not quantile controllers (ensemble members) are skipped.
+        // Files that are not controllers (ensemble members, tensors without a
+        // sidecar that fits) are skipped.
         if let Ok(m) = ModelHandle::open(&s.models, &path.to_string_lossy(), s.max_model_bytes)
             && let Some(net) = m.controller()
         {
-            let c = *net.config();
+            let d = net.dims();
             models.push(json!({
                 "path": m.path().to_string_lossy(),
                 "name": shown,
-                "state_dim": c.state_dim,
-                "input_dim": c.input_dim,
-                "action_dim": c.action_dim,
-                "env": guess_env(&path, c.state_dim),
+                "engine": net.engine().name(),
+                "kind": net.kind().name(),
+                "state_dim": d.state,
+                "input_dim": d.input,
+                "action_dim": d.action,
+                "env": guess_env(&path, d.state),
             }));
         }
     }

@@ -248,7 +248,9 @@ fn http_and_websocket_drive_a_session_like_the_library() {
     );
 
     // The same steps through an in-process session, for comparison.
-    let net = Arc::new(QuantileController::load(&path).unwrap());
+    let net = Arc::new(teleop_model::AnyController::from(
+        QuantileController::load(&path).unwrap(),
+    ));
     let settings = SessionSettings::new().beta(0.05).check().unwrap();
     let mut reference = Session::new(ServedPredictor::Model(net), settings).unwrap();
 
@@ -636,7 +638,9 @@ fn concurrent_sessions_and_reopenings_do_not_interfere() {
     }
     reopener.join().unwrap();
     // Every session holds exactly its own 150 steps, computed as in-process.
-    let net = Arc::new(QuantileController::load(&path).unwrap());
+    let net = Arc::new(teleop_model::AnyController::from(
+        QuantileController::load(&path).unwrap(),
+    ));
     let settings = SessionSettings::new()
         .method(Method::PersistentDtaci.spec())
         .check()
@@ -715,8 +719,11 @@ fn a_client_predictor_session_calibrates_the_clients_own_predictions() {
         .beta(0.05)
         .check()
         .unwrap();
-    let mut reference =
-        Session::new(ServedPredictor::Model(Arc::new(net.clone())), settings).unwrap();
+    let mut reference = Session::new(
+        ServedPredictor::Model(Arc::new(net.clone().into())),
+        settings,
+    )
+    .unwrap();
     let predict = |k: u64| {
         let (s, u, a) = sample(k);
         let p = net.predict(&s, &u).unwrap();
@@ -869,4 +876,161 @@ fn a_client_predictor_session_calibrates_the_clients_own_predictions() {
         (422, Some("invalid_request")),
         "{e}"
     );
+}
+
+/// Decisions of `n` steps of a served session on `file`, and the same steps
+/// through an in-process session on the controller loaded from the file.
+fn served_and_in_process(
+    addr: SocketAddr,
+    user: &str,
+    file: &Path,
+    n: usize,
+) -> (Value, Vec<Value>, Vec<Value>) {
+    let (st, info) = open(addr, user, file, "acqr");
+    assert_eq!(st, 200, "{}: {info}", file.display());
+    let id = info["session"].as_i64().unwrap();
+    let net = Arc::new(teleop_model::AnyController::load(file).unwrap());
+    let settings = SessionSettings::new()
+        .beta(0.05)
+        .check()
+        .unwrap()
+        .for_kind(teleop_model::Predictor::kind(&*net))
+        .unwrap();
+    let mut reference = Session::new(ServedPredictor::Model(net), settings).unwrap();
+    let dims = reference.dims();
+    let (mut served, mut local) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let state: Vec<f64> = (0..dims.state)
+            .map(|j| 0.1 * (k + j) as f64 % 1.3)
+            .collect();
+        let input: Vec<f64> = (0..dims.input)
+            .map(|j| if (k + j) % 2 == 0 { 0.5 } else { -0.3 })
+            .collect();
+        let truth: Vec<f64> = (0..dims.action).map(|j| 0.01 * (j as f64 - 3.0)).collect();
+        let (st, d) = http_json(
+            addr,
+            "POST",
+            &format!("/v1/sessions/{id}/decide"),
+            json!({"state": state, "input": input}),
+        );
+        assert_eq!(st, 200, "{d}");
+        served.push(d["action"].clone());
+        let mine = reference.decide(&state, &input).unwrap();
+        local.push(json!(mine.action));
+        let (st, a) = http_json(
+            addr,
+            "POST",
+            &format!("/v1/sessions/{id}/feedback"),
+            json!({"action": truth}),
+        );
+        assert_eq!(st, 200, "{a}");
+        reference.feedback(&truth).unwrap();
+    }
+    (info, served, local)
+}
+
+#[test]
+fn chain_mlps_and_point_predictors_are_served_and_listed() {
+    use teleop_model::{Activation, ChainController, Linear, OutputLayout};
+    let dir = tempfile::tempdir().unwrap();
+    let lin = |o: usize, i: usize| {
+        let w = (0..o * i)
+            .map(|k| ((k * 37) % 11) as f32 / 11.0 - 0.5)
+            .collect();
+        Linear::try_new(o, i, w, vec![0.05; o]).unwrap()
+    };
+    let q = dir.path().join("mine.safetensors");
+    ChainController::try_new(
+        &q,
+        vec![lin(16, 9), lin(21, 16)],
+        vec![Activation::Relu, Activation::Identity],
+        7,
+        2,
+        OutputLayout::Quantile,
+    )
+    .unwrap()
+    .save(&q)
+    .unwrap();
+    let p = dir.path().join("point.safetensors");
+    ChainController::try_new(
+        &p,
+        vec![lin(7, 9)],
+        vec![Activation::Identity],
+        7,
+        2,
+        OutputLayout::Point,
+    )
+    .unwrap()
+    .save(&p)
+    .unwrap();
+    let server = start(config(dir.path()));
+    let (info, served, local) = served_and_in_process(server.addr, "q", &q, 20);
+    assert_eq!(
+        (info["engine"].as_str(), info["predictor"].as_str()),
+        (Some("chain"), Some("quantile")),
+        "{info}"
+    );
+    assert_eq!(served, local, "served as in-process");
+    let (info, served, local) = served_and_in_process(server.addr, "p", &p, 20);
+    assert_eq!(info["predictor"], "point", "{info}");
+    assert_eq!(
+        info["settings"]["method"]["score"], "Additive",
+        "a point predictor is calibrated additively: {info}"
+    );
+    assert_eq!(served, local);
+    let (st, catalog) = http_json(server.addr, "GET", "/v1/ui/catalog", Value::Null);
+    assert_eq!(st, 200, "{catalog}");
+    let engines: Vec<(String, String)> = catalog["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            (
+                m["name"].as_str().unwrap().to_string(),
+                m["engine"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    assert!(
+        engines.contains(&("mine.safetensors".into(), "chain".into())),
+        "{engines:?}"
+    );
+    // A sidecar that does not fit its tensors is refused, and names no contents.
+    std::fs::write(p.with_extension("json"), r#"{"state_dim": 3, "input_dim": 2, "layers": ["layer0"], "activations": ["identity"], "output": "point"}"#).unwrap();
+    let (st, err) = open(server.addr, "p2", &p, "acqr");
+    assert_eq!(st, 422, "{err}");
+}
+
+#[cfg(feature = "onnx")]
+#[test]
+fn onnx_graphs_are_served_through_the_fast_path_or_tract_and_listed() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/onnx");
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["goal_acqr.onnx", "residual.onnx"] {
+        std::fs::copy(fixtures.join(f), dir.path().join(f)).unwrap();
+    }
+    let server = start(config(dir.path()));
+    for (f, engine) in [
+        ("goal_acqr.onnx", "onnx-fast-path"),
+        ("residual.onnx", "onnx-tract"),
+    ] {
+        let (info, served, local) = served_and_in_process(server.addr, f, &dir.path().join(f), 20);
+        assert_eq!(info["engine"], engine, "{info}");
+        assert_eq!(served, local, "{f}: served as in-process");
+    }
+    let (_, catalog) = http_json(server.addr, "GET", "/v1/ui/catalog", Value::Null);
+    let listed: Vec<&str> = catalog["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|m| m["engine"].as_str())
+        .collect();
+    assert!(
+        listed.contains(&"onnx-fast-path") && listed.contains(&"onnx-tract"),
+        "{catalog}"
+    );
+    std::fs::write(dir.path().join("broken.onnx"), b"secret, not a graph").unwrap();
+    let (st, err) = open(server.addr, "x", &dir.path().join("broken.onnx"), "acqr");
+    assert_eq!(st, 422, "{err}");
+    assert!(!err.to_string().contains("secret"), "{err}");
 }

@@ -51,6 +51,12 @@ pub enum Error {
         /// The controller's width.
         model: usize,
     },
+    /// A point predictor's zero-width interval cannot be scaled: it takes the
+    /// additive score (see `ValidSessionSettings::for_kind`).
+    #[error(
+        "a point predictor is calibrated with the additive score (mean -+ lambda), not the multiplicative one"
+    )]
+    PointNeedsAdditiveScore,
     /// A setting is outside the range a live session accepts.
     #[error("{name} = {value} is outside the range a session accepts ({range})")]
     SettingOutOfRange {

@@ -161,6 +161,11 @@ impl<P: Predictor> Session<P> {
         steps: u64,
     ) -> Result<Self> {
         let dims = predictor.dims();
+        if predictor.kind() == teleop_model::PredictorKind::Point
+            && settings.method().score() != conformal::ScoreFunction::Additive
+        {
+            return Err(Error::PointNeedsAdditiveScore);
+        }
         if calibrator.dim() != dims.action {
             return Err(Error::ModelDimensions {
                 stored: calibrator.dim(),

@@ -142,6 +142,24 @@ impl ValidSessionSettings {
     pub fn with_beta(&self, beta: f64) -> Result<Self> {
         SessionSettings::from(self.clone()).beta(beta).check()
     }
+
+    /// These settings as a predictor of `kind` runs them: a point predictor's
+    /// interval has zero width, so it is calibrated with the additive score
+    /// (eq. 14 at zero width: `mean -+ lambda_t`, lambda in action units)
+    /// whatever score was asked; any other kind keeps them.
+    pub fn for_kind(&self, kind: teleop_model::PredictorKind) -> Result<Self> {
+        if kind != teleop_model::PredictorKind::Point
+            || self.method().score() == conformal::ScoreFunction::Additive
+        {
+            return Ok(self.clone());
+        }
+        SessionSettings::new()
+            .method(
+                MethodSpec::from(self.method().clone()).score(conformal::ScoreFunction::Additive),
+            )
+            .beta(self.beta())
+            .check()
+    }
 }
 
 #[cfg(test)]

@@ -17,7 +17,7 @@ use crate::error_test::ErrorTest;
 use crate::figures::{self, BetaLine};
 use crate::keys::{Context, Env, setting_label};
 use crate::paper_data::{PublishedMethod, published_runs, read_published};
-use crate::replay::{ReplayModel, TraceRow, replay};
+use crate::replay::{TraceRow, replay};
 
 /// What replaying the authors' runs produced.
 pub(crate) struct Replayed {
@@ -93,8 +93,10 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
         let data = run.load_data(root)?;
         let stem = format!("authors_{}", key.replace('/', "_"));
         if has_joystick_map(run.env, run.context, run.user)
-            && let (ReplayModel::Quantile(net), Some(lambda)) =
-                (run.load_model(root)?, calibrated_lambda(acqr))
+            && let (Some(net), Some(lambda)) = (
+                run.load_model(root)?.as_paper().cloned(),
+                calibrated_lambda(acqr),
+            )
         {
             let (figure, summary) = joystick_map(
                 &format!(

@@ -85,7 +85,7 @@ pub(crate) fn pool_of(trained: &Trained) -> Vec<ReplayModel> {
         .controllers
         .iter()
         .cloned()
-        .map(ReplayModel::Quantile)
+        .map(ReplayModel::from)
         .collect()
 }
 
@@ -97,7 +97,7 @@ fn run_result(
     beta_source: BetaSource,
     outcome: &ReplayOutcome,
 ) -> Result<RunResult> {
-    let predictor = outcome.report.predictor;
+    let predictor = outcome.report.predictor.kind;
     let paper = match (beta_source, paper_algorithm(method, predictor)) {
         (BetaSource::Paper, Some(a)) => paper_coverage_cell(setting.env, setting.context, user, a)?,
         _ => None,

@@ -158,7 +158,7 @@ impl RunResult {
 
     /// The paper's algorithm this run stands for, if it is one of its rows.
     pub fn paper_algorithm(&self) -> Option<PublishedMethod> {
-        calibrate::paper_algorithm(self.method, self.report.predictor)
+        calibrate::paper_algorithm(self.method, self.report.predictor.kind)
     }
 
     /// The paper's prediction-error row for this run's user and setting.
@@ -425,7 +425,7 @@ fn simulate(opts: &ReproduceOptions, out: &Path, progress: &mut dyn Progress) ->
                 .controllers
                 .into_iter()
                 .next()
-                .map(ReplayModel::Quantile);
+                .map(ReplayModel::from);
         }
     }
     Ok(sim)

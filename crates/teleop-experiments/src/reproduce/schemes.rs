@@ -107,7 +107,7 @@ pub(crate) fn simulated(
 /// latent-preference controller.
 pub(crate) fn authors(root: &Path) -> Result<Vec<SchemeResult>> {
     let model_path = root.join(HUMAN_MODEL);
-    let model = ReplayModel::Quantile(
+    let model = ReplayModel::from(
         QuantileController::load(&model_path)
             .with_context(|| format!("loading {}", model_path.display()))?,
     );

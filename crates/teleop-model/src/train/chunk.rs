@@ -2,7 +2,10 @@
 //! the loss and (for a step) the backward pass, leaving the chunk's gradient and loss sum
 //! in a [`ChunkResult`] to be reduced in chunk order.
 
-use crate::network::{ACTIVATIONS, Activation, Mlp};
+use crate::network::{Activation, Mlp};
+
+/// The deepest chain the trainer takes (the paper's has 6 layers).
+pub const MAX_DEPTH: usize = 64;
 
 use super::data::TrainingData;
 use super::kernels::{Epilogue, Packed, RB, ROW_PAD, STRIDE, dense, sum_f32, weight_grad};
@@ -15,9 +18,9 @@ use super::options::Objective;
 /// ignored.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Chunk {
-    /// `acts[l]` is the input to layer `l` (`acts[6]` the output).
+    /// `acts[l]` is the input to layer `l` (the last one the output).
     acts: Vec<Vec<f32>>,
-    /// `derivs[l]`: activation derivative after layer `l` (`l < 5`).
+    /// `derivs[l]`: activation derivative after layer `l`.
     derivs: Vec<Vec<f32>>,
     /// `dz[l]`: gradient w.r.t. the pre-activation output of layer `l`.
     dz: Vec<Vec<f32>>,
@@ -79,7 +82,8 @@ impl Chunk {
             }
         }
         let layers = mlp.layers();
-        for (l, ((fwd, _), act)) in packed.iter().zip(ACTIVATIONS).enumerate() {
+        let depth = layers.len();
+        for (l, ((fwd, _), act)) in packed.iter().zip(mlp.activations()).enumerate() {
             let (lo, hi) = self.acts.split_at_mut(l + 1);
             let d = &mut self.derivs[l][..];
             let ep = match act {
@@ -93,24 +97,24 @@ impl Chunk {
         }
         res.loss_sum = loss_and_output_grad(
             objective,
-            &self.acts[6],
+            &self.acts[depth],
             &self.y,
             ow,
             n,
             scale,
-            &mut self.dz[5],
+            &mut self.dz[depth - 1],
             &mut self.row_loss,
         );
         if !backward {
             return;
         }
         let mut offset = 0;
-        let mut offsets = [0usize; 6];
+        let mut offsets = [0usize; MAX_DEPTH];
         for (l, layer) in layers.iter().enumerate() {
             offsets[l] = offset;
             offset += layer.weight().len() + layer.bias().len();
         }
-        for l in (0..6).rev() {
+        for l in (0..depth).rev() {
             let layer = &layers[l];
             let (i, o) = (layer.in_dim(), layer.out_dim());
             let (gw, gb) = res.grads[offsets[l]..offsets[l] + o * i + o].split_at_mut(o * i);
@@ -139,6 +143,7 @@ mod tests {
     use crate::activations::gelu_f64;
     use crate::adam::AdamConfig;
     use crate::config::{ControllerConfig, NetworkKind, softplus_f64};
+    use crate::network::ACTIVATIONS;
     use crate::train::Trainer;
     use crate::train::data::synthetic;
 

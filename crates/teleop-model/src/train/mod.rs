@@ -40,4 +40,4 @@ pub use data::TrainingData;
 pub use kernels::CHUNK_ROWS;
 pub(crate) use options::adam_config;
 pub use options::{Objective, TrainOptions, ValidTrainOptions};
-pub use trainer::{EpochReport, Trained, Trainer, train_controller};
+pub use trainer::{ChainShape, EpochReport, Trained, Trainer, train_chain, train_controller};

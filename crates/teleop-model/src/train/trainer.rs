@@ -6,10 +6,11 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::adam::{Adam, AdamConfig};
+use crate::chain::{ChainController, OutputLayout};
 use crate::config::{ControllerConfig, NetworkKind};
 use crate::controller::QuantileController;
 use crate::error::{Error, Result};
-use crate::network::Mlp;
+use crate::network::{Activation, Mlp};
 
 use super::chunk::{Chunk, ChunkResult};
 use super::data::{PreparedData, TrainingData};
@@ -79,6 +80,13 @@ impl Trainer {
                 what: "network output (multiple of the head factor)",
                 expected: mlp.out_dim() / objective.output_factor() * objective.output_factor(),
                 got: mlp.out_dim(),
+            });
+        }
+        if mlp.layers().len() > super::chunk::MAX_DEPTH {
+            return Err(Error::DimensionMismatch {
+                what: "layers (the trainer takes at most 64)",
+                expected: super::chunk::MAX_DEPTH,
+                got: mlp.layers().len(),
             });
         }
         let n = mlp.num_parameters();
@@ -317,6 +325,61 @@ pub fn train_controller(
     Ok(Trained { model, history })
 }
 
+/// The shape of your own chain MLP: hidden widths, one activation after
+/// every hidden layer, a linear output layer of `3A` (`[lower | mean | upper]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChainShape {
+    /// State width `S`.
+    pub state_dim: usize,
+    /// Input width `L`.
+    pub input_dim: usize,
+    /// Action width `A`.
+    pub action_dim: usize,
+    /// Hidden layer widths, input side first (may be empty: one linear layer).
+    pub hidden: Vec<usize>,
+    /// The activation after each hidden layer.
+    pub activation: Activation,
+}
+
+/// Trains a quantile chain MLP of `shape` from scratch with the paper's loss
+/// (as [`train_controller`]: PyTorch-default init from `options.seed()`,
+/// the same epochs, batches and Adam); save it with
+/// [`ChainController::save`], which writes its sidecar.
+pub fn train_chain(
+    shape: &ChainShape,
+    data: &TrainingData,
+    options: &ValidTrainOptions,
+    progress: &mut dyn FnMut(&EpochReport),
+) -> Result<Trained<ChainController>> {
+    let mut widths = vec![shape.state_dim + shape.input_dim];
+    widths.extend(&shape.hidden);
+    widths.push(3 * shape.action_dim);
+    let mut activations = vec![shape.activation; shape.hidden.len()];
+    activations.push(Activation::Identity);
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed());
+    let mlp = Mlp::init_chain(&widths, activations, &mut rng)?;
+    let mut trainer = Trainer::try_new(
+        mlp,
+        Objective::Quantile {
+            alpha: options.alpha(),
+        },
+        options.threads(),
+        adam_config(options),
+    )?;
+    let prepared = PreparedData::new(data, options)?;
+    let history = trainer.fit(prepared.data(), options, &mut rng, progress)?;
+    let mlp = prepared.raw_input_network(trainer.mlp())?;
+    let model = ChainController::try_new(
+        std::path::Path::new("<trained chain>"),
+        mlp.layers().to_vec(),
+        mlp.activations().to_vec(),
+        shape.state_dim,
+        shape.input_dim,
+        OutputLayout::Quantile,
+    )?;
+    Ok(Trained { model, history })
+}
+
 #[cfg(test)]
 mod tests {
     use rand::Rng;
@@ -515,5 +578,49 @@ mod tests {
             standardized < 0.5 * raw,
             "standardised {standardized} vs raw {raw}"
         );
+    }
+}
+
+#[cfg(test)]
+mod chain_tests {
+    use super::*;
+    use crate::train::TrainOptions;
+    use crate::train::data::synthetic;
+
+    #[test]
+    fn a_relu_chain_trains_and_is_deterministic() {
+        let config = ControllerConfig::try_new(3, 2, 8, 2).unwrap();
+        let data = synthetic(600, config, 5, 0.1);
+        let shape = ChainShape {
+            state_dim: 3,
+            input_dim: 2,
+            action_dim: 2,
+            hidden: vec![16, 16],
+            activation: Activation::Relu,
+        };
+        let options = TrainOptions::default()
+            .epochs(30)
+            .batch_size(64)
+            .seed(3)
+            .check()
+            .unwrap();
+        let a = train_chain(&shape, &data, &options, &mut |_| {}).unwrap();
+        let b = train_chain(&shape, &data, &options, &mut |_| {}).unwrap();
+        assert_eq!(a.model, b.model, "same seed, same weights");
+        let (first, last) = (a.history[0].train_loss, a.history[29].train_loss);
+        assert!(last < 0.5 * first, "the loss falls: {first} -> {last}");
+        assert_eq!(a.model.dims().action, 2);
+        let (layers, acts) = a.model.layers();
+        assert_eq!(layers.len(), 3);
+        assert_eq!(
+            acts,
+            [Activation::Relu, Activation::Relu, Activation::Identity]
+        );
+        // Nothing hidden and a zero width are refused.
+        let zero = ChainShape {
+            hidden: vec![0],
+            ..shape
+        };
+        assert!(train_chain(&zero, &data, &options, &mut |_| {}).is_err());
     }
 }
