@@ -83,6 +83,9 @@ impl From<Error> for ApiError {
                 }
                 SessionError::Calibration { source } => calibration_code(source),
                 SessionError::Model { .. } => (S::UNPROCESSABLE_ENTITY, "model"),
+                SessionError::PointNeedsAdditiveScore => {
+                    (S::UNPROCESSABLE_ENTITY, "invalid_request")
+                }
                 _ => (S::INTERNAL_SERVER_ERROR, "internal"),
             },
             Error::StaleFeedback { .. } => (S::CONFLICT, "stale_feedback"),

@@ -45,6 +45,7 @@ mod files;
 mod guard;
 mod listener;
 mod model;
+pub mod openapi;
 pub mod protocol;
 mod server;
 mod sessions;

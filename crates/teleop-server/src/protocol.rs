@@ -11,12 +11,13 @@ use teleop_session::{Decision, SessionSettings};
 /// controller at `model`, or (`"predictor": "client"`) with the client's own
 /// predictions of `action_dim` values. Omitted settings take the stored
 /// session's values, or the defaults for a new session.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct OpenRequest {
     /// User name (1 to 256 bytes).
     pub user: String,
-    /// Controller path (safetensors, `.pt` or `.pth`) inside the server's
-    /// model folders; empty or absent with `"predictor": "client"`.
+    /// Controller path (safetensors, `.pt` or `.pth`, with a `<name>.json`
+    /// sidecar for your own chain MLP; `.onnx` in a build with the `onnx`
+    /// feature) inside the server's model folders; empty or absent with `"predictor": "client"`.
     #[serde(default)]
     pub model: String,
     /// Where the predictions come from: `model` (default) or `client`.
@@ -52,7 +53,7 @@ pub struct OpenRequest {
 }
 
 /// Where a session's predictions come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum PredictorSource {
     /// The controller file named by `model`.
@@ -64,7 +65,7 @@ pub enum PredictorSource {
 }
 
 /// The reply to [`OpenRequest`] and `GET /v1/sessions/{id}`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct SessionReply {
     /// Session id, used in every other path.
     pub session: i64,
@@ -94,7 +95,7 @@ pub struct SessionReply {
 
 /// A message from the client: over the WebSocket tagged by `type`; over
 /// HTTP the body of `/decide` or `/feedback` without `type`.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, utoipa::ToSchema)]
 #[serde(tag = "type", rename_all = "lowercase")]
 pub enum ClientMessage {
     /// Decide for this state and input.
@@ -104,7 +105,7 @@ pub enum ClientMessage {
 }
 
 /// Body of a decide request.
-#[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize, utoipa::ToSchema)]
 pub struct DecideRequest {
     /// Echoed in the reply, to match replies to requests.
     #[serde(default)]
@@ -128,7 +129,7 @@ pub struct DecideRequest {
 }
 
 /// Body of a feedback request.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, utoipa::ToSchema)]
 pub struct FeedbackRequest {
     /// Echoed in the reply.
     #[serde(default)]
@@ -144,7 +145,7 @@ pub struct FeedbackRequest {
 /// "action": [..], "lower": [..], "upper": [..], "uncertainty": .., "flagged":
 /// .., "kind": ..}` (the fields of [`Decision`]; `null` bounds and `U` when
 /// unbounded).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct DecisionReply<'a> {
     /// Always `"decision"`.
     #[serde(rename = "type")]
@@ -168,7 +169,7 @@ impl<'a> DecisionReply<'a> {
 }
 
 /// Reply to a feedback request, sent after the step is committed.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct StepReply {
     /// Always `"step"`.
     #[serde(rename = "type")]
@@ -180,12 +181,16 @@ pub struct StepReply {
     /// Whether the intended action fell outside the interval.
     pub err: bool,
     /// Nonconformity score of the intended action.
+    #[schema(value_type = Option<f64>)]
     pub score: f64,
     /// `alpha_t` used (`null` for PID).
+    #[schema(value_type = Option<f64>)]
     pub alpha: f64,
     /// `lambda_t` used (`null` if unbounded or empty).
+    #[schema(value_type = Option<f64>)]
     pub lambda: f64,
     /// `U_t`.
+    #[schema(value_type = Option<f64>)]
     pub uncertainty: f64,
     /// Whether the decision was flagged.
     pub flagged: bool,
@@ -212,7 +217,7 @@ impl StepReply {
 }
 
 /// An error reply: `{"type":"error","seq":..,"code":..,"message":..}`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct ErrorReply {
     /// Always `"error"`.
     #[serde(rename = "type")]

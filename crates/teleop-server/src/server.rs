@@ -28,8 +28,8 @@ use crate::files::Folders;
 use crate::guard::{Guard, guard};
 use crate::listener::{ConnLimits, serve_connections};
 use crate::protocol::{
-    ClientMessage, DecideRequest, DecisionReply, FeedbackRequest, OpenRequest, PredictorSource,
-    SessionReply, StepReply,
+    ClientMessage, DecideRequest, DecisionReply, ErrorReply, FeedbackRequest, OpenRequest,
+    PredictorSource, SessionReply, StepReply,
 };
 use crate::sessions::{Live, LiveSessions};
 use crate::store::{Checkpointer, Durability, ModelHandle, Store};
@@ -396,7 +396,10 @@ async fn read_db<T: Send + 'static>(
         .map_err(ApiError::from)
 }
 
-async fn health(State(app): State<Arc<App>>) -> ApiResult {
+/// Liveness, version and the number of live sessions.
+#[utoipa::path(get, path = "/v1/health", tag = "server",
+    responses((status = 200, description = "`{\"status\": \"ok\", \"version\", \"live_sessions\", \"durability\"}`", body = Object)))]
+pub(crate) async fn health(State(app): State<Arc<App>>) -> ApiResult {
     let open = lock(&app.sessions)?.len();
     ok_json(to_json(&serde_json::json!({
         "status": "ok",
@@ -406,7 +409,17 @@ async fn health(State(app): State<Arc<App>>) -> ApiResult {
     }))?)
 }
 
-async fn open_session(State(app): State<Arc<App>>, body: Bytes) -> ApiResult {
+/// Creates or opens the session of a user with a controller (or the client's own predictions).
+#[utoipa::path(post, path = "/v1/sessions", tag = "sessions", request_body = OpenRequest,
+    responses((status = 200, body = SessionReply),
+        (status = 400, description = "malformed JSON, an invalid user name, an unknown method or parameter, a file that is not a controller", body = ErrorReply),
+        (status = 403, description = "the file lies outside the model folders", body = ErrorReply),
+        (status = 404, description = "no such file", body = ErrorReply),
+        (status = 409, description = "the stored session's settings or model differ", body = ErrorReply),
+        (status = 413, description = "the file is too large", body = ErrorReply),
+        (status = 422, description = "a malformed file, or a setting or request out of range", body = ErrorReply),
+        (status = 503, description = "too many live sessions", body = ErrorReply)))]
+pub(crate) async fn open_session(State(app): State<Arc<App>>, body: Bytes) -> ApiResult {
     let req: OpenRequest = parse(&body)?;
     // Opening reads the model file and may replay a step log: off the runtime.
     let app2 = app.clone();
@@ -416,7 +429,10 @@ async fn open_session(State(app): State<Arc<App>>, body: Bytes) -> ApiResult {
     ok_json(to_json(&reply)?)
 }
 
-async fn list_sessions(State(app): State<Arc<App>>) -> ApiResult {
+/// Every stored session.
+#[utoipa::path(get, path = "/v1/sessions", tag = "sessions",
+    responses((status = 200, description = "one entry per stored session: `id`, `user`, `model`, `settings`, `steps`, `created_ms`", body = Vec<Object>)))]
+pub(crate) async fn list_sessions(State(app): State<Arc<App>>) -> ApiResult {
     let list = read_db(&app, |s| s.sessions()).await?;
     ok_json(to_json(&list)?)
 }
@@ -428,13 +444,25 @@ async fn live_of(app: &Arc<App>, id: i64) -> std::result::Result<Arc<Mutex<Live>
         .map_err(|_| ApiError::from(Error::Poisoned))?
 }
 
-async fn session_info(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>) -> ApiResult {
+/// One session.
+#[utoipa::path(get, path = "/v1/sessions/{id}", tag = "sessions", params(("id" = i64, Path, description = "session id")),
+    responses((status = 200, body = SessionReply), (status = 404, body = ErrorReply)))]
+pub(crate) async fn session_info(
+    State(app): State<Arc<App>>,
+    UrlPath(id): UrlPath<i64>,
+) -> ApiResult {
     let live = live_of(&app, id).await?;
     let l = lock(&live)?;
     ok_json(to_json(&reply_of(&l))?)
 }
 
-async fn session_state(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>) -> ApiResult {
+/// A session's calibrator state (the JSON a persistent method resumes from).
+#[utoipa::path(get, path = "/v1/sessions/{id}/state", tag = "sessions", params(("id" = i64, Path, description = "session id")),
+    responses((status = 200, description = "`session`, `steps`, `pending`, `settings` and `calibrator` (the calibrator's saved state)", body = Object), (status = 404, body = ErrorReply)))]
+pub(crate) async fn session_state(
+    State(app): State<Arc<App>>,
+    UrlPath(id): UrlPath<i64>,
+) -> ApiResult {
     let live = live_of(&app, id).await?;
     let l = lock(&live)?;
     ok_json(to_json(&serde_json::json!({
@@ -446,13 +474,30 @@ async fn session_state(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>) -
     }))?)
 }
 
-async fn decide(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>, body: Bytes) -> ApiResult {
+/// One control step: the calibrated interval of the action for a state and an input.
+#[utoipa::path(post, path = "/v1/sessions/{id}/decide", tag = "control", params(("id" = i64, Path, description = "session id")),
+    request_body = DecideRequest,
+    responses((status = 200, body = DecisionReply),
+        (status = 404, description = "no such session", body = ErrorReply),
+        (status = 422, description = "wrong widths, non-finite values, or predictions a session does not take", body = ErrorReply)))]
+pub(crate) async fn decide(
+    State(app): State<Arc<App>>,
+    UrlPath(id): UrlPath<i64>,
+    body: Bytes,
+) -> ApiResult {
     let req: DecideRequest = parse(&body)?;
     let live = live_of(&app, id).await?;
     ok_json(app.decide(&live, &req)?)
 }
 
-async fn feedback(
+/// What the person intended at the pending decision: calibrates, persists, replies with the step.
+#[utoipa::path(post, path = "/v1/sessions/{id}/feedback", tag = "control", params(("id" = i64, Path, description = "session id")),
+    request_body = FeedbackRequest,
+    responses((status = 200, body = StepReply),
+        (status = 404, description = "no such session", body = ErrorReply),
+        (status = 409, description = "no pending decision, or another step's t", body = ErrorReply),
+        (status = 422, description = "wrong width or non-finite values", body = ErrorReply)))]
+pub(crate) async fn feedback(
     State(app): State<Arc<App>>,
     UrlPath(id): UrlPath<i64>,
     body: Bytes,
@@ -462,7 +507,14 @@ async fn feedback(
     ok_json(app.blocking(|| app.feedback(&live, &req))?)
 }
 
-async fn transitions(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>) -> ApiResult {
+/// The session's steps as a transitions CSV (the format `cteleop replay` and `train` read).
+#[utoipa::path(get, path = "/v1/sessions/{id}/transitions.csv", tag = "sessions", params(("id" = i64, Path, description = "session id")),
+    responses((status = 200, description = "CSV: ids, t, s*, u*, a*, and the step's calibration columns", content_type = "text/csv", body = String),
+        (status = 404, body = ErrorReply)))]
+pub(crate) async fn transitions(
+    State(app): State<Arc<App>>,
+    UrlPath(id): UrlPath<i64>,
+) -> ApiResult {
     let csv = read_db(&app, move |s| {
         let table = s.transitions(id)?;
         let mut csv = Vec::new();
@@ -481,7 +533,11 @@ async fn transitions(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>) -> 
         .into_response())
 }
 
-async fn stream(
+/// The WebSocket stream: `ClientMessage`s in (decide, feedback), `DecisionReply`, `StepReply` or `ErrorReply` out.
+#[utoipa::path(get, path = "/v1/sessions/{id}/stream", tag = "control", params(("id" = i64, Path, description = "session id")),
+    responses((status = 101, description = "WebSocket upgrade; text messages are `ClientMessage` in, `DecisionReply` / `StepReply` / `ErrorReply` out"),
+        (status = 503, description = "too many connections", body = ErrorReply)))]
+pub(crate) async fn stream(
     State(app): State<Arc<App>>,
     UrlPath(id): UrlPath<i64>,
     ws: WebSocketUpgrade,
@@ -596,6 +652,7 @@ fn router(app: Arc<App>, guard_state: Arc<Guard>) -> Router {
     let limit = app.config.max_body_bytes;
     let mut router = Router::new()
         .route("/v1/health", get(health))
+        .route("/v1/openapi.json", get(crate::openapi::openapi))
         .route("/v1/sessions", post(open_session).get(list_sessions))
         .route("/v1/sessions/{id}", get(session_info))
         .route("/v1/sessions/{id}/state", get(session_state))

@@ -1034,3 +1034,16 @@ fn onnx_graphs_are_served_through_the_fast_path_or_tract_and_listed() {
     assert_eq!(st, 422, "{err}");
     assert!(!err.to_string().contains("secret"), "{err}");
 }
+
+#[test]
+fn the_openapi_document_is_served_and_is_the_committed_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(config(dir.path()));
+    let (st, body) = http(server.addr, "GET", "/v1/openapi.json", "", None);
+    assert_eq!(st, 200, "{body}");
+    let committed = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/openapi.json"),
+    )
+    .unwrap();
+    assert_eq!(body, committed, "docs/openapi.json is what the server serves");
+}

@@ -14,21 +14,27 @@ use crate::settings::ValidSessionSettings;
 /// Serialises with non-finite numbers (an unbounded interval's bounds and
 /// `U`) as `null`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Decision<'a> {
     /// Index of this step in the session (0-based); the feedback for it is
     /// step `t` of the log.
     pub t: u64,
     /// The controller's point prediction (its mean head), per joint.
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<f64>))]
     pub action: &'a [f64],
-    /// Calibrated lower bound per joint (`-inf` when unbounded).
+    /// Calibrated lower bound per joint (`-inf`, sent as `null`, when unbounded).
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<Option<f64>>))]
     pub lower: &'a [f64],
-    /// Calibrated upper bound per joint (`+inf` when unbounded).
+    /// Calibrated upper bound per joint (`+inf`, sent as `null`, when unbounded).
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<Option<f64>>))]
     pub upper: &'a [f64],
-    /// `U_t = ||upper - lower||_2` (paper eq. 11); `inf` when unbounded.
+    /// `U_t = ||upper - lower||_2` (paper eq. 11); `inf`, sent as `null`, when unbounded.
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<f64>))]
     pub uncertainty: f64,
     /// `U_t > beta`: stop, or ask the person for help.
     pub flagged: bool,
-    /// Bounded, unbounded or empty.
+    /// `Bounded`, `Unbounded` or `Empty`.
+    #[cfg_attr(feature = "openapi", schema(value_type = String, example = "Bounded"))]
     pub kind: IntervalKind,
 }
 

@@ -29,8 +29,12 @@ pub mod ranges {
 /// Unchecked settings of a session; [`SessionSettings::check`] turns them
 /// into [`ValidSessionSettings`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct SessionSettings {
-    /// The calibration method and its parameters (default exact ACQR).
+    /// The calibration method and its parameters (default exact ACQR):
+    /// `{"method": "acqr", "alpha": 0.1, "gamma": 0.005, "score": ...}`, the
+    /// fields of the method named by `method`.
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub method: MethodSpec,
     /// A step with `U_t > beta` is flagged (default [`DEFAULT_BETA`]).
     pub beta: f64,
