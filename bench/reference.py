@@ -17,7 +17,10 @@ were computed"), not from the authors' code:
 Prints one JSON document on stdout, records shaped like the Rust side's `teleop-bench`:
 {"group", "case", "implementation", "metric", "unit", "samples", "notes"}.
 
-Usage: bench/.venv/bin/python bench/reference.py [all|calib|forward|decision|train|replay]...
+  (d) onnxruntime's single-input call (1 thread) on the committed ONNX fixtures
+      (`onnx`, not part of `all`: it needs onnxruntime, from bench/setup.sh).
+
+Usage: bench/.venv/bin/python bench/reference.py [all|calib|forward|decision|train|replay|onnx]...
        [--quick] [--reps N] [--paper-data DIR]
 """
 
@@ -177,6 +180,36 @@ def bench_forward(reps):
         out.append(record("forward", "single_input_7dof", f"torch_{threads}t", samples,
                           {"iters": iters, "threads": threads, "torch": torch.__version__}))
     torch.set_num_threads(2)
+    return out
+
+
+def bench_onnx(reps):
+    """onnxruntime's single-input call (Python, 1 thread, sequential) on the committed ONNX
+    fixtures and their inputs: the paper's network and a residual LayerNorm graph."""
+    import onnxruntime as ort
+    fixtures = os.path.join(os.path.dirname(os.path.abspath(__file__)), "../tests/fixtures/onnx")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    out = []
+    for name, case in (("goal_acqr", "paper_network_fast_path"),
+                       ("residual", "residual_layernorm_tract")):
+        sess = ort.InferenceSession(os.path.join(fixtures, f"{name}.onnx"), opts,
+                                    providers=["CPUExecutionProvider"])
+        with open(os.path.join(fixtures, f"{name}.json")) as f:
+            rows = np.asarray(json.load(f)["inputs"], dtype=np.float32)
+        feeds = [{"x": rows[i:i + 1]} for i in range(len(rows))]
+        k = [0]
+
+        def call():
+            k[0] = (k[0] + 1) % len(feeds)
+            sess.run(None, feeds[k[0]])
+
+        iters, samples = timed(reps, call)
+        out.append(record("onnx", case, "onnxruntime_1t", samples,
+                          {"iters": iters, "threads": 1, "onnxruntime": ort.__version__,
+                           "api": "InferenceSession.run, one (1, 9) float32 input"}))
     return out
 
 
@@ -392,13 +425,13 @@ def find_paper_data():
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("what", nargs="*", default=["all"],
-                   choices=["all", "calib", "forward", "decision", "train", "replay"])
+                   choices=["all", "calib", "forward", "decision", "train", "replay", "onnx"])
     p.add_argument("--quick", action="store_true")
     p.add_argument("--reps", type=int, default=7)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--paper-data")
     args = p.parse_args()
-    wants = lambda k: "all" in args.what or k in args.what
+    wants = lambda k: ("all" in args.what and k != "onnx") or k in args.what
     root = args.paper_data or find_paper_data()
     ns = [1_000, 10_000] if args.quick else [1_000, 10_000, 100_000, 1_000_000]
     records, extra = [], {}
@@ -412,6 +445,8 @@ def main():
         records += bench_training([4064, 256], args.threads, args.reps)
         if args.threads != 1:  # far less sensitive to other processes on a shared machine
             records += bench_training([4064, 256], 1, args.reps)
+    if wants("onnx"):
+        records += bench_onnx(args.reps)
     if wants("replay"):
         if root is None:
             extra["replay"] = "skipped: no paper data"

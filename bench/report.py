@@ -324,6 +324,15 @@ def main():
     if os.path.exists(notes_path):
         with open(notes_path) as f:
             md.append(f.read().strip() + "\n")
+    # Sections other generators own (the live server's, the ONNX one) are kept as they are.
+    ours = {line.split("\n", 1)[0].strip() for line in md if line.startswith("## ")}
+    if os.path.exists(out_md):
+        with open(out_md) as f:
+            old = f.read()
+        for part in ("\n" + old).split("\n## ")[1:]:
+            heading = "## " + part.split("\n", 1)[0].strip()
+            if heading not in ours:
+                md.append("## " + part.rstrip("\n") + "\n")
     with open(out_md, "w") as f:
         f.write("\n".join(md))
     with open(out_json, "w") as f:

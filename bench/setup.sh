@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Creates bench/.venv and installs the Python reference's dependencies (numpy, torch) from PyPI.
+# Creates bench/.venv and installs the Python reference's dependencies (numpy, torch, and
+# onnx, onnxruntime, onnxscript for the ONNX side) from PyPI.
 # Not run by CI. Usage: bench/setup.sh            (plain `pip install torch`)
 #                       TORCH_CPU_ONLY=1 bench/setup.sh
 # Plain `pip install torch` from PyPI pulls the CUDA build and its nvidia-* wheels: measured
@@ -24,9 +25,13 @@ if [ "${TORCH_CPU_ONLY:-0}" = "1" ]; then
 else
     "${pip[@]}" install torch
 fi
+# The ONNX side: the exporter of tests/fixtures/onnx/export.py and onnxruntime for
+# `bench/compare.sh onnx`.
+"${pip[@]}" install onnx onnxruntime onnxscript
 "$venv/bin/python" - <<'PY'
-import numpy, torch
+import numpy, onnxruntime, torch
 print(f"numpy {numpy.__version__}, torch {torch.__version__}, "
-      f"threads {torch.get_num_threads()}, cuda available {torch.cuda.is_available()}")
+      f"threads {torch.get_num_threads()}, cuda available {torch.cuda.is_available()}, "
+      f"onnxruntime {onnxruntime.__version__}")
 PY
 du -sh "$venv" | awk '{print "venv size: " $1}'

@@ -33,12 +33,16 @@
 
 mod control;
 mod memory;
+#[cfg(feature = "onnx")]
+mod onnx;
 mod replay;
 mod timing;
 mod workloads;
 
 pub use control::{control_session, scores_held};
 pub use memory::{MemoryRow, memory, resident_kib};
+#[cfg(feature = "onnx")]
+pub use onnx::{onnx, onnx_fixtures};
 pub use replay::{ReplayAll, replay_all};
 pub use timing::{Record, Timing, time_per_iter};
 pub use workloads::{

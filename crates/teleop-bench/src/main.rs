@@ -1,12 +1,12 @@
 //! `teleop-bench`: the Rust side of `bench/compare.sh`. Prints one JSON document on stdout.
 //!
 //! ```text
-//! teleop-bench [all|calib|forward|decision|train|replay|memory]... [--quick] [--reps N]
+//! teleop-bench [all|calib|forward|decision|train|replay|memory|onnx]... [--quick] [--reps N]
 //!              [--paper-data DIR] [--threads N]
 //! ```
 //!
 //! `all` (the default) runs every benchmark but `memory`, which runs alone so that its
-//! peak resident memory is its own.
+//! peak resident memory is its own, and `onnx`, which needs the `onnx` feature.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -27,8 +27,8 @@ struct Settings {
     paper_data: Option<PathBuf>,
 }
 
-const KINDS: [&str; 7] = [
-    "all", "calib", "forward", "decision", "train", "replay", "memory",
+const KINDS: [&str; 8] = [
+    "all", "calib", "forward", "decision", "train", "replay", "memory", "onnx",
 ];
 
 fn parse(args: impl Iterator<Item = String>) -> Result<Settings> {
@@ -75,7 +75,7 @@ fn run(s: &Settings) -> Result<serde_json::Value> {
     let wants = |k: &str| {
         s.what
             .iter()
-            .any(|w| w == k || (w == "all" && k != "memory"))
+            .any(|w| w == k || (w == "all" && k != "memory" && k != "onnx"))
     };
     let ns: &[usize] = if s.quick {
         &[1_000, 10_000]
@@ -123,6 +123,12 @@ fn run(s: &Settings) -> Result<serde_json::Value> {
                 });
             }
         }
+    }
+    if wants("onnx") {
+        #[cfg(feature = "onnx")]
+        records.extend(teleop_bench::onnx(s.reps)?);
+        #[cfg(not(feature = "onnx"))]
+        bail!("the onnx benchmarks need `--features onnx`");
     }
     if wants("memory") {
         let (window, steps) = if s.quick {

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::chain::{ChainController, ChainScratch, Sidecar};
 use crate::controller::{ControllerScratch, QuantileController};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::predictor::{Predictor, PredictorDims, PredictorKind, PredictorOutput};
 
 /// The file extensions a controller is read from (`onnx` only in a build
@@ -133,8 +133,8 @@ pub fn is_onnx(path: &Path) -> bool {
 }
 
 #[cfg(not(feature = "onnx"))]
-fn no_onnx(path: &Path) -> Error {
-    Error::Onnx {
+fn no_onnx(path: &Path) -> crate::error::Error {
+    crate::error::Error::Onnx {
         path: path.to_path_buf(),
         reason: "this build reads no ONNX: build with `--features onnx`".into(),
     }

@@ -1045,5 +1045,8 @@ fn the_openapi_document_is_served_and_is_the_committed_one() {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/openapi.json"),
     )
     .unwrap();
-    assert_eq!(body, committed, "docs/openapi.json is what the server serves");
+    assert_eq!(
+        body, committed,
+        "docs/openapi.json is what the server serves"
+    );
 }
