@@ -6,9 +6,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use conformal::MethodKind;
 use teleop_data::Transitions;
-use teleop_experiments::{ReplayModel, ReplayOptions, replay, write_json, write_trace};
-use teleop_model::{GaussianEnsemble, PredictorKind};
-use teleop_session::SessionSettings;
+use teleop_experiments::{
+    ReplayOptions, load_replay_model, replay, replay_settings, write_json, write_trace,
+};
+use teleop_model::PredictorKind;
 
 /// Arguments of `cteleop replay`.
 #[derive(Debug, Args)]
@@ -66,43 +67,27 @@ pub(crate) struct ReplayArgs {
 }
 
 pub(crate) fn run(args: ReplayArgs) -> Result<()> {
-    let kind = match args.paper_exact {
-        true => args.method.paper().with_context(|| {
-            format!(
-                "--paper-exact applies to acqr and qr only, not {}",
-                args.method
-            )
-        })?,
-        false => args.method,
-    };
+    let settings = replay_settings(
+        args.method,
+        args.paper_exact,
+        args.alpha,
+        args.gamma,
+        args.epsilon,
+        args.beta,
+    )?;
+    let kind = settings.method().kind();
     if args.state.is_some() && !kind.is_persistent() {
         bail!("--state needs a persistent-* method, not {kind}");
     }
     if args.warm_start.is_some() && !kind.takes_warm_start() {
         bail!("--warm-start needs split-cqr or a persistent-* method, not {kind}");
     }
-    let mut method = kind.spec().alpha(args.alpha);
-    if let Some(g) = args.gamma {
-        method = method.gamma(g)?;
-    }
-    if let Some(e) = args.epsilon {
-        method = method.epsilon(e);
-    }
-    let settings = SessionSettings::new()
-        .method(method)
-        .beta(args.beta)
-        .check()?;
     let score = settings.method().score();
     let mut opts = ReplayOptions {
         ensemble_k: args.ensemble_k,
         ..ReplayOptions::new(settings)
     };
-    let model = match args.models.as_slice() {
-        [one] => ReplayModel::load(one)?,
-        members => ReplayModel::Ensemble(
-            GaussianEnsemble::load_members(members).context("loading the ensemble members")?,
-        ),
-    };
+    let model = load_replay_model(&args.models)?;
     let mut data = Transitions::read_csv(&args.data)?;
     if let Some(g) = &args.group {
         data = data.filter_id("group", g)?;

@@ -129,6 +129,49 @@ impl ReplayModel {
     }
 }
 
+/// The settings of a replay as `cteleop replay` and the Python package's
+/// `replay` name them: `method` (with `paper_exact`, its published loop:
+/// `acqr` and `qr` only), `alpha`, optional `gamma` and `epsilon` (the
+/// method's defaults otherwise), and the monitor's `beta`.
+pub fn replay_settings(
+    method: MethodKind,
+    paper_exact: bool,
+    alpha: f64,
+    gamma: Option<f64>,
+    epsilon: Option<f64>,
+    beta: f64,
+) -> Result<ValidSessionSettings> {
+    let kind = match paper_exact {
+        true => method
+            .paper()
+            .with_context(|| format!("--paper-exact applies to acqr and qr only, not {method}"))?,
+        false => method,
+    };
+    let mut spec = kind.spec().alpha(alpha);
+    if let Some(g) = gamma {
+        spec = spec.gamma(g)?;
+    }
+    if let Some(e) = epsilon {
+        spec = spec.epsilon(e);
+    }
+    Ok(teleop_session::SessionSettings::new()
+        .method(spec)
+        .beta(beta)
+        .check()?)
+}
+
+/// The model of a replay from its files: one controller file (any
+/// [`AnyController`]), or the members of an ensemble.
+pub fn load_replay_model(files: &[std::path::PathBuf]) -> Result<ReplayModel> {
+    match files {
+        [] => bail!("no model file"),
+        [one] => ReplayModel::load(one),
+        members => Ok(ReplayModel::Ensemble(
+            GaussianEnsemble::load_members(members).context("loading the ensemble members")?,
+        )),
+    }
+}
+
 /// One replayed step, for the trace CSV.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TraceRow {

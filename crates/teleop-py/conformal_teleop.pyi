@@ -1,0 +1,167 @@
+"""Calibrators, the uncertainty monitor, controllers, replays and live sessions of
+conformal-teleop, computed in Rust. Every refused value raises CalibrationError
+(a ValueError) with the Rust library's message."""
+
+from os import PathLike
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ArrayLike = npt.ArrayLike
+Path = Union[str, "PathLike[str]"]
+
+class CalibrationError(ValueError):
+    """A refused value, setting, file or step."""
+
+def methods() -> List[str]:
+    """The method names, the same strings as `cteleop replay --method`."""
+
+class Interval:
+    """A calibrated interval."""
+    @property
+    def lower(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def upper(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def bounded(self) -> bool: ...
+    @property
+    def kind(self) -> str:
+        """"bounded", "unbounded" or "empty"."""
+    @property
+    def uncertainty(self) -> float:
+        """U = ||upper - lower||_2 (paper eq. 11)."""
+
+class Step:
+    """What one observation did."""
+    t: int
+    err: bool
+    score: float
+    alpha: float
+    lambda_: float
+    uncertainty: float
+    interval_size: float
+
+class Calibrator:
+    """An online calibrator of a quantile controller's intervals (any method of methods())."""
+    def __init__(
+        self,
+        method: str = "acqr",
+        dim: int = 7,
+        alpha: Optional[float] = None,
+        gamma: Optional[float] = None,
+        **params: Any,
+    ) -> None: ...
+    @staticmethod
+    def from_state(text: str) -> "Calibrator":
+        """Resumes a calibrator from state()'s JSON, bit for bit."""
+    @property
+    def method(self) -> str: ...
+    @property
+    def spec(self) -> str:
+        """The method and every parameter, as JSON."""
+    @property
+    def dim(self) -> int: ...
+    def interval(self, lower: ArrayLike, mean: ArrayLike, upper: ArrayLike) -> Interval: ...
+    def observe(self, intended: ArrayLike) -> Step: ...
+    def warm_start(self, scores: ArrayLike) -> None: ...
+    def run(
+        self, lower: ArrayLike, mean: ArrayLike, upper: ArrayLike, intended: ArrayLike
+    ) -> Dict[str, npt.NDArray[Any]]:
+        """interval then observe for each of T rows of (T, dim) arrays: err, score, alpha,
+        lambda_, uncertainty, interval_size (T,), lower, upper (T, dim)."""
+    def state(self) -> str: ...
+
+class Monitor:
+    """The uncertainty monitor: flagged when U > beta."""
+    def __init__(self, beta: float = 0.05) -> None: ...
+    @property
+    def beta(self) -> float: ...
+    def check(self, interval: Interval) -> bool: ...
+    def flags(self, uncertainty: ArrayLike) -> npt.NDArray[np.bool_]: ...
+
+class Controller:
+    """A controller loaded from a file."""
+    def predict(
+        self, states: ArrayLike, inputs: ArrayLike
+    ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(lower, mean, upper), each (N, A), for (N, S) states and (N, L) inputs."""
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def input_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def engine(self) -> str: ...
+    @property
+    def path(self) -> str: ...
+
+def load_controller(path: Path) -> Controller:
+    """Loads a .safetensors, .pt/.pth (with a .json sidecar: your own chain MLP) or .onnx file."""
+
+def replay(
+    model: Union[Path, Sequence[Path], Controller],
+    data: Path,
+    method: str = "acqr",
+    paper_exact: bool = False,
+    beta: float = 0.05,
+    alpha: float = 0.1,
+    gamma: Optional[float] = None,
+    group: Optional[str] = None,
+) -> Dict[str, Any]:
+    """cteleop replay: the same dict as `cteleop replay --json`."""
+
+def published_runs(root: Optional[Path] = None) -> List[Dict[str, Any]]:
+    """The authors' 27 published runs: replay's arguments for each, its label and results file."""
+
+class Decision:
+    """What a session decided for one step."""
+    t: int
+    uncertainty: float
+    flagged: bool
+    kind: str
+    @property
+    def action(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def lower(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def upper(self) -> npt.NDArray[np.float64]: ...
+
+class Session:
+    """One user's live session: decide, act, feedback; optionally persisted in SQLite."""
+    def __init__(
+        self,
+        controller: Union[Controller, Path, None] = None,
+        *,
+        action_dim: Optional[int] = None,
+        state_dim: int = 0,
+        input_dim: int = 0,
+        method: str = "acqr",
+        alpha: Optional[float] = None,
+        gamma: Optional[float] = None,
+        beta: float = 0.05,
+        db: Optional[Path] = None,
+        user: Optional[str] = None,
+        **params: Any,
+    ) -> None: ...
+    def decide(
+        self,
+        state: Optional[ArrayLike] = None,
+        input: Optional[ArrayLike] = None,
+        lower: Optional[ArrayLike] = None,
+        mean: Optional[ArrayLike] = None,
+        upper: Optional[ArrayLike] = None,
+    ) -> Decision: ...
+    def feedback(self, intended: ArrayLike) -> Step: ...
+    @property
+    def steps(self) -> int: ...
+    @property
+    def settings(self) -> str: ...
+    @property
+    def id(self) -> Optional[int]: ...
+    def state(self) -> str: ...

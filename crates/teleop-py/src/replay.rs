@@ -1,0 +1,106 @@
+//! `replay`: `cteleop replay` from Python, with the same settings and the
+//! same JSON.
+
+use std::path::PathBuf;
+
+use conformal::MethodKind;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use teleop_data::Transitions;
+use teleop_experiments::{
+    ReplayOptions, find_paper_data, load_replay_model, published_runs as runs,
+    replay as run_replay, replay_settings,
+};
+
+use crate::controller::Controller;
+use crate::errors::{raise, raise_chain};
+
+/// The files a `model` argument names: a path, a list of paths (an
+/// ensemble's members), or a `Controller`.
+fn model_files(model: &Bound<'_, PyAny>) -> PyResult<Vec<PathBuf>> {
+    if let Ok(c) = model.downcast::<Controller>() {
+        return Ok(vec![c.get().path.clone()]);
+    }
+    if let Ok(p) = model.extract::<PathBuf>() {
+        return Ok(vec![p]);
+    }
+    model
+        .extract::<Vec<PathBuf>>()
+        .map_err(|_| raise("model: a path, a list of paths (an ensemble) or a Controller"))
+}
+
+/// Replays a controller over recorded transitions, step by step as if the
+/// person were driving, exactly as `cteleop replay` does; returns the same
+/// dict as `cteleop replay --json` (coverage, mean_interval_size, the
+/// t-tests, `predictor`, `score`, ...).
+///
+/// `model`: a controller file (or a `Controller`), or a list of ensemble
+/// member files. `data`: a transitions CSV. `method`: any name of `methods()`;
+/// `paper_exact=True` runs the published loop of `acqr` or `qr` (the
+/// published numbers). `gamma`: `None` for the method's default. `group`:
+/// keep only rows whose `group` column equals it.
+#[pyfunction]
+#[pyo3(signature = (model, data, method = "acqr", paper_exact = false, beta = 0.05, alpha = 0.1, gamma = None, group = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn replay<'py>(
+    py: Python<'py>,
+    model: &Bound<'py, PyAny>,
+    data: PathBuf,
+    method: &str,
+    paper_exact: bool,
+    beta: f64,
+    alpha: f64,
+    gamma: Option<f64>,
+    group: Option<String>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let files = model_files(model)?;
+    let kind: MethodKind = method.parse().map_err(raise)?;
+    let json = py.allow_threads(|| -> anyhow::Result<String> {
+        let settings = replay_settings(kind, paper_exact, alpha, gamma, None, beta)?;
+        let model = load_replay_model(&files)?;
+        let mut rows = Transitions::read_csv(&data)?;
+        if let Some(g) = &group {
+            rows = rows.filter_id("group", g)?;
+        }
+        let outcome = run_replay(&model, &rows, &ReplayOptions::new(settings))?;
+        Ok(serde_json::to_string(&outcome.report)?)
+    });
+    let json = json.map_err(|e| raise_chain(&e))?;
+    py.import("json")?.call_method1("loads", (json,))
+}
+
+/// The authors' 27 published runs under `root` (default: `CTELEOP_PAPER_DATA`
+/// or `../shared/paper-data`), each a dict whose `model`, `data`, `method`,
+/// `beta` and `group` are `replay`'s arguments for it (`method` is the
+/// published loop, `acqr-paper` or `qr-paper`), with its `label` and the
+/// `results` file of the published metrics.
+#[pyfunction]
+#[pyo3(signature = (root = None))]
+pub fn published_runs<'py>(
+    py: Python<'py>,
+    root: Option<PathBuf>,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let Some(root) = root.or_else(find_paper_data) else {
+        return Err(raise(
+            "no paper data: pass root=, or set CTELEOP_PAPER_DATA, or put it at ../shared/paper-data",
+        ));
+    };
+    runs()
+        .into_iter()
+        .map(|r| {
+            let d = PyDict::new(py);
+            d.set_item("label", r.label())?;
+            let files = r.model_files(&root);
+            match files.as_slice() {
+                [one] => d.set_item("model", one)?,
+                many => d.set_item("model", many.to_vec())?,
+            }
+            d.set_item("data", root.join(&r.data))?;
+            d.set_item("method", r.method.paper_method().name())?;
+            d.set_item("beta", r.beta)?;
+            d.set_item("group", r.group)?;
+            d.set_item("results", root.join(&r.results))?;
+            Ok(d)
+        })
+        .collect()
+}

@@ -1,0 +1,267 @@
+//! `Session`: the live control loop from Python (decide, act, feedback), on
+//! a controller file or on the caller's own predictions, optionally persisted
+//! in the same SQLite file as `cteleop serve`.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use numpy::PyArray1;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use teleop_model::{Predictor, PredictorDims};
+use teleop_server::{Durability, ModelHandle, ServedPredictor, Store};
+use teleop_session::SessionSettings;
+
+use crate::arrays::{out1, vector};
+use crate::calibrator::{Step, method_spec};
+use crate::controller::Controller;
+use crate::errors::{CalibrationError, raise};
+
+/// What the session decided for one step: the `action` to execute (the
+/// controller's mean), the calibrated `lower` and `upper` bounds, `uncertainty`
+/// U_t, `flagged` (U_t > beta: stop, or ask the person for help), the
+/// interval's `kind` and the step index `t`.
+#[pyclass(module = "conformal_teleop", frozen)]
+pub struct Decision {
+    #[pyo3(get)]
+    t: u64,
+    action: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    #[pyo3(get)]
+    uncertainty: f64,
+    #[pyo3(get)]
+    flagged: bool,
+    #[pyo3(get)]
+    kind: &'static str,
+}
+
+#[pymethods]
+impl Decision {
+    /// The action to execute, per dimension.
+    #[getter]
+    fn action<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        out1(py, self.action.clone())
+    }
+    /// Calibrated lower bound per dimension.
+    #[getter]
+    fn lower<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        out1(py, self.lower.clone())
+    }
+    /// Calibrated upper bound per dimension.
+    #[getter]
+    fn upper<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        out1(py, self.upper.clone())
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "Decision(t={}, flagged={}, uncertainty={})",
+            self.t, self.flagged, self.uncertainty
+        )
+    }
+}
+
+/// Where a persisted session lives.
+struct Persisted {
+    store: Mutex<Store>,
+    id: i64,
+}
+
+/// One user's live session with one controller: per control step
+/// `decide(state, input)` gives the action and its calibrated interval, and
+/// once the person's intended action is known `feedback(intended)` calibrates.
+///
+///     Session(controller, method="acqr", alpha=None, gamma=None, beta=0.05,
+///             db=None, user=None, **params)
+///     Session(None, action_dim=A, state_dim=0, input_dim=0, ...)   # your own predictions
+///
+/// `controller` is a `Controller` or a controller file. With `None` and
+/// `action_dim`, the predictions are yours: `decide(state, input, lower=...,
+/// mean=..., upper=...)` (state and input may be empty, or `state_dim` and
+/// `input_dim` wide, for the log). With `db` (and `user`), the session is kept
+/// in that SQLite file exactly as `cteleop serve` keeps it (the same file works
+/// for both): reopening continues the user's calibration bit for bit, and
+/// every feedback is committed before it returns. A point predictor is
+/// calibrated with the additive score whatever method is named.
+#[pyclass(module = "conformal_teleop")]
+pub struct Session {
+    inner: teleop_server::Session,
+    client: bool,
+    persisted: Option<Persisted>,
+}
+
+#[pymethods]
+impl Session {
+    #[new]
+    #[pyo3(signature = (controller = None, *, action_dim = None, state_dim = 0, input_dim = 0,
+        method = "acqr", alpha = None, gamma = None, beta = 0.05, db = None, user = None, **params))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        controller: Option<&Bound<'_, PyAny>>,
+        action_dim: Option<usize>,
+        state_dim: usize,
+        input_dim: usize,
+        method: &str,
+        alpha: Option<f64>,
+        gamma: Option<f64>,
+        beta: f64,
+        db: Option<PathBuf>,
+        user: Option<String>,
+        params: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let handle = match (controller, action_dim) {
+            (Some(_), Some(_)) => {
+                return Err(CalibrationError::new_err(
+                    "give a controller or action_dim (your own predictions), not both",
+                ));
+            }
+            (None, None) => {
+                return Err(CalibrationError::new_err(
+                    "give a controller, or action_dim for your own predictions",
+                ));
+            }
+            (None, Some(a)) => ModelHandle::client(PredictorDims {
+                state: state_dim,
+                input: input_dim,
+                action: a,
+            })
+            .map_err(raise)?,
+            (Some(c), None) => {
+                let path = match c.downcast::<Controller>() {
+                    Ok(c) => c.get().path.clone(),
+                    Err(_) => c.extract::<PathBuf>().map_err(|_| {
+                        CalibrationError::new_err("controller: a Controller or a file path")
+                    })?,
+                };
+                ModelHandle::load(&path).map_err(raise)?
+            }
+        };
+        let client = matches!(handle.predictor(), ServedPredictor::Client(_));
+        let settings = SessionSettings::new()
+            .method(method_spec(method, alpha, gamma, params)?)
+            .beta(beta)
+            .check()
+            .and_then(|s| s.for_kind(handle.predictor().kind()))
+            .map_err(raise)?;
+        match (db, user) {
+            (Some(db), Some(user)) => {
+                let mut store = Store::open(&db, Durability::Normal).map_err(raise)?;
+                let (id, inner) = store
+                    .open_session(&user, &handle, settings)
+                    .map_err(raise)?;
+                Ok(Self {
+                    inner,
+                    client,
+                    persisted: Some(Persisted {
+                        store: Mutex::new(store),
+                        id,
+                    }),
+                })
+            }
+            (None, None) => Ok(Self {
+                inner: teleop_server::Session::new(handle.predictor().clone(), settings)
+                    .map_err(raise)?,
+                client,
+                persisted: None,
+            }),
+            _ => Err(CalibrationError::new_err("db and user go together")),
+        }
+    }
+
+    /// The action and its calibrated interval for `state` and `input` (and,
+    /// in a session on your own predictions, your `lower`, `mean`, `upper`).
+    #[pyo3(signature = (state = None, input = None, lower = None, mean = None, upper = None))]
+    fn decide(
+        &mut self,
+        state: Option<&Bound<'_, PyAny>>,
+        input: Option<&Bound<'_, PyAny>>,
+        lower: Option<&Bound<'_, PyAny>>,
+        mean: Option<&Bound<'_, PyAny>>,
+        upper: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Decision> {
+        let read = |v: Option<&Bound<'_, PyAny>>, name| match v {
+            Some(x) => vector(x, name, None),
+            None => Ok(Vec::new()),
+        };
+        let (s, u) = (read(state, "state")?, read(input, "input")?);
+        let d = match (lower, mean, upper, self.client) {
+            (None, None, None, false) => self.inner.decide(&s, &u),
+            (Some(l), Some(m), Some(h), true) => {
+                let a = Some(self.inner.dims().action);
+                let (l, m, h) = (vector(l, "lower", a)?, vector(m, "mean", a)?, vector(h, "upper", a)?);
+                self.inner.decide_with(&s, &u, &l, &m, &h)
+            }
+            (.., true) => {
+                return Err(CalibrationError::new_err(
+                    "a session on your own predictions takes lower, mean and upper with each decide",
+                ));
+            }
+            (.., false) => {
+                return Err(CalibrationError::new_err(
+                    "a session on a controller computes lower, mean and upper itself: give state and input only",
+                ));
+            }
+        }
+        .map_err(raise)?;
+        Ok(Decision {
+            t: d.t,
+            action: d.action.to_vec(),
+            lower: d.lower.to_vec(),
+            upper: d.upper.to_vec(),
+            uncertainty: d.uncertainty,
+            flagged: d.flagged,
+            kind: match d.kind {
+                conformal::IntervalKind::Bounded => "bounded",
+                conformal::IntervalKind::Unbounded => "unbounded",
+                conformal::IntervalKind::Empty => "empty",
+            },
+        })
+    }
+
+    /// What the person intended at the pending decision: calibrates (and, when
+    /// persisted, commits the step before returning).
+    fn feedback(&mut self, intended: &Bound<'_, PyAny>) -> PyResult<Step> {
+        let y = vector(intended, "intended", Some(self.inner.dims().action))?;
+        let step = self.inner.feedback(&y).map_err(raise)?;
+        if let Some(p) = &self.persisted {
+            let mut store = p
+                .store
+                .lock()
+                .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?;
+            store.commit_step(p.id, &self.inner).map_err(raise)?;
+        }
+        Ok(step.into())
+    }
+
+    /// Steps calibrated so far.
+    #[getter]
+    fn steps(&self) -> u64 {
+        self.inner.steps()
+    }
+
+    /// The method and beta in force, as JSON (`{"method": {...}, "beta": ...}`).
+    #[getter]
+    fn settings(&self) -> PyResult<String> {
+        serde_json::to_string(self.inner.settings()).map_err(raise)
+    }
+
+    /// The calibrator's state as JSON (what `Calibrator.from_state` resumes).
+    fn state(&self) -> PyResult<String> {
+        serde_json::to_string(&self.inner.calibrator().state()).map_err(raise)
+    }
+
+    /// The session's id in the database, when persisted.
+    #[getter]
+    fn id(&self) -> Option<i64> {
+        self.persisted.as_ref().map(|p| p.id)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Session(method={:?}, steps={}, persisted={})",
+            self.inner.settings().method().name(),
+            self.inner.steps(),
+            self.persisted.is_some()
+        )
+    }
+}

@@ -1,0 +1,143 @@
+"""load_controller, replay (against the CLI and the published numbers) and Session."""
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+import conformal_teleop as ct
+from conftest import FIXTURES
+
+GRID = FIXTURES / "paper-data" / "models" / "2d_nav_latent_prefs_acqr"
+GRID_DATA = FIXTURES / "paper-data" / "gridworld" / "latent_prefs" / "calib_alice.csv"
+
+
+def test_a_controller_predicts_in_batches_as_row_by_row():
+    net = ct.load_controller(GRID / "epoch_final.safetensors")
+    assert (net.state_dim, net.input_dim, net.action_dim) == (2, 1, 2)
+    assert (net.engine, net.kind) == ("paper-network", "quantile")
+    rng = np.random.default_rng(1)
+    states, inputs = rng.integers(0, 24, size=(64, 2)).astype(np.float64), np.ones((64, 1))
+    lo, me, hi = net.predict(states, inputs)
+    assert lo.shape == me.shape == hi.shape == (64, 2)
+    for k in (0, 17, 63):
+        one = net.predict(states[k:k + 1], inputs[k:k + 1])
+        assert all(np.array_equal(a[0], b[k]) for a, b in zip(one, (lo, me, hi)))
+    pt = ct.load_controller(GRID / "epoch_final.pt")
+    assert all(np.array_equal(a, b) for a, b in zip(pt.predict(states, inputs), (lo, me, hi)))
+    f32 = net.predict(np.asfortranarray(states.astype(np.float32)), inputs.astype(np.float32))
+    assert np.array_equal(f32[1], me)
+    with pytest.raises(ValueError, match=r"states: expected shape \(T, 2\), got \(64, 3\)"):
+        net.predict(np.ones((64, 3)), inputs)
+    with pytest.raises(ValueError, match=r"inputs: expected shape \(64, 1\)"):
+        net.predict(states, np.ones((63, 1)))
+    with pytest.raises(ct.CalibrationError, match="row 5"):
+        bad = states.copy()
+        bad[5, 0] = np.nan
+        net.predict(bad, inputs)
+    for name in ("missing.safetensors", "README.md"):
+        with pytest.raises(ct.CalibrationError, match=name.split(".")[0]):
+            ct.load_controller(FIXTURES / "paper-data" / name)
+
+
+def test_replay_takes_the_clis_settings_and_reproduces_a_published_gridworld_run():
+    r = ct.replay(GRID / "epoch_final.safetensors", GRID_DATA, method="acqr",
+                  paper_exact=True, beta=0.05)
+    published = json.loads((FIXTURES / "paper-data" / "results" / "2d_nav_latent_prefs_acqr"
+                            / "acqr_calibration_results_alice.json").read_text())
+    assert r["coverage"] == float(published["coverage"])
+    assert r["method"] == "acqr-paper" and r["paper_exact"]
+    assert r["predictor"]["engine"] == "paper-network"
+    for bad, needle in [
+        (dict(method="nope"), "unknown calibration method"),
+        (dict(method="pid", paper_exact=True), "paper-exact"),
+        (dict(alpha=2.0), "alpha"),
+        (dict(group="no-such-group"), "group"),
+    ]:
+        with pytest.raises(ct.CalibrationError, match=needle):
+            ct.replay(GRID / "epoch_final.safetensors", GRID_DATA, **bad)
+    with pytest.raises(ct.CalibrationError, match="missing.csv"):
+        ct.replay(GRID / "epoch_final.safetensors", GRID_DATA.with_name("missing.csv"))
+
+
+def test_all_27_published_runs_through_replay_equal_the_cli(paper_data, cteleop, tmp_path):
+    runs = ct.published_runs(paper_data)
+    assert len(runs) == 27
+    for run in runs:
+        ours = ct.replay(run["model"], run["data"], method=run["method"], beta=run["beta"],
+                         group=run["group"])
+        models = run["model"] if isinstance(run["model"], list) else [run["model"]]
+        out = tmp_path / "cli.json"
+        cmd = [str(cteleop), "replay", "--data", str(run["data"]), "--method", run["method"],
+               "--beta", str(run["beta"]), "--json", str(out)]
+        for m in models:
+            cmd += ["--model", str(m)]
+        if run["group"]:
+            cmd += ["--group", run["group"]]
+        subprocess.run(cmd, check=True, capture_output=True)
+        assert ours == json.loads(out.read_text()), run["label"]
+        published = json.loads(open(run["results"]).read())
+        assert ours["coverage"] == float(published["coverage"]), run["label"]
+
+
+def test_a_session_on_a_controller_steps_as_a_calibrator_on_its_predictions():
+    net = ct.load_controller(GRID / "epoch_final.safetensors")
+    s = ct.Session(net, method="pid", beta=0.05)
+    cal = ct.Calibrator("pid", dim=2)
+    rng = np.random.default_rng(3)
+    for t in range(40):
+        state, inp = rng.integers(0, 24, size=2).astype(float), np.ones(1)
+        d = s.decide(state, inp)
+        lo, me, hi = (x[0] for x in net.predict(state[None], inp[None]))
+        i = cal.interval(lo, me, hi)
+        assert np.array_equal(d.lower, i.lower) and np.array_equal(d.action, me)
+        assert d.flagged == (i.uncertainty > 0.05) and d.t == t
+        y = me + rng.normal(size=2) * 0.3
+        assert s.feedback(y).score == cal.observe(y).score
+    assert s.state() == cal.state() and s.steps == 40
+    with pytest.raises(ct.CalibrationError):
+        s.feedback(np.zeros(2))  # no pending decision
+    with pytest.raises(ct.CalibrationError, match="state and input only"):
+        s.decide([1.0, 2.0], [1.0], lower=[0, 0], mean=[0, 0], upper=[1, 1])
+    with pytest.raises(ct.CalibrationError):
+        s.decide([1.0], [1.0])
+    assert s.steps == 40
+
+
+def test_a_session_on_your_own_predictions_persists_and_resumes(tmp_path):
+    db = tmp_path / "live.db"
+    rng = np.random.default_rng(4)
+    steps = [(rng.normal(size=3) * 0.01, rng.normal(size=3) * 0.01) for _ in range(60)]
+
+    def drive(session, rows):
+        for mean, y in rows:
+            session.decide(lower=mean - 0.01, mean=mean, upper=mean + 0.01)
+            session.feedback(y)
+
+    whole = ct.Session(action_dim=3, method="persistent-acqr")
+    drive(whole, steps)
+    first = ct.Session(action_dim=3, method="persistent-acqr", db=db, user="alice")
+    drive(first, steps[:25])
+    sid = first.id
+    del first
+    again = ct.Session(action_dim=3, method="persistent-acqr", db=db, user="alice")
+    assert again.id == sid and again.steps == 25
+    drive(again, steps[25:])
+    assert again.state() == whole.state(), "resumed from SQLite bit for bit"
+    with pytest.raises(ct.CalibrationError, match="lower, mean and upper"):
+        again.decide([], [])
+    with pytest.raises(ct.CalibrationError):
+        ct.Session(action_dim=3, method="pid", db=db, user="alice")  # another method
+    with pytest.raises(ct.CalibrationError):
+        ct.Session(action_dim=3, db=db)  # db without user
+    with pytest.raises(ct.CalibrationError):
+        ct.Session()
+
+
+def test_the_numpy_example_runs_as_written():
+    import sys
+    example = FIXTURES.parent.parent / "examples" / "python_calibrate.py"
+    out = subprocess.run([sys.executable, str(example), "--beta", "1"], check=True,
+                         capture_output=True, text=True).stdout
+    assert "resumed bit for bit" in out and "coverage" in out, out
