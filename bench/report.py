@@ -77,6 +77,20 @@ def spread_pct(s):
     return f"-{(m - s['min']) / m * 100:.0f}% / +{(s['max'] - m) / m * 100:.0f}%"
 
 
+def replace_section(path, heading, text):
+    """Writes `text` (a section starting with `heading`) into the markdown file at `path`,
+    in place of the section with that heading, or at the end."""
+    old = open(path).read() if os.path.exists(path) else ""
+    start = old.find(heading)
+    if start < 0:
+        new = old.rstrip("\n") + "\n\n" + text
+    else:
+        end = old.find("\n## ", start + len(heading))
+        new = old[:start] + text + (old[end + 1:] if end >= 0 else "")
+    with open(path, "w") as f:
+        f.write(new)
+
+
 def main():
     run_dir, out_md, out_json = sys.argv[1:4]
     rust, py = rounds(run_dir, "rust"), rounds(run_dir, "python")

@@ -12,7 +12,8 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from report import fmt_time, index, load, ratio_stats, rounds, spread, stats  # noqa: E402
+from report import (  # noqa: E402
+    fmt_time, index, load, ratio_stats, replace_section, rounds, spread, stats)
 
 SECTION = "## ONNX controllers (issue 15)"
 
@@ -63,15 +64,7 @@ def main():
         md.append(f"| {name} | {goal} | {measured} | {'yes' if met else '**no**'} |")
     md.append("")
     text = "\n".join(md) + "\n"
-    old = open(out_md).read() if os.path.exists(out_md) else ""
-    start = old.find(SECTION)
-    if start < 0:
-        new = old.rstrip("\n") + "\n\n" + text
-    else:
-        end = old.find("\n## ", start + len(SECTION))
-        new = old[:start] + text + (old[end + 1:] if end >= 0 else "")
-    with open(out_md, "w") as f:
-        f.write(new)
+    replace_section(out_md, SECTION, text)
     met = sum(1 for t in targets if t[3])
     print(f"wrote the ONNX section of {out_md}; {met}/{len(targets)} targets met")
 

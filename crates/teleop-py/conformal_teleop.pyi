@@ -85,9 +85,10 @@ class Monitor:
 class Controller:
     """A controller loaded from a file."""
     def predict(
-        self, states: ArrayLike, inputs: ArrayLike
+        self, states: ArrayLike, inputs: ArrayLike, exact: bool = True
     ) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """(lower, mean, upper), each (N, A), for (N, S) states and (N, L) inputs."""
+        """(lower, mean, upper), each (N, A), for (N, S) states and (N, L) inputs; exact=False
+        runs the batch through the training kernels (faster, within about 1e-5)."""
     @property
     def state_dim(self) -> int: ...
     @property

@@ -15,9 +15,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::chain::{ChainController, ChainScratch, Sidecar};
+use crate::chain::{ChainController, ChainScratch, OutputLayout, Sidecar};
 use crate::controller::{ControllerScratch, QuantileController};
 use crate::error::Result;
+use crate::network::Mlp;
 use crate::predictor::{Predictor, PredictorDims, PredictorKind, PredictorOutput};
 
 /// The file extensions a controller is read from (`onnx` only in a build
@@ -191,6 +192,20 @@ impl AnyController {
         PredictorInfo::of(self, self.engine())
     }
 
+    /// The network as one chain [`Mlp`] and its output layout, for the fast
+    /// batched pass ([`crate::forward_rows_fast`]): every engine but tract.
+    pub fn batch_network(&self) -> Option<(Mlp, OutputLayout)> {
+        match self {
+            AnyController::Paper(q) => Some((q.mlp().clone(), OutputLayout::Quantile)),
+            AnyController::Chain(c) => chain_network(c),
+            #[cfg(feature = "onnx")]
+            AnyController::Onnx(o) => match o.engine() {
+                crate::onnx::OnnxEngine::Native(c) => chain_network(c),
+                crate::onnx::OnnxEngine::Tract(_) => None,
+            },
+        }
+    }
+
     /// The paper's network, when this is one.
     pub fn as_paper(&self) -> Option<&QuantileController> {
         match self {
@@ -198,6 +213,13 @@ impl AnyController {
             _ => None,
         }
     }
+}
+
+fn chain_network(c: &ChainController) -> Option<(Mlp, OutputLayout)> {
+    let (layers, acts) = c.layers();
+    Mlp::chain(layers.to_vec(), acts.to_vec())
+        .ok()
+        .map(|m| (m, c.layout()))
 }
 
 impl From<QuantileController> for AnyController {

@@ -80,7 +80,7 @@ pub use predictor::{
 pub use standardize::InputStandardizer;
 pub use train::{
     ChainShape, EpochReport, Objective, TrainOptions, Trained, Trainer, TrainingData,
-    ValidTrainOptions, train_chain, train_controller,
+    ValidTrainOptions, forward_rows_fast, train_chain, train_controller,
 };
 
 #[cfg(test)]

@@ -338,19 +338,7 @@ impl Mlp {
                 got: layers.len(),
             });
         }
-        for w in layers.windows(2) {
-            if w[1].in_dim != w[0].out_dim {
-                return Err(Error::DimensionMismatch {
-                    what: "layer input width",
-                    expected: w[0].out_dim,
-                    got: w[1].in_dim,
-                });
-            }
-        }
-        Ok(Self {
-            layers,
-            activations: ACTIVATIONS.to_vec(),
-        })
+        Self::chain(layers, ACTIVATIONS.to_vec())
     }
 
     /// Any chain: at least one layer, one activation per layer, shapes that

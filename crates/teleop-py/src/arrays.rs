@@ -14,14 +14,21 @@ use crate::errors::CalibrationError;
 
 /// The values of `obj` in row-major order, and its shape.
 fn read_any(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<usize>, Vec<f64>)> {
+    // A C-contiguous array is copied as one slice; any other layout is read
+    // element by element through its strides (in row-major order).
     if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'_, f64>>() {
-        return Ok((a.shape().to_vec(), a.as_array().iter().copied().collect()));
+        let v = match a.as_slice() {
+            Ok(s) if a.is_c_contiguous() => s.to_vec(),
+            _ => a.as_array().iter().copied().collect(),
+        };
+        return Ok((a.shape().to_vec(), v));
     }
     if let Ok(a) = obj.extract::<PyReadonlyArrayDyn<'_, f32>>() {
-        return Ok((
-            a.shape().to_vec(),
-            a.as_array().iter().map(|v| f64::from(*v)).collect(),
-        ));
+        let v = match a.as_slice() {
+            Ok(s) if a.is_c_contiguous() => s.iter().map(|v| f64::from(*v)).collect(),
+            _ => a.as_array().iter().map(|v| f64::from(*v)).collect(),
+        };
+        return Ok((a.shape().to_vec(), v));
     }
     if obj.downcast::<PyArrayDyn<f64>>().is_err() && obj.hasattr("dtype")? {
         let dtype = obj.getattr("dtype")?.str()?.to_string();

@@ -7,7 +7,9 @@ use std::sync::Arc;
 
 use numpy::PyArray2;
 use pyo3::prelude::*;
-use teleop_model::{AnyController, Predictor, PredictorOutput};
+use teleop_model::{
+    AnyController, Mlp, OutputLayout, Predictor, PredictorDims, PredictorOutput, forward_rows_fast,
+};
 
 use crate::arrays::{matrix, out2};
 use crate::errors::{CalibrationError, raise};
@@ -44,16 +46,34 @@ pub fn load_controller(path: PathBuf) -> PyResult<Controller> {
 #[pymethods]
 impl Controller {
     /// `(lower, mean, upper)` for each row of `states` (N, S) and `inputs` (N, L).
+    ///
+    /// `exact=True` (the default) runs each row through the exact forward pass
+    /// of the control loop (the same numbers as a `Session`'s decisions);
+    /// `exact=False` runs the whole batch through the training kernels (`f32`
+    /// products with fused fast activations; every engine but tract), faster on
+    /// large batches and within about 1e-5 (relative to 1 + |output|) of the
+    /// exact pass.
+    #[pyo3(signature = (states, inputs, exact = true))]
     fn predict<'py>(
         &self,
         py: Python<'py>,
         states: &Bound<'py, PyAny>,
         inputs: &Bound<'py, PyAny>,
+        exact: bool,
     ) -> PyResult<Bounds<'py>> {
         let d = self.net.dims();
         let (n, _, s) = matrix(states, "states", None, Some(d.state))?;
         let (_, _, u) = matrix(inputs, "inputs", Some(n), Some(d.input))?;
         let net = &self.net;
+        if !exact && let Some((mlp, layout)) = net.batch_network() {
+            let result = py.allow_threads(|| fast_batch(&mlp, layout, d, n, &s, &u));
+            let (lo, me, hi) = result.map_err(CalibrationError::new_err)?;
+            return Ok((
+                out2(py, lo, d.action)?,
+                out2(py, me, d.action)?,
+                out2(py, hi, d.action)?,
+            ));
+        }
         let result = py.allow_threads(|| -> Result<_, String> {
             let (mut lo, mut me, mut hi) = (
                 Vec::with_capacity(n * d.action),
@@ -126,4 +146,64 @@ impl Controller {
             d.action
         )
     }
+}
+
+/// `(lower, mean, upper)`, row-major.
+type Rows = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// The batch through [`teleop_model::forward_rows_fast`], split into
+/// `(lower, mean, upper)` (a point predictor's three are its output).
+fn fast_batch(
+    mlp: &Mlp,
+    layout: OutputLayout,
+    d: PredictorDims,
+    n: usize,
+    s: &[f64],
+    u: &[f64],
+) -> Result<Rows, String> {
+    let w = d.state + d.input;
+    let mut x = Vec::with_capacity(n * w);
+    for k in 0..n {
+        for (what, v) in [
+            ("states", &s[k * d.state..(k + 1) * d.state]),
+            ("inputs", &u[k * d.input..(k + 1) * d.input]),
+        ] {
+            if let Some(j) = v.iter().position(|x| !x.is_finite()) {
+                return Err(format!(
+                    "row {k}: {what}[{k}, {j}] = {} is not finite",
+                    v[j]
+                ));
+            }
+            x.extend(v.iter().map(|v| *v as f32));
+        }
+    }
+    let mut raw = Vec::new();
+    forward_rows_fast(mlp, &x, &mut raw).map_err(|e| e.to_string())?;
+    let a = d.action;
+    let width = raw.len() / n.max(1);
+    let widen = |k: usize, part: usize| {
+        raw[k * width + part * a..k * width + (part + 1) * a]
+            .iter()
+            .map(|v| f64::from(*v))
+    };
+    let (mut lo, mut me, mut hi) = (
+        Vec::with_capacity(n * a),
+        Vec::with_capacity(n * a),
+        Vec::with_capacity(n * a),
+    );
+    for k in 0..n {
+        match layout {
+            OutputLayout::Quantile => {
+                lo.extend(widen(k, 0));
+                me.extend(widen(k, 1));
+                hi.extend(widen(k, 2));
+            }
+            OutputLayout::Point => {
+                lo.extend(widen(k, 0));
+                me.extend(widen(k, 0));
+                hi.extend(widen(k, 0));
+            }
+        }
+    }
+    Ok((lo, me, hi))
 }

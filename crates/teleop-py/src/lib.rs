@@ -6,10 +6,10 @@
 //! Rust error raised as [`CalibrationError`] (a `ValueError`) with the Rust
 //! message. Nothing panics into the interpreter.
 //!
-//! One file per concept: [`arrays`] (conversions), [`calibrator`]
-//! (`Calibrator`, `Interval`, `Step`), [`monitor`] (`Monitor`), [`controller`]
-//! (`load_controller`, `Controller`), [`replay`] (`replay`), [`session`]
-//! (`Session`, `Decision`).
+//! One file per concept: `arrays` (conversions), `calibrator`
+//! (`Calibrator`, `Interval`, `Step`), `monitor` (`Monitor`), `controller`
+//! (`load_controller`, `Controller`), `replay` (`replay`, `published_runs`),
+//! `session` (`Session`, `Decision`).
 
 use pyo3::prelude::*;
 

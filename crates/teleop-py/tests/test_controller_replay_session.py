@@ -24,6 +24,13 @@ def test_a_controller_predicts_in_batches_as_row_by_row():
     for k in (0, 17, 63):
         one = net.predict(states[k:k + 1], inputs[k:k + 1])
         assert all(np.array_equal(a[0], b[k]) for a, b in zip(one, (lo, me, hi)))
+    fast = net.predict(states, inputs, exact=False)
+    for a, b in zip(fast, (lo, me, hi)):
+        assert np.max(np.abs(a - b) / (1 + np.abs(b))) < 2e-5
+    with pytest.raises(ct.CalibrationError, match="row 3"):
+        bad = states.copy()
+        bad[3, 1] = np.inf
+        net.predict(bad, inputs, exact=False)
     pt = ct.load_controller(GRID / "epoch_final.pt")
     assert all(np.array_equal(a, b) for a, b in zip(pt.predict(states, inputs), (lo, me, hi)))
     f32 = net.predict(np.asfortranarray(states.astype(np.float32)), inputs.astype(np.float32))

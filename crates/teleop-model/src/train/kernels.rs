@@ -4,7 +4,7 @@
 //! ([`weight_grad`]) and a fixed-order sum ([`sum_f32`]). Every reduction adds in a fixed
 //! order, so a chunk's results do not depend on where or when it runs.
 
-use crate::activations::{gelu_and_grad_fast, madd, tanh_fast};
+use crate::activations::{gelu_and_grad_fast, gelu_fast, madd, tanh_fast};
 
 /// Rows per work chunk of a batch.
 pub const CHUNK_ROWS: usize = 256;
@@ -88,6 +88,10 @@ pub(super) enum Epilogue<'a> {
     Sigmoid(&'a mut [f32]),
     /// Store times the slice (the activation derivative in the backward pass).
     Mul(&'a [f32]),
+    /// Store GELU only (an inference pass needs no derivative).
+    GeluOnly,
+    /// Store tanh only.
+    TanhOnly,
 }
 
 /// `out[o][r] = epilogue(b[o] + sum_k w(o, k) x[k][r])` for the first `blocks` row blocks,
@@ -178,6 +182,16 @@ fn dense_j<const J: usize>(
                         let dd = &db[idx];
                         for l in 0..RB {
                             dst[l] = a[l] * dd[l];
+                        }
+                    }
+                    Epilogue::GeluOnly => {
+                        for l in 0..RB {
+                            dst[l] = gelu_fast(a[l]);
+                        }
+                    }
+                    Epilogue::TanhOnly => {
+                        for l in 0..RB {
+                            dst[l] = tanh_fast(a[l]);
                         }
                     }
                 }

@@ -28,6 +28,7 @@
 //! over chunks on worker threads, the epoch loop, [`train_controller`]). Training depends
 //! on [`crate::standardize`], never the other way round.
 
+mod batch;
 mod chunk;
 mod data;
 mod kernels;
@@ -35,6 +36,7 @@ mod loss;
 mod options;
 mod trainer;
 
+pub use batch::forward_rows_fast;
 pub(crate) use data::PreparedData;
 pub use data::TrainingData;
 pub use kernels::CHUNK_ROWS;

@@ -295,6 +295,29 @@ impl Trainer {
     }
 }
 
+/// A network made by `init` from the seeded RNG, trained with the paper's loss at
+/// `options.alpha()` (the RNG then orders the batches), with the input scaling folded
+/// back into its first layer.
+fn fit_quantile(
+    init: impl FnOnce(&mut ChaCha8Rng) -> Result<Mlp>,
+    data: &TrainingData,
+    options: &ValidTrainOptions,
+    progress: &mut dyn FnMut(&EpochReport),
+) -> Result<(Mlp, Vec<EpochReport>)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed());
+    let mut trainer = Trainer::try_new(
+        init(&mut rng)?,
+        Objective::Quantile {
+            alpha: options.alpha(),
+        },
+        options.threads(),
+        adam_config(options),
+    )?;
+    let prepared = PreparedData::new(data, options)?;
+    let history = trainer.fit(prepared.data(), options, &mut rng, progress)?;
+    Ok((prepared.raw_input_network(trainer.mlp())?, history))
+}
+
 /// Trains a quantile controller from scratch: PyTorch-default init from `options.seed()`,
 /// then [`Trainer::fit`] with the paper's loss at `options.alpha()`.
 pub fn train_controller(
@@ -304,19 +327,12 @@ pub fn train_controller(
     progress: &mut dyn FnMut(&EpochReport),
 ) -> Result<Trained<QuantileController>> {
     config.validate()?;
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed());
-    let mlp = Mlp::init(&config, NetworkKind::Quantile, &mut rng);
-    let mut trainer = Trainer::try_new(
-        mlp,
-        Objective::Quantile {
-            alpha: options.alpha(),
-        },
-        options.threads(),
-        adam_config(options),
+    let (mlp, history) = fit_quantile(
+        |rng| Ok(Mlp::init(&config, NetworkKind::Quantile, rng)),
+        data,
+        options,
+        progress,
     )?;
-    let prepared = PreparedData::new(data, options)?;
-    let history = trainer.fit(prepared.data(), options, &mut rng, progress)?;
-    let mlp = prepared.raw_input_network(trainer.mlp())?;
     let mut meta = crate::config::ModelMetadata::new(NetworkKind::Quantile, config);
     meta.alpha = Some(options.alpha());
     meta.seed = Some(options.seed());
@@ -356,19 +372,12 @@ pub fn train_chain(
     widths.push(3 * shape.action_dim);
     let mut activations = vec![shape.activation; shape.hidden.len()];
     activations.push(Activation::Identity);
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed());
-    let mlp = Mlp::init_chain(&widths, activations, &mut rng)?;
-    let mut trainer = Trainer::try_new(
-        mlp,
-        Objective::Quantile {
-            alpha: options.alpha(),
-        },
-        options.threads(),
-        adam_config(options),
+    let (mlp, history) = fit_quantile(
+        |rng| Mlp::init_chain(&widths, activations, rng),
+        data,
+        options,
+        progress,
     )?;
-    let prepared = PreparedData::new(data, options)?;
-    let history = trainer.fit(prepared.data(), options, &mut rng, progress)?;
-    let mlp = prepared.raw_input_network(trainer.mlp())?;
     let model = ChainController::try_new(
         std::path::Path::new("<trained chain>"),
         mlp.layers().to_vec(),
