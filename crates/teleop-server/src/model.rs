@@ -117,8 +117,15 @@ impl ModelHandle {
         let mut hash = fnv1a(&bytes);
         let sidecar_path = Sidecar::path_for(&path);
         let sidecar = if !teleop_model::is_onnx(&path) && sidecar_path.is_file() {
-            let shown = sidecar_path.to_string_lossy();
-            let (_, text) = folders.read(&shown, limit)?;
+            // Errors name the sidecar of what the client gave, not where it resolved.
+            let shown = Path::new(given).with_extension("json");
+            let shown = shown.to_string_lossy();
+            let (_, text) = folders
+                .read(&sidecar_path.to_string_lossy(), limit)
+                .map_err(|e| match e {
+                    Error::File { problem, .. } => folders.refuse(&shown, problem),
+                    other => other,
+                })?;
             hash = hash.rotate_left(1) ^ fnv1a(&text);
             let text = String::from_utf8(text)
                 .map_err(|_| folders.refuse(&shown, FileProblem::Malformed))?;

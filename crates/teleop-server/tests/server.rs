@@ -999,6 +999,29 @@ fn chain_mlps_and_point_predictors_are_served_and_listed() {
     std::fs::write(p.with_extension("json"), r#"{"state_dim": 3, "input_dim": 2, "layers": ["layer0"], "activations": ["identity"], "output": "point"}"#).unwrap();
     let (st, err) = open(server.addr, "p2", &p, "acqr");
     assert_eq!(st, 422, "{err}");
+    // A sidecar that is a symlink out of the folders is refused, naming what was given.
+    let outside = tempfile::tempdir().unwrap();
+    std::fs::copy(q.with_extension("json"), outside.path().join("secret.json")).unwrap();
+    std::fs::remove_file(q.with_extension("json")).unwrap();
+    std::os::unix::fs::symlink(outside.path().join("secret.json"), q.with_extension("json"))
+        .unwrap();
+    let (st, err) = http_json(
+        server.addr,
+        "POST",
+        "/v1/sessions",
+        json!({"user": "q2", "model": "mine.safetensors"}),
+    );
+    assert_eq!(
+        (st, err["code"].as_str()),
+        (403, Some("file_outside_folders")),
+        "{err}"
+    );
+    let message = err["message"].as_str().unwrap();
+    assert!(message.contains("\"mine.json\""), "{message}");
+    assert!(
+        !message.contains("secret") && !message.contains("/tmp"),
+        "{message}"
+    );
 }
 
 #[cfg(feature = "onnx")]
