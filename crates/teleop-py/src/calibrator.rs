@@ -22,7 +22,8 @@ pub struct Interval {
     pub(crate) uncertainty: f64,
 }
 
-fn kind_name(kind: IntervalKind) -> &'static str {
+/// An interval kind's name in Python: "bounded", "unbounded" or "empty".
+pub(crate) fn kind_name(kind: IntervalKind) -> &'static str {
     match kind {
         IntervalKind::Bounded => "bounded",
         IntervalKind::Unbounded => "unbounded",

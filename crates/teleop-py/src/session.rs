@@ -13,7 +13,7 @@ use teleop_server::{Durability, ModelHandle, ServedPredictor, Store};
 use teleop_session::SessionSettings;
 
 use crate::arrays::{out1, vector};
-use crate::calibrator::{Step, method_spec};
+use crate::calibrator::{Step, kind_name, method_spec};
 use crate::controller::Controller;
 use crate::errors::{CalibrationError, raise};
 
@@ -210,11 +210,7 @@ impl Session {
             upper: d.upper.to_vec(),
             uncertainty: d.uncertainty,
             flagged: d.flagged,
-            kind: match d.kind {
-                conformal::IntervalKind::Bounded => "bounded",
-                conformal::IntervalKind::Unbounded => "unbounded",
-                conformal::IntervalKind::Empty => "empty",
-            },
+            kind: kind_name(d.kind),
         })
     }
 
