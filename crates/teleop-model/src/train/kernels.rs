@@ -132,68 +132,82 @@ fn dense_j<const J: usize>(
                     }
                 }
             }
+            // Stored with constant indices (the loop unrolls) and finished in place from
+            // memory: an epilogue that indexed `acc` itself would keep the accumulators in
+            // memory through the sweep above, one store per multiply-add (measured: the
+            // whole forward pass about 1.4x slower).
+            let live = J.min(p.od - jb * J);
             for (jj, a) in acc.iter().enumerate() {
-                let o = jb * J + jj;
-                if o >= p.od {
-                    break;
+                if jj < live {
+                    ob[(jb * J + jj) * SB + rb] = *a;
                 }
-                let idx = o * SB + rb;
-                let dst = &mut ob[idx];
-                match &mut ep {
-                    Epilogue::Identity => *dst = *a,
-                    Epilogue::Gelu(d) => {
-                        let (db, _) = d.as_chunks_mut::<RB>();
-                        let dd = &mut db[idx];
-                        for l in 0..RB {
-                            let (g, gd) = gelu_and_grad_fast(a[l]);
-                            dst[l] = g;
-                            dd[l] = gd;
-                        }
-                    }
-                    Epilogue::Tanh(d) => {
-                        let (db, _) = d.as_chunks_mut::<RB>();
-                        let dd = &mut db[idx];
-                        for l in 0..RB {
-                            let t = tanh_fast(a[l]);
-                            dst[l] = t;
-                            dd[l] = madd(-t, t, 1.0);
-                        }
-                    }
-                    Epilogue::Relu(d) => {
-                        let (db, _) = d.as_chunks_mut::<RB>();
-                        let dd = &mut db[idx];
-                        for l in 0..RB {
-                            let pos = a[l] > 0.0;
-                            dst[l] = if pos { a[l] } else { 0.0 };
-                            dd[l] = f32::from(u8::from(pos));
-                        }
-                    }
-                    Epilogue::Sigmoid(d) => {
-                        let (db, _) = d.as_chunks_mut::<RB>();
-                        let dd = &mut db[idx];
-                        for l in 0..RB {
-                            let sg = 1.0 / (1.0 + (-a[l]).exp());
-                            dst[l] = sg;
-                            dd[l] = sg * (1.0 - sg);
-                        }
-                    }
-                    Epilogue::Mul(d) => {
-                        let (db, _) = d.as_chunks::<RB>();
-                        let dd = &db[idx];
-                        for l in 0..RB {
-                            dst[l] = a[l] * dd[l];
-                        }
-                    }
-                    Epilogue::GeluOnly => {
-                        for l in 0..RB {
-                            dst[l] = gelu_fast(a[l]);
-                        }
-                    }
-                    Epilogue::TanhOnly => {
-                        for l in 0..RB {
-                            dst[l] = tanh_fast(a[l]);
-                        }
-                    }
+            }
+            for jj in 0..live {
+                ep.finish((jb * J + jj) * SB + rb, ob);
+            }
+        }
+    }
+}
+
+impl Epilogue<'_> {
+    /// Applies the epilogue to the stored block `ob[idx]` (and its derivative slice's).
+    #[inline(always)]
+    fn finish(&mut self, idx: usize, ob: &mut [[f32; RB]]) {
+        let dst = &mut ob[idx];
+        let a = *dst;
+        match self {
+            Self::Identity => {}
+            Self::Gelu(d) => {
+                let (db, _) = d.as_chunks_mut::<RB>();
+                let dd = &mut db[idx];
+                for l in 0..RB {
+                    let (g, gd) = gelu_and_grad_fast(a[l]);
+                    dst[l] = g;
+                    dd[l] = gd;
+                }
+            }
+            Self::Tanh(d) => {
+                let (db, _) = d.as_chunks_mut::<RB>();
+                let dd = &mut db[idx];
+                for l in 0..RB {
+                    let t = tanh_fast(a[l]);
+                    dst[l] = t;
+                    dd[l] = madd(-t, t, 1.0);
+                }
+            }
+            Self::Relu(d) => {
+                let (db, _) = d.as_chunks_mut::<RB>();
+                let dd = &mut db[idx];
+                for l in 0..RB {
+                    let pos = a[l] > 0.0;
+                    dst[l] = if pos { a[l] } else { 0.0 };
+                    dd[l] = f32::from(u8::from(pos));
+                }
+            }
+            Self::Sigmoid(d) => {
+                let (db, _) = d.as_chunks_mut::<RB>();
+                let dd = &mut db[idx];
+                for l in 0..RB {
+                    let sg = 1.0 / (1.0 + (-a[l]).exp());
+                    dst[l] = sg;
+                    dd[l] = sg * (1.0 - sg);
+                }
+            }
+            Self::Mul(d) => {
+                let (db, _) = d.as_chunks::<RB>();
+                let dd = &db[idx];
+                for l in 0..RB {
+                    dst[l] = a[l] * dd[l];
+                }
+            }
+            Self::GeluOnly => {
+                for l in 0..RB {
+                    dst[l] = gelu_fast(a[l]);
+                }
+            }
+            Self::TanhOnly => {
+                for l in 0..RB {
+                    dst[l] = tanh_fast(a[l]);
                 }
             }
         }
