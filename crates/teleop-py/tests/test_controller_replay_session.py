@@ -2,6 +2,8 @@
 
 import json
 import subprocess
+import urllib.error
+import urllib.request
 
 import numpy as np
 import pytest
@@ -148,3 +150,83 @@ def test_the_numpy_example_runs_as_written():
     out = subprocess.run([sys.executable, str(example), "--beta", "1"], check=True,
                          capture_output=True, text=True).stdout
     assert "resumed bit for bit" in out and "coverage" in out, out
+
+
+class _Served:
+    """A `cteleop serve` on `db`, on a free loopback port, stopped on exit."""
+
+    def __init__(self, cteleop, db):
+        self.proc = subprocess.Popen(
+            [str(cteleop), "serve", "--addr", "127.0.0.1:0", "--db", str(db)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if not line.startswith("listening on http://"):
+            self.proc.kill()
+            raise AssertionError(f"serve did not start: {line!r} {self.proc.stderr.read()}")
+        self.base = line.split()[2]
+
+    def call(self, method, path, body=None):
+        data = None if body is None else json.dumps(body).encode()
+        req = urllib.request.Request(self.base + path, data=data, method=method,
+                                     headers={"content-type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=20) as r:
+                return r.status, json.loads(r.read())
+        except urllib.error.HTTPError as e:
+            return e.code, json.loads(e.read() or b"null")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.proc.terminate()
+        self.proc.wait(timeout=20)
+
+
+def test_a_python_session_and_a_running_server_share_one_sqlite_file(tmp_path, cteleop):
+    """Python, then `cteleop serve`, then Python again on the same file and user: one
+    calibration, continued bit for bit; while one writer has the file, the other is
+    refused and nothing changes."""
+    db = tmp_path / "shared.db"
+    rng = np.random.default_rng(5)
+    steps = [(rng.normal(size=3) * 0.01, rng.normal(size=3) * 0.01) for _ in range(45)]
+    whole = ct.Session(action_dim=3, method="persistent-pid")
+    for mean, y in steps:
+        whole.decide(lower=mean - 0.01, mean=mean, upper=mean + 0.01)
+        whole.feedback(y)
+
+    first = ct.Session(action_dim=3, method="persistent-pid", db=db, user="alice")
+    for mean, y in steps[:15]:
+        first.decide(lower=mean - 0.01, mean=mean, upper=mean + 0.01)
+        first.feedback(y)
+    with pytest.raises(subprocess.CalledProcessError):
+        # The Python session holds the writer's lock: a server on the same file refuses.
+        subprocess.run([str(cteleop), "serve", "--addr", "127.0.0.1:0", "--db", str(db)],
+                       check=True, capture_output=True, timeout=30)
+    sid = first.id
+    del first
+
+    with _Served(cteleop, db) as served:
+        with pytest.raises(ct.CalibrationError, match="lock|in use|another"):
+            ct.Session(action_dim=3, method="persistent-pid", db=db, user="alice")
+        code, opened = served.call("POST", "/v1/sessions", {
+            "user": "alice", "predictor": "client", "action_dim": 3,
+            "method": "persistent-pid"})
+        assert code == 200, opened
+        assert opened["session"] == sid and opened["steps"] == 15, opened
+        for mean, y in steps[15:30]:
+            code, d = served.call("POST", f"/v1/sessions/{sid}/decide", {
+                "lower": list(mean - 0.01), "mean": list(mean), "upper": list(mean + 0.01)})
+            assert code == 200, d
+            code, f = served.call("POST", f"/v1/sessions/{sid}/feedback", {"action": list(y)})
+            assert code == 200, f
+        code, served_state = served.call("GET", f"/v1/sessions/{sid}/state")
+        assert code == 200
+
+    again = ct.Session(action_dim=3, method="persistent-pid", db=db, user="alice")
+    assert again.id == sid and again.steps == 30
+    assert json.loads(again.state()) == served_state["calibrator"]
+    for mean, y in steps[30:]:
+        again.decide(lower=mean - 0.01, mean=mean, upper=mean + 0.01)
+        again.feedback(y)
+    assert again.state() == whole.state(), "Python, server, Python: one calibration"

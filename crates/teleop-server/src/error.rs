@@ -149,7 +149,7 @@ pub enum Error {
         source: teleop_session::Error,
     },
     /// Another server (or store) holds the database.
-    #[error("{}: the database is in use by another cteleop serve (one server per database file)", path.display())]
+    #[error("{}: the database is in use by another writer (a cteleop serve or a Python ct.Session; one writer per database file)", path.display())]
     DatabaseInUse {
         /// The database file.
         path: PathBuf,
