@@ -9,7 +9,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
-use teleop_server::{Durability, ModelHandle, ServedPredictor, Store};
+use teleop_server::{Durability, ModelHandle, ServedPredictor, StoredSession};
 use teleop_session::SessionSettings;
 
 use crate::arrays::{out1, vector};
@@ -61,12 +61,6 @@ impl Decision {
     }
 }
 
-/// Where a persisted session lives.
-struct Persisted {
-    store: Mutex<Store>,
-    id: i64,
-}
-
 /// One user's live session with one controller: per control step
 /// `decide(state, input)` gives the action and its calibrated interval, and
 /// once the person's intended action is known `feedback(intended)` calibrates.
@@ -85,9 +79,44 @@ struct Persisted {
 /// calibrated with the additive score whatever method is named.
 #[pyclass(module = "conformal_teleop")]
 pub struct Session {
-    inner: teleop_server::Session,
+    inner: Inner,
     client: bool,
-    persisted: Option<Persisted>,
+    action_dim: usize,
+    /// The session's id in the database, when persisted.
+    id: Option<i64>,
+}
+
+/// In memory only, or kept in an SQLite file (committed per feedback; in a
+/// mutex because an SQLite connection may move between threads but not be
+/// shared by them). One per Python object: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
+enum Inner {
+    Memory(teleop_server::Session),
+    Stored(Mutex<StoredSession>),
+}
+
+impl Inner {
+    /// `f` on the session.
+    fn with<R>(&self, f: impl FnOnce(&teleop_server::Session) -> R) -> PyResult<R> {
+        match self {
+            Inner::Memory(s) => Ok(f(s)),
+            Inner::Stored(s) => {
+                let s = s
+                    .lock()
+                    .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?;
+                Ok(f(s.session()))
+            }
+        }
+    }
+    fn session_mut(&mut self) -> PyResult<&mut teleop_server::Session> {
+        match self {
+            Inner::Memory(s) => Ok(s),
+            Inner::Stored(s) => Ok(s
+                .get_mut()
+                .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?
+                .session_mut()),
+        }
+    }
 }
 
 #[pymethods]
@@ -137,6 +166,7 @@ impl Session {
             }
         };
         let client = matches!(handle.predictor(), ServedPredictor::Client(_));
+        let action_dim = handle.predictor().dims().action;
         let settings = SessionSettings::new()
             .method(method_spec(method, alpha, gamma, params)?)
             .beta(beta)
@@ -145,24 +175,23 @@ impl Session {
             .map_err(raise)?;
         match (db, user) {
             (Some(db), Some(user)) => {
-                let mut store = Store::open(&db, Durability::Normal).map_err(raise)?;
-                let (id, inner) = store
-                    .open_session(&user, &handle, settings)
+                let stored = StoredSession::open(&db, Durability::Normal, &user, handle, settings)
                     .map_err(raise)?;
                 Ok(Self {
-                    inner,
+                    id: Some(stored.id()),
+                    inner: Inner::Stored(Mutex::new(stored)),
                     client,
-                    persisted: Some(Persisted {
-                        store: Mutex::new(store),
-                        id,
-                    }),
+                    action_dim,
                 })
             }
             (None, None) => Ok(Self {
-                inner: teleop_server::Session::new(handle.predictor().clone(), settings)
-                    .map_err(raise)?,
+                inner: Inner::Memory(
+                    teleop_server::Session::new(handle.predictor().clone(), settings)
+                        .map_err(raise)?,
+                ),
                 client,
-                persisted: None,
+                action_dim,
+                id: None,
             }),
             _ => Err(CalibrationError::new_err("db and user go together")),
         }
@@ -185,11 +214,11 @@ impl Session {
         };
         let (s, u) = (read(state, "state")?, read(input, "input")?);
         let d = match (lower, mean, upper, self.client) {
-            (None, None, None, false) => self.inner.decide(&s, &u),
+            (None, None, None, false) => self.inner.session_mut()?.decide(&s, &u),
             (Some(l), Some(m), Some(h), true) => {
-                let a = Some(self.inner.dims().action);
+                let a = Some(self.action_dim);
                 let (l, m, h) = (vector(l, "lower", a)?, vector(m, "mean", a)?, vector(h, "upper", a)?);
-                self.inner.decide_with(&s, &u, &l, &m, &h)
+                self.inner.session_mut()?.decide_with(&s, &u, &l, &m, &h)
             }
             (.., true) => {
                 return Err(CalibrationError::new_err(
@@ -217,47 +246,55 @@ impl Session {
     /// What the person intended at the pending decision: calibrates (and, when
     /// persisted, commits the step before returning).
     fn feedback(&mut self, intended: &Bound<'_, PyAny>) -> PyResult<Step> {
-        let y = vector(intended, "intended", Some(self.inner.dims().action))?;
-        let step = self.inner.feedback(&y).map_err(raise)?;
-        if let Some(p) = &self.persisted {
-            let mut store = p
-                .store
-                .lock()
-                .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?;
-            store.commit_step(p.id, &self.inner).map_err(raise)?;
-        }
+        let y = vector(intended, "intended", Some(self.action_dim))?;
+        let step = match &mut self.inner {
+            Inner::Memory(s) => s.feedback(&y).map_err(raise)?,
+            Inner::Stored(s) => s
+                .get_mut()
+                .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?
+                .feedback(&y)
+                .map_err(raise)?,
+        };
         Ok(step.into())
     }
 
     /// Steps calibrated so far.
     #[getter]
-    fn steps(&self) -> u64 {
-        self.inner.steps()
+    fn steps(&self) -> PyResult<u64> {
+        self.inner.with(|s| s.steps())
     }
 
     /// The method and beta in force, as JSON (`{"method": {...}, "beta": ...}`).
     #[getter]
     fn settings(&self) -> PyResult<String> {
-        serde_json::to_string(self.inner.settings()).map_err(raise)
+        self.inner
+            .with(|s| serde_json::to_string(s.settings()))?
+            .map_err(raise)
     }
 
     /// The calibrator's state as JSON (what `Calibrator.from_state` resumes).
     fn state(&self) -> PyResult<String> {
-        serde_json::to_string(&self.inner.calibrator().state()).map_err(raise)
+        self.inner
+            .with(|s| serde_json::to_string(&s.calibrator().state()))?
+            .map_err(raise)
     }
 
     /// The session's id in the database, when persisted.
     #[getter]
     fn id(&self) -> Option<i64> {
-        self.persisted.as_ref().map(|p| p.id)
+        self.id
     }
 
     fn __repr__(&self) -> String {
-        format!(
-            "Session(method={:?}, steps={}, persisted={})",
-            self.inner.settings().method().name(),
-            self.inner.steps(),
-            self.persisted.is_some()
-        )
+        self.inner
+            .with(|s| {
+                format!(
+                    "Session(method={:?}, steps={}, persisted={})",
+                    s.settings().method().name(),
+                    s.steps(),
+                    self.id.is_some()
+                )
+            })
+            .unwrap_or_else(|e| format!("Session(<{e}>)"))
     }
 }

@@ -1,6 +1,7 @@
 """load_controller, replay (against the CLI and the published numbers) and Session."""
 
 import json
+import os
 import subprocess
 import urllib.error
 import urllib.request
@@ -150,6 +151,29 @@ def test_the_numpy_example_runs_as_written():
     out = subprocess.run([sys.executable, str(example), "--beta", "1"], check=True,
                          capture_output=True, text=True).stdout
     assert "resumed bit for bit" in out and "coverage" in out, out
+
+
+
+def test_an_onnx_controller_predicts_as_the_network_it_was_exported_from(paper_data):
+    onnx = FIXTURES / "onnx" / "goal_acqr.onnx"
+    if not os.environ.get("CTELEOP_PY_ONNX"):
+        with pytest.raises(ct.CalibrationError, match="--features onnx"):
+            ct.load_controller(onnx)
+        pytest.skip("built without the onnx feature: .ci/run reinstalls with it "
+                    "(MATURIN_PEP517_ARGS=\"--features onnx\") and sets CTELEOP_PY_ONNX=1")
+    net = ct.load_controller(onnx)
+    assert (net.engine, net.kind, net.action_dim) == ("onnx-fast-path", "quantile", 7)
+    paper = ct.load_controller(paper_data / "models" / "7dof_goal_latent_prefs_acqr"
+                               / "epoch_final.safetensors")
+    rng = np.random.default_rng(6)
+    states, inputs = rng.normal(size=(50, 7)), rng.normal(size=(50, 2))
+    for a, b in zip(net.predict(states, inputs), paper.predict(states, inputs)):
+        assert np.array_equal(a, b)
+    tract = ct.load_controller(FIXTURES / "onnx" / "residual.onnx")
+    assert tract.engine == "onnx-tract"
+    assert all(x.shape == (50, 7) for x in tract.predict(states, inputs))
+    with pytest.raises(ct.CalibrationError, match="states"):
+        tract.predict(states[:, :3], inputs)
 
 
 class _Served:

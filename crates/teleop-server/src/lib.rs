@@ -50,6 +50,7 @@ pub mod protocol;
 mod server;
 mod sessions;
 mod store;
+mod stored;
 #[cfg(test)]
 mod transactional;
 mod ui;
@@ -62,6 +63,7 @@ pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
     ModelHandle, ServedPredictor, Session, SessionInfo, Store, check_compatible, check_user,
 };
+pub use stored::StoredSession;
 
 #[cfg(test)]
 mod tests {

@@ -1,0 +1,125 @@
+//! One user's session kept in a [`Store`] by a front end that drives it
+//! itself (the Python package, the ROS 2 bridge): every feedback is committed
+//! before it is acknowledged, and a step the database refuses is taken back.
+
+use std::path::Path;
+
+use conformal::Step;
+
+use crate::error::Result;
+use crate::store::{Durability, ModelHandle, Session, Store};
+use teleop_session::ValidSessionSettings;
+
+/// A session in an SQLite file, the same file `cteleop serve` keeps (one
+/// writer at a time: [`Store::open`] takes the file's lock).
+///
+/// [`StoredSession::feedback`] calibrates and commits in one step: when the
+/// commit fails the session returns to its last committed state, so memory
+/// and file never disagree about what was acknowledged.
+#[derive(Debug)]
+pub struct StoredSession {
+    store: Store,
+    id: i64,
+    model: ModelHandle,
+    session: Session,
+}
+
+impl StoredSession {
+    /// Opens (or creates) `user`'s session with `model` in the database at
+    /// `db`; an existing one keeps its calibration ([`Store::open_session`]).
+    pub fn open(
+        db: &Path,
+        durability: Durability,
+        user: &str,
+        model: ModelHandle,
+        settings: ValidSessionSettings,
+    ) -> Result<Self> {
+        let mut store = Store::open(db, durability)?;
+        let (id, session) = store.open_session(user, &model, settings)?;
+        Ok(Self {
+            store,
+            id,
+            model,
+            session,
+        })
+    }
+
+    /// The session's id in the database.
+    pub fn id(&self) -> i64 {
+        self.id
+    }
+
+    /// The live session (read).
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    /// The live session, to decide with. Feedback goes through
+    /// [`StoredSession::feedback`], which commits it.
+    pub fn session_mut(&mut self) -> &mut Session {
+        &mut self.session
+    }
+
+    /// Calibrates with the intended action of the pending decision and
+    /// commits the step. A refused feedback changes nothing; a failed commit
+    /// returns the session to the last committed step and reports the error.
+    pub fn feedback(&mut self, intended: &[f64]) -> Result<Step> {
+        let step = self.session.feedback(intended)?;
+        if let Err(e) = self.store.commit_step(self.id, &self.session) {
+            self.session = self.store.resume(self.id, &self.model)?;
+            return Err(e);
+        }
+        Ok(step)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use teleop_model::PredictorDims;
+    use teleop_session::SessionSettings;
+
+    use super::*;
+
+    fn settings() -> ValidSessionSettings {
+        SessionSettings::new()
+            .method(
+                "persistent-acqr"
+                    .parse()
+                    .unwrap_or_else(|e| panic!("{e:?}")),
+            )
+            .check()
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn steps_are_committed_and_resumed_and_a_refused_feedback_changes_nothing() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let db = dir.path().join("s.db");
+        let model = ModelHandle::client(PredictorDims {
+            state: 0,
+            input: 0,
+            action: 2,
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        let mut s = StoredSession::open(&db, Durability::Normal, "ana", model.clone(), settings())
+            .unwrap_or_else(|e| panic!("{e}"));
+        for k in 0..5 {
+            let m = [k as f64 * 0.01, 0.0];
+            s.session_mut()
+                .decide_with(&[], &[], &[m[0] - 0.1, -0.1], &m, &[m[0] + 0.1, 0.1])
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert!(s.feedback(&[f64::NAN, 0.0]).is_err());
+            s.feedback(&[m[0], 0.05]).unwrap_or_else(|e| panic!("{e}"));
+        }
+        let state = serde_json::to_string(&s.session().calibrator().state()).ok();
+        let id = s.id();
+        drop(s);
+        let again = StoredSession::open(&db, Durability::Normal, "ana", model, settings())
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((again.id(), again.session().steps()), (id, 5));
+        assert_eq!(
+            serde_json::to_string(&again.session().calibrator().state()).ok(),
+            state
+        );
+    }
+}
