@@ -6,6 +6,8 @@
 mod generate;
 mod replay;
 mod reproduce;
+#[cfg(feature = "ros2")]
+mod ros2;
 mod serve;
 mod train;
 
@@ -33,6 +35,9 @@ enum Command {
     Generate(generate::GenerateArgs),
     /// Serve calibrated sessions over HTTP + WebSocket, persisted in SQLite.
     Serve(serve::ServeArgs),
+    /// Drive a robot arm through ROS 2: Joy and JointState in, calibrated joint velocities out.
+    #[cfg(feature = "ros2")]
+    Ros2(Box<ros2::Ros2Args>),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -42,6 +47,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate(args) => generate::run(args),
         Command::Train(args) => train::run(args),
         Command::Serve(args) => serve::run(args),
+        #[cfg(feature = "ros2")]
+        Command::Ros2(args) => ros2::run(*args),
     }
 }
 

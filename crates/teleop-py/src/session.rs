@@ -9,7 +9,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
-use teleop_server::{Durability, ModelHandle, ServedPredictor, StoredSession};
+use teleop_server::{Durability, LocalSession, ModelHandle, ServedPredictor, StoredSession};
 use teleop_session::SessionSettings;
 
 use crate::arrays::{out1, vector};
@@ -79,44 +79,19 @@ impl Decision {
 /// calibrated with the additive score whatever method is named.
 #[pyclass(module = "conformal_teleop")]
 pub struct Session {
-    inner: Inner,
+    inner: Mutex<LocalSession>,
     client: bool,
     action_dim: usize,
     /// The session's id in the database, when persisted.
     id: Option<i64>,
 }
 
-/// In memory only, or kept in an SQLite file (committed per feedback; in a
-/// mutex because an SQLite connection may move between threads but not be
-/// shared by them). One per Python object: the variants' sizes do not matter.
-#[allow(clippy::large_enum_variant)]
-enum Inner {
-    Memory(teleop_server::Session),
-    Stored(Mutex<StoredSession>),
-}
-
-impl Inner {
-    /// `f` on the session.
-    fn with<R>(&self, f: impl FnOnce(&teleop_server::Session) -> R) -> PyResult<R> {
-        match self {
-            Inner::Memory(s) => Ok(f(s)),
-            Inner::Stored(s) => {
-                let s = s
-                    .lock()
-                    .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?;
-                Ok(f(s.session()))
-            }
-        }
-    }
-    fn session_mut(&mut self) -> PyResult<&mut teleop_server::Session> {
-        match self {
-            Inner::Memory(s) => Ok(s),
-            Inner::Stored(s) => Ok(s
-                .get_mut()
-                .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?
-                .session_mut()),
-        }
-    }
+/// The session, locked: an SQLite connection may move between threads but
+/// not be shared by them.
+fn locked(inner: &Mutex<LocalSession>) -> PyResult<std::sync::MutexGuard<'_, LocalSession>> {
+    inner
+        .lock()
+        .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))
 }
 
 #[pymethods]
@@ -179,16 +154,16 @@ impl Session {
                     .map_err(raise)?;
                 Ok(Self {
                     id: Some(stored.id()),
-                    inner: Inner::Stored(Mutex::new(stored)),
+                    inner: Mutex::new(LocalSession::Stored(stored)),
                     client,
                     action_dim,
                 })
             }
             (None, None) => Ok(Self {
-                inner: Inner::Memory(
+                inner: Mutex::new(LocalSession::Memory(
                     teleop_server::Session::new(handle.predictor().clone(), settings)
                         .map_err(raise)?,
-                ),
+                )),
                 client,
                 action_dim,
                 id: None,
@@ -213,12 +188,13 @@ impl Session {
             None => Ok(Vec::new()),
         };
         let (s, u) = (read(state, "state")?, read(input, "input")?);
+        let mut inner = locked(&self.inner)?;
         let d = match (lower, mean, upper, self.client) {
-            (None, None, None, false) => self.inner.session_mut()?.decide(&s, &u),
+            (None, None, None, false) => inner.session_mut().decide(&s, &u),
             (Some(l), Some(m), Some(h), true) => {
                 let a = Some(self.action_dim);
                 let (l, m, h) = (vector(l, "lower", a)?, vector(m, "mean", a)?, vector(h, "upper", a)?);
-                self.inner.session_mut()?.decide_with(&s, &u, &l, &m, &h)
+                inner.session_mut().decide_with(&s, &u, &l, &m, &h)
             }
             (.., true) => {
                 return Err(CalibrationError::new_err(
@@ -247,36 +223,25 @@ impl Session {
     /// persisted, commits the step before returning).
     fn feedback(&mut self, intended: &Bound<'_, PyAny>) -> PyResult<Step> {
         let y = vector(intended, "intended", Some(self.action_dim))?;
-        let step = match &mut self.inner {
-            Inner::Memory(s) => s.feedback(&y).map_err(raise)?,
-            Inner::Stored(s) => s
-                .get_mut()
-                .map_err(|_| CalibrationError::new_err("the session's store is poisoned"))?
-                .feedback(&y)
-                .map_err(raise)?,
-        };
+        let step = locked(&self.inner)?.feedback(&y).map_err(raise)?;
         Ok(step.into())
     }
 
     /// Steps calibrated so far.
     #[getter]
     fn steps(&self) -> PyResult<u64> {
-        self.inner.with(|s| s.steps())
+        Ok(locked(&self.inner)?.session().steps())
     }
 
     /// The method and beta in force, as JSON (`{"method": {...}, "beta": ...}`).
     #[getter]
     fn settings(&self) -> PyResult<String> {
-        self.inner
-            .with(|s| serde_json::to_string(s.settings()))?
-            .map_err(raise)
+        serde_json::to_string(locked(&self.inner)?.session().settings()).map_err(raise)
     }
 
     /// The calibrator's state as JSON (what `Calibrator.from_state` resumes).
     fn state(&self) -> PyResult<String> {
-        self.inner
-            .with(|s| serde_json::to_string(&s.calibrator().state()))?
-            .map_err(raise)
+        serde_json::to_string(&locked(&self.inner)?.session().calibrator().state()).map_err(raise)
     }
 
     /// The session's id in the database, when persisted.
@@ -286,8 +251,9 @@ impl Session {
     }
 
     fn __repr__(&self) -> String {
-        self.inner
-            .with(|s| {
+        locked(&self.inner)
+            .map(|s| {
+                let s = s.session();
                 format!(
                     "Session(method={:?}, steps={}, persisted={})",
                     s.settings().method().name(),

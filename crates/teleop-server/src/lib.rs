@@ -63,7 +63,7 @@ pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
     ModelHandle, ServedPredictor, Session, SessionInfo, Store, check_compatible, check_user,
 };
-pub use stored::StoredSession;
+pub use stored::{LocalSession, StoredSession};
 
 #[cfg(test)]
 mod tests {

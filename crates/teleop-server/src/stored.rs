@@ -73,6 +73,53 @@ impl StoredSession {
     }
 }
 
+/// A session run in this process by the front end that drives it: in memory
+/// only, or kept in an SQLite file ([`StoredSession`]).
+#[derive(Debug)]
+// Held one per front end; the variants' sizes (1.7 and 2 kB) do not matter.
+#[allow(clippy::large_enum_variant)]
+pub enum LocalSession {
+    /// In memory: gone with the process.
+    Memory(Session),
+    /// In a database file: resumed bit for bit by the next open.
+    Stored(StoredSession),
+}
+
+impl LocalSession {
+    /// The live session (read).
+    pub fn session(&self) -> &Session {
+        match self {
+            Self::Memory(s) => s,
+            Self::Stored(s) => s.session(),
+        }
+    }
+
+    /// The live session, to decide with.
+    pub fn session_mut(&mut self) -> &mut Session {
+        match self {
+            Self::Memory(s) => s,
+            Self::Stored(s) => s.session_mut(),
+        }
+    }
+
+    /// Calibrates with the intended action of the pending decision (and,
+    /// when stored, commits it: [`StoredSession::feedback`]).
+    pub fn feedback(&mut self, intended: &[f64]) -> Result<Step> {
+        match self {
+            Self::Memory(s) => Ok(s.feedback(intended)?),
+            Self::Stored(s) => s.feedback(intended),
+        }
+    }
+
+    /// The session's id in the database, when stored.
+    pub fn id(&self) -> Option<i64> {
+        match self {
+            Self::Memory(_) => None,
+            Self::Stored(s) => Some(s.id()),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use teleop_model::PredictorDims;

@@ -1,0 +1,650 @@
+//! The bridge's control step, without DDS: messages in, one command out per
+//! tick, with every safety stop decided here (and tested here).
+
+use conformal::Step;
+use teleop_server::LocalSession;
+use teleop_sim::wrap_angle;
+
+use crate::config::{BridgeConfig, FeedbackSource};
+use crate::error::{Error, Result};
+use crate::joints::positions_in_order;
+use crate::joystick::{confirm_pressed, joystick_input};
+use crate::messages::{Float64MultiArray, JointState, Joy};
+
+/// Why the bridge sent what it sent this tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reason {
+    /// Driving: the controller's action, clipped to the velocity limits.
+    Driving,
+    /// The stick is inside its deadzone: holding still.
+    Idle,
+    /// No joystick message yet.
+    NoJoystick,
+    /// The last joystick message is older than the timeout.
+    StaleJoystick,
+    /// No joint states yet.
+    NoJointStates,
+    /// The last joint states are older than the timeout.
+    StaleJointStates,
+    /// This step was flagged (U_t > beta) and `stop_on_flag` is on: stopped,
+    /// asking the person to confirm.
+    Flagged,
+    /// Stopped on an earlier flag, waiting for the confirm button.
+    AwaitingConfirm,
+    /// Something failed (the message says what): stopped.
+    Error(String),
+}
+
+impl Reason {
+    /// The number the status topic carries for this reason.
+    pub fn code(&self) -> u8 {
+        match self {
+            Reason::Driving => 0,
+            Reason::Idle => 1,
+            Reason::NoJoystick => 2,
+            Reason::StaleJoystick => 3,
+            Reason::NoJointStates => 4,
+            Reason::StaleJointStates => 5,
+            Reason::Flagged => 6,
+            Reason::AwaitingConfirm => 7,
+            Reason::Error(_) => 8,
+        }
+    }
+
+    /// A short description.
+    pub fn text(&self) -> String {
+        match self {
+            Reason::Driving => "driving".into(),
+            Reason::Idle => "holding still (stick in its deadzone)".into(),
+            Reason::NoJoystick => "stopped: no joystick yet".into(),
+            Reason::StaleJoystick => "stopped: the joystick went stale".into(),
+            Reason::NoJointStates => "stopped: no joint states yet".into(),
+            Reason::StaleJointStates => "stopped: the joint states went stale".into(),
+            Reason::Flagged => "stopped: uncertain (U > beta), press confirm to go on".into(),
+            Reason::AwaitingConfirm => "stopped: waiting for the confirm button".into(),
+            Reason::Error(e) => format!("stopped: {e}"),
+        }
+    }
+}
+
+/// The decision of a tick that decided.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decided {
+    /// Step index.
+    pub t: u64,
+    /// The controller's action (joint displacement per step).
+    pub action: Vec<f64>,
+    /// Calibrated lower bound per joint.
+    pub lower: Vec<f64>,
+    /// Calibrated upper bound per joint.
+    pub upper: Vec<f64>,
+    /// U_t = ||upper - lower||_2 (paper eq. 11).
+    pub uncertainty: f64,
+    /// U_t > beta.
+    pub flagged: bool,
+}
+
+/// What one tick produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tick {
+    /// Joint velocities to command, rad/s, in the configured joint order
+    /// (all zero unless driving).
+    pub command: Vec<f64>,
+    /// Why.
+    pub reason: Reason,
+    /// This tick's decision, if it decided.
+    pub decided: Option<Decided>,
+    /// The calibration step this tick completed (the feedback of the last
+    /// commanded decision), if any.
+    pub feedback: Option<Step>,
+}
+
+/// Counts kept for the diagnostics.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Counts {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks that commanded motion.
+    pub driven: u64,
+    /// Decisions flagged (U_t > beta).
+    pub flagged: u64,
+    /// Stops on a flag that asked the person (`stop_on_flag`).
+    pub queries: u64,
+    /// Of those, confirmed.
+    pub confirmed: u64,
+    /// Ticks stopped because an input was missing or stale.
+    pub stale: u64,
+    /// Ticks stopped on an error, and refused messages.
+    pub errors: u64,
+}
+
+#[derive(Debug, Clone)]
+struct JoySample {
+    at: f64,
+    input: Option<[f64; 2]>,
+    confirm: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Commanded {
+    at: f64,
+    q: Vec<f64>,
+}
+
+/// The bridge: feed it messages as they arrive (`on_*`, with the time they
+/// arrived, seconds on a monotonic clock) and call [`Bridge::tick`] at the
+/// control rate; send each [`Tick::command`].
+///
+/// Every tick first completes the calibration step of the last command
+/// (its feedback), then stops the arm (a zero command) when the joystick or
+/// the joint states are missing or older than their timeouts, while a stop
+/// on a flag waits for the confirm button (a fresh press: released, then
+/// pressed; it then drives through the run of flagged steps it answered, and
+/// asks again at the first flag after an unflagged step), when the stick is
+/// in its deadzone,
+/// or when anything fails; otherwise it decides and commands the action times
+/// the rate, clipped per joint. A refused message changes nothing: the
+/// previous one stays in force until its timeout.
+#[derive(Debug)]
+pub struct Bridge {
+    config: BridgeConfig,
+    live: LocalSession,
+    joy: Option<JoySample>,
+    state: Option<(f64, Vec<f64>)>,
+    correction: Option<(f64, Vec<f64>)>,
+    /// Stopped on a flag: whether the confirm button has been pressed since.
+    awaiting: Option<bool>,
+    /// The person confirmed the current run of flagged steps: drive through
+    /// it, and ask again at the next flag after an unflagged step.
+    acknowledged: bool,
+    commanded: Option<Commanded>,
+    counts: Counts,
+    last_error: Option<String>,
+    scratch: Vec<f64>,
+}
+
+impl Bridge {
+    /// A bridge driving `live` (a controller's session, in memory or stored).
+    pub fn new(config: BridgeConfig, live: LocalSession) -> Result<Self> {
+        let dims = live.session().dims();
+        if dims.action != config.joints.len() || dims.input != 2 {
+            return Err(Error::InvalidParameter {
+                name: "--model",
+                value: format!("{} actions, {} inputs", dims.action, dims.input),
+                reason: format!(
+                    "the bridge is configured for {} joints and a 2-D input",
+                    config.joints.len()
+                ),
+            });
+        }
+        if dims.state != config.joints.len() {
+            return Err(Error::InvalidParameter {
+                name: "--model",
+                value: format!("state width {}", dims.state),
+                reason: format!(
+                    "the bridge gives the controller the {} joint positions as its state",
+                    config.joints.len()
+                ),
+            });
+        }
+        Ok(Self {
+            config,
+            live,
+            joy: None,
+            state: None,
+            correction: None,
+            awaiting: None,
+            acknowledged: false,
+            commanded: None,
+            counts: Counts::default(),
+            last_error: None,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &BridgeConfig {
+        &self.config
+    }
+
+    /// The session.
+    pub fn live(&self) -> &LocalSession {
+        &self.live
+    }
+
+    /// The counts so far.
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    /// The last error, if any.
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+
+    /// Seconds since the last joystick and joint-state messages at `now`.
+    pub fn ages(&self, now: f64) -> (Option<f64>, Option<f64>) {
+        (
+            self.joy.as_ref().map(|j| now - j.at),
+            self.state.as_ref().map(|s| now - s.0),
+        )
+    }
+
+    fn refused(&mut self, e: Error) -> Error {
+        self.counts.errors += 1;
+        self.last_error = Some(e.to_string());
+        e
+    }
+
+    /// A `Joy` message arrived at `now`.
+    pub fn on_joy(&mut self, now: f64, msg: &Joy) -> Result<()> {
+        let input = joystick_input(&self.config, &self.config.topics.joy, &msg.axes)
+            .map_err(|e| self.refused(e))?;
+        let confirm = confirm_pressed(&self.config, &msg.buttons);
+        let pressed_now = confirm && !self.joy.as_ref().is_some_and(|j| j.confirm);
+        if let Some(seen) = &mut self.awaiting {
+            *seen |= pressed_now;
+        }
+        self.joy = Some(JoySample {
+            at: now,
+            input,
+            confirm,
+        });
+        Ok(())
+    }
+
+    /// A `JointState` message arrived at `now`.
+    pub fn on_joint_state(&mut self, now: f64, msg: &JointState) -> Result<()> {
+        let mut q = std::mem::take(&mut self.scratch);
+        let read = positions_in_order(
+            &self.config.topics.joint_states,
+            &self.config.joints,
+            msg,
+            &mut q,
+        );
+        if let Err(e) = read {
+            self.scratch = q;
+            return Err(self.refused(e));
+        }
+        if let Some((_, old)) = self.state.replace((now, q)) {
+            self.scratch = old;
+        }
+        Ok(())
+    }
+
+    /// A correction (the intended action of the last step) arrived at `now`.
+    pub fn on_correction(&mut self, now: f64, msg: &Float64MultiArray) -> Result<()> {
+        let a = self.config.joints.len();
+        let topic = &self.config.topics.correction;
+        let problem = if msg.data.len() != a {
+            Some(format!(
+                "{} values; the controller has {a} joints",
+                msg.data.len()
+            ))
+        } else {
+            msg.data
+                .iter()
+                .position(|v| !(v.is_finite() && v.abs() <= f64::from(f32::MAX)))
+                .map(|i| format!("data[{i}] = {} is not a finite f32", msg.data[i]))
+        };
+        if let Some(reason) = problem {
+            let e = Error::BadMessage {
+                topic: topic.clone(),
+                reason,
+            };
+            return Err(self.refused(e));
+        }
+        self.correction = Some((now, msg.data.clone()));
+        Ok(())
+    }
+
+    /// The intended action of the last commanded step, if it is known by now.
+    fn intended(&self, c: &Commanded) -> Option<Vec<f64>> {
+        match self.config.feedback {
+            FeedbackSource::Executed => {
+                let (at, q) = self.state.as_ref()?;
+                (*at > c.at).then(|| {
+                    q.iter()
+                        .zip(&c.q)
+                        .map(|(next, now)| wrap_angle(next - now))
+                        .collect()
+                })
+            }
+            FeedbackSource::Correction => {
+                let (at, y) = self.correction.as_ref()?;
+                (*at > c.at).then(|| y.clone())
+            }
+        }
+    }
+
+    fn stop(&mut self, reason: Reason, decided: Option<Decided>, feedback: Option<Step>) -> Tick {
+        match &reason {
+            Reason::NoJoystick
+            | Reason::StaleJoystick
+            | Reason::NoJointStates
+            | Reason::StaleJointStates => self.counts.stale += 1,
+            Reason::Error(e) => {
+                self.counts.errors += 1;
+                self.last_error = Some(e.clone());
+            }
+            _ => {}
+        }
+        Tick {
+            command: vec![0.0; self.config.joints.len()],
+            reason,
+            decided,
+            feedback,
+        }
+    }
+
+    /// One control step at time `now`.
+    pub fn tick(&mut self, now: f64) -> Tick {
+        self.counts.ticks += 1;
+        let mut feedback = None;
+        if let Some(c) = self.commanded.take()
+            && let Some(y) = self.intended(&c)
+        {
+            match self.live.feedback(&y) {
+                Ok(step) => feedback = Some(step),
+                Err(e) => return self.stop(Reason::Error(e.to_string()), None, None),
+            }
+        }
+        let joy = match &self.joy {
+            None => return self.stop(Reason::NoJoystick, None, feedback),
+            Some(j) if now - j.at > self.config.joy_timeout.as_secs_f64() => {
+                return self.stop(Reason::StaleJoystick, None, feedback);
+            }
+            Some(j) => j.input,
+        };
+        let q = match &self.state {
+            None => return self.stop(Reason::NoJointStates, None, feedback),
+            Some((at, _)) if now - at > self.config.state_timeout.as_secs_f64() => {
+                return self.stop(Reason::StaleJointStates, None, feedback);
+            }
+            Some((_, q)) => q.clone(),
+        };
+        match self.awaiting {
+            Some(false) => return self.stop(Reason::AwaitingConfirm, None, feedback),
+            Some(true) => {
+                self.awaiting = None;
+                self.acknowledged = true;
+                self.counts.confirmed += 1;
+            }
+            None => {}
+        }
+        let Some(u) = joy else {
+            return self.stop(Reason::Idle, None, feedback);
+        };
+        let decided = match self.live.session_mut().decide(&q, &u) {
+            Ok(d) => Decided {
+                t: d.t,
+                action: d.action.to_vec(),
+                lower: d.lower.to_vec(),
+                upper: d.upper.to_vec(),
+                uncertainty: d.uncertainty,
+                flagged: d.flagged,
+            },
+            Err(e) => return self.stop(Reason::Error(e.to_string()), None, feedback),
+        };
+        if !decided.flagged {
+            self.acknowledged = false;
+        } else {
+            self.counts.flagged += 1;
+            if self.config.stop_on_flag && !self.acknowledged {
+                self.counts.queries += 1;
+                self.awaiting = Some(false);
+                return self.stop(Reason::Flagged, Some(decided), feedback);
+            }
+        }
+        let rate = self.config.rate_hz;
+        let command = decided
+            .action
+            .iter()
+            .zip(&self.config.velocity_limits)
+            .map(|(a, limit)| (a * rate).clamp(-limit, *limit))
+            .collect();
+        self.commanded = Some(Commanded { at: now, q });
+        self.counts.driven += 1;
+        Tick {
+            command,
+            reason: Reason::Driving,
+            decided: Some(decided),
+            feedback,
+        }
+    }
+
+    /// The zero command (at shutdown, on an error outside a tick).
+    pub fn zero(&self) -> Vec<f64> {
+        vec![0.0; self.config.joints.len()]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    use teleop_model::{AnyController, ControllerConfig, QuantileController};
+    use teleop_server::{ServedPredictor, Session};
+    use teleop_session::SessionSettings;
+
+    use super::*;
+    use crate::config::BridgeParams;
+
+    fn bridge(params: BridgeParams, beta: f64) -> Bridge {
+        let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 3)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let settings = SessionSettings::new()
+            .method("pid".parse().unwrap_or_else(|e| panic!("{e:?}")))
+            .beta(beta)
+            .check()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let session = Session::new(
+            ServedPredictor::Model(Arc::new(AnyController::from(net))),
+            settings,
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let config = params.check(7, 2).unwrap_or_else(|e| panic!("{e}"));
+        Bridge::new(config, LocalSession::Memory(session)).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn joy(x: f32, button: i32) -> Joy {
+        Joy {
+            axes: vec![x, 0.3 * x],
+            buttons: vec![button],
+            ..Default::default()
+        }
+    }
+
+    fn arm(b: &Bridge, q: &[f64]) -> JointState {
+        JointState {
+            name: b.config().joints.iter().rev().cloned().collect(),
+            position: q.iter().rev().copied().collect(),
+            ..Default::default()
+        }
+    }
+
+    fn drive(b: &mut Bridge, now: f64, q: &[f64]) -> Tick {
+        b.on_joy(now, &joy(0.9, 0))
+            .unwrap_or_else(|e| panic!("{e}"));
+        b.on_joint_state(now, &arm(b, q))
+            .unwrap_or_else(|e| panic!("{e}"));
+        b.tick(now + 0.01)
+    }
+
+    #[test]
+    fn it_drives_clips_to_the_limits_and_calibrates_on_the_executed_motion() {
+        let limits = vec![0.05; 7];
+        let mut b = bridge(
+            BridgeParams {
+                velocity_limits: limits,
+                ..Default::default()
+            },
+            1e6,
+        );
+        let mut q = vec![0.2; 7];
+        let first = drive(&mut b, 0.0, &q);
+        assert_eq!(first.reason, Reason::Driving);
+        assert!(first.feedback.is_none(), "nothing executed yet");
+        let d = first.decided.clone().unwrap_or_else(|| panic!("decided"));
+        for (c, a) in first.command.iter().zip(&d.action) {
+            assert_eq!(*c, (a * 10.0).clamp(-0.05, 0.05));
+        }
+        // The arm moved by exactly the command over the step.
+        for (qi, c) in q.iter_mut().zip(&first.command) {
+            *qi += c / 10.0;
+        }
+        let second = drive(&mut b, 0.1, &q);
+        let step = second
+            .feedback
+            .unwrap_or_else(|| panic!("the first step is calibrated"));
+        assert_eq!(step.t, 0);
+        assert_eq!(b.live().session().steps(), 1);
+        let rec = b.live().session().last_step().map(|r| r.truth.to_vec());
+        let want: Vec<f64> = first.command.iter().map(|c| wrap_angle(c / 10.0)).collect();
+        let got = rec.unwrap_or_default();
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-12, "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn stale_or_missing_inputs_stop_the_arm() {
+        let mut b = bridge(BridgeParams::default(), 1e6);
+        let q = vec![0.1; 7];
+        assert_eq!(b.tick(0.0).reason, Reason::NoJoystick);
+        b.on_joy(0.0, &joy(0.9, 0)).ok();
+        assert_eq!(b.tick(0.01).reason, Reason::NoJointStates);
+        assert_eq!(drive(&mut b, 1.0, &q).reason, Reason::Driving);
+        let t = b.tick(1.2);
+        assert_eq!(t.reason, Reason::StaleJoystick);
+        assert!(t.command.iter().all(|c| *c == 0.0));
+        b.on_joy(1.25, &joy(0.9, 0)).ok();
+        assert_eq!(b.tick(1.26).reason, Reason::StaleJointStates);
+        b.on_joy(1.3, &joy(0.01, 0)).ok();
+        b.on_joint_state(1.3, &arm(&b, &q)).ok();
+        assert_eq!(b.tick(1.31).reason, Reason::Idle, "in the deadzone");
+        assert_eq!(b.counts().stale, 4);
+        assert!(b.tick(1.31).command.iter().all(|c| *c == 0.0));
+    }
+
+    #[test]
+    fn a_flag_stops_until_a_fresh_press_of_the_confirm_button() {
+        // beta 0: every bounded step is flagged.
+        let mut b = bridge(
+            BridgeParams {
+                stop_on_flag: true,
+                ..Default::default()
+            },
+            0.0,
+        );
+        let q = vec![0.1; 7];
+        b.on_joy(0.0, &joy(0.9, 1)).ok(); // button held before the flag
+        b.on_joint_state(0.0, &arm(&b, &q)).ok();
+        let t = b.tick(0.01);
+        assert_eq!(t.reason, Reason::Flagged);
+        assert!(t.decided.as_ref().is_some_and(|d| d.flagged));
+        b.on_joy(0.05, &joy(0.9, 1)).ok(); // still held: no confirmation
+        b.on_joint_state(0.05, &arm(&b, &q)).ok();
+        assert_eq!(b.tick(0.06).reason, Reason::AwaitingConfirm);
+        b.on_joy(0.1, &joy(0.9, 0)).ok();
+        b.on_joy(0.11, &joy(0.9, 1)).ok(); // released, pressed: confirmed
+        b.on_joint_state(0.11, &arm(&b, &q)).ok();
+        let after = b.tick(0.12);
+        assert_eq!(
+            after.reason,
+            Reason::Driving,
+            "confirmed: drives through the flagged run"
+        );
+        assert!(after.decided.as_ref().is_some_and(|d| d.flagged));
+        assert!(after.command.iter().any(|c| *c != 0.0));
+        b.on_joy(0.15, &joy(0.9, 1)).ok();
+        b.on_joint_state(0.15, &arm(&b, &q)).ok();
+        assert_eq!(b.tick(0.16).reason, Reason::Driving);
+        assert_eq!((b.counts().queries, b.counts().confirmed), (1, 1));
+        assert_eq!(b.counts().flagged, 3);
+        let mut b = bridge(BridgeParams::default(), 0.0);
+        b.on_joy(0.0, &joy(0.9, 0)).ok();
+        b.on_joint_state(0.0, &arm(&b, &q)).ok();
+        let t = b.tick(0.01);
+        assert_eq!(
+            t.reason,
+            Reason::Driving,
+            "without stop_on_flag a flag only reports"
+        );
+        assert_eq!(b.counts().flagged, 1);
+    }
+
+    #[test]
+    fn corrections_are_the_feedback_when_configured_and_bad_messages_change_nothing() {
+        let params = BridgeParams {
+            feedback: FeedbackSource::Correction,
+            joy_timeout: Duration::from_secs(1),
+            state_timeout: Duration::from_secs(1),
+            ..Default::default()
+        };
+        let mut b = bridge(params, 1e6);
+        let q = vec![0.1; 7];
+        assert_eq!(drive(&mut b, 0.0, &q).reason, Reason::Driving);
+        let t = drive(&mut b, 0.1, &q);
+        assert!(
+            t.feedback.is_none(),
+            "no correction arrived: the step is superseded"
+        );
+        let bad = [
+            Float64MultiArray::vector("x", vec![0.0; 6]),
+            Float64MultiArray::vector("x", vec![f64::NAN; 7]),
+            Float64MultiArray::vector("x", vec![1e39; 7]),
+        ];
+        for m in &bad {
+            assert!(b.on_correction(0.15, m).is_err());
+        }
+        b.on_correction(0.15, &Float64MultiArray::vector("x", vec![0.001; 7]))
+            .ok();
+        let t = b.tick(0.2);
+        assert!(t.feedback.is_some());
+        let truth = b.live().session().last_step().map(|r| r.truth.to_vec());
+        assert_eq!(truth, Some(vec![0.001; 7]));
+        // A refused Joy or JointState leaves the last good one in force.
+        assert!(
+            b.on_joy(
+                0.25,
+                &Joy {
+                    axes: vec![f32::NAN, 0.0],
+                    ..Default::default()
+                }
+            )
+            .is_err()
+        );
+        let mut wrong = arm(&b, &q);
+        wrong.name[0] = "elbow".into();
+        assert!(b.on_joint_state(0.25, &wrong).is_err());
+        assert_eq!(b.tick(0.26).reason, Reason::Driving);
+        assert_eq!(b.counts().errors, 5);
+        assert!(
+            b.last_error()
+                .is_some_and(|e| e.contains("elbow") || e.contains("joint"))
+        );
+    }
+
+    #[test]
+    fn a_controller_of_another_shape_is_refused() {
+        let net = QuantileController::init(ControllerConfig::GRIDWORLD, 1)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let settings = SessionSettings::new()
+            .check()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let session = Session::new(
+            ServedPredictor::Model(Arc::new(AnyController::from(net))),
+            settings,
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let params = BridgeParams {
+            joints: vec!["x".into(), "y".into()],
+            velocity_limits: vec![1.0; 2],
+            ..Default::default()
+        };
+        let config = params.check(2, 2).unwrap_or_else(|e| panic!("{e}"));
+        assert!(Bridge::new(config, LocalSession::Memory(session)).is_err());
+    }
+}
