@@ -1,0 +1,329 @@
+//! `cteleop ros2` against a ROS 2 peer that is not ours (issue 18): Eclipse
+//! Cyclone DDS's Python binding (`tests/ros2_peer.py`) plays a simulated Gen3
+//! that integrates the commanded velocities and a person on a joystick. Each
+//! run is inside a network namespace of its own (`unshare -n`, loopback
+//! only, multicast routed to it), so no DDS packet leaves the machine.
+//!
+//! Needs root (for `unshare -n`) and a Python with `cyclonedds`
+//! (`CTELEOP_PYTHON`, else `python3`); under `CI` their absence fails the
+//! test, elsewhere it skips with a notice.
+#![cfg(feature = "ros2")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::{Value, json};
+use teleop_sim::goal::Goal;
+use teleop_sim::{GEN3_JOINTS, Gen3, HOME};
+
+const EXE: &str = env!("CARGO_BIN_EXE_cteleop");
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/paper-data")
+}
+
+/// The Python to run the peer with, if it has cyclonedds and we may make a
+/// network namespace; else why not.
+fn prerequisites() -> Result<String, String> {
+    let python = std::env::var("CTELEOP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&python)
+        .args(["-c", "import cyclonedds"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        return Err(format!(
+            "{python} cannot import cyclonedds (pip install cyclonedds)"
+        ));
+    }
+    let ns = Command::new("unshare")
+        .args(["-n", "true"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ns {
+        return Err("`unshare -n` failed (needs root)".into());
+    }
+    Ok(python)
+}
+
+fn python_or_skip() -> Option<String> {
+    match prerequisites() {
+        Ok(p) => Some(p),
+        Err(why) if std::env::var_os("CI").is_some() => {
+            panic!("{why} (CI is set, so this fails instead of skipping)")
+        }
+        Err(why) => {
+            eprintln!("skipped: {why}");
+            None
+        }
+    }
+}
+
+/// Everything one run left behind.
+struct Run {
+    log: Value,
+    stdout: String,
+    stderr: String,
+    status: i32,
+}
+
+/// Runs the bridge with `args` and the peer with `phases` in a fresh network
+/// namespace; the peer sends the bridge SIGTERM at `stop_at` seconds.
+fn run(dir: &Path, python: &str, args: &[&str], phases: &Value, stop_at: f64) -> Run {
+    let script = dir.join("phases.json");
+    std::fs::write(&script, phases.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    let joints: Vec<&str> = GEN3_JOINTS.iter().map(|j| j.name).collect();
+    let start: Vec<String> = HOME.iter().map(|q| q.to_string()).collect();
+    let peer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2_peer.py");
+    let quote = |s: &str| format!("'{}'", s.replace('\'', r"'\''"));
+    let bridge: Vec<String> = args.iter().map(|a| quote(a)).collect();
+    let driver = format!(
+        "set -eu
+ip link set lo up
+ip link set lo multicast on
+ip route add 224.0.0.0/4 dev lo
+{exe} ros2 --model {model} {bridge} > {dir}/bridge.out 2> {dir}/bridge.err &
+BRIDGE=$!
+{python} {peer} --script {script} --joints {joints} --start {start} --out {dir}/log.json --stop-pid $BRIDGE --stop-at {stop_at}
+set +e
+wait $BRIDGE
+echo $? > {dir}/bridge.status
+",
+        exe = quote(EXE),
+        model = quote(
+            &fixtures()
+                .join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors")
+                .to_string_lossy()
+        ),
+        bridge = bridge.join(" "),
+        dir = quote(&dir.to_string_lossy()),
+        python = quote(python),
+        peer = quote(&peer.to_string_lossy()),
+        script = quote(&script.to_string_lossy()),
+        joints = joints.join(","),
+        start = start.join(","),
+    );
+    let out = Command::new("timeout")
+        .args(["120", "unshare", "-n", "sh", "-c", &driver])
+        .output()
+        .unwrap_or_else(|e| panic!("running the driver: {e}"));
+    let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "driver failed: {}\n{}\nbridge: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+        read("bridge.out"),
+        read("bridge.err")
+    );
+    let log = serde_json::from_str(&read("log.json")).unwrap_or_else(|e| panic!("peer log: {e}"));
+    Run {
+        log,
+        stdout: read("bridge.out"),
+        stderr: read("bridge.err"),
+        status: read("bridge.status").trim().parse().unwrap_or(-1),
+    }
+}
+
+/// `(t, values)` rows of a log array.
+fn rows(log: &Value, key: &str) -> Vec<(f64, Vec<f64>)> {
+    log[key]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|r| {
+                    let t = r[0].as_f64().unwrap_or(f64::NAN);
+                    let v = r[1]
+                        .as_array()
+                        .map(|v| v.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+                        .unwrap_or_default();
+                    (t, v)
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn in_window(rows: &[(f64, Vec<f64>)], from: f64, to: f64) -> Vec<&Vec<f64>> {
+    rows.iter()
+        .filter(|(t, _)| *t >= from && *t < to)
+        .map(|(_, v)| v)
+        .collect()
+}
+
+fn moving(v: &[f64]) -> bool {
+    v.iter().any(|x| *x != 0.0)
+}
+
+/// The last state at or before `t`.
+fn state_at(states: &[(f64, Vec<f64>)], t: f64) -> [f64; 7] {
+    let q = states
+        .iter()
+        .rev()
+        .find(|(s, _)| *s <= t)
+        .map(|(_, q)| q.clone())
+        .unwrap_or_else(|| panic!("no state before {t}"));
+    std::array::from_fn(|i| q[i])
+}
+
+/// Stick direction that moves the end effector towards the blue goal: the
+/// controller's input is 10 x the end effector's x-y displacement.
+fn towards_goal() -> [f64; 2] {
+    let from = Gen3::new().position(&HOME);
+    let d = Goal::Blue.target() - from;
+    let n = d.x.hypot(d.y);
+    [0.9 * d.x / n, 0.9 * d.y / n]
+}
+
+#[test]
+fn the_bridge_drives_a_simulated_gen3_through_cyclone_dds_and_stops_when_it_should() {
+    let Some(python) = python_or_skip() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let db = dir.path().join("robot.db");
+    let d = towards_goal();
+
+    // 1. Drive towards the goal; the joystick goes silent (stale) and comes back; SIGTERM.
+    let phases = json!([
+        {"until": 1.5, "axes": [0.0, 0.0]},
+        {"until": 5.0, "axes": d},
+        {"until": 6.0, "axes": null},
+        {"until": 8.0, "axes": d},
+    ]);
+    let db_arg = db.to_string_lossy().into_owned();
+    let r = run(
+        dir.path(),
+        &python,
+        &["--db", &db_arg, "--user", "alice", "--beta", "1000"],
+        &phases,
+        7.4,
+    );
+    let commands = rows(&r.log, "commands");
+    let states = rows(&r.log, "states");
+    assert!(
+        commands.len() > 40,
+        "commands received: {}\n{}",
+        commands.len(),
+        r.stderr
+    );
+    assert!(
+        in_window(&commands, 0.5, 1.5).iter().all(|v| !moving(v)),
+        "stick in its deadzone: no motion"
+    );
+    let driving = in_window(&commands, 2.0, 5.0);
+    assert!(driving.iter().filter(|v| moving(v)).count() > driving.len() * 3 / 4);
+    let arm = Gen3::new();
+    let goal = Goal::Blue.target();
+    let (q0, q1) = (state_at(&states, 1.5), state_at(&states, 5.0));
+    let (p0, p1) = (arm.position(&q0), arm.position(&q1));
+    eprintln!(
+        "end effector moved {:.3} m in 3.5 s; {:.3} -> {:.3} m from the blue goal",
+        (p1 - p0).norm(),
+        (goal - p0).norm(),
+        (goal - p1).norm()
+    );
+    assert!(
+        (p1 - p0).norm() > 0.01,
+        "the end effector moved {:.4} m",
+        (p1 - p0).norm()
+    );
+    assert!(
+        (goal - p1).norm() < (goal - p0).norm(),
+        "towards the goal: {:.3} -> {:.3} m from it",
+        (goal - p0).norm(),
+        (goal - p1).norm()
+    );
+    // Stale joystick: zero within the 100 ms timeout plus a tick and the transport.
+    let stale = in_window(&commands, 5.35, 6.0);
+    assert!(
+        !stale.is_empty() && stale.iter().all(|v| !moving(v)),
+        "stale joystick: zero"
+    );
+    let (qa, qb) = (state_at(&states, 5.45), state_at(&states, 6.0));
+    assert!(
+        qa.iter().zip(&qb).all(|(a, b)| (a - b).abs() < 1e-9),
+        "the arm held still"
+    );
+    assert!(
+        in_window(&commands, 6.3, 7.3).iter().any(|v| moving(v)),
+        "the joystick is back: driving again"
+    );
+    // SIGTERM: the bridge's last word is zero velocity, and it exits cleanly.
+    let last = commands.last().map(|(_, v)| v.clone()).unwrap_or_default();
+    assert!(last.len() == 7 && !moving(&last), "last command {last:?}");
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    assert!(r.stdout.contains("stopped after"), "{}", r.stdout);
+    // The status topic, as documented.
+    assert_eq!(
+        r.log["status_label"].as_str(),
+        Some(teleop_ros2::status::STATUS_LABEL)
+    );
+    let status = rows(&r.log, "status");
+    let driven = status
+        .iter()
+        .filter(|(t, s)| *t > 2.0 && *t < 5.0 && s.len() == 35 && s[34] == 0.0)
+        .count();
+    assert!(driven > 10, "status rows with reason 'driving': {driven}");
+    assert!(
+        status.iter().any(|(_, s)| s.len() == 35 && s[34] == 3.0),
+        "a status with reason 'stale joystick'"
+    );
+    let diags = r.log["diagnostics"].as_array().map_or(0, Vec::len);
+    assert!(diags >= 3, "diagnostics received: {diags}");
+    // The calibration persisted: the same file the server reads.
+    let store = teleop_server::Store::open_reader(&db).unwrap_or_else(|e| panic!("{e}"));
+    let sessions = store.sessions().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(sessions.len(), 1);
+    assert_eq!(sessions[0].user, "alice");
+    assert!(
+        sessions[0].steps > 10,
+        "calibrated steps: {}",
+        sessions[0].steps
+    );
+
+    // 2. --stop-on-flag with beta 0 (every step flagged): stopped until the confirm button.
+    let phases = json!([
+        {"until": 1.5, "axes": [0.0, 0.0], "buttons": [0]},
+        {"until": 4.0, "axes": d, "buttons": [0]},
+        {"until": 4.2, "axes": d, "buttons": [1]},
+        {"until": 6.5, "axes": d, "buttons": [0]},
+    ]);
+    let r = run(
+        dir.path(),
+        &python,
+        &["--stop-on-flag", "--beta", "0", "--method", "pid"],
+        &phases,
+        6.0,
+    );
+    let commands = rows(&r.log, "commands");
+    let asked = in_window(&commands, 1.5, 4.0);
+    assert!(
+        !asked.is_empty() && asked.iter().all(|v| !moving(v)),
+        "flagged: stopped until confirmed\n{}",
+        r.stderr
+    );
+    let status = rows(&r.log, "status");
+    assert!(
+        status
+            .iter()
+            .any(|(t, s)| *t < 4.0 && s.len() == 35 && s[32] == 1.0 && s[34] == 6.0),
+        "a status saying: flagged, stopped to ask"
+    );
+    let resumed = in_window(&commands, 4.4, 6.0);
+    assert!(
+        resumed.iter().filter(|v| moving(v)).count() > resumed.len() / 2,
+        "confirmed: driving again"
+    );
+    let (q0, q1) = (state_at(&states_of(&r), 4.0), state_at(&states_of(&r), 6.0));
+    assert!(
+        q0.iter().zip(&q1).any(|(a, b)| (a - b).abs() > 1e-3),
+        "the arm moved after confirm"
+    );
+    assert!(
+        r.stderr.contains("waiting for the confirm button") || r.stderr.contains("press confirm")
+    );
+}
+
+fn states_of(r: &Run) -> Vec<(f64, Vec<f64>)> {
+    rows(&r.log, "states")
+}
