@@ -50,7 +50,7 @@ pub(crate) struct Ros2Args {
     #[arg(long)]
     urdf: Option<PathBuf>,
     /// Velocity limit, rad/s: one for every joint, or one per joint (overrides --urdf).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     velocity_limit: Vec<f64>,
     /// The two Joy axes that make the input.
     #[arg(long, value_delimiter = ',', num_args = 2, default_values_t = [0usize, 1])]
@@ -99,7 +99,7 @@ pub(crate) struct Ros2Args {
     #[arg(long, default_value_t = 0)]
     domain: u16,
     /// Stop after this many seconds (default: run until SIGINT or SIGTERM).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     run_for: Option<f64>,
 }
 
@@ -116,6 +116,16 @@ pub(crate) fn run(args: Ros2Args) -> Result<()> {
     };
     let joints = match (&urdf, args.joints.is_empty()) {
         (_, false) => args.joints.clone(),
+        (Some((path, j)), true) if j.len() != dims.action => bail!(
+            "{}: {} movable joints ({}), the controller {}: name its joints with --joints",
+            path.display(),
+            j.len(),
+            j.iter()
+                .map(|(n, _)| n.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            dims.action
+        ),
         (Some((_, j)), true) => j.iter().map(|(n, _)| n.clone()).collect(),
         (None, true) => defaults.joints.clone(),
     };

@@ -327,3 +327,57 @@ fn the_bridge_drives_a_simulated_gen3_through_cyclone_dds_and_stops_when_it_shou
 fn states_of(r: &Run) -> Vec<(f64, Vec<f64>)> {
     rows(&r.log, "states")
 }
+
+#[test]
+fn bad_options_are_refused_by_name_before_anything_starts() {
+    let model = fixtures().join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors");
+    let grid = fixtures().join("models/2d_nav_latent_prefs_acqr/epoch_final.safetensors");
+    let urdf = fixtures().join("robot/gen3_2f85.urdf");
+    let m = model.to_string_lossy().into_owned();
+    let u = urdf.to_string_lossy().into_owned();
+    let g = grid.to_string_lossy().into_owned();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--model", &m, "--rate", "0"], "--rate"),
+        (vec!["--model", &m, "--axes", "1,1"], "--axes"),
+        (vec!["--model", &m, "--deadzone", "1.5"], "--deadzone"),
+        (
+            vec!["--model", &m, "--velocity-limit", "-1"],
+            "--velocity-limit",
+        ),
+        (
+            vec!["--model", &m, "--joints", "a,b,c,d,e,f,g"],
+            "--velocity-limit",
+        ),
+        (vec!["--model", &m, "--urdf", &u], "--joints"),
+        (
+            vec!["--model", &m, "--urdf", "/nonexistent.urdf"],
+            "/nonexistent.urdf",
+        ),
+        (
+            vec!["--model", &m, "--command-topic", "not a topic"],
+            "--command-topic",
+        ),
+        (vec!["--model", &m, "--feedback", "telepathy"], "--feedback"),
+        (vec!["--model", &m, "--run-for", "-1"], "--run-for"),
+        (
+            vec!["--model", &m, "--domain", "300", "--run-for", "0.1"],
+            "--domain",
+        ),
+        (vec!["--model", &g], "--joints"),
+        (
+            vec!["--model", "/nonexistent.safetensors"],
+            "/nonexistent.safetensors",
+        ),
+    ];
+    for (args, named) in cases {
+        let out = Command::new(EXE)
+            .arg("ros2")
+            .args(&args)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(err.contains(named), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
