@@ -4,6 +4,7 @@
 //! see `cteleop --help`.
 
 mod generate;
+mod import;
 mod replay;
 mod reproduce;
 #[cfg(feature = "ros2")]
@@ -35,6 +36,8 @@ enum Command {
     Generate(generate::GenerateArgs),
     /// Serve calibrated sessions over HTTP + WebSocket, persisted in SQLite.
     Serve(serve::ServeArgs),
+    /// Convert a LeRobot dataset, a ROS 2 bag or a NumPy archive into a transitions CSV.
+    Import(import::ImportArgs),
     /// Drive a robot arm through ROS 2: Joy and JointState in, calibrated joint velocities out.
     #[cfg(feature = "ros2")]
     Ros2(Box<ros2::Ros2Args>),
@@ -47,6 +50,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate(args) => generate::run(args),
         Command::Train(args) => train::run(args),
         Command::Serve(args) => serve::run(args),
+        Command::Import(args) => import::run(args),
         #[cfg(feature = "ros2")]
         Command::Ros2(args) => ros2::run(*args),
     }

@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use conformal::MethodKind;
-use teleop_data::Transitions;
 use teleop_experiments::{
     ReplayOptions, load_replay_model, replay, replay_settings, write_json, write_trace,
 };
@@ -19,7 +18,8 @@ pub(crate) struct ReplayArgs {
     /// build with the `onnx` feature); give it once per member to replay an ensemble.
     #[arg(long = "model", required = true)]
     models: Vec<PathBuf>,
-    /// Transitions CSV (columns s*, u*, a*, optional ids, t and next_s*).
+    /// The recording: a transitions CSV (columns s*, u*, a*, optional ids, t and
+    /// next_s*), a LeRobot dataset, a ROS 2 bag or an .npz (see the recording options).
     #[arg(long)]
     data: PathBuf,
     /// Calibration method: acqr, acqr-paper, qr, qr-paper, split-cqr, dtaci, pid,
@@ -64,6 +64,8 @@ pub(crate) struct ReplayArgs {
     /// persistent-* method or calibrate split-cqr (ignored when --state resumes).
     #[arg(long)]
     warm_start: Option<PathBuf>,
+    #[command(flatten)]
+    recording: crate::import::RecordingArgs,
 }
 
 pub(crate) fn run(args: ReplayArgs) -> Result<()> {
@@ -88,7 +90,7 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         ..ReplayOptions::new(settings)
     };
     let model = load_replay_model(&args.models)?;
-    let mut data = Transitions::read_csv(&args.data)?;
+    let (_, mut data) = args.recording.read(&args.data)?;
     if let Some(g) = &args.group {
         data = data.filter_id("group", g)?;
     }
@@ -100,7 +102,7 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
                 .with_context(|| format!("{}: not a saved calibrator state", path.display()))?,
         );
     } else if let Some(path) = &args.warm_start {
-        let held_out = Transitions::read_csv(path)?;
+        let (_, held_out) = args.recording.read(path)?;
         // A point predictor is calibrated with the additive score.
         let score = match model.kind() {
             PredictorKind::Point => conformal::ScoreFunction::Additive,

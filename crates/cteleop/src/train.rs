@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use teleop_data::Transitions;
 use teleop_model::{
     ChainShape, ControllerConfig, TrainOptions, TrainingData, train_chain, train_controller,
     train_ensemble,
@@ -14,7 +13,7 @@ use teleop_model::{
 /// Arguments of `cteleop train`.
 #[derive(Debug, Args)]
 pub(crate) struct TrainArgs {
-    /// Training transitions CSV.
+    /// Training recording: a transitions CSV, a LeRobot dataset, a ROS 2 bag or an .npz.
     #[arg(long)]
     data: PathBuf,
     /// Output: a .safetensors file (quantile controller) or, with --ensemble, a folder.
@@ -66,6 +65,8 @@ pub(crate) struct TrainArgs {
     /// training and the scaling is folded into the first layer of the saved model).
     #[arg(long)]
     no_standardize: bool,
+    #[command(flatten)]
+    recording: crate::import::RecordingArgs,
 }
 
 pub(crate) fn run(args: TrainArgs) -> Result<()> {
@@ -83,7 +84,7 @@ pub(crate) fn run(args: TrainArgs) -> Result<()> {
             .lr_gamma(args.lr_gamma);
     }
     let options = options.check()?;
-    let data = Transitions::read_csv(&args.data)?;
+    let (_, data) = args.recording.read(&args.data)?;
     let d = data.dims();
     let s = args.state_dim.unwrap_or(d.state);
     let l = args.input_dim.unwrap_or(d.input);

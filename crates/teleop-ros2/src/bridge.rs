@@ -431,21 +431,19 @@ mod tests {
     use super::*;
     use crate::config::BridgeParams;
 
+    fn session(config: ControllerConfig, settings: SessionSettings) -> LocalSession {
+        let net = QuantileController::init(config, 3).unwrap_or_else(|e| panic!("{e}"));
+        let settings = settings.check().unwrap_or_else(|e| panic!("{e}"));
+        let net = ServedPredictor::Model(Arc::new(AnyController::from(net)));
+        LocalSession::Memory(Session::new(net, settings).unwrap_or_else(|e| panic!("{e}")))
+    }
+
     fn bridge(params: BridgeParams, beta: f64) -> Bridge {
-        let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 3)
-            .unwrap_or_else(|e| panic!("{e}"));
-        let settings = SessionSettings::new()
-            .method("pid".parse().unwrap_or_else(|e| panic!("{e:?}")))
-            .beta(beta)
-            .check()
-            .unwrap_or_else(|e| panic!("{e}"));
-        let session = Session::new(
-            ServedPredictor::Model(Arc::new(AnyController::from(net))),
-            settings,
-        )
-        .unwrap_or_else(|e| panic!("{e}"));
+        let method = "pid".parse().unwrap_or_else(|e| panic!("{e:?}"));
+        let settings = SessionSettings::new().method(method).beta(beta);
+        let live = session(ControllerConfig::PAPER_7DOF, settings);
         let config = params.check(7, 2).unwrap_or_else(|e| panic!("{e}"));
-        Bridge::new(config, LocalSession::Memory(session)).unwrap_or_else(|e| panic!("{e}"))
+        Bridge::new(config, live).unwrap_or_else(|e| panic!("{e}"))
     }
 
     fn joy(x: f32, button: i32) -> Joy {
@@ -629,22 +627,13 @@ mod tests {
 
     #[test]
     fn a_controller_of_another_shape_is_refused() {
-        let net = QuantileController::init(ControllerConfig::GRIDWORLD, 1)
-            .unwrap_or_else(|e| panic!("{e}"));
-        let settings = SessionSettings::new()
-            .check()
-            .unwrap_or_else(|e| panic!("{e}"));
-        let session = Session::new(
-            ServedPredictor::Model(Arc::new(AnyController::from(net))),
-            settings,
-        )
-        .unwrap_or_else(|e| panic!("{e}"));
+        let live = session(ControllerConfig::GRIDWORLD, SessionSettings::new());
         let params = BridgeParams {
             joints: vec!["x".into(), "y".into()],
             velocity_limits: vec![1.0; 2],
             ..Default::default()
         };
         let config = params.check(2, 2).unwrap_or_else(|e| panic!("{e}"));
-        assert!(Bridge::new(config, LocalSession::Memory(session)).is_err());
+        assert!(Bridge::new(config, live).is_err());
     }
 }

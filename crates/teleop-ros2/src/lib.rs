@@ -52,7 +52,8 @@ mod config;
 mod error;
 mod joints;
 mod joystick;
-pub mod messages;
+/// The ROS 2 messages, as serde structs (the crate `teleop-rosmsg`).
+pub use teleop_rosmsg as messages;
 #[cfg(feature = "ros2")]
 pub mod node;
 pub mod status;

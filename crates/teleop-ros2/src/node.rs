@@ -57,28 +57,26 @@ fn ros_name(topic: &str) -> Result<Name> {
     })
 }
 
+/// The DDS topic of the ROS topic `name` carrying `T`.
+fn topic<T: RosType>(node: &mut Node, name: &str) -> Result<ros2_client::dds::rustdds::Topic> {
+    node.create_topic(
+        &ros_name(name)?,
+        MessageTypeName::new(T::PACKAGE, T::NAME),
+        &QOS,
+    )
+    .map_err(dds)
+}
+
 fn subscribe<T: RosType + DeserializeOwned + 'static>(
     node: &mut Node,
-    topic: &str,
+    name: &str,
 ) -> Result<Subscription<T>> {
-    let t = node
-        .create_topic(
-            &ros_name(topic)?,
-            MessageTypeName::new(T::PACKAGE, T::NAME),
-            &QOS,
-        )
-        .map_err(dds)?;
+    let t = topic::<T>(node, name)?;
     node.create_subscription(&t, Some(QOS)).map_err(dds)
 }
 
-fn advertise<T: RosType + Serialize>(node: &mut Node, topic: &str) -> Result<Publisher<T>> {
-    let t = node
-        .create_topic(
-            &ros_name(topic)?,
-            MessageTypeName::new(T::PACKAGE, T::NAME),
-            &QOS,
-        )
-        .map_err(dds)?;
+fn advertise<T: RosType + Serialize>(node: &mut Node, name: &str) -> Result<Publisher<T>> {
+    let t = topic::<T>(node, name)?;
     node.create_publisher(&t, Some(QOS)).map_err(dds)
 }
 

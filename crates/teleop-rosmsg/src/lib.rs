@@ -1,4 +1,7 @@
-//! The ROS 2 messages the bridge reads and writes, as plain serde structs.
+//! # teleop-rosmsg
+//!
+//! The ROS 2 messages conformal-teleop reads and writes (the ROS 2 bridge on
+//! DDS, the importer from bags), as plain serde structs.
 //!
 //! ROS 2 sends a message as CDR (XCDR1) of its fields in the order of the
 //! `.msg` file, so each struct here lists the fields of its `.msg` in that
