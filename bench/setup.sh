@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Creates bench/.venv and installs the Python reference's dependencies (numpy, torch, and
-# onnx, onnxruntime, onnxscript for the ONNX side) from PyPI.
+# Creates bench/.venv and installs the Python reference's dependencies (numpy, torch,
+# onnx, onnxruntime, onnxscript for the ONNX side, pandas and pyarrow for the LeRobot import)
+# from PyPI.
 # Not run by CI. Usage: bench/setup.sh            (plain `pip install torch`)
 #                       TORCH_CPU_ONLY=1 bench/setup.sh
 # Plain `pip install torch` from PyPI pulls the CUDA build and its nvidia-* wheels: measured
@@ -28,6 +29,8 @@ fi
 # The ONNX side: the exporter of tests/fixtures/onnx/export.py and onnxruntime for
 # `bench/compare.sh onnx`.
 "${pip[@]}" install onnx onnxruntime onnxscript
+# pandas and pyarrow: the other side of bench/lerobot_bench.py.
+"${pip[@]}" install pandas pyarrow
 "$venv/bin/python" - <<'PY'
 import numpy, onnxruntime, torch
 print(f"numpy {numpy.__version__}, torch {torch.__version__}, "

@@ -3,7 +3,6 @@
 //! one file per episode; v3.0: several episodes per file). Only the mapped
 //! features are read; video and image features are left out with a notice.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use arrow_array::cast::AsArray;
@@ -148,6 +147,35 @@ fn integers(file: &Path, name: &str, col: &ArrayRef, out: &mut Vec<i64>) -> Resu
     Ok(())
 }
 
+/// One batch's columns, row-major.
+#[derive(Default)]
+struct Batch {
+    state: Vec<f64>,
+    input: Vec<f64>,
+    action: Vec<f64>,
+    episode: Vec<i64>,
+    frame: Vec<i64>,
+}
+
+impl Batch {
+    fn clear(&mut self) {
+        self.state.clear();
+        self.input.clear();
+        self.action.clear();
+        self.episode.clear();
+        self.frame.clear();
+    }
+}
+
+/// A row waiting for the next one of its episode.
+struct Row {
+    id: String,
+    episode: i64,
+    t: u64,
+    state: Vec<f64>,
+    input: Vec<f64>,
+}
+
 /// Reads a LeRobot dataset folder into transitions (ids: `episode`, the
 /// episode index; `t`: the frame index).
 pub fn read_lerobot(
@@ -235,16 +263,25 @@ pub fn read_lerobot(
     if mapping.action_source == ActionSource::Feature {
         wanted.push(mapping.action.clone());
     }
-    let (mut st, mut inp, mut act, mut ep, mut frame) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut b = TransitionsBuilder::new(&["episode"], s, l, a, 0);
+    // Rows go into the table batch by batch: a batch's columns, then its rows. With
+    // `NextState` a row waits for the next one (its action is their difference).
+    let mut batch_rows = Batch::default();
+    let mut waiting: Option<Row> = None;
+    let mut id = String::new();
+    let mut last_ep = None;
     for file in &files {
         let corrupt = |e: parquet::errors::ParquetError| Error::Corrupt {
             path: file.clone(),
             format: "parquet",
             reason: e.to_string(),
         };
-        let f = File::open(file).map_err(|e| Error::io(file, e))?;
-        let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(corrupt)?;
+        // Read whole: parquet reads a `File` by cloning its handle for every column
+        // chunk (a dup, a seek and a close each), measured at about a tenth of the
+        // import of a 1-million-frame dataset.
+        let bytes = bytes::Bytes::from(std::fs::read(file).map_err(|e| Error::io(file, e))?);
+        let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(corrupt)?;
+        b.reserve(usize::try_from(builder.metadata().file_metadata().num_rows()).unwrap_or(0));
         let fields = builder.schema().fields().clone();
         let mut roots = Vec::new();
         for w in &wanted {
@@ -286,47 +323,69 @@ pub fn read_lerobot(
                         available: String::new(),
                     })
             };
-            floats(file, &mapping.state, &col(&mapping.state)?, s, &mut st)?;
-            floats(file, &mapping.input, &col(&mapping.input)?, l, &mut inp)?;
+            let r = &mut batch_rows;
+            r.clear();
+            floats(file, &mapping.state, &col(&mapping.state)?, s, &mut r.state)?;
+            floats(file, &mapping.input, &col(&mapping.input)?, l, &mut r.input)?;
             if mapping.action_source == ActionSource::Feature {
-                floats(file, &mapping.action, &col(&mapping.action)?, a, &mut act)?;
+                floats(
+                    file,
+                    &mapping.action,
+                    &col(&mapping.action)?,
+                    a,
+                    &mut r.action,
+                )?;
             }
-            integers(file, &mapping.episode, &col(&mapping.episode)?, &mut ep)?;
-            integers(file, "frame_index", &col("frame_index")?, &mut frame)?;
+            integers(
+                file,
+                &mapping.episode,
+                &col(&mapping.episode)?,
+                &mut r.episode,
+            )?;
+            integers(file, "frame_index", &col("frame_index")?, &mut r.frame)?;
+            for i in 0..r.episode.len() {
+                let (e, f) = (r.episode[i], r.frame[i]);
+                let t = u64::try_from(f)
+                    .map_err(|_| bad(file, "frame_index", format!("{f} is negative")))?;
+                if last_ep != Some(e) {
+                    id = e.to_string();
+                    last_ep = Some(e);
+                }
+                let state = &r.state[i * s..(i + 1) * s];
+                let input = &r.input[i * l..(i + 1) * l];
+                match mapping.action_source {
+                    ActionSource::Feature => {
+                        b.push(
+                            &[id.as_str()],
+                            t,
+                            state,
+                            input,
+                            &r.action[i * a..(i + 1) * a],
+                            &[],
+                        )?;
+                    }
+                    ActionSource::NextState => {
+                        if let Some(w) = waiting.take()
+                            && w.episode == e
+                        {
+                            let action: Vec<f64> = state
+                                .iter()
+                                .zip(&w.state)
+                                .map(|(n, c)| wrap_angle(n - c))
+                                .collect();
+                            b.push(&[w.id.as_str()], w.t, &w.state, &w.input, &action, &[])?;
+                        }
+                        waiting = Some(Row {
+                            id: id.clone(),
+                            episode: e,
+                            t,
+                            state: state.to_vec(),
+                            input: input.to_vec(),
+                        });
+                    }
+                }
+            }
         }
-    }
-    let rows = ep.len();
-    let mut b = TransitionsBuilder::new(&["episode"], s, l, a, 0);
-    let mut next_state = vec![0.0; s];
-    for i in 0..rows {
-        let state = &st[i * s..(i + 1) * s];
-        let action: &[f64] = match mapping.action_source {
-            ActionSource::Feature => &act[i * a..(i + 1) * a],
-            ActionSource::NextState => {
-                if i + 1 >= rows || ep[i + 1] != ep[i] {
-                    continue;
-                }
-                for (k, n) in next_state.iter_mut().enumerate() {
-                    *n = wrap_angle(st[(i + 1) * s + k] - state[k]);
-                }
-                &next_state
-            }
-        };
-        let t = u64::try_from(frame[i]).map_err(|_| {
-            bad(
-                root,
-                "frame_index",
-                format!("row {i}: {} is negative", frame[i]),
-            )
-        })?;
-        b.push(
-            &[&ep[i].to_string()],
-            t,
-            state,
-            &inp[i * l..(i + 1) * l],
-            action,
-            &[],
-        )?;
     }
     Ok(b.build())
 }

@@ -373,3 +373,27 @@ fn without_the_feature_a_lerobot_dataset_is_refused_with_the_way_to_read_it() {
         .unwrap_or_default();
     assert!(e.contains("--features lerobot"), "{e}");
 }
+
+#[cfg(feature = "lerobot")]
+#[test]
+fn a_lerobot_action_can_be_the_next_state_minus_this_one() {
+    let mut m = Mappings::default();
+    m.lerobot.action_source = teleop_import::ActionSource::NextState;
+    let got = read_recording(&fixtures().join("lerobot_v3.0"), None, &m)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .transitions;
+    let want = expected();
+    // The last frame of each of the 3 episodes has no next.
+    assert_eq!(got.len(), want.len() - 3);
+    let mut j = 0;
+    for i in 0..want.len() {
+        if i + 1 == want.len() || want.ids(i + 1) != want.ids(i) {
+            continue;
+        }
+        for (g, w) in got.action(j).iter().zip(want.action(i)) {
+            // float32 states: their difference is the recorded one to f32 rounding.
+            assert!((g - w).abs() < 1e-6, "row {i}: {g} vs {w}");
+        }
+        j += 1;
+    }
+}

@@ -76,10 +76,15 @@ impl TransitionsBuilder {
         check("input", input, d.input)?;
         check("action", action, d.action)?;
         check("next_state", next_state, d.next_state)?;
-        let ids: Vec<String> = ids.iter().map(|s| s.to_string()).collect();
         self.table
-            .push_unchecked(&ids, t, state, input, action, next_state);
+            .push_unchecked(ids, t, state, input, action, next_state);
         Ok(())
+    }
+
+    /// Makes room for `rows` more rows (a reader that knows how many saves
+    /// the reallocations).
+    pub fn reserve(&mut self, rows: usize) {
+        self.table.reserve(rows);
     }
 
     /// Number of rows pushed so far.

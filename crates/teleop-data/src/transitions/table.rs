@@ -64,21 +64,32 @@ impl Transitions {
     }
 
     /// Appends one row whose widths the caller has checked.
-    pub(super) fn push_unchecked(
+    pub(super) fn push_unchecked<S: AsRef<str>>(
         &mut self,
-        ids: &[String],
+        ids: &[S],
         t: u64,
         state: &[f64],
         input: &[f64],
         action: &[f64],
         next_state: &[f64],
     ) {
-        self.ids.extend(ids.iter().cloned());
+        self.ids.extend(ids.iter().map(|s| s.as_ref().to_owned()));
         self.t.push(t);
         self.states.extend_from_slice(state);
         self.inputs.extend_from_slice(input);
         self.actions.extend_from_slice(action);
         self.next_states.extend_from_slice(next_state);
+    }
+
+    /// Room for `rows` more rows.
+    pub(super) fn reserve(&mut self, rows: usize) {
+        let d = self.dims;
+        self.ids.reserve(rows * self.id_columns.len());
+        self.t.reserve(rows);
+        self.states.reserve(rows * d.state);
+        self.inputs.reserve(rows * d.input);
+        self.actions.reserve(rows * d.action);
+        self.next_states.reserve(rows * d.next_state);
     }
 
     /// Where the table came from (the file path, or `<memory>`).
