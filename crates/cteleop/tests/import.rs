@@ -104,7 +104,7 @@ fn train_takes_a_recording_and_bad_ones_are_refused_by_name() {
     let bag = fixtures().join("recordings/bag_mcap");
     for (args, says) in [
         (vec!["--bag-joy-topic", "/spacenav"], "/spacenav"),
-        (vec!["--bag-rate", "0"], "--rate"),
+        (vec!["--bag-rate", "0"], "--bag-rate"),
         (vec!["--bag-gap", "-1"], "--bag-gap"),
         (vec!["--from", "hdf5"], "--from"),
     ] {
@@ -119,4 +119,67 @@ fn train_takes_a_recording_and_bad_ones_are_refused_by_name() {
         assert!(!o.status.success() && err.contains(says), "{args:?}: {err}");
         assert!(!dir.path().join("x.csv").exists(), "nothing written");
     }
+}
+
+#[path = "../../teleop-server/tests/support/mod.rs"]
+mod support;
+
+#[test]
+fn the_label_page_lists_and_opens_single_file_recordings_and_never_echoes_a_broken_one() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let data = dir.path().join("data");
+    std::fs::create_dir(&data).unwrap_or_else(|e| panic!("{e}"));
+    let rec = fixtures().join("recordings");
+    for (from, to) in [
+        ("demos.npz", "demos.npz"),
+        ("bag_mcap/bag_mcap.mcap", "bag.mcap"),
+        ("bag_sqlite3/bag_sqlite3.db3", "bag.db3"),
+    ] {
+        std::fs::copy(rec.join(from), data.join(to)).unwrap_or_else(|e| panic!("{e}"));
+    }
+    std::fs::write(data.join("broken.npz"), b"PK\x03\x04TOP-SECRET-BYTES")
+        .unwrap_or_else(|e| panic!("{e}"));
+    let db = dir.path().join("s.db");
+    let server = support::spawn_serve(
+        EXE,
+        &[
+            "--data".as_ref(),
+            data.as_os_str(),
+            "--db".as_ref(),
+            db.as_os_str(),
+            "--models".as_ref(),
+            dir.path().as_os_str(),
+        ],
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let (st, catalog) = support::http_json(server.addr, "GET", "/v1/ui/catalog", &Value::Null);
+    assert_eq!(st, 200);
+    let names: Vec<&str> = catalog["data"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|d| d["name"].as_str()).collect())
+        .unwrap_or_default();
+    for n in ["demos.npz", "bag.mcap", "bag.db3"] {
+        assert!(names.contains(&n), "{n} listed: {names:?}");
+        let (st, t) = support::http_json(
+            server.addr,
+            "GET",
+            &format!("/v1/ui/trajectory?path={n}"),
+            &Value::Null,
+        );
+        assert_eq!(st, 200, "{n}: {t}");
+        assert_eq!(t["rows"].as_array().map(Vec::len), Some(180), "{n}");
+        assert_eq!(t["state_dim"], 7);
+    }
+    let (st, body) = support::http(
+        server.addr,
+        "GET",
+        "/v1/ui/trajectory?path=broken.npz",
+        "",
+        &[],
+    );
+    assert_eq!(st, 422, "{body}");
+    assert!(
+        !body.contains("TOP-SECRET") && !body.contains(&*data.to_string_lossy()),
+        "{body}"
+    );
 }

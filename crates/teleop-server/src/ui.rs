@@ -6,7 +6,7 @@
 //! | `GET /v1/ui/catalog` | environments (maps, goals, mug), controllers found under the model folders with their dimensions, transitions CSVs found under the data folders, calibration methods |
 //! | `POST /v1/ui/fk` `{"joints":[7]}` | `{"links":[[x,y,z]; 9],"ee":[x,y,z]}`: base, joint frames and end effector of the Gen3 |
 //! | `POST /v1/ui/intent` `{"joints":[7],"target":[x,y,z],"step":m}` | `{"action":[7]}`: the damped-least-squares joint step moving the end effector `step` metres straight towards `target` (orientation kept): the action a person heading for that target intends |
-//! | `GET /v1/ui/trajectory?path=FILE.csv` | the transitions of a CSV (rows of `ids`, `t`, `state`, `input`, `action`, `next_state`) |
+//! | `GET /v1/ui/trajectory?path=FILE` | the transitions of a recording in the data folder: a CSV, or an `.npz`, `.mcap` or `.db3` through `teleop-import` (rows of `ids`, `t`, `state`, `input`, `action`, `next_state`) |
 //! | `POST /v1/ui/labels` | writes a labelled transitions CSV and its per-query cost file into the labels folder |
 //! | `GET /v1/ui/labels/cost` | the labeling-cost table, one row per person |
 //!
@@ -168,9 +168,10 @@ fn catalog_json(s: &UiState) -> Value {
             }));
         }
     }
-    let data: Vec<Value> = s
-        .data
-        .list("csv", 3)
+    let data: Vec<Value> = RECORDING_EXTENSIONS
+        .iter()
+        .flat_map(|ext| s.data.list(ext, 3))
+        .collect::<Vec<_>>()
         .into_iter()
         .map(|(path, shown)| json!({"path": path.to_string_lossy(), "name": shown}))
         .collect();
@@ -327,20 +328,58 @@ fn data_problem(e: &teleop_data::Error) -> String {
     }
 }
 
+/// The files the data folder's recordings may be: our CSV, and the
+/// single-file recordings `teleop-import` reads (a NumPy archive, a ROS 2
+/// bag's MCAP or SQLite storage file).
+const RECORDING_EXTENSIONS: [&str; 4] = ["csv", "npz", "mcap", "db3"];
+
+/// What went wrong reading a recording, naming only what the importer was
+/// asked for (the array, topic or joint), never the file's own contents.
+fn recording_problem(e: &teleop_import::Error) -> String {
+    use teleop_import::Error as E;
+    match e {
+        E::Missing { kind, name, .. } => format!("no {kind} {name:?}"),
+        E::Bad { kind, name, .. } => format!("{kind} {name:?} has the wrong type, shape or values"),
+        E::Corrupt { format, .. } => format!("damaged, or not {format}"),
+        E::Table(t) => data_problem(t),
+        _ => "not a recording this server reads".into(),
+    }
+}
+
 fn trajectory_json(s: &UiState, given: &str) -> Result<String> {
     let real = s.data.resolve(given)?;
-    if real.extension().is_none_or(|e| e != "csv") {
+    let ext = real.extension().and_then(|e| e.to_str()).unwrap_or("");
+    if !RECORDING_EXTENSIONS.contains(&ext) {
         return Err(s
             .data
             .refuse(given, FileProblem::WrongExtension { expected: "csv" }));
     }
     let reader = s.data.open(&real, given, s.max_data_bytes)?;
-    let t = Transitions::from_reader_limited(given, reader, s.max_data_rows).map_err(|e| {
-        Error::InvalidData {
-            given: given.to_owned(),
-            reason: data_problem(&e),
+    let t = if ext == "csv" {
+        Transitions::from_reader_limited(given, reader, s.max_data_rows).map_err(|e| {
+            Error::InvalidData {
+                given: given.to_owned(),
+                reason: data_problem(&e),
+            }
+        })?
+    } else {
+        // Checked above as a regular file within the size limit; the importers
+        // read it by path (an archive and a database need to seek).
+        drop(reader);
+        let t = teleop_import::read_recording(&real, None, &teleop_import::Mappings::default())
+            .map_err(|e| Error::InvalidData {
+                given: given.to_owned(),
+                reason: recording_problem(&e),
+            })?
+            .transitions;
+        if t.len() > s.max_data_rows {
+            return Err(Error::InvalidData {
+                given: given.to_owned(),
+                reason: format!("more than {} rows", s.max_data_rows),
+            });
         }
-    })?;
+        t
+    };
     let rows: Vec<Row<'_>> = (0..t.len())
         .map(|i| Row {
             ids: t.ids(i),
