@@ -23,8 +23,6 @@ const MAX_INFO_BYTES: u64 = 16 << 20;
 #[derive(Debug, Deserialize)]
 struct Info {
     codebase_version: String,
-    #[serde(default)]
-    fps: Option<f64>,
     features: std::collections::BTreeMap<String, Feature>,
 }
 
@@ -245,7 +243,6 @@ pub fn read_lerobot(
         ActionSource::Feature => width(&mapping.action)?,
         ActionSource::NextState => s,
     };
-    let _ = info.fps;
     let mut files = Vec::new();
     parquet_files(&root.join("data"), &mut files)?;
     if files.is_empty() {

@@ -124,6 +124,8 @@ pub fn read_recording(
     mappings: &Mappings,
 ) -> Result<Imported> {
     let format = format.unwrap_or_else(|| Format::detect(path));
+    // Only the LeRobot reader has notices so far.
+    #[cfg_attr(not(feature = "lerobot"), allow(unused_mut))]
     let mut notices = Vec::new();
     let transitions = match format {
         Format::Csv => Transitions::read_csv(path)?,
@@ -140,7 +142,6 @@ pub fn read_recording(
             });
         }
     };
-    notices.shrink_to_fit();
     Ok(Imported {
         format,
         transitions,

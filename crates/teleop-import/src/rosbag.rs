@@ -37,8 +37,10 @@ enum Which {
     JointState,
 }
 
-/// A raw message: its topic, receive time (ns) and CDR bytes.
+/// A raw message: the storage file it is in (an index into the bag's
+/// files), its topic, receive time (ns) and CDR bytes.
 struct Raw {
+    file: usize,
     which: Which,
     time: u64,
     data: Vec<u8>,
@@ -108,7 +110,12 @@ fn check_type(file: &Path, topic: &str, w: Which, ty: &str) -> Result<()> {
 
 /// The messages of the two topics in an SQLite (`.db3`) storage file, and
 /// every topic name the file has.
-fn read_sqlite(file: &Path, mapping: &BagMapping, out: &mut Vec<Raw>) -> Result<Vec<String>> {
+fn read_sqlite(
+    file: &Path,
+    index: usize,
+    mapping: &BagMapping,
+    out: &mut Vec<Raw>,
+) -> Result<Vec<String>> {
     let corrupt = |e: rusqlite::Error| Error::Corrupt {
         path: file.to_path_buf(),
         format: "rosbag2 SQLite storage",
@@ -145,6 +152,7 @@ fn read_sqlite(file: &Path, mapping: &BagMapping, out: &mut Vec<Raw>) -> Result<
         };
         let time: i64 = row.get(1).map_err(corrupt)?;
         out.push(Raw {
+            file: index,
             which: w,
             time: u64::try_from(time).unwrap_or(0),
             data: row.get(2).map_err(corrupt)?,
@@ -155,7 +163,12 @@ fn read_sqlite(file: &Path, mapping: &BagMapping, out: &mut Vec<Raw>) -> Result<
 
 /// The messages of the two topics in an MCAP storage file, and every topic
 /// name the file has.
-fn read_mcap(file: &Path, mapping: &BagMapping, out: &mut Vec<Raw>) -> Result<Vec<String>> {
+fn read_mcap(
+    file: &Path,
+    index: usize,
+    mapping: &BagMapping,
+    out: &mut Vec<Raw>,
+) -> Result<Vec<String>> {
     let bytes = std::fs::read(file).map_err(|e| Error::io(file, e))?;
     let corrupt = |e: mcap::McapError| Error::Corrupt {
         path: file.to_path_buf(),
@@ -186,6 +199,7 @@ fn read_mcap(file: &Path, mapping: &BagMapping, out: &mut Vec<Raw>) -> Result<Ve
             });
         }
         out.push(Raw {
+            file: index,
             which: w,
             time: m.log_time,
             data: m.data.into_owned(),
@@ -228,7 +242,7 @@ pub fn read_bag(path: &Path, mapping: &BagMapping) -> Result<Transitions> {
     let mut raw = Vec::new();
     let mut topics = Vec::new();
     let files = storage_files(path)?;
-    for file in &files {
+    for (index, file) in files.iter().enumerate() {
         let meta = std::fs::metadata(file).map_err(|e| Error::io(file, e))?;
         if meta.len() > MAX_BAG_BYTES {
             return Err(Error::UnknownFormat {
@@ -240,12 +254,11 @@ pub fn read_bag(path: &Path, mapping: &BagMapping) -> Result<Transitions> {
             });
         }
         let names = match file.extension().and_then(|e| e.to_str()) {
-            Some("mcap") => read_mcap(file, mapping, &mut raw)?,
-            _ => read_sqlite(file, mapping, &mut raw)?,
+            Some("mcap") => read_mcap(file, index, mapping, &mut raw)?,
+            _ => read_sqlite(file, index, mapping, &mut raw)?,
         };
         topics.extend(names);
     }
-    let first = &files[0];
     for (w, topic) in [
         (Which::Joy, &mapping.joy_topic),
         (Which::JointState, &mapping.joint_states_topic),
@@ -267,32 +280,33 @@ pub fn read_bag(path: &Path, mapping: &BagMapping) -> Result<Transitions> {
     let mut states: Vec<(u64, Vec<f64>)> = Vec::new();
     let mut joints = mapping.joints.clone();
     for r in &raw {
+        let file = &files[r.file];
         match r.which {
             Which::Joy => {
                 let topic = &mapping.joy_topic;
                 let k = joys.len();
-                let m: Joy = decode(first, topic, k, &r.data)?;
+                let m: Joy = decode(file, topic, k, &r.data)?;
                 let mut u = Vec::with_capacity(mapping.axes.len());
                 for &a in &mapping.axes {
                     let v = m.axes.get(a).copied().ok_or_else(|| Error::Bad {
-                        path: first.clone(),
+                        path: file.clone(),
                         kind: "message",
                         name: topic.clone(),
                         reason: format!("message {k}: {} axes, axis {a} is mapped", m.axes.len()),
                     })?;
                     u.push(f64::from(v));
                 }
-                monotonic(first, topic, &joys, r.time)?;
+                monotonic(file, topic, &joys, r.time)?;
                 joys.push((r.time, u));
             }
             Which::JointState => {
                 let topic = &mapping.joint_states_topic;
                 let k = states.len();
-                let m: JointState = decode(first, topic, k, &r.data)?;
+                let m: JointState = decode(file, topic, k, &r.data)?;
                 let names = joints.get_or_insert_with(|| m.name.clone());
                 if m.name.len() != m.position.len() {
                     return Err(Error::Bad {
-                        path: first.clone(),
+                        path: file.clone(),
                         kind: "message",
                         name: topic.clone(),
                         reason: format!(
@@ -309,7 +323,7 @@ pub fn read_bag(path: &Path, mapping: &BagMapping) -> Result<Transitions> {
                         .iter()
                         .position(|n| n == j)
                         .ok_or_else(|| Error::Missing {
-                            path: first.clone(),
+                            path: file.clone(),
                             kind: "joint",
                             name: j.clone(),
                             available: format!(
@@ -319,7 +333,7 @@ pub fn read_bag(path: &Path, mapping: &BagMapping) -> Result<Transitions> {
                         })?;
                     q.push(m.position[i]);
                 }
-                monotonic(first, topic, &states, r.time)?;
+                monotonic(file, topic, &states, r.time)?;
                 states.push((r.time, q));
             }
         }

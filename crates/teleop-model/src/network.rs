@@ -523,6 +523,19 @@ impl ForwardScratch {
     }
 }
 
+/// How many rows of `width` network inputs `x` holds (row-major), or
+/// [`Error::RaggedRows`].
+pub(crate) fn input_rows(x: &[f32], width: usize) -> Result<usize> {
+    if width == 0 || !x.len().is_multiple_of(width) {
+        return Err(Error::RaggedRows {
+            what: "network input rows",
+            len: x.len(),
+            width,
+        });
+    }
+    Ok(x.len() / width)
+}
+
 /// A network: a plain struct with a forward pass over one flat `f32` row.
 pub trait Model {
     /// Input width.
@@ -536,14 +549,7 @@ pub trait Model {
     /// `rows * out_dim` values. Gives exactly the same numbers as [`Model::forward`] per row.
     fn forward_rows(&self, x: &[f32]) -> Result<Vec<f32>> {
         let (i, o) = (self.in_dim(), self.out_dim());
-        if i == 0 || !x.len().is_multiple_of(i) {
-            return Err(Error::RaggedRows {
-                what: "network input rows",
-                len: x.len(),
-                width: i,
-            });
-        }
-        let rows = x.len() / i;
+        let rows = input_rows(x, i)?;
         let mut out = vec![0.0; rows * o];
         let mut scratch = ForwardScratch::default();
         for (xr, yr) in x.chunks_exact(i).zip(out.chunks_exact_mut(o)) {

@@ -171,8 +171,6 @@ fn catalog_json(s: &UiState) -> Value {
     let data: Vec<Value> = RECORDING_EXTENSIONS
         .iter()
         .flat_map(|ext| s.data.list(ext, 3))
-        .collect::<Vec<_>>()
-        .into_iter()
         .map(|(path, shown)| json!({"path": path.to_string_lossy(), "name": shown}))
         .collect();
     let goals: Vec<Value> = [Goal::Blue, Goal::Red]

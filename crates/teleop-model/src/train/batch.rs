@@ -6,8 +6,8 @@
 //! [`Mlp::forward_into`]'s by rounding (a test bounds the difference); the
 //! control loop keeps the exact pass.
 
-use crate::error::{Error, Result};
-use crate::network::{Activation, Mlp};
+use crate::error::Result;
+use crate::network::{Activation, Mlp, input_rows};
 
 use super::kernels::{CHUNK_ROWS, Epilogue, Packed, RB, ROW_PAD, STRIDE, dense};
 
@@ -15,14 +15,7 @@ use super::kernels::{CHUNK_ROWS, Epilogue, Packed, RB, ROW_PAD, STRIDE, dense};
 /// `out` (row-major, `mlp.out_dim()` wide), one chunk of rows at a time.
 pub fn forward_rows_fast(mlp: &Mlp, x: &[f32], out: &mut Vec<f32>) -> Result<()> {
     let (iw, ow) = (mlp.in_dim(), mlp.out_dim());
-    if iw == 0 || !x.len().is_multiple_of(iw) {
-        return Err(Error::RaggedRows {
-            what: "network input rows",
-            len: x.len(),
-            width: iw,
-        });
-    }
-    let rows = x.len() / iw;
+    let rows = input_rows(x, iw)?;
     let layers = mlp.layers();
     let packed: Vec<Packed> = layers
         .iter()
