@@ -237,6 +237,15 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         ]);
         assert!(md.contains("Leave one scheme out"));
         assert!(md.contains("On the authors' data"));
+        // The web UI's default method is the one the cold-start measurement
+        // picks on both data sets (its table is in the report).
+        assert_eq!(
+            results["live_default"]["chosen"],
+            teleop_session::LIVE_DEFAULT_METHOD.name(),
+            "{}",
+            results["live_default"]
+        );
+        assert!(md.contains("The method a live session starts with"));
     }
     for name in expected {
         let svg =

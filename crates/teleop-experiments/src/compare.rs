@@ -204,7 +204,7 @@ pub fn pool(
     })
 }
 
-fn read_data(path: &Path, group: Option<&str>) -> Result<Transitions> {
+pub(crate) fn read_data(path: &Path, group: Option<&str>) -> Result<Transitions> {
     let mut data =
         Transitions::read_csv(path).with_context(|| format!("reading {}", path.display()))?;
     if let Some(g) = group {

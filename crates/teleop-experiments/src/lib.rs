@@ -11,6 +11,8 @@
 //!   `report.html`, `report.md`, `results.json` and figures.
 //! - [`compare`] replays recorded runs with every calibration method side by
 //!   side ([`paper_compare_runs`] lists the authors' runs) and [`pool`]s them.
+//! - [`measure_live_default`] picks the method a live session starts with
+//!   (the web UI's default) from cold-start replays of ours and the authors' runs.
 #![deny(missing_docs)]
 
 mod compare;
@@ -18,6 +20,7 @@ mod error_test;
 mod figures;
 mod findings;
 mod keys;
+mod live_default;
 mod order_stats;
 mod paper_data;
 mod paper_tables;
@@ -35,6 +38,9 @@ pub use compare::{
 pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests};
 pub use findings::{Evidence, Finding, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
+pub use live_default::{
+    CANDIDATES, COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS, measure as measure_live_default,
+};
 pub use order_stats::{median, quantile};
 pub use paper_data::{
     PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, WeightFormat, find_paper_data,

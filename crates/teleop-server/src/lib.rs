@@ -47,6 +47,7 @@ mod listener;
 mod model;
 pub mod openapi;
 pub mod protocol;
+pub mod query;
 mod server;
 mod sessions;
 mod store;

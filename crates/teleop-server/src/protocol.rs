@@ -7,6 +7,8 @@ use conformal::Step;
 use serde::{Deserialize, Serialize};
 use teleop_session::{Decision, SessionSettings};
 
+use crate::query::{IntentSource, QueryAnswer};
+
 /// `POST /v1/sessions`: create or open the session of `user` with the
 /// controller at `model`, or (`"predictor": "client"`) with the client's own
 /// predictions of `action_dim` values. Omitted settings take the stored
@@ -139,6 +141,14 @@ pub struct FeedbackRequest {
     pub t: Option<u64>,
     /// The action the person intended, `A` values.
     pub action: Vec<f64>,
+    /// Where `action` came from, kept in the step log (`decided`, `person`
+    /// or `query`; omitted: not stated).
+    #[serde(default)]
+    pub source: Option<IntentSource>,
+    /// The answer to the ask-for-help query this step raised, and its cost
+    /// in seconds; implies the source `query`.
+    #[serde(default)]
+    pub query: Option<QueryAnswer>,
 }
 
 /// Reply to a decide request: `{"type": "decision", "seq": .., "t": ..,

@@ -32,6 +32,7 @@ use crate::protocol::{
     PredictorSource, SessionReply, StepReply,
 };
 use crate::sessions::{Live, LiveSessions};
+use crate::query::{QueriesReply, StepOrigin};
 use crate::store::{Checkpointer, Durability, ModelHandle, Store};
 
 /// The server's state shared by every request.
@@ -298,6 +299,8 @@ impl App {
         if l.broken {
             return Err(broken());
         }
+        let origin = StepOrigin::new(req.source, req.query.clone())
+            .map_err(|e| ApiError::from(e).seq(req.seq))?;
         if let Some(t) = req.t {
             match l.session.pending() {
                 None => {
@@ -328,7 +331,7 @@ impl App {
                 return Err(e.seq(req.seq));
             }
         };
-        if let Err(e) = store.commit_step(l.id, &l.session) {
+        if let Err(e) = store.commit_step_from(l.id, &l.session, &origin) {
             // Not acknowledged: return to the last committed state.
             match store.resume(l.id, &l.model) {
                 Ok(s) => l.session = s,
@@ -533,6 +536,14 @@ pub(crate) async fn transitions(
         .into_response())
 }
 
+/// The session's ask-for-help queries: how many, per step, their cost in seconds, and where every step's intended action came from.
+#[utoipa::path(get, path = "/v1/sessions/{id}/queries", tag = "sessions", params(("id" = i64, Path, description = "session id")),
+    responses((status = 200, body = QueriesReply), (status = 404, body = ErrorReply)))]
+pub(crate) async fn queries(State(app): State<Arc<App>>, UrlPath(id): UrlPath<i64>) -> ApiResult {
+    let reply = read_db(&app, move |s| s.queries(id)).await?;
+    Ok(json_response(StatusCode::OK, to_json(&reply)?))
+}
+
 /// The WebSocket stream: `ClientMessage`s in (decide, feedback), `DecisionReply`, `StepReply` or `ErrorReply` out.
 #[utoipa::path(get, path = "/v1/sessions/{id}/stream", tag = "control", params(("id" = i64, Path, description = "session id")),
     responses((status = 101, description = "WebSocket upgrade; text messages are `ClientMessage` in, `DecisionReply` / `StepReply` / `ErrorReply` out"),
@@ -659,6 +670,7 @@ fn router(app: Arc<App>, guard_state: Arc<Guard>) -> Router {
         .route("/v1/sessions/{id}/decide", post(decide))
         .route("/v1/sessions/{id}/feedback", post(feedback))
         .route("/v1/sessions/{id}/transitions.csv", get(transitions))
+        .route("/v1/sessions/{id}/queries", get(queries))
         .route("/v1/sessions/{id}/stream", get(stream))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(app.clone());

@@ -1,13 +1,18 @@
 //! Per-user calibration persisted in SQLite: a step log plus periodic
 //! calibrator snapshots.
 //!
-//! Layout (schema version 1):
+//! Layout (schema version 3; a version 2 file is migrated on open by adding
+//! `steps.source` and `queries`):
 //!
 //! - `sessions(id, user, model, model_hash, action_dim, settings, created_ms)`,
 //!   unique on `(user, model)`: one session per user and controller.
 //! - `steps(session, n, state, input, lower, mean, upper, truth, err, alpha,
-//!   lambda, uncertainty, flagged)`: one row per acknowledged feedback.
-//!   Vectors are little-endian `f64` blobs, so they read back bit for bit.
+//!   lambda, uncertainty, flagged, source)`: one row per acknowledged
+//!   feedback; `source` is where the intended action came from
+//!   ([`IntentSource`], `NULL` when the client did not say). Vectors are
+//!   little-endian `f64` blobs, so they read back bit for bit.
+//! - `queries(session, n, answer, seconds)`: the ask-for-help query answered
+//!   at step `n` ([`crate::query`]).
 //! - `snapshots(session, n, state)`: the calibrator's serde state (JSON)
 //!   after `n` steps, rewritten every [`Store::snapshot_every`] steps.
 //!
@@ -41,6 +46,10 @@ use teleop_model::Predictor;
 use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::error::{Error, Result};
+use crate::query::{
+    IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, StepOrigin,
+    summarize,
+};
 pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor};
 
 /// A live session of the server: the quantile controller shared by every
@@ -176,8 +185,25 @@ pub fn check_compatible(
     })
 }
 
-/// The schema this version writes; an older file is refused, not migrated.
-const SCHEMA_VERSION: i64 = 2;
+/// The schema this version writes; version 2 is migrated
+/// ([`MIGRATE_FROM_2`]), anything else refused.
+const SCHEMA_VERSION: i64 = 3;
+
+/// Version 2 to 3: where each intended action came from, and the queries.
+/// Both additions are empty for the old steps (their source is unknown).
+const MIGRATE_FROM_2: &str = "
+BEGIN;
+ALTER TABLE steps ADD COLUMN source TEXT;
+CREATE TABLE queries (
+    session INTEGER NOT NULL REFERENCES sessions(id),
+    n INTEGER NOT NULL,
+    answer TEXT NOT NULL,
+    seconds REAL NOT NULL,
+    PRIMARY KEY (session, n)
+) WITHOUT ROWID;
+PRAGMA user_version = 3;
+COMMIT;
+";
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS sessions (
@@ -204,6 +230,14 @@ CREATE TABLE IF NOT EXISTS steps (
     lambda REAL,
     uncertainty REAL,
     flagged INTEGER NOT NULL,
+    source TEXT,
+    PRIMARY KEY (session, n)
+) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS queries (
+    session INTEGER NOT NULL REFERENCES sessions(id),
+    n INTEGER NOT NULL,
+    answer TEXT NOT NULL,
+    seconds REAL NOT NULL,
     PRIMARY KEY (session, n)
 ) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS snapshots (
@@ -211,7 +245,7 @@ CREATE TABLE IF NOT EXISTS snapshots (
     n INTEGER NOT NULL,
     state TEXT NOT NULL
 );
-PRAGMA user_version = 2;
+PRAGMA user_version = 3;
 ";
 
 struct Row {
@@ -276,7 +310,9 @@ impl Store {
             [],
             |r| r.get(0),
         )?;
-        if tables > 0 && version != SCHEMA_VERSION {
+        if tables > 0 && version == 2 {
+            conn.execute_batch(MIGRATE_FROM_2)?;
+        } else if tables > 0 && version != SCHEMA_VERSION {
             return Err(Error::SchemaVersion {
                 path: path.to_path_buf(),
                 found: version,
@@ -561,13 +597,24 @@ impl Store {
     /// transaction; a snapshot every [`Store::snapshot_every`] steps).
     /// Returns once the commit is done: only then acknowledge the step.
     pub fn commit_step(&mut self, id: i64, session: &Session) -> Result<()> {
+        self.commit_step_from(id, session, &StepOrigin::default())
+    }
+
+    /// [`Store::commit_step`], logging where the intended action came from
+    /// and the query answered at this step, if any (in the same transaction).
+    pub fn commit_step_from(
+        &mut self,
+        id: i64,
+        session: &Session,
+        origin: &StepOrigin,
+    ) -> Result<()> {
         let Some(rec) = session.last_step() else {
             return Err(teleop_session::Error::NoPendingDecision.into());
         };
         let tx = self.conn.transaction()?;
         {
             let mut stmt = tx.prepare_cached(
-                "INSERT INTO steps (session, n, state, input, lower, mean, upper, truth, err, alpha, lambda, uncertainty, flagged) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+                "INSERT INTO steps (session, n, state, input, lower, mean, upper, truth, err, alpha, lambda, uncertainty, flagged, source) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
             )?;
             let real = |x: f64| (!x.is_nan()).then_some(x);
             stmt.execute(params![
@@ -584,7 +631,14 @@ impl Store {
                 real(rec.step.lambda),
                 real(rec.step.uncertainty),
                 rec.flagged,
+                origin.source().map(IntentSource::name),
             ])?;
+            if let Some(q) = origin.query() {
+                tx.prepare_cached(
+                    "INSERT INTO queries (session, n, answer, seconds) VALUES (?1, ?2, ?3, ?4)",
+                )?
+                .execute(params![id, rec.n as i64, q.answer, q.seconds])?;
+            }
         }
         if (rec.n + 1) % self.snapshot_every == 0 {
             let state = session.calibrator().state();
@@ -634,6 +688,56 @@ impl Store {
             .build())
     }
 
+    /// Session `id`'s ask-for-help queries: counts, rate and cost, and the
+    /// last [`MAX_LISTED_QUERIES`] queries.
+    pub fn queries(&self, id: i64) -> Result<QueriesReply> {
+        let _ = self.row(id)?;
+        let (steps, flagged): (i64, Option<i64>) = self.conn.query_row(
+            "SELECT COUNT(*), SUM(flagged) FROM steps WHERE session = ?1",
+            [id],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )?;
+        let mut sources = SourceCounts::default();
+        let mut stmt = self
+            .conn
+            .prepare("SELECT source, COUNT(*) FROM steps WHERE session = ?1 GROUP BY source")?;
+        let mut rows = stmt.query([id])?;
+        while let Some(r) = rows.next()? {
+            let (name, n): (Option<String>, i64) = (r.get(0)?, r.get(1)?);
+            let slot = match name.as_deref().and_then(IntentSource::from_name) {
+                Some(IntentSource::Decided) => &mut sources.decided,
+                Some(IntentSource::Person) => &mut sources.person,
+                Some(IntentSource::Query) => &mut sources.query,
+                None => &mut sources.unstated,
+            };
+            *slot += n as u64;
+        }
+        let mut stmt = self.conn.prepare(
+            "SELECT q.n, q.answer, q.seconds, s.flagged FROM queries q JOIN steps s \
+             ON s.session = q.session AND s.n = q.n WHERE q.session = ?1 ORDER BY q.n",
+        )?;
+        let all: Vec<LoggedQuery> = stmt
+            .query_map([id], |r| {
+                Ok(LoggedQuery {
+                    t: r.get::<_, i64>(0)? as u64,
+                    answer: r.get(1)?,
+                    seconds: r.get(2)?,
+                    flagged: r.get(3)?,
+                })
+            })?
+            .collect::<rusqlite::Result<_>>()?;
+        let seconds: Vec<f64> = all.iter().map(|q| q.seconds).collect();
+        let listed = all[all.len().saturating_sub(MAX_LISTED_QUERIES)..].to_vec();
+        Ok(summarize(
+            id,
+            steps as u64,
+            flagged.unwrap_or(0) as u64,
+            sources,
+            &seconds,
+            listed,
+        ))
+    }
+
     /// Writes session `id` as a transitions CSV, atomically.
     pub fn write_transitions(&self, id: i64, path: &Path) -> Result<()> {
         Ok(self.transitions(id)?.write_csv(path)?)
@@ -650,5 +754,100 @@ mod tests {
         let back = unblob(&blob(&v), 5, 1, 0).unwrap();
         assert!(v.iter().zip(&back).all(|(a, b)| a.to_bits() == b.to_bits()));
         assert!(unblob(&[0u8; 7], 1, 1, 0).is_err());
+    }
+
+    fn model(dir: &Path) -> ModelHandle {
+        let path = dir.join("net.safetensors");
+        teleop_model::QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 7)
+            .unwrap()
+            .save(&path)
+            .unwrap();
+        ModelHandle::load(&path).unwrap()
+    }
+
+    #[test]
+    fn steps_log_their_source_and_queries_are_summarized() {
+        use crate::query::QueryAnswer;
+        let dir = tempfile::tempdir().unwrap();
+        let model = model(dir.path());
+        let mut store = Store::open(&dir.path().join("db.sqlite"), Durability::Normal).unwrap();
+        let settings = teleop_session::SessionSettings::new().check().unwrap();
+        let (id, mut session) = store.open_session("ann", &model, settings).unwrap();
+        let answer = |a: &str, s| {
+            Some(QueryAnswer {
+                answer: a.into(),
+                seconds: s,
+            })
+        };
+        let origins = [
+            StepOrigin::new(Some(IntentSource::Decided), None).unwrap(),
+            StepOrigin::new(None, answer("goal:blue", 3.0)).unwrap(),
+            StepOrigin::new(Some(IntentSource::Query), None).unwrap(),
+            StepOrigin::default(),
+            StepOrigin::new(Some(IntentSource::Query), answer("show-me", 5.0)).unwrap(),
+        ];
+        for o in &origins {
+            session.decide(&[0.0; 7], &[0.01, 0.0]).unwrap();
+            session.feedback(&[0.001; 7]).unwrap();
+            store.commit_step_from(id, &session, o).unwrap();
+        }
+        let q = store.queries(id).unwrap();
+        assert_eq!((q.steps, q.count), (5, 2));
+        assert_eq!(q.rate, Some(0.4));
+        assert_eq!((q.seconds_per_query, q.median_seconds), (Some(4.0), Some(4.0)));
+        assert_eq!(
+            q.sources,
+            SourceCounts {
+                decided: 1,
+                person: 0,
+                query: 3,
+                unstated: 1
+            }
+        );
+        assert_eq!(q.queries[0].t, 1);
+        assert_eq!(q.queries[1].answer, "show-me");
+        // The log still resumes bit for bit.
+        let resumed = store.resume(id, &model).unwrap();
+        assert_eq!(resumed.calibrator().state(), session.calibrator().state());
+        assert!(matches!(store.queries(id + 1), Err(Error::SessionNotFound { .. })));
+    }
+
+    #[test]
+    fn a_version_2_database_is_migrated_and_keeps_its_steps() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("old.sqlite");
+        let model = model(dir.path());
+        {
+            let mut store = Store::open(&db, Durability::Normal).unwrap();
+            let settings = teleop_session::SessionSettings::new().check().unwrap();
+            let (id, mut session) = store.open_session("ann", &model, settings).unwrap();
+            session.decide(&[0.0; 7], &[0.01, 0.0]).unwrap();
+            session.feedback(&[0.001; 7]).unwrap();
+            store.commit_step(id, &session).unwrap();
+            // Back to what version 2 wrote.
+            store
+                .conn
+                .execute_batch(
+                    "DROP TABLE queries; ALTER TABLE steps DROP COLUMN source; PRAGMA user_version = 2;",
+                )
+                .unwrap();
+        }
+        let store = Store::open(&db, Durability::Normal).unwrap();
+        let version: i64 = store
+            .conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
+        let q = store.queries(1).unwrap();
+        assert_eq!((q.steps, q.count, q.sources.unstated), (1, 0, 1));
+        drop(store);
+        // Any other old version is refused.
+        let conn = Connection::open(&db).unwrap();
+        conn.execute_batch("PRAGMA user_version = 1;").unwrap();
+        drop(conn);
+        assert!(matches!(
+            Store::open(&db, Durability::Normal),
+            Err(Error::SchemaVersion { found: 1, .. })
+        ));
     }
 }

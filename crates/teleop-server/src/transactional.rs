@@ -50,7 +50,7 @@ fn op() -> impl Strategy<Value = Op> {
         4 => (0u64..40).prop_map(Op::Decide),
         3 => (0u64..40, any::<bool>()).prop_map(|(k, t)| Op::Feedback(k, t)),
         2 => (0usize..4, 0usize..POISON.len()).prop_map(|(w, p)| Op::BadDecide(w, p)),
-        3 => (0usize..8).prop_map(Op::BadFeedback),
+        3 => (0usize..10).prop_map(Op::BadFeedback),
     ]
 }
 
@@ -73,10 +73,26 @@ fn bad_decide(what: usize, poison: usize) -> DecideRequest {
 fn bad_feedback(how: usize, pending: Option<u64>) -> FeedbackRequest {
     let (_, _, mut a) = sample(2);
     let mut t = None;
+    let mut query = None;
+    let mut source = None;
     match how {
         0..5 => a[how % 7] = POISON[how],
         5 => a.push(0.0),
         6 => a.truncate(3),
+        // An answer out of range, or one that contradicts its source.
+        7 => {
+            query = Some(crate::query::QueryAnswer {
+                answer: "goal:blue".into(),
+                seconds: f64::NAN,
+            });
+        }
+        8 => {
+            source = Some(crate::query::IntentSource::Decided);
+            query = Some(crate::query::QueryAnswer {
+                answer: "goal:blue".into(),
+                seconds: 1.0,
+            });
+        }
         // Stale: a `t` that is not the pending decision's (also refused when
         // there is none).
         _ => t = Some(pending.map_or(7, |p| p + 1)),
@@ -85,6 +101,8 @@ fn bad_feedback(how: usize, pending: Option<u64>) -> FeedbackRequest {
         seq: None,
         t,
         action: a,
+        source,
+        query,
     }
 }
 
@@ -153,6 +171,8 @@ fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError>
                     seq: None,
                     t,
                     action: a.clone(),
+                    source: None,
+                    query: None,
                 };
                 let ours = server.feedback(&live, &req).is_ok();
                 prop_assert_eq!(ours, reference.feedback(&a).is_ok());

@@ -3,8 +3,8 @@
 //!
 //! | method and path | reply |
 //! |---|---|
-//! | `GET /v1/ui/catalog` | environments (maps, goals, mug), controllers found under the model folders with their dimensions, transitions CSVs found under the data folders, calibration methods |
-//! | `POST /v1/ui/fk` `{"joints":[7]}` | `{"links":[[x,y,z]; 9],"ee":[x,y,z]}`: base, joint frames and end effector of the Gen3 |
+//! | `GET /v1/ui/catalog` | environments (maps, goals, mug), controllers found under the model folders with their dimensions, recordings found under the data folders, calibration methods and the live default ([`teleop_session::LIVE_DEFAULT_METHOD`]) |
+//! | `POST /v1/ui/fk` `{"joints":[7],"path":[[7]..],"links":bool}` | `{"links":[[x,y,z]; 9],"ee":[x,y,z],"path_ee":[..],"path_links":[..]}`: base, joint frames and end effector of the Gen3, and the end effector (with `links`, every link) of each path state |
 //! | `POST /v1/ui/intent` `{"joints":[7],"target":[x,y,z],"step":m}` | `{"action":[7]}`: the damped-least-squares joint step moving the end effector `step` metres straight towards `target` (orientation kept): the action a person heading for that target intends |
 //! | `GET /v1/ui/trajectory?path=FILE` | the transitions of a recording in the data folder: a CSV, or an `.npz`, `.mcap` or `.db3` through `teleop-import` (rows of `ids`, `t`, `state`, `input`, `action`, `next_state`) |
 //! | `POST /v1/ui/labels` | writes a labelled transitions CSV and its per-query cost file into the labels folder |
@@ -208,6 +208,7 @@ fn catalog_json(s: &UiState) -> Value {
         "models": models,
         "data": data,
         "methods": conformal::MethodKind::ALL.map(|m| m.name()),
+        "live_default": teleop_session::LIVE_DEFAULT_METHOD.name(),
     })
 }
 
@@ -225,10 +226,16 @@ struct FkRequest {
     /// More joint states whose end-effector positions are wanted.
     #[serde(default)]
     path: Vec<Vec<f64>>,
+    /// Also every link position of each `path` state (`path_links`), for
+    /// playing a motion back.
+    #[serde(default)]
+    links: bool,
 }
 
 /// Most joint states in one `path` of `POST /v1/ui/fk`.
 const MAX_FK_PATH: usize = 20_000;
+/// Most joint states in a `path` whose links are wanted (a played motion).
+const MAX_FK_LINKS_PATH: usize = 2_000;
 
 async fn fk(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
     let req: FkRequest =
@@ -249,7 +256,13 @@ async fn fk(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
             "path holds at most {MAX_FK_PATH} joint states"
         )));
     }
+    if req.links && req.path.len() > MAX_FK_LINKS_PATH {
+        return Err(bad(format!(
+            "a path with links holds at most {MAX_FK_LINKS_PATH} joint states"
+        )));
+    }
     let mut path = Vec::with_capacity(req.path.len());
+    let mut path_links = Vec::new();
     for q in &req.path {
         if q.len() < 7 || q.iter().any(|v| !v.is_finite()) {
             return Err(bad("every path entry must hold at least 7 finite angles"));
@@ -257,8 +270,17 @@ async fn fk(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
         let q = joints_from_slice(&q[..7]).map_err(|e| bad(e.to_string()))?;
         let p = s.arm.position(&q);
         path.push([p.x, p.y, p.z]);
+        if req.links {
+            let l: Vec<[f64; 3]> = s
+                .arm
+                .link_positions(&q)
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect();
+            path_links.push(l);
+        }
     }
-    Ok(Json(json!({"links": links, "ee": ee, "path_ee": path})).into_response())
+    Ok(Json(json!({"links": links, "ee": ee, "path_ee": path, "path_links": path_links})).into_response())
 }
 
 #[derive(Deserialize)]

@@ -289,8 +289,12 @@ function gamepadVector() {
 }
 
 // ---------- teleoperate ----------
-const T = { session: null, env: null, joints: null, cell: null, links: null, trail: [], busy: false,
-  hist: { u: [], alpha: [], lambda: [], flags: [] }, last: null, stopped: false, nFlags: 0, nCovered: 0, nSteps: 0, lastAction: null };
+const T = { session: null, env: null, joints: null, cell: null, links: null, ee: null, trail: [], busy: false,
+  hist: { u: [], alpha: [], lambda: [], flags: [] }, last: null, stopped: false, nFlags: 0, nCovered: 0, nSteps: 0,
+  // Ask for help: the open question (a flagged decision awaiting the person's answer), the answer
+  // still in force for the run of flagged steps it was given in, "show me" steering, and where
+  // the standing intended action comes from (decided / person / query).
+  query: null, holding: false, showMe: null, intentSource: 'decided', queries: null };
 const tJoy = joystick($('t-joy'), {});
 
 function tInput() {
@@ -321,8 +325,8 @@ function updateModelList() {
   fillSelect($('t-model'), sorted.length ? sorted : [{ name: '(none found: type a path below)', path: '' }], (m) => m.name, (m) => m.path);
   $('t-scale').value = env.kind === 'grid' ? '1' : '0.03';
   const targets = [{ label: 'none: accept the robot\'s action', target: null }]
-    .concat((env.goals || []).map((g) => ({ label: g.label + ' goal', target: g.target })))
-    .concat((env.grasps || []).map((g) => ({ label: 'mug ' + g.label, target: g.target })));
+    .concat((env.goals || []).map((g) => ({ label: g.label + ' goal', short: g.label[0].toUpperCase() + g.label.slice(1) + ' goal', answer: 'goal:' + g.label, target: g.target })))
+    .concat((env.grasps || []).map((g) => ({ label: 'mug ' + g.label, short: 'The ' + g.label, answer: 'grasp:' + g.label, target: g.target })));
   T.targets = targets;
   fillSelect($('t-intent'), targets, (t) => t.label, (t) => String(targets.indexOf(t)));
   $('t-intent').disabled = env.kind !== 'arm';
@@ -330,7 +334,9 @@ function updateModelList() {
 
 function tResetRobot() {
   const env = T.env || envById($('t-env').value);
-  T.trail = []; T.stopped = false;
+  T.trail = []; T.stopped = false; T.holding = false;
+  if (T.showMe) doneShowing();
+  if (T.query) { closeQuery(); setStatus(T.session ? 'ok' : 'idle', T.session ? 'Ready: push the joystick' : 'Start a session'); }
   if (env.kind === 'arm') { T.joints = env.home.slice(); T.cell = null; } else { T.cell = env.start.slice(); T.joints = null; }
   refreshArm();
 }
@@ -340,7 +346,7 @@ async function refreshArm() {
   $('t-views').className = 'views ' + env.kind;
   if (env.kind === 'arm') {
     const r = await api('POST', '/v1/ui/fk', { joints: T.joints });
-    T.links = r.links; T.trail.push(r.ee); if (T.trail.length > 400) T.trail.shift();
+    T.links = r.links; T.ee = r.ee; T.trail.push(r.ee); if (T.trail.length > 400) T.trail.shift();
   } else if (T.cell) { T.trail.push(T.cell.slice()); if (T.trail.length > 400) T.trail.shift(); }
   drawTeleop();
 }
@@ -366,8 +372,11 @@ async function tStart() {
     const want = env.kind === 'arm' ? 7 : 2;
     if (s.state_dim !== want) throw new Error(`controller expects a ${s.state_dim}-dim state, ${env.label} has ${want}`);
     T.session = s; T.env = env; document.body.dataset.sessionEnv = env.id; T.hist = { u: [], alpha: [], lambda: [], flags: [] }; T.last = null;
-    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0;
-    $('m-beta').textContent = fmt(s.settings.beta, 3);
+    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0; closeQuery(); T.holding = false; T.showMe = null;
+    T.intentSource = Number($('t-intent').value) > 0 ? 'person' : 'decided';
+    showFeedback(null);
+    await refreshQueries();
+    $('m-beta').textContent = fmt(s.settings.beta, 3); $('m-method').textContent = s.method;
     msg($('t-msg'), `Session ${s.session} (${s.method}, ${s.steps} earlier steps). Drive with the arrow keys.`);
     setStatus('ok', 'Ready: push the joystick');
     tResetRobot();
@@ -375,52 +384,221 @@ async function tStart() {
   } catch (e) { msg($('t-msg'), e.message, true); }
 }
 
+// Which method the session starts with, and why (the measurement is in the
+// report of `cteleop reproduce`, docs/ui.md); exact ACQR one click away.
+function methodNote() {
+  const m = $('t-method').value, el = $('t-method-note');
+  el.innerHTML = '';
+  if (m === catalog.live_default) {
+    el.append(`${m}: bounded intervals from the first step, chosen by measurement on the authors' data and ours. Exact ACQR, the paper's method, cannot bound any interval until it has seen about 1/alpha steps.`);
+    const b = document.createElement('button'); b.className = 'ghost'; b.id = 't-use-exact'; b.textContent = 'Use exact ACQR';
+    b.addEventListener('click', () => { $('t-method').value = 'acqr'; methodNote(); });
+    el.append(' ', b);
+  } else {
+    el.append(`${m}${m === 'acqr' ? ': the paper\'s method; the first steps are unbounded (flagged) until enough scores are in.' : '.'} `);
+    const b = document.createElement('button'); b.className = 'ghost'; b.textContent = 'Back to ' + catalog.live_default;
+    b.addEventListener('click', () => { $('t-method').value = catalog.live_default; methodNote(); });
+    el.append(b);
+  }
+}
+
 function setStatus(kind, text) { const el = $('t-status'); el.className = 'status ' + kind; el.dataset.state = kind; el.textContent = text; }
 
-// One step: decide -> apply (unless flagged) -> feedback with the intended action.
+// The intended action of a person heading for `target` at the joystick's speed
+// (u = 10 x end-effector step): the joint step towards it (server-side DLS).
+async function intentTowards(target, input) {
+  const r = await api('POST', '/v1/ui/intent', { joints: T.joints, target, step: Math.hypot(input[0], input[1]) / 10 });
+  return r.action;
+}
+
+// "Show me": the stick steers the end effector itself (up = +x, left = +y).
+function shownTarget(input) {
+  const m = Math.hypot(input[0], input[1]) || 1, ee = T.ee || [0, 0, 0];
+  return [ee[0] + input[0] / m, ee[1] + input[1] / m, ee[2]];
+}
+
+// One step: decide -> (flagged and "stop" on: ask the person) -> apply -> feedback with the intended action.
 async function tStep(input, intendedOverride) {
-  if (!T.session || T.busy) return;
+  if (!T.session || T.busy || T.query) return;
   T.busy = true;
   try {
     const sess = T.session, env = T.env, id = sess.session;
     const state = env.kind === 'arm' ? T.joints : T.cell;
     const d = await api('POST', `/v1/sessions/${id}/decide`, { state, input });
-    let intended = d.action.slice(), moved = false, next = null, move = null;
+    if (T.session !== sess) return;
+    if (!d.flagged) T.holding = false;
+    const stop = $('t-stop').checked;
+    if (T.showMe && env.kind === 'arm') {
+      // Steering: the shown motion is what the person meant, and the arm does it.
+      const intended = await intentTowards(shownTarget(input), input);
+      await tFinish(d, input, intended, 'query', true, null);
+      return;
+    }
+    if (d.flagged && stop && !T.holding && !intendedOverride) {
+      openQuery(d, input);
+      return;
+    }
+    let intended = d.action.slice(), moves = !d.flagged || !stop;
     if (env.kind === 'arm') {
       const goal = T.targets && T.targets[Number($('t-intent').value) || 0];
-      if (goal && goal.target) {
-        // The person heads for this goal: the intended action is the joint step
-        // towards it at the speed of the joystick (u = 10 x end-effector step).
-        const r = await api('POST', '/v1/ui/intent', { joints: T.joints, target: goal.target, step: Math.hypot(input[0], input[1]) / 10 });
-        intended = r.action;
-      }
-      if (!d.flagged || !$('t-stop').checked) { next = T.joints.map((q, j) => q + d.action[j]); moved = true; }
+      if (goal && goal.target) intended = await intentTowards(goal.target, input);
+      // After an answer, the arm does what the person said through that run of flagged steps.
+      if (d.flagged && T.holding) moves = true;
+      await tFinish(d, input, intended, T.intentSource, moves, null, d.flagged && T.holding);
     } else {
-      const mv = roundMove(d.action);
-      const use = intendedOverride || mv;
-      intended = use.slice();
-      if (!d.flagged || intendedOverride || !$('t-stop').checked) { next = stepCell(env, T.cell, use); moved = true; }
-      move = mv;
+      const use = intendedOverride || roundMove(d.action);
+      await tFinish(d, input, use.slice(), intendedOverride ? 'person' : 'decided', true, null);
     }
-    const s = await api('POST', `/v1/sessions/${id}/feedback`, { action: intended, t: d.t });
-    if (T.session !== sess) return; // a new session started meanwhile
-    if (env.kind === 'arm') { T.lastAction = d.action; if (next) T.joints = next; }
-    else { T.lastMove = move; if (next) T.cell = next; }
-    d.unit = env.kind === 'arm' ? 'rad / step' : 'cells / step';
-    T.last = d; T.stopped = d.flagged && !moved;
-    T.nSteps += 1; if (d.flagged) T.nFlags += 1; if (!s.err) T.nCovered += 1;
-    const push = (a, v) => { a.push(v); if (a.length > HISTORY) a.shift(); };
-    push(T.hist.u, d.uncertainty); push(T.hist.alpha, s.alpha); push(T.hist.lambda, s.lambda); push(T.hist.flags, d.flagged);
-    $('t-step').textContent = String(s.steps);
-    $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = fmt(s.alpha); $('m-lambda').textContent = fmt(s.lambda);
-    $('m-flags').textContent = `${T.nFlags} / ${T.nSteps}`; $('m-cov').textContent = (100 * T.nCovered / T.nSteps).toFixed(0) + '%';
-    if (env.kind === 'arm' && Math.max(...T.joints.map((q, j) => Math.abs(q - T.env.home[j]))) > 3) msg($('t-msg'), 'The arm is far from home: Reset robot to start.', true);
-    const head = moved ? 'UNSURE' : 'STOP', tail = !moved && env.kind === 'arm' ? ' · Enter moves anyway' : '';
-    if (d.flagged && d.kind !== 'Bounded') setStatus('flagged', `${head}: the calibrator cannot bound the action (${d.kind.toLowerCase()} interval): ask for help${tail}`);
-    else if (d.flagged) setStatus('flagged', `${head}: U_t ${fmt(d.uncertainty)} > beta ${fmt(T.session.settings.beta, 3)}: ask for help${tail}`);
-    else setStatus('ok', `Moving · U_t ${fmt(d.uncertainty)} ≤ beta ${fmt(T.session.settings.beta, 3)}`);
-    if (moved || env.kind === 'grid') await refreshArm(); else drawTeleop();
   } catch (e) { msg($('t-msg'), e.message, true); } finally { T.busy = false; }
+}
+
+// Feedback of decision `d` with `intended`, then the robot moves (by the decided
+// action, or by the intended one where the person said what they meant).
+async function tFinish(d, input, intended, source, moves, query, followIntended) {
+  const sess = T.session, env = T.env;
+  const body = { action: intended, t: d.t, source };
+  if (query) body.query = query;
+  const s = await api('POST', `/v1/sessions/${sess.session}/feedback`, body);
+  if (T.session !== sess) return;
+  const byIntent = followIntended || source === 'query';
+  let moved = false;
+  if (env.kind === 'arm') {
+    T.lastAction = d.action;
+    if (moves) { const a = byIntent ? intended : d.action; T.joints = T.joints.map((q, j) => q + a[j]); moved = true; }
+  } else {
+    T.lastMove = roundMove(d.action);
+    if (moves) { T.cell = stepCell(env, T.cell, intended); moved = true; }
+  }
+  d.unit = env.kind === 'arm' ? 'rad / step' : 'cells / step';
+  T.last = d; T.stopped = d.flagged && !moved;
+  T.nSteps += 1; if (d.flagged) T.nFlags += 1; if (!s.err) T.nCovered += 1;
+  const push = (a, v) => { a.push(v); if (a.length > HISTORY) a.shift(); };
+  push(T.hist.u, d.uncertainty); push(T.hist.alpha, s.alpha); push(T.hist.lambda, s.lambda); push(T.hist.flags, d.flagged);
+  $('t-step').textContent = String(s.steps);
+  $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = fmt(s.alpha); $('m-lambda').textContent = fmt(s.lambda);
+  $('m-flags').textContent = `${T.nFlags} / ${T.nSteps}`; $('m-cov').textContent = (100 * T.nCovered / T.nSteps).toFixed(0) + '%';
+  showFeedback({ source, t: d.t, answer: query ? query.answer : null });
+  if (query) await refreshQueries();
+  if (env.kind === 'arm' && Math.max(...T.joints.map((q, j) => Math.abs(q - T.env.home[j]))) > 3) msg($('t-msg'), 'The arm is far from home: Reset robot to start.', true);
+  const beta = fmt(T.session.settings.beta, 3);
+  if (T.showMe) setStatus('flagged', 'SHOW ME: steer where you meant; the arm follows your stick · Done (Enter) hands back');
+  else if (d.flagged && !moved) setStatus('flagged', `STOP: U_t ${fmt(d.uncertainty)} > beta ${beta}: ask for help`);
+  else if (d.flagged && byIntent) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta} · going where you said`);
+  else if (d.flagged && d.kind !== 'Bounded') setStatus('flagged', `UNSURE: the calibrator cannot bound the action (${d.kind.toLowerCase()} interval)`);
+  else if (d.flagged) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta}`);
+  else setStatus('ok', `Moving · U_t ${fmt(d.uncertainty)} ≤ beta ${beta}`);
+  if (moved || env.kind === 'grid') await refreshArm(); else drawTeleop();
+}
+
+// ---------- ask for help ----------
+// The question in the task's terms: which goal, which grasp, which way; or "show me".
+function queryChoices(env) {
+  if (env.kind === 'grid') {
+    return [['move:up', '↑ up', [0, 1]], ['move:down', '↓ down', [0, -1]], ['move:left', '← left', [-1, 0]], ['move:right', '→ right', [1, 0]]]
+      .map(([answer, label, move]) => ({ answer, label, move }));
+  }
+  const out = [];
+  T.targets.forEach((t, i) => { if (t.target) out.push({ answer: t.answer, label: t.short, intent: i }); });
+  out.push({ answer: 'show-me', label: 'Show me', showMe: true });
+  return out;
+}
+
+function openQuery(d, input) {
+  const env = T.env;
+  T.query = { d, input, shownAt: performance.now() };
+  T.stopped = true;
+  const why = d.kind !== 'Bounded' ? 'it cannot bound the action yet' : `U_t ${fmt(d.uncertainty)} > beta ${fmt(T.session.settings.beta, 3)}`;
+  setStatus('flagged', `STOP: the robot is not sure what you mean (${why}): ask for help`);
+  $('t-ask-q').textContent = env.kind === 'grid' ? 'Which way did you mean?' : env.id === 'arm-cup' ? 'Which part of the mug are you reaching for?' : 'Which goal are you heading for?';
+  $('t-ask-why').textContent = `The arm stopped: ${why}. Your answer is fed back to the calibrator for this step and the next ones.`;
+  const box = $('t-ask-choices'); box.innerHTML = '';
+  const choices = queryChoices(env).concat([{ answer: 'accept', label: 'Go on as it decided' }]);
+  choices.forEach((c, k) => {
+    const b = document.createElement('button');
+    b.className = c.answer === 'accept' ? 'ghost' : 'primary'; b.dataset.answer = c.answer;
+    b.innerHTML = `<kbd>${k + 1}</kbd> ${c.label}`;
+    b.addEventListener('click', () => answerQuery(c));
+    box.appendChild(b);
+  });
+  T.query.choices = choices;
+  $('t-ask').classList.remove('hidden');
+  $('t-ask').dataset.open = '1';
+  T.last = d; drawTeleop();
+}
+
+function closeQuery() {
+  T.query = null;
+  $('t-ask').classList.add('hidden');
+  $('t-ask').dataset.open = '0';
+}
+
+async function answerQuery(c) {
+  const q = T.query;
+  if (!q || T.busy) return;
+  T.busy = true;
+  try {
+    const query = { answer: c.answer, seconds: (performance.now() - q.shownAt) / 1000 };
+    const env = T.env;
+    closeQuery();
+    if (c.showMe) {
+      // The flagged step itself waits for the first steer; see tShowMe.
+      T.showMe = { query, d: q.d, input: q.input, pendingFirst: true };
+      setStatus('flagged', 'SHOW ME: steer where you meant; the arm follows your stick · Done (Enter) hands back');
+      $('t-done').classList.remove('hidden');
+      T.query = null;
+      return;
+    }
+    let intended;
+    if (env.kind === 'grid') intended = c.move ? c.move.slice() : roundMove(q.d.action);
+    else if (c.intent !== undefined) {
+      $('t-intent').value = String(c.intent); T.intentSource = 'query';
+      intended = await intentTowards(T.targets[c.intent].target, q.input);
+    } else intended = q.d.action.slice();
+    T.holding = env.kind === 'arm';
+    await tFinish(q.d, q.input, intended, 'query', true, query, env.kind === 'arm' && c.intent !== undefined);
+  } catch (e) { msg($('t-msg'), e.message, true); } finally { T.busy = false; }
+}
+
+// A show-me step: the first one answers the flagged decision still pending.
+async function tShowMe(input) {
+  if (T.busy || !T.showMe) return;
+  const sm = T.showMe;
+  if (!sm.pendingFirst) return tStep(input);
+  T.busy = true;
+  try {
+    sm.pendingFirst = false;
+    // seconds: from the question to pressing "Show me" (the answer), as set there.
+    const intended = await intentTowards(shownTarget(input), input);
+    await tFinish(sm.d, input, intended, 'query', true, sm.query);
+  } catch (e) { msg($('t-msg'), e.message, true); } finally { T.busy = false; }
+}
+
+function doneShowing() {
+  if (!T.showMe) return;
+  const waiting = T.showMe.pendingFirst ? T.showMe : null;
+  T.showMe = null; $('t-done').classList.add('hidden');
+  if (waiting) { openQuery(waiting.d, waiting.input); return; } // nothing shown: ask again
+  setStatus('ok', 'Back to the controller');
+}
+
+async function refreshQueries() {
+  if (!T.session) return;
+  try {
+    const q = await api('GET', `/v1/sessions/${T.session.session}/queries`);
+    T.queries = q;
+    $('m-queries').textContent = q.rate === null ? `${q.count}` : `${q.count} (${(100 * q.rate).toFixed(0)}%)`;
+    $('m-spq').textContent = q.seconds_per_query === null ? '–' : q.seconds_per_query.toFixed(1) + ' s';
+    $('m-queries').parentElement.dataset.count = String(q.count);
+  } catch (e) { msg($('t-msg'), e.message, true); }
+}
+
+function showFeedback(f) {
+  const el = $('t-fb');
+  if (!f) { el.textContent = 'Feedback: –'; el.dataset.source = ''; return; }
+  const what = { decided: "the robot's own action (accepted)", person: 'your goal, as you set it', query: f.answer ? `your answer "${f.answer}"` : 'your answer, still in force' }[f.source] || f.source;
+  el.textContent = `Feedback at t = ${f.t}: ${what}`;
+  el.dataset.source = f.source;
+  el.dataset.t = String(f.t);
 }
 
 function roundMove(a) {
@@ -437,6 +615,14 @@ function stepCell(env, c, mv) {
 function onKeyPress(k) {
   if (currentMode !== 'teleop' || !T.session) return;
   const env = T.env;
+  if (T.query) { // digits pick an answer; in GridWorld an arrow key answers too
+    const c = T.query.choices;
+    const dir = { ArrowUp: 'move:up', w: 'move:up', ArrowDown: 'move:down', s: 'move:down', ArrowLeft: 'move:left', a: 'move:left', ArrowRight: 'move:right', d: 'move:right' }[k];
+    const pick = /^[1-9]$/.test(k) ? c[Number(k) - 1] : env.kind === 'grid' && dir ? c.find((x) => x.answer === dir) : null;
+    if (pick) answerQuery(pick);
+    return;
+  }
+  if (k === 'Enter' && T.showMe) { doneShowing(); return; }
   if (env.kind === 'grid') {
     const scale = Number($('t-scale').value) || 1;
     const dirs = { ArrowUp: [0, 1], w: [0, 1], ArrowDown: [0, -1], s: [0, -1], ArrowLeft: [-1, 0], a: [-1, 0], ArrowRight: [1, 0], d: [1, 0] };
@@ -446,19 +632,17 @@ function onKeyPress(k) {
       while (T.busy) await new Promise((r) => setTimeout(r, 10));
       await tStep([scale], step[0] || undefined);
     });
-  } else if (k === 'Enter' && T.stopped && T.lastAction) {
-    T.joints = T.joints.map((q, j) => q + T.lastAction[j]); T.stopped = false;
-    setStatus('ok', 'Moved anyway'); refreshArm();
   }
 }
 
 setInterval(() => {
   if (currentMode !== 'teleop') return;
   const v = tInput();
-  if (!T.session || T.env.kind !== 'arm') return;
+  if (!T.session || T.env.kind !== 'arm' || T.query) return;
   if (v[0] === 0 && v[1] === 0) return;
   const scale = Number($('t-scale').value) || 0.03;
-  tStep([v[0] * scale, v[1] * scale]);
+  const u = [v[0] * scale, v[1] * scale];
+  if (T.showMe) tShowMe(u); else tStep(u);
 }, 1000 / RATE_HZ);
 
 // ---------- label ----------
@@ -599,10 +783,16 @@ async function init() {
   const qp = new URLSearchParams(location.search); // ?env=ID&mode=label
   $('t-env').value = envById(qp.get('env')) ? qp.get('env') : 'arm-goal';
   fillSelect($('t-method'), catalog.methods, (m) => m, (m) => m);
+  $('t-method').value = catalog.live_default;
+  $('t-method').addEventListener('change', methodNote);
+  methodNote();
   fillSelect($('l-data'), catalog.data.length ? catalog.data : [{ name: '(none found: type a path below)', path: '' }], (d) => d.name, (d) => d.path);
   updateModelList();
   $('t-env').addEventListener('change', () => { updateModelList(); T.session = null; delete document.body.dataset.sessionEnv; msg($('t-msg'), ''); T.env = envById($('t-env').value); setStatus('idle', 'Start a session'); tResetRobot(); });
   $('t-start').addEventListener('click', tStart);
+  $('t-intent').addEventListener('change', () => { T.intentSource = Number($('t-intent').value) > 0 ? 'person' : 'decided'; });
+  $('t-done').addEventListener('click', doneShowing);
+  $('l-replay').addEventListener('click', lReplay);
   $('t-reset').addEventListener('click', tResetRobot);
   $('l-load').addEventListener('click', lLoad);
   $('l-traj').addEventListener('change', lPickTraj);

@@ -40,7 +40,9 @@ mod settings;
 
 pub use error::{Error, Result};
 pub use session::{Decision, Session, StepRecord, replay_step};
-pub use settings::{DEFAULT_BETA, SessionSettings, ValidSessionSettings, ranges};
+pub use settings::{
+    DEFAULT_BETA, LIVE_DEFAULT_METHOD, SessionSettings, ValidSessionSettings, ranges,
+};
 
 #[cfg(test)]
 mod tests {

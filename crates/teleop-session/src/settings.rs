@@ -9,6 +9,16 @@ use crate::error::{Error, Result};
 /// Default uncertainty threshold `beta` (the paper's goal-reaching value).
 pub const DEFAULT_BETA: f64 = 0.05;
 
+/// The method a live session starts with where a person drives it (the web
+/// UI's default). Chosen by measurement: `cteleop reproduce` replays every
+/// candidate from a cold start on our runs and the authors' and picks the
+/// narrowest method that bounds every first step with coverage near the
+/// target (the report's "live session starts with" table,
+/// `teleop_experiments::measure_live_default`); its test fails when the
+/// measurement picks another. The session API's own default stays exact
+/// ACQR, the paper's method.
+pub const LIVE_DEFAULT_METHOD: conformal::MethodKind = conformal::MethodKind::Pid;
+
 /// The ranges a live session accepts. They are narrower than what the
 /// calibration core allows: a value outside them is legal mathematics but no
 /// setting a person should be driven with (alpha 0.9999999999 never flags,

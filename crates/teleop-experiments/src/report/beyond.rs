@@ -220,3 +220,64 @@ pub(super) fn comparison_table(
             .into(),
     })
 }
+
+/// The live default's measurement: every candidate's cold start per data set.
+pub(super) fn live_default_table(l: &crate::live_default::LiveDefault) -> Option<Table> {
+    use crate::live_default::{COVERAGE_SLACK, STARTUP_STEPS};
+    if l.rows.is_empty() {
+        return None;
+    }
+    let rows = l
+        .rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.source.to_string(),
+                r.method.to_string(),
+                r.runs.to_string(),
+                format!("{} / {}", r.startup_unbounded, r.startup_steps),
+                format!("{} / {}", r.startup_flagged, r.startup_steps),
+                format!("{:.3}", r.coverage),
+                format!("{:.4}", r.mean_interval_size),
+                format!("{} / {}", r.unbounded, r.steps),
+                if l.chosen == Some(r.method) {
+                    "chosen".into()
+                } else if r.eligible {
+                    "yes".into()
+                } else {
+                    "no".into()
+                },
+            ]
+        })
+        .collect();
+    let verdict = match l.chosen {
+        Some(m) => format!("The rule picks {m}."),
+        None => "No candidate meets the rule on every data set.".into(),
+    };
+    let sources: Vec<String> = l.sources.iter().map(ToString::to_string).collect();
+    Some(Table {
+        caption: "The method a live session starts with (the web UI's default), from cold starts".into(),
+        header: [
+            "Data",
+            "Method",
+            "Runs",
+            &format!("Unbounded, first {STARTUP_STEPS} steps"),
+            &format!("Flagged, first {STARTUP_STEPS} steps"),
+            "Coverage",
+            "Mean interval size",
+            "Unbounded, all steps",
+            "Eligible",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows,
+        note: format!(
+            "Each run replayed without a warm start (a new user has no scores of their own), on {}. Eligible: every one of \
+             the first {STARTUP_STEPS} steps of every run bounded, and pooled coverage at least {:.2} on each data set; \
+             the eligible method with the smallest mean interval size, relative to the narrowest per data set, is \
+             chosen. {verdict}",
+            sources.join(" and "),
+            1.0 - conformal::DEFAULT_ALPHA - COVERAGE_SLACK,
+        ),
+    })
+}

@@ -215,6 +215,7 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
         )
         .map(Block::Table),
     );
+    b.extend(beyond::live_default_table(&results.live_default).map(Block::Table));
     b.push(Block::H2("Figures".into()));
     for group in FigureGroup::ALL {
         let figs: Vec<&Figure> = results

@@ -342,6 +342,9 @@ pub struct Results {
     pub comparison_simulated: Vec<CompareRow>,
     /// Every calibrator on the authors' published runs and human labels.
     pub comparison_authors: Vec<CompareRow>,
+    /// The method a live session starts with, measured on cold starts
+    /// (`crate::live_default`).
+    pub live_default: crate::live_default::LiveDefault,
     /// The joystick uncertainty maps (paper fig. 1), ours and the authors'.
     pub joystick_maps: Vec<JoystickMapSummary>,
     /// persistent-pid left one scheme out on the human labels (authors' data).
@@ -462,6 +465,18 @@ fn trajectory_coverage_figure(
     }))
 }
 
+/// The runs without their warm starts: a person opening a live session has
+/// no held-out scores.
+fn cold(runs: &[CompareRun]) -> Vec<CompareRun> {
+    runs.iter()
+        .cloned()
+        .map(|r| CompareRun {
+            warm_start: None,
+            ..r
+        })
+        .collect()
+}
+
 /// Runs every experiment. Trained models are saved under `out/models`.
 pub fn reproduce(
     opts: &ReproduceOptions,
@@ -506,6 +521,13 @@ pub fn reproduce(
         progress.finish();
         leave_one_scheme_out = Some(loso::leave_one_scheme_out(root, progress)?);
     }
+    progress.start("the live default method (cold starts)", 1);
+    let mut live_sets = vec![(DataSource::Simulated, cold(&sim.compare_runs))];
+    if let Some(root) = &opts.paper_data {
+        live_sets.push((DataSource::Authors, cold(&paper_compare_runs(root))));
+    }
+    let live_default = crate::live_default::measure(&live_sets)?;
+    progress.finish();
     figures.extend(trajectory_coverage_figure(
         &comparison_simulated,
         DataSource::Simulated,
@@ -536,6 +558,7 @@ pub fn reproduce(
         conformance,
         comparison_simulated,
         comparison_authors,
+        live_default,
         joystick_maps,
         leave_one_scheme_out,
         labeling_cost,
