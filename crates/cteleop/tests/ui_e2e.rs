@@ -1,13 +1,17 @@
 //! End-to-end test of the web UI of `cteleop serve` in headless Chromium,
 //! driven over the Chrome DevTools protocol (a WebSocket, `tungstenite`).
 //!
-//! Opens the page, starts a session, drives the arm with arrow-key presses
-//! until a step is flagged, checks the stop banner and the plots, labels three
-//! steps of a generated recording in label mode, saves, and calibrates on the
-//! saved CSV with `cteleop replay`. Chromium is Debian's `chromium`
-//! (`.ci/run` installs it); without it the test fails under `CI` and is
-//! skipped elsewhere. `CTELEOP_UI_SCREENSHOTS=DIR` saves the screenshots of
-//! both modes there (docs/ui-teleoperate.png, docs/ui-label.png).
+//! Opens the page on the measured live default method and checks the first
+//! steps' intervals are bounded and the 3-D view renders; with beta 0 a flag
+//! stops the arm and raises the question, whose answer (a key press) is fed
+//! back with the query and holds for the next steps (read back from the
+//! server's query log); GridWorld asks which way; label mode plays each
+//! motion (a click while it plays is not a label), replays it, labels three
+//! queries, saves, and calibrates on the saved CSV with `cteleop replay`.
+//! Chromium is Debian's `chromium` (`.ci/run` installs it); without it the
+//! test fails under `CI` and is skipped elsewhere.
+//! `CTELEOP_UI_SCREENSHOTS=DIR` saves the screenshots there
+//! (docs/ui-teleoperate.png, ui-ask.png, ui-gridworld.png, ui-label.png).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
 use std::io::{BufRead, BufReader};
@@ -214,6 +218,9 @@ fn browser(exe: &Path, profile: &Path) -> (Killed, Cdp) {
             "--headless",
             "--no-sandbox",
             "--disable-gpu",
+            // WebGL (the 3-D view) on Chromium's software renderer: without a
+            // GPU, headless Chromium refuses WebGL unless told to use SwiftShader.
+            "--enable-unsafe-swiftshader",
             "--disable-background-networking",
             "--disable-component-update",
             "--disable-sync",
@@ -263,8 +270,40 @@ fn browser(exe: &Path, profile: &Path) -> (Killed, Cdp) {
     (child, cdp)
 }
 
+/// Holds `key` down for `ms` milliseconds.
+fn hold(cdp: &mut Cdp, key: &str, code: u32, ms: u64) {
+    cdp.key("keyDown", key, code);
+    std::thread::sleep(Duration::from_millis(ms));
+    cdp.key("keyUp", key, code);
+}
+
+/// Sets the session form and presses Start; waits for the session.
+fn start_session(cdp: &mut Cdp, env: &str, user: &str, beta: &str, stop: bool) {
+    cdp.eval(&format!(
+        "(() => {{ const e = document.getElementById('t-env');\
+           if (e.value !== {env:?}) {{ e.value = {env:?}; e.dispatchEvent(new Event('change')); }}\
+           document.getElementById('t-user').value = {user:?};\
+           document.getElementById('t-beta').value = {beta:?};\
+           document.getElementById('t-stop').checked = {stop};\
+           delete document.body.dataset.sessionEnv;\
+           document.getElementById('t-start').click(); return true; }})()"
+    ));
+    cdp.wait_for(
+        "the session to start",
+        &format!(
+            "document.body.dataset.sessionEnv === {env:?} && \
+             document.getElementById('t-msg').textContent.startsWith('Session ')"
+        ),
+    );
+}
+
+/// The open session's query log, read through the page's own API client.
+fn queries(cdp: &mut Cdp) -> Value {
+    cdp.eval("api('GET', '/v1/sessions/' + T.session.session + '/queries')")
+}
+
 #[test]
-fn web_ui_teleoperates_until_flagged_and_labels_three_steps() {
+fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     let Some(exe) = chromium() else {
         assert!(
             std::env::var_os("CI").is_none(),
@@ -276,22 +315,18 @@ fn web_ui_teleoperates_until_flagged_and_labels_three_steps() {
     let dir = tempfile::tempdir().unwrap();
     let models = dir.path().join("models");
     std::fs::create_dir_all(&models).unwrap();
-    // CTELEOP_UI_MODEL: a trained 7-DoF controller for nicer screenshots.
-    let model = match std::env::var_os("CTELEOP_UI_MODEL") {
-        Some(m) => {
-            let to = models.join("arm_goal.safetensors");
-            std::fs::copy(m, &to).unwrap();
-            to
-        }
-        None => {
-            let to = models.join("arm_goal_untrained.safetensors");
-            teleop_model::QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 7)
-                .unwrap()
-                .save(&to)
-                .unwrap();
-            to
-        }
-    };
+    // The authors' trained goal-reaching network (copied into tests/fixtures),
+    // or CTELEOP_UI_MODEL.
+    let source = std::env::var_os("CTELEOP_UI_MODEL").map_or_else(
+        || {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(
+                "../../tests/fixtures/paper-data/models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors",
+            )
+        },
+        PathBuf::from,
+    );
+    let model = models.join("arm_goal.safetensors");
+    std::fs::copy(&source, &model).unwrap();
     let grid_model = models.join("grid_untrained.safetensors");
     teleop_model::QuantileController::init(teleop_model::ControllerConfig::GRIDWORLD, 3)
         .unwrap()
@@ -331,121 +366,268 @@ fn web_ui_teleoperates_until_flagged_and_labels_three_steps() {
         "the page to load its catalog",
         "document.body.dataset.ready === '1'",
     );
-
-    // Teleoperate: the generated controller is listed; start a session on it.
-    let listed = cdp.eval(&format!(
-        "[...document.getElementById('t-model').options].some(o => o.value === {:?})",
-        std::fs::canonicalize(&model).unwrap().to_string_lossy()
-    ));
-    assert_eq!(listed, json!(true), "the controller is listed in the page");
-    cdp.eval(
-        "document.getElementById('t-beta').value = '0.02';\
-         document.getElementById('t-intent').value = '1';\
-         document.getElementById('t-start').click(); true",
-    );
-    cdp.wait_for(
-        "the session to start",
-        "document.getElementById('t-status').dataset.state === 'ok'",
-    );
-    // Drive: hold the up arrow (forward), then left, until a step is flagged.
-    let start = Instant::now();
-    let mut flagged = false;
-    let mut k = 0;
-    while start.elapsed() < TIMEOUT && !flagged {
-        let (key, code) = if k % 2 == 0 {
-            ("ArrowUp", 38)
-        } else {
-            ("ArrowLeft", 37)
-        };
-        cdp.key("keyDown", key, code);
-        std::thread::sleep(Duration::from_millis(700));
-        cdp.key("keyUp", key, code);
-        k += 1;
-        flagged = cdp.eval("document.getElementById('t-status').dataset.state === 'flagged'")
-            == json!(true);
-    }
-    assert!(flagged, "no step was flagged while driving");
-    let banner = cdp.eval("document.getElementById('t-status').textContent");
-    assert!(
-        banner.as_str().unwrap().contains("ask for help"),
-        "{banner}"
-    );
-    let steps = cdp.eval("Number(document.getElementById('p-u').dataset.points)");
-    assert!(steps.as_u64().unwrap() >= 1, "the U_t plot has points");
-    assert_eq!(
-        cdp.eval("Number(document.getElementById('p-int').dataset.points)"),
-        json!(7),
-        "one interval per joint"
-    );
-    assert_eq!(
-        cdp.eval("Number(document.getElementById('p-al').dataset.points) >= 1"),
-        json!(true)
-    );
     let shots = std::env::var_os("CTELEOP_UI_SCREENSHOTS").map(PathBuf::from);
-    if shots.is_some() {
-        // A longer drive for the picture, the arm moving through flags:
-        // forward, then towards the blue goal.
-        cdp.eval("document.getElementById('t-stop').checked = false; true");
-        for (key, code, ms) in [("ArrowUp", 38, 2500), ("ArrowLeft", 37, 1500)] {
-            cdp.key("keyDown", key, code);
-            std::thread::sleep(Duration::from_millis(ms));
-            cdp.key("keyUp", key, code);
-        }
-        std::thread::sleep(Duration::from_millis(300));
-    }
     let shot = |name: &str| {
         shots
             .as_ref()
             .map_or_else(|| dir.path().join(name), |d| d.join(name))
     };
+
+    // The controller is listed, and the page opens on the measured live default,
+    // saying so, with exact ACQR one click away.
+    let listed = cdp.eval(&format!(
+        "[...document.getElementById('t-model').options].some(o => o.value === {:?})",
+        std::fs::canonicalize(&model).unwrap().to_string_lossy()
+    ));
+    assert_eq!(listed, json!(true), "the controller is listed in the page");
+    let default = teleop_session::LIVE_DEFAULT_METHOD.name();
+    assert_eq!(
+        cdp.eval("document.getElementById('t-method').value"),
+        json!(default)
+    );
+    let note = cdp.eval("document.getElementById('t-method-note').textContent");
+    assert!(
+        note.as_str()
+            .unwrap()
+            .contains("bounded intervals from the first step"),
+        "{note}"
+    );
+    assert_eq!(
+        cdp.eval("!!document.getElementById('t-use-exact')"),
+        json!(true)
+    );
+
+    // 1. A new user drives: the first steps have bounded intervals and are not all flagged.
+    start_session(&mut cdp, "arm-goal", "newcomer", "0.05", false);
+    assert_eq!(
+        cdp.eval("document.getElementById('m-method').textContent"),
+        json!(default)
+    );
+    hold(&mut cdp, "ArrowUp", 38, 1200);
+    cdp.wait_for(
+        "the first steps",
+        "Number(document.getElementById('p-u').dataset.points) >= 5 && !T.busy",
+    );
+    let first = cdp.eval(
+        "({ u: T.hist.u.slice(0, 5), kind: T.last.kind, flags: T.hist.flags.slice(0, 5),\
+            shown: document.getElementById('m-u').textContent })",
+    );
+    for u in first["u"].as_array().unwrap() {
+        assert!(
+            u.as_f64().is_some_and(f64::is_finite),
+            "unbounded first step: {first}"
+        );
+    }
+    assert_eq!(first["kind"], json!("Bounded"), "{first}");
+    assert_ne!(first["shown"], json!("∞"), "{first}");
+    assert!(
+        first["flags"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f == &json!(false)),
+        "every first step flagged: {first}"
+    );
+    // The 3-D view drew the arm (WebGL through SwiftShader in headless Chromium).
+    cdp.wait_for(
+        "the 3-D view to render",
+        "document.getElementById('t-3d').dataset.webgl === '1' && \
+         Number(document.getElementById('t-3d').dataset.frames) > 0",
+    );
+    if shots.is_some() {
+        // A longer drive for the picture: forward, then towards the blue goal.
+        hold(&mut cdp, "ArrowUp", 38, 2000);
+        hold(&mut cdp, "ArrowLeft", 37, 1500);
+        std::thread::sleep(Duration::from_millis(300));
+    }
     cdp.screenshot(&shot("ui-teleoperate.png"));
 
-    // GridWorld: Space takes the robot's move, an arrow key corrects it.
-    cdp.eval(
-        "const e = document.getElementById('t-env'); e.value = 'grid-latent';\
-         e.dispatchEvent(new Event('change')); document.getElementById('t-start').click(); true",
+    // 2. The same user with beta 0: every step is flagged. The first one stops
+    // the arm and asks which goal; the answer is fed back with the query.
+    start_session(&mut cdp, "arm-goal", "newcomer", "0", true);
+    let before = queries(&mut cdp);
+    assert_eq!(before["count"], json!(0), "{before}");
+    let steps_before = before["steps"].as_u64().unwrap();
+    assert!(steps_before >= 5, "{before}");
+    assert_eq!(
+        before["sources"]["decided"],
+        json!(steps_before),
+        "{before}"
     );
+    let joints = cdp.eval("T.joints.slice()");
+    cdp.key("keyDown", "ArrowUp", 38);
     cdp.wait_for(
-        "the GridWorld session",
-        "document.body.dataset.sessionEnv === 'grid-latent'",
+        "the question",
+        "document.getElementById('t-ask').dataset.open === '1'",
     );
-    for (key, code) in [(" ", 32), ("ArrowRight", 39), ("ArrowRight", 39), (" ", 32)] {
+    cdp.key("keyUp", "ArrowUp", 38);
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(cdp.eval("T.joints.slice()"), joints, "the arm stopped");
+    let asked = cdp.eval(
+        "({ q: document.getElementById('t-ask-q').textContent,\
+            status: document.getElementById('t-status').textContent,\
+            answers: [...document.querySelectorAll('#t-ask-choices button')].map(b => b.dataset.answer) })",
+    );
+    assert_eq!(
+        asked["q"],
+        json!("Which goal are you heading for?"),
+        "{asked}"
+    );
+    assert!(
+        asked["status"].as_str().unwrap().contains("ask for help"),
+        "{asked}"
+    );
+    assert_eq!(
+        asked["answers"],
+        json!(["goal:blue", "goal:red", "show-me", "accept"]),
+        "{asked}"
+    );
+    cdp.screenshot(&shot("ui-ask.png"));
+    std::thread::sleep(Duration::from_millis(400)); // the answer takes a moment
+    cdp.key("keyDown", "1", 49); // 1: the blue goal
+    cdp.key("keyUp", "1", 49);
+    cdp.wait_for(
+        "the answer to be fed back",
+        "document.getElementById('t-fb').dataset.source === 'query' && \
+         document.getElementById('m-queries').parentElement.dataset.count === '1'",
+    );
+    // The next steps are flagged too, but the arm goes where the person said
+    // and their feedback is the answer's.
+    hold(&mut cdp, "ArrowUp", 38, 1000);
+    cdp.wait_for("the steps to be fed back", "!T.busy && !T.query");
+    assert_ne!(
+        cdp.eval("T.joints.slice()"),
+        joints,
+        "the arm moved after the answer"
+    );
+    let after = queries(&mut cdp);
+    assert_eq!(after["count"], json!(1), "{after}");
+    let q = &after["queries"][0];
+    assert_eq!(q["answer"], json!("goal:blue"), "{after}");
+    assert_eq!(q["flagged"], json!(true), "{after}");
+    assert_eq!(
+        q["t"],
+        json!(steps_before),
+        "the first step after the restart asked: {after}"
+    );
+    assert!(q["seconds"].as_f64().unwrap() >= 0.3, "{after}");
+    assert_eq!(after["sources"]["decided"], json!(steps_before), "{after}");
+    let answered = after["sources"]["query"].as_u64().unwrap();
+    assert!(
+        answered >= 3,
+        "the answer holds for the next steps: {after}"
+    );
+    assert_eq!(after["steps"].as_u64().unwrap(), steps_before + answered);
+    assert!(after["rate"].as_f64().unwrap() > 0.0);
+    let shown = cdp.eval("document.getElementById('m-queries').textContent");
+    assert!(shown.as_str().unwrap().starts_with("1 ("), "{shown}");
+    let goal = cdp.eval("T.targets[Number(document.getElementById('t-intent').value)].answer");
+    assert_eq!(
+        goal,
+        json!("goal:blue"),
+        "the answer became the standing goal"
+    );
+
+    // GridWorld with beta 0: Space asks which way; an arrow key answers.
+    start_session(&mut cdp, "grid-latent", "gridder", "0", true);
+    cdp.key("keyDown", " ", 32);
+    cdp.key("keyUp", " ", 32);
+    cdp.wait_for(
+        "the GridWorld question",
+        "document.getElementById('t-ask').dataset.open === '1'",
+    );
+    assert_eq!(
+        cdp.eval("document.getElementById('t-ask-q').textContent"),
+        json!("Which way did you mean?")
+    );
+    // Right answers the question; Right again steps and corrects (no
+    // question); Space asks again, and 5 answers "go on as it decided".
+    for (key, code) in [("ArrowRight", 39), ("ArrowRight", 39), (" ", 32)] {
+        std::thread::sleep(Duration::from_millis(300));
         cdp.key("keyDown", key, code);
         cdp.key("keyUp", key, code);
-        std::thread::sleep(Duration::from_millis(250));
     }
     cdp.wait_for(
-        "four GridWorld steps",
-        "Number(document.getElementById('p-u').dataset.points) === 4",
+        "the second GridWorld question",
+        "document.getElementById('t-ask').dataset.open === '1' && T.nSteps === 2",
     );
+    cdp.key("keyDown", "5", 53);
+    cdp.key("keyUp", "5", 53);
+    cdp.wait_for(
+        "three GridWorld steps",
+        "Number(document.getElementById('p-u').dataset.points) === 3 && !T.busy && !T.query",
+    );
+    let grid = queries(&mut cdp);
+    assert_eq!(grid["count"], json!(2), "{grid}");
+    assert_eq!(grid["queries"][0]["answer"], json!("move:right"), "{grid}");
+    assert_eq!(grid["queries"][1]["answer"], json!("accept"), "{grid}");
+    assert_eq!(grid["sources"]["person"], json!(1), "{grid}");
     if shots.is_some() {
         cdp.screenshot(&shot("ui-gridworld.png"));
     }
 
-    // Label: load the recording, click three joystick positions, save.
+    // Label: load the recording; each query plays its motion, then asks.
     cdp.eval(&format!(
         "document.getElementById('tab-label').click();\
-         document.getElementById('l-every').value = '60';\
+         document.getElementById('l-every').value = '20';\
          document.getElementById('l-path').value = {:?};\
          document.getElementById('l-load').click(); true",
         csv.to_string_lossy()
     ));
     cdp.wait_for(
-        "the first query",
-        "document.getElementById('l-q').textContent.startsWith('1 /')",
+        "the first motion to play",
+        "document.getElementById('l-views').dataset.playing === '1'",
     );
-    for (i, (dx, dy)) in [(0.0, -0.6), (-0.5, -0.3), (0.3, 0.2)].iter().enumerate() {
-        std::thread::sleep(Duration::from_millis(300));
+    // A click while it plays is not a label yet.
+    let joy = |cdp: &mut Cdp| -> Vec<f64> {
         let rect = cdp.eval(
             "(() => { const r = document.getElementById('l-joy').getBoundingClientRect();\
              return [r.left, r.top, r.width, r.height]; })()",
         );
-        let r: Vec<f64> = rect
-            .as_array()
+        rect.as_array()
             .unwrap()
             .iter()
             .map(|v| v.as_f64().unwrap())
-            .collect();
+            .collect()
+    };
+    let r = joy(&mut cdp);
+    cdp.click_at(r[0] + r[2] * 0.5, r[1] + r[3] * 0.2);
+    assert_eq!(
+        cdp.eval("document.getElementById('l-n').textContent"),
+        json!("0")
+    );
+    cdp.wait_for(
+        "the motion to finish",
+        "document.getElementById('l-views').dataset.plays === '1'",
+    );
+    let frames = cdp.eval("Number(document.getElementById('l-views').dataset.frame)");
+    assert_eq!(
+        frames,
+        json!(20),
+        "the played motion has the query's 20 steps"
+    );
+    assert_eq!(
+        cdp.eval("document.getElementById('l-3d').dataset.webgl"),
+        json!("1")
+    );
+    cdp.eval("document.getElementById('l-replay').click(); true");
+    cdp.wait_for(
+        "the replay",
+        "document.getElementById('l-views').dataset.plays === '2'",
+    );
+    for (i, (dx, dy)) in [(0.0, -0.6), (-0.5, -0.3), (0.3, 0.2)].iter().enumerate() {
+        cdp.wait_for(
+            "the motion to be played",
+            &format!(
+                "document.getElementById('l-views').dataset.ready === '1' && \
+                 document.getElementById('l-q').textContent.startsWith('{} /')",
+                i + 1
+            ),
+        );
+        if i == 2 {
+            cdp.screenshot(&shot("ui-label.png"));
+        }
+        let r = joy(&mut cdp);
         cdp.click_at(
             r[0] + r[2] * (0.5 + dx / 2.0),
             r[1] + r[3] * (0.5 + dy / 2.0),
@@ -460,7 +642,11 @@ fn web_ui_teleoperates_until_flagged_and_labels_three_steps() {
             ),
         );
     }
-    cdp.screenshot(&shot("ui-label.png"));
+    // Seconds per query run from showing the motion: at least its 1.5 s of playing.
+    let secs = cdp.eval("Lb.labels.map(l => l.seconds)");
+    for s in secs.as_array().unwrap() {
+        assert!(s.as_f64().unwrap() >= 1.5, "{secs}");
+    }
     cdp.eval("document.getElementById('l-save').click(); true");
     cdp.wait_for(
         "the labels to be saved",

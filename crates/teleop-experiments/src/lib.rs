@@ -39,7 +39,8 @@ pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTe
 pub use findings::{Evidence, Finding, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use live_default::{
-    CANDIDATES, COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS, measure as measure_live_default,
+    CANDIDATES, COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS,
+    measure as measure_live_default,
 };
 pub use order_stats::{median, quantile};
 pub use paper_data::{

@@ -129,7 +129,10 @@ pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
         let mut per_method: Vec<Vec<RunStart>> = vec![Vec::new(); CANDIDATES.len()];
         for run in runs {
             let [model_path] = run.models.as_slice() else {
-                anyhow::bail!("{}: the measurement needs exactly one quantile model", run.key);
+                anyhow::bail!(
+                    "{}: the measurement needs exactly one quantile model",
+                    run.key
+                );
             };
             let net = QuantileController::load(model_path)
                 .with_context(|| format!("loading {}", model_path.display()))?;
@@ -180,7 +183,11 @@ fn choose(rows: &[LiveDefaultRow], sources: &[DataSource]) -> Option<MethodKind>
     let row = |s: DataSource, m: MethodKind| rows.iter().find(|r| r.source == s && r.method == m);
     let eligible: Vec<MethodKind> = CANDIDATES
         .into_iter()
-        .filter(|&m| sources.iter().all(|&s| row(s, m).is_some_and(|r| r.eligible)))
+        .filter(|&m| {
+            sources
+                .iter()
+                .all(|&s| row(s, m).is_some_and(|r| r.eligible))
+        })
         .collect();
     let narrowest = |s: DataSource| {
         eligible
@@ -205,7 +212,13 @@ fn choose(rows: &[LiveDefaultRow], sources: &[DataSource]) -> Option<MethodKind>
 mod tests {
     use super::*;
 
-    fn row(source: DataSource, method: MethodKind, unb: u64, cov: f64, width: f64) -> LiveDefaultRow {
+    fn row(
+        source: DataSource,
+        method: MethodKind,
+        unb: u64,
+        cov: f64,
+        width: f64,
+    ) -> LiveDefaultRow {
         LiveDefaultRow {
             source,
             method,
@@ -224,7 +237,7 @@ mod tests {
     #[test]
     fn the_rule_wants_bounded_starts_enough_coverage_then_narrow_intervals() {
         use DataSource::{Authors, Simulated};
-        use MethodKind::{Acqr, Pid, PersistentPid};
+        use MethodKind::{Acqr, PersistentPid, Pid};
         let sources = [Simulated, Authors];
         // Exact ACQR: narrowest but unbounded at the start; PID: bounded
         // but under-covers on the authors' data; persistent PID wins.
@@ -238,7 +251,11 @@ mod tests {
         ];
         assert_eq!(choose(&rows, &sources), Some(PersistentPid));
         // Without the authors' data, PID is eligible and narrower.
-        let ours: Vec<LiveDefaultRow> = rows.iter().filter(|r| r.source == Simulated).cloned().collect();
+        let ours: Vec<LiveDefaultRow> = rows
+            .iter()
+            .filter(|r| r.source == Simulated)
+            .cloned()
+            .collect();
         assert_eq!(choose(&ours, &[Simulated]), Some(Pid));
         // Nothing eligible: no choice.
         assert_eq!(choose(&rows[..2], &sources), None);

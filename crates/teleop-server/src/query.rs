@@ -226,12 +226,22 @@ mod tests {
             assert!(StepOrigin::new(None, answer("show-me", s)).is_err(), "{s}");
         }
         let plain = StepOrigin::new(Some(IntentSource::Person), None).unwrap();
-        assert_eq!((plain.source(), plain.query()), (Some(IntentSource::Person), None));
+        assert_eq!(
+            (plain.source(), plain.query()),
+            (Some(IntentSource::Person), None)
+        );
     }
 
     #[test]
     fn summaries_give_rate_mean_and_median() {
-        let r = summarize(1, 10, 4, SourceCounts::default(), &[1.0, 3.0, 8.0], Vec::new());
+        let r = summarize(
+            1,
+            10,
+            4,
+            SourceCounts::default(),
+            &[1.0, 3.0, 8.0],
+            Vec::new(),
+        );
         assert_eq!(r.count, 3);
         assert_eq!(r.rate, Some(0.3));
         assert_eq!(r.seconds_per_query, Some(4.0));
@@ -242,7 +252,11 @@ mod tests {
 
     #[test]
     fn source_names_round_trip() {
-        for s in [IntentSource::Decided, IntentSource::Person, IntentSource::Query] {
+        for s in [
+            IntentSource::Decided,
+            IntentSource::Person,
+            IntentSource::Query,
+        ] {
             assert_eq!(IntentSource::from_name(s.name()), Some(s));
             assert_eq!(serde_json::to_value(s).unwrap(), s.name());
         }

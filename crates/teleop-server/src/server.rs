@@ -31,8 +31,8 @@ use crate::protocol::{
     ClientMessage, DecideRequest, DecisionReply, ErrorReply, FeedbackRequest, OpenRequest,
     PredictorSource, SessionReply, StepReply,
 };
-use crate::sessions::{Live, LiveSessions};
 use crate::query::{QueriesReply, StepOrigin};
+use crate::sessions::{Live, LiveSessions};
 use crate::store::{Checkpointer, Durability, ModelHandle, Store};
 
 /// The server's state shared by every request.

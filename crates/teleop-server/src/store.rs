@@ -46,11 +46,11 @@ use teleop_model::Predictor;
 use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::error::{Error, Result};
+pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor};
 use crate::query::{
     IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, StepOrigin,
     summarize,
 };
-pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor};
 
 /// A live session of the server: the quantile controller shared by every
 /// session on the same file, or the client's own predictions.
@@ -794,7 +794,10 @@ mod tests {
         let q = store.queries(id).unwrap();
         assert_eq!((q.steps, q.count), (5, 2));
         assert_eq!(q.rate, Some(0.4));
-        assert_eq!((q.seconds_per_query, q.median_seconds), (Some(4.0), Some(4.0)));
+        assert_eq!(
+            (q.seconds_per_query, q.median_seconds),
+            (Some(4.0), Some(4.0))
+        );
         assert_eq!(
             q.sources,
             SourceCounts {
@@ -809,7 +812,10 @@ mod tests {
         // The log still resumes bit for bit.
         let resumed = store.resume(id, &model).unwrap();
         assert_eq!(resumed.calibrator().state(), session.calibrator().state());
-        assert!(matches!(store.queries(id + 1), Err(Error::SessionNotFound { .. })));
+        assert!(matches!(
+            store.queries(id + 1),
+            Err(Error::SessionNotFound { .. })
+        ));
     }
 
     #[test]

@@ -38,8 +38,41 @@ use crate::files::{FileProblem, Folders};
 use crate::store::ModelHandle;
 
 const INDEX_HTML: &str = include_str!("../ui/index.html");
-const APP_JS: &str = include_str!("../ui/app.js");
-const STYLE_CSS: &str = include_str!("../ui/style.css");
+
+const JS: &str = "text/javascript; charset=utf-8";
+
+/// The page's static files under `/ui/`: ours, and three.js vendored from
+/// the npm registry with its licence (`ui/vendor/three/README.md` says which
+/// version and how to update it).
+const ASSETS: [(&str, &str, &str); 7] = [
+    ("/ui/app.js", JS, include_str!("../ui/app.js")),
+    ("/ui/view3d.js", JS, include_str!("../ui/view3d.js")),
+    (
+        "/ui/style.css",
+        "text/css; charset=utf-8",
+        include_str!("../ui/style.css"),
+    ),
+    (
+        "/ui/vendor/three/three.module.min.js",
+        JS,
+        include_str!("../ui/vendor/three/three.module.min.js"),
+    ),
+    (
+        "/ui/vendor/three/three.core.min.js",
+        JS,
+        include_str!("../ui/vendor/three/three.core.min.js"),
+    ),
+    (
+        "/ui/vendor/three/OrbitControls.js",
+        JS,
+        include_str!("../ui/vendor/three/OrbitControls.js"),
+    ),
+    (
+        "/ui/vendor/three/LICENSE",
+        "text/plain; charset=utf-8",
+        include_str!("../ui/vendor/three/LICENSE"),
+    ),
+];
 
 /// Largest request body of the `/v1/ui` endpoints (a label page's save).
 const MAX_UI_BODY: usize = 16 * 1024 * 1024;
@@ -101,20 +134,14 @@ pub(crate) fn ui_router(config: &ServeConfig) -> Router {
         .route("/v1/ui/labels/cost", get(label_cost))
         .layer(DefaultBodyLimit::max(MAX_UI_BODY))
         .with_state(state);
-    Router::new()
-        .route(
-            "/",
-            get(|| async { asset("text/html; charset=utf-8", INDEX_HTML) }),
-        )
-        .route(
-            "/ui/app.js",
-            get(|| async { asset("text/javascript; charset=utf-8", APP_JS) }),
-        )
-        .route(
-            "/ui/style.css",
-            get(|| async { asset("text/css; charset=utf-8", STYLE_CSS) }),
-        )
-        .merge(api)
+    let mut router = Router::new().route(
+        "/",
+        get(|| async { asset("text/html; charset=utf-8", INDEX_HTML) }),
+    );
+    for (path, content_type, body) in ASSETS {
+        router = router.route(path, get(move || async move { asset(content_type, body) }));
+    }
+    router.merge(api)
 }
 
 /// The environment a controller most likely belongs to, from its shape and
@@ -280,7 +307,10 @@ async fn fk(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
             path_links.push(l);
         }
     }
-    Ok(Json(json!({"links": links, "ee": ee, "path_ee": path, "path_links": path_links})).into_response())
+    Ok(
+        Json(json!({"links": links, "ee": ee, "path_ee": path, "path_links": path_links}))
+            .into_response(),
+    )
 }
 
 #[derive(Deserialize)]
@@ -665,6 +695,43 @@ mod tests {
         let table = &out["table"][0];
         assert_eq!(table["person"], "ann");
         assert!((table["seconds_per_query"].as_f64().unwrap() - 2.0).abs() < 1e-12);
+    }
+
+    /// Every script, style sheet and module import the page names is one of
+    /// the embedded assets: nothing comes from a CDN or any other host.
+    #[test]
+    fn the_page_loads_only_embedded_files() {
+        let served: Vec<&str> = ASSETS.iter().map(|a| a.0).collect();
+        let mut named = Vec::new();
+        for attr in ["src=\"", "href=\""] {
+            for part in INDEX_HTML.split(attr).skip(1) {
+                named.push(part.split('"').next().unwrap().to_string());
+            }
+        }
+        for (path, _, body) in ASSETS.iter().filter(|a| a.1 == JS) {
+            let dir = &path[..path.rfind('/').unwrap() + 1];
+            // Module imports, outside comments (a doc comment may show a
+            // bare package name as usage).
+            let code = body.lines().filter(|l| {
+                let l = l.trim_start();
+                !(l.starts_with('*') || l.starts_with("//") || l.starts_with("/*"))
+            });
+            for line in code {
+                for sep in ["from'", "from\"", "from '", "from \""] {
+                    let quote = sep.chars().last().unwrap();
+                    for part in line.split(sep).skip(1) {
+                        let target = part.split(quote).next().unwrap();
+                        let rel = target.strip_prefix("./").unwrap_or(target);
+                        named.push(format!("{dir}{rel}"));
+                    }
+                }
+            }
+        }
+        assert!(named.len() >= 6, "{named:?}");
+        for n in &named {
+            assert!(served.contains(&n.as_str()), "{n} is named but not served");
+        }
+        assert!(!INDEX_HTML.contains("http://") && !INDEX_HTML.contains("https://"));
     }
 
     #[test]

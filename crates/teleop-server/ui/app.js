@@ -124,8 +124,21 @@ function intervalPlot(canvas, d) {
 const TOP = { x0: -0.25, x1: 1.05, y0: -0.6, y1: 0.6 };   // top view: world y drawn to the left
 const SIDE = { x0: -0.25, x1: 1.05, z0: -0.05, z1: 0.95 };
 
-function drawArm(topC, sideC, env, scene) {
-  for (const [c, isTop] of [[topC, true], [sideC, false]]) {
+// The 3-D views (view3d.js, an ES module that loads after this script).
+const views3d = {};
+function view3d(id) {
+  if (!views3d[id] && window.View3D && window.View3D.create) {
+    views3d[id] = window.View3D.create($(id));
+    if ($(id).dataset.webgl === '0') $(id).parentElement.classList.add('nowebgl');
+  }
+  return views3d[id];
+}
+
+// The arm of mode `prefix` ('t' or 'l'): top and side projections and the 3-D view.
+function drawArm(prefix, env, scene) {
+  const v = view3d(prefix + '-3d');
+  if (v) v.update({ links: scene.links || null, trail: scene.trail || [], ahead: scene.ahead || [], flagged: !!scene.flagged, env: env || {} });
+  for (const [c, isTop] of [[$(prefix + '-top'), true], [$(prefix + '-side'), false]]) {
     const { ctx, w, h } = fit(c);
     ctx.clearRect(0, 0, w, h);
     // top view: screen-x = -y, screen-y = x; side view: screen-x = x, screen-y = z.
@@ -354,7 +367,7 @@ async function refreshArm() {
 function drawTeleop() {
   const env = T.env || (catalog && envById($('t-env').value));
   if (!env) return;
-  if (env.kind === 'arm') drawArm($('t-top'), $('t-side'), env, { links: T.links, trail: T.trail, flagged: T.stopped });
+  if (env.kind === 'arm') drawArm('t', env, { links: T.links, trail: T.trail, flagged: T.stopped });
   else drawGrid($('t-grid'), env, { cell: T.cell, trail: T.trail, flagged: T.stopped, move: T.lastMove });
   const beta = T.session ? T.session.settings.beta : Number($('t-beta').value);
   linePlot($('p-u'), [{ data: T.hist.u, color: '#2457c5', label: 'U_t (ticks at top: unbounded)' }], { hline: beta, min: 0, flags: T.hist.flags, infTop: true });
@@ -613,6 +626,7 @@ function stepCell(env, c, mv) {
 }
 
 function onKeyPress(k) {
+  if (currentMode === 'label' && k === 'r') { lReplay(); return; }
   if (currentMode !== 'teleop' || !T.session) return;
   const env = T.env;
   if (T.query) { // digits pick an answer; in GridWorld an arrow key answers too
@@ -646,7 +660,7 @@ setInterval(() => {
 }, 1000 / RATE_HZ);
 
 // ---------- label ----------
-const Lb = { data: null, trajs: [], traj: null, queue: [], qi: 0, shownAt: 0, labels: [], env: null, eePath: null };
+const Lb = { data: null, trajs: [], traj: null, queue: [], qi: 0, shownAt: 0, labels: [], env: null, eePath: null, play: null, ready: false };
 const lJoy = joystick($('l-joy'), { onClick: (x, y) => lLabel(x, y) });
 
 async function lLoad() {
@@ -697,6 +711,7 @@ async function lPickTraj() {
 
 async function lShow() {
   const st = $('l-status');
+  Lb.play = null; lSetReady(false);
   if (!Lb.traj || Lb.qi >= Lb.queue.length) {
     st.className = 'status ok'; st.textContent = Lb.traj ? 'Trajectory done: save, or pick another' : 'Load a recording';
     $('l-q').textContent = Lb.queue.length ? `${Lb.queue.length} / ${Lb.queue.length}` : '–';
@@ -704,23 +719,67 @@ async function lShow() {
   }
   const i = Lb.queue[Lb.qi], row = Lb.data.rows[i], t = Lb.traj;
   const every = Math.max(1, Number($('l-every').value) || 10);
-  st.className = 'status idle'; st.textContent = `Where would you hold the joystick for this motion? (t = ${row.t})`;
+  const last = Math.min(t.end - 1, i + every);
   $('l-q').textContent = `${Lb.qi + 1} / ${Lb.queue.length}`;
+  const k = i - t.start;
+  // The motion to label: the recorded states from this step to N steps on.
+  const play = { k, row, frames: [], plays: 0, token: 0 };
   if (Lb.env.kind === 'arm') {
-    const r = await api('POST', '/v1/ui/fk', { joints: row.state.slice(0, 7) });
-    const k = i - t.start;
-    drawArm($('l-top'), $('l-side'), Lb.env, { links: r.links, trail: Lb.eePath.slice(0, k + 1), ahead: Lb.eePath.slice(k, Math.min(Lb.eePath.length, k + every + 1)) });
+    const states = Lb.data.rows.slice(i, last + 1).map((x) => x.state.slice(0, 7));
+    const r = await api('POST', '/v1/ui/fk', { joints: states[0], path: states, links: true });
+    play.frames = r.path_links;
   } else {
-    const cells = Lb.data.rows.slice(t.start, t.end).map((x) => [x.state[0], x.state[1]]);
-    const k = i - t.start;
-    drawGrid($('l-grid'), Lb.env, { cell: cells[k], trail: cells.slice(0, k), ahead: cells.slice(k, k + every + 1), move: row.action.slice(0, 2) });
+    play.cells = Lb.data.rows.slice(t.start, t.end).map((x) => [x.state[0], x.state[1]]);
+    play.frames = play.cells.slice(k, last - t.start + 1);
   }
+  Lb.play = play;
   lJoy.marker = null; lJoy.draw();
-  Lb.shownAt = performance.now();
+  Lb.shownAt = performance.now(); // the query's time runs from here, watching included
+  await lPlay();
 }
+
+// Draws frame `f` of the motion being labelled.
+function lDrawFrame(f) {
+  const p = Lb.play;
+  if (!p) return;
+  f = Math.max(0, Math.min(p.frames.length - 1, f ?? p.frames.length - 1));
+  const every = p.frames.length - 1;
+  if (Lb.env.kind === 'arm') {
+    drawArm('l', Lb.env, { links: p.frames[f], trail: Lb.eePath.slice(0, p.k + f + 1), ahead: Lb.eePath.slice(p.k + f, p.k + every + 1) });
+  } else {
+    drawGrid($('l-grid'), Lb.env, { cell: p.frames[f], trail: p.cells.slice(0, p.k + f), ahead: p.cells.slice(p.k + f, p.k + every + 1), move: p.row.action.slice(0, 2) });
+  }
+  $('l-views').dataset.frame = String(f);
+}
+
+// Plays the motion (10 frames a second, at least 1.5 s in all), then asks for the input.
+async function lPlay() {
+  const p = Lb.play;
+  if (!p) return;
+  const token = ++p.token, st = $('l-status');
+  const n = p.frames.length, dt = Math.max(100, 1500 / Math.max(1, n - 1));
+  st.className = 'status idle'; st.textContent = `Watch the robot's motion… (t = ${p.row.t})`;
+  $('l-views').dataset.playing = '1';
+  for (let f = 0; f < n; f++) {
+    if (Lb.play !== p || p.token !== token) return; // a replay or the next query took over
+    lDrawFrame(f);
+    if (f < n - 1) await new Promise((r) => setTimeout(r, dt));
+  }
+  p.plays += 1;
+  $('l-views').dataset.playing = '0';
+  $('l-views').dataset.plays = String(p.plays);
+  lSetReady(true);
+  st.textContent = `Where would you hold the joystick for this motion? (t = ${p.row.t}; R replays it)`;
+}
+
+function lReplay() { if (Lb.play) lPlay(); }
+
+// Whether the shown query takes a click (after its motion has played once).
+function lSetReady(ready) { Lb.ready = ready; $('l-views').dataset.ready = ready ? '1' : '0'; }
 
 function lLabel(x, y) {
   if (!Lb.traj || Lb.qi >= Lb.queue.length) return;
+  if (!Lb.ready) { $('l-status').textContent = 'Watch the motion to the end first, then click.'; lJoy.marker = null; lJoy.draw(); return; }
   const row = Lb.data.rows[Lb.queue[Lb.qi]];
   const seconds = (performance.now() - Lb.shownAt) / 1000;
   const scale = Number($('l-scale').value) || 1;
@@ -769,7 +828,7 @@ function setMode(m) {
   $('mode-teleop').classList.toggle('hidden', m !== 'teleop');
   $('mode-label').classList.toggle('hidden', m !== 'label');
   keys.clear();
-  requestAnimationFrame(() => { drawTeleop(); tJoy.draw(); lJoy.draw(); if (Lb.traj) lShow(); });
+  requestAnimationFrame(() => { drawTeleop(); tJoy.draw(); lJoy.draw(); if (Lb.play) lDrawFrame(); });
 }
 for (const b of document.querySelectorAll('.tab')) b.addEventListener('click', () => setMode(b.dataset.mode));
 
@@ -806,5 +865,6 @@ async function init() {
   if (qp.get('mode') === 'label') setMode('label');
   document.body.dataset.ready = '1';
 }
-window.addEventListener('resize', () => { drawTeleop(); tJoy.draw(); lJoy.draw(); if (Lb.traj && currentMode === 'label') lShow(); });
+window.addEventListener('resize', () => { drawTeleop(); tJoy.draw(); lJoy.draw(); if (Lb.play && currentMode === 'label') lDrawFrame(); });
+window.addEventListener('view3d-ready', () => { drawTeleop(); if (Lb.play) lDrawFrame(); });
 init();

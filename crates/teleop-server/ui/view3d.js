@@ -16,18 +16,21 @@ import { OrbitControls } from './vendor/three/OrbitControls.js';
 const COLOR = {
   background: 0xfbfcfd, link: 0x9aa3b2, joint: 0x3b4456, base: 0x5d6678,
   ok: 0x1f8a4c, flagged: 0xc0392b, blue: 0x2f6fdb, red: 0xd2453b,
-  mug: 0xa0652e, trail: 0x6b7486, ahead: 0xe08a00,
+  mug: 0xa0652e, trail: 0x8d96a6, ahead: 0xe08a00,
   gridMinor: 0xe3e7ee, gridAxis: 0xb4bccb,
 };
 const HOME = { position: [1.6, -1.2, 1.1], target: [0.35, 0, 0.3] };
 const LINK_RADIUS = 0.025;
 
 function create(canvas) {
-  let renderer;
+  // three.js r163+ needs WebGL 2. The context is made here so that its absence
+  // is a quiet null (three.js itself would log console errors, then throw).
+  let renderer = null;
   try {
-    renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
-  } catch (e) {
-    // No WebGL 2 here (three.js r163+ needs it): the page shows a note instead.
+    const gl = canvas.getContext('webgl2', { alpha: false, antialias: true, stencil: false });
+    if (gl) renderer = new THREE.WebGLRenderer({ canvas, context: gl, antialias: true });
+  } catch (e) { renderer = null; }
+  if (!renderer) {                             // the page shows a note instead
     canvas.dataset.webgl = '0';
     return { webgl: false, update() {}, resetView() {} };
   }
@@ -39,7 +42,7 @@ function create(canvas) {
   const scene = new THREE.Scene();
   scene.background = new THREE.Color(COLOR.background);
 
-  const camera = new THREE.PerspectiveCamera(38, 1, 0.01, 50);
+  const camera = new THREE.PerspectiveCamera(34, 1, 0.01, 50);
   camera.up.set(0, 0, 1);                      // before OrbitControls: it reads camera.up once
   const controls = new OrbitControls(camera, canvas);
   controls.enableDamping = false;              // damping would need a render loop
@@ -82,6 +85,7 @@ function create(canvas) {
     ball: new THREE.SphereGeometry(0.03, 24, 16),
     ring: new THREE.TorusGeometry(0.035, 0.006, 10, 40),   // lies flat in the xy plane
     smallRing: new THREE.TorusGeometry(0.025, 0.005, 10, 32),
+    stem: new THREE.CylinderGeometry(0.0025, 0.0025, 1, 6),
     // Mug: unit radius, 0.1 m high, axis turned to +z, bottom at z = 0.
     mug: new THREE.CylinderGeometry(1, 1, 0.1, 40).rotateX(Math.PI / 2).translate(0, 0, 0.05),
     base: new THREE.CylinderGeometry(0.075, 0.085, 0.03, 40).rotateX(Math.PI / 2).translate(0, 0, 0.015),
@@ -91,10 +95,9 @@ function create(canvas) {
     link: mat(COLOR.link), joint: mat(COLOR.joint), base: mat(COLOR.base),
     ee: mat(COLOR.ok), blue: mat(COLOR.blue), red: mat(COLOR.red), mug: mat(COLOR.mug),
   };
-  const stemMat = {                            // faint line from a goal's object up to its target
-    blue: new THREE.LineBasicMaterial({ color: COLOR.blue, transparent: true, opacity: 0.35 }),
-    red: new THREE.LineBasicMaterial({ color: COLOR.red, transparent: true, opacity: 0.35 }),
-  };
+  // A faint thin stem joins each goal's object to its target, to show the height.
+  const faint = (color) => new THREE.MeshBasicMaterial({ color, transparent: true, opacity: 0.35 });
+  const stemMat = { blue: faint(COLOR.blue), red: faint(COLOR.red) };
 
   const arm = new THREE.Group();
   const env = new THREE.Group();
@@ -116,15 +119,15 @@ function create(canvas) {
   const joints = pool(arm, () => shadowed(new THREE.Mesh(geo.joint, m.joint)));
   const goalBalls = pool(env, () => shadowed(new THREE.Mesh(geo.ball, m.blue)));
   const goalRings = pool(env, () => new THREE.Mesh(geo.ring, m.blue));
-  const goalStems = pool(env, () => new PathLine(2, stemMat.blue).line);
+  const goalStems = pool(env, () => new THREE.Mesh(geo.stem, stemMat.blue));
   const mugs = pool(env, () => shadowed(new THREE.Mesh(geo.mug, m.mug)));
   const graspRings = pool(env, () => new THREE.Mesh(geo.smallRing, m.mug));
 
-  const trail = new PathLine(512, new THREE.LineBasicMaterial({ color: COLOR.trail, transparent: true, opacity: 0.7 }));
-  const ahead = new PathLine(128, new THREE.LineDashedMaterial({ color: COLOR.ahead, dashSize: 0.02, gapSize: 0.014 }));
-  scene.add(trail.line, ahead.line);
+  // Paths are unlit (MeshBasicMaterial) so they read as flat lines of exact colour.
+  const trail = new Tube(scene, 0.004, new THREE.MeshBasicMaterial({ color: COLOR.trail }));
+  const ahead = new Tube(scene, 0.005, new THREE.MeshBasicMaterial({ color: COLOR.ahead }), 0.025, 0.015); // dash, gap (m)
 
-  const Y = new THREE.Vector3(0, 1, 0), a = new THREE.Vector3(), b = new THREE.Vector3();
+  const a = new THREE.Vector3(), b = new THREE.Vector3();
 
   function update(s) {
     s = s || {};
@@ -135,12 +138,8 @@ function create(canvas) {
       base.position.set(...links[0]);
       for (let i = 0; i + 1 < n; i++) {
         a.set(...links[i]); b.set(...links[i + 1]);
-        const rod = rods.get(i), len = a.distanceTo(b);
-        rod.visible = len > 1e-6;              // coincident frames (e.g. a pure rotation joint)
-        if (!rod.visible) continue;
-        rod.position.addVectors(a, b).multiplyScalar(0.5);
-        rod.quaternion.setFromUnitVectors(Y, b.sub(a).divideScalar(len));
-        rod.scale.set(1, len, 1);
+        const rod = rods.get(i);
+        rod.visible = placeRod(rod, a, b);     // hidden if two frames coincide
       }
       rods.end(n - 1);
       for (let i = 1; i + 1 < n; i++) joints.get(i - 1).position.set(...links[i]);
@@ -159,7 +158,7 @@ function create(canvas) {
       ring.position.set(...g.target);
       const stem = goalStems.get(i);
       stem.material = blue ? stemMat.blue : stemMat.red;
-      stem.userData.path.set([[g.object[0], g.object[1], 0.06], g.target]);
+      stem.visible = placeRod(stem, a.set(g.object[0], g.object[1], 0.06), b.set(...g.target));
     });
     goalBalls.end(goals.length); goalRings.end(goals.length); goalStems.end(goals.length);
     if (e.mug) {
@@ -177,73 +176,110 @@ function create(canvas) {
     requestRender();
   }
 
-  // Rendering: coalesce requests into one frame.
+  // Rendering: requests are coalesced into one animation frame.
   let pending = false, frames = 0;
+  function renderNow() {
+    if (!canvas.clientWidth || !canvas.clientHeight) return;   // hidden (display: none)
+    renderer.render(scene, camera);
+    canvas.dataset.frames = String(++frames);
+  }
   function requestRender() {
     if (pending) return;
     pending = true;
-    requestAnimationFrame(() => {
-      pending = false;
-      const w = canvas.clientWidth, h = canvas.clientHeight;
-      if (!w || !h) return;                    // hidden (display: none); the observer calls again
-      renderer.render(scene, camera);
-      canvas.dataset.frames = String(++frames);
-    });
+    requestAnimationFrame(() => { pending = false; renderNow(); });
   }
-  function resize() {
+  function fitSize() {
     const w = canvas.clientWidth, h = canvas.clientHeight;
-    if (!w || !h) return;
+    if (!w || !h) return false;
     renderer.setPixelRatio(window.devicePixelRatio || 1);
     renderer.setSize(w, h, false);             // false: leave the CSS size to the stylesheet
     camera.aspect = w / h;
     camera.updateProjectionMatrix();
-    requestRender();
+    return true;
   }
-  new ResizeObserver(resize).observe(canvas);
+  // setSize() clears the canvas; ResizeObserver callbacks run after layout and
+  // before paint, so rendering right there avoids a blank frame while resizing.
+  new ResizeObserver(() => { if (fitSize()) renderNow(); }).observe(canvas);
   controls.addEventListener('change', requestRender);
   canvas.addEventListener('webglcontextrestored', requestRender);
 
-  resize();
+  fitSize();
   resetView();
   return { webgl: true, update, resetView };
 }
 
 function shadowed(mesh) { mesh.castShadow = true; return mesh; }
 
-// A polyline with a preallocated buffer (grown by doubling when needed) and its
-// own lineDistance attribute, so dashed lines work without computeLineDistances()
-// (which would allocate a new GPU buffer on every update).
-class PathLine {
-  constructor(capacity, material) {
-    this.line = new THREE.Line(new THREE.BufferGeometry(), material);
-    this.line.frustumCulled = false;           // the bounding sphere is never recomputed
-    this.line.userData.path = this;
-    this.alloc(capacity);
+// Put a unit-length, +y-axis rod (geo.rod, a stem, a Tube piece) between a and b
+// (Vector3s; b is clobbered). Returns false if they coincide.
+const _Y = new THREE.Vector3(0, 1, 0);
+function placeRod(obj, a, b) {
+  const len = a.distanceTo(b);
+  if (len < 1e-6) return false;
+  obj.position.addVectors(a, b).multiplyScalar(0.5);
+  obj.quaternion.setFromUnitVectors(_Y, b.sub(a).divideScalar(len));
+  obj.scale.set(1, len, 1);
+  return true;
+}
+
+// A 3-D polyline of thin cylinders, solid or dashed. WebGL draws GL lines 1 px
+// wide whatever linewidth says, too faint for a path, so each segment (or dash)
+// is one instance of an InstancedMesh; updates only rewrite instance matrices.
+class Tube {
+  constructor(parent, radius, material, dash = 0, gap = 0) {
+    Object.assign(this, { parent, material, dash, gap, capacity: 0, mesh: null, ends: [] });
+    this.geometry = new THREE.CylinderGeometry(radius, radius, 1, 8);
+    this.grow(256);
   }
-  alloc(capacity) {
+  grow(capacity) {                             // an InstancedMesh's size is fixed: replace it
+    if (this.mesh) { this.parent.remove(this.mesh); this.mesh.dispose(); }
     this.capacity = capacity;
-    this.line.geometry.dispose();
-    const g = this.line.geometry = new THREE.BufferGeometry();
-    g.setAttribute('position', new THREE.BufferAttribute(new Float32Array(capacity * 3), 3).setUsage(THREE.DynamicDrawUsage));
-    g.setAttribute('lineDistance', new THREE.BufferAttribute(new Float32Array(capacity), 1).setUsage(THREE.DynamicDrawUsage));
+    this.mesh = new THREE.InstancedMesh(this.geometry, this.material, capacity);
+    this.mesh.instanceMatrix.setUsage(THREE.DynamicDrawUsage);
+    this.mesh.frustumCulled = false;           // its bounding sphere is never recomputed
+    this.mesh.count = 0;
+    this.parent.add(this.mesh);
   }
   set(points) {
+    const e = this.ends;                       // [x0,y0,z0, x1,y1,z1] per piece, reused
+    e.length = 0;
     const n = Array.isArray(points) ? points.length : 0;
-    this.line.visible = n >= 2;
-    if (n < 2) return;
-    if (n > this.capacity) this.alloc(Math.max(n, 2 * this.capacity));
-    const g = this.line.geometry, pos = g.attributes.position, dist = g.attributes.lineDistance;
-    let d = 0;
-    for (let i = 0; i < n; i++) {
-      const [x, y, z] = points[i];
-      if (i) d += Math.hypot(x - pos.array[3 * i - 3], y - pos.array[3 * i - 2], z - pos.array[3 * i - 1]);
-      pos.array.set([x, y, z], 3 * i);
-      dist.array[i] = d;
+    const period = this.dash + this.gap;
+    let phase = 0;                             // arc length into the current dash + gap
+    for (let i = 0; i + 1 < n; i++) {
+      const [ax, ay, az] = points[i], [bx, by, bz] = points[i + 1];
+      const len = Math.hypot(bx - ax, by - ay, bz - az);
+      if (!this.dash) { e.push(ax, ay, az, bx, by, bz); continue; }
+      // Dashes continue across vertices, so a dash may be cut in two at a corner.
+      for (let t = 0; t < len;) {
+        const inDash = phase < this.dash;
+        const step = Math.min(len - t, (inDash ? this.dash : period) - phase);
+        if (inDash) {
+          const u = t / len, v = (t + step) / len;
+          e.push(ax + (bx - ax) * u, ay + (by - ay) * u, az + (bz - az) * u,
+                 ax + (bx - ax) * v, ay + (by - ay) * v, az + (bz - az) * v);
+        }
+        t += step;
+        phase = (phase + step) % period;
+      }
     }
-    pos.needsUpdate = dist.needsUpdate = true;
-    g.setDrawRange(0, n);
+    const pieces = e.length / 6;
+    if (pieces > this.capacity) this.grow(Math.max(pieces, 2 * this.capacity));
+    const o = Tube.tmp, a = Tube.a, b = Tube.b;
+    let k = 0;
+    for (let i = 0; i < pieces; i++) {
+      a.fromArray(e, 6 * i); b.fromArray(e, 6 * i + 3);
+      if (!placeRod(o, a, b)) continue;
+      o.updateMatrix();
+      this.mesh.setMatrixAt(k++, o.matrix);
+    }
+    this.mesh.count = k;
+    this.mesh.instanceMatrix.needsUpdate = true;
   }
 }
+Tube.tmp = new THREE.Object3D();
+Tube.a = new THREE.Vector3();
+Tube.b = new THREE.Vector3();
 
 // Grid lines every `step` over [x0, x1] x [y0, y1] at z = 0; the x and y axes darker.
 function makeGrid(x0, x1, y0, y1, step) {

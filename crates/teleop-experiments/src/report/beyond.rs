@@ -256,7 +256,8 @@ pub(super) fn live_default_table(l: &crate::live_default::LiveDefault) -> Option
     };
     let sources: Vec<String> = l.sources.iter().map(ToString::to_string).collect();
     Some(Table {
-        caption: "The method a live session starts with (the web UI's default), from cold starts".into(),
+        caption: "The method a live session starts with (the web UI's default), from cold starts"
+            .into(),
         header: [
             "Data",
             "Method",
