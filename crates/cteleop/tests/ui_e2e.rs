@@ -435,7 +435,12 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
          Number(document.getElementById('t-3d').dataset.frames) > 0",
     );
     if shots.is_some() {
-        // A longer drive for the picture: forward, then towards the blue goal.
+        // A longer drive for the picture, heading for the blue goal: forward,
+        // then left.
+        cdp.eval(
+            "(() => { const i = document.getElementById('t-intent'); i.value = '1';\
+             i.dispatchEvent(new Event('change')); return true; })()",
+        );
         hold(&mut cdp, "ArrowUp", 38, 2000);
         hold(&mut cdp, "ArrowLeft", 37, 1500);
         std::thread::sleep(Duration::from_millis(300));
@@ -449,10 +454,14 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     assert_eq!(before["count"], json!(0), "{before}");
     let steps_before = before["steps"].as_u64().unwrap();
     assert!(steps_before >= 5, "{before}");
-    assert_eq!(
-        before["sources"]["decided"],
-        json!(steps_before),
-        "{before}"
+    let (decided, person) = (
+        before["sources"]["decided"].as_u64().unwrap(),
+        before["sources"]["person"].as_u64().unwrap(),
+    );
+    assert_eq!(decided + person, steps_before, "{before}");
+    cdp.eval(
+        "(() => { const i = document.getElementById('t-intent'); i.value = '0';\
+         i.dispatchEvent(new Event('change')); return true; })()",
     );
     let joints = cdp.eval("T.joints.slice()");
     cdp.key("keyDown", "ArrowUp", 38);
@@ -511,7 +520,7 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         "the first step after the restart asked: {after}"
     );
     assert!(q["seconds"].as_f64().unwrap() >= 0.3, "{after}");
-    assert_eq!(after["sources"]["decided"], json!(steps_before), "{after}");
+    assert_eq!(after["sources"]["decided"], json!(decided), "{after}");
     let answered = after["sources"]["query"].as_u64().unwrap();
     assert!(
         answered >= 3,
@@ -600,11 +609,11 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         "the motion to finish",
         "document.getElementById('l-views').dataset.plays === '1'",
     );
-    let frames = cdp.eval("Number(document.getElementById('l-views').dataset.frame)");
+    let played = cdp.eval("Number(document.getElementById('l-views').dataset.played)");
     assert_eq!(
-        frames,
-        json!(20),
-        "the played motion has the query's 20 steps"
+        played,
+        json!(21),
+        "the played motion: the query's state and 20 steps on"
     );
     assert_eq!(
         cdp.eval("document.getElementById('l-3d').dataset.webgl"),

@@ -16,7 +16,9 @@ async function api(method, path, body) {
   if (!r.ok) throw new Error((j.code ? j.code + ': ' : '') + (j.message || r.statusText));
   return j;
 }
-const fmt = (v, d = 4) => (v === null || v === undefined || !isFinite(v)) ? '∞' : Number(v).toFixed(d);
+// An unbounded value (sent as null) is infinite; one too small for d decimals is shown in exponent form.
+const fmt = (v, d = 4) => (v === null || v === undefined || !isFinite(v)) ? '∞'
+  : (v !== 0 && Math.abs(v) < 0.5 * 10 ** -d) ? Number(v).toExponential(1) : Number(v).toFixed(d);
 function msg(el, text, isError) { el.textContent = text; el.classList.toggle('error', !!isError); }
 
 // ---------- canvas helpers ----------
@@ -385,11 +387,13 @@ async function tStart() {
     const want = env.kind === 'arm' ? 7 : 2;
     if (s.state_dim !== want) throw new Error(`controller expects a ${s.state_dim}-dim state, ${env.label} has ${want}`);
     T.session = s; T.env = env; document.body.dataset.sessionEnv = env.id; T.hist = { u: [], alpha: [], lambda: [], flags: [] }; T.last = null;
-    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0; closeQuery(); T.holding = false; T.showMe = null;
+    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0; closeQuery(); T.holding = false; T.showMe = null; $('t-done').classList.add('hidden');
     T.intentSource = Number($('t-intent').value) > 0 ? 'person' : 'decided';
     showFeedback(null);
     await refreshQueries();
     $('m-beta').textContent = fmt(s.settings.beta, 3); $('m-method').textContent = s.method;
+    for (const m of ['m-u', 'm-alpha', 'm-lambda', 'm-flags', 'm-cov']) $(m).textContent = '–';
+    $('t-step').textContent = String(s.steps);
     msg($('t-msg'), `Session ${s.session} (${s.method}, ${s.steps} earlier steps). Drive with the arrow keys.`);
     setStatus('ok', 'Ready: push the joystick');
     tResetRobot();
@@ -444,7 +448,7 @@ async function tStep(input, intendedOverride) {
     if (T.showMe && env.kind === 'arm') {
       // Steering: the shown motion is what the person meant, and the arm does it.
       const intended = await intentTowards(shownTarget(input), input);
-      await tFinish(d, input, intended, 'query', true, null);
+      await tFinish(d, input, intended, 'query', true, null, true);
       return;
     }
     if (d.flagged && stop && !T.holding && !intendedOverride) {
@@ -473,7 +477,9 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   if (query) body.query = query;
   const s = await api('POST', `/v1/sessions/${sess.session}/feedback`, body);
   if (T.session !== sess) return;
-  const byIntent = followIntended || source === 'query';
+  const accepted = !!query && query.answer === 'accept';
+  // The arm follows the intended action at an answer, through the flagged run it holds for, and while shown.
+  const byIntent = followIntended || (!!query && !accepted);
   let moved = false;
   if (env.kind === 'arm') {
     T.lastAction = d.action;
@@ -488,7 +494,7 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   const push = (a, v) => { a.push(v); if (a.length > HISTORY) a.shift(); };
   push(T.hist.u, d.uncertainty); push(T.hist.alpha, s.alpha); push(T.hist.lambda, s.lambda); push(T.hist.flags, d.flagged);
   $('t-step').textContent = String(s.steps);
-  $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = fmt(s.alpha); $('m-lambda').textContent = fmt(s.lambda);
+  $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = s.alpha === null ? 'none' : fmt(s.alpha); // PID tracks the quantile, not alpha $('m-lambda').textContent = fmt(s.lambda);
   $('m-flags').textContent = `${T.nFlags} / ${T.nSteps}`; $('m-cov').textContent = (100 * T.nCovered / T.nSteps).toFixed(0) + '%';
   showFeedback({ source, t: d.t, answer: query ? query.answer : null });
   if (query) await refreshQueries();
@@ -497,6 +503,7 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   if (T.showMe) setStatus('flagged', 'SHOW ME: steer where you meant; the arm follows your stick · Done (Enter) hands back');
   else if (d.flagged && !moved) setStatus('flagged', `STOP: U_t ${fmt(d.uncertainty)} > beta ${beta}: ask for help`);
   else if (d.flagged && byIntent) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta} · going where you said`);
+  else if (d.flagged && accepted) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta} · going on as it decided`);
   else if (d.flagged && d.kind !== 'Bounded') setStatus('flagged', `UNSURE: the calibrator cannot bound the action (${d.kind.toLowerCase()} interval)`);
   else if (d.flagged) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta}`);
   else setStatus('ok', `Moving · U_t ${fmt(d.uncertainty)} ≤ beta ${beta}`);
@@ -568,7 +575,7 @@ async function answerQuery(c) {
       intended = await intentTowards(T.targets[c.intent].target, q.input);
     } else intended = q.d.action.slice();
     T.holding = env.kind === 'arm';
-    await tFinish(q.d, q.input, intended, 'query', true, query, env.kind === 'arm' && c.intent !== undefined);
+    await tFinish(q.d, q.input, intended, 'query', true, query, c.intent !== undefined || env.kind === 'grid');
   } catch (e) { msg($('t-msg'), e.message, true); } finally { T.busy = false; }
 }
 
@@ -582,7 +589,7 @@ async function tShowMe(input) {
     sm.pendingFirst = false;
     // seconds: from the question to pressing "Show me" (the answer), as set there.
     const intended = await intentTowards(shownTarget(input), input);
-    await tFinish(sm.d, input, intended, 'query', true, sm.query);
+    await tFinish(sm.d, input, intended, 'query', true, sm.query, true);
   } catch (e) { msg($('t-msg'), e.message, true); } finally { T.busy = false; }
 }
 
@@ -766,6 +773,8 @@ async function lPlay() {
     if (f < n - 1) await new Promise((r) => setTimeout(r, dt));
   }
   p.plays += 1;
+  lDrawFrame(0); // back to where the motion starts, the path ahead dashed
+  $('l-views').dataset.played = String(n);
   $('l-views').dataset.playing = '0';
   $('l-views').dataset.plays = String(p.plays);
   lSetReady(true);
