@@ -410,7 +410,8 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     );
     let first = cdp.eval(
         "({ u: T.hist.u.slice(0, 5), kind: T.last.kind, flags: T.hist.flags.slice(0, 5),\
-            shown: document.getElementById('m-u').textContent })",
+            shown: document.getElementById('m-u').textContent,\
+            lambda: document.getElementById('m-lambda').textContent })",
     );
     for u in first["u"].as_array().unwrap() {
         assert!(
@@ -420,6 +421,10 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     }
     assert_eq!(first["kind"], json!("Bounded"), "{first}");
     assert_ne!(first["shown"], json!("∞"), "{first}");
+    assert!(
+        first["lambda"].as_str().unwrap().parse::<f64>().is_ok(),
+        "lambda_t shown: {first}"
+    );
     assert!(
         first["flags"]
             .as_array()

@@ -189,21 +189,10 @@ pub fn check_compatible(
 /// ([`MIGRATE_FROM_2`]), anything else refused.
 const SCHEMA_VERSION: i64 = 3;
 
-/// Version 2 to 3: where each intended action came from, and the queries.
-/// Both additions are empty for the old steps (their source is unknown).
-const MIGRATE_FROM_2: &str = "
-BEGIN;
-ALTER TABLE steps ADD COLUMN source TEXT;
-CREATE TABLE queries (
-    session INTEGER NOT NULL REFERENCES sessions(id),
-    n INTEGER NOT NULL,
-    answer TEXT NOT NULL,
-    seconds REAL NOT NULL,
-    PRIMARY KEY (session, n)
-) WITHOUT ROWID;
-PRAGMA user_version = 3;
-COMMIT;
-";
+/// Version 2 to 3: where each intended action came from (`NULL`, not
+/// stated, for the old steps); [`SCHEMA`] then adds the `queries` table and
+/// the version, in the same transaction.
+const MIGRATE_FROM_2: &str = "ALTER TABLE steps ADD COLUMN source TEXT;";
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS sessions (
@@ -311,7 +300,7 @@ impl Store {
             |r| r.get(0),
         )?;
         if tables > 0 && version == 2 {
-            conn.execute_batch(MIGRATE_FROM_2)?;
+            conn.execute_batch(&format!("BEGIN; {MIGRATE_FROM_2} {SCHEMA} COMMIT;"))?;
         } else if tables > 0 && version != SCHEMA_VERSION {
             return Err(Error::SchemaVersion {
                 path: path.to_path_buf(),

@@ -494,7 +494,8 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   const push = (a, v) => { a.push(v); if (a.length > HISTORY) a.shift(); };
   push(T.hist.u, d.uncertainty); push(T.hist.alpha, s.alpha); push(T.hist.lambda, s.lambda); push(T.hist.flags, d.flagged);
   $('t-step').textContent = String(s.steps);
-  $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = s.alpha === null ? 'none' : fmt(s.alpha); // PID tracks the quantile, not alpha $('m-lambda').textContent = fmt(s.lambda);
+  // PID tracks the quantile itself: it has no alpha_t (sent as null).
+  $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = s.alpha === null ? 'none' : fmt(s.alpha); $('m-lambda').textContent = fmt(s.lambda);
   $('m-flags').textContent = `${T.nFlags} / ${T.nSteps}`; $('m-cov').textContent = (100 * T.nCovered / T.nSteps).toFixed(0) + '%';
   showFeedback({ source, t: d.t, answer: query ? query.answer : null });
   if (query) await refreshQueries();

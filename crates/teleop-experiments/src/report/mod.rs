@@ -514,6 +514,11 @@ mod tests {
             conformance: Vec::new(),
             comparison_simulated: Vec::new(),
             comparison_authors: Vec::new(),
+            live_default: crate::live_default::LiveDefault {
+                rows: Vec::new(),
+                sources: Vec::new(),
+                chosen: None,
+            },
             joystick_maps: Vec::new(),
             leave_one_scheme_out: None,
             labeling_cost: Vec::new(),
