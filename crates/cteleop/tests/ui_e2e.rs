@@ -277,8 +277,16 @@ fn hold(cdp: &mut Cdp, key: &str, code: u32, ms: u64) {
     cdp.key("keyUp", key, code);
 }
 
+/// Holds `key` down until `js` holds (a slow machine steps more slowly).
+fn hold_until(cdp: &mut Cdp, key: &str, code: u32, what: &str, js: &str) {
+    cdp.key("keyDown", key, code);
+    cdp.wait_for(what, js);
+    cdp.key("keyUp", key, code);
+}
+
 /// Sets the session form and presses Start; waits for the session.
 fn start_session(cdp: &mut Cdp, env: &str, user: &str, beta: &str, stop: bool) {
+    let started = cdp.eval("Number(document.body.dataset.sessionStarted || 0)");
     cdp.eval(&format!(
         "(() => {{ const e = document.getElementById('t-env');\
            if (e.value !== {env:?}) {{ e.value = {env:?}; e.dispatchEvent(new Event('change')); }}\
@@ -292,7 +300,7 @@ fn start_session(cdp: &mut Cdp, env: &str, user: &str, beta: &str, stop: bool) {
         "the session to start",
         &format!(
             "document.body.dataset.sessionEnv === {env:?} && \
-             document.getElementById('t-msg').textContent.startsWith('Session ')"
+             Number(document.body.dataset.sessionStarted) > {started}"
         ),
     );
 }
@@ -403,11 +411,14 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         cdp.eval("document.getElementById('m-method').textContent"),
         json!(default)
     );
-    hold(&mut cdp, "ArrowUp", 38, 1200);
-    cdp.wait_for(
+    hold_until(
+        &mut cdp,
+        "ArrowUp",
+        38,
         "the first steps",
-        "Number(document.getElementById('p-u').dataset.points) >= 5 && !T.busy",
+        "Number(document.getElementById('p-u').dataset.points) >= 5",
     );
+    cdp.wait_for("the last step", "!T.busy");
     let first = cdp.eval(
         "({ u: T.hist.u.slice(0, 5), kind: T.last.kind, flags: T.hist.flags.slice(0, 5),\
             shown: document.getElementById('m-u').textContent,\
@@ -507,7 +518,13 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     );
     // The next steps are flagged too, but the arm goes where the person said
     // and their feedback is the answer's.
-    hold(&mut cdp, "ArrowUp", 38, 1000);
+    hold_until(
+        &mut cdp,
+        "ArrowUp",
+        38,
+        "three steps after the answer",
+        "T.nSteps >= 4",
+    );
     cdp.wait_for("the steps to be fed back", "!T.busy && !T.query");
     assert_ne!(
         cdp.eval("T.joints.slice()"),
@@ -540,6 +557,72 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         goal,
         json!("goal:blue"),
         "the answer became the standing goal"
+    );
+    // And what was fed back from the answer on is the person's step towards the
+    // blue goal, not the robot's action: each logged intended action equals
+    // the server's damped-least-squares step from that state at that speed.
+    let csv_text = cdp.eval(&format!(
+        "fetch('/v1/sessions/' + T.session.session + '/transitions.csv').then(r => r.text())"
+    ));
+    let mut rows = csv::Reader::from_reader(csv_text.as_str().unwrap().as_bytes());
+    let header = rows.headers().unwrap().clone();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let blue = cdp.eval("T.targets.find(t => t.answer === 'goal:blue').target");
+    let mut checked = 0;
+    for r in rows.records() {
+        let r = r.unwrap();
+        let t: u64 = r[col("t")].parse().unwrap();
+        if t < steps_before {
+            continue;
+        }
+        let f = |name: String| r[col(&name)].parse::<f64>().unwrap();
+        let joints: Vec<f64> = (0..7).map(|j| f(format!("s{j}"))).collect();
+        let (u0, u1) = (f("u0".into()), f("u1".into()));
+        let intended: Vec<f64> = (0..7).map(|j| f(format!("a{j}"))).collect();
+        let expect = cdp.eval(&format!(
+            "api('POST', '/v1/ui/intent', {{ joints: {joints:?}, target: {blue}, step: {} }}).then(r => r.action)",
+            u0.hypot(u1) / 10.0
+        ));
+        for (a, e) in intended.iter().zip(expect.as_array().unwrap()) {
+            let e = e.as_f64().unwrap();
+            assert!(
+                (a - e).abs() <= 1e-12 * e.abs().max(1e-3),
+                "step {t}: fed back {intended:?}, blue step {expect}"
+            );
+        }
+        checked += 1;
+    }
+    assert_eq!(checked, answered, "every answered step checked");
+
+    // "Show me": the person steers the end effector; the steered steps are the
+    // answer, the first one carrying the query.
+    start_session(&mut cdp, "arm-goal", "shower", "0", true);
+    hold_until(
+        &mut cdp,
+        "ArrowUp",
+        38,
+        "the question",
+        "document.getElementById('t-ask').dataset.open === '1'",
+    );
+    cdp.key("keyDown", "3", 51); // 3: show me
+    cdp.key("keyUp", "3", 51);
+    cdp.wait_for(
+        "show-me steering",
+        "!!T.showMe && !document.getElementById('t-done').classList.contains('hidden')",
+    );
+    hold_until(&mut cdp, "ArrowLeft", 37, "steered steps", "T.nSteps >= 3");
+    cdp.wait_for("the shown steps", "!T.busy");
+    cdp.key("keyDown", "Enter", 13);
+    cdp.key("keyUp", "Enter", 13);
+    cdp.wait_for("show-me to end", "!T.showMe");
+    let shown = queries(&mut cdp);
+    assert_eq!(shown["count"], json!(1), "{shown}");
+    assert_eq!(shown["queries"][0]["answer"], json!("show-me"), "{shown}");
+    assert_eq!(shown["sources"]["query"], shown["steps"], "{shown}");
+    let went = cdp.eval("[T.ee[1] - T.env.home_ee[1], T.nSteps]");
+    assert!(
+        went[0].as_f64().unwrap() > 0.002 * went[1].as_f64().unwrap(),
+        "the end effector went left (+y) about 3 mm a step as shown: {went}"
     );
 
     // GridWorld with beta 0: Space asks which way; an arrow key answers.

@@ -680,16 +680,17 @@ impl Store {
     /// Session `id`'s ask-for-help queries: counts, rate and cost, and the
     /// last [`MAX_LISTED_QUERIES`] queries.
     pub fn queries(&self, id: i64) -> Result<QueriesReply> {
+        // One read transaction: the counts and the list from the same commit.
+        let tx = self.conn.unchecked_transaction()?;
         let _ = self.row(id)?;
-        let (steps, flagged): (i64, Option<i64>) = self.conn.query_row(
+        let (steps, flagged): (i64, Option<i64>) = tx.query_row(
             "SELECT COUNT(*), SUM(flagged) FROM steps WHERE session = ?1",
             [id],
             |r| Ok((r.get(0)?, r.get(1)?)),
         )?;
         let mut sources = SourceCounts::default();
-        let mut stmt = self
-            .conn
-            .prepare("SELECT source, COUNT(*) FROM steps WHERE session = ?1 GROUP BY source")?;
+        let mut stmt =
+            tx.prepare("SELECT source, COUNT(*) FROM steps WHERE session = ?1 GROUP BY source")?;
         let mut rows = stmt.query([id])?;
         while let Some(r) = rows.next()? {
             let (name, n): (Option<String>, i64) = (r.get(0)?, r.get(1)?);
@@ -701,7 +702,7 @@ impl Store {
             };
             *slot += n as u64;
         }
-        let mut stmt = self.conn.prepare(
+        let mut stmt = tx.prepare(
             "SELECT q.n, q.answer, q.seconds, s.flagged FROM queries q JOIN steps s \
              ON s.session = q.session AND s.n = q.n WHERE q.session = ?1 ORDER BY q.n",
         )?;

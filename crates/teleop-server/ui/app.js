@@ -309,7 +309,8 @@ const T = { session: null, env: null, joints: null, cell: null, links: null, ee:
   // Ask for help: the open question (a flagged decision awaiting the person's answer), the answer
   // still in force for the run of flagged steps it was given in, "show me" steering, and where
   // the standing intended action comes from (decided / person / query).
-  query: null, holding: false, showMe: null, intentSource: 'decided', queries: null };
+  // holding: null, or the answer ('accept' or a goal) in force for the current run of flagged steps.
+  query: null, holding: null, showMe: null, intentSource: 'decided', queries: null };
 const tJoy = joystick($('t-joy'), {});
 
 function tInput() {
@@ -349,8 +350,10 @@ function updateModelList() {
 
 function tResetRobot() {
   const env = T.env || envById($('t-env').value);
-  T.trail = []; T.stopped = false; T.holding = false;
-  if (T.showMe) doneShowing();
+  T.trail = []; T.stopped = false; T.holding = null;
+  // An open question or show-me is dropped: its decision stays pending on the server
+  // and the next decide supersedes it (nothing is logged for it).
+  T.showMe = null; $('t-done').classList.add('hidden');
   if (T.query) { closeQuery(); setStatus(T.session ? 'ok' : 'idle', T.session ? 'Ready: push the joystick' : 'Start a session'); }
   if (env.kind === 'arm') { T.joints = env.home.slice(); T.cell = null; } else { T.cell = env.start.slice(); T.joints = null; }
   refreshArm();
@@ -386,19 +389,28 @@ async function tStart() {
       method: $('t-method').value, alpha: Number($('t-alpha').value), beta: Number($('t-beta').value) });
     const want = env.kind === 'arm' ? 7 : 2;
     if (s.state_dim !== want) throw new Error(`controller expects a ${s.state_dim}-dim state, ${env.label} has ${want}`);
-    T.session = s; T.env = env; document.body.dataset.sessionEnv = env.id; T.hist = { u: [], alpha: [], lambda: [], flags: [] }; T.last = null;
-    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0; closeQuery(); T.holding = false; T.showMe = null; $('t-done').classList.add('hidden');
+    // Everything of the old session goes before the first await, so that no
+    // step of the new one starts from the old robot.
+    closeQuery(); T.showMe = null; $('t-done').classList.add('hidden'); T.holding = null;
+    T.session = s; T.env = env; T.hist = { u: [], alpha: [], lambda: [], flags: [] }; T.last = null;
+    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0; T.queries = null;
     T.intentSource = Number($('t-intent').value) > 0 ? 'person' : 'decided';
+    tResetRobot();
     showFeedback(null);
-    await refreshQueries();
     $('m-beta').textContent = fmt(s.settings.beta, 3); $('m-method').textContent = s.method;
-    for (const m of ['m-u', 'm-alpha', 'm-lambda', 'm-flags', 'm-cov']) $(m).textContent = '–';
+    for (const m of ['m-u', 'm-alpha', 'm-lambda', 'm-flags', 'm-cov', 'm-queries', 'm-spq']) $(m).textContent = '–';
     $('t-step').textContent = String(s.steps);
     msg($('t-msg'), `Session ${s.session} (${s.method}, ${s.steps} earlier steps). Drive with the arrow keys.`);
     setStatus('ok', 'Ready: push the joystick');
-    tResetRobot();
+    document.body.dataset.sessionEnv = env.id;
     document.activeElement && document.activeElement.blur();
-  } catch (e) { msg($('t-msg'), e.message, true); }
+    await refreshQueries();
+    document.body.dataset.sessionStarted = String(Number(document.body.dataset.sessionStarted || 0) + 1);
+  } catch (e) {
+    // One session per user and controller keeps its method: say what to do.
+    const conflict = /^settings_conflict/.test(e.message);
+    msg($('t-msg'), conflict ? `${e.message}. This user's calibration with this controller is kept with the method it began with: pick that method, or type a new user name for a fresh session.` : e.message, true);
+  }
 }
 
 // Which method the session starts with, and why (the measurement is in the
@@ -443,7 +455,7 @@ async function tStep(input, intendedOverride) {
     const state = env.kind === 'arm' ? T.joints : T.cell;
     const d = await api('POST', `/v1/sessions/${id}/decide`, { state, input });
     if (T.session !== sess) return;
-    if (!d.flagged) T.holding = false;
+    if (!d.flagged) T.holding = null;
     const stop = $('t-stop').checked;
     if (T.showMe && env.kind === 'arm') {
       // Steering: the shown motion is what the person meant, and the arm does it.
@@ -459,9 +471,10 @@ async function tStep(input, intendedOverride) {
     if (env.kind === 'arm') {
       const goal = T.targets && T.targets[Number($('t-intent').value) || 0];
       if (goal && goal.target) intended = await intentTowards(goal.target, input);
-      // After an answer, the arm does what the person said through that run of flagged steps.
+      // After an answer, the arm does what the person said through that run of flagged
+      // steps: the goal's step, or (for "go on as it decided") the decided action.
       if (d.flagged && T.holding) moves = true;
-      await tFinish(d, input, intended, T.intentSource, moves, null, d.flagged && T.holding);
+      await tFinish(d, input, intended, T.intentSource, moves, null, d.flagged && T.holding === 'goal');
     } else {
       const use = intendedOverride || roundMove(d.action);
       await tFinish(d, input, use.slice(), intendedOverride ? 'person' : 'decided', true, null);
@@ -476,6 +489,7 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   const body = { action: intended, t: d.t, source };
   if (query) body.query = query;
   const s = await api('POST', `/v1/sessions/${sess.session}/feedback`, body);
+  T.fedBack = d; // acknowledged: this decision is no longer pending
   if (T.session !== sess) return;
   const accepted = !!query && query.answer === 'accept';
   // The arm follows the intended action at an answer, through the flagged run it holds for, and while shown.
@@ -498,13 +512,13 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = s.alpha === null ? 'none' : fmt(s.alpha); $('m-lambda').textContent = fmt(s.lambda);
   $('m-flags').textContent = `${T.nFlags} / ${T.nSteps}`; $('m-cov').textContent = (100 * T.nCovered / T.nSteps).toFixed(0) + '%';
   showFeedback({ source, t: d.t, answer: query ? query.answer : null });
-  if (query) await refreshQueries();
+  if (query) await refreshQueries(); else showQueries(s.steps);
   if (env.kind === 'arm' && Math.max(...T.joints.map((q, j) => Math.abs(q - T.env.home[j]))) > 3) msg($('t-msg'), 'The arm is far from home: Reset robot to start.', true);
   const beta = fmt(T.session.settings.beta, 3);
   if (T.showMe) setStatus('flagged', 'SHOW ME: steer where you meant; the arm follows your stick · Done (Enter) hands back');
   else if (d.flagged && !moved) setStatus('flagged', `STOP: U_t ${fmt(d.uncertainty)} > beta ${beta}: ask for help`);
   else if (d.flagged && byIntent) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta} · going where you said`);
-  else if (d.flagged && accepted) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta} · going on as it decided`);
+  else if (d.flagged && (accepted || T.holding === 'accept')) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta} · going on as it decided`);
   else if (d.flagged && d.kind !== 'Bounded') setStatus('flagged', `UNSURE: the calibrator cannot bound the action (${d.kind.toLowerCase()} interval)`);
   else if (d.flagged) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta}`);
   else setStatus('ok', `Moving · U_t ${fmt(d.uncertainty)} ≤ beta ${beta}`);
@@ -524,9 +538,9 @@ function queryChoices(env) {
   return out;
 }
 
-function openQuery(d, input) {
+function openQuery(d, input, shownAt) {
   const env = T.env;
-  T.query = { d, input, shownAt: performance.now() };
+  T.query = { d, input, shownAt: shownAt ?? performance.now() };
   T.stopped = true;
   const why = d.kind !== 'Bounded' ? 'it cannot bound the action yet' : `U_t ${fmt(d.uncertainty)} > beta ${fmt(T.session.settings.beta, 3)}`;
   setStatus('flagged', `STOP: the robot is not sure what you mean (${why}): ask for help`);
@@ -557,27 +571,37 @@ async function answerQuery(c) {
   const q = T.query;
   if (!q || T.busy) return;
   T.busy = true;
+  const env = T.env;
   try {
     const query = { answer: c.answer, seconds: (performance.now() - q.shownAt) / 1000 };
-    const env = T.env;
     closeQuery();
     if (c.showMe) {
       // The flagged step itself waits for the first steer; see tShowMe.
-      T.showMe = { query, d: q.d, input: q.input, pendingFirst: true };
+      T.showMe = { query, d: q.d, input: q.input, shownAt: q.shownAt, pendingFirst: true };
       setStatus('flagged', 'SHOW ME: steer where you meant; the arm follows your stick · Done (Enter) hands back');
       $('t-done').classList.remove('hidden');
-      T.query = null;
       return;
     }
     let intended;
     if (env.kind === 'grid') intended = c.move ? c.move.slice() : roundMove(q.d.action);
-    else if (c.intent !== undefined) {
-      $('t-intent').value = String(c.intent); T.intentSource = 'query';
-      intended = await intentTowards(T.targets[c.intent].target, q.input);
-    } else intended = q.d.action.slice();
-    T.holding = env.kind === 'arm';
-    await tFinish(q.d, q.input, intended, 'query', true, query, c.intent !== undefined || env.kind === 'grid');
-  } catch (e) { msg($('t-msg'), e.message, true); } finally { T.busy = false; }
+    else if (c.intent !== undefined) intended = await intentTowards(T.targets[c.intent].target, q.input);
+    else intended = q.d.action.slice();
+    // The answer stands once it is fed back: the goal for the next steps' feedback, and
+    // (arm) for the rest of this run of flagged steps. A GridWorld answer is one move.
+    const follows = c.intent !== undefined || env.kind === 'grid';
+    if (env.kind === 'arm' && c.intent !== undefined) { $('t-intent').value = String(c.intent); T.intentSource = 'query'; }
+    T.holding = env.kind === 'arm' ? (c.intent !== undefined ? 'goal' : 'accept') : null;
+    try {
+      await tFinish(q.d, q.input, intended, 'query', true, query, follows);
+    } catch (e) {
+      T.holding = null;
+      throw e;
+    }
+  } catch (e) {
+    msg($('t-msg'), e.message, true);
+    // Refused or lost: the decision is still pending, so ask again.
+    if (T.session && !T.query && T.fedBack !== q.d) openQuery(q.d, q.input, q.shownAt);
+  } finally { T.busy = false; }
 }
 
 // A show-me step: the first one answers the flagged decision still pending.
@@ -598,7 +622,7 @@ function doneShowing() {
   if (!T.showMe) return;
   const waiting = T.showMe.pendingFirst ? T.showMe : null;
   T.showMe = null; $('t-done').classList.add('hidden');
-  if (waiting) { openQuery(waiting.d, waiting.input); return; } // nothing shown: ask again
+  if (waiting) { openQuery(waiting.d, waiting.input, waiting.shownAt); return; } // nothing shown: ask again, the clock still running
   setStatus('ok', 'Back to the controller');
 }
 
@@ -607,10 +631,17 @@ async function refreshQueries() {
   try {
     const q = await api('GET', `/v1/sessions/${T.session.session}/queries`);
     T.queries = q;
-    $('m-queries').textContent = q.rate === null ? `${q.count}` : `${q.count} (${(100 * q.rate).toFixed(0)}%)`;
-    $('m-spq').textContent = q.seconds_per_query === null ? '–' : q.seconds_per_query.toFixed(1) + ' s';
-    $('m-queries').parentElement.dataset.count = String(q.count);
+    showQueries(q.steps);
   } catch (e) { msg($('t-msg'), e.message, true); }
+}
+
+// The session's queries: count, per step of the whole session, seconds per query.
+function showQueries(steps) {
+  const q = T.queries;
+  if (!q) return;
+  $('m-queries').textContent = steps > 0 ? `${q.count} (${(100 * q.count / steps).toFixed(0)}%)` : `${q.count}`;
+  $('m-spq').textContent = q.seconds_per_query === null ? '–' : q.seconds_per_query.toFixed(1) + ' s';
+  $('m-queries').parentElement.dataset.count = String(q.count);
 }
 
 function showFeedback(f) {
@@ -668,11 +699,12 @@ setInterval(() => {
 }, 1000 / RATE_HZ);
 
 // ---------- label ----------
-const Lb = { data: null, trajs: [], traj: null, queue: [], qi: 0, shownAt: 0, labels: [], env: null, eePath: null, play: null, ready: false };
+const Lb = { data: null, trajs: [], traj: null, queue: [], qi: 0, shownAt: 0, labels: [], env: null, eePath: null, play: null, ready: false, gen: 0 };
 const lJoy = joystick($('l-joy'), { onClick: (x, y) => lLabel(x, y) });
 
 async function lLoad() {
   const path = $('l-path').value.trim() || $('l-data').value;
+  Lb.gen += 1; Lb.play = null; lSetReady(false); // the shown query is gone
   if (!path) { msg($('l-msg'), 'Choose a transitions CSV (e.g. one from `cteleop generate`).', true); return; }
   try {
     msg($('l-msg'), 'Loading…');
@@ -697,6 +729,7 @@ async function lLoad() {
 async function lPickTraj() {
   const t = Lb.trajs[Number($('l-traj').value) || 0];
   if (!t) return;
+  Lb.gen += 1; Lb.play = null; lSetReady(false);
   Lb.traj = t;
   const every = Math.max(1, Number($('l-every').value) || 10);
   Lb.qi = 0;
@@ -717,8 +750,12 @@ async function lPickTraj() {
   await lShow();
 }
 
+// The longest motion a query plays (the server's cap on a path with links is higher).
+const MAX_EVERY = 500;
+
 async function lShow() {
   const st = $('l-status');
+  const gen = ++Lb.gen; // a later lShow (Skip, Undo, a new trajectory) wins
   Lb.play = null; lSetReady(false);
   if (!Lb.traj || Lb.qi >= Lb.queue.length) {
     st.className = 'status ok'; st.textContent = Lb.traj ? 'Trajectory done: save, or pick another' : 'Load a recording';
@@ -726,16 +763,19 @@ async function lShow() {
     return;
   }
   const i = Lb.queue[Lb.qi], row = Lb.data.rows[i], t = Lb.traj;
-  const every = Math.max(1, Number($('l-every').value) || 10);
+  const every = Math.min(MAX_EVERY, Math.max(1, Number($('l-every').value) || 10));
   const last = Math.min(t.end - 1, i + every);
   $('l-q').textContent = `${Lb.qi + 1} / ${Lb.queue.length}`;
   const k = i - t.start;
   // The motion to label: the recorded states from this step to N steps on.
-  const play = { k, row, frames: [], plays: 0, token: 0 };
+  const play = { k, row, frames: [], plays: 0, token: 0, frame: 0 };
   if (Lb.env.kind === 'arm') {
     const states = Lb.data.rows.slice(i, last + 1).map((x) => x.state.slice(0, 7));
-    const r = await api('POST', '/v1/ui/fk', { joints: states[0], path: states, links: true });
-    play.frames = r.path_links;
+    try {
+      const r = await api('POST', '/v1/ui/fk', { joints: states[0], path: states, links: true });
+      play.frames = r.path_links;
+    } catch (e) { if (gen === Lb.gen) { msg($('l-msg'), e.message, true); st.textContent = 'Could not play this motion'; } return; }
+    if (gen !== Lb.gen) return;
   } else {
     play.cells = Lb.data.rows.slice(t.start, t.end).map((x) => [x.state[0], x.state[1]]);
     play.frames = play.cells.slice(k, last - t.start + 1);
@@ -750,7 +790,8 @@ async function lShow() {
 function lDrawFrame(f) {
   const p = Lb.play;
   if (!p) return;
-  f = Math.max(0, Math.min(p.frames.length - 1, f ?? p.frames.length - 1));
+  f = Math.max(0, Math.min(p.frames.length - 1, f ?? p.frame)); // no frame given: redraw the one shown
+  p.frame = f;
   const every = p.frames.length - 1;
   if (Lb.env.kind === 'arm') {
     drawArm('l', Lb.env, { links: p.frames[f], trail: Lb.eePath.slice(0, p.k + f + 1), ahead: Lb.eePath.slice(p.k + f, p.k + every + 1) });
