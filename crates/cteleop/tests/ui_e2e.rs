@@ -561,9 +561,9 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     // And what was fed back from the answer on is the person's step towards the
     // blue goal, not the robot's action: each logged intended action equals
     // the server's damped-least-squares step from that state at that speed.
-    let csv_text = cdp.eval(&format!(
-        "fetch('/v1/sessions/' + T.session.session + '/transitions.csv').then(r => r.text())"
-    ));
+    let csv_text = cdp.eval(
+        "fetch('/v1/sessions/' + T.session.session + '/transitions.csv').then(r => r.text())",
+    );
     let mut rows = csv::Reader::from_reader(csv_text.as_str().unwrap().as_bytes());
     let header = rows.headers().unwrap().clone();
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
