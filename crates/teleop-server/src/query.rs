@@ -50,12 +50,13 @@ impl IntentSource {
 #[serde(deny_unknown_fields)]
 pub struct QueryAnswer {
     /// What the person answered, in the task's terms: `goal:blue`,
-    /// `grasp:handle`, `move:left`, `show-me`; 1 to [`MAX_ANSWER_LEN`]
-    /// characters from `A-Z a-z 0-9 : - _ .`.
+    /// `grasp:handle`, `move:left`, `show-me`; 1 to 64 characters
+    /// ([`MAX_ANSWER_LEN`]) from `A-Z a-z 0-9 : - _ .`.
     #[schema(min_length = 1, max_length = 64, pattern = r"^[A-Za-z0-9:._-]{1,64}$")]
     pub answer: String,
     /// Seconds from showing the question to the answer (the query's cost, as
-    /// the label page times a labeling query), in `[0, MAX_QUERY_SECONDS]`.
+    /// the label page times a labeling query), in `[0, 86400]`
+    /// ([`MAX_QUERY_SECONDS`]).
     #[schema(minimum = 0, maximum = 86400)]
     pub seconds: f64,
 }
