@@ -7,7 +7,8 @@
 //! back with the query and holds for the next steps (read back from the
 //! server's query log); GridWorld asks which way; label mode plays each
 //! motion (a click while it plays is not a label), replays it, labels three
-//! queries, saves, and calibrates on the saved CSV with `cteleop replay`.
+//! queries, saves, and calibrates on the saved CSV with `cteleop replay`;
+//! a GridWorld recording plays and takes a label too.
 //! Chromium is Debian's `chromium` (`.ci/run` installs it); without it the
 //! test fails under `CI` and is skipped elsewhere.
 //! `CTELEOP_UI_SCREENSHOTS=DIR` saves the screenshots there
@@ -359,6 +360,17 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
             "--out",
         ])
         .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        generated.status.success(),
+        "{}",
+        String::from_utf8_lossy(&generated.stderr)
+    );
+    let grid_csv = data.join("grid_alice.csv");
+    let generated = Command::new(env!("CARGO_BIN_EXE_cteleop"))
+        .args(["generate", "--env", "gridworld", "--who", "alice", "--out"])
+        .arg(&grid_csv)
         .output()
         .unwrap();
     assert!(
@@ -772,5 +784,31 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         replay.status.success(),
         "{}",
         String::from_utf8_lossy(&replay.stderr)
+    );
+
+    // A GridWorld recording plays its moves the same way.
+    cdp.eval(&format!(
+        "document.getElementById('l-every').value = '5';\
+         document.getElementById('l-still').checked = false;\
+         document.getElementById('l-path').value = {:?};\
+         document.getElementById('l-load').click(); true",
+        grid_csv.to_string_lossy()
+    ));
+    cdp.wait_for(
+        "the GridWorld motion to play",
+        "document.getElementById('l-views').className === 'views grid' && \
+         document.getElementById('l-views').dataset.ready === '1' && \
+         document.getElementById('l-q').textContent.startsWith('1 /')",
+    );
+    assert_eq!(
+        cdp.eval("Number(document.getElementById('l-views').dataset.played)"),
+        json!(6),
+        "a 5-step query plays its 6 cells"
+    );
+    let r = joy(&mut cdp);
+    cdp.click_at(r[0] + r[2] * 0.8, r[1] + r[3] * 0.5);
+    cdp.wait_for(
+        "the GridWorld label",
+        "document.getElementById('l-n').textContent === '1'",
     );
 }
