@@ -158,7 +158,15 @@ class Session:
         mean: Optional[ArrayLike] = None,
         upper: Optional[ArrayLike] = None,
     ) -> Decision: ...
-    def feedback(self, intended: ArrayLike) -> Step: ...
+    def feedback(
+        self,
+        intended: ArrayLike,
+        *,
+        source: Optional[str] = None,
+        answer: Optional[str] = None,
+        seconds: Optional[float] = None,
+    ) -> Step: ...
+    def queries(self) -> Optional[str]: ...
     @property
     def steps(self) -> int: ...
     @property

@@ -9,6 +9,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
+use teleop_server::query::{IntentSource, QueryAnswer, StepOrigin};
 use teleop_server::{Durability, LocalSession, ModelHandle, ServedPredictor, StoredSession};
 use teleop_session::SessionSettings;
 
@@ -220,11 +221,56 @@ impl Session {
     }
 
     /// What the person intended at the pending decision: calibrates (and, when
-    /// persisted, commits the step before returning).
-    fn feedback(&mut self, intended: &Bound<'_, PyAny>) -> PyResult<Step> {
+    /// persisted, commits the step before returning). A persisted session
+    /// logs where it came from, `source` (`"decided"`, `"person"` or
+    /// `"query"`), and, when the step asked the person for help, their
+    /// `answer` (e.g. `"goal:blue"`) and the `seconds` it took: the query log
+    /// `queries()` reads back, as the server's.
+    #[pyo3(signature = (intended, *, source=None, answer=None, seconds=None))]
+    fn feedback(
+        &mut self,
+        intended: &Bound<'_, PyAny>,
+        source: Option<&str>,
+        answer: Option<String>,
+        seconds: Option<f64>,
+    ) -> PyResult<Step> {
         let y = vector(intended, "intended", Some(self.action_dim))?;
-        let step = locked(&self.inner)?.feedback(&y).map_err(raise)?;
+        let source = source
+            .map(|s| {
+                IntentSource::from_name(s).ok_or_else(|| {
+                    CalibrationError::new_err(format!(
+                        "source must be \"decided\", \"person\" or \"query\", not {s:?}"
+                    ))
+                })
+            })
+            .transpose()?;
+        let query = match (answer, seconds) {
+            (None, None) => None,
+            (Some(answer), Some(seconds)) => Some(QueryAnswer { answer, seconds }),
+            _ => {
+                return Err(CalibrationError::new_err(
+                    "answer and seconds come together (the query this step answers)",
+                ));
+            }
+        };
+        let origin = StepOrigin::new(source, query).map_err(raise)?;
+        let step = locked(&self.inner)?
+            .feedback_from(&y, &origin)
+            .map_err(raise)?;
         Ok(step.into())
+    }
+
+    /// A persisted session's ask-for-help queries as JSON (`count`, `rate`,
+    /// `seconds_per_query`, `sources`, `queries`, as
+    /// `GET /v1/sessions/{id}/queries`); `None` in memory.
+    fn queries(&self) -> PyResult<Option<String>> {
+        match &*locked(&self.inner)? {
+            LocalSession::Memory(_) => Ok(None),
+            LocalSession::Stored(s) => {
+                let q = s.queries().map_err(raise)?;
+                serde_json::to_string(&q).map(Some).map_err(raise)
+            }
+        }
     }
 
     /// Steps calibrated so far.

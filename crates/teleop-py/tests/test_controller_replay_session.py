@@ -145,6 +145,34 @@ def test_a_session_on_your_own_predictions_persists_and_resumes(tmp_path):
         ct.Session()
 
 
+def test_a_stored_session_logs_where_feedback_came_from_and_its_queries(tmp_path):
+    s = ct.Session(action_dim=2, method="pid", beta=0.0, db=tmp_path / "q.db", user="ann")
+    mean = np.array([0.01, -0.02])
+    for source, answer in [("decided", None), ("query", "goal:blue"), ("query", None), (None, None)]:
+        # (the client asked at the second step: its answer holds for the third)
+        s.decide(lower=mean - 0.01, mean=mean, upper=mean + 0.01)
+        s.feedback(mean + 0.002, source=source, answer=answer, seconds=None if answer is None else 2.5)
+    # A refused origin changes nothing: the decision stays pending, no step is logged.
+    s.decide(lower=mean - 0.01, mean=mean, upper=mean + 0.01)
+    for bad in [
+        dict(source="robot"),
+        dict(answer="goal:blue"),
+        dict(answer="goal blue", seconds=1.0),
+        dict(answer="goal:blue", seconds=float("nan")),
+        dict(source="person", answer="goal:blue", seconds=1.0),
+    ]:
+        with pytest.raises(ValueError):
+            s.feedback(mean, **bad)
+    assert s.steps == 4
+    q = json.loads(s.queries())
+    assert (q["steps"], q["count"], q["seconds_per_query"]) == (4, 1, 2.5)
+    assert q["queries"][0]["answer"] == "goal:blue" and q["queries"][0]["t"] == 1
+    assert q["sources"] == {"decided": 1, "person": 0, "query": 2, "unstated": 1}
+    s.feedback(mean)  # the pending decision is still there
+    assert s.steps == 5
+    assert ct.Session(action_dim=2, method="pid").queries() is None  # in memory: no log
+
+
 def test_the_numpy_example_runs_as_written():
     import sys
     example = FIXTURES.parent.parent / "examples" / "python_calibrate.py"

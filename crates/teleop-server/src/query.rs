@@ -37,8 +37,8 @@ impl IntentSource {
         }
     }
 
-    /// The source named `name` in the database.
-    pub(crate) fn from_name(name: &str) -> Option<Self> {
+    /// The source named `name` (its JSON and database name).
+    pub fn from_name(name: &str) -> Option<Self> {
         [Self::Decided, Self::Person, Self::Query]
             .into_iter()
             .find(|s| s.name() == name)

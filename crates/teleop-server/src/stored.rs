@@ -7,6 +7,7 @@ use std::path::Path;
 use conformal::Step;
 
 use crate::error::Result;
+use crate::query::{QueriesReply, StepOrigin};
 use crate::store::{Durability, ModelHandle, Session, Store};
 use teleop_session::ValidSessionSettings;
 
@@ -64,12 +65,23 @@ impl StoredSession {
     /// commits the step. A refused feedback changes nothing; a failed commit
     /// returns the session to the last committed step and reports the error.
     pub fn feedback(&mut self, intended: &[f64]) -> Result<Step> {
+        self.feedback_from(intended, &StepOrigin::default())
+    }
+
+    /// [`StoredSession::feedback`], logging where the intended action came
+    /// from and the ask-for-help query it answers ([`crate::query`]).
+    pub fn feedback_from(&mut self, intended: &[f64], origin: &StepOrigin) -> Result<Step> {
         let step = self.session.feedback(intended)?;
-        if let Err(e) = self.store.commit_step(self.id, &self.session) {
+        if let Err(e) = self.store.commit_step_from(self.id, &self.session, origin) {
             self.session = self.store.resume(self.id, &self.model)?;
             return Err(e);
         }
         Ok(step)
+    }
+
+    /// This session's ask-for-help queries, read from the database.
+    pub fn queries(&self) -> Result<QueriesReply> {
+        self.store.queries(self.id)
     }
 }
 
@@ -105,9 +117,15 @@ impl LocalSession {
     /// Calibrates with the intended action of the pending decision (and,
     /// when stored, commits it: [`StoredSession::feedback`]).
     pub fn feedback(&mut self, intended: &[f64]) -> Result<Step> {
+        self.feedback_from(intended, &StepOrigin::default())
+    }
+
+    /// [`LocalSession::feedback`] with the intended action's origin, which
+    /// a stored session logs (a session in memory keeps no log).
+    pub fn feedback_from(&mut self, intended: &[f64], origin: &StepOrigin) -> Result<Step> {
         match self {
             Self::Memory(s) => Ok(s.feedback(intended)?),
-            Self::Stored(s) => s.feedback(intended),
+            Self::Stored(s) => s.feedback_from(intended, origin),
         }
     }
 
