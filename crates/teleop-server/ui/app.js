@@ -589,14 +589,13 @@ async function answerQuery(c) {
     // The answer stands once it is fed back: the goal for the next steps' feedback, and
     // (arm) for the rest of this run of flagged steps. A GridWorld answer is one move.
     const follows = c.intent !== undefined || env.kind === 'grid';
-    if (env.kind === 'arm' && c.intent !== undefined) { $('t-intent').value = String(c.intent); T.intentSource = 'query'; }
     T.holding = env.kind === 'arm' ? (c.intent !== undefined ? 'goal' : 'accept') : null;
     try {
       await tFinish(q.d, q.input, intended, 'query', true, query, follows);
-    } catch (e) {
-      T.holding = null;
-      throw e;
+    } finally {
+      if (T.fedBack !== q.d) T.holding = null; // not taken: nothing stands
     }
+    if (env.kind === 'arm' && c.intent !== undefined) { $('t-intent').value = String(c.intent); T.intentSource = 'query'; }
   } catch (e) {
     msg($('t-msg'), e.message, true);
     // Refused or lost: the decision is still pending, so ask again.
