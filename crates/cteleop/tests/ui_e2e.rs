@@ -271,6 +271,18 @@ fn browser(exe: &Path, profile: &Path) -> (Killed, Cdp) {
     (child, cdp)
 }
 
+/// Writes a simulated recording with `cteleop generate ARGS --out OUT`.
+fn generate(args: &[&str], out: &Path) {
+    let o = Command::new(env!("CARGO_BIN_EXE_cteleop"))
+        .arg("generate")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// Holds `key` down for `ms` milliseconds.
 fn hold(cdp: &mut Cdp, key: &str, code: u32, ms: u64) {
     cdp.key("keyDown", key, code);
@@ -344,9 +356,8 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     let data = dir.path().join("data");
     std::fs::create_dir_all(&data).unwrap();
     let csv = data.join("goal_alice.csv");
-    let generated = Command::new(env!("CARGO_BIN_EXE_cteleop"))
-        .args([
-            "generate",
+    generate(
+        &[
             "--env",
             "goal",
             "--context",
@@ -357,27 +368,11 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
             "h2",
             "--seed",
             "1",
-            "--out",
-        ])
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        generated.status.success(),
-        "{}",
-        String::from_utf8_lossy(&generated.stderr)
+        ],
+        &csv,
     );
     let grid_csv = data.join("grid_alice.csv");
-    let generated = Command::new(env!("CARGO_BIN_EXE_cteleop"))
-        .args(["generate", "--env", "gridworld", "--who", "alice", "--out"])
-        .arg(&grid_csv)
-        .output()
-        .unwrap();
-    assert!(
-        generated.status.success(),
-        "{}",
-        String::from_utf8_lossy(&generated.stderr)
-    );
+    generate(&["--env", "gridworld", "--who", "alice"], &grid_csv);
 
     let (_server, addr) = serve(dir.path(), &data);
     let (_chrome, mut cdp) = browser(&exe, &dir.path().join("profile"));

@@ -496,7 +496,6 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   const byIntent = followIntended || (!!query && !accepted);
   let moved = false;
   if (env.kind === 'arm') {
-    T.lastAction = d.action;
     if (moves) { const a = byIntent ? intended : d.action; T.joints = T.joints.map((q, j) => q + a[j]); moved = true; }
   } else {
     T.lastMove = roundMove(d.action);
