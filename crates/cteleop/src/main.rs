@@ -41,6 +41,14 @@ enum Command {
     /// Drive a robot arm through ROS 2: Joy and JointState in, calibrated joint velocities out.
     #[cfg(feature = "ros2")]
     Ros2(Box<ros2::Ros2Args>),
+    /// Drive a robot arm through ROS 2 (this build has no ROS 2 client: see the error).
+    #[cfg(not(feature = "ros2"))]
+    #[command(hide = true, disable_help_flag = true)]
+    Ros2 {
+        /// Whatever was passed: refused as a whole.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -53,6 +61,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Import(args) => import::run(args),
         #[cfg(feature = "ros2")]
         Command::Ros2(args) => ros2::run(*args),
+        #[cfg(not(feature = "ros2"))]
+        Command::Ros2 { .. } => anyhow::bail!(
+            "this cteleop was built without the ROS 2 bridge: build it with \
+             `cargo build --release --features ros2` (docs/ros2.md)"
+        ),
     }
 }
 

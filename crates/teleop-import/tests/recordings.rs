@@ -364,15 +364,8 @@ fn a_lerobot_dataset_that_disagrees_with_its_info_or_is_cut_short_is_refused() {
     assert!(e.contains("info.json"), "{e}");
 }
 
-#[cfg(not(feature = "lerobot"))]
-#[test]
-fn without_the_feature_a_lerobot_dataset_is_refused_with_the_way_to_read_it() {
-    let e = read_recording(&fixtures().join("lerobot_v3.0"), None, &Mappings::default())
-        .err()
-        .map(message)
-        .unwrap_or_default();
-    assert!(e.contains("--features lerobot"), "{e}");
-}
+// Without the feature, a LeRobot dataset is refused with the way to read it: the default
+// build's test, crates/cteleop/tests/without_features.rs.
 
 #[cfg(feature = "lerobot")]
 #[test]

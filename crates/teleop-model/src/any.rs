@@ -335,10 +335,6 @@ mod tests {
         assert!(err.to_string().contains("mine.safetensors"), "{err}");
     }
 
-    #[cfg(not(feature = "onnx"))]
-    #[test]
-    fn an_onnx_file_without_the_feature_says_how_to_get_it() {
-        let err = AnyController::load(Path::new("net.onnx")).unwrap_err();
-        assert!(err.to_string().contains("--features onnx"), "{err}");
-    }
+    // Without the feature, an ONNX file says how to get it: the default build's test,
+    // crates/cteleop/tests/without_features.rs.
 }
