@@ -23,10 +23,17 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
             .arg(out)
             .arg("--labels")
             .arg(&labels)
-            .output()
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
             .expect("the binary runs")
     };
-    let o = run(&out);
+    // Two runs of the same seed at once (the second is compared byte for byte below): each
+    // keeps about 1.5 of 2 cores busy, so together they take less than one after the other.
+    let again = dir.path().join("again");
+    let (first, second) = (run(&out), run(&again));
+    let o = first.wait_with_output().expect("the first run ends");
+    let o2 = second.wait_with_output().expect("the second run ends");
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -263,8 +270,11 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     );
 
     // The same seed gives the same bytes: results, report, every figure and model.
-    let again = dir.path().join("again");
-    assert!(run(&again).status.success());
+    assert!(
+        o2.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o2.stderr)
+    );
     let mut files = vec![
         "results.json".to_string(),
         "report.md".into(),
