@@ -1,6 +1,5 @@
 //! `cteleop serve` killed with SIGKILL mid-stream loses no acknowledged step,
 //! and the restarted server's calibrator continues bit-identically (issue 8).
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
@@ -68,9 +67,7 @@ fn start(db: &Path) -> Server {
     Server { child, addr }
 }
 
-#[path = "../../teleop-server/tests/support/mod.rs"]
-mod support;
-use support::{Ws, recv, sample};
+use crate::support::{self, Ws, recv, sample};
 
 fn post(addr: SocketAddr, path: &str, body: &Value) -> Value {
     let (status, v) = support::http_json(addr, "POST", path, body);

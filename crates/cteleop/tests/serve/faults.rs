@@ -1,79 +1,21 @@
 //! `cteleop serve` against a hostile client (issue 14): one test per way the
 //! server could be made to lose or corrupt a user's calibration or be driven
 //! from elsewhere, each on real server processes on loopback, bounded in time.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
-use std::ffi::OsStr;
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use conformal::MethodKind;
 use serde_json::{Value, json};
-use teleop_model::{ControllerConfig, QuantileController};
+use teleop_model::QuantileController;
 use teleop_server::{ServedPredictor, Session};
 use teleop_session::SessionSettings;
 
-#[path = "../../teleop-server/tests/support/mod.rs"]
-mod support;
-use support::{Spawned, http, http_json, sample, spawn_serve, ws};
-
-const EXE: &str = env!("CARGO_BIN_EXE_cteleop");
-
-/// A server's folders and database in a temporary directory, with a 7-DoF
-/// controller in its model folder.
-struct Lab {
-    dir: tempfile::TempDir,
-}
-
-impl Lab {
-    fn new() -> Self {
-        let dir = tempfile::tempdir().unwrap();
-        for d in ["models", "data", "labels"] {
-            std::fs::create_dir(dir.path().join(d)).unwrap();
-        }
-        QuantileController::init(ControllerConfig::PAPER_7DOF, 11)
-            .unwrap()
-            .save(dir.path().join("models/arm.safetensors"))
-            .unwrap();
-        Self { dir }
-    }
-
-    fn path(&self, rel: &str) -> PathBuf {
-        self.dir.path().join(rel)
-    }
-
-    fn model(&self) -> PathBuf {
-        self.path("models/arm.safetensors")
-    }
-
-    fn args(&self) -> Vec<std::ffi::OsString> {
-        let mut v: Vec<std::ffi::OsString> = Vec::new();
-        for (flag, rel) in [
-            ("--db", "live.db"),
-            ("--models", "models"),
-            ("--data", "data"),
-            ("--labels", "labels"),
-        ] {
-            v.push(flag.into());
-            v.push(self.path(rel).into());
-        }
-        v
-    }
-
-    fn serve(&self, extra: &[&str]) -> Spawned {
-        self.try_serve(extra).unwrap()
-    }
-
-    fn try_serve(&self, extra: &[&str]) -> Result<Spawned, String> {
-        let mut args = self.args();
-        args.extend(extra.iter().map(|a| a.into()));
-        let refs: Vec<&OsStr> = args.iter().map(|a| a.as_os_str()).collect();
-        spawn_serve(EXE, &refs)
-    }
-}
+use crate::lab::Lab;
+use crate::support::{self, Spawned, http, http_json, sample, ws};
 
 fn open(s: &Spawned, user: &str, model: &Path, method: &str) -> (u16, Value) {
     http_json(

@@ -1,0 +1,11 @@
+//! `cteleop serve` as its own process on loopback, one module per concern: a killed server
+//! resumes bit for bit (`crash`), hostile clients lose or forge nothing (`faults`). One test
+//! binary, so its tests run side by side.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
+
+#[path = "../../../teleop-server/tests/support/mod.rs"]
+mod support;
+
+mod crash;
+mod faults;
+mod lab;
