@@ -92,15 +92,11 @@ pub enum Error {
         /// What disagrees.
         reason: &'static str,
     },
-    /// A user name is empty or too long.
-    #[error(
-        "the user name must be 1 to {max} bytes of printable text without control characters or surrounding spaces (got {got} bytes)"
-    )]
+    /// A user name that does not print as itself ([`crate::names`]).
+    #[error("invalid user name: {problem}")]
     InvalidUser {
-        /// Maximum length.
-        max: usize,
-        /// Given length.
-        got: usize,
+        /// What is wrong with it.
+        problem: crate::names::NameProblem,
     },
     /// A request asks for something its session cannot do (a prediction
     /// sent to a session whose controller predicts, or none to one whose

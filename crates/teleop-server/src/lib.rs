@@ -45,6 +45,7 @@ mod files;
 mod guard;
 mod listener;
 mod model;
+pub mod names;
 pub mod openapi;
 pub mod protocol;
 pub mod query;

@@ -73,19 +73,11 @@ pub const DEFAULT_SNAPSHOT_EVERY: u64 = 1000;
 /// Longest user name accepted, in bytes.
 pub const MAX_USER_LEN: usize = 256;
 
-/// Checks a user name: 1 to [`MAX_USER_LEN`] bytes of printable text (no
-/// control characters, no leading or trailing space), so that it is stored,
-/// exported and read back exactly.
+/// Checks a user name: 1 to [`MAX_USER_LEN`] bytes that print as themselves
+/// ([`crate::names`]), so that it is stored, exported and read back exactly and no two
+/// users look alike.
 pub fn check_user(user: &str) -> Result<()> {
-    let printable = !user.chars().any(char::is_control);
-    let trimmed = user.trim() == user;
-    if user.is_empty() || user.len() > MAX_USER_LEN || !printable || !trimmed {
-        return Err(Error::InvalidUser {
-            max: MAX_USER_LEN,
-            got: user.len(),
-        });
-    }
-    Ok(())
+    crate::names::check_name(user, MAX_USER_LEN).map_err(|problem| Error::InvalidUser { problem })
 }
 
 /// The background WAL checkpoint thread of [`Store::checkpointer`]; stops
