@@ -86,6 +86,10 @@ pub(crate) struct ServeArgs {
     /// Seconds a WebSocket may stay silent before it is closed.
     #[arg(long, default_value_t = 60.0)]
     idle_timeout: f64,
+    /// Seconds a connection's writes may make no progress (a client that does
+    /// not read what it is sent) before it is closed.
+    #[arg(long, default_value_t = 10.0)]
+    send_timeout: f64,
 }
 
 fn seconds(name: &str, s: f64) -> Result<Duration> {
@@ -140,6 +144,7 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         max_connections: args.max_connections,
         header_timeout: seconds("header-timeout", args.header_timeout)?,
         idle_timeout: seconds("idle-timeout", args.idle_timeout)?,
+        send_timeout: seconds("send-timeout", args.send_timeout)?,
         max_messages_per_second: args.max_rate,
         snapshot_every: args.snapshot_every,
         ..ServeConfig::default()

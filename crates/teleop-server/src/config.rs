@@ -61,6 +61,10 @@ pub struct ServeConfig {
     pub header_timeout: Duration,
     /// A WebSocket that sends nothing for this long is closed (default 60 s).
     pub idle_timeout: Duration,
+    /// A connection whose writes make no progress for this long (a client that
+    /// does not read its responses or messages) is closed, HTTP and WebSocket
+    /// alike (default 10 s).
+    pub send_timeout: Duration,
     /// Largest HTTP request body, bytes (default 64 KiB).
     pub max_body_bytes: usize,
     /// Largest WebSocket message, bytes (default 64 KiB).
@@ -94,6 +98,7 @@ impl Default for ServeConfig {
             max_connections: 128,
             header_timeout: Duration::from_secs(10),
             idle_timeout: Duration::from_secs(60),
+            send_timeout: Duration::from_secs(10),
             max_body_bytes: 64 * 1024,
             max_message_bytes: 64 * 1024,
             max_messages_per_second: 5000.0,
@@ -166,7 +171,10 @@ impl ServeConfig {
         if sizes.contains(&0) || self.max_model_bytes == 0 || self.max_data_bytes == 0 {
             return Err(invalid("size and count limits must be positive"));
         }
-        if self.header_timeout.is_zero() || self.idle_timeout.is_zero() {
+        if self.header_timeout.is_zero()
+            || self.idle_timeout.is_zero()
+            || self.send_timeout.is_zero()
+        {
             return Err(invalid("timeouts must be positive"));
         }
         let rate_ok =
@@ -248,6 +256,10 @@ mod tests {
             },
             ServeConfig {
                 idle_timeout: Duration::ZERO,
+                ..d()
+            },
+            ServeConfig {
+                send_timeout: Duration::ZERO,
                 ..d()
             },
             ServeConfig {

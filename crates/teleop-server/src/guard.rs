@@ -13,6 +13,11 @@
 //!   no cross-site "simple request" (a form, `text/plain`) reaches a handler.
 //! - With a token, every `/v1` request must present it (compared in constant
 //!   time); the static UI files need none.
+//!
+//! Every error response leaves as the documented JSON body (`ErrorReply`),
+//! also those written by the framework before a handler runs (a path segment
+//! that does not parse, a body over the limit, a WebSocket route asked without
+//! the upgrade headers, a missing query parameter).
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -43,12 +48,14 @@ pub(crate) fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     diff == 0
 }
 
-/// The token a request presents: `Authorization: Bearer T`, or `?token=T`
-/// (for WebSocket clients and the web page, which cannot set headers).
+/// The token a request presents: `Authorization: Bearer T` (the scheme's
+/// name in any case, RFC 9110 section 11.1), or `?token=T` (for WebSocket
+/// clients and the web page, which cannot set headers).
 fn presented_token(req: &Request) -> Option<&str> {
     if let Some(v) = req.headers().get(header::AUTHORIZATION)
         && let Ok(v) = v.to_str()
-        && let Some(t) = v.strip_prefix("Bearer ")
+        && let Some((scheme, t)) = v.trim_start().split_once(' ')
+        && scheme.eq_ignore_ascii_case("bearer")
     {
         return Some(t.trim());
     }
@@ -169,12 +176,57 @@ fn secure(headers: &mut HeaderMap) {
     );
 }
 
-/// The middleware: refuse, or run the handler; then add the security headers.
+/// The stable code of an error status the framework answered with itself.
+fn status_code_name(status: StatusCode) -> &'static str {
+    match status {
+        StatusCode::NOT_FOUND => "not_found",
+        StatusCode::METHOD_NOT_ALLOWED => "method_not_allowed",
+        StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
+        StatusCode::UNSUPPORTED_MEDIA_TYPE => "unsupported_media_type",
+        StatusCode::UPGRADE_REQUIRED => "upgrade_required",
+        s if s.is_server_error() => "internal",
+        _ => "bad_request",
+    }
+}
+
+/// Most bytes of a framework's plain-text error kept as the message.
+const MAX_REJECTION_TEXT: usize = 1024;
+
+/// An error response that is not already JSON, rewritten as [`ApiError`] with
+/// the same status and the framework's text as its message.
+async fn as_json_error(response: Response) -> Response {
+    let status = response.status();
+    let is_json = response
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return response;
+    }
+    let text = axum::body::to_bytes(response.into_body(), 64 * MAX_REJECTION_TEXT)
+        .await
+        .unwrap_or_default();
+    let text = String::from_utf8_lossy(&text);
+    let mut message: String = text.trim().chars().take(MAX_REJECTION_TEXT).collect();
+    if message.is_empty() {
+        message = status.canonical_reason().unwrap_or("error").to_string();
+    }
+    axum::response::IntoResponse::into_response(ApiError::new(
+        status,
+        status_code_name(status),
+        message,
+    ))
+}
+
+/// The middleware: refuse, or run the handler; every error as JSON; then add
+/// the security headers.
 pub(crate) async fn guard(State(g): State<Arc<Guard>>, req: Request, next: Next) -> Response {
-    let mut response = match g.refusal(&req) {
+    let response = match g.refusal(&req) {
         Some(e) => axum::response::IntoResponse::into_response(e),
         None => next.run(req).await,
     };
+    let mut response = as_json_error(response).await;
     secure(response.headers_mut());
     response
 }

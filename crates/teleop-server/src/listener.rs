@@ -1,8 +1,10 @@
 //! The accept loop: HTTP/1.1 connections served by hyper with a header-read
-//! timeout (which also ends a keep-alive connection idle that long), at most
-//! `max_connections` at once (a connection beyond is closed at once, so idle
-//! sockets cannot exhaust the process's descriptors), no Nagle delay, and a
-//! graceful shutdown.
+//! timeout (which also ends a keep-alive connection idle that long), a send
+//! timeout (a write that makes no progress that long ends the connection, HTTP
+//! or upgraded to a WebSocket: a client that never reads cannot hold a slot),
+//! at most `max_connections` at once (a connection beyond is closed at once, so
+//! idle sockets cannot exhaust the process's descriptors), no Nagle delay, and
+//! a graceful shutdown.
 
 use std::future::Future;
 use std::sync::Arc;
@@ -19,6 +21,7 @@ use tokio::sync::{Semaphore, watch};
 pub(crate) struct ConnLimits {
     pub max_connections: usize,
     pub header_timeout: Duration,
+    pub send_timeout: Duration,
 }
 
 /// Serves `router` on `listener` until `shutdown` completes, then lets open
@@ -50,6 +53,10 @@ pub(crate) async fn serve_connections(
             continue;
         };
         let _ = tcp.set_nodelay(true);
+        // Pinned in a box: hyper's upgrades need an `Unpin` stream.
+        let mut io = tokio_io_timeout::TimeoutStream::new(tcp);
+        io.set_write_timeout(Some(limits.send_timeout));
+        let io = Box::pin(io);
         let service = TowerToHyperService::new(router.clone());
         let mut stop = stop_rx.clone();
         tokio::spawn(async move {
@@ -59,7 +66,7 @@ pub(crate) async fn serve_connections(
                 .header_read_timeout(limits.header_timeout)
                 .keep_alive(true);
             let conn = builder
-                .serve_connection(TokioIo::new(tcp), service)
+                .serve_connection(TokioIo::new(io), service)
                 .with_upgrades();
             let mut conn = std::pin::pin!(conn);
             let stopping = async move {

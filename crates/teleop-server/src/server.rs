@@ -609,6 +609,30 @@ async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
         .await;
 }
 
+/// How long a WebSocket whose idle timer has fired is still given to deliver a
+/// message: after the process was paused (a suspended laptop or VM, SIGSTOP)
+/// the timer and a message that arrived meanwhile are both ready at once, and
+/// the message must win (issue 27, item 9).
+const IDLE_GRACE: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// The next message, or `None` once the client has gone or stayed silent for
+/// the idle timeout (then it is told so).
+async fn next_message(
+    socket: &mut WebSocket,
+    idle: std::time::Duration,
+) -> Option<std::result::Result<Message, axum::Error>> {
+    if let Ok(msg) = tokio::time::timeout(idle, socket.recv()).await {
+        return msg;
+    }
+    match tokio::time::timeout(IDLE_GRACE, socket.recv()).await {
+        Ok(msg) => msg,
+        Err(_) => {
+            close(socket, 1001, "idle timeout").await;
+            None
+        }
+    }
+}
+
 async fn run_stream(
     mut socket: WebSocket,
     app: Arc<App>,
@@ -616,43 +640,37 @@ async fn run_stream(
     _permit: OwnedSemaphorePermit,
 ) {
     let mut bucket = Bucket::new(app.config.max_messages_per_second, app.config.message_burst);
-    loop {
-        let msg = match tokio::time::timeout(app.config.idle_timeout, socket.recv()).await {
-            Ok(Some(msg)) => msg,
-            Ok(None) => break,
-            Err(_) => {
-                close(&mut socket, 1001, "idle timeout").await;
-                break;
-            }
-        };
+    let rate_limited = |seq| {
+        ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "rate_limited",
+            "message rate above the connection's bound; message dropped",
+        )
+        .seq(seq)
+        .json()
+    };
+    while let Some(msg) = next_message(&mut socket, app.config.idle_timeout).await {
         let reply = match msg {
             Err(_) => {
                 // Oversized or broken frame: the connection cannot continue.
                 close(&mut socket, 1009, "message rejected").await;
                 break;
             }
-            Ok(Message::Text(text)) => {
-                if bucket.take() {
-                    app.message(&live, text.as_str())
-                } else {
-                    ApiError::new(
-                        StatusCode::TOO_MANY_REQUESTS,
-                        "rate_limited",
-                        "message rate above the connection's bound; message dropped",
-                    )
-                    .seq(seq_of(text.as_str()))
-                    .json()
-                }
-            }
+            Ok(Message::Close(_)) => break,
+            // Every data message counts against the rate, whatever its kind.
+            Ok(Message::Text(text)) if !bucket.take() => rate_limited(seq_of(text.as_str())),
+            Ok(Message::Binary(_)) if !bucket.take() => rate_limited(None),
+            Ok(Message::Text(text)) => app.message(&live, text.as_str()),
             Ok(Message::Binary(_)) => ApiError::new(
                 StatusCode::BAD_REQUEST,
                 "bad_request",
                 "binary messages are not supported: send JSON text",
             )
             .json(),
-            Ok(Message::Close(_)) => break,
             Ok(_) => continue,
         };
+        // A client that does not read is dropped by the connection's send
+        // timeout (listener.rs): this send then fails.
         if socket.send(Message::Text(reply.into())).await.is_err() {
             break;
         }
@@ -722,6 +740,7 @@ impl Server {
         let limits = ConnLimits {
             max_connections: config.max_connections,
             header_timeout: config.header_timeout,
+            send_timeout: config.send_timeout,
         };
         let app = Arc::new(App::new(config, store));
         Ok(Self {

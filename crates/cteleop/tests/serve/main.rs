@@ -6,6 +6,7 @@
 #[path = "../../../teleop-server/tests/support/mod.rs"]
 mod support;
 
+mod connections;
 mod crash;
 mod faults;
 mod lab;
