@@ -183,6 +183,12 @@ impl AcqrCalibrator {
     }
 }
 
+impl crate::any::Runs for AcqrCalibrator {
+    fn spec(&self) -> crate::ValidMethodSpec {
+        crate::ValidMethodSpec(crate::method::Checked::Acqr(*self.params()))
+    }
+}
+
 impl Calibrator for AcqrCalibrator {
     fn name(&self) -> &'static str {
         "acqr"

@@ -1,146 +1,127 @@
 //! A calibrator of any method, built from a [`ValidMethodSpec`], with one
-//! saved-state format.
+//! saved-state format: [`AnyCalibrator`] and [`CalibratorState`], generated
+//! from the calibrator table in `crate::methods` by [`define_calibrators!`].
 
-use serde::{Deserialize, Serialize};
+use crate::method::ValidMethodSpec;
 
-use crate::acqr::{AcqrCalibrator, AcqrState};
-use crate::calibrator::{Calibrator, Step};
-use crate::dtaci::{DtAciCalibrator, DtAciState};
-use crate::error::{Error, Result};
-use crate::interval::{Interval, Prediction};
-use crate::method::{Checked, ValidMethodSpec};
-use crate::paper::{PaperAcqr, PaperAcqrState, PaperMethod};
-use crate::persistent::{PersistentCalibrator, PersistentInner, PersistentState};
-use crate::pid::{QuantileTracker, QuantileTrackerState};
-use crate::split::{FixedKind, FixedLambda, FixedLambdaState};
-
-/// A calibrator built from a [`ValidMethodSpec`]: any of the crate's
-/// calibrators behind one type, with one saved-state format
-/// ([`CalibratorState`]). Dispatch is a `match`, so a control loop over it
-/// stays allocation-free.
-// One per session, held inline on the hot path; the size difference is moot.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
-pub enum AnyCalibrator {
-    /// Exact ACQR.
-    Acqr(AcqrCalibrator),
-    /// The published ACQR or QR loop.
-    Paper(PaperAcqr),
-    /// The uncalibrated regressor or split CQR.
-    Fixed(FixedLambda),
-    /// DtACI.
-    Dtaci(DtAciCalibrator),
-    /// Conformal PID.
-    Pid(QuantileTracker),
-    /// One of the persistent methods.
-    Persistent(PersistentCalibrator),
+/// What every calibrator type of the table tells besides [`Calibrator`]: the
+/// method it runs, with its parameters (for saving and for
+/// [`AnyCalibrator::resume`]'s check).
+///
+/// [`Calibrator`]: crate::Calibrator
+pub(crate) trait Runs {
+    /// The method this calibrator runs, with its parameters.
+    fn spec(&self) -> ValidMethodSpec;
 }
 
-/// The saved state of an [`AnyCalibrator`] (serde; bit-exact with
-/// `serde_json`'s `float_roundtrip`).
-// Built only when saving; boxing would buy nothing.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", content = "state", rename_all = "kebab-case")]
-pub enum CalibratorState {
-    /// Exact ACQR.
-    Acqr(AcqrState),
-    /// The published ACQR or QR loop.
-    Paper(PaperAcqrState),
-    /// The uncalibrated regressor or split CQR.
-    Fixed(FixedLambdaState),
-    /// Conformal PID.
-    Pid(QuantileTrackerState),
-    /// DtACI.
-    Dtaci(DtAciState),
-    /// A persistent method.
-    Persistent(PersistentState),
-}
+/// Turns the calibrator table (`crate::methods`) into [`AnyCalibrator`] and
+/// [`CalibratorState`]. A row: `/// docs Variant(CalibratorType, StateType)`;
+/// each type has `state()` and `from_state()` and implements `Calibrator` and
+/// [`Runs`].
+macro_rules! define_calibrators {
+    ($( $(#[doc = $doc:literal])* $variant:ident($ty:ty, $state:ty) ),+ $(,)?) => {
+        /// A calibrator built from a [`ValidMethodSpec`](crate::ValidMethodSpec):
+        /// any of the crate's calibrators behind one type, with one saved-state
+        /// format ([`CalibratorState`]). Dispatch is a `match`, so a control
+        /// loop over it stays allocation-free.
+        // One per session, held inline on the hot path; the size difference is moot.
+        #[allow(clippy::large_enum_variant)]
+        #[derive(Debug, Clone)]
+        pub enum AnyCalibrator {
+            $( $(#[doc = $doc])* $variant($ty), )+
+        }
 
-/// `$body` on the calibrator inside any variant, bound to `$c`.
-macro_rules! on_inner {
-    ($e:expr, |$c:ident| $body:expr) => {
-        match $e {
-            AnyCalibrator::Acqr($c) => $body,
-            AnyCalibrator::Paper($c) => $body,
-            AnyCalibrator::Fixed($c) => $body,
-            AnyCalibrator::Dtaci($c) => $body,
-            AnyCalibrator::Pid($c) => $body,
-            AnyCalibrator::Persistent($c) => $body,
+        /// The saved state of an [`AnyCalibrator`] (serde; bit-exact with
+        /// `serde_json`'s `float_roundtrip`).
+        // Built only when saving; boxing would buy nothing.
+        #[allow(clippy::large_enum_variant)]
+        #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+        #[serde(tag = "kind", content = "state", rename_all = "kebab-case")]
+        pub enum CalibratorState {
+            $( $(#[doc = $doc])* $variant($state), )+
+        }
+
+        impl AnyCalibrator {
+            /// The method this calibrator runs, with its parameters.
+            pub fn spec(&self) -> $crate::ValidMethodSpec {
+                match self { $(AnyCalibrator::$variant(c) => $crate::any::Runs::spec(c),)+ }
+            }
+
+            /// Learns from held-out scores before the first step: the
+            /// persistent methods add them to their state, split CQR takes
+            /// its lambda from them (see
+            /// [`MethodKind::takes_warm_start`](crate::MethodKind::takes_warm_start));
+            /// the others refuse with [`Error::NoWarmStart`](crate::Error::NoWarmStart)
+            /// (their guarantee or their reproduction of the published
+            /// numbers assumes a cold start).
+            pub fn warm_start(&mut self, scores: &[f64]) -> $crate::Result<()> {
+                // The trait's, not a calibrator's own `warm_start` (ACQR's
+                // feeds the persistent wrapper and refuses nothing).
+                match self {
+                    $(AnyCalibrator::$variant(c) => $crate::Calibrator::warm_start(c, scores),)+
+                }
+            }
+
+            /// The state, for saving.
+            pub fn state(&self) -> CalibratorState {
+                match self { $(AnyCalibrator::$variant(c) => CalibratorState::$variant(c.state()),)+ }
+            }
+
+            /// Rebuilds a calibrator that continues exactly as the saved one would.
+            pub fn from_state(state: CalibratorState) -> $crate::Result<Self> {
+                Ok(match state {
+                    $(CalibratorState::$variant(s) => AnyCalibrator::$variant(<$ty>::from_state(s)?),)+
+                })
+            }
+        }
+
+        impl $crate::Calibrator for AnyCalibrator {
+            fn name(&self) -> &'static str {
+                match self { $(AnyCalibrator::$variant(c) => $crate::Calibrator::name(c),)+ }
+            }
+
+            fn dim(&self) -> usize {
+                match self { $(AnyCalibrator::$variant(c) => $crate::Calibrator::dim(c),)+ }
+            }
+
+            fn interval(
+                &mut self,
+                prediction: $crate::Prediction<'_>,
+            ) -> $crate::Result<&$crate::Interval> {
+                match self { $(AnyCalibrator::$variant(c) => $crate::Calibrator::interval(c, prediction),)+ }
+            }
+
+            fn observe(&mut self, truth: &[f64]) -> $crate::Result<$crate::Step> {
+                match self { $(AnyCalibrator::$variant(c) => $crate::Calibrator::observe(c, truth),)+ }
+            }
+
+            fn reset(&mut self) {
+                match self { $(AnyCalibrator::$variant(c) => $crate::Calibrator::reset(c),)+ }
+            }
+
+            fn warm_start(&mut self, scores: &[f64]) -> $crate::Result<()> {
+                AnyCalibrator::warm_start(self, scores)
+            }
         }
     };
 }
 
+pub(crate) use define_calibrators;
+
+pub use crate::methods::{AnyCalibrator, CalibratorState};
+
 impl AnyCalibrator {
-    /// The method this calibrator runs, with its parameters.
-    pub fn spec(&self) -> ValidMethodSpec {
-        ValidMethodSpec(match self {
-            AnyCalibrator::Acqr(c) => Checked::Acqr(*c.params()),
-            AnyCalibrator::Paper(c) => match c.method() {
-                PaperMethod::Acqr => Checked::AcqrPaper(*c.params()),
-                PaperMethod::Qr => Checked::QrPaper(*c.params()),
-            },
-            AnyCalibrator::Fixed(c) => match c.kind() {
-                FixedKind::Uncalibrated => Checked::Qr(*c.params()),
-                FixedKind::SplitCqr => Checked::SplitCqr(*c.params()),
-            },
-            AnyCalibrator::Dtaci(c) => Checked::Dtaci(c.params().clone()),
-            AnyCalibrator::Pid(c) => Checked::Pid(*c.params()),
-            AnyCalibrator::Persistent(c) => match c.inner() {
-                PersistentInner::Acqr(a) => Checked::PersistentAcqr(*a.params()),
-                PersistentInner::Pid(a) => Checked::PersistentPid(*a.params()),
-                PersistentInner::DtAci(a) => Checked::PersistentDtaci(a.params().clone()),
-            },
-        })
-    }
-
-    /// Learns from held-out scores before the first step: the persistent
-    /// methods add them to their state, split CQR takes its lambda from them
-    /// (see [`crate::MethodKind::takes_warm_start`]); the others refuse with
-    /// [`Error::NoWarmStart`] (their guarantee or their reproduction of the
-    /// published numbers assumes a cold start).
-    pub fn warm_start(&mut self, scores: &[f64]) -> Result<()> {
-        match self {
-            AnyCalibrator::Persistent(c) => c.warm_start(scores),
-            AnyCalibrator::Fixed(c) if c.kind() == FixedKind::SplitCqr => c.calibrate(scores),
-            other => Err(Error::NoWarmStart {
-                method: other.spec().name(),
-            }),
-        }
-    }
-
-    /// The state, for saving.
-    pub fn state(&self) -> CalibratorState {
-        match self {
-            AnyCalibrator::Acqr(c) => CalibratorState::Acqr(c.state()),
-            AnyCalibrator::Paper(c) => CalibratorState::Paper(c.state()),
-            AnyCalibrator::Fixed(c) => CalibratorState::Fixed(c.state()),
-            AnyCalibrator::Dtaci(c) => CalibratorState::Dtaci(c.state()),
-            AnyCalibrator::Pid(c) => CalibratorState::Pid(c.state()),
-            AnyCalibrator::Persistent(c) => CalibratorState::Persistent(c.state()),
-        }
-    }
-
-    /// Rebuilds a calibrator that continues exactly as the saved one would.
-    pub fn from_state(state: CalibratorState) -> Result<Self> {
-        Ok(match state {
-            CalibratorState::Acqr(s) => AnyCalibrator::Acqr(AcqrCalibrator::from_state(s)?),
-            CalibratorState::Paper(s) => AnyCalibrator::Paper(PaperAcqr::from_state(s)?),
-            CalibratorState::Fixed(s) => AnyCalibrator::Fixed(FixedLambda::from_state(s)?),
-            CalibratorState::Dtaci(s) => AnyCalibrator::Dtaci(DtAciCalibrator::from_state(s)?),
-            CalibratorState::Pid(s) => AnyCalibrator::Pid(QuantileTracker::from_state(s)?),
-            CalibratorState::Persistent(s) => {
-                AnyCalibrator::Persistent(PersistentCalibrator::from_state(s)?)
-            }
-        })
-    }
-
     /// Rebuilds a saved calibrator and checks that it runs `spec` with
-    /// `dim` outputs ([`Error::StateMismatch`] otherwise).
-    pub fn resume(state: CalibratorState, spec: &ValidMethodSpec, dim: usize) -> Result<Self> {
+    /// `dim` outputs ([`Error::StateMismatch`](crate::Error::StateMismatch) otherwise).
+    pub fn resume(
+        state: CalibratorState,
+        spec: &ValidMethodSpec,
+        dim: usize,
+    ) -> crate::Result<Self> {
+        use crate::Calibrator as _;
         let c = Self::from_state(state)?;
         if &c.spec() != spec || c.dim() != dim {
-            return Err(Error::StateMismatch {
+            return Err(crate::Error::StateMismatch {
                 saved: c.spec().name(),
                 saved_dim: c.dim(),
                 expected: spec.name(),
@@ -151,31 +132,12 @@ impl AnyCalibrator {
     }
 }
 
-impl Calibrator for AnyCalibrator {
-    fn name(&self) -> &'static str {
-        on_inner!(self, |c| c.name())
-    }
-
-    fn dim(&self) -> usize {
-        on_inner!(self, |c| c.dim())
-    }
-
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
-        on_inner!(self, |c| c.interval(prediction))
-    }
-
-    fn observe(&mut self, truth: &[f64]) -> Result<Step> {
-        on_inner!(self, |c| c.observe(truth))
-    }
-
-    fn reset(&mut self) {
-        on_inner!(self, |c| c.reset())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::calibrator::Calibrator;
+    use crate::error::Error;
+    use crate::interval::Prediction;
     use crate::method::MethodKind;
 
     #[test]

@@ -68,6 +68,17 @@ pub trait Calibrator {
     /// Forgets everything learned, as at construction (a fresh trajectory).
     fn reset(&mut self);
 
+    /// Learns from held-out scores before the first step. Most methods
+    /// refuse with [`Error::NoWarmStart`](crate::Error::NoWarmStart) (their
+    /// guarantee, or their reproduction of the published numbers, assumes a
+    /// cold start); the persistent methods and split CQR override it.
+    fn warm_start(&mut self, scores: &[f64]) -> Result<()> {
+        let _ = scores;
+        Err(crate::error::Error::NoWarmStart {
+            method: self.name(),
+        })
+    }
+
     /// `interval` then `observe` in one call.
     fn step(&mut self, prediction: Prediction<'_>, truth: &[f64]) -> Result<Step> {
         self.interval(prediction)?;

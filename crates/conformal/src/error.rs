@@ -139,7 +139,8 @@ pub enum Error {
     },
     /// No calibration method has this name.
     #[error(
-        "unknown calibration method `{name}` (one of: acqr, acqr-paper, qr, qr-paper, split-cqr, dtaci, pid, persistent-acqr, persistent-pid, persistent-dtaci)"
+        "unknown calibration method `{name}` (one of: {})",
+        crate::MethodKind::names()
     )]
     UnknownMethod {
         /// The name given.

@@ -65,6 +65,7 @@ mod dtaci;
 mod error;
 mod interval;
 mod method;
+mod methods;
 mod metrics;
 mod monitor;
 mod paper;
@@ -87,13 +88,17 @@ pub use dtaci::{
 };
 pub use error::{Error, Result};
 pub use interval::{Interval, IntervalKind, Prediction, check_vector};
-pub use method::{MethodKind, MethodSpec, PERSISTENT_WINDOW, ValidMethodSpec};
+pub use method::{
+    AciBound, CheckedParams, MethodKind, MethodProps, MethodSpec, ParamGuard, ValidMethodSpec,
+    WarmStart,
+};
 pub use metrics::{RunMetrics, RunSummary, rolling_coverage};
 pub use monitor::{Flag, UncertaintyMonitor};
 pub use paper::{PaperAcqr, PaperAcqrState, PaperMethod, paper_round_up};
 pub use params::{AcqrParams, AcqrValidParams, DEFAULT_ALPHA, DEFAULT_GAMMA, aci_bound};
 pub use persistent::{
-    PersistentCalibrator, PersistentInner, PersistentInnerState, PersistentState, TrajectoryPolicy,
+    PERSISTENT_WINDOW, PersistentCalibrator, PersistentInner, PersistentInnerState,
+    PersistentState, TrajectoryPolicy,
 };
 pub use pid::{
     PID_DEFAULT_CSAT, PID_DEFAULT_KI, PID_DEFAULT_LR, PID_DEFAULT_LR_WINDOW, QuantileTracker,

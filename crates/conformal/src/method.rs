@@ -5,157 +5,355 @@
 //! benchmarks, the Python package) names a method by its [`MethodKind`]
 //! (`acqr`, `pid`, `persistent-pid`, ...) and sets its parameters through
 //! the spec, so a method means the same thing everywhere.
+//!
+//! The methods themselves are one table, `crate::methods` (as ripgrep's
+//! `DEFAULT_TYPES` or clap's flag list): each row gives a method's name, its
+//! parameters, how they are checked and how its calibrator is built, and its
+//! properties ([`MethodProps`]). This file holds what the rows have in common:
+//! the macro that turns the table into [`MethodKind`], [`MethodSpec`] and
+//! [`ValidMethodSpec`], and the traits a method's parameters implement
+//! ([`ParamGuard`] after linfa's, and [`CheckedParams`]).
 
 use std::fmt;
 use std::str::FromStr;
 
-use serde::{Deserialize, Serialize};
-
-use crate::acqr::AcqrCalibrator;
-use crate::any::AnyCalibrator;
-use crate::dtaci::{DtAciCalibrator, DtAciParams, DtAciValidParams};
 use crate::error::{Error, Result};
-use crate::paper::{PaperAcqr, PaperMethod, paper_epsilon};
-use crate::params::{AcqrParams, AcqrValidParams, aci_bound};
-use crate::persistent::{PersistentCalibrator, PersistentInner, TrajectoryPolicy};
-use crate::pid::{QuantileTracker, QuantileTrackerParams, QuantileTrackerValidParams};
 use crate::score::ScoreFunction;
-use crate::split::{FixedKind, FixedLambda, QrParams, QrValidParams};
 
-/// Score window of the persistent methods when none is given: the last this
-/// many scores (warm-start scores included) set the quantile. A persistent
-/// calibrator lives for a user's whole history, so its memory is bounded.
-pub const PERSISTENT_WINDOW: usize = 500;
+/// Parameters as set, checked once into a valid type (linfa's `ParamGuard`):
+/// every method's parameter struct implements it, so generic code sets and
+/// checks any of them the same way.
+pub trait ParamGuard: Sized {
+    /// The checked parameters.
+    type Checked: CheckedParams;
 
-/// `match` arms over the ten method variants, which [`MethodKind`],
-/// [`MethodSpec`] and the checked parameters share by name.
-macro_rules! over_methods {
-    // The variant's kind.
-    (kind of $e:expr, $ty:ident) => {
-        over_methods!(@kind $e, $ty, Acqr AcqrPaper Qr QrPaper SplitCqr Dtaci Pid PersistentAcqr PersistentPid PersistentDtaci)
-    };
-    // The same variant of `$to` around `$body` of the parameters `$p`.
-    (map $e:expr, $from:ident => $to:ident, |$p:ident| $body:expr) => {
-        over_methods!(@map $e, $from, $to, $p, $body, Acqr AcqrPaper Qr QrPaper SplitCqr Dtaci Pid PersistentAcqr PersistentPid PersistentDtaci)
-    };
-    // `$body` of the parameters `$p`, whatever the variant.
-    (get $e:expr, $from:ident, |$p:ident| $body:expr) => {
-        over_methods!(@get $e, $from, $p, $body, Acqr AcqrPaper Qr QrPaper SplitCqr Dtaci Pid PersistentAcqr PersistentPid PersistentDtaci)
-    };
-    (@kind $e:expr, $ty:ident, $($v:ident)*) => {
-        match $e { $($ty::$v(_) => MethodKind::$v,)* }
-    };
-    (@map $e:expr, $from:ident, $to:ident, $p:ident, $body:expr, $($v:ident)*) => {
-        match $e { $($from::$v($p) => $to::$v($body),)* }
-    };
-    (@get $e:expr, $from:ident, $p:ident, $body:expr, $($v:ident)*) => {
-        match $e { $($from::$v($p) => $body,)* }
-    };
+    /// Checks every setting.
+    fn check(self) -> Result<Self::Checked>;
+
+    /// Target miscoverage alpha, in (0, 1).
+    fn with_alpha(self, alpha: f64) -> Self;
+
+    /// The nonconformity score.
+    fn with_score(self, score: ScoreFunction) -> Self;
+
+    /// The ACI step size gamma, for the parameters that have one (`None`:
+    /// these parameters have no gamma).
+    fn with_gamma(self, _gamma: f64) -> Option<Self> {
+        None
+    }
 }
 
-/// The calibration methods, by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MethodKind {
-    /// Exact ACQR (Gibbs-Candes semantics, paper eqs. 5-10): [`AcqrCalibrator`].
-    Acqr,
-    /// The authors' published ACQR loop, bit for bit: [`PaperAcqr`].
-    AcqrPaper,
-    /// The network's own quantiles, uncalibrated (the paper's QR baseline).
-    Qr,
-    /// The authors' published QR loop (their arithmetic, lambda fixed at 1).
-    QrPaper,
-    /// Split CQR: lambda is the conformal quantile of held-out scores (the
-    /// warm start); unbounded without them.
-    SplitCqr,
-    /// DtACI (Gibbs and Candes 2022): ACI experts re-weighted online.
-    Dtaci,
-    /// Conformal PID control: the quantile tracked on the (log-)score scale.
-    Pid,
-    /// Exact ACQR over a score window, carried across trajectories and sessions.
-    PersistentAcqr,
-    /// Conformal PID carried across trajectories and sessions.
-    PersistentPid,
-    /// DtACI over a score window, carried across trajectories and sessions.
-    PersistentDtaci,
-}
+/// What generic code reads of checked parameters.
+pub trait CheckedParams: Clone + PartialEq + fmt::Debug {
+    /// Target miscoverage.
+    fn alpha(&self) -> f64;
 
-impl MethodKind {
-    /// Every method, in the order the command line lists them.
-    pub const ALL: [MethodKind; 10] = [
-        MethodKind::Acqr,
-        MethodKind::AcqrPaper,
-        MethodKind::Qr,
-        MethodKind::QrPaper,
-        MethodKind::SplitCqr,
-        MethodKind::Dtaci,
-        MethodKind::Pid,
-        MethodKind::PersistentAcqr,
-        MethodKind::PersistentPid,
-        MethodKind::PersistentDtaci,
-    ];
+    /// Nonconformity score.
+    fn score(&self) -> ScoreFunction;
 
-    /// The name on the command line, in JSON and in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            MethodKind::Acqr => "acqr",
-            MethodKind::AcqrPaper => "acqr-paper",
-            MethodKind::Qr => "qr",
-            MethodKind::QrPaper => "qr-paper",
-            MethodKind::SplitCqr => "split-cqr",
-            MethodKind::Dtaci => "dtaci",
-            MethodKind::Pid => "pid",
-            MethodKind::PersistentAcqr => "persistent-acqr",
-            MethodKind::PersistentPid => "persistent-pid",
-            MethodKind::PersistentDtaci => "persistent-dtaci",
-        }
+    /// The ACI step size gamma, if these parameters have one.
+    fn gamma(&self) -> Option<f64> {
+        None
     }
 
+    /// Score window, if any (`None`: every score kept, or no score store).
+    fn window(&self) -> Option<usize> {
+        None
+    }
+
+    /// The ACI long-run bound on `|mean err - alpha|` after `steps` steps of
+    /// one uninterrupted run, where these parameters define one.
+    fn aci_bound(&self, _steps: u64) -> Option<f64> {
+        None
+    }
+}
+
+/// Whether a method learns from held-out scores before its first step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WarmStart {
+    /// It refuses them (its guarantee, or its reproduction of the published
+    /// numbers, assumes a cold start).
+    No,
+    /// It takes them when given.
+    Optional,
+    /// It has no interval without them (split CQR's calibration set).
+    Required,
+}
+
+/// Which long-run ACI bound a method's runs carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AciBound {
+    /// None (the published loop's lag voids it; DtACI, PID and the fixed
+    /// methods have other bounds or none).
+    None,
+    /// One bound per run: runs restarted per trajectory pool as many.
+    PerRun,
+    /// One bound for the whole history (a persistent method never restarts).
+    Once,
+}
+
+/// What the table says of a method besides its parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MethodProps {
+    /// One line for help texts and lists.
+    pub help: &'static str,
+    /// Whether its interval adapts online to the user's steps.
+    pub calibrates: bool,
+    /// Whether it has the ACI step size gamma as a parameter.
+    pub gamma: bool,
+    /// Whether its state carries over from trajectory to trajectory.
+    pub persistent: bool,
+    /// The published code's float32 arithmetic, bit for bit.
+    pub published: bool,
+    /// The published loop of the same method, if the authors published one.
+    pub published_loop: Option<MethodKind>,
+    /// Whether it learns from held-out scores.
+    pub warm_start: WarmStart,
+    /// Its long-run ACI bound.
+    pub aci: AciBound,
+    /// Whether `reproduce`'s calibrator comparison runs it.
+    pub compared: bool,
+}
+
+/// Turns the method table (`crate::methods`) into [`MethodKind`],
+/// [`MethodSpec`], the checked parameters and [`ValidMethodSpec`]. A row:
+///
+/// ```text
+/// /// docs
+/// Variant = "name" {
+///     params: UncheckedParams,
+///     check: |p: UncheckedParams| -> checked params,
+///     build: |p: &CheckedParams, dim| -> AnyCalibrator,
+///     props: MethodProps { .. },
+/// },
+/// ```
+macro_rules! define_methods {
+    ($(
+        $(#[doc = $doc:literal])*
+        $variant:ident = $name:literal {
+            params: $params:ty,
+            check: $check:expr,
+            build: $build:expr,
+            props: $props:expr $(,)?
+        }
+    ),+ $(,)?) => {
+        /// The calibration methods, by name, in the table's order.
+        #[derive(
+            Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord,
+            serde::Serialize, serde::Deserialize,
+        )]
+        pub enum MethodKind {
+            $( $(#[doc = $doc])* #[serde(rename = $name)] $variant, )+
+        }
+
+        impl MethodKind {
+            const COUNT: usize = [$($name),+].len();
+
+            /// Every method, in the table's order (help texts and lists use it).
+            pub const ALL: [MethodKind; Self::COUNT] = [$(MethodKind::$variant),+];
+
+            /// The name on the command line, in JSON and in reports.
+            pub fn name(self) -> &'static str {
+                match self { $(MethodKind::$variant => $name,)+ }
+            }
+
+            /// What the table says of the method.
+            pub fn props(self) -> &'static $crate::method::MethodProps {
+                match self {
+                    $(MethodKind::$variant => {
+                        const PROPS: $crate::method::MethodProps = $props;
+                        &PROPS
+                    })+
+                }
+            }
+
+            /// The method with its default parameters.
+            pub fn spec(self) -> MethodSpec {
+                match self { $(MethodKind::$variant => MethodSpec::$variant(<$params>::default()),)+ }
+            }
+        }
+
+        /// A calibration method and its parameters, unchecked;
+        /// [`MethodSpec::check`] turns it into a [`ValidMethodSpec`].
+        ///
+        /// As JSON it is the method's name under `"method"` beside its
+        /// parameters, each optional (its default), an unknown one an error:
+        /// `{"method": "pid", "alpha": 0.1, "lr": 0.05}`. Parsed from a name
+        /// (`"persistent-pid".parse()`), it has the defaults.
+        ///
+        /// Every parameter struct's defaults absorb crossed network quantiles
+        /// with the score's eps floor (eq. 5) rather than refusing the step.
+        #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+        #[serde(tag = "method")]
+        pub enum MethodSpec {
+            $( $(#[doc = $doc])* #[serde(rename = $name)] $variant($params), )+
+        }
+
+        /// The checked parameters of each method.
+        #[derive(Debug, Clone, PartialEq)]
+        pub(crate) enum Checked {
+            $( $variant(<$params as $crate::method::ParamGuard>::Checked), )+
+        }
+
+        impl MethodSpec {
+            /// Which method this is.
+            pub fn kind(&self) -> MethodKind {
+                match self { $(MethodSpec::$variant(_) => MethodKind::$variant,)+ }
+            }
+
+            /// Target miscoverage alpha, in (0, 1), for any method. Default 0.1.
+            pub fn alpha(self, alpha: f64) -> Self {
+                use $crate::method::ParamGuard as _;
+                match self {
+                    $(MethodSpec::$variant(p) => MethodSpec::$variant(p.with_alpha(alpha)),)+
+                }
+            }
+
+            /// The nonconformity score, for any method (the published loops
+            /// accept only the multiplicative one). Default: multiplicative,
+            /// eps 0.001.
+            pub fn score(self, score: $crate::ScoreFunction) -> Self {
+                use $crate::method::ParamGuard as _;
+                match self { $(MethodSpec::$variant(p) => MethodSpec::$variant(p.with_score(score)),)+ }
+            }
+
+            /// The ACI step size gamma (paper eq. 9), > 0, of the methods that
+            /// have one (`props().gamma`; default 0.005). DtACI runs a grid of
+            /// step sizes and PID a learning rate, so for them (and for the
+            /// methods with a fixed lambda) this is [`Error::NotAParameter`].
+            pub fn gamma(self, gamma: f64) -> $crate::Result<Self> {
+                use $crate::method::ParamGuard as _;
+                let method = self.kind();
+                let not = $crate::Error::NotAParameter { method: method.name(), parameter: "gamma" };
+                if !method.props().gamma {
+                    return Err(not);
+                }
+                match self {
+                    $(MethodSpec::$variant(p) => p.with_gamma(gamma).map(MethodSpec::$variant),)+
+                }
+                .ok_or(not)
+            }
+
+            /// Checks every parameter once.
+            pub fn check(self) -> $crate::Result<$crate::ValidMethodSpec> {
+                Ok($crate::ValidMethodSpec(match self {
+                    $(MethodSpec::$variant(p) => {
+                        let check: fn($params) -> $crate::Result<
+                            <$params as $crate::method::ParamGuard>::Checked,
+                        > = $check;
+                        Checked::$variant(check(p)?)
+                    })+
+                }))
+            }
+        }
+
+        impl From<$crate::ValidMethodSpec> for MethodSpec {
+            fn from(v: $crate::ValidMethodSpec) -> Self {
+                match v.0 { $(Checked::$variant(p) => MethodSpec::$variant(p.into()),)+ }
+            }
+        }
+
+        impl $crate::ValidMethodSpec {
+            /// Which method this is.
+            pub fn kind(&self) -> MethodKind {
+                match &self.0 { $(Checked::$variant(_) => MethodKind::$variant,)+ }
+            }
+
+            /// The target miscoverage alpha.
+            pub fn alpha(&self) -> f64 {
+                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::alpha(p),)+ }
+            }
+
+            /// The ACI step size gamma, for the methods that have one.
+            pub fn gamma(&self) -> Option<f64> {
+                if !self.kind().props().gamma {
+                    return None;
+                }
+                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::gamma(p),)+ }
+            }
+
+            /// The score window of the windowed methods (`None`: every score
+            /// kept, or a method without a score store).
+            pub fn window(&self) -> Option<usize> {
+                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::window(p),)+ }
+            }
+
+            /// The nonconformity score.
+            pub fn score(&self) -> $crate::ScoreFunction {
+                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::score(p),)+ }
+            }
+
+            /// The ACI long-run bound on `|mean err - alpha|` after `steps`
+            /// steps (Gibbs and Candes; paper eq. 9's update), for the methods
+            /// that carry one ([`AciBound`]): `restarts` runs pooled (a reset
+            /// per trajectory) pool as many bounds; a persistent method does
+            /// not restart, so one bound covers them all.
+            pub fn aci_bound(&self, steps: u64, restarts: u64) -> Option<f64> {
+                let one = match &self.0 {
+                    $(Checked::$variant(p) => $crate::method::CheckedParams::aci_bound(p, steps),)+
+                };
+                match self.kind().props().aci {
+                    $crate::method::AciBound::None => None,
+                    $crate::method::AciBound::PerRun => one.map(|b| restarts.max(1) as f64 * b),
+                    $crate::method::AciBound::Once => one,
+                }
+            }
+
+            /// A fresh calibrator of this method for `dim`-dimensional outputs.
+            pub fn build(&self, dim: usize) -> $crate::Result<$crate::AnyCalibrator> {
+                match &self.0 {
+                    $(Checked::$variant(p) => {
+                        let build: fn(
+                            &<$params as $crate::method::ParamGuard>::Checked,
+                            usize,
+                        ) -> $crate::Result<$crate::AnyCalibrator> = $build;
+                        build(p, dim)
+                    })+
+                }
+            }
+        }
+    };
+}
+
+pub(crate) use define_methods;
+
+pub(crate) use crate::methods::Checked;
+pub use crate::methods::{MethodKind, MethodSpec};
+
+impl MethodKind {
     /// Whether the method's state carries over from trajectory to trajectory
     /// (a replay does not reset it; a saved state resumes it).
     pub fn is_persistent(self) -> bool {
-        matches!(
-            self,
-            MethodKind::PersistentAcqr | MethodKind::PersistentPid | MethodKind::PersistentDtaci
-        )
+        self.props().persistent
     }
 
     /// Whether the method reproduces the published code's float32
     /// arithmetic (callers then round the truth to `f32` as that code does).
     pub fn is_paper(self) -> bool {
-        matches!(self, MethodKind::AcqrPaper | MethodKind::QrPaper)
+        self.props().published
     }
 
     /// Whether the method learns from held-out scores before the first step
-    /// ([`AnyCalibrator::warm_start`]).
+    /// ([`crate::AnyCalibrator::warm_start`]).
     pub fn takes_warm_start(self) -> bool {
-        self.is_persistent() || self == MethodKind::SplitCqr
+        self.props().warm_start != WarmStart::No
     }
 
     /// The published loop of the same method (`acqr` -> `acqr-paper`,
     /// `qr` -> `qr-paper`), if the authors published one.
     pub fn paper(self) -> Option<MethodKind> {
-        match self {
-            MethodKind::Acqr | MethodKind::AcqrPaper => Some(MethodKind::AcqrPaper),
-            MethodKind::Qr | MethodKind::QrPaper => Some(MethodKind::QrPaper),
-            _ => None,
-        }
+        self.props().published_loop
     }
 
-    /// The method with its default parameters.
-    pub fn spec(self) -> MethodSpec {
-        match self {
-            MethodKind::Acqr => MethodSpec::Acqr(AcqrParams::new()),
-            MethodKind::AcqrPaper => MethodSpec::AcqrPaper(AcqrParams::new()),
-            MethodKind::Qr => MethodSpec::Qr(QrParams::new()),
-            MethodKind::QrPaper => MethodSpec::QrPaper(AcqrParams::new()),
-            MethodKind::SplitCqr => MethodSpec::SplitCqr(QrParams::new()),
-            MethodKind::Dtaci => MethodSpec::Dtaci(DtAciParams::new()),
-            MethodKind::Pid => MethodSpec::Pid(QuantileTrackerParams::new()),
-            MethodKind::PersistentAcqr => MethodSpec::PersistentAcqr(AcqrParams::new()),
-            MethodKind::PersistentPid => MethodSpec::PersistentPid(QuantileTrackerParams::new()),
-            MethodKind::PersistentDtaci => MethodSpec::PersistentDtaci(DtAciParams::new()),
-        }
+    /// The methods `reproduce` compares, in the table's order.
+    pub fn compared() -> impl Iterator<Item = MethodKind> {
+        MethodKind::ALL.into_iter().filter(|m| m.props().compared)
+    }
+
+    /// Every method's name, in the table's order, comma separated (for help
+    /// texts and error messages).
+    pub fn names() -> String {
+        MethodKind::ALL.map(MethodKind::name).join(", ")
     }
 }
 
@@ -176,41 +374,6 @@ impl FromStr for MethodKind {
     }
 }
 
-/// A calibration method and its parameters, unchecked; [`MethodSpec::check`]
-/// turns it into a [`ValidMethodSpec`].
-///
-/// As JSON it is the method's name under `"method"` beside its parameters,
-/// each optional (its default), an unknown one an error:
-/// `{"method": "pid", "alpha": 0.1, "lr": 0.05}`. Parsed from a name
-/// (`"persistent-pid".parse()`), it has the defaults.
-///
-/// Every parameter struct's defaults absorb crossed network quantiles with
-/// the score's eps floor (eq. 5) rather than refusing the step.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "method", rename_all = "kebab-case")]
-pub enum MethodSpec {
-    /// Exact ACQR.
-    Acqr(AcqrParams),
-    /// The published ACQR loop (alpha, gamma and epsilon only).
-    AcqrPaper(AcqrParams),
-    /// The uncalibrated quantile regressor.
-    Qr(QrParams),
-    /// The published QR loop (epsilon only).
-    QrPaper(AcqrParams),
-    /// Split CQR on held-out scores.
-    SplitCqr(QrParams),
-    /// DtACI.
-    Dtaci(DtAciParams),
-    /// Conformal PID.
-    Pid(QuantileTrackerParams),
-    /// Persistent ACQR (window [`PERSISTENT_WINDOW`] unless given).
-    PersistentAcqr(AcqrParams),
-    /// Persistent conformal PID.
-    PersistentPid(QuantileTrackerParams),
-    /// Persistent DtACI (window [`PERSISTENT_WINDOW`] unless given).
-    PersistentDtaci(DtAciParams),
-}
-
 impl Default for MethodSpec {
     fn default() -> Self {
         MethodKind::Acqr.spec()
@@ -218,50 +381,17 @@ impl Default for MethodSpec {
 }
 
 impl MethodSpec {
-    /// Which method this is.
-    pub fn kind(&self) -> MethodKind {
-        over_methods!(kind of self, MethodSpec)
-    }
-
-    /// Target miscoverage alpha, in (0, 1), for any method. Default 0.1.
-    pub fn alpha(self, alpha: f64) -> Self {
-        over_methods!(map self, MethodSpec => MethodSpec, |p| p.alpha(alpha))
-    }
-
-    /// The ACI step size gamma (paper eq. 9), > 0, of the methods that have
-    /// one (`acqr`, `acqr-paper`, `persistent-acqr`; default 0.005). DtACI
-    /// runs a grid of step sizes and PID a learning rate, so for them (and
-    /// for the methods with a fixed lambda) this is [`Error::NotAParameter`].
-    pub fn gamma(self, gamma: f64) -> Result<Self> {
-        Ok(match self {
-            MethodSpec::Acqr(p) => MethodSpec::Acqr(p.gamma(gamma)),
-            MethodSpec::AcqrPaper(p) => MethodSpec::AcqrPaper(p.gamma(gamma)),
-            MethodSpec::PersistentAcqr(p) => MethodSpec::PersistentAcqr(p.gamma(gamma)),
-            other => {
-                return Err(Error::NotAParameter {
-                    method: other.kind().name(),
-                    parameter: "gamma",
-                });
-            }
-        })
-    }
-
     /// The score's half-width floor epsilon (paper eq. 5), > 0: sets the
     /// multiplicative score with this floor, for any method. Default 0.001.
     pub fn epsilon(self, epsilon: f64) -> Self {
         self.score(ScoreFunction::Multiplicative { epsilon })
     }
 
-    /// The nonconformity score, for any method (the published loops accept
-    /// only the multiplicative one). Default: multiplicative, eps 0.001.
-    pub fn score(self, score: ScoreFunction) -> Self {
-        over_methods!(map self, MethodSpec => MethodSpec, |p| p.score(score))
-    }
-
     /// The same method in the published code's arithmetic (`acqr` ->
     /// `acqr-paper`, `qr` -> `qr-paper`), keeping alpha, gamma and the score;
     /// [`Error::NoPaperLoop`] for methods the authors did not publish.
     pub fn paper(self) -> Result<Self> {
+        use crate::params::AcqrParams;
         match self {
             MethodSpec::Acqr(p) | MethodSpec::AcqrPaper(p) => Ok(MethodSpec::AcqrPaper(p)),
             MethodSpec::QrPaper(p) => Ok(MethodSpec::QrPaper(p)),
@@ -275,34 +405,6 @@ impl MethodSpec {
                 method: other.kind().name(),
             }),
         }
-    }
-
-    /// Checks every parameter once.
-    pub fn check(self) -> Result<ValidMethodSpec> {
-        let persistent_window = |w: Option<usize>| w.unwrap_or(PERSISTENT_WINDOW);
-        let paper = |p: AcqrParams| -> Result<AcqrValidParams> {
-            let v = p.check()?;
-            paper_epsilon(&v)?;
-            Ok(v)
-        };
-        Ok(ValidMethodSpec(match self {
-            MethodSpec::Acqr(p) => Checked::Acqr(p.check()?),
-            MethodSpec::AcqrPaper(p) => Checked::AcqrPaper(paper(p)?),
-            MethodSpec::Qr(p) => Checked::Qr(p.check()?),
-            MethodSpec::QrPaper(p) => Checked::QrPaper(paper(p)?),
-            MethodSpec::SplitCqr(p) => Checked::SplitCqr(p.check()?),
-            MethodSpec::Dtaci(p) => Checked::Dtaci(p.check()?),
-            MethodSpec::Pid(p) => Checked::Pid(p.check()?),
-            MethodSpec::PersistentAcqr(p) => {
-                let w = persistent_window(p.check()?.window());
-                Checked::PersistentAcqr(p.window(w).check()?)
-            }
-            MethodSpec::PersistentPid(p) => Checked::PersistentPid(p.check()?),
-            MethodSpec::PersistentDtaci(p) => {
-                let w = persistent_window(p.clone().check()?.window());
-                Checked::PersistentDtaci(p.window(w).check()?)
-            }
-        }))
     }
 }
 
@@ -328,26 +430,11 @@ impl From<MethodKind> for MethodSpec {
     }
 }
 
-/// The checked parameters of each method.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) enum Checked {
-    Acqr(AcqrValidParams),
-    AcqrPaper(AcqrValidParams),
-    Qr(QrValidParams),
-    QrPaper(AcqrValidParams),
-    SplitCqr(QrValidParams),
-    Dtaci(DtAciValidParams),
-    Pid(QuantileTrackerValidParams),
-    PersistentAcqr(AcqrValidParams),
-    PersistentPid(QuantileTrackerValidParams),
-    PersistentDtaci(DtAciValidParams),
-}
-
 /// A checked [`MethodSpec`]: every parameter in range, ready to
 /// [`build`](ValidMethodSpec::build) calibrators. Serialises as the spec it
 /// came from (a persistent method's default window filled in) and
 /// deserialises through [`MethodSpec::check`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(try_from = "MethodSpec", into = "MethodSpec")]
 pub struct ValidMethodSpec(pub(crate) Checked);
 
@@ -359,15 +446,9 @@ impl TryFrom<MethodSpec> for ValidMethodSpec {
     }
 }
 
-impl From<ValidMethodSpec> for MethodSpec {
-    fn from(v: ValidMethodSpec) -> Self {
-        over_methods!(map v.0, Checked => MethodSpec, |p| p.into())
-    }
-}
-
 impl Default for ValidMethodSpec {
     fn default() -> Self {
-        ValidMethodSpec(Checked::Acqr(AcqrValidParams::default()))
+        ValidMethodSpec(Checked::Acqr(crate::params::AcqrValidParams::default()))
     }
 }
 
@@ -387,11 +468,6 @@ impl FromStr for ValidMethodSpec {
 }
 
 impl ValidMethodSpec {
-    /// Which method this is.
-    pub fn kind(&self) -> MethodKind {
-        over_methods!(kind of &self.0, Checked)
-    }
-
     /// The method's name (`acqr`, `persistent-pid`, ...).
     pub fn name(&self) -> &'static str {
         self.kind().name()
@@ -406,89 +482,14 @@ impl ValidMethodSpec {
     pub fn is_paper(&self) -> bool {
         self.kind().is_paper()
     }
-
-    /// The target miscoverage alpha.
-    pub fn alpha(&self) -> f64 {
-        over_methods!(get & self.0, Checked, |p| p.alpha())
-    }
-
-    /// The ACI step size gamma, for the methods that have one.
-    pub fn gamma(&self) -> Option<f64> {
-        match &self.0 {
-            Checked::Acqr(p) | Checked::AcqrPaper(p) | Checked::PersistentAcqr(p) => {
-                Some(p.gamma())
-            }
-            _ => None,
-        }
-    }
-
-    /// The score window of the windowed methods (`None`: every score kept,
-    /// or a method without a score store).
-    pub fn window(&self) -> Option<usize> {
-        match &self.0 {
-            Checked::Acqr(p) | Checked::PersistentAcqr(p) => p.window(),
-            Checked::Dtaci(p) | Checked::PersistentDtaci(p) => p.window(),
-            _ => None,
-        }
-    }
-
-    /// The nonconformity score.
-    pub fn score(&self) -> ScoreFunction {
-        over_methods!(get & self.0, Checked, |p| p.score())
-    }
-
-    /// The ACI long-run bound on `|mean err - alpha|` after `steps` steps of
-    /// one uninterrupted run (Gibbs and Candes; paper eq. 9's update), for the
-    /// exact ACQR methods only: the published loop's one-step lag voids it,
-    /// and DtACI, PID and the fixed-lambda methods have other (or no) bounds.
-    /// `restarts` runs pooled (a reset per trajectory) pool as many bounds;
-    /// a persistent method does not restart, so one bound covers them all.
-    pub fn aci_bound(&self, steps: u64, restarts: u64) -> Option<f64> {
-        match &self.0 {
-            Checked::Acqr(p) => {
-                Some(restarts.max(1) as f64 * aci_bound(p.alpha_init(), p.gamma(), steps))
-            }
-            Checked::PersistentAcqr(p) => Some(aci_bound(p.alpha_init(), p.gamma(), steps)),
-            _ => None,
-        }
-    }
-
-    /// A fresh calibrator of this method for `dim`-dimensional outputs.
-    pub fn build(&self, dim: usize) -> Result<AnyCalibrator> {
-        let persistent = |inner| {
-            AnyCalibrator::Persistent(PersistentCalibrator::new(inner, TrajectoryPolicy::KeepAll))
-        };
-        Ok(match &self.0 {
-            Checked::Acqr(p) => AnyCalibrator::Acqr(AcqrCalibrator::new(*p, dim)?),
-            Checked::AcqrPaper(p) => {
-                AnyCalibrator::Paper(PaperAcqr::new(PaperMethod::Acqr, *p, dim)?)
-            }
-            Checked::QrPaper(p) => AnyCalibrator::Paper(PaperAcqr::new(PaperMethod::Qr, *p, dim)?),
-            Checked::Qr(p) => {
-                AnyCalibrator::Fixed(FixedLambda::new(FixedKind::Uncalibrated, *p, dim)?)
-            }
-            Checked::SplitCqr(p) => {
-                AnyCalibrator::Fixed(FixedLambda::new(FixedKind::SplitCqr, *p, dim)?)
-            }
-            Checked::Dtaci(p) => AnyCalibrator::Dtaci(DtAciCalibrator::new(p.clone(), dim)?),
-            Checked::Pid(p) => AnyCalibrator::Pid(QuantileTracker::new(*p, dim)?),
-            Checked::PersistentAcqr(p) => {
-                persistent(PersistentInner::Acqr(AcqrCalibrator::new(*p, dim)?))
-            }
-            Checked::PersistentPid(p) => {
-                persistent(PersistentInner::Pid(QuantileTracker::new(*p, dim)?))
-            }
-            Checked::PersistentDtaci(p) => persistent(PersistentInner::DtAci(
-                DtAciCalibrator::new(p.clone(), dim)?,
-            )),
-        })
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::calibrator::Calibrator;
+    use crate::params::AcqrParams;
+    use crate::pid::QuantileTrackerParams;
 
     #[test]
     fn every_method_round_trips_its_name_and_builds() {
@@ -501,11 +502,41 @@ mod tests {
             assert_eq!(c.spec(), spec, "{kind}");
             assert_eq!(c.name(), kind.name());
             assert_eq!(c.dim(), 3);
+            assert!(!kind.props().help.is_empty(), "{kind}");
+            assert_eq!(
+                serde_json::to_value(kind).unwrap(),
+                serde_json::json!(kind.name())
+            );
         }
-        assert!(matches!(
-            "ensemble".parse::<MethodKind>(),
-            Err(Error::UnknownMethod { .. })
-        ));
+        let e = "ensemble".parse::<MethodKind>().unwrap_err();
+        assert!(matches!(e, Error::UnknownMethod { .. }));
+        // The error lists every name from the table.
+        let listed = e.to_string();
+        assert!(
+            MethodKind::ALL.iter().all(|m| listed.contains(m.name())),
+            "{listed}"
+        );
+    }
+
+    #[test]
+    fn the_table_properties_agree_with_what_the_methods_do() {
+        for kind in MethodKind::ALL {
+            let props = kind.props();
+            let spec = kind.spec().check().unwrap();
+            assert_eq!(spec.gamma().is_some(), props.gamma, "{kind}");
+            assert_eq!(
+                spec.aci_bound(100, 1).is_some(),
+                props.aci != AciBound::None,
+                "{kind}"
+            );
+            if let Some(published) = props.published_loop {
+                assert!(published.props().published, "{kind}");
+                assert_eq!(kind.spec().paper().unwrap().kind(), published, "{kind}");
+            }
+            let mut c = spec.build(1).unwrap();
+            let took = c.warm_start(&[0.5, 1.0, 1.5]).is_ok();
+            assert_eq!(took, props.warm_start != WarmStart::No, "{kind}");
+        }
     }
 
     #[test]
@@ -542,6 +573,10 @@ mod tests {
             pid.paper(),
             Err(Error::NoPaperLoop { method: "pid" })
         ));
+        assert!(matches!(
+            "qr-paper".parse::<MethodSpec>().unwrap().gamma(0.01),
+            Err(Error::NotAParameter { .. })
+        ));
         let acqr = MethodSpec::default()
             .alpha(0.2)
             .gamma(0.01)
@@ -552,14 +587,18 @@ mod tests {
         assert_eq!(v.score(), ScoreFunction::Multiplicative { epsilon: 0.002 });
         let paper = acqr.paper().unwrap().check().unwrap();
         assert_eq!(paper.kind(), MethodKind::AcqrPaper);
-        assert_eq!(paper.alpha(), 0.2);
+        assert_eq!((paper.alpha(), paper.gamma()), (0.2, Some(0.01)));
         assert!(
             paper.aci_bound(100, 1).is_none(),
             "the published loop has no bound"
         );
         assert!(v.aci_bound(100, 1).is_some());
-        let qr: MethodSpec = "qr".parse().unwrap();
-        assert_eq!(qr.paper().unwrap().kind(), MethodKind::QrPaper);
+        let qr: MethodSpec = "qr".parse::<MethodSpec>().unwrap().alpha(0.2);
+        let qr_paper = qr.paper().unwrap().check().unwrap();
+        assert_eq!(
+            (qr_paper.kind(), qr_paper.alpha()),
+            (MethodKind::QrPaper, 0.2)
+        );
         // The published loop has no window.
         let windowed = MethodSpec::AcqrPaper(AcqrParams::new().window(10));
         assert!(matches!(

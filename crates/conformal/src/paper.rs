@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::calibrator::{Calibrator, Pending, Step, check_version};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, IntervalKind, Prediction, check_vector};
+use crate::params::AcqrParams;
 use crate::params::AcqrValidParams;
 use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
@@ -187,6 +188,24 @@ pub(crate) fn paper_epsilon(params: &AcqrValidParams) -> Result<f64> {
         });
     }
     Ok(epsilon)
+}
+
+/// The published loops' parameters: checked, and only what those loops have
+/// (the method table's check of `acqr-paper` and `qr-paper`).
+pub(crate) fn paper_params(params: AcqrParams) -> Result<AcqrValidParams> {
+    let checked = params.check()?;
+    paper_epsilon(&checked)?;
+    Ok(checked)
+}
+
+impl crate::any::Runs for PaperAcqr {
+    fn spec(&self) -> crate::ValidMethodSpec {
+        use crate::method::Checked;
+        crate::ValidMethodSpec(match self.method {
+            PaperMethod::Acqr => Checked::AcqrPaper(self.params),
+            PaperMethod::Qr => Checked::QrPaper(self.params),
+        })
+    }
 }
 
 fn f32_diff(a: f64, b: f64) -> f64 {

@@ -76,6 +76,48 @@ macro_rules! shared_getters {
 
 pub(crate) use {shared_getters, shared_setters};
 
+impl crate::method::ParamGuard for AcqrParams {
+    type Checked = AcqrValidParams;
+
+    fn check(self) -> Result<AcqrValidParams> {
+        AcqrParams::check(self)
+    }
+
+    fn with_alpha(self, alpha: f64) -> Self {
+        self.alpha(alpha)
+    }
+
+    fn with_score(self, score: ScoreFunction) -> Self {
+        self.score(score)
+    }
+
+    fn with_gamma(self, gamma: f64) -> Option<Self> {
+        Some(self.gamma(gamma))
+    }
+}
+
+impl crate::method::CheckedParams for AcqrValidParams {
+    fn alpha(&self) -> f64 {
+        AcqrValidParams::alpha(self)
+    }
+
+    fn score(&self) -> ScoreFunction {
+        AcqrValidParams::score(self)
+    }
+
+    fn gamma(&self) -> Option<f64> {
+        Some(AcqrValidParams::gamma(self))
+    }
+
+    fn window(&self) -> Option<usize> {
+        AcqrValidParams::window(self)
+    }
+
+    fn aci_bound(&self, steps: u64) -> Option<f64> {
+        Some(AcqrValidParams::aci_bound(self, steps))
+    }
+}
+
 /// Checks a target miscoverage: `alpha` in (0, 1).
 pub(crate) fn check_alpha(alpha: f64) -> Result<()> {
     if alpha > 0.0 && alpha < 1.0 {

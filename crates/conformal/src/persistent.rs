@@ -6,8 +6,10 @@ use serde::{Deserialize, Serialize};
 use crate::acqr::{AcqrCalibrator, AcqrState};
 use crate::calibrator::{Calibrator, Step, check_version};
 use crate::dtaci::{DtAciCalibrator, DtAciState};
+use crate::dtaci::{DtAciParams, DtAciValidParams};
 use crate::error::{Error, Result};
 use crate::interval::{Interval, Prediction, check_vector};
+use crate::params::{AcqrParams, AcqrValidParams};
 use crate::pid::{QuantileTracker, QuantileTrackerState};
 
 /// The online method a [`PersistentCalibrator`] keeps alive.
@@ -269,7 +271,52 @@ impl PersistentCalibrator {
     }
 }
 
+/// Score window of the persistent methods when none is given: the last this
+/// many scores (warm-start scores included) set the quantile. A persistent
+/// calibrator lives for a user's whole history, so its memory is bounded.
+pub const PERSISTENT_WINDOW: usize = 500;
+
+/// `persistent-acqr`'s parameters, checked, with the default window
+/// [`PERSISTENT_WINDOW`] unless one is given (the method table's check).
+pub(crate) fn persistent_acqr(params: AcqrParams) -> Result<AcqrValidParams> {
+    let window = params.check()?.window().unwrap_or(PERSISTENT_WINDOW);
+    params.window(window).check()
+}
+
+/// `persistent-dtaci`'s parameters, checked, with the default window.
+pub(crate) fn persistent_dtaci(params: DtAciParams) -> Result<DtAciValidParams> {
+    let window = params
+        .clone()
+        .check()?
+        .window()
+        .unwrap_or(PERSISTENT_WINDOW);
+    params.window(window).check()
+}
+
+impl PersistentCalibrator {
+    /// A persistent calibrator keeping everything across trajectories
+    /// ([`TrajectoryPolicy::KeepAll`]), the methods' policy.
+    pub fn keep_all(inner: PersistentInner) -> Self {
+        Self::new(inner, TrajectoryPolicy::KeepAll)
+    }
+}
+
+impl crate::any::Runs for PersistentCalibrator {
+    fn spec(&self) -> crate::ValidMethodSpec {
+        use crate::method::Checked;
+        crate::ValidMethodSpec(match &self.inner {
+            PersistentInner::Acqr(a) => Checked::PersistentAcqr(*a.params()),
+            PersistentInner::Pid(a) => Checked::PersistentPid(*a.params()),
+            PersistentInner::DtAci(a) => Checked::PersistentDtaci(a.params().clone()),
+        })
+    }
+}
+
 impl Calibrator for PersistentCalibrator {
+    fn warm_start(&mut self, scores: &[f64]) -> Result<()> {
+        PersistentCalibrator::warm_start(self, scores)
+    }
+
     fn name(&self) -> &'static str {
         match self.inner {
             PersistentInner::Acqr(_) => "persistent-acqr",

@@ -73,6 +73,32 @@ impl From<QrValidParams> for QrParams {
     }
 }
 
+impl crate::method::ParamGuard for QrParams {
+    type Checked = QrValidParams;
+
+    fn check(self) -> Result<QrValidParams> {
+        QrParams::check(self)
+    }
+
+    fn with_alpha(self, alpha: f64) -> Self {
+        self.alpha(alpha)
+    }
+
+    fn with_score(self, score: ScoreFunction) -> Self {
+        self.score(score)
+    }
+}
+
+impl crate::method::CheckedParams for QrValidParams {
+    fn alpha(&self) -> f64 {
+        QrValidParams::alpha(self)
+    }
+
+    fn score(&self) -> ScoreFunction {
+        QrValidParams::score(self)
+    }
+}
+
 /// Where a [`FixedLambda`]'s expansion comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -254,7 +280,28 @@ impl FixedLambda {
     }
 }
 
+impl crate::any::Runs for FixedLambda {
+    fn spec(&self) -> crate::ValidMethodSpec {
+        use crate::method::Checked;
+        crate::ValidMethodSpec(match self.kind {
+            FixedKind::Uncalibrated => Checked::Qr(self.params),
+            FixedKind::SplitCqr => Checked::SplitCqr(self.params),
+        })
+    }
+}
+
 impl Calibrator for FixedLambda {
+    /// Split CQR takes its lambda from the held-out scores; the uncalibrated
+    /// regressor refuses them.
+    fn warm_start(&mut self, scores: &[f64]) -> Result<()> {
+        match self.kind {
+            FixedKind::SplitCqr => self.calibrate(scores),
+            FixedKind::Uncalibrated => Err(Error::NoWarmStart {
+                method: self.name(),
+            }),
+        }
+    }
+
     fn name(&self) -> &'static str {
         match self.kind {
             FixedKind::Uncalibrated => "qr",

@@ -22,10 +22,11 @@ pub(crate) struct ReplayArgs {
     /// next_s*), a LeRobot dataset, a ROS 2 bag or an .npz (see the recording options).
     #[arg(long)]
     data: PathBuf,
-    /// Calibration method: acqr, acqr-paper, qr, qr-paper, split-cqr, dtaci, pid,
-    /// persistent-acqr, persistent-pid or persistent-dtaci. On an ensemble, qr is the
-    /// ensemble's own interval (the paper's ensemble baseline).
-    #[arg(long, default_value = "acqr")]
+    /// Calibration method (one of the method table's names; on an ensemble, qr is the
+    /// ensemble's own interval, the paper's ensemble baseline).
+    #[arg(long, default_value = "acqr", value_parser = parse_method, help = method_help(
+        "On an ensemble, qr is the ensemble's own interval (the paper's ensemble baseline)."
+    ))]
     method: MethodKind,
     /// Reproduce the published code's arithmetic and quirks exactly (acqr and qr:
     /// the same as --method acqr-paper or qr-paper).
@@ -37,8 +38,12 @@ pub(crate) struct ReplayArgs {
     /// Target miscoverage alpha, in [0.001, 0.5].
     #[arg(long, default_value_t = conformal::DEFAULT_ALPHA)]
     alpha: f64,
-    /// ACI step size gamma, in (0, 1] (acqr, acqr-paper, persistent-acqr; default 0.005).
-    #[arg(long)]
+    /// ACI step size gamma, in (0, 1] (the methods that have one; default 0.005).
+    #[arg(long, help = format!(
+        "ACI step size gamma, in (0, 1] ({}; default 0.005)",
+        MethodKind::ALL.into_iter().filter(|m| m.props().gamma).map(MethodKind::name)
+            .collect::<Vec<_>>().join(", ")
+    ))]
     gamma: Option<f64>,
     /// Half-width floor epsilon of the multiplicative score, > 0 (default 0.001).
     #[arg(long)]
@@ -66,6 +71,29 @@ pub(crate) struct ReplayArgs {
     warm_start: Option<PathBuf>,
     #[command(flatten)]
     recording: crate::import::RecordingArgs,
+}
+
+/// `--method`: a name from the method table. "ensemble", the word the paper
+/// and earlier versions used, is explained rather than only refused.
+pub(crate) fn parse_method(name: &str) -> std::result::Result<MethodKind, String> {
+    if name.eq_ignore_ascii_case("ensemble") {
+        return Err(
+            "an ensemble is not a calibration method: give each member with its own \
+                    --model (several --model make an ensemble), with --method qr for the \
+                    ensemble's own interval (the paper's baseline) or acqr to calibrate it"
+                .into(),
+        );
+    }
+    name.parse().map_err(|e: conformal::Error| e.to_string())
+}
+
+/// `--method`'s help: every method of the table with its one line, then `extra`.
+pub(crate) fn method_help(extra: &str) -> String {
+    let lines: Vec<String> = MethodKind::ALL
+        .iter()
+        .map(|m| format!("  {}: {}", m.name(), m.props().help))
+        .collect();
+    format!("Calibration method, one of:\n{}\n{extra}", lines.join("\n"))
 }
 
 pub(crate) fn run(args: ReplayArgs) -> Result<()> {

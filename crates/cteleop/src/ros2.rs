@@ -19,9 +19,9 @@ pub(crate) struct Ros2Args {
     /// onnx feature). Its state is the joint positions, its input the stick's 2 axes.
     #[arg(long)]
     model: PathBuf,
-    /// Calibration method: acqr, acqr-paper, qr, qr-paper, split-cqr, dtaci, pid,
-    /// persistent-acqr, persistent-pid or persistent-dtaci.
-    #[arg(long, default_value = "persistent-pid")]
+    /// Calibration method (one of the method table's names).
+    #[arg(long, default_value = "persistent-pid", value_parser = crate::replay::parse_method,
+        help = crate::replay::method_help(""))]
     method: MethodKind,
     /// Uncertainty threshold: steps with U > beta are flagged.
     #[arg(long, default_value_t = teleop_session::DEFAULT_BETA)]

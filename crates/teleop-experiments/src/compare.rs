@@ -61,22 +61,13 @@ pub struct CompareRun {
     pub warm_start: Option<WarmStartSource>,
 }
 
-/// The methods compared, in table order: the published ACQR loop, then
-/// every calibrating method with exact semantics, all with default parameters.
+/// The methods compared (the method table's `compared` column, in its order:
+/// the published ACQR loop, the QR baseline, then every calibrating method
+/// with exact semantics), all with default parameters.
 pub fn compared_methods() -> Vec<ValidMethodSpec> {
-    [
-        MethodKind::AcqrPaper,
-        MethodKind::Qr,
-        MethodKind::Acqr,
-        MethodKind::Dtaci,
-        MethodKind::Pid,
-        MethodKind::PersistentAcqr,
-        MethodKind::PersistentPid,
-        MethodKind::PersistentDtaci,
-    ]
-    .into_iter()
-    .filter_map(|k| k.spec().check().ok())
-    .collect()
+    MethodKind::compared()
+        .filter_map(|k| k.spec().check().ok())
+        .collect()
 }
 
 /// What one method did on one run.

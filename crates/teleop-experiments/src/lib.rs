@@ -39,7 +39,7 @@ pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTe
 pub use findings::{Evidence, Finding, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use live_default::{
-    CANDIDATES, COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS,
+    COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS, candidates as live_candidates,
     measure as measure_live_default,
 };
 pub use order_stats::{median, quantile};

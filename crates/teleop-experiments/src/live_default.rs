@@ -32,18 +32,19 @@ pub const STARTUP_STEPS: usize = 20;
 /// How far below `1 - alpha` a candidate's pooled coverage may fall.
 pub const COVERAGE_SLACK: f64 = 0.05;
 
-/// The methods a live session could start with: every calibrating method
-/// that needs no held-out data (not `qr`, which does not calibrate; not the
-/// paper's arithmetic `acqr-paper`; not `split-cqr`, which needs a
-/// calibration set).
-pub const CANDIDATES: [MethodKind; 6] = [
-    MethodKind::Acqr,
-    MethodKind::Dtaci,
-    MethodKind::Pid,
-    MethodKind::PersistentAcqr,
-    MethodKind::PersistentPid,
-    MethodKind::PersistentDtaci,
-];
+/// The methods a live session could start with, from the method table: every
+/// method that calibrates online in exact arithmetic and needs no held-out
+/// data (not `qr`, which does not calibrate; not the paper's arithmetic
+/// `acqr-paper`; not `split-cqr`, which needs a calibration set).
+pub fn candidates() -> Vec<MethodKind> {
+    MethodKind::ALL
+        .into_iter()
+        .filter(|m| {
+            let p = m.props();
+            p.calibrates && !p.published && p.warm_start != conformal::WarmStart::Required
+        })
+        .collect()
+}
 
 /// One candidate on one data set, pooled over its runs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -125,8 +126,9 @@ fn pooled(source: DataSource, method: MethodKind, runs: &[RunStart]) -> LiveDefa
 /// Replays every candidate, cold, on each data set's runs and applies the rule.
 pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
     let mut rows = Vec::new();
+    let candidates = candidates();
     for (source, runs) in sets {
-        let mut per_method: Vec<Vec<RunStart>> = vec![Vec::new(); CANDIDATES.len()];
+        let mut per_method: Vec<Vec<RunStart>> = vec![Vec::new(); candidates.len()];
         for run in runs {
             let [model_path] = run.models.as_slice() else {
                 anyhow::bail!(
@@ -138,7 +140,7 @@ pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
                 .with_context(|| format!("loading {}", model_path.display()))?;
             let data = read_data(&run.data, run.group.as_deref())?;
             let model = ReplayModel::from(net);
-            for (slot, kind) in per_method.iter_mut().zip(CANDIDATES) {
+            for (slot, kind) in per_method.iter_mut().zip(candidates.iter().copied()) {
                 let settings = SessionSettings::new()
                     .method(kind.spec())
                     .beta(run.beta)
@@ -165,7 +167,7 @@ pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
         if runs.is_empty() {
             continue;
         }
-        for (runs, kind) in per_method.iter().zip(CANDIDATES) {
+        for (runs, kind) in per_method.iter().zip(candidates.iter().copied()) {
             rows.push(pooled(*source, kind, runs));
         }
     }
@@ -181,7 +183,7 @@ pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
 /// The rule of the module docs over measured rows.
 fn choose(rows: &[LiveDefaultRow], sources: &[DataSource]) -> Option<MethodKind> {
     let row = |s: DataSource, m: MethodKind| rows.iter().find(|r| r.source == s && r.method == m);
-    let eligible: Vec<MethodKind> = CANDIDATES
+    let eligible: Vec<MethodKind> = candidates()
         .into_iter()
         .filter(|&m| {
             sources

@@ -325,6 +325,12 @@ impl DtAciCalibrator {
     }
 }
 
+impl crate::any::Runs for DtAciCalibrator {
+    fn spec(&self) -> crate::ValidMethodSpec {
+        crate::ValidMethodSpec(crate::method::Checked::Dtaci(self.params().clone()))
+    }
+}
+
 impl Calibrator for DtAciCalibrator {
     fn name(&self) -> &'static str {
         "dtaci"

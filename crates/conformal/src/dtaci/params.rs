@@ -216,6 +216,36 @@ impl DtAciValidParams {
     }
 }
 
+impl crate::method::ParamGuard for DtAciParams {
+    type Checked = DtAciValidParams;
+
+    fn check(self) -> Result<DtAciValidParams> {
+        DtAciParams::check(self)
+    }
+
+    fn with_alpha(self, alpha: f64) -> Self {
+        self.alpha(alpha)
+    }
+
+    fn with_score(self, score: ScoreFunction) -> Self {
+        self.score(score)
+    }
+}
+
+impl crate::method::CheckedParams for DtAciValidParams {
+    fn alpha(&self) -> f64 {
+        DtAciValidParams::alpha(self)
+    }
+
+    fn score(&self) -> ScoreFunction {
+        DtAciValidParams::score(self)
+    }
+
+    fn window(&self) -> Option<usize> {
+        DtAciValidParams::window(self)
+    }
+}
+
 impl From<DtAciValidParams> for DtAciParams {
     fn from(p: DtAciValidParams) -> Self {
         Self {

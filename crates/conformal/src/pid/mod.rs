@@ -284,6 +284,12 @@ impl QuantileTracker {
     }
 }
 
+impl crate::any::Runs for QuantileTracker {
+    fn spec(&self) -> crate::ValidMethodSpec {
+        crate::ValidMethodSpec(crate::method::Checked::Pid(*self.params()))
+    }
+}
+
 impl Calibrator for QuantileTracker {
     fn name(&self) -> &'static str {
         "pid"

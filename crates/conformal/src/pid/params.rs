@@ -297,6 +297,32 @@ impl QuantileTrackerValidParams {
     }
 }
 
+impl crate::method::ParamGuard for QuantileTrackerParams {
+    type Checked = QuantileTrackerValidParams;
+
+    fn check(self) -> Result<QuantileTrackerValidParams> {
+        QuantileTrackerParams::check(self)
+    }
+
+    fn with_alpha(self, alpha: f64) -> Self {
+        self.alpha(alpha)
+    }
+
+    fn with_score(self, score: ScoreFunction) -> Self {
+        self.score(score)
+    }
+}
+
+impl crate::method::CheckedParams for QuantileTrackerValidParams {
+    fn alpha(&self) -> f64 {
+        QuantileTrackerValidParams::alpha(self)
+    }
+
+    fn score(&self) -> ScoreFunction {
+        QuantileTrackerValidParams::score(self)
+    }
+}
+
 impl From<QuantileTrackerValidParams> for QuantileTrackerParams {
     fn from(p: QuantileTrackerValidParams) -> Self {
         Self {
