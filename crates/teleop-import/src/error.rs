@@ -2,8 +2,12 @@
 
 use std::path::PathBuf;
 
+/// The cause a reader reported, kept whole (its own type and chain).
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
 /// What can go wrong reading a recording.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// The file or folder cannot be read.
     #[error("{}: {source}", path.display())]
@@ -46,14 +50,15 @@ pub enum Error {
         reason: String,
     },
     /// The file is damaged (truncated, or not what its name says).
-    #[error("{}: cannot be read as {format}: {reason}", path.display())]
+    #[error("{}: cannot be read as {format}: {source}", path.display())]
     Corrupt {
         /// The file.
         path: PathBuf,
         /// What it was read as.
         format: &'static str,
-        /// The reader's message.
-        reason: String,
+        /// The reader's error.
+        #[source]
+        source: Cause,
     },
     /// An importer option out of range.
     #[error("{name} = {value}: {reason}")]

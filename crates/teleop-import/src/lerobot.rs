@@ -196,7 +196,7 @@ pub fn read_lerobot(
     let info: Info = serde_json::from_str(&text).map_err(|e| Error::Corrupt {
         path: info_path.clone(),
         format: "LeRobot's meta/info.json",
-        reason: e.to_string(),
+        source: e.into(),
     })?;
     if !matches!(info.codebase_version.as_str(), "v2.0" | "v2.1" | "v3.0") {
         return Err(Error::UnknownFormat {
@@ -271,7 +271,7 @@ pub fn read_lerobot(
         let corrupt = |e: parquet::errors::ParquetError| Error::Corrupt {
             path: file.clone(),
             format: "parquet",
-            reason: e.to_string(),
+            source: e.into(),
         };
         // Read whole: parquet reads a `File` by cloning its handle for every column
         // chunk (a dup, a seek and a close each), measured at about a tenth of the
@@ -307,7 +307,7 @@ pub fn read_lerobot(
             let batch = batch.map_err(|e| Error::Corrupt {
                 path: file.clone(),
                 format: "parquet",
-                reason: e.to_string(),
+                source: e.into(),
             })?;
             let col = |name: &str| {
                 batch

@@ -37,7 +37,7 @@ fn read_array(
     let corrupt = |e: std::io::Error| Error::Corrupt {
         path: path.to_path_buf(),
         format: "an NPZ archive",
-        reason: format!("array {name:?}: {e}"),
+        source: std::io::Error::new(e.kind(), format!("array {name:?}: {e}")).into(),
     };
     let Some(file) = archive.by_name(name).map_err(corrupt)? else {
         return Ok(None);
@@ -121,7 +121,7 @@ pub fn read_npz(path: &Path, mapping: &NpzMapping) -> Result<Transitions> {
     let mut archive = NpzArchive::open(path).map_err(|e| Error::Corrupt {
         path: path.to_path_buf(),
         format: "an NPZ archive",
-        reason: e.to_string(),
+        source: e.into(),
     })?;
     let names: Vec<String> = archive.array_names().map(str::to_owned).collect();
     let mut need = |name: &str, integer: bool| -> Result<Option<Array>> {

@@ -119,7 +119,7 @@ fn read_sqlite(
     let corrupt = |e: rusqlite::Error| Error::Corrupt {
         path: file.to_path_buf(),
         format: "rosbag2 SQLite storage",
-        reason: e.to_string(),
+        source: e.into(),
     };
     let conn = rusqlite::Connection::open_with_flags(
         file,
@@ -173,7 +173,7 @@ fn read_mcap(
     let corrupt = |e: mcap::McapError| Error::Corrupt {
         path: file.to_path_buf(),
         format: "MCAP",
-        reason: e.to_string(),
+        source: e.into(),
     };
     let mut topics: Vec<String> = Vec::new();
     for m in mcap::MessageStream::new(&bytes).map_err(corrupt)? {

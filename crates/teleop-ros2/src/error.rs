@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 /// What can go wrong in the bridge.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A parameter out of its range.
     #[error("{name} = {value}: {reason}")]
@@ -48,8 +49,12 @@ pub enum Error {
     #[error(transparent)]
     Store(#[from] teleop_server::Error),
     /// The DDS layer failed.
-    #[error("ROS 2: {0}")]
-    Dds(String),
+    #[error("ROS 2: {source}")]
+    Dds {
+        /// The ROS 2 client's error, kept whole.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
 }
 
 /// Result with [`Error`].

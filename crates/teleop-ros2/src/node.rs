@@ -43,8 +43,10 @@ pub struct NodeSettings {
     pub run_for: Option<Duration>,
 }
 
-fn dds(e: impl std::fmt::Display) -> Error {
-    Error::Dds(e.to_string())
+fn dds(e: impl std::error::Error + Send + Sync + 'static) -> Error {
+    Error::Dds {
+        source: Box::new(e),
+    }
 }
 
 /// `/a/b/c` as ros2-client's namespace `/a/b` and base name `c`.
