@@ -2,11 +2,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use teleop_experiments::{
-    Progress, ReproduceOptions, find_paper_data, reproduce, summary, write_report,
+    Progress, ReproduceOptions, describe_paper_data, locate_paper_data, reproduce, summary,
+    write_report,
 };
 
 /// Arguments of `cteleop reproduce`.
@@ -21,7 +22,8 @@ pub(crate) struct ReproduceArgs {
     /// Seed of every random choice; the same seed gives the same results.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// The authors' data folder (default: ../shared/paper-data when present).
+    /// The authors' data folder (default: $CTELEOP_PAPER_DATA, else ../shared/paper-data
+    /// from the working directory when present).
     #[arg(long)]
     paper_data: Option<PathBuf>,
     /// Ignore the authors' data even when it is present.
@@ -62,26 +64,22 @@ impl Progress for Bars {
 }
 
 pub(crate) fn run(args: ReproduceArgs) -> Result<()> {
-    let paper_data = match (&args.paper_data, args.no_paper_data) {
-        (Some(p), _) if !p.is_dir() => bail!("--paper-data {}: not a folder", p.display()),
-        (Some(p), _) => Some(p.clone()),
-        (None, true) => None,
-        (None, false) => find_paper_data(),
+    let found = if args.no_paper_data {
+        None
+    } else {
+        locate_paper_data(args.paper_data.as_deref())?
     };
+    eprintln!("{}", describe_paper_data(found.as_ref()));
     let opts = ReproduceOptions {
         quick: args.quick,
         seed: args.seed,
-        paper_data,
+        paper_data: found.map(|p| p.dir),
         labels: args.labels.clone(),
     };
     eprintln!(
-        "reproducing the paper ({} run, seed {}){}",
+        "reproducing the paper ({} run, seed {})",
         if opts.quick { "quick" } else { "full" },
         opts.seed,
-        match &opts.paper_data {
-            Some(p) => format!(", with the authors' data from {}", p.display()),
-            None => ", simulators only (the authors' data was not found)".into(),
-        }
     );
     let results = reproduce(&opts, &args.out, &mut Bars { bar: None })?;
     write_report(&results, &args.out)?;

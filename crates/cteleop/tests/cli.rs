@@ -25,8 +25,7 @@ fn s(p: &Path) -> &str {
 
 #[test]
 fn the_issue_replay_call_prints_and_writes_the_published_numbers() {
-    let Some(root) = teleop_experiments::paper_data_for_test("the 7-DoF replay call").unwrap()
-    else {
+    let Some(root) = teleop_testkit::paper_data("the 7-DoF replay call") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -556,9 +555,7 @@ fn replay_takes_onnx_files_and_says_which_engine_ran_them() {
     let point = run(&fixtures.join("onnx/point.onnx"), "point");
     assert_eq!(point["predictor"]["kind"], "point", "{point}");
     assert_eq!(point["score"], "Additive", "{point}");
-    if let Some(root) =
-        teleop_experiments::paper_data_for_test("the authors' goal network").unwrap()
-    {
+    if let Some(root) = teleop_testkit::paper_data("the authors' goal network") {
         let st = run(
             &root.join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors"),
             "st",

@@ -12,22 +12,20 @@ use std::process::Command;
 #[path = "../../teleop-server/tests/support/mod.rs"]
 mod support;
 
-/// A Python that imports numpy, or `None` (outside CI) with a notice.
+/// A Python that imports numpy (`teleop-testkit`'s rule: skipped with a notice where
+/// absent, failed under CI).
 fn python() -> Option<String> {
     let exe = std::env::var("CTELEOP_PYTHON").unwrap_or_else(|_| "python3".into());
     let ok = Command::new(&exe)
         .args(["-c", "import numpy"])
         .output()
         .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(exe);
-    }
-    assert!(
-        std::env::var_os("CI").is_none_or(|v| v.is_empty()),
-        "CI is set but {exe} cannot import numpy (set CTELEOP_PYTHON)"
-    );
-    eprintln!("notice: no Python with numpy ({exe}); skipping the own-controller example");
-    None
+    let found = if ok {
+        Ok(exe)
+    } else {
+        Err(format!("{exe} cannot import numpy (set CTELEOP_PYTHON)"))
+    };
+    teleop_testkit::need("the own-controller example", found)
 }
 
 #[test]

@@ -17,13 +17,20 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         "person,query,group,traj,t,seconds\nann,0,blue,0,0,3.5\nann,1,blue,0,1,5.0\n",
     )
     .unwrap();
+    // The authors' data as a user names it (tests run in the crate's folder, where the
+    // default ../shared/paper-data is not): here, which CI guarantees, or skipped.
+    let paper_data = teleop_testkit::paper_data("the takeaways on the authors' data");
     let run = |out: &std::path::Path| {
-        Command::new(env!("CARGO_BIN_EXE_cteleop"))
-            .args(["reproduce", "--quick", "--seed", "0", "--out"])
+        let mut c = Command::new(env!("CARGO_BIN_EXE_cteleop"));
+        c.args(["reproduce", "--quick", "--seed", "0", "--out"])
             .arg(out)
             .arg("--labels")
-            .arg(&labels)
-            .stdout(std::process::Stdio::piped())
+            .arg(&labels);
+        match &paper_data {
+            Some(dir) => c.arg("--paper-data").arg(dir),
+            None => c.arg("--no-paper-data"),
+        };
+        c.stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
             .spawn()
             .expect("the binary runs")
@@ -41,6 +48,15 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(stdout.contains("report.html"), "{stdout}");
+    // The run says first where the authors' data came from, or that it has none.
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let first = stderr.lines().next().unwrap_or("");
+    assert!(first.starts_with("authors' data: "), "{stderr}");
+    assert_eq!(
+        first.contains("simulators only"),
+        paper_data.is_none(),
+        "{first}"
+    );
 
     let results: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
@@ -65,9 +81,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     }
     // The five takeaways, each checked on the simulators (and on the authors' data when it is
     // here, which CI guarantees), with a verdict and its numbers.
-    let paper_data = teleop_experiments::paper_data_for_test("the takeaways on the authors' data")
-        .unwrap()
-        .is_some();
+    let paper_data = paper_data.is_some();
     let findings = results["findings"].as_array().unwrap();
     let ids = ["T1a", "T1b", "T2", "T3a", "T3b", "T3c", "T4a", "T4b", "T5"];
     let mut sources = vec!["simulated"];

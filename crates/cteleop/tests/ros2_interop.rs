@@ -46,16 +46,7 @@ fn prerequisites() -> Result<String, String> {
 }
 
 fn python_or_skip() -> Option<String> {
-    match prerequisites() {
-        Ok(p) => Some(p),
-        Err(why) if std::env::var_os("CI").is_some() => {
-            panic!("{why} (CI is set, so this fails instead of skipping)")
-        }
-        Err(why) => {
-            eprintln!("skipped: {why}");
-            None
-        }
-    }
+    teleop_testkit::need("the ROS 2 interoperability test", prerequisites())
 }
 
 /// Everything one run left behind.

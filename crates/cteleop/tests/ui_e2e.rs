@@ -325,12 +325,9 @@ fn queries(cdp: &mut Cdp) -> Value {
 
 #[test]
 fn web_ui_asks_for_help_plays_motions_and_labels_them() {
-    let Some(exe) = chromium() else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "chromium not found: .ci/run installs it (apt-get install chromium)"
-        );
-        eprintln!("skipping: chromium not found (apt-get install chromium, or CTELEOP_CHROMIUM)");
+    let found = chromium()
+        .ok_or_else(|| "chromium not found (apt-get install chromium, or CTELEOP_CHROMIUM)".into());
+    let Some(exe) = teleop_testkit::need("the web UI's end-to-end test", found) else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

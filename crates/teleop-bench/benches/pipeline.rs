@@ -10,10 +10,9 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use teleop_bench::{Workload, control_session, replay_all, synthetic_scores};
-use teleop_experiments::find_paper_data;
 
 fn decision(c: &mut Criterion) {
-    let root = find_paper_data();
+    let root = teleop_testkit::paper_data("the decision bench on the authors' controller");
     let w = Workload::load(root.as_deref()).unwrap_or_else(|e| panic!("{e:#}"));
     let mut group = c.benchmark_group("decision");
     for n in [1_000usize, 1_000_000] {
@@ -40,8 +39,7 @@ fn decision(c: &mut Criterion) {
 }
 
 fn replay(c: &mut Criterion) {
-    let Some(root) = find_paper_data() else {
-        eprintln!("notice: ../shared/paper-data not found; skipping the replay bench");
+    let Some(root) = teleop_testkit::paper_data("the replay bench") else {
         return;
     };
     let mut group = c.benchmark_group("replay");

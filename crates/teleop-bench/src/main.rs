@@ -16,7 +16,7 @@ use serde_json::json;
 use teleop_bench::{
     Record, Workload, calibration_step, decision, forward, memory, replay_all, training,
 };
-use teleop_experiments::find_paper_data;
+use teleop_experiments::locate_paper_data;
 
 /// Checked command-line settings.
 struct Settings {
@@ -66,7 +66,7 @@ fn parse(args: impl Iterator<Item = String>) -> Result<Settings> {
         s.what.push("all".into());
     }
     if s.paper_data.is_none() {
-        s.paper_data = find_paper_data();
+        s.paper_data = locate_paper_data(None)?.map(|p| p.dir);
     }
     Ok(s)
 }

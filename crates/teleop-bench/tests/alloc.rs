@@ -17,7 +17,6 @@ use std::hint::black_box;
 
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 use teleop_bench::{Workload, control_session, scores_held, synthetic_scores};
-use teleop_experiments::paper_data_for_test;
 use teleop_model::QuantileController;
 use teleop_session::Session;
 
@@ -55,8 +54,7 @@ fn allocations(
 fn steady_state_control_step_does_not_allocate() {
     // The authors' controller and recordings where present, else a random controller.
     let mut workloads = vec![Workload::synthetic(1).unwrap()];
-    if let Some(root) =
-        paper_data_for_test("the authors' controller in the allocation test").unwrap()
+    if let Some(root) = teleop_testkit::paper_data("the authors' controller in the allocation test")
     {
         workloads.push(Workload::paper(&root).unwrap());
     }

@@ -44,8 +44,9 @@ pub use live_default::{
 };
 pub use order_stats::{median, quantile};
 pub use paper_data::{
-    PAPER_DATA_ENV, PublishedMethod, PublishedMetrics, PublishedRun, WeightFormat, find_paper_data,
-    paper_data_for_test, published_runs, read_published,
+    DEFAULT_PAPER_DATA, PAPER_DATA_ENV, PaperData, PaperDataOrigin, PublishedMethod,
+    PublishedMetrics, PublishedRun, WeightFormat, describe_paper_data, locate_paper_data,
+    published_runs, read_published,
 };
 pub use paper_tables::{PaperCell, PaperErrorRow, paper_coverage_cell, paper_error_row};
 pub use replay::{

@@ -14,37 +14,81 @@ use crate::replay::{ReplayModel, ReplayOptions};
 /// Environment variable that points at a copy of the paper's data folder.
 pub const PAPER_DATA_ENV: &str = "CTELEOP_PAPER_DATA";
 
-/// Finds the paper's data folder: `$CTELEOP_PAPER_DATA`, else
-/// `../shared/paper-data` from the current folder or from the workspace root.
-pub fn find_paper_data() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os(PAPER_DATA_ENV) {
-        let p = PathBuf::from(p);
-        return p.is_dir().then_some(p);
-    }
-    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    [
-        PathBuf::from("../shared/paper-data"),
-        workspace.join("../shared/paper-data"),
-    ]
-    .into_iter()
-    .find(|p| p.join("README.md").is_file())
+/// Where the authors' data is looked for when neither `--paper-data` nor
+/// [`PAPER_DATA_ENV`] names it, relative to the working directory.
+pub const DEFAULT_PAPER_DATA: &str = "../shared/paper-data";
+
+/// How the authors' data folder was named.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PaperDataOrigin {
+    /// Given explicitly (`--paper-data DIR`, `root=` in Python).
+    Given,
+    /// By [`PAPER_DATA_ENV`].
+    Environment,
+    /// Found at [`DEFAULT_PAPER_DATA`].
+    Default,
 }
 
-/// The paper's data for a test that needs it: `Ok(Some(root))` when found;
-/// when absent, `Ok(None)` with a printed notice (the test skips), unless the
-/// `CI` environment variable is set, where the data is always provided and
-/// its absence is an error: a test must not pass because its data is missing.
-pub fn paper_data_for_test(what: &str) -> Result<Option<PathBuf>> {
-    if let Some(root) = find_paper_data() {
-        return Ok(Some(root));
+/// The authors' data folder and how it was found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PaperData {
+    /// The folder (it holds the data's `README.md`).
+    pub dir: PathBuf,
+    /// How it was named.
+    pub origin: PaperDataOrigin,
+}
+
+/// Finds the authors' data, the one way every tool does: `given` (`--paper-data
+/// DIR`), else `$CTELEOP_PAPER_DATA`, else [`DEFAULT_PAPER_DATA`] relative to the
+/// working directory. A folder named by the first two that is not the data (no
+/// `README.md`) is an error; the default place may simply be absent (`None`).
+/// Nothing depends on where this program was built.
+pub fn locate_paper_data(given: Option<&Path>) -> Result<Option<PaperData>> {
+    let named = match given {
+        Some(p) => Some((p.to_path_buf(), PaperDataOrigin::Given, "--paper-data")),
+        None => std::env::var_os(PAPER_DATA_ENV)
+            .filter(|v| !v.is_empty())
+            .map(|v| {
+                (
+                    PathBuf::from(v),
+                    PaperDataOrigin::Environment,
+                    PAPER_DATA_ENV,
+                )
+            }),
+    };
+    if let Some((dir, origin, by)) = named {
+        if !dir.join("README.md").is_file() {
+            bail!(
+                "{by} {}: not the authors' data folder (no README.md in it)",
+                dir.display()
+            );
+        }
+        return Ok(Some(PaperData { dir, origin }));
     }
-    if std::env::var_os("CI").is_some_and(|v| !v.is_empty()) {
-        bail!(
-            "CI is set but the paper's data is missing (../shared/paper-data or ${PAPER_DATA_ENV}): {what} cannot run"
-        );
+    let dir = PathBuf::from(DEFAULT_PAPER_DATA);
+    Ok(dir.join("README.md").is_file().then_some(PaperData {
+        dir,
+        origin: PaperDataOrigin::Default,
+    }))
+}
+
+/// The line a run starts with: `authors' data: DIR (from ...)`, or that it was not
+/// found and the run uses the simulators only.
+pub fn describe_paper_data(found: Option<&PaperData>) -> String {
+    match found {
+        Some(p) => format!(
+            "authors' data: {} ({})",
+            p.dir.display(),
+            match p.origin {
+                PaperDataOrigin::Given => "given",
+                PaperDataOrigin::Environment => PAPER_DATA_ENV,
+                PaperDataOrigin::Default => "the default place",
+            }
+        ),
+        None => format!(
+            "authors' data: not found (--paper-data, {PAPER_DATA_ENV} or {DEFAULT_PAPER_DATA}), simulators only"
+        ),
     }
-    eprintln!("notice: ../shared/paper-data not found; skipping {what}");
-    Ok(None)
 }
 
 /// Calibration method of a published run.

@@ -7,9 +7,7 @@
 //! (and failing where `CI` is set).
 
 use conformal::{MethodKind, ValidMethodSpec};
-use teleop_experiments::{
-    CompareRow, SchemeKey, compare, paper_compare_runs, paper_data_for_test, pool,
-};
+use teleop_experiments::{CompareRow, SchemeKey, compare, paper_compare_runs, pool};
 
 /// The human labels of the out-of-distribution schemes h1-h4.
 fn human(r: &CompareRow) -> bool {
@@ -18,7 +16,7 @@ fn human(r: &CompareRow) -> bool {
 
 #[test]
 fn persistent_pid_meets_the_issue_6_targets_on_the_authors_data() {
-    let Some(root) = paper_data_for_test("the issue 6 targets").unwrap() else {
+    let Some(root) = teleop_testkit::paper_data("the issue 6 targets") else {
         return;
     };
     let methods: Vec<ValidMethodSpec> = ["acqr-paper", "acqr", "persistent-pid"]

@@ -10,9 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use conformal::MethodKind;
-use teleop_experiments::{
-    Env, PublishedRun, WeightFormat, paper_data_for_test, published_runs, read_published, replay,
-};
+use teleop_experiments::{Env, PublishedRun, WeightFormat, published_runs, read_published, replay};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/paper-data")
@@ -89,7 +87,7 @@ fn gridworld_runs_reproduce_the_published_numbers() {
 
 #[test]
 fn seven_dof_runs_reproduce_the_published_numbers() {
-    let Some(root) = paper_data_for_test("the 7-DoF conformance runs").unwrap() else {
+    let Some(root) = teleop_testkit::paper_data("the 7-DoF conformance runs") else {
         return;
     };
     let runs: Vec<_> = published_runs()
@@ -123,7 +121,7 @@ fn default_replay_uses_the_exact_calibrator() {
 
 #[test]
 fn the_authors_pytorch_checkpoints_equal_their_safetensors_and_reproduce_every_run() {
-    let Some(root) = paper_data_for_test("the authors' .pt checkpoints").unwrap() else {
+    let Some(root) = teleop_testkit::paper_data("the authors' .pt checkpoints") else {
         return;
     };
     let runs = published_runs();
@@ -147,7 +145,7 @@ fn the_authors_pytorch_checkpoints_equal_their_safetensors_and_reproduce_every_r
 
 #[test]
 fn a_truncated_or_foreign_checkpoint_is_a_typed_error() {
-    let Some(root) = paper_data_for_test("the authors' .pt checkpoints").unwrap() else {
+    let Some(root) = teleop_testkit::paper_data("the authors' .pt checkpoints") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -179,7 +177,7 @@ fn a_truncated_or_foreign_checkpoint_is_a_typed_error() {
 #[cfg(feature = "onnx")]
 #[test]
 fn the_exported_onnx_network_reproduces_the_published_goal_reaching_runs() {
-    let Some(root) = paper_data_for_test("the goal-reaching data").unwrap() else {
+    let Some(root) = teleop_testkit::paper_data("the goal-reaching data") else {
         return;
     };
     let onnx =

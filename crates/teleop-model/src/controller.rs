@@ -366,40 +366,10 @@ impl Model for QuantileController {
     }
 }
 
-/// Where the paper data lives: `$CTELEOP_PAPER_DATA`, else `../../../shared/paper-data`
-/// relative to this crate. Every test that reads the authors' data gets its folder here.
-///
-/// When the folder does not exist: outside CI, a notice on stderr and `None` (the test
-/// then skips); under CI (`$CI` set and non-empty) a panic, so that a test needing the data
-/// fails instead of passing without it.
+/// The authors' data for a unit test (the one rule of `teleop-testkit`).
 #[cfg(test)]
 pub(crate) fn paper_data_dir() -> Option<std::path::PathBuf> {
-    let p = std::env::var_os("CTELEOP_PAPER_DATA")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/paper-data")
-        });
-    let ci = std::env::var_os("CI").is_some_and(|v| !v.is_empty());
-    existing_paper_data(p, ci)
-}
-
-/// `dir` if it is a folder; else `None` after a notice, or a panic when `ci`.
-#[cfg(test)]
-fn existing_paper_data(dir: std::path::PathBuf, ci: bool) -> Option<std::path::PathBuf> {
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        !ci,
-        "paper data not found at {} and CI is set: tests that need the authors' data must \
-         not pass without it (set CTELEOP_PAPER_DATA to the data folder)",
-        dir.display()
-    );
-    eprintln!(
-        "skipping: paper data not found at {} (set CTELEOP_PAPER_DATA)",
-        dir.display()
-    );
-    None
+    teleop_testkit::paper_data("a test of the authors' controllers")
 }
 
 #[cfg(test)]
@@ -549,22 +519,5 @@ mod tests {
             assert_eq!(&raw[7..14], p.mean());
         }
         assert!(b.row(20).is_none());
-    }
-
-    #[test]
-    fn missing_paper_data_skips_outside_ci() {
-        let dir = tempfile::tempdir().unwrap();
-        assert_eq!(existing_paper_data(dir.path().join("absent"), false), None);
-        assert_eq!(
-            existing_paper_data(dir.path().to_path_buf(), true).as_deref(),
-            Some(dir.path())
-        );
-    }
-
-    #[test]
-    #[should_panic(expected = "paper data not found")]
-    fn missing_paper_data_fails_under_ci() {
-        let dir = tempfile::tempdir().unwrap();
-        let _ = existing_paper_data(dir.path().join("absent"), true);
     }
 }

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_data::Transitions;
 use teleop_experiments::{
-    ReplayOptions, find_paper_data, load_replay_model, published_runs as runs,
+    ReplayOptions, load_replay_model, locate_paper_data, published_runs as runs,
     replay as run_replay, replay_settings,
 };
 
@@ -80,7 +80,8 @@ pub fn published_runs<'py>(
     py: Python<'py>,
     root: Option<PathBuf>,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
-    let Some(root) = root.or_else(find_paper_data) else {
+    let found = locate_paper_data(root.as_deref()).map_err(|e| raise(format!("{e:#}")))?;
+    let Some(root) = found.map(|p| p.dir) else {
         return Err(raise(
             "no paper data: pass root=, or set CTELEOP_PAPER_DATA, or put it at ../shared/paper-data",
         ));

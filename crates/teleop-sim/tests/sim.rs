@@ -8,29 +8,9 @@ use teleop_sim::{
     Context, Env, Gen3, GenerateSpec, HOME, Joints, Scheme, Who, generate, joints_from_slice,
 };
 
-/// `shared/paper-data`, or `$CTELEOP_PAPER_DATA`; `None` (with a notice) when
-/// absent, and a failure when `CI` is set (CI always has the data: a test must
-/// not pass because its data is missing).
+/// The authors' data (`teleop-testkit`: skipped with a notice where absent, failed under CI).
 fn paper_data() -> Option<PathBuf> {
-    let dir = std::env::var_os("CTELEOP_PAPER_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/paper-data")
-        });
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        assert!(
-            std::env::var_os("CI").is_none_or(|v| v.is_empty()),
-            "CI is set but the paper data is missing at {}",
-            dir.display()
-        );
-        eprintln!(
-            "paper data not found at {}: skipping (set CTELEOP_PAPER_DATA)",
-            dir.display()
-        );
-        None
-    }
+    teleop_testkit::paper_data("the kinematics check against the authors' recordings")
 }
 
 /// Header and rows of a CSV file, split on commas (the recordings have no
