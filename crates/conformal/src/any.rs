@@ -213,15 +213,26 @@ mod tests {
                 c.step(p, &[0.01 * f64::from(t), -0.02]).unwrap();
             }
             c.interval(p).unwrap();
-            for truth in bad_truths {
+            for (i, truth) in bad_truths.into_iter().enumerate() {
                 let before = c.state();
-                if c.observe(truth).is_err() {
-                    assert_eq!(
-                        c.state(),
-                        before,
-                        "{kind}: a refused truth {truth:?} changed the state"
-                    );
+                // A truth whose score overflows (1e308) is refused by every method whose
+                // state takes the score and by the published loops (beyond float32); the
+                // other fixed-lambda methods keep no score and take it.
+                let refused = i > 0 || kind.props().calibrates || kind.props().published;
+                assert_eq!(
+                    c.observe(truth).is_err(),
+                    refused,
+                    "{kind}: the truth {truth:?}"
+                );
+                if !refused {
+                    c.interval(p).unwrap();
+                    continue;
                 }
+                assert_eq!(
+                    c.state(),
+                    before,
+                    "{kind}: a refused truth {truth:?} changed the state"
+                );
             }
             let before = c.state();
             let bad = Prediction::new(&[f64::NAN, 0.0], &[0.0, 0.0], &[0.1, 0.3]);
