@@ -174,7 +174,7 @@ macro_rules! define_methods {
         }
 
         /// A calibration method and its parameters, unchecked;
-        /// [`MethodSpec::check`] turns it into a [`ValidMethodSpec`].
+        /// [`MethodSpec::check`] turns it into a [`ValidMethodSpec`](crate::ValidMethodSpec).
         ///
         /// As JSON it is the method's name under `"method"` beside its
         /// parameters, each optional (its default), an unknown one an error:
@@ -220,7 +220,7 @@ macro_rules! define_methods {
             /// The ACI step size gamma (paper eq. 9), > 0, of the methods that
             /// have one (`props().gamma`; default 0.005). DtACI runs a grid of
             /// step sizes and PID a learning rate, so for them (and for the
-            /// methods with a fixed lambda) this is [`Error::NotAParameter`].
+            /// methods with a fixed lambda) this is [`Error::NotAParameter`](crate::Error::NotAParameter).
             pub fn gamma(self, gamma: f64) -> $crate::Result<Self> {
                 use $crate::method::ParamGuard as _;
                 let method = self.kind();
