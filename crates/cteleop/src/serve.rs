@@ -46,9 +46,14 @@ pub(crate) struct ServeArgs {
     /// Sustained WebSocket messages per second per connection.
     #[arg(long, default_value_t = 5000.0)]
     max_rate: f64,
-    /// Steps between calibrator snapshots in the database.
+    /// Steps between calibrator snapshots in the database, at least (a large
+    /// calibrator state waits longer).
     #[arg(long, default_value_t = teleop_server::DEFAULT_SNAPSHOT_EVERY)]
     snapshot_every: u64,
+    /// Cap on the database's WAL file, in bytes (at least 1 MiB): past half
+    /// of it, a checkpoint empties the WAL while commits wait.
+    #[arg(long, default_value_t = teleop_server::DEFAULT_MAX_WAL_BYTES)]
+    max_wal_bytes: u64,
     /// Folder controllers may be opened from, by sessions and the web UI
     /// (repeatable; default out/models). Nothing outside these folders is opened.
     #[arg(long = "models", value_name = "DIR")]
@@ -142,6 +147,7 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         idle_timeout: seconds("idle-timeout", args.idle_timeout)?,
         max_messages_per_second: args.max_rate,
         snapshot_every: args.snapshot_every,
+        max_wal_bytes: args.max_wal_bytes,
         ..ServeConfig::default()
     }
     .check()?;

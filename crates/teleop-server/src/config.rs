@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use crate::error::{Error, Result};
 use crate::store::{DEFAULT_SNAPSHOT_EVERY, Durability};
+use crate::wal::{DEFAULT_MAX_WAL_BYTES, MIN_MAX_WAL_BYTES};
 
 /// Environment variable read for the access token when no token is given.
 pub const TOKEN_ENV: &str = "CTELEOP_TOKEN";
@@ -70,8 +71,14 @@ pub struct ServeConfig {
     pub max_messages_per_second: f64,
     /// Messages a connection may send in a burst above that rate (default 1000).
     pub message_burst: f64,
-    /// Steps between calibrator snapshots (default 1000).
+    /// Steps between calibrator snapshots, at least (default 1000; a large
+    /// state waits longer, [`crate::SNAPSHOT_BYTES_PER_STEP`]).
     pub snapshot_every: u64,
+    /// Cap on the WAL file, bytes (default 64 MiB, at least 1 MiB): when it
+    /// passes half of this a checkpoint copies it into the database and
+    /// empties it, commits waiting meanwhile. A reader holding a read
+    /// transaction open can keep it above until it ends.
+    pub max_wal_bytes: u64,
 }
 
 impl Default for ServeConfig {
@@ -99,6 +106,7 @@ impl Default for ServeConfig {
             max_messages_per_second: 5000.0,
             message_burst: 1000.0,
             snapshot_every: DEFAULT_SNAPSHOT_EVERY,
+            max_wal_bytes: DEFAULT_MAX_WAL_BYTES,
         }
     }
 }
@@ -180,6 +188,9 @@ impl ServeConfig {
         if self.snapshot_every == 0 {
             return Err(invalid("snapshot_every must be at least 1"));
         }
+        if self.max_wal_bytes < MIN_MAX_WAL_BYTES {
+            return Err(invalid("max_wal_bytes must be at least 1 MiB (1048576)"));
+        }
         Ok(ValidServeConfig(self))
     }
 }
@@ -260,6 +271,10 @@ mod tests {
             },
             ServeConfig {
                 snapshot_every: 0,
+                ..d()
+            },
+            ServeConfig {
+                max_wal_bytes: MIN_MAX_WAL_BYTES - 1,
                 ..d()
             },
             ServeConfig {

@@ -126,9 +126,9 @@ pub enum Error {
         /// The address.
         addr: std::net::SocketAddr,
     },
-    /// A lock was poisoned by a panic in another thread.
-    /// The database was written by another version of the schema.
-    #[error("{}: database schema version {found}, this server writes version {expected}; use a new --db file", path.display())]
+    /// The database was written by another version of the schema (a newer
+    /// one, or one too old to migrate); it was left unchanged.
+    #[error("{}: database schema version {found}, this server reads versions 2 to {expected} and writes {expected}; the file was left unchanged: use a new --db file", path.display())]
     SchemaVersion {
         /// The database file.
         path: PathBuf,
@@ -136,6 +136,15 @@ pub enum Error {
         found: i64,
         /// The version this server writes.
         expected: i64,
+    },
+    /// The file is another program's SQLite database (tables that are not
+    /// this store's); it was left unchanged.
+    #[error("{}: not a cteleop database ({reason}); the file was left unchanged: use a new --db file", path.display())]
+    ForeignDatabase {
+        /// The database file.
+        path: PathBuf,
+        /// What differs from this store's tables.
+        reason: String,
     },
     /// A session could not be stepped or configured.
     #[error("{source}")]

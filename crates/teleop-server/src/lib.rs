@@ -40,6 +40,7 @@
 
 mod api_error;
 mod config;
+mod db_lock;
 mod error;
 mod files;
 mod guard;
@@ -49,23 +50,28 @@ pub mod names;
 pub mod openapi;
 pub mod protocol;
 pub mod query;
+mod schema;
 mod server;
 mod sessions;
+mod snapshot;
 mod store;
 mod stored;
 #[cfg(test)]
 mod transactional;
 mod ui;
+mod wal;
 
 pub use config::{MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
 pub use error::{Error, Result};
 pub use files::FileProblem;
 pub use server::{Server, serve, serve_blocking};
+pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
     ModelHandle, ServedPredictor, Session, SessionInfo, Store, check_compatible, check_user,
 };
 pub use stored::{LocalSession, StoredSession};
+pub use wal::{DEFAULT_MAX_WAL_BYTES, MIN_MAX_WAL_BYTES};
 
 #[cfg(test)]
 mod tests {

@@ -33,12 +33,15 @@ use crate::protocol::{
 };
 use crate::query::{QueriesReply, StepOrigin};
 use crate::sessions::{Live, LiveSessions};
-use crate::store::{Checkpointer, Durability, ModelHandle, Store};
+use crate::snapshot::Snapshot;
+use crate::store::{Checkpointer, Durability, ModelHandle, Readers, Store};
 
 /// The server's state shared by every request.
 pub(crate) struct App {
     pub(crate) config: ServeConfig,
     pub(crate) store: Mutex<Store>,
+    /// Read-only connections for long reads, holding the writer's file lock.
+    readers: Readers,
     sessions: Mutex<LiveSessions>,
     pub(crate) models: Folders,
     /// One permit per open WebSocket (HTTP connections are capped by the
@@ -134,6 +137,7 @@ impl App {
             sessions: Mutex::new(LiveSessions::new(config.max_sessions)),
             models: Folders::new("model", &config.models),
             websockets: Arc::new(Semaphore::new(config.max_connections)),
+            readers: store.readers(),
             store: Mutex::new(store),
             config,
         }
@@ -324,6 +328,29 @@ impl App {
             .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
         let flagged = l.session.last_step().is_some_and(|r| r.flagged);
         let n = l.session.steps() - 1;
+        // Not acknowledged: return to the last committed state.
+        let undo = |l: &mut Live, store: &mut Store, e: Error| {
+            match store.resume(l.id, &l.model) {
+                Ok(s) => l.session = s,
+                Err(_) => l.broken = true,
+            }
+            ApiError::from(e).seq(req.seq)
+        };
+        let due = match lock(&self.store) {
+            Ok(mut store) => match store.snapshot_due(l.id, l.session.steps()) {
+                Ok(due) => due,
+                Err(e) => return Err(undo(l, &mut store, e)),
+            },
+            Err(e) => {
+                l.broken = true;
+                return Err(e.seq(req.seq));
+            }
+        };
+        // A snapshot's cost grows with the state (80 ms at 300 000 acqr
+        // steps): it is made here, under this session's lock only, with the
+        // runtime's other tasks handed to another thread meanwhile; the store's
+        // lock, which every session's commits share, is held only to write it.
+        let snapshot = due.then(|| off_runtime(|| Snapshot::of(&l.session)));
         let mut store = match lock(&self.store) {
             Ok(store) => store,
             Err(e) => {
@@ -331,13 +358,8 @@ impl App {
                 return Err(e.seq(req.seq));
             }
         };
-        if let Err(e) = store.commit_step_from(l.id, &l.session, &origin) {
-            // Not acknowledged: return to the last committed state.
-            match store.resume(l.id, &l.model) {
-                Ok(s) => l.session = s,
-                Err(_) => l.broken = true,
-            }
-            return Err(ApiError::from(e).seq(req.seq));
+        if let Err(e) = store.commit_step_with(l.id, &l.session, &origin, snapshot.as_ref()) {
+            return Err(undo(l, &mut store, e));
         }
         drop(store);
         to_json(&StepReply::new(req.seq, n, &step, flagged))
@@ -369,8 +391,20 @@ impl App {
 
     /// A read-only store on its own connection, for long reads.
     fn reader(&self) -> Result<Store> {
-        Store::open_reader(&self.config.db)
+        self.readers.open()
     }
+}
+
+/// Runs `f`, which takes long, telling a multi-threaded tokio runtime to move
+/// this worker's other tasks (other sessions' messages) to another thread
+/// meanwhile.
+fn off_runtime<T>(f: impl FnOnce() -> T) -> T {
+    if let Ok(h) = tokio::runtime::Handle::try_current()
+        && h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread
+    {
+        return tokio::task::block_in_place(f);
+    }
+    f()
 }
 
 fn broken() -> ApiError {
@@ -705,7 +739,8 @@ impl Server {
         let config = config.config().clone();
         let mut store =
             Store::open(&config.db, config.durability)?.with_snapshot_every(config.snapshot_every);
-        let checkpointer = store.checkpointer(std::time::Duration::from_millis(500))?;
+        let checkpointer =
+            store.checkpointer(std::time::Duration::from_millis(500), config.max_wal_bytes)?;
         let io = |source| Error::Io {
             path: PathBuf::from(config.addr.to_string()),
             source,

@@ -1,26 +1,11 @@
 //! Per-user calibration persisted in SQLite: a step log plus periodic
-//! calibrator snapshots.
-//!
-//! Layout (schema version 3; a version 2 file is migrated on open by adding
-//! `steps.source` and `queries`):
-//!
-//! - `sessions(id, user, model, model_hash, action_dim, settings, created_ms)`,
-//!   unique on `(user, model)`: one session per user and controller.
-//! - `steps(session, n, state, input, lower, mean, upper, truth, err, alpha,
-//!   lambda, uncertainty, flagged, source)`: one row per acknowledged
-//!   feedback; `source` is where the intended action came from
-//!   ([`IntentSource`], `NULL` when the client did not say). Vectors are
-//!   little-endian `f64` blobs, so they read back bit for bit.
-//! - `queries(session, n, answer, seconds)`: the ask-for-help query answered
-//!   at step `n` ([`crate::query`]).
-//! - `snapshots(session, n, state)`: the calibrator's serde state (JSON)
-//!   after `n` steps, rewritten every [`Store::snapshot_every`] steps.
+//! calibrator snapshots (the tables: [`crate::schema`]).
 //!
 //! Resuming loads the snapshot and re-applies the logged predictions and
 //! truths after it, checking that each re-applied step reports the `err`,
-//! `alpha`, `lambda` and `U` that were logged: the resumed calibrator is
-//! bit-identical to the one that acknowledged the last step, or opening
-//! fails with [`Error::CorruptLog`].
+//! `alpha`, `lambda` and `U` that were logged, bit for bit: the resumed
+//! calibrator is bit-identical to the one that acknowledged the last step,
+//! or opening fails with [`Error::CorruptLog`].
 //!
 //! Durability: every feedback is one transaction, committed before it is
 //! acknowledged. The journal is in WAL mode. [`Durability::Normal`]
@@ -31,26 +16,31 @@
 //! (`synchronous=FULL`) fsyncs the WAL at every commit and survives power
 //! loss too, at the price of one fsync per control step. The server moves
 //! WAL checkpoints (which fsync the database file) to a background thread
-//! ([`Store::checkpointer`]) so they do not stall a commit.
+//! ([`Store::checkpointer`]) so they do not stall a commit, and keeps the WAL
+//! under a cap ([`crate::wal`]).
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use conformal::{AnyCalibrator, CalibratorState};
+use rusqlite::types::ValueRef;
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 use teleop_data::{Transitions, TransitionsBuilder};
 use teleop_model::Predictor;
 use teleop_session::{ValidSessionSettings, replay_step};
 
+use crate::db_lock::DbLock;
 use crate::error::{Error, Result};
 pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor};
 use crate::query::{
     IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, StepOrigin,
     summarize,
 };
+use crate::snapshot::{Snapshot, interval};
+pub use crate::wal::Checkpointer;
 
 /// A live session of the server: the quantile controller shared by every
 /// session on the same file, or the client's own predictions.
@@ -80,23 +70,6 @@ pub fn check_user(user: &str) -> Result<()> {
     crate::names::check_name(user, MAX_USER_LEN).map_err(|problem| Error::InvalidUser { problem })
 }
 
-/// The background WAL checkpoint thread of [`Store::checkpointer`]; stops
-/// when dropped.
-#[derive(Debug)]
-pub struct Checkpointer {
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Drop for Checkpointer {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 /// A stored session's identity and settings.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SessionInfo {
@@ -117,12 +90,17 @@ pub struct SessionInfo {
 /// The SQLite store of every user's sessions.
 #[derive(Debug)]
 pub struct Store {
+    // Declared before `lock`, so closed before it (see `crate::db_lock`).
     conn: Connection,
     path: PathBuf,
     snapshot_every: u64,
-    /// The writer's exclusive lock on `<db>.lock`, held while the store lives
-    /// (`None` for a read-only store).
-    _lock: Option<std::fs::File>,
+    /// Per session, the step count at which its next snapshot is due (read
+    /// from the snapshots table the first time it is asked).
+    next_snapshot: HashMap<i64, u64>,
+    /// The writer's exclusive lock on the database file, held while the
+    /// store, its checkpointer or a reader it opened lives (`None` for a
+    /// reader opened on its own).
+    lock: Option<Arc<DbLock>>,
 }
 
 fn blob(v: &[f64]) -> Vec<u8> {
@@ -148,6 +126,20 @@ fn unblob(b: &[u8], dim: usize, id: i64, step: u64) -> Result<Vec<f64>> {
 
 fn same(a: f64, b: f64) -> bool {
     a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+}
+
+/// Whether a logged real is `x`, bit for bit. `NULL` is a NaN. An INTEGER is
+/// what a file of schema 3 or older held where its REAL column stored an
+/// integral value; the migration left only its zeros so, whose sign SQLite
+/// had dropped: either zero matches one ([`crate::schema`]).
+fn logged_is(v: ValueRef<'_>, x: f64) -> bool {
+    match v {
+        ValueRef::Null => x.is_nan(),
+        ValueRef::Real(r) => same(r, x),
+        ValueRef::Integer(0) => x == 0.0,
+        ValueRef::Integer(i) => same(i as f64, x),
+        ValueRef::Text(_) | ValueRef::Blob(_) => false,
+    }
 }
 
 fn now_ms() -> i64 {
@@ -177,58 +169,6 @@ pub fn check_compatible(
     })
 }
 
-/// The schema this version writes; version 2 is migrated
-/// ([`MIGRATE_FROM_2`]), anything else refused.
-const SCHEMA_VERSION: i64 = 3;
-
-/// Version 2 to 3: where each intended action came from (`NULL`, not
-/// stated, for the old steps); [`SCHEMA`] then adds the `queries` table and
-/// the version, in the same transaction.
-const MIGRATE_FROM_2: &str = "ALTER TABLE steps ADD COLUMN source TEXT;";
-
-const SCHEMA: &str = "
-CREATE TABLE IF NOT EXISTS sessions (
-    id INTEGER PRIMARY KEY,
-    user TEXT NOT NULL,
-    model TEXT NOT NULL,
-    model_hash INTEGER NOT NULL,
-    action_dim INTEGER NOT NULL,
-    settings TEXT NOT NULL,
-    created_ms INTEGER NOT NULL,
-    UNIQUE (user, model)
-);
-CREATE TABLE IF NOT EXISTS steps (
-    session INTEGER NOT NULL REFERENCES sessions(id),
-    n INTEGER NOT NULL,
-    state BLOB NOT NULL,
-    input BLOB NOT NULL,
-    lower BLOB NOT NULL,
-    mean BLOB NOT NULL,
-    upper BLOB NOT NULL,
-    truth BLOB NOT NULL,
-    err INTEGER NOT NULL,
-    alpha REAL,
-    lambda REAL,
-    uncertainty REAL,
-    flagged INTEGER NOT NULL,
-    source TEXT,
-    PRIMARY KEY (session, n)
-) WITHOUT ROWID;
-CREATE TABLE IF NOT EXISTS queries (
-    session INTEGER NOT NULL REFERENCES sessions(id),
-    n INTEGER NOT NULL,
-    answer TEXT NOT NULL,
-    seconds REAL NOT NULL,
-    PRIMARY KEY (session, n)
-) WITHOUT ROWID;
-CREATE TABLE IF NOT EXISTS snapshots (
-    session INTEGER PRIMARY KEY REFERENCES sessions(id),
-    n INTEGER NOT NULL,
-    state TEXT NOT NULL
-);
-PRAGMA user_version = 3;
-";
-
 struct Row {
     id: i64,
     user: String,
@@ -239,36 +179,41 @@ struct Row {
     created_ms: i64,
 }
 
-/// The lock file of the database at `path`.
-fn lock_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(".lock");
-    path.with_file_name(name)
+/// Opens read-only views of a writer's database ([`Store::readers`]).
+#[derive(Debug, Clone)]
+pub(crate) struct Readers {
+    path: PathBuf,
+    lock: Option<Arc<DbLock>>,
+}
+
+impl Readers {
+    /// A read-only store on its own connection ([`Store::open_reader`]) that
+    /// keeps the writer's lock alive while it lives.
+    pub(crate) fn open(&self) -> Result<Store> {
+        let mut store = Store::open_reader(&self.path)?;
+        store.lock = self.lock.clone();
+        Ok(store)
+    }
 }
 
 impl Store {
     /// Opens (creating if needed) the database at `path` as its one writer:
-    /// while this store lives, another [`Store::open`] of the same file, in
-    /// this process or another, fails with [`Error::DatabaseInUse`]
-    /// (an exclusive lock on `<db>.lock`). Readers ([`Store::open_reader`])
-    /// are not excluded.
+    /// while this store lives, another [`Store::open`] of the same file, by
+    /// whatever path (a symlink, a hard link), in this process or another,
+    /// fails with [`Error::DatabaseInUse`] (an exclusive lock on the file
+    /// itself, [`crate::db_lock`]). Readers ([`Store::open_reader`]) are not
+    /// excluded.
+    ///
+    /// The file is inspected before anything is written to it: another
+    /// program's database ([`Error::ForeignDatabase`]) or one of a newer
+    /// schema ([`Error::SchemaVersion`]) is refused and left as it was (its
+    /// journal mode too). Only then is it switched to WAL, and an older
+    /// schema migrated in one transaction.
     pub fn open(path: &Path, durability: Durability) -> Result<Self> {
-        let lock_file = lock_path(path);
-        let lock = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&lock_file)
-            .map_err(|source| Error::Io {
-                path: lock_file.clone(),
-                source,
-            })?;
-        if lock.try_lock().is_err() {
-            return Err(Error::DatabaseInUse {
-                path: path.to_path_buf(),
-            });
-        }
-        let conn = Connection::open(path)?;
+        let lock = DbLock::acquire(path)?;
+        let mut conn = Connection::open(path)?;
+        conn.busy_timeout(Duration::from_secs(5))?;
+        let found = crate::schema::inspect(&conn, path)?;
         let mode: String = conn.query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))?;
         if !mode.eq_ignore_ascii_case("wal") {
             return Err(Error::InvalidConfig {
@@ -283,29 +228,15 @@ impl Store {
                 Durability::Full => "FULL",
             },
         )?;
+        crate::schema::bring_up_to_date(&mut conn, found)?;
+        // Not inside the migration's transaction, where it cannot change.
         conn.pragma_update(None, "foreign_keys", "ON")?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))?;
-        let version: i64 = conn.query_row("PRAGMA user_version", [], |r| r.get(0))?;
-        let tables: i64 = conn.query_row(
-            "SELECT COUNT(*) FROM sqlite_master WHERE type = 'table'",
-            [],
-            |r| r.get(0),
-        )?;
-        if tables > 0 && version == 2 {
-            conn.execute_batch(&format!("BEGIN; {MIGRATE_FROM_2} {SCHEMA} COMMIT;"))?;
-        } else if tables > 0 && version != SCHEMA_VERSION {
-            return Err(Error::SchemaVersion {
-                path: path.to_path_buf(),
-                found: version,
-                expected: SCHEMA_VERSION,
-            });
-        }
-        conn.execute_batch(SCHEMA)?;
         Ok(Self {
             conn,
             path: path.to_path_buf(),
             snapshot_every: DEFAULT_SNAPSHOT_EVERY,
-            _lock: Some(lock),
+            next_snapshot: HashMap::new(),
+            lock: Some(lock),
         })
     }
 
@@ -318,13 +249,24 @@ impl Store {
             path,
             rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
         )?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        conn.busy_timeout(Duration::from_secs(5))?;
         Ok(Self {
             conn,
             path: path.to_path_buf(),
             snapshot_every: DEFAULT_SNAPSHOT_EVERY,
-            _lock: None,
+            next_snapshot: HashMap::new(),
+            lock: None,
         })
+    }
+
+    /// Opens readers of this store's file later, from any thread, keeping
+    /// the writer's lock alive as long as one of them lives
+    /// ([`crate::db_lock`]).
+    pub(crate) fn readers(&self) -> Readers {
+        Readers {
+            path: self.path.clone(),
+            lock: self.lock.clone(),
+        }
     }
 
     /// Steps between snapshots, >= 1 (default [`DEFAULT_SNAPSHOT_EVERY`]).
@@ -449,42 +391,20 @@ impl Store {
         Ok((self.conn.last_insert_rowid(), session))
     }
 
-    /// Moves WAL checkpoints off the commit path: disables SQLite's
-    /// automatic checkpoint on this connection (which would run, with its
-    /// fsync, inside whichever commit crosses 1000 WAL pages) and starts a
-    /// thread that checkpoints passively every `every` from its own
-    /// connection. Stopped (after a last checkpoint) when the returned
-    /// [`Checkpointer`] is dropped.
-    pub fn checkpointer(&mut self, every: Duration) -> Result<Checkpointer> {
-        let conn = Connection::open(&self.path)?;
-        conn.busy_timeout(Duration::from_millis(100))?;
+    /// Moves WAL checkpoints off the commit path and keeps the WAL under
+    /// `max_wal_bytes`: disables SQLite's automatic checkpoint on this
+    /// connection (which would run, with its fsync, inside whichever commit
+    /// crosses 1000 WAL pages) and starts a thread that checkpoints
+    /// passively every `every` from its own connection, and empties the WAL
+    /// (a TRUNCATE checkpoint, which a commit waits for) whenever it passes
+    /// half of `max_wal_bytes` ([`crate::wal`]). Stopped (after a last
+    /// checkpoint) when the returned [`Checkpointer`] is dropped.
+    pub fn checkpointer(&mut self, every: Duration, max_wal_bytes: u64) -> Result<Checkpointer> {
         self.conn.pragma_update(None, "wal_autocheckpoint", 0)?;
-        let stop = Arc::new(AtomicBool::new(false));
-        let flag = stop.clone();
-        let thread = std::thread::Builder::new()
-            .name("wal-checkpoint".into())
-            .spawn(move || {
-                let tick = Duration::from_millis(20).min(every);
-                let mut waited = Duration::ZERO;
-                while !flag.load(Ordering::Relaxed) {
-                    std::thread::sleep(tick);
-                    waited += tick;
-                    if waited >= every {
-                        waited = Duration::ZERO;
-                        // Busy or failed checkpoints are retried next time.
-                        let _ = conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()));
-                    }
-                }
-                let _ = conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()));
-            })
-            .map_err(|source| Error::Io {
-                path: self.path.clone(),
-                source,
-            })?;
-        Ok(Checkpointer {
-            stop,
-            thread: Some(thread),
-        })
+        // When this connection rewinds the WAL by itself, it cuts it down too.
+        let limit = i64::try_from(crate::wal::truncate_at(max_wal_bytes)).unwrap_or(i64::MAX);
+        self.conn.pragma_update(None, "journal_size_limit", limit)?;
+        crate::wal::start(&self.path, self.lock.clone(), every, max_wal_bytes)
     }
 
     /// Stores new settings for session `id` (after [`check_compatible`]).
@@ -548,15 +468,11 @@ impl Store {
             };
             let (lo, mean, hi, truth) = (v(1)?, v(2)?, v(3)?, v(4)?);
             let step = replay_step(&mut calibrator, &lo, &mean, &hi, &truth)?;
-            let f = |i: usize| -> Result<f64> {
-                let x: Option<f64> = r.get(i)?;
-                Ok(x.unwrap_or(f64::NAN))
-            };
             let err: bool = r.get(5)?;
             if err != step.err
-                || !same(f(6)?, step.alpha)
-                || !same(f(7)?, step.lambda)
-                || !same(f(8)?, step.uncertainty)
+                || !logged_is(r.get_ref(6)?, step.alpha)
+                || !logged_is(r.get_ref(7)?, step.lambda)
+                || !logged_is(r.get_ref(8)?, step.uncertainty)
             {
                 return Err(Error::CorruptLog {
                     id,
@@ -575,7 +491,7 @@ impl Store {
     }
 
     /// Commits the step just completed by `session.feedback` (one
-    /// transaction; a snapshot every [`Store::snapshot_every`] steps).
+    /// transaction; with a snapshot when one is due, [`Store::snapshot_due`]).
     /// Returns once the commit is done: only then acknowledge the step.
     pub fn commit_step(&mut self, id: i64, session: &Session) -> Result<()> {
         self.commit_step_from(id, session, &StepOrigin::default())
@@ -588,6 +504,46 @@ impl Store {
         id: i64,
         session: &Session,
         origin: &StepOrigin,
+    ) -> Result<()> {
+        let snapshot = self
+            .snapshot_due(id, session.steps())?
+            .then(|| Snapshot::of(session));
+        self.commit_step_with(id, session, origin, snapshot.as_ref())
+    }
+
+    /// Whether session `id`, after `steps` steps, is due a snapshot: at least
+    /// [`Store::snapshot_every`] steps after the last one, and more for a
+    /// large state ([`crate::snapshot`]).
+    pub fn snapshot_due(&mut self, id: i64, steps: u64) -> Result<bool> {
+        let next = match self.next_snapshot.get(&id) {
+            Some(&next) => next,
+            None => {
+                let last: Option<(i64, i64)> = self
+                    .conn
+                    .query_row(
+                        "SELECT n, length(state) FROM snapshots WHERE session = ?1",
+                        [id],
+                        |r| Ok((r.get(0)?, r.get(1)?)),
+                    )
+                    .optional()?;
+                let (n, bytes) = last.map_or((0, 0), |(n, b)| (n as u64, b as u64));
+                let next = n + interval(self.snapshot_every, bytes);
+                self.next_snapshot.insert(id, next);
+                next
+            }
+        };
+        Ok(steps >= next)
+    }
+
+    /// [`Store::commit_step_from`] with the snapshot, if any, made beforehand
+    /// ([`Snapshot::of`], outside any lock the store's callers share: its
+    /// cost grows with the state); only its bytes are written here.
+    pub fn commit_step_with(
+        &mut self,
+        id: i64,
+        session: &Session,
+        origin: &StepOrigin,
+        snapshot: Option<&Snapshot>,
     ) -> Result<()> {
         let Some(rec) = session.last_step() else {
             return Err(teleop_session::Error::NoPendingDecision.into());
@@ -621,20 +577,23 @@ impl Store {
                 .execute(params![id, rec.n as i64, q.answer, q.seconds])?;
             }
         }
-        if (rec.n + 1) % self.snapshot_every == 0 {
-            let state = session.calibrator().state();
-            let json = serde_json::to_string(&state)?;
-            // Only a snapshot that parses back to the same state is kept;
-            // otherwise the step log alone stays authoritative.
-            let back: CalibratorState = serde_json::from_str(&json)?;
-            if back == state {
-                tx.prepare_cached(
-                    "INSERT INTO snapshots (session, n, state) VALUES (?1, ?2, ?3) ON CONFLICT(session) DO UPDATE SET n = excluded.n, state = excluded.state",
-                )?
-                .execute(params![id, (rec.n + 1) as i64, json])?;
-            }
+        // Only a snapshot of this very step is written (one made for another
+        // is ignored); the log alone is authoritative without it.
+        let snapshot = snapshot.filter(|s| s.steps() == rec.n + 1);
+        if let Some(json) = snapshot.and_then(Snapshot::json) {
+            tx.prepare_cached(
+                "INSERT INTO snapshots (session, n, state) VALUES (?1, ?2, ?3) ON CONFLICT(session) DO UPDATE SET n = excluded.n, state = excluded.state",
+            )?
+            .execute(params![id, (rec.n + 1) as i64, json])?;
         }
         tx.commit()?;
+        if let Some(s) = snapshot {
+            // A state that does not round-trip is tried again a setting's
+            // worth of steps later, not at every step.
+            let bytes = s.json().map_or(0, |j| j.len() as u64);
+            self.next_snapshot
+                .insert(id, s.steps() + interval(self.snapshot_every, bytes));
+        }
         Ok(())
     }
 
@@ -727,115 +686,4 @@ impl Store {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn blobs_round_trip_bit_for_bit() {
-        let v = [0.1, -0.0, f64::MIN_POSITIVE, 1e308, -3.5];
-        let back = unblob(&blob(&v), 5, 1, 0).unwrap();
-        assert!(v.iter().zip(&back).all(|(a, b)| a.to_bits() == b.to_bits()));
-        assert!(unblob(&[0u8; 7], 1, 1, 0).is_err());
-    }
-
-    fn model(dir: &Path) -> ModelHandle {
-        let path = dir.join("net.safetensors");
-        teleop_model::QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 7)
-            .unwrap()
-            .save(&path)
-            .unwrap();
-        ModelHandle::load(&path).unwrap()
-    }
-
-    #[test]
-    fn steps_log_their_source_and_queries_are_summarized() {
-        use crate::query::QueryAnswer;
-        let dir = tempfile::tempdir().unwrap();
-        let model = model(dir.path());
-        let mut store = Store::open(&dir.path().join("db.sqlite"), Durability::Normal).unwrap();
-        let settings = teleop_session::SessionSettings::new().check().unwrap();
-        let (id, mut session) = store.open_session("ann", &model, settings).unwrap();
-        let answer = |a: &str, s| {
-            Some(QueryAnswer {
-                answer: a.into(),
-                seconds: s,
-            })
-        };
-        let origins = [
-            StepOrigin::new(Some(IntentSource::Decided), None).unwrap(),
-            StepOrigin::new(None, answer("goal:blue", 3.0)).unwrap(),
-            StepOrigin::new(Some(IntentSource::Query), None).unwrap(),
-            StepOrigin::default(),
-            StepOrigin::new(Some(IntentSource::Query), answer("show-me", 5.0)).unwrap(),
-        ];
-        for o in &origins {
-            session.decide(&[0.0; 7], &[0.01, 0.0]).unwrap();
-            session.feedback(&[0.001; 7]).unwrap();
-            store.commit_step_from(id, &session, o).unwrap();
-        }
-        let q = store.queries(id).unwrap();
-        assert_eq!((q.steps, q.count), (5, 2));
-        assert_eq!(q.rate, Some(0.4));
-        assert_eq!(
-            (q.seconds_per_query, q.median_seconds),
-            (Some(4.0), Some(4.0))
-        );
-        assert_eq!(
-            q.sources,
-            SourceCounts {
-                decided: 1,
-                person: 0,
-                query: 3,
-                unstated: 1
-            }
-        );
-        assert_eq!(q.queries[0].t, 1);
-        assert_eq!(q.queries[1].answer, "show-me");
-        // The log still resumes bit for bit.
-        let resumed = store.resume(id, &model).unwrap();
-        assert_eq!(resumed.calibrator().state(), session.calibrator().state());
-        assert!(matches!(
-            store.queries(id + 1),
-            Err(Error::SessionNotFound { .. })
-        ));
-    }
-
-    #[test]
-    fn a_version_2_database_is_migrated_and_keeps_its_steps() {
-        let dir = tempfile::tempdir().unwrap();
-        let db = dir.path().join("old.sqlite");
-        let model = model(dir.path());
-        {
-            let mut store = Store::open(&db, Durability::Normal).unwrap();
-            let settings = teleop_session::SessionSettings::new().check().unwrap();
-            let (id, mut session) = store.open_session("ann", &model, settings).unwrap();
-            session.decide(&[0.0; 7], &[0.01, 0.0]).unwrap();
-            session.feedback(&[0.001; 7]).unwrap();
-            store.commit_step(id, &session).unwrap();
-            // Back to what version 2 wrote.
-            store
-                .conn
-                .execute_batch(
-                    "DROP TABLE queries; ALTER TABLE steps DROP COLUMN source; PRAGMA user_version = 2;",
-                )
-                .unwrap();
-        }
-        let store = Store::open(&db, Durability::Normal).unwrap();
-        let version: i64 = store
-            .conn
-            .query_row("PRAGMA user_version", [], |r| r.get(0))
-            .unwrap();
-        assert_eq!(version, SCHEMA_VERSION);
-        let q = store.queries(1).unwrap();
-        assert_eq!((q.steps, q.count, q.sources.unstated), (1, 0, 1));
-        drop(store);
-        // Any other old version is refused.
-        let conn = Connection::open(&db).unwrap();
-        conn.execute_batch("PRAGMA user_version = 1;").unwrap();
-        drop(conn);
-        assert!(matches!(
-            Store::open(&db, Durability::Normal),
-            Err(Error::SchemaVersion { found: 1, .. })
-        ));
-    }
-}
+mod tests;
