@@ -6,6 +6,9 @@
 //! cargo run --release -p teleop-server --example loadgen -- --quick # ~5 s
 //! # write (or replace) the "Live server (issue 8)" section of BENCHMARKS.md:
 //! cargo run --release -p teleop-server --example loadgen -- --write BENCHMARKS.md
+//! # the WAL under a sustained stream: 1 kHz for 10 minutes, WAL size sampled
+//! # every 5 ms (--max-wal-bytes N to change the cap; 0 turns the cap off):
+//! cargo run --release -p teleop-server --example loadgen -- --wal-minutes 10
 //! ```
 //!
 //! Starts an in-process server on an ephemeral loopback port with a fresh
@@ -48,6 +51,10 @@ mod support;
 use support::{InProcess, in_process, recv, sample};
 
 fn start(db: &Path, durability: Durability) -> InProcess {
+    start_with(db, durability, teleop_server::DEFAULT_MAX_WAL_BYTES)
+}
+
+fn start_with(db: &Path, durability: Durability, max_wal_bytes: u64) -> InProcess {
     in_process(ServeConfig {
         db: db.to_path_buf(),
         // The controller sits beside the database.
@@ -55,6 +62,7 @@ fn start(db: &Path, durability: Durability) -> InProcess {
         durability,
         max_messages_per_second: 1e9,
         message_burst: 1e6,
+        max_wal_bytes,
         ..ServeConfig::default()
     })
 }
@@ -75,6 +83,16 @@ fn open(addr: SocketAddr, user: &str, model: &Path) -> i64 {
 }
 
 fn drive(addr: SocketAddr, id: i64, steps: u64, rate: Option<f64>) -> Vec<(f64, f64)> {
+    drive_for(addr, id, steps, rate, MAX_SCENARIO)
+}
+
+fn drive_for(
+    addr: SocketAddr,
+    id: i64,
+    steps: u64,
+    rate: Option<f64>,
+    max: Duration,
+) -> Vec<(f64, f64)> {
     let tcp = TcpStream::connect(addr).unwrap();
     tcp.set_nodelay(true).unwrap();
     tcp.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
@@ -103,7 +121,7 @@ fn drive(addr: SocketAddr, id: i64, steps: u64, rate: Option<f64>) -> Vec<(f64, 
                 std::thread::sleep(due - now);
             }
         }
-        if begin.elapsed() > MAX_SCENARIO {
+        if begin.elapsed() > max {
             break;
         }
         let t0 = Instant::now();
@@ -248,7 +266,102 @@ fn scenario_during_export(addr: SocketAddr, model: &Path, long: i64, steps: u64)
     row
 }
 
+/// The value after `--name` on the command line.
+fn arg(name: &str) -> Option<String> {
+    let mut args = std::env::args().skip_while(|a| a != name);
+    args.next()?;
+    args.next()
+}
+
+/// One session paced at 1 kHz for `minutes`, the WAL's size sampled every
+/// 5 ms: its peak (overall and per minute) against the cap, and the round
+/// trips' percentiles.
+fn wal_run(minutes: f64, max_wal_bytes: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("controller.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
+        .unwrap()
+        .save(&model)
+        .unwrap();
+    let db = dir.path().join("wal.db");
+    // 0: no cap (what the server did before issue 27), as the largest cap.
+    let cap = if max_wal_bytes == 0 {
+        u64::MAX
+    } else {
+        max_wal_bytes
+    };
+    let server = start_with(&db, Durability::Normal, cap);
+    let id = open(server.addr, "wal", &model);
+    let wal = dir.path().join("wal.db-wal");
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    let sampler = std::thread::spawn(move || {
+        let begin = Instant::now();
+        let mut per_minute: Vec<u64> = Vec::new();
+        while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+            let size = std::fs::metadata(&wal).map_or(0, |m| m.len());
+            let minute = (begin.elapsed().as_secs() / 60) as usize;
+            if per_minute.len() <= minute {
+                per_minute.resize(minute + 1, 0);
+            }
+            per_minute[minute] = per_minute[minute].max(size);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        per_minute
+    });
+    let secs = minutes * 60.0;
+    let t0 = Instant::now();
+    let lat = drive_for(
+        server.addr,
+        id,
+        (secs * 1000.0) as u64,
+        Some(1000.0),
+        Duration::from_secs_f64(secs + 5.0),
+    );
+    let elapsed = t0.elapsed().as_secs_f64();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let per_minute = sampler.join().unwrap();
+    let db_bytes = std::fs::metadata(&db).map_or(0, |m| m.len());
+    drop(server);
+    let mut rt: Vec<f64> = lat.iter().map(|x| x.0).collect();
+    rt.sort_by(f64::total_cmp);
+    let mib = |b: u64| b as f64 / (1 << 20) as f64;
+    let peak = per_minute.iter().copied().max().unwrap_or(0);
+    println!(
+        "WAL at 1 kHz: {} round trips in {elapsed:.0} s, cap {}; WAL peak {:.2} MiB (per minute: {}); database {:.1} MiB",
+        rt.len(),
+        if max_wal_bytes == 0 {
+            "none".to_string()
+        } else {
+            format!("{:.0} MiB", mib(max_wal_bytes))
+        },
+        mib(peak),
+        per_minute
+            .iter()
+            .map(|b| format!("{:.1}", mib(*b)))
+            .collect::<Vec<_>>()
+            .join(" "),
+        mib(db_bytes),
+    );
+    println!(
+        "round trip (µs): p50 {:.0}, p99 {:.0}, p99.9 {:.0}, max {:.0}; load average {}",
+        pct(&rt, 50.0),
+        pct(&rt, 99.0),
+        pct(&rt, 99.9),
+        rt.last().copied().unwrap_or(f64::NAN),
+        loadavg()
+    );
+    if max_wal_bytes != 0 {
+        assert!(peak <= max_wal_bytes, "the WAL passed its cap");
+    }
+}
+
 fn main() {
+    if let Some(minutes) = arg("--wal-minutes") {
+        let cap = arg("--max-wal-bytes")
+            .map_or(teleop_server::DEFAULT_MAX_WAL_BYTES, |c| c.parse().unwrap());
+        return wal_run(minutes.parse().unwrap(), cap);
+    }
     let quick = std::env::args().any(|a| a == "--quick");
     // Only scenario 1 (e.g. to try it under a real-time scheduler).
     let paced_only = std::env::args().any(|a| a == "--paced-only");

@@ -50,6 +50,8 @@ pub mod names;
 pub mod openapi;
 pub mod protocol;
 pub mod query;
+#[cfg(test)]
+mod roundtrip;
 mod schema;
 mod server;
 mod sessions;

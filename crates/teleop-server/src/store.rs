@@ -527,7 +527,7 @@ impl Store {
                     )
                     .optional()?;
                 let (n, bytes) = last.map_or((0, 0), |(n, b)| (n as u64, b as u64));
-                let next = n + interval(self.snapshot_every, bytes);
+                let next = n.saturating_add(interval(self.snapshot_every, bytes));
                 self.next_snapshot.insert(id, next);
                 next
             }
@@ -591,8 +591,11 @@ impl Store {
             // A state that does not round-trip is tried again a setting's
             // worth of steps later, not at every step.
             let bytes = s.json().map_or(0, |j| j.len() as u64);
-            self.next_snapshot
-                .insert(id, s.steps() + interval(self.snapshot_every, bytes));
+            self.next_snapshot.insert(
+                id,
+                s.steps()
+                    .saturating_add(interval(self.snapshot_every, bytes)),
+            );
         }
         Ok(())
     }

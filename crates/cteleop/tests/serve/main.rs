@@ -1,5 +1,6 @@
 //! `cteleop serve` as its own process on loopback, one module per concern: a killed server
-//! resumes bit for bit (`crash`), hostile clients lose or forge nothing (`faults`). One test
+//! resumes bit for bit (`crash`), hostile clients lose or forge nothing (`faults`), the store
+//! keeps every bit within bounded resources (`store`). One test
 //! binary, so its tests run side by side.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
@@ -9,3 +10,4 @@ mod support;
 mod crash;
 mod faults;
 mod lab;
+mod store;
