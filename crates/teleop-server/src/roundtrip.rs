@@ -64,8 +64,16 @@ fn values(class: Class, rng: &mut Rng) -> [Vec<f64>; 4] {
                 // and so a `-0.0` lambda once they are the quantile.
                 let rare = |rng: &mut Rng| rng.unit() < 0.03;
                 let mean = if rare(rng) { -0.0 } else { 0.0 };
-                let truth = if rare(rng) { rng.pick(&[0.0, 1e-4]) } else { -0.0 };
-                let w = if rare(rng) { rng.pick(&[0.5, 0.0, -0.0]) } else { 1.0 };
+                let truth = if rare(rng) {
+                    rng.pick(&[0.0, 1e-4])
+                } else {
+                    -0.0
+                };
+                let w = if rare(rng) {
+                    rng.pick(&[0.5, 0.0, -0.0])
+                } else {
+                    1.0
+                };
                 (-w, mean, w, truth)
             }
             Class::Subnormal => {

@@ -33,7 +33,6 @@ use crate::protocol::{
 };
 use crate::query::{QueriesReply, StepOrigin};
 use crate::sessions::{Live, LiveSessions};
-use crate::snapshot::Snapshot;
 use crate::store::{Checkpointer, Durability, ModelHandle, Readers, Store};
 
 /// The server's state shared by every request.
@@ -328,40 +327,7 @@ impl App {
             .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
         let flagged = l.session.last_step().is_some_and(|r| r.flagged);
         let n = l.session.steps() - 1;
-        // Not acknowledged: return to the last committed state.
-        let undo = |l: &mut Live, store: &mut Store, e: Error| {
-            match store.resume(l.id, &l.model) {
-                Ok(s) => l.session = s,
-                Err(_) => l.broken = true,
-            }
-            ApiError::from(e).seq(req.seq)
-        };
-        let due = match lock(&self.store) {
-            Ok(mut store) => match store.snapshot_due(l.id, l.session.steps()) {
-                Ok(due) => due,
-                Err(e) => return Err(undo(l, &mut store, e)),
-            },
-            Err(e) => {
-                l.broken = true;
-                return Err(e.seq(req.seq));
-            }
-        };
-        // A snapshot's cost grows with the state (80 ms at 300 000 acqr
-        // steps): it is made here, under this session's lock only, with the
-        // runtime's other tasks handed to another thread meanwhile; the store's
-        // lock, which every session's commits share, is held only to write it.
-        let snapshot = due.then(|| off_runtime(|| Snapshot::of(&l.session)));
-        let mut store = match lock(&self.store) {
-            Ok(store) => store,
-            Err(e) => {
-                l.broken = true;
-                return Err(e.seq(req.seq));
-            }
-        };
-        if let Err(e) = store.commit_step_with(l.id, &l.session, &origin, snapshot.as_ref()) {
-            return Err(undo(l, &mut store, e));
-        }
-        drop(store);
+        l.commit(&self.store, &origin).map_err(|e| e.seq(req.seq))?;
         to_json(&StepReply::new(req.seq, n, &step, flagged))
     }
 
@@ -393,18 +359,6 @@ impl App {
     fn reader(&self) -> Result<Store> {
         self.readers.open()
     }
-}
-
-/// Runs `f`, which takes long, telling a multi-threaded tokio runtime to move
-/// this worker's other tasks (other sessions' messages) to another thread
-/// meanwhile.
-fn off_runtime<T>(f: impl FnOnce() -> T) -> T {
-    if let Ok(h) = tokio::runtime::Handle::try_current()
-        && h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread
-    {
-        return tokio::task::block_in_place(f);
-    }
-    f()
 }
 
 fn broken() -> ApiError {

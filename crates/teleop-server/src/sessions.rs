@@ -6,7 +6,11 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use crate::store::{ModelHandle, Session};
+use crate::error::Error;
+use crate::query::StepOrigin;
+use crate::server::{ApiError, lock};
+use crate::snapshot::Snapshot;
+use crate::store::{ModelHandle, Session, Store};
 
 /// One live session.
 pub(crate) struct Live {
@@ -17,6 +21,65 @@ pub(crate) struct Live {
     /// Memory ran ahead of the database (a commit failed and the resume
     /// after it too): refuse until reopened.
     pub broken: bool,
+}
+
+impl Live {
+    /// Commits the step this session's last feedback took, before it is
+    /// acknowledged; when the commit fails, returns the session to its last
+    /// committed step (or marks it broken when even that fails).
+    ///
+    /// A snapshot's cost grows with the state (80 ms at 300 000 acqr steps):
+    /// it is made here, under this session's lock only, with the runtime's
+    /// other tasks handed to another thread meanwhile; the store's lock,
+    /// which every session's commits share, is taken only to ask whether one
+    /// is due and to write the finished bytes (issue 27).
+    pub(crate) fn commit(
+        &mut self,
+        store: &Mutex<Store>,
+        origin: &StepOrigin,
+    ) -> Result<(), ApiError> {
+        let due = {
+            let mut s = self.store_or_broken(store)?;
+            match s.snapshot_due(self.id, self.session.steps()) {
+                Ok(due) => due,
+                Err(e) => return Err(self.undo(&mut s, e)),
+            }
+        };
+        let snapshot = due.then(|| off_runtime(|| Snapshot::of(&self.session)));
+        let mut s = self.store_or_broken(store)?;
+        match s.commit_step_with(self.id, &self.session, origin, snapshot.as_ref()) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.undo(&mut s, e)),
+        }
+    }
+
+    fn store_or_broken<'a>(
+        &mut self,
+        store: &'a Mutex<Store>,
+    ) -> Result<std::sync::MutexGuard<'a, Store>, ApiError> {
+        lock(store).inspect_err(|_| self.broken = true)
+    }
+
+    /// Not acknowledged: back to the last committed state.
+    fn undo(&mut self, store: &mut Store, e: Error) -> ApiError {
+        match store.resume(self.id, &self.model) {
+            Ok(s) => self.session = s,
+            Err(_) => self.broken = true,
+        }
+        ApiError::from(e)
+    }
+}
+
+/// Runs `f`, which takes long, telling a multi-threaded tokio runtime to move
+/// this worker's other tasks (other sessions' messages) to another thread
+/// meanwhile.
+fn off_runtime<T>(f: impl FnOnce() -> T) -> T {
+    if let Ok(h) = tokio::runtime::Handle::try_current()
+        && h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread
+    {
+        return tokio::task::block_in_place(f);
+    }
+    f()
 }
 
 struct Entry {
