@@ -9,6 +9,9 @@
 //! # the WAL under a sustained stream: 1 kHz for 10 minutes, WAL size sampled
 //! # every 5 ms (--max-wal-bytes N to change the cap; 0 turns the cap off):
 //! cargo run --release -p teleop-server --example loadgen -- --wal-minutes 10
+//! # another session's round trips while a 300 000-step acqr session's
+//! # snapshot is made (5 repetitions):
+//! cargo run --release -p teleop-server --example loadgen -- --snapshot-stall
 //! ```
 //!
 //! Starts an in-process server on an ephemeral loopback port with a fresh
@@ -344,11 +347,13 @@ fn wal_run(minutes: f64, max_wal_bytes: u64) {
         mib(db_bytes),
     );
     println!(
-        "round trip (µs): p50 {:.0}, p99 {:.0}, p99.9 {:.0}, max {:.0}; load average {}",
+        "round trip (µs): p50 {:.0}, p99 {:.0}, p99.9 {:.0}, max {:.0}; over 10 ms: {}, over 50 ms: {}; load average {}",
         pct(&rt, 50.0),
         pct(&rt, 99.0),
         pct(&rt, 99.9),
         rt.last().copied().unwrap_or(f64::NAN),
+        rt.iter().filter(|&&x| x > 10_000.0).count(),
+        rt.iter().filter(|&&x| x > 50_000.0).count(),
         loadavg()
     );
     if max_wal_bytes != 0 {
@@ -356,7 +361,130 @@ fn wal_run(minutes: f64, max_wal_bytes: u64) {
     }
 }
 
+/// `--snapshot-stall`: a 300 000-step acqr session (every score kept),
+/// logged without a snapshot, takes its first step in the server, which
+/// snapshots its whole state; meanwhile another session runs paced at
+/// 1 kHz. Five repetitions, each on a fresh copy of the database; prints the
+/// snapshot step's duration and the other session's round trips that
+/// overlapped it.
+fn snapshot_stall() {
+    const STEPS: u64 = 300_000;
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("controller.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
+        .unwrap()
+        .save(&model)
+        .unwrap();
+    let master = dir.path().join("master.db");
+    let big = {
+        let client = teleop_server::ModelHandle::client(teleop_model::PredictorDims {
+            state: 0,
+            input: 0,
+            action: 1,
+        })
+        .unwrap();
+        let mut store = teleop_server::Store::open(&master, Durability::Normal)
+            .unwrap()
+            .with_snapshot_every(u64::MAX);
+        let settings = teleop_session::SessionSettings::new().check().unwrap();
+        let (id, mut s) = store.open_session("big", &client, settings).unwrap();
+        for k in 0..STEPS {
+            let m = (k as f64 * 0.37).sin();
+            s.decide_with(&[], &[], &[m - 0.5], &[m], &[m + 0.5]).unwrap();
+            s.feedback(&[m + (k as f64 * 0.11).cos()]).unwrap();
+            store.commit_step(id, &s).unwrap();
+        }
+        id
+    };
+    let (mut overlapped, mut all, mut stalls) = (Vec::new(), Vec::new(), Vec::new());
+    for rep in 0..5 {
+        let db = dir.path().join(format!("run{rep}.db"));
+        std::fs::copy(&master, &db).unwrap();
+        let server = start(&db, Durability::Normal);
+        let a = server.addr;
+        let body = json!({"user": "big", "predictor": "client", "action_dim": 1}).to_string();
+        http(a, "POST", "/v1/sessions", &body);
+        let other = open(a, &format!("other-{rep}"), &model);
+        let connect = |id: i64| {
+            let tcp = TcpStream::connect(a).unwrap();
+            tcp.set_nodelay(true).unwrap();
+            tungstenite::client(format!("ws://{a}/v1/sessions/{id}/stream"), tcp)
+                .map_err(|e| e.to_string())
+                .unwrap()
+                .0
+        };
+        let mut w = connect(other);
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let begin = Instant::now();
+        let streamer = std::thread::spawn(move || {
+            let mut times = Vec::new();
+            let mut k = 0u64;
+            while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                let (s, u, act) = sample(k);
+                let t0 = begin.elapsed();
+                w.send(Message::text(json!({"type": "decide", "state": s, "input": u}).to_string()))
+                    .unwrap();
+                recv(&mut w).unwrap();
+                w.send(Message::text(json!({"type": "feedback", "t": k, "action": act}).to_string()))
+                    .unwrap();
+                let r = recv(&mut w).unwrap();
+                assert_eq!(r["type"], "step", "{r}");
+                times.push((t0, begin.elapsed() - t0));
+                k += 1;
+                if let Some(wait) = Duration::from_millis(k).checked_sub(begin.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            times
+        });
+        std::thread::sleep(Duration::from_millis(500));
+        let mut b = connect(big);
+        let decide = json!({"type": "decide", "lower": [-0.5], "mean": [0.0], "upper": [0.5]});
+        b.send(Message::text(decide.to_string())).unwrap();
+        recv(&mut b).unwrap();
+        let from = begin.elapsed();
+        b.send(Message::text(json!({"type": "feedback", "action": [0.1]}).to_string()))
+            .unwrap();
+        let r = recv(&mut b).unwrap();
+        let to = begin.elapsed();
+        assert_eq!(r["type"], "step", "{r}");
+        std::thread::sleep(Duration::from_millis(500));
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let times = streamer.join().unwrap();
+        stalls.push((to - from).as_secs_f64() * 1e3);
+        for (t0, d) in times {
+            let us = d.as_secs_f64() * 1e6;
+            if t0 + d > from && t0 < to {
+                overlapped.push(us);
+            }
+            all.push(us);
+        }
+    }
+    overlapped.sort_by(f64::total_cmp);
+    all.sort_by(f64::total_cmp);
+    println!(
+        "snapshot of a {STEPS}-step acqr session: the step took {} ms (5 runs)",
+        stalls.iter().map(|x| format!("{x:.1}")).collect::<Vec<_>>().join(", ")
+    );
+    println!(
+        "another session at 1 kHz, its {} round trips during those snapshot steps (µs): p50 {:.0}, p99 {:.0}, max {:.0}; all {} round trips of the runs: p50 {:.0}, p99 {:.0}, max {:.0}; load average {}",
+        overlapped.len(),
+        pct(&overlapped, 50.0),
+        pct(&overlapped, 99.0),
+        overlapped.last().copied().unwrap_or(f64::NAN),
+        all.len(),
+        pct(&all, 50.0),
+        pct(&all, 99.0),
+        all.last().copied().unwrap_or(f64::NAN),
+        loadavg()
+    );
+}
+
 fn main() {
+    if std::env::args().any(|a| a == "--snapshot-stall") {
+        return snapshot_stall();
+    }
     if let Some(minutes) = arg("--wal-minutes") {
         let cap = arg("--max-wal-bytes")
             .map_or(teleop_server::DEFAULT_MAX_WAL_BYTES, |c| c.parse().unwrap());

@@ -7,12 +7,15 @@
 //!   unique on `(user, model)`: one session per user and controller.
 //! - `steps(session, n, state, input, lower, mean, upper, truth, err, alpha,
 //!   lambda, uncertainty, flagged, source)`: one row per acknowledged
-//!   feedback. Vectors are little-endian `f64` blobs; `alpha`, `lambda` and
+//!   feedback; `source` is where the intended action came from
+//!   ([`crate::query::IntentSource`], `NULL` when the client did not say).
+//!   Vectors are little-endian `f64` blobs; `alpha`, `lambda` and
 //!   `uncertainty` are declared without a type, so that SQLite keeps each
 //!   REAL exactly as it was given (see [`SCHEMA`]).
 //! - `queries(session, n, answer, seconds)`: the ask-for-help query answered
-//!   at step `n` (`seconds` without a type too).
-//! - `snapshots(session, n, state)`: the calibrator's serde state (JSON).
+//!   at step `n` ([`crate::query`]; `seconds` without a type too).
+//! - `snapshots(session, n, state)`: the calibrator's serde state (JSON)
+//!   after `n` steps, rewritten as [`crate::snapshot`] spaces them.
 //!
 //! Version 3 declared the reals `REAL`, version 2 had no `steps.source` and
 //! no `queries`; both are migrated on open, in one transaction. A file is

@@ -128,10 +128,11 @@ fn same(a: f64, b: f64) -> bool {
     a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
 }
 
-/// Whether a logged real is `x`, bit for bit. `NULL` is a NaN. An INTEGER is
-/// what a file of schema 3 or older held where its REAL column stored an
-/// integral value; the migration left only its zeros so, whose sign SQLite
-/// had dropped: either zero matches one ([`crate::schema`]).
+/// Whether a logged real is `x`, bit for bit. `NULL` is a NaN. An INTEGER
+/// comes from a file of schema 3 or older, whose REAL columns stored an
+/// integral value as an integer: the migration kept that only for its zeros,
+/// whose sign SQLite had dropped, so either zero matches one
+/// ([`crate::schema`]).
 fn logged_is(v: ValueRef<'_>, x: f64) -> bool {
     match v {
         ValueRef::Null => x.is_nan(),

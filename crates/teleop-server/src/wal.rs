@@ -7,8 +7,8 @@
 //! checkpoint thread watches the file: once it passes half the cap, a
 //! TRUNCATE checkpoint copies the rest back and empties it. That checkpoint
 //! holds the write lock while it runs (a commit waits through its busy
-//! timeout meanwhile); as the passive checkpoints between have already
-//! copied most frames, it is short. `journal_size_limit` also cuts the file
+//! timeout meanwhile); a passive checkpoint just before it copies nearly
+//! every frame, so it is short. `journal_size_limit` also cuts the file
 //! down whenever SQLite rewinds it by itself.
 
 use std::path::{Path, PathBuf};
@@ -92,6 +92,10 @@ pub(crate) fn start(
                 let size = std::fs::metadata(&wal).map_or(0, |m| m.len());
                 // Busy or failed checkpoints are retried at the next tick.
                 if size >= threshold {
+                    // The passive pass copies (and fsyncs) nearly everything
+                    // without blocking the writer; the TRUNCATE one, which
+                    // blocks it, is then left only what came in meanwhile.
+                    let _ = conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()));
                     let _ = conn.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
                     waited = Duration::ZERO;
                 } else if waited >= every {
