@@ -6,6 +6,12 @@
 //! cargo run --release -p teleop-server --example loadgen -- --quick # ~5 s
 //! # write (or replace) the "Live server (issue 8)" section of BENCHMARKS.md:
 //! cargo run --release -p teleop-server --example loadgen -- --write BENCHMARKS.md
+//! # the WAL under a sustained stream: 1 kHz for 10 minutes, WAL size sampled
+//! # every 5 ms (--max-wal-bytes N to change the cap; 0 turns the cap off):
+//! cargo run --release -p teleop-server --example loadgen -- --wal-minutes 10
+//! # another session's round trips while a 300 000-step acqr session's
+//! # snapshot is made (5 repetitions):
+//! cargo run --release -p teleop-server --example loadgen -- --snapshot-stall
 //! ```
 //!
 //! Starts an in-process server on an ephemeral loopback port with a fresh
@@ -48,6 +54,10 @@ mod support;
 use support::{InProcess, in_process, recv, sample};
 
 fn start(db: &Path, durability: Durability) -> InProcess {
+    start_with(db, durability, teleop_server::DEFAULT_MAX_WAL_BYTES)
+}
+
+fn start_with(db: &Path, durability: Durability, max_wal_bytes: u64) -> InProcess {
     in_process(ServeConfig {
         db: db.to_path_buf(),
         // The controller sits beside the database.
@@ -55,6 +65,7 @@ fn start(db: &Path, durability: Durability) -> InProcess {
         durability,
         max_messages_per_second: 1e9,
         message_burst: 1e6,
+        max_wal_bytes,
         ..ServeConfig::default()
     })
 }
@@ -75,6 +86,16 @@ fn open(addr: SocketAddr, user: &str, model: &Path) -> i64 {
 }
 
 fn drive(addr: SocketAddr, id: i64, steps: u64, rate: Option<f64>) -> Vec<(f64, f64)> {
+    drive_for(addr, id, steps, rate, MAX_SCENARIO)
+}
+
+fn drive_for(
+    addr: SocketAddr,
+    id: i64,
+    steps: u64,
+    rate: Option<f64>,
+    max: Duration,
+) -> Vec<(f64, f64)> {
     let tcp = TcpStream::connect(addr).unwrap();
     tcp.set_nodelay(true).unwrap();
     tcp.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
@@ -103,7 +124,7 @@ fn drive(addr: SocketAddr, id: i64, steps: u64, rate: Option<f64>) -> Vec<(f64, 
                 std::thread::sleep(due - now);
             }
         }
-        if begin.elapsed() > MAX_SCENARIO {
+        if begin.elapsed() > max {
             break;
         }
         let t0 = Instant::now();
@@ -248,7 +269,227 @@ fn scenario_during_export(addr: SocketAddr, model: &Path, long: i64, steps: u64)
     row
 }
 
+/// The value after `--name` on the command line.
+fn arg(name: &str) -> Option<String> {
+    let mut args = std::env::args().skip_while(|a| a != name);
+    args.next()?;
+    args.next()
+}
+
+/// One session paced at 1 kHz for `minutes`, the WAL's size sampled every
+/// 5 ms: its peak (overall and per minute) against the cap, and the round
+/// trips' percentiles.
+fn wal_run(minutes: f64, max_wal_bytes: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("controller.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
+        .unwrap()
+        .save(&model)
+        .unwrap();
+    let db = dir.path().join("wal.db");
+    // 0: no cap (what the server did before issue 27), as the largest cap.
+    let cap = if max_wal_bytes == 0 {
+        u64::MAX
+    } else {
+        max_wal_bytes
+    };
+    let server = start_with(&db, Durability::Normal, cap);
+    let id = open(server.addr, "wal", &model);
+    let wal = dir.path().join("wal.db-wal");
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    let sampler = std::thread::spawn(move || {
+        let begin = Instant::now();
+        let mut per_minute: Vec<u64> = Vec::new();
+        while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+            let size = std::fs::metadata(&wal).map_or(0, |m| m.len());
+            let minute = (begin.elapsed().as_secs() / 60) as usize;
+            if per_minute.len() <= minute {
+                per_minute.resize(minute + 1, 0);
+            }
+            per_minute[minute] = per_minute[minute].max(size);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        per_minute
+    });
+    let secs = minutes * 60.0;
+    let t0 = Instant::now();
+    let lat = drive_for(
+        server.addr,
+        id,
+        (secs * 1000.0) as u64,
+        Some(1000.0),
+        Duration::from_secs_f64(secs + 5.0),
+    );
+    let elapsed = t0.elapsed().as_secs_f64();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let per_minute = sampler.join().unwrap();
+    let db_bytes = std::fs::metadata(&db).map_or(0, |m| m.len());
+    drop(server);
+    let mut rt: Vec<f64> = lat.iter().map(|x| x.0).collect();
+    rt.sort_by(f64::total_cmp);
+    let mib = |b: u64| b as f64 / (1 << 20) as f64;
+    let peak = per_minute.iter().copied().max().unwrap_or(0);
+    println!(
+        "WAL at 1 kHz: {} round trips in {elapsed:.0} s, cap {}; WAL peak {:.2} MiB (per minute: {}); database {:.1} MiB",
+        rt.len(),
+        if max_wal_bytes == 0 {
+            "none".to_string()
+        } else {
+            format!("{:.0} MiB", mib(max_wal_bytes))
+        },
+        mib(peak),
+        per_minute
+            .iter()
+            .map(|b| format!("{:.1}", mib(*b)))
+            .collect::<Vec<_>>()
+            .join(" "),
+        mib(db_bytes),
+    );
+    println!(
+        "round trip (µs): p50 {:.0}, p99 {:.0}, p99.9 {:.0}, max {:.0}; over 10 ms: {}, over 50 ms: {}; load average {}",
+        pct(&rt, 50.0),
+        pct(&rt, 99.0),
+        pct(&rt, 99.9),
+        rt.last().copied().unwrap_or(f64::NAN),
+        rt.iter().filter(|&&x| x > 10_000.0).count(),
+        rt.iter().filter(|&&x| x > 50_000.0).count(),
+        loadavg()
+    );
+    if max_wal_bytes != 0 {
+        assert!(peak <= max_wal_bytes, "the WAL passed its cap");
+    }
+}
+
+/// `--snapshot-stall`: a 300 000-step acqr session (every score kept),
+/// logged without a snapshot, takes its first step in the server, which
+/// snapshots its whole state; meanwhile another session runs paced at
+/// 1 kHz. Five repetitions, each on a fresh copy of the database; prints the
+/// snapshot step's duration and the other session's round trips that
+/// overlapped it.
+fn snapshot_stall() {
+    const STEPS: u64 = 300_000;
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("controller.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
+        .unwrap()
+        .save(&model)
+        .unwrap();
+    let master = dir.path().join("master.db");
+    let big = {
+        let client = teleop_server::ModelHandle::client(teleop_model::PredictorDims {
+            state: 0,
+            input: 0,
+            action: 1,
+        })
+        .unwrap();
+        let mut store = teleop_server::Store::open(&master, Durability::Normal)
+            .unwrap()
+            .with_snapshot_every(u64::MAX);
+        let settings = teleop_session::SessionSettings::new().check().unwrap();
+        let (id, mut s) = store.open_session("big", &client, settings).unwrap();
+        for k in 0..STEPS {
+            let m = (k as f64 * 0.37).sin();
+            s.decide_with(&[], &[], &[m - 0.5], &[m], &[m + 0.5]).unwrap();
+            s.feedback(&[m + (k as f64 * 0.11).cos()]).unwrap();
+            store.commit_step(id, &s).unwrap();
+        }
+        id
+    };
+    let (mut overlapped, mut all, mut stalls) = (Vec::new(), Vec::new(), Vec::new());
+    for rep in 0..5 {
+        let db = dir.path().join(format!("run{rep}.db"));
+        std::fs::copy(&master, &db).unwrap();
+        let server = start(&db, Durability::Normal);
+        let a = server.addr;
+        let body = json!({"user": "big", "predictor": "client", "action_dim": 1}).to_string();
+        http(a, "POST", "/v1/sessions", &body);
+        let other = open(a, &format!("other-{rep}"), &model);
+        let connect = |id: i64| {
+            let tcp = TcpStream::connect(a).unwrap();
+            tcp.set_nodelay(true).unwrap();
+            tungstenite::client(format!("ws://{a}/v1/sessions/{id}/stream"), tcp)
+                .map_err(|e| e.to_string())
+                .unwrap()
+                .0
+        };
+        let mut w = connect(other);
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let begin = Instant::now();
+        let streamer = std::thread::spawn(move || {
+            let mut times = Vec::new();
+            let mut k = 0u64;
+            while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                let (s, u, act) = sample(k);
+                let t0 = begin.elapsed();
+                w.send(Message::text(json!({"type": "decide", "state": s, "input": u}).to_string()))
+                    .unwrap();
+                recv(&mut w).unwrap();
+                w.send(Message::text(json!({"type": "feedback", "t": k, "action": act}).to_string()))
+                    .unwrap();
+                let r = recv(&mut w).unwrap();
+                assert_eq!(r["type"], "step", "{r}");
+                times.push((t0, begin.elapsed() - t0));
+                k += 1;
+                if let Some(wait) = Duration::from_millis(k).checked_sub(begin.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            times
+        });
+        std::thread::sleep(Duration::from_millis(500));
+        let mut b = connect(big);
+        let decide = json!({"type": "decide", "lower": [-0.5], "mean": [0.0], "upper": [0.5]});
+        b.send(Message::text(decide.to_string())).unwrap();
+        recv(&mut b).unwrap();
+        let from = begin.elapsed();
+        b.send(Message::text(json!({"type": "feedback", "action": [0.1]}).to_string()))
+            .unwrap();
+        let r = recv(&mut b).unwrap();
+        let to = begin.elapsed();
+        assert_eq!(r["type"], "step", "{r}");
+        std::thread::sleep(Duration::from_millis(500));
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let times = streamer.join().unwrap();
+        stalls.push((to - from).as_secs_f64() * 1e3);
+        for (t0, d) in times {
+            let us = d.as_secs_f64() * 1e6;
+            if t0 + d > from && t0 < to {
+                overlapped.push(us);
+            }
+            all.push(us);
+        }
+    }
+    overlapped.sort_by(f64::total_cmp);
+    all.sort_by(f64::total_cmp);
+    println!(
+        "snapshot of a {STEPS}-step acqr session: the step took {} ms (5 runs)",
+        stalls.iter().map(|x| format!("{x:.1}")).collect::<Vec<_>>().join(", ")
+    );
+    println!(
+        "another session at 1 kHz, its {} round trips during those snapshot steps (µs): p50 {:.0}, p99 {:.0}, max {:.0}; all {} round trips of the runs: p50 {:.0}, p99 {:.0}, max {:.0}; load average {}",
+        overlapped.len(),
+        pct(&overlapped, 50.0),
+        pct(&overlapped, 99.0),
+        overlapped.last().copied().unwrap_or(f64::NAN),
+        all.len(),
+        pct(&all, 50.0),
+        pct(&all, 99.0),
+        all.last().copied().unwrap_or(f64::NAN),
+        loadavg()
+    );
+}
+
 fn main() {
+    if std::env::args().any(|a| a == "--snapshot-stall") {
+        return snapshot_stall();
+    }
+    if let Some(minutes) = arg("--wal-minutes") {
+        let cap = arg("--max-wal-bytes")
+            .map_or(teleop_server::DEFAULT_MAX_WAL_BYTES, |c| c.parse().unwrap());
+        return wal_run(minutes.parse().unwrap(), cap);
+    }
     let quick = std::env::args().any(|a| a == "--quick");
     // Only scenario 1 (e.g. to try it under a real-time scheduler).
     let paced_only = std::env::args().any(|a| a == "--paced-only");

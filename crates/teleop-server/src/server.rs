@@ -33,12 +33,14 @@ use crate::protocol::{
 };
 use crate::query::{QueriesReply, StepOrigin};
 use crate::sessions::{Live, LiveSessions};
-use crate::store::{Checkpointer, Durability, ModelHandle, Store};
+use crate::store::{Checkpointer, Durability, ModelHandle, Readers, Store};
 
 /// The server's state shared by every request.
 pub(crate) struct App {
     pub(crate) config: ServeConfig,
     pub(crate) store: Mutex<Store>,
+    /// Read-only connections for long reads, holding the writer's file lock.
+    readers: Readers,
     sessions: Mutex<LiveSessions>,
     pub(crate) models: Folders,
     /// One permit per open WebSocket (HTTP connections are capped by the
@@ -134,6 +136,7 @@ impl App {
             sessions: Mutex::new(LiveSessions::new(config.max_sessions)),
             models: Folders::new("model", &config.models),
             websockets: Arc::new(Semaphore::new(config.max_connections)),
+            readers: store.readers(),
             store: Mutex::new(store),
             config,
         }
@@ -324,22 +327,7 @@ impl App {
             .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
         let flagged = l.session.last_step().is_some_and(|r| r.flagged);
         let n = l.session.steps() - 1;
-        let mut store = match lock(&self.store) {
-            Ok(store) => store,
-            Err(e) => {
-                l.broken = true;
-                return Err(e.seq(req.seq));
-            }
-        };
-        if let Err(e) = store.commit_step_from(l.id, &l.session, &origin) {
-            // Not acknowledged: return to the last committed state.
-            match store.resume(l.id, &l.model) {
-                Ok(s) => l.session = s,
-                Err(_) => l.broken = true,
-            }
-            return Err(ApiError::from(e).seq(req.seq));
-        }
-        drop(store);
+        l.commit(&self.store, &origin).map_err(|e| e.seq(req.seq))?;
         to_json(&StepReply::new(req.seq, n, &step, flagged))
     }
 
@@ -369,7 +357,7 @@ impl App {
 
     /// A read-only store on its own connection, for long reads.
     fn reader(&self) -> Result<Store> {
-        Store::open_reader(&self.config.db)
+        self.readers.open()
     }
 }
 
@@ -723,7 +711,8 @@ impl Server {
         let config = config.config().clone();
         let mut store =
             Store::open(&config.db, config.durability)?.with_snapshot_every(config.snapshot_every);
-        let checkpointer = store.checkpointer(std::time::Duration::from_millis(500))?;
+        let checkpointer =
+            store.checkpointer(std::time::Duration::from_millis(500), config.max_wal_bytes)?;
         let io = |source| Error::Io {
             path: PathBuf::from(config.addr.to_string()),
             source,
