@@ -127,6 +127,14 @@ pub enum Error {
         /// The value.
         value: f64,
     },
+    /// A row could not be written ([`crate::TransitionsWriter`]).
+    #[error("row {row}: could not write: {source}")]
+    Write {
+        /// 0-based row index.
+        row: usize,
+        /// The underlying error.
+        source: std::io::Error,
+    },
     /// A filter or a request selected no rows.
     #[error("{path}: no rows where `{column}` = `{value}`")]
     NoMatchingRows {

@@ -1,7 +1,8 @@
 //! What labelling cost a person: the label page's per-query timings.
 //!
 //! The web UI's label mode writes, beside each labelled transitions CSV, a
-//! `<person>-<stamp>-cost.csv` with one row per query: `person, query, group,
+//! `<person>-<stamp>-cost.csv` (`<person>-<stamp>-<n>-cost.csv` when several saves of a
+//! person fall in one millisecond) with one row per query: `person, query, group,
 //! traj, t, seconds` (seconds from showing the motion to the click). The
 //! paper's Table VI ("Labeling Cost") is the mean of those seconds per
 //! person; [`read_query_costs`] reads every such file of a folder and
@@ -73,10 +74,8 @@ pub fn is_cost_file(name: &str) -> bool {
         })
 }
 
-/// Every query of every `<person>-<stamp>-cost.csv` file directly in `dir`,
-/// files in name order. A missing folder is an error (a mistyped folder must not read as
-/// "no labels"); a folder without cost files gives none.
-pub fn read_query_costs(dir: &Path) -> Result<Vec<QueryCost>> {
+/// The `<person>-<stamp>-cost.csv` files directly in `dir`, in name order.
+fn cost_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let io = |source| Error::Io {
         path: dir.to_path_buf(),
         source,
@@ -92,15 +91,40 @@ pub fn read_query_costs(dir: &Path) -> Result<Vec<QueryCost>> {
         })
         .collect();
     files.sort();
+    Ok(files)
+}
+
+/// Every query of every `<person>-<stamp>-cost.csv` file directly in `dir`,
+/// files in name order. A missing folder is an error (a mistyped folder must not read as
+/// "no labels"); a folder without cost files gives none.
+pub fn read_query_costs(dir: &Path) -> Result<Vec<QueryCost>> {
     let mut out = Vec::new();
-    for f in &files {
-        out.extend(read_cost_file(f)?);
+    for f in &cost_files(dir)? {
+        visit_cost_file(f, |c| out.push(c))?;
     }
     Ok(out)
 }
 
+/// [`cost_per_person`] of [`read_query_costs`], reading one row at a time: it holds one
+/// number per query (for the median), not the queries, so a large labels folder can be
+/// summarised on every save.
+pub fn read_cost_per_person(dir: &Path) -> Result<Vec<PersonCost>> {
+    let mut tally = Tally::default();
+    for f in &cost_files(dir)? {
+        visit_cost_file(f, |c| tally.add(c.person, c.seconds))?;
+    }
+    Ok(tally.finish())
+}
+
 /// The queries of one cost file.
 pub fn read_cost_file(path: &Path) -> Result<Vec<QueryCost>> {
+    let mut out = Vec::new();
+    visit_cost_file(path, |c| out.push(c))?;
+    Ok(out)
+}
+
+/// Calls `each` with every query of one cost file, in order, one row at a time.
+fn visit_cost_file(path: &Path, mut each: impl FnMut(QueryCost)) -> Result<()> {
     let file = std::fs::File::open(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
@@ -139,7 +163,6 @@ pub fn read_cost_file(path: &Path) -> Result<Vec<QueryCost>> {
                 column: (*name).to_string(),
             })?;
     }
-    let mut out = Vec::new();
     for (i, record) in reader.records().enumerate() {
         let row = i + 1;
         let record = record.map_err(|e| csv_err(row, e))?;
@@ -171,7 +194,7 @@ pub fn read_cost_file(path: &Path) -> Result<Vec<QueryCost>> {
         if cell(0).is_empty() {
             return Err(bad(0, "empty"));
         }
-        out.push(QueryCost {
+        each(QueryCost {
             person: cell(0).to_string(),
             query: whole(1)?,
             group: cell(2).to_string(),
@@ -180,39 +203,59 @@ pub fn read_cost_file(path: &Path) -> Result<Vec<QueryCost>> {
             seconds,
         });
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Per person, in order of first appearance: queries, seconds, mean and
 /// median seconds per query.
 pub fn cost_per_person(costs: &[QueryCost]) -> Vec<PersonCost> {
-    let mut people: Vec<(String, Vec<f64>)> = Vec::new();
+    let mut tally = Tally::default();
     for c in costs {
-        match people.iter_mut().find(|p| p.0 == c.person) {
-            Some(p) => p.1.push(c.seconds),
-            None => people.push((c.person.clone(), vec![c.seconds])),
+        tally.add(c.person.clone(), c.seconds);
+    }
+    tally.finish()
+}
+
+/// Seconds per person, people in order of first appearance.
+#[derive(Default)]
+struct Tally {
+    index: std::collections::HashMap<String, usize>,
+    people: Vec<(String, Vec<f64>)>,
+}
+
+impl Tally {
+    fn add(&mut self, person: String, seconds: f64) {
+        match self.index.get(&person) {
+            Some(&k) => self.people[k].1.push(seconds),
+            None => {
+                self.index.insert(person.clone(), self.people.len());
+                self.people.push((person, vec![seconds]));
+            }
         }
     }
-    people
-        .into_iter()
-        .map(|(person, mut s)| {
-            s.sort_by(f64::total_cmp);
-            let n = s.len();
-            let total: f64 = s.iter().sum();
-            let median = if n % 2 == 1 {
-                s[n / 2]
-            } else {
-                (s[n / 2 - 1] + s[n / 2]) / 2.0
-            };
-            PersonCost {
-                person,
-                queries: n as u64,
-                seconds: total,
-                seconds_per_query: total / n as f64,
-                median_seconds: median,
-            }
-        })
-        .collect()
+
+    fn finish(self) -> Vec<PersonCost> {
+        self.people
+            .into_iter()
+            .map(|(person, mut s)| {
+                s.sort_by(f64::total_cmp);
+                let n = s.len();
+                let total: f64 = s.iter().sum();
+                let median = if n % 2 == 1 {
+                    s[n / 2]
+                } else {
+                    (s[n / 2 - 1] + s[n / 2]) / 2.0
+                };
+                PersonCost {
+                    person,
+                    queries: n as u64,
+                    seconds: total,
+                    seconds_per_query: total / n as f64,
+                    median_seconds: median,
+                }
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -249,9 +292,14 @@ mod tests {
         );
         assert!(is_cost_file("h2-1-cost.csv") && !is_cost_file("labeling-cost.csv"));
         assert!(!is_cost_file("-1-cost.csv") && !is_cost_file("h2--cost.csv"));
+        assert!(
+            is_cost_file("h2-1700000000000-2-cost.csv"),
+            "a second save that millisecond"
+        );
         let costs = read_query_costs(d.path()).unwrap();
         assert_eq!(costs.len(), 4);
         let people = cost_per_person(&costs);
+        assert_eq!(read_cost_per_person(d.path()).unwrap(), people);
         assert_eq!(people.len(), 2);
         assert_eq!((people[0].person.as_str(), people[0].queries), ("h2", 1));
         assert_eq!(people[1].seconds_per_query, 5.0);

@@ -1,7 +1,7 @@
 //! [`TransitionsBuilder`]: a table assembled row by row, every row checked.
 
-use super::table::{Dims, Transitions};
-use crate::error::{Error, Result};
+use super::table::{Dims, Transitions, check_row};
+use crate::error::Result;
 
 /// Builds a [`Transitions`] table row by row, checking every row.
 #[derive(Debug, Clone)]
@@ -43,39 +43,13 @@ impl TransitionsBuilder {
         next_state: &[f64],
     ) -> Result<()> {
         let row = self.table.len();
-        let d = self.table.dims;
-        let k = self.table.id_columns.len();
-        let check = |what: &'static str, v: &[f64], expected: usize| -> Result<()> {
-            if v.len() != expected {
-                return Err(Error::DimensionMismatch {
-                    row,
-                    what,
-                    expected,
-                    got: v.len(),
-                });
-            }
-            if let Some((index, value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-                return Err(Error::NonFinite {
-                    row,
-                    what,
-                    index,
-                    value: *value,
-                });
-            }
-            Ok(())
-        };
-        if ids.len() != k {
-            return Err(Error::DimensionMismatch {
-                row,
-                what: "ids",
-                expected: k,
-                got: ids.len(),
-            });
-        }
-        check("state", state, d.state)?;
-        check("input", input, d.input)?;
-        check("action", action, d.action)?;
-        check("next_state", next_state, d.next_state)?;
+        check_row(
+            row,
+            self.table.id_columns.len(),
+            self.table.dims,
+            ids.len(),
+            [state, input, action, next_state],
+        )?;
         self.table
             .push_unchecked(ids, t, state, input, action, next_state);
         Ok(())
@@ -106,6 +80,7 @@ impl TransitionsBuilder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::Error;
 
     #[test]
     fn builder_rejects_bad_rows() {

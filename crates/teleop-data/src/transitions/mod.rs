@@ -1,9 +1,9 @@
 //! The transitions table: one row per control step.
 //!
-//! One file per concept: `table` (the [`Transitions`] type, its [`Dims`] and accessors),
-//! `read` (parsing and checking a CSV), `write` (writing one, atomically via
-//! [`write_atomic`]) and `builder` ([`TransitionsBuilder`]). The reader, writer and builder
-//! each depend on the table only.
+//! One file per concept: `table` (the [`Transitions`] type, its [`Dims`] and accessors, and
+//! the check every row passes), `read` (parsing and checking a CSV), `write` (writing one,
+//! row by row with [`TransitionsWriter`], atomically via [`write_atomic`]) and `builder`
+//! ([`TransitionsBuilder`]). The reader, writer and builder each depend on the table only.
 
 mod builder;
 mod read;
@@ -12,7 +12,7 @@ mod write;
 
 pub use builder::TransitionsBuilder;
 pub use table::{Dims, ID_COLUMNS, Transitions};
-pub use write::write_atomic;
+pub use write::{TransitionsWriter, write_atomic};
 
 /// Test fixtures shared by the files of this module.
 #[cfg(test)]

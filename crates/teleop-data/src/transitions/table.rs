@@ -25,6 +25,50 @@ pub struct Dims {
     pub next_state: usize,
 }
 
+/// Checks one row of a table with `id_columns` id columns and widths `dims`: `ids` id
+/// cells, and the state, input, action and next state with their declared widths and
+/// finite values. `row` (0-based) names the row in the error. The builder and
+/// the writer ([`super::TransitionsWriter`]) share it, so a row one takes the other takes.
+pub(super) fn check_row(
+    row: usize,
+    id_columns: usize,
+    dims: Dims,
+    ids: usize,
+    [state, input, action, next_state]: [&[f64]; 4],
+) -> Result<()> {
+    let check = |what: &'static str, v: &[f64], expected: usize| -> Result<()> {
+        if v.len() != expected {
+            return Err(Error::DimensionMismatch {
+                row,
+                what,
+                expected,
+                got: v.len(),
+            });
+        }
+        if let Some((index, value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+            return Err(Error::NonFinite {
+                row,
+                what,
+                index,
+                value: *value,
+            });
+        }
+        Ok(())
+    };
+    if ids != id_columns {
+        return Err(Error::DimensionMismatch {
+            row,
+            what: "ids",
+            expected: id_columns,
+            got: ids,
+        });
+    }
+    check("state", state, dims.state)?;
+    check("input", input, dims.input)?;
+    check("action", action, dims.action)?;
+    check("next_state", next_state, dims.next_state)
+}
+
 /// A table of transitions `(s_t, u_t, a_t, s_{t+1})` in the project's CSV schema.
 ///
 /// Columns: optional id columns (see [`ID_COLUMNS`]), optional `t`, then
