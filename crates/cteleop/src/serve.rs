@@ -60,6 +60,10 @@ pub(crate) struct ServeArgs {
     /// Folder the web UI's label mode writes labelled CSVs and costs to.
     #[arg(long, value_name = "DIR", default_value = "labels")]
     labels: PathBuf,
+    /// Bytes the files in the labels folder may take: a label save that would go over is
+    /// refused and writes nothing (default 1 GiB).
+    #[arg(long, value_name = "BYTES", default_value_t = teleop_server::DEFAULT_LABELS_QUOTA)]
+    labels_quota: u64,
     /// Serve the HTTP/WebSocket API only, without the web UI.
     #[arg(long)]
     no_ui: bool,
@@ -128,6 +132,7 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         models: or_default(&args.models, "out/models"),
         data: or_default(&args.data, "out"),
         labels: args.labels.clone(),
+        labels_quota: args.labels_quota,
         ui: !args.no_ui,
         durability: match args.durability {
             DurabilityArg::Normal => Durability::Normal,

@@ -6,6 +6,7 @@ use teleop_session::Error as SessionError;
 
 use crate::error::Error;
 use crate::files::FileProblem;
+use crate::labels::LabelProblem;
 use crate::protocol::ErrorReply;
 
 /// An error as the client sees it.
@@ -99,6 +100,12 @@ impl From<Error> for ApiError {
             Error::InvalidConfig { .. } => (S::BAD_REQUEST, "bad_request"),
             Error::InvalidRequest { .. } => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
             Error::TooManySessions { .. } => (S::SERVICE_UNAVAILABLE, "too_many_sessions"),
+            Error::InvalidLabels { problem } => match problem {
+                LabelProblem::TooLarge { .. } => (S::PAYLOAD_TOO_LARGE, "body_too_large"),
+                _ => (S::BAD_REQUEST, "invalid_labels"),
+            },
+            Error::LabelsQuota { .. } => (S::INSUFFICIENT_STORAGE, "labels_quota"),
+            Error::LabelsBusy { .. } => (S::SERVICE_UNAVAILABLE, "labels_busy"),
             _ => (S::INTERNAL_SERVER_ERROR, "internal"),
         };
         // Internal failures (the database, a snapshot) can name server-side

@@ -10,6 +10,9 @@ use crate::store::{DEFAULT_SNAPSHOT_EVERY, Durability};
 /// Environment variable read for the access token when no token is given.
 pub const TOKEN_ENV: &str = "CTELEOP_TOKEN";
 
+/// Default [`ServeConfig::labels_quota`]: 1 GiB, some 5 million labels of a 7-DoF arm.
+pub const DEFAULT_LABELS_QUOTA: u64 = 1 << 30;
+
 /// Shortest access token accepted, in bytes.
 pub const MIN_TOKEN_LEN: usize = 16;
 
@@ -41,6 +44,10 @@ pub struct ServeConfig {
     pub data: Vec<PathBuf>,
     /// Folder the label mode writes its CSVs and cost files to (default `labels`).
     pub labels: PathBuf,
+    /// Bytes the files directly in the labels folder may take (default 1 GiB): a label
+    /// save that would take them over it is refused (`labels_quota`) and writes nothing,
+    /// so labels cannot fill the disk the database lives on.
+    pub labels_quota: u64,
     /// Serve the web UI at `/` (default true).
     pub ui: bool,
     /// Commit durability (default [`Durability::Normal`]).
@@ -85,6 +92,7 @@ impl Default for ServeConfig {
             models: vec![PathBuf::from("out/models")],
             data: vec![PathBuf::from("out")],
             labels: PathBuf::from("labels"),
+            labels_quota: DEFAULT_LABELS_QUOTA,
             ui: true,
             durability: Durability::Normal,
             max_model_bytes: 64 << 20,
@@ -165,6 +173,11 @@ impl ServeConfig {
         ];
         if sizes.contains(&0) || self.max_model_bytes == 0 || self.max_data_bytes == 0 {
             return Err(invalid("size and count limits must be positive"));
+        }
+        if self.labels_quota == 0 {
+            return Err(invalid(
+                "the labels quota must be a positive number of bytes",
+            ));
         }
         if self.header_timeout.is_zero() || self.idle_timeout.is_zero() {
             return Err(invalid("timeouts must be positive"));
@@ -260,6 +273,10 @@ mod tests {
             },
             ServeConfig {
                 snapshot_every: 0,
+                ..d()
+            },
+            ServeConfig {
+                labels_quota: 0,
                 ..d()
             },
             ServeConfig {

@@ -169,6 +169,27 @@ pub enum Error {
         /// What is wrong, without the file's contents.
         reason: String,
     },
+    /// A label save was refused: the body is not a save the server takes (the problem
+    /// names what the client sent, never the server's files).
+    #[error("invalid labels: {problem}")]
+    InvalidLabels {
+        /// What is wrong with it.
+        problem: crate::labels::LabelProblem,
+    },
+    /// A label save would take the labels folder over its quota; nothing was written.
+    #[error(
+        "saving these labels would take the labels folder over its quota of {quota} bytes (--labels-quota); nothing was saved"
+    )]
+    LabelsQuota {
+        /// The quota, bytes.
+        quota: u64,
+    },
+    /// Another process sharing the labels folder held its lock for too long.
+    #[error("the labels folder stayed locked by another process for {seconds} s; try again")]
+    LabelsBusy {
+        /// How long the save waited.
+        seconds: u64,
+    },
     /// Every live session is in use and none can be evicted.
     #[error("too many live sessions ({max}) and all are in use; close one or raise --max-sessions")]
     TooManySessions {

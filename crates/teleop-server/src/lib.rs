@@ -43,6 +43,7 @@ mod config;
 mod error;
 mod files;
 mod guard;
+mod labels;
 mod listener;
 mod model;
 pub mod names;
@@ -57,9 +58,10 @@ mod stored;
 mod transactional;
 mod ui;
 
-pub use config::{MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
+pub use config::{DEFAULT_LABELS_QUOTA, MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
 pub use error::{Error, Result};
 pub use files::FileProblem;
+pub use labels::LabelProblem;
 pub use server::{Server, serve, serve_blocking};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,

@@ -7,7 +7,7 @@
 //! | `POST /v1/ui/fk` `{"joints":[7],"path":[[7]..],"links":bool}` | `{"links":[[x,y,z]; 9],"ee":[x,y,z],"path_ee":[..],"path_links":[..]}`: base, joint frames and end effector of the Gen3, and the end effector (with `links`, every link) of each path state |
 //! | `POST /v1/ui/intent` `{"joints":[7],"target":[x,y,z],"step":m}` | `{"action":[7]}`: the damped-least-squares joint step moving the end effector `step` metres straight towards `target` (orientation kept): the action a person heading for that target intends |
 //! | `GET /v1/ui/trajectory?path=FILE` | the transitions of a recording in the data folder: a CSV, or an `.npz`, `.mcap` or `.db3` through `teleop-import` (rows of `ids`, `t`, `state`, `input`, `action`, `next_state`) |
-//! | `POST /v1/ui/labels` | writes a labelled transitions CSV and its per-query cost file into the labels folder |
+//! | `POST /v1/ui/labels` | writes a labelled transitions CSV and its per-query cost file into the labels folder ([`crate::labels`]) |
 //! | `GET /v1/ui/labels/cost` | the labeling-cost table, one row per person |
 //!
 //! The page keeps the simulation; every step goes through the session API
@@ -16,7 +16,7 @@
 //! server's guard). Controllers are listed from the `--models` folders and
 //! recordings read from the `--data` folders only, as the session API does.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use teleop_model::Predictor;
 
@@ -28,7 +28,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
-use teleop_data::{Transitions, TransitionsBuilder};
+use teleop_data::Transitions;
 use teleop_sim::gridworld::{self, GridMap};
 use teleop_sim::{Gen3, HOME, cup, goal::Goal, joints_from_slice};
 
@@ -74,13 +74,13 @@ const ASSETS: [(&str, &str, &str); 7] = [
     ),
 ];
 
-/// Largest request body of the `/v1/ui` endpoints (a label page's save).
-const MAX_UI_BODY: usize = 16 * 1024 * 1024;
+/// Largest request body of the `/v1/ui` endpoints but the label save (which has its own
+/// limit, [`crate::labels::MAX_LABELS_BODY`]).
+const MAX_UI_BODY: usize = crate::labels::MAX_LABELS_BODY;
 
 struct UiState {
     models: Folders,
     data: Folders,
-    labels: PathBuf,
     max_model_bytes: u64,
     max_data_bytes: u64,
     max_data_rows: usize,
@@ -96,10 +96,6 @@ fn error(status: StatusCode, code: &'static str, message: impl Into<String>) -> 
 
 fn bad(message: impl Into<String>) -> Response {
     error(StatusCode::BAD_REQUEST, "bad_request", message)
-}
-
-fn from_error(e: &Error) -> Response {
-    error(StatusCode::BAD_REQUEST, "io", e.to_string())
 }
 
 fn asset(content_type: &'static str, body: &'static str) -> Response {
@@ -119,7 +115,6 @@ pub(crate) fn ui_router(config: &ServeConfig) -> Router {
     let state = Arc::new(UiState {
         models: Folders::new("model", &config.models),
         data: Folders::new("data", &config.data),
-        labels: config.labels.clone(),
         max_model_bytes: config.max_model_bytes,
         max_data_bytes: config.max_data_bytes,
         max_data_rows: config.max_data_rows,
@@ -130,10 +125,12 @@ pub(crate) fn ui_router(config: &ServeConfig) -> Router {
         .route("/v1/ui/fk", post(fk))
         .route("/v1/ui/intent", post(intent))
         .route("/v1/ui/trajectory", get(trajectory))
-        .route("/v1/ui/labels", post(save_labels))
-        .route("/v1/ui/labels/cost", get(label_cost))
         .layer(DefaultBodyLimit::max(MAX_UI_BODY))
-        .with_state(state);
+        .with_state(state)
+        .merge(crate::labels::router(crate::labels::LabelsFolder::new(
+            config.labels.clone(),
+            config.labels_quota,
+        )));
     let mut router = Router::new().route(
         "/",
         get(|| async { asset("text/html; charset=utf-8", INDEX_HTML) }),
@@ -465,199 +462,6 @@ async fn trajectory(State(s): State<Arc<UiState>>, Query(q): Query<TrajectoryQue
         .into_response())
 }
 
-/// One labelled query of the label page.
-#[derive(Debug, Deserialize)]
-struct Label {
-    #[serde(default)]
-    group: String,
-    #[serde(default)]
-    traj: String,
-    t: u64,
-    state: Vec<f64>,
-    /// The joystick position the person clicked.
-    input: Vec<f64>,
-    /// The recorded (intended) action.
-    action: Vec<f64>,
-    #[serde(default)]
-    next_state: Vec<f64>,
-    /// Seconds from showing the motion to the click.
-    seconds: f64,
-}
-
-#[derive(Debug, Deserialize)]
-struct LabelsRequest {
-    person: String,
-    #[serde(default)]
-    source: String,
-    labels: Vec<Label>,
-}
-
-/// Name of the labeling-cost summary in the labels folder.
-const COST_SUMMARY: &str = "labeling-cost.csv";
-
-/// Per person: queries and seconds, from the per-query cost files (the
-/// reader `cteleop reproduce --labels` uses for the paper's Table VI). An
-/// unreadable folder or file gives no rows: the table is informational, and
-/// the files themselves are the record.
-fn cost_table(dir: &Path) -> Vec<Value> {
-    let costs = match teleop_data::read_query_costs(dir) {
-        Ok(c) => c,
-        Err(_) => return Vec::new(),
-    };
-    teleop_data::cost_per_person(&costs)
-        .into_iter()
-        .map(|p| {
-            json!({"person": p.person, "queries": p.queries, "seconds": p.seconds,
-                   "seconds_per_query": p.seconds_per_query, "median_seconds": p.median_seconds})
-        })
-        .collect()
-}
-
-/// Printable text without control characters or surrounding spaces (written
-/// quoted where needed, so it reads back as it is).
-fn printable(s: &str, max: usize) -> bool {
-    s.len() <= max && !s.chars().any(char::is_control) && s.trim() == s
-}
-
-fn invalid(reason: &'static str) -> Error {
-    Error::InvalidConfig { reason }
-}
-
-fn write_labels(dir: &Path, req: &LabelsRequest) -> Result<Value> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| Error::Io { path, source }
-    };
-    let first = req.labels.first().ok_or(invalid("no labels to save"))?;
-    let (s, l, a, n) = (
-        first.state.len(),
-        first.input.len(),
-        first.action.len(),
-        first.next_state.len(),
-    );
-    if !printable(&req.source, 1024) {
-        return Err(invalid("source must be printable text"));
-    }
-    let mut b = TransitionsBuilder::new(&["user", "group", "traj"], s, l, a, n);
-    for x in &req.labels {
-        if !(printable(&x.group, 256) && printable(&x.traj, 256)) {
-            return Err(invalid(
-                "group and traj must be printable text of at most 256 bytes",
-            ));
-        }
-        b.push(
-            &[&req.person, &x.group, &x.traj],
-            x.t,
-            &x.state,
-            &x.input,
-            &x.action,
-            &x.next_state,
-        )
-        .map_err(|_| invalid("every label must have the widths of the first and finite values"))?;
-        if !(x.seconds.is_finite() && x.seconds >= 0.0) {
-            return Err(invalid("seconds must be finite and non-negative"));
-        }
-    }
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let stamp = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis());
-    let csv_path = dir.join(format!("{}-{stamp}.csv", req.person));
-    b.build()
-        .write_csv(&csv_path)
-        .map_err(|_| invalid("could not write the labels CSV"))?;
-    let cost = dir.join(format!(
-        "{}-{stamp}{}",
-        req.person,
-        teleop_data::COST_FILE_SUFFIX
-    ));
-    teleop_data::write_atomic(&cost, |w| {
-        let mut out = csv::Writer::from_writer(w);
-        out.write_record(teleop_data::COST_COLUMNS)?;
-        for (i, x) in req.labels.iter().enumerate() {
-            out.write_record([
-                req.person.clone(),
-                i.to_string(),
-                x.group.clone(),
-                x.traj.clone(),
-                x.t.to_string(),
-                x.seconds.to_string(),
-            ])?;
-        }
-        out.flush()
-    })
-    .map_err(io(&cost))?;
-    let total: f64 = req.labels.iter().map(|x| x.seconds).sum();
-    let queries = req.labels.len();
-    let summary = dir.join(COST_SUMMARY);
-    let new_file = !summary.exists();
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&summary)
-        .map_err(io(&summary))?;
-    let mut out = csv::Writer::from_writer(file);
-    let file_name = csv_path
-        .file_name()
-        .map_or_else(String::new, |f| f.to_string_lossy().into_owned());
-    (|| {
-        if new_file {
-            out.write_record([
-                "person",
-                "file",
-                "queries",
-                "seconds",
-                "seconds_per_query",
-                "source",
-            ])?;
-        }
-        out.write_record([
-            req.person.clone(),
-            file_name,
-            queries.to_string(),
-            total.to_string(),
-            (total / queries as f64).to_string(),
-            req.source.clone(),
-        ])?;
-        out.flush()
-    })()
-    .map_err(io(&summary))?;
-    Ok(json!({
-        "csv": csv_path.to_string_lossy(),
-        "cost": cost.to_string_lossy(),
-        "queries": queries,
-        "seconds": total,
-        "seconds_per_query": total / queries as f64,
-        "table": cost_table(dir),
-    }))
-}
-
-fn valid_person(p: &str) -> bool {
-    (1..=64).contains(&p.len())
-        && p.bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
-}
-
-async fn save_labels(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
-    let req: LabelsRequest =
-        serde_json::from_slice(&body).map_err(|e| bad(format!("malformed request: {e}")))?;
-    if !valid_person(&req.person) {
-        return Err(bad(
-            "person must be 1 to 64 characters from A-Z a-z 0-9 - _",
-        ));
-    }
-    let dir = s.labels.clone();
-    let out = tokio::task::spawn_blocking(move || write_labels(&dir, &req))
-        .await
-        .map_err(|e| bad(e.to_string()))?
-        .map_err(|e| from_error(&e))?;
-    Ok(Json(out).into_response())
-}
-
-async fn label_cost(State(s): State<Arc<UiState>>) -> Response {
-    Json(json!({"table": cost_table(&s.labels)})).into_response()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -668,33 +472,6 @@ mod tests {
         assert_eq!(rows.len(), 25);
         assert_eq!(rows[12].as_bytes()[0], b'.');
         assert_eq!(rows[0].as_bytes()[0], b'#');
-    }
-
-    #[test]
-    fn labels_write_a_csv_that_reads_back_and_a_cost_table() {
-        let dir = tempfile::tempdir().unwrap();
-        let label = |t| Label {
-            group: "006".into(),
-            traj: "1".into(),
-            t,
-            state: vec![0.1; 7],
-            input: vec![0.5, -0.5],
-            action: vec![0.001; 7],
-            next_state: vec![],
-            seconds: 2.0,
-        };
-        let req = LabelsRequest {
-            person: "ann".into(),
-            source: "x.csv".into(),
-            labels: vec![label(0), label(1), label(2)],
-        };
-        let out = write_labels(dir.path(), &req).unwrap();
-        let t = Transitions::read_csv(out["csv"].as_str().unwrap()).unwrap();
-        assert_eq!(t.len(), 3);
-        assert_eq!(t.input(1), &[0.5, -0.5]);
-        let table = &out["table"][0];
-        assert_eq!(table["person"], "ann");
-        assert!((table["seconds_per_query"].as_f64().unwrap() - 2.0).abs() < 1e-12);
     }
 
     /// Every script, style sheet and module import the page names is one of
@@ -732,12 +509,5 @@ mod tests {
             assert!(served.contains(&n.as_str()), "{n} is named but not served");
         }
         assert!(!INDEX_HTML.contains("http://") && !INDEX_HTML.contains("https://"));
-    }
-
-    #[test]
-    fn person_names_are_checked() {
-        assert!(valid_person("alice_1"));
-        assert!(!valid_person("../x"));
-        assert!(!valid_person(""));
     }
 }
