@@ -834,7 +834,9 @@ function lLabel(x, y) {
   const scale = Number($('l-scale').value) || 1;
   const ids = Object.fromEntries(Lb.data.id_columns.map((c, k) => [c, row.ids[k]]));
   // joystick up = +u0 (forward x), left = +u1 (y)
-  Lb.labels.push({ group: ids.group ?? ids.episode ?? '', traj: ids.traj ?? '', t: row.t, state: row.state,
+  // A recording without a group or trajectory column is one of each (the server refuses an
+  // empty id: the labels CSV would not read back).
+  Lb.labels.push({ group: ids.group ?? ids.episode ?? ids.session ?? '0', traj: ids.traj ?? '0', t: row.t, state: row.state,
     input: [y * scale, -x * scale], action: row.action, next_state: row.next_state, seconds });
   Lb.qi += 1; lTable(); lShow();
 }
