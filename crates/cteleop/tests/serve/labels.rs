@@ -12,8 +12,8 @@ use std::sync::{Arc, Barrier};
 
 use serde_json::{Value, json};
 
-use crate::lab::Lab;
-use crate::support::{Spawned, TIMEOUT, http, http_json};
+use crate::lab::{EXE, Lab};
+use crate::support::{Spawned, TIMEOUT, http, http_json, spawn_serve};
 
 const SAVE: &str = "/v1/ui/labels";
 
@@ -162,6 +162,45 @@ fn concurrent_saves_of_one_person_each_keep_exactly_their_own_rows() {
     );
 }
 
+/// Item 2 across processes: two servers (each its own database) sharing one labels folder
+/// take its lock in turn: every save is kept whole and the summary has one header.
+#[test]
+fn two_servers_sharing_a_labels_folder_keep_every_save_whole() {
+    let lab = Lab::new();
+    let first = lab.serve(&[]);
+    let mut args = lab.args();
+    let db = args.iter().position(|a| a == "--db").unwrap() + 1;
+    args[db] = lab.path("second.db").into();
+    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let second = spawn_serve(EXE, &refs).unwrap();
+    let addrs = [first.addr, second.addr];
+    let mut saved = Vec::new();
+    for round in 0..5 {
+        let barrier = Arc::new(Barrier::new(4));
+        let threads: Vec<_> = (0..4)
+            .map(|i| {
+                let (r, addr, barrier) = (round * 4 + i, addrs[i % 2], barrier.clone());
+                std::thread::spawn(move || {
+                    let body = json!({"person": "ann", "labels": labels(r, 2 + r % 3)});
+                    barrier.wait();
+                    (r, http_json(addr, "POST", SAVE, &body))
+                })
+            })
+            .collect();
+        for t in threads {
+            let (r, (status, out)) = t.join().unwrap();
+            assert_eq!(status, 200, "request {r}: {out}");
+            saved.push((r, out));
+        }
+    }
+    for (r, out) in &saved {
+        assert_holds_request(out, "ann", *r, 2 + r % 3);
+    }
+    let summary = std::fs::read_to_string(lab.path("labels/labeling-cost.csv")).unwrap();
+    assert_eq!(summary.matches("person,file,").count(), 1, "{summary}");
+    assert_eq!(summary.lines().count(), 21, "{summary}");
+}
+
 /// A label page save of about `bytes` bytes: many small labels, the shape that costs a
 /// parser the most memory per body byte.
 fn big_body(bytes: usize) -> (String, usize) {
@@ -285,7 +324,11 @@ fn a_save_over_the_labels_quota_is_refused_and_writes_nothing() {
     let e: Value = serde_json::from_str(text).unwrap_or(Value::Null);
     assert!(head.starts_with("HTTP/1.1 413"), "{reply}");
     assert_eq!(e["code"].as_str(), Some("body_too_large"), "{reply}");
-    assert_eq!(snapshot(&lab.path("labels")).len(), before.len() + 2, "one more save");
+    assert_eq!(
+        snapshot(&lab.path("labels")).len(),
+        before.len() + 2,
+        "one more save"
+    );
 
     // The quota must be a positive number of bytes (checked before the database is opened).
     let err = lab
@@ -352,11 +395,29 @@ fn formula_and_invisible_label_values_are_refused_and_nothing_is_written() {
     for field in ["group", "traj"] {
         let mut list = labels(0, 2);
         list[1][field] = json!("");
-        let (st, e) = http_json(server.addr, "POST", SAVE, &json!({"person": "ann", "labels": list}));
-        assert_eq!((st, e["code"].as_str()), (400, Some("invalid_labels")), "{e}");
+        let (st, e) = http_json(
+            server.addr,
+            "POST",
+            SAVE,
+            &json!({"person": "ann", "labels": list}),
+        );
+        assert_eq!(
+            (st, e["code"].as_str()),
+            (400, Some("invalid_labels")),
+            "{e}"
+        );
         list[1].as_object_mut().unwrap().remove(field);
-        let (st, e) = http_json(server.addr, "POST", SAVE, &json!({"person": "ann", "labels": list}));
-        assert_eq!((st, e["code"].as_str()), (400, Some("invalid_labels")), "{e}");
+        let (st, e) = http_json(
+            server.addr,
+            "POST",
+            SAVE,
+            &json!({"person": "ann", "labels": list}),
+        );
+        assert_eq!(
+            (st, e["code"].as_str()),
+            (400, Some("invalid_labels")),
+            "{e}"
+        );
     }
     assert!(snapshot(&dir).is_empty(), "{:?}", snapshot(&dir).keys());
     // Names that print as themselves and negative numbers are kept as they are; the source

@@ -187,3 +187,25 @@ fn the_quota_counts_every_file_in_the_folder_and_refuses_before_writing() {
     ));
     assert_eq!(names(dir.path()), before);
 }
+
+#[test]
+fn a_save_waits_while_another_process_holds_the_folder_lock() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = folder(dir.path());
+    // Another process's lock: a lock on the folder through a descriptor of its own.
+    let other = File::open(dir.path()).unwrap();
+    other.lock().unwrap();
+    let held = Duration::from_millis(400);
+    let took = std::thread::scope(|s| {
+        let started = Instant::now();
+        s.spawn(|| {
+            std::thread::sleep(held);
+            other.unlock().unwrap();
+        });
+        let req = json!({"person": "ann", "labels": [label(0, "g")]});
+        f.save(&body(&req)).unwrap();
+        started.elapsed()
+    });
+    assert!(took >= held, "the save took {took:?}");
+    assert_eq!(names(dir.path()).len(), 3);
+}
