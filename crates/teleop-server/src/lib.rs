@@ -44,6 +44,7 @@ mod db_lock;
 mod error;
 mod files;
 mod guard;
+mod labels;
 mod listener;
 mod model;
 pub mod names;
@@ -63,9 +64,10 @@ mod transactional;
 mod ui;
 mod wal;
 
-pub use config::{MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
+pub use config::{DEFAULT_LABELS_QUOTA, MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
 pub use error::{Error, Result};
 pub use files::FileProblem;
+pub use labels::LabelProblem;
 pub use server::{Server, serve, serve_blocking};
 pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
