@@ -280,11 +280,10 @@ mod tests {
     fn a_fifo_is_refused_without_blocking() {
         let dir = tempfile::tempdir().unwrap();
         let fifo = dir.path().join("x.bin");
-        let status = std::process::Command::new("mkfifo")
-            .arg(&fifo)
-            .status()
-            .unwrap();
-        assert!(status.success());
+        // mkfifo(3), not the program: a child process would hold a copy of
+        // every descriptor other tests have open (a database's flock among
+        // them) until it execs.
+        rustix::fs::mkfifoat(rustix::fs::CWD, &fifo, rustix::fs::Mode::RUSR).unwrap();
         let f = Folders::new("model", &[dir.path().to_path_buf()]);
         let started = std::time::Instant::now();
         assert_eq!(

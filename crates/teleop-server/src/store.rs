@@ -87,6 +87,13 @@ pub struct SessionInfo {
     pub created_ms: i64,
 }
 
+/// How long a statement waits for another connection's lock.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// How long a commit's own WAL checkpoint waits for readers
+/// ([`crate::wal::backstop_at`]).
+const BACKSTOP_WAIT: Duration = Duration::from_millis(20);
+
 /// The SQLite store of every user's sessions.
 #[derive(Debug)]
 pub struct Store {
@@ -101,6 +108,10 @@ pub struct Store {
     /// store, its checkpointer or a reader it opened lives (`None` for a
     /// reader opened on its own).
     lock: Option<Arc<DbLock>>,
+    /// With a [`Checkpointer`]: the WAL file and the size at which a commit
+    /// empties it itself, should the checkpoint thread fall behind (a
+    /// starved thread on a loaded machine).
+    wal_backstop: Option<(PathBuf, u64)>,
 }
 
 fn blob(v: &[f64]) -> Vec<u8> {
@@ -213,7 +224,7 @@ impl Store {
     pub fn open(path: &Path, durability: Durability) -> Result<Self> {
         let lock = DbLock::acquire(path)?;
         let mut conn = Connection::open(path)?;
-        conn.busy_timeout(Duration::from_secs(5))?;
+        conn.busy_timeout(BUSY_TIMEOUT)?;
         let found = crate::schema::inspect(&conn, path)?;
         let mode: String = conn.query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))?;
         if !mode.eq_ignore_ascii_case("wal") {
@@ -238,6 +249,7 @@ impl Store {
             snapshot_every: DEFAULT_SNAPSHOT_EVERY,
             next_snapshot: HashMap::new(),
             lock: Some(lock),
+            wal_backstop: None,
         })
     }
 
@@ -250,13 +262,14 @@ impl Store {
             path,
             rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
         )?;
-        conn.busy_timeout(Duration::from_secs(5))?;
+        conn.busy_timeout(BUSY_TIMEOUT)?;
         Ok(Self {
             conn,
             path: path.to_path_buf(),
             snapshot_every: DEFAULT_SNAPSHOT_EVERY,
             next_snapshot: HashMap::new(),
             lock: None,
+            wal_backstop: None,
         })
     }
 
@@ -405,7 +418,12 @@ impl Store {
         // When this connection rewinds the WAL by itself, it cuts it down too.
         let limit = i64::try_from(crate::wal::truncate_at(max_wal_bytes)).unwrap_or(i64::MAX);
         self.conn.pragma_update(None, "journal_size_limit", limit)?;
-        crate::wal::start(&self.path, self.lock.clone(), every, max_wal_bytes)
+        let checkpointer = crate::wal::start(&self.path, self.lock.clone(), every, max_wal_bytes)?;
+        self.wal_backstop = Some((
+            crate::wal::wal_path(&self.conn, &self.path),
+            crate::wal::backstop_at(max_wal_bytes),
+        ));
+        Ok(checkpointer)
     }
 
     /// Stores new settings for session `id` (after [`check_compatible`]).
@@ -588,6 +606,17 @@ impl Store {
             .execute(params![id, (rec.n + 1) as i64, json])?;
         }
         tx.commit()?;
+        if let Some((wal, at)) = &self.wal_backstop
+            && std::fs::metadata(wal).is_ok_and(|m| m.len() >= *at)
+        {
+            // Waiting briefly: with a reader on an old frame (a long export)
+            // the next commit tries again rather than this one stalling.
+            let _ = self.conn.busy_timeout(BACKSTOP_WAIT);
+            let _ = self
+                .conn
+                .query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
+            self.conn.busy_timeout(BUSY_TIMEOUT)?;
+        }
         if let Some(s) = snapshot {
             // A state that does not round-trip is tried again a setting's
             // worth of steps later, not at every step.

@@ -7,9 +7,11 @@
 //! checkpoint thread watches the file: once it passes half the cap, a
 //! TRUNCATE checkpoint copies the rest back and empties it. That checkpoint
 //! holds the write lock while it runs (a commit waits through its busy
-//! timeout meanwhile); a passive checkpoint just before it copies nearly
-//! every frame, so it is short. `journal_size_limit` also cuts the file
-//! down whenever SQLite rewinds it by itself.
+//! timeout meanwhile); as the passive checkpoints between have already
+//! copied most frames, it is short. `journal_size_limit` also cuts the file
+//! down whenever SQLite rewinds it by itself. Should the thread fall behind
+//! (starved on a loaded machine), a commit that leaves the WAL past three
+//! quarters of the cap empties it itself before it returns.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -55,6 +57,23 @@ pub(crate) fn truncate_at(max_wal_bytes: u64) -> u64 {
     max_wal_bytes / 2
 }
 
+/// The size at which a commit empties the WAL itself, the checkpoint thread
+/// having fallen behind: three quarters of the cap, so that one more commit
+/// (a snapshot of a few hundred KiB at most under the smallest cap) fits.
+pub(crate) fn backstop_at(max_wal_bytes: u64) -> u64 {
+    max_wal_bytes / 4 * 3
+}
+
+/// The WAL file of `conn`'s database: SQLite names it after the database's
+/// full path (symlinks resolved), which the connection knows.
+pub(crate) fn wal_path(conn: &Connection, db: &Path) -> PathBuf {
+    PathBuf::from(format!(
+        "{}-wal",
+        conn.path()
+            .map_or_else(|| db.to_string_lossy().into_owned(), str::to_owned)
+    ))
+}
+
 /// Starts the checkpoint thread on its own connection to `db`: passive
 /// checkpoints every `every`, a TRUNCATE one whenever the WAL passes
 /// [`truncate_at`]. The thread holds `lock` until its connection is closed
@@ -71,13 +90,7 @@ pub(crate) fn start(
     conn.busy_timeout(Duration::from_millis(100))?;
     let limit = i64::try_from(truncate_at(max_wal_bytes)).unwrap_or(i64::MAX);
     conn.pragma_update(None, "journal_size_limit", limit)?;
-    // SQLite names the WAL after the database's full path (symlinks
-    // resolved), which the connection knows.
-    let wal = PathBuf::from(format!(
-        "{}-wal",
-        conn.path()
-            .map_or_else(|| db.to_string_lossy().into_owned(), str::to_owned)
-    ));
+    let wal = wal_path(&conn, db);
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let thread = std::thread::Builder::new()
@@ -92,10 +105,6 @@ pub(crate) fn start(
                 let size = std::fs::metadata(&wal).map_or(0, |m| m.len());
                 // Busy or failed checkpoints are retried at the next tick.
                 if size >= threshold {
-                    // The passive pass copies (and fsyncs) nearly everything
-                    // without blocking the writer; the TRUNCATE one, which
-                    // blocks it, is then left only what came in meanwhile.
-                    let _ = conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()));
                     let _ = conn.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
                     waited = Duration::ZERO;
                 } else if waited >= every {

@@ -73,17 +73,20 @@ fn only_the_methods_without_a_window_grow_with_the_session_and_by_a_bounded_amou
         eprintln!(
             "{method}: {heap:.1} heap bytes and {snapshot:.1} snapshot bytes per step after {STEPS} steps"
         );
-        // acqr and dtaci keep every score (one f64, plus the order
-        // statistics' bookkeeping); the published loops too.
+        // acqr, dtaci and the published acqr keep every score, one a step
+        // (eq. 5, the largest over the joints): in arrival order and in the
+        // order-statistics tree, measured at 172 heap bytes a step; its
+        // snapshot writes the f64 once, about 19 bytes of JSON.
         let grows = matches!(
             method,
-            MethodKind::Acqr | MethodKind::Dtaci | MethodKind::AcqrPaper | MethodKind::QrPaper
+            MethodKind::Acqr | MethodKind::Dtaci | MethodKind::AcqrPaper
         );
         if grows {
-            assert!(heap < 64.0, "{method}: {heap} bytes per step");
+            assert!(heap < 256.0, "{method}: {heap} bytes per step");
             assert!(snapshot < 32.0, "{method}: {snapshot} snapshot bytes per step");
         } else {
             assert!(heap < 0.5, "{method} holds {heap} bytes per step");
+            assert!(snapshot < 0.5, "{method} writes {snapshot} snapshot bytes per step");
         }
     }
 }
