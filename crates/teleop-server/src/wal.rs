@@ -105,6 +105,10 @@ pub(crate) fn start(
                 let size = std::fs::metadata(&wal).map_or(0, |m| m.len());
                 // Busy or failed checkpoints are retried at the next tick.
                 if size >= threshold {
+                    // The passive pass copies (and syncs) nearly every frame
+                    // without blocking the writer; the TRUNCATE one, which
+                    // blocks it, is then left only what came in meanwhile.
+                    let _ = conn.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()));
                     let _ = conn.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
                     waited = Duration::ZERO;
                 } else if waited >= every {
