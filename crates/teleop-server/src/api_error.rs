@@ -140,3 +140,11 @@ pub(crate) fn json_response(status: StatusCode, body: String) -> Response {
     )
         .into_response()
 }
+
+/// Locks `m`; a poisoned lock (a panic while it was held) is the generic
+/// internal error.
+pub(crate) fn lock<T>(
+    m: &std::sync::Mutex<T>,
+) -> std::result::Result<std::sync::MutexGuard<'_, T>, ApiError> {
+    m.lock().map_err(|_| ApiError::from(Error::Poisoned))
+}

@@ -27,7 +27,7 @@ use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::Response;
 
-use crate::server::ApiError;
+use crate::api_error::ApiError;
 
 /// The guard's settings, fixed once the address is bound.
 #[derive(Debug, Clone)]

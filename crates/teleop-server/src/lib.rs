@@ -39,11 +39,13 @@
 #![deny(missing_docs)]
 
 mod api_error;
+mod app;
 mod config;
 mod db_lock;
 mod error;
 mod files;
 mod guard;
+mod handlers;
 mod labels;
 mod listener;
 mod model;
@@ -59,6 +61,7 @@ mod sessions;
 mod snapshot;
 mod store;
 mod stored;
+mod stream;
 #[cfg(test)]
 mod transactional;
 mod ui;

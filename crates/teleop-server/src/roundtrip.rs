@@ -9,9 +9,9 @@ use std::path::Path;
 use conformal::MethodKind;
 use proptest::prelude::*;
 
+use crate::app::App;
 use crate::config::ServeConfig;
 use crate::protocol::{DecideRequest, FeedbackRequest, OpenRequest, PredictorSource};
-use crate::server::App;
 use crate::store::{Durability, Store};
 
 /// Action width of the sessions.

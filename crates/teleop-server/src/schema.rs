@@ -404,7 +404,8 @@ mod tests {
             .unwrap();
         assert_eq!(inspect(&conn, Path::new("old")).unwrap(), Found::Version(3));
         bring_up_to_date(&mut conn, Found::Version(3)).unwrap();
-        let rows: Vec<(String, Option<f64>, String, Option<f64>, Option<f64>)> = conn
+        type Row = (String, Option<f64>, String, Option<f64>, Option<f64>);
+        let rows: Vec<Row> = conn
             .prepare("SELECT typeof(alpha), alpha, typeof(lambda), lambda, uncertainty FROM steps ORDER BY n")
             .unwrap()
             .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?)))

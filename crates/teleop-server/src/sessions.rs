@@ -6,9 +6,9 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
+use crate::api_error::{ApiError, lock};
 use crate::error::Error;
 use crate::query::StepOrigin;
-use crate::server::{ApiError, lock};
 use crate::snapshot::Snapshot;
 use crate::store::{ModelHandle, Session, Store};
 

@@ -11,9 +11,9 @@ use proptest::prelude::*;
 use teleop_model::{ControllerConfig, QuantileController};
 use teleop_session::{Session, SessionSettings};
 
+use crate::app::App;
 use crate::config::ServeConfig;
 use crate::protocol::{DecideRequest, FeedbackRequest, OpenRequest};
-use crate::server::App;
 use crate::store::{Durability, Store};
 
 /// One message of a client.

@@ -32,6 +32,7 @@ use teleop_data::Transitions;
 use teleop_sim::gridworld::{self, GridMap};
 use teleop_sim::{Gen3, HOME, cup, goal::Goal, joints_from_slice};
 
+use crate::api_error::ApiError;
 use crate::config::ServeConfig;
 use crate::error::{Error, Result};
 use crate::files::{FileProblem, Folders};
@@ -87,15 +88,23 @@ struct UiState {
     arm: Gen3,
 }
 
-type Reply = std::result::Result<Response, Response>;
+/// A UI handler's answer: its errors are the API's ([`ApiError`]), so they
+/// have its JSON body and codes, and never carry a server path.
+type Reply = std::result::Result<Response, ApiError>;
 
-fn error(status: StatusCode, code: &'static str, message: impl Into<String>) -> Response {
-    let body = json!({"type": "error", "code": code, "message": message.into()});
-    (status, Json(body)).into_response()
+fn bad(message: impl Into<String>) -> ApiError {
+    ApiError::new(StatusCode::BAD_REQUEST, "bad_request", message)
 }
 
-fn bad(message: impl Into<String>) -> Response {
-    error(StatusCode::BAD_REQUEST, "bad_request", message)
+/// A blocking task that panicked or was cancelled: the client gets the
+/// generic internal error, the log the details.
+fn lost(e: &tokio::task::JoinError) -> ApiError {
+    eprintln!("error: a UI request's task failed: {e}");
+    ApiError::new(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        "internal",
+        "internal error; see the server's log",
+    )
 }
 
 fn asset(content_type: &'static str, body: &'static str) -> Response {
@@ -240,7 +249,7 @@ async fn catalog(State(s): State<Arc<UiState>>) -> Reply {
     // Listing reads every controller file: off the runtime.
     let v = tokio::task::spawn_blocking(move || catalog_json(&s))
         .await
-        .map_err(|e| bad(e.to_string()))?;
+        .map_err(|e| lost(&e))?;
     Ok(Json(v).into_response())
 }
 
@@ -262,8 +271,16 @@ const MAX_FK_PATH: usize = 20_000;
 const MAX_FK_LINKS_PATH: usize = 2_000;
 
 async fn fk(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
+    // Up to MAX_FK_PATH kinematics solutions: off the runtime.
+    tokio::task::spawn_blocking(move || fk_json(&s, &body))
+        .await
+        .map_err(|e| lost(&e))?
+        .map(|v| Json(v).into_response())
+}
+
+fn fk_json(s: &UiState, body: &[u8]) -> std::result::Result<Value, ApiError> {
     let req: FkRequest =
-        serde_json::from_slice(&body).map_err(|e| bad(format!("malformed request: {e}")))?;
+        serde_json::from_slice(body).map_err(|e| bad(format!("malformed request: {e}")))?;
     if req.joints.len() < 7 || req.joints.iter().any(|q| !q.is_finite()) {
         return Err(bad("joints must hold at least 7 finite angles"));
     }
@@ -304,10 +321,7 @@ async fn fk(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
             path_links.push(l);
         }
     }
-    Ok(
-        Json(json!({"links": links, "ee": ee, "path_ee": path, "path_links": path_links}))
-            .into_response(),
-    )
+    Ok(json!({"links": links, "ee": ee, "path_ee": path, "path_links": path_links}))
 }
 
 #[derive(Deserialize)]
@@ -321,8 +335,16 @@ struct IntentRequest {
 const INTENT_DAMPING: f64 = 0.02;
 
 async fn intent(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply {
+    // A damped least-squares solve: off the runtime, like fk.
+    tokio::task::spawn_blocking(move || intent_json(&s, &body))
+        .await
+        .map_err(|e| lost(&e))?
+        .map(|v| Json(v).into_response())
+}
+
+fn intent_json(s: &UiState, body: &[u8]) -> std::result::Result<Value, ApiError> {
     let req: IntentRequest =
-        serde_json::from_slice(&body).map_err(|e| bad(format!("malformed request: {e}")))?;
+        serde_json::from_slice(body).map_err(|e| bad(format!("malformed request: {e}")))?;
     let finite = req.joints.iter().chain(&req.target).all(|v| v.is_finite());
     if req.joints.len() < 7 || !finite || !(req.step.is_finite() && req.step >= 0.0) {
         return Err(bad(
@@ -339,7 +361,7 @@ async fn intent(State(s): State<Arc<UiState>>, body: axum::body::Bytes) -> Reply
     };
     let twist = nalgebra::Matrix6x1::new(v.x, v.y, v.z, 0.0, 0.0, 0.0);
     let dq = s.arm.dls_step(&q, &twist, INTENT_DAMPING);
-    Ok(Json(json!({"action": dq})).into_response())
+    Ok(json!({"action": dq}))
 }
 
 #[derive(Deserialize)]
@@ -450,8 +472,8 @@ fn trajectory_json(s: &UiState, given: &str) -> Result<String> {
 async fn trajectory(State(s): State<Arc<UiState>>, Query(q): Query<TrajectoryQuery>) -> Reply {
     let body = tokio::task::spawn_blocking(move || trajectory_json(&s, &q.path))
         .await
-        .map_err(|e| bad(e.to_string()))?
-        .map_err(|e| crate::server::ApiError::from(e).into_response())?;
+        .map_err(|e| lost(&e))?
+        .map_err(ApiError::from)?;
     Ok((
         [(
             header::CONTENT_TYPE,

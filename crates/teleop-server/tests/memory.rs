@@ -58,12 +58,9 @@ fn per_step(method: MethodKind) -> (f64, f64) {
     let stats = region.change();
     let held = stats.bytes_allocated as f64 + stats.bytes_reallocated as f64
         - stats.bytes_deallocated as f64;
-    drop(step);
+
     let json = Snapshot::of(&session).json().map_or(0, str::len);
-    (
-        held / STEPS as f64,
-        json as f64 / (STEPS + 1000) as f64,
-    )
+    (held / STEPS as f64, json as f64 / (STEPS + 1000) as f64)
 }
 
 #[test]
@@ -83,10 +80,16 @@ fn only_the_methods_without_a_window_grow_with_the_session_and_by_a_bounded_amou
         );
         if grows {
             assert!(heap < 256.0, "{method}: {heap} bytes per step");
-            assert!(snapshot < 32.0, "{method}: {snapshot} snapshot bytes per step");
+            assert!(
+                snapshot < 32.0,
+                "{method}: {snapshot} snapshot bytes per step"
+            );
         } else {
             assert!(heap < 0.5, "{method} holds {heap} bytes per step");
-            assert!(snapshot < 0.5, "{method} writes {snapshot} snapshot bytes per step");
+            assert!(
+                snapshot < 0.5,
+                "{method} writes {snapshot} snapshot bytes per step"
+            );
         }
     }
 }

@@ -1,0 +1,355 @@
+//! The server's state shared by every request ([`App`]) and what its
+//! handlers and its stream share: parsing a request, answering it.
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use axum::http::StatusCode;
+use serde::Serialize;
+use teleop_model::{Predictor, PredictorDims};
+use teleop_session::{Error as SessionError, SessionSettings, ValidSessionSettings};
+use tokio::sync::Semaphore;
+
+use crate::api_error::{ApiError, lock};
+use crate::config::ServeConfig;
+use crate::error::{Error, Result};
+use crate::files::Folders;
+use crate::protocol::{
+    ClientMessage, DecideRequest, DecisionReply, FeedbackRequest, OpenRequest, PredictorSource,
+    SessionReply, StepReply,
+};
+use crate::query::StepOrigin;
+use crate::sessions::{Live, LiveSessions};
+use crate::store::{Durability, ModelHandle, Readers, Store};
+
+/// The server's state shared by every request.
+pub(crate) struct App {
+    pub(crate) config: ServeConfig,
+    pub(crate) store: Mutex<Store>,
+    /// Read-only connections for long reads, holding the writer's file lock.
+    pub(crate) readers: Readers,
+    pub(crate) sessions: Mutex<LiveSessions>,
+    pub(crate) models: Folders,
+    /// One permit per open WebSocket (HTTP connections are capped by the
+    /// accept loop; an upgraded connection leaves it).
+    pub(crate) websockets: Arc<Semaphore>,
+}
+
+pub(crate) fn to_json(v: &impl Serialize) -> std::result::Result<String, ApiError> {
+    serde_json::to_string(v).map_err(|e| ApiError::from(Error::from(e)))
+}
+
+pub(crate) fn bad_request(e: serde_json::Error, seq: Option<u64>) -> ApiError {
+    ApiError::new(
+        StatusCode::BAD_REQUEST,
+        "bad_request",
+        format!("malformed message: {e}"),
+    )
+    .seq(seq)
+}
+
+/// `seq` of a message that did not parse, if it has one.
+pub(crate) fn seq_of(text: &str) -> Option<u64> {
+    serde_json::from_str::<serde_json::Value>(text)
+        .ok()?
+        .get("seq")?
+        .as_u64()
+}
+
+pub(crate) fn parse<T: serde::de::DeserializeOwned>(
+    body: &[u8],
+) -> std::result::Result<T, ApiError> {
+    serde_json::from_slice(body)
+        .map_err(|e| bad_request(e, std::str::from_utf8(body).ok().and_then(seq_of)))
+}
+
+pub(crate) fn reply_of(live: &Live) -> SessionReply {
+    let dims = live.session.dims();
+    let settings = live.session.settings();
+    SessionReply {
+        session: live.id,
+        user: live.user.clone(),
+        model: live.model.path().to_string_lossy().into_owned(),
+        predictor: live.session.predictor().kind().name(),
+        engine: live.session.predictor().engine().name(),
+        method: settings.method().name(),
+        settings: settings.clone().into(),
+        steps: live.session.steps(),
+        state_dim: dims.state,
+        input_dim: dims.input,
+        action_dim: dims.action,
+    }
+}
+
+/// The settings an open request asks for: a named method takes its defaults
+/// (the stored spec when it is the same method), then the given alpha, gamma
+/// and epsilon; omitted values keep the stored session's, or the defaults.
+pub(crate) fn requested_settings(
+    req: &OpenRequest,
+    stored: Option<&SessionSettings>,
+) -> Result<ValidSessionSettings> {
+    let base = stored.cloned().unwrap_or_default();
+    let mut method = match &req.method {
+        Some(name) => {
+            let kind: conformal::MethodKind = name.parse()?;
+            if kind == base.method.kind() {
+                base.method
+            } else {
+                kind.spec()
+            }
+        }
+        None => base.method,
+    };
+    if let Some(v) = req.alpha {
+        method = method.alpha(v);
+    }
+    if let Some(v) = req.gamma {
+        method = method.gamma(v)?;
+    }
+    if let Some(v) = req.epsilon {
+        method = method.epsilon(v);
+    }
+    let settings = SessionSettings::new()
+        .method(method)
+        .beta(req.beta.unwrap_or(base.beta));
+    Ok(settings.check()?)
+}
+
+impl App {
+    pub(crate) fn new(config: ServeConfig, store: Store) -> Self {
+        Self {
+            sessions: Mutex::new(LiveSessions::new(config.max_sessions)),
+            models: Folders::new("model", &config.models),
+            websockets: Arc::new(Semaphore::new(config.max_connections)),
+            readers: store.readers(),
+            store: Mutex::new(store),
+            config,
+        }
+    }
+
+    pub(crate) fn open_model(&self, given: &str) -> Result<ModelHandle> {
+        ModelHandle::open(&self.models, given, self.config.max_model_bytes)
+    }
+
+    /// The predictor an open request names: a controller file, or the
+    /// client's own predictions of the declared widths.
+    pub(crate) fn requested_predictor(&self, req: &OpenRequest) -> Result<ModelHandle> {
+        let widths = [req.action_dim, req.state_dim, req.input_dim];
+        match req.predictor {
+            PredictorSource::Model => {
+                if widths.iter().any(Option::is_some) {
+                    return Err(Error::InvalidRequest {
+                        reason: "action_dim, state_dim and input_dim are for \"predictor\": \"client\"; a model file has its own",
+                    });
+                }
+                self.open_model(&req.model)
+            }
+            PredictorSource::Client => {
+                if !req.model.is_empty() {
+                    return Err(Error::InvalidRequest {
+                        reason: "a \"predictor\": \"client\" session names no model file",
+                    });
+                }
+                let Some(action) = req.action_dim else {
+                    return Err(Error::InvalidRequest {
+                        reason: "\"predictor\": \"client\" needs action_dim (the width of lower, mean and upper)",
+                    });
+                };
+                ModelHandle::client(PredictorDims {
+                    state: req.state_dim.unwrap_or(0),
+                    input: req.input_dim.unwrap_or(0),
+                    action,
+                })
+            }
+        }
+    }
+
+    /// The live session `id`, resumed from the database if not in memory.
+    pub(crate) fn live(&self, id: i64) -> std::result::Result<Arc<Mutex<Live>>, ApiError> {
+        let mut sessions = lock(&self.sessions)?;
+        if let Some(l) = sessions.get(id) {
+            if !lock(&l)?.broken {
+                return Ok(l);
+            }
+            // Its memory is ahead of the database: resume it afresh.
+            sessions.remove(id);
+        }
+        if !sessions.make_room() {
+            return Err(Error::TooManySessions {
+                max: self.config.max_sessions,
+            }
+            .into());
+        }
+        let mut store = lock(&self.store)?;
+        let info = store.info(id)?;
+        let model = ModelHandle::reopen(
+            &self.models,
+            &info.model.to_string_lossy(),
+            self.config.max_model_bytes,
+        )?;
+        let session = store.resume(id, &model)?;
+        Ok(sessions.insert(Live {
+            id,
+            user: info.user,
+            model,
+            session,
+            broken: false,
+        }))
+    }
+
+    pub(crate) fn open(&self, req: &OpenRequest) -> std::result::Result<SessionReply, ApiError> {
+        crate::store::check_user(&req.user)?;
+        let model = self.requested_predictor(req)?;
+        // Lock order everywhere: sessions map, then a session, then the store.
+        let mut sessions = lock(&self.sessions)?;
+        let stored = lock(&self.store)?.find(&req.user, model.path())?;
+        let stored_settings = stored
+            .as_ref()
+            .map(|i| SessionSettings::from(i.settings.clone()));
+        let settings = requested_settings(req, stored_settings.as_ref())?
+            .for_kind(model.predictor().kind())
+            .map_err(Error::from)?;
+        if let Some(info) = &stored
+            && let Some(live) = sessions.get(info.id)
+            && !lock(&live)?.broken
+        {
+            // Already live: the in-memory session is the authority.
+            let mut l = lock(&live)?;
+            if l.model.hash() != model.hash() {
+                return Err(Error::ModelChanged {
+                    path: PathBuf::from(&req.model),
+                }
+                .into());
+            }
+            crate::store::check_compatible(&req.user, &info.settings, &settings)?;
+            // Check the new beta before storing anything.
+            l.session.set_beta(settings.beta()).map_err(Error::from)?;
+            lock(&self.store)?.update_settings(info.id, &settings)?;
+            return Ok(reply_of(&l));
+        }
+        if !sessions.make_room() {
+            return Err(Error::TooManySessions {
+                max: self.config.max_sessions,
+            }
+            .into());
+        }
+        let (id, session) = lock(&self.store)?.open_session(&req.user, &model, settings)?;
+        let live = Live {
+            id,
+            user: req.user.clone(),
+            model,
+            session,
+            broken: false,
+        };
+        let reply = reply_of(&live);
+        sessions.insert(live);
+        Ok(reply)
+    }
+
+    pub(crate) fn decide(
+        &self,
+        live: &Mutex<Live>,
+        req: &DecideRequest,
+    ) -> std::result::Result<String, ApiError> {
+        let mut l = lock(live)?;
+        if l.broken {
+            return Err(broken());
+        }
+        let client = l.model.controller().is_none();
+        let d = match (&req.lower, &req.mean, &req.upper) {
+            (None, None, None) if !client => l.session.decide(&req.state, &req.input),
+            (Some(lower), Some(mean), Some(upper)) if client => {
+                l.session
+                    .decide_with(&req.state, &req.input, lower, mean, upper)
+            }
+            _ => {
+                return Err(ApiError::from(Error::InvalidRequest {
+                    reason: if client {
+                        "this session's controller runs in the client: send lower, mean and upper"
+                    } else {
+                        "this session's controller predicts: send state and input, not lower, mean or upper"
+                    },
+                })
+                .seq(req.seq));
+            }
+        }
+        .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
+        to_json(&DecisionReply::new(req.seq, &d))
+    }
+
+    pub(crate) fn feedback(
+        &self,
+        live: &Mutex<Live>,
+        req: &FeedbackRequest,
+    ) -> std::result::Result<String, ApiError> {
+        let mut guard = lock(live)?;
+        let l = &mut *guard;
+        if l.broken {
+            return Err(broken());
+        }
+        let origin = StepOrigin::new(req.source, req.query.clone())
+            .map_err(|e| ApiError::from(e).seq(req.seq))?;
+        if let Some(t) = req.t {
+            match l.session.pending() {
+                None => {
+                    return Err(
+                        ApiError::from(Error::from(SessionError::NoPendingDecision)).seq(req.seq)
+                    );
+                }
+                Some(p) if p != t => {
+                    return Err(ApiError::from(Error::StaleFeedback {
+                        expected: p,
+                        got: t,
+                    })
+                    .seq(req.seq));
+                }
+                Some(_) => {}
+            }
+        }
+        let step = l
+            .session
+            .feedback(&req.action)
+            .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
+        let flagged = l.session.last_step().is_some_and(|r| r.flagged);
+        let n = l.session.steps() - 1;
+        l.commit(&self.store, &origin).map_err(|e| e.seq(req.seq))?;
+        to_json(&StepReply::new(req.seq, n, &step, flagged))
+    }
+
+    /// Runs `f`, which waits for a SQLite commit. With `Durability::Full`
+    /// (an fsync per commit) a multi-threaded tokio runtime is told to move
+    /// its other tasks (other sessions' decisions) to another worker
+    /// meanwhile; a `Normal` commit (tens of microseconds) runs inline,
+    /// which is faster than that hand-over.
+    pub(crate) fn blocking<T>(&self, f: impl FnOnce() -> T) -> T {
+        if self.config.durability == Durability::Full
+            && let Ok(h) = tokio::runtime::Handle::try_current()
+            && h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread
+        {
+            return tokio::task::block_in_place(f);
+        }
+        f()
+    }
+
+    pub(crate) fn message(&self, live: &Mutex<Live>, text: &str) -> String {
+        let result = match serde_json::from_str::<ClientMessage>(text) {
+            Err(e) => Err(bad_request(e, seq_of(text))),
+            Ok(ClientMessage::Decide(r)) => self.decide(live, &r),
+            Ok(ClientMessage::Feedback(r)) => self.blocking(|| self.feedback(live, &r)),
+        };
+        result.unwrap_or_else(|e| e.json())
+    }
+
+    /// A read-only store on its own connection, for long reads.
+    pub(crate) fn reader(&self) -> Result<Store> {
+        self.readers.open()
+    }
+}
+
+pub(crate) fn broken() -> ApiError {
+    ApiError::new(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        "internal",
+        "the session could not be restored after a failed commit; reopen it",
+    )
+}
