@@ -50,8 +50,9 @@ pub use paper_data::{
 };
 pub use paper_tables::{PaperCell, PaperErrorRow, paper_coverage_cell, paper_error_row};
 pub use replay::{
-    ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, load_replay_model,
-    model_scores, replay, replay_pooled, replay_settings, write_json, write_trace,
+    ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, load_options_from,
+    load_replay_model, model_scores, replay, replay_pooled, replay_settings, write_json,
+    write_trace,
 };
 pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{
