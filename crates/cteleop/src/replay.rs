@@ -6,9 +6,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use conformal::MethodKind;
 use teleop_experiments::{
-    ReplayOptions, load_replay_model, replay, replay_settings, write_json, write_trace,
+    ReplayOptions, load_options_from, load_replay_model, replay, replay_settings, write_json,
+    write_trace,
 };
-use teleop_model::PredictorKind;
+use teleop_model::{LoadOptions, OutputLayout, PredictorKind};
 
 /// Arguments of `cteleop replay`.
 #[derive(Debug, Args)]
@@ -69,8 +70,29 @@ pub(crate) struct ReplayArgs {
     /// persistent-* method or calibrate split-cqr (ignored when --state resumes).
     #[arg(long)]
     warm_start: Option<PathBuf>,
+    /// State width S of an ONNX controller whose metadata does not give its input's split
+    /// (default: the recording's state columns).
+    #[arg(long, value_name = "S")]
+    state_dim: Option<usize>,
+    /// Joystick width L of such an ONNX controller (default: the recording's input columns).
+    #[arg(long, value_name = "L")]
+    input_dim: Option<usize>,
+    /// What an ONNX controller's single output holds where its metadata does not say: a
+    /// width that is not a multiple of 3 is a point; a 3A-wide one is read as
+    /// [lower | mean | upper] unless this says point.
+    #[arg(long, value_enum)]
+    onnx_output: Option<OnnxOutput>,
     #[command(flatten)]
     recording: crate::import::RecordingArgs,
+}
+
+/// `--onnx-output`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum OnnxOutput {
+    /// `[lower | mean | upper]`, 3A wide.
+    Quantile,
+    /// The action alone.
+    Point,
 }
 
 /// `--method`: a name from the method table. "ensemble", the word the paper
@@ -117,8 +139,38 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         ensemble_k: args.ensemble_k,
         ..ReplayOptions::new(settings)
     };
-    let model = load_replay_model(&args.models)?;
     let (_, mut data) = args.recording.read(&args.data)?;
+    let recording = load_options_from(&data);
+    let given = args.state_dim.is_some() || args.input_dim.is_some();
+    let load = LoadOptions {
+        state_dim: if given {
+            args.state_dim
+        } else {
+            recording.state_dim
+        },
+        input_dim: if given {
+            args.input_dim
+        } else {
+            recording.input_dim
+        },
+        source: if given {
+            "--state-dim/--input-dim"
+        } else {
+            recording.source
+        },
+        output: args.onnx_output.map(|o| match o {
+            OnnxOutput::Quantile => OutputLayout::Quantile,
+            OnnxOutput::Point => OutputLayout::Point,
+        }),
+    };
+    let model = load_replay_model(&args.models, &load)?;
+    if model.output_guessed() {
+        println!(
+            "note: the controller's one output is {} wide, read as [lower | mean | upper] of {} actions; --onnx-output point reads it as a point prediction",
+            3 * model.dims().action,
+            model.dims().action
+        );
+    }
     if let Some(g) = &args.group {
         data = data.filter_id("group", g)?;
     }

@@ -555,6 +555,45 @@ fn replay_takes_onnx_files_and_says_which_engine_ran_them() {
     let point = run(&fixtures.join("onnx/point.onnx"), "point");
     assert_eq!(point["predictor"]["kind"], "point", "{point}");
     assert_eq!(point["score"], "Additive", "{point}");
+    // goal_acqr.onnx's one output is 21 wide with no `output` metadata: read as
+    // quantiles, and the replay says which flag decides.
+    let goal = fixtures.join("onnx/goal_acqr.onnx");
+    let o = cteleop(&["replay", "--model", s(&goal), "--data", s(&data)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("one output is 21 wide") && out.contains("--onnx-output point"),
+        "{out}"
+    );
+    let o = cteleop(&[
+        "replay",
+        "--model",
+        s(&goal),
+        "--data",
+        s(&data),
+        "--onnx-output",
+        "quantile",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("note:"));
+    // A split that contradicts the model's metadata says where it came from.
+    let o = cteleop(&[
+        "replay",
+        "--model",
+        s(&goal),
+        "--data",
+        s(&data),
+        "--state-dim",
+        "7",
+        "--input-dim",
+        "3",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--state-dim/--input-dim give state 7 + input 3"),
+        "{}",
+        stderr(&o)
+    );
     if let Some(root) = teleop_testkit::paper_data("the authors' goal network") {
         let st = run(
             &root.join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors"),

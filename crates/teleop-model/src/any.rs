@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::chain::{ChainController, ChainScratch, OutputLayout, Sidecar};
 use crate::controller::{ControllerScratch, QuantileController};
 use crate::error::Result;
+use crate::load_options::LoadOptions;
 use crate::network::Mlp;
 use crate::predictor::{Predictor, PredictorDims, PredictorKind, PredictorOutput};
 
@@ -146,9 +147,16 @@ impl AnyController {
     /// when its sidecar (`path` with `.json`) sits beside it, the paper's
     /// network otherwise.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, &LoadOptions::default())
+    }
+
+    /// [`Self::load`], with what an ONNX file does not say from `options`.
+    pub fn load_with(path: &Path, options: &LoadOptions) -> Result<Self> {
         if is_onnx(path) {
             #[cfg(feature = "onnx")]
-            return crate::onnx::OnnxController::load(path).map(AnyController::Onnx);
+            return crate::onnx::OnnxController::load_with(path, options).map(AnyController::Onnx);
+            #[cfg(not(feature = "onnx"))]
+            let _ = options;
             #[cfg(not(feature = "onnx"))]
             return Err(no_onnx(path));
         }
@@ -164,7 +172,7 @@ impl AnyController {
     pub fn from_bytes(bytes: &[u8], path: &Path, sidecar: Option<&Sidecar>) -> Result<Self> {
         if is_onnx(path) {
             #[cfg(feature = "onnx")]
-            return crate::onnx::OnnxController::from_bytes(bytes, path, None)
+            return crate::onnx::OnnxController::from_bytes(bytes, path, &LoadOptions::default())
                 .map(AnyController::Onnx);
             #[cfg(not(feature = "onnx"))]
             return Err(no_onnx(path));

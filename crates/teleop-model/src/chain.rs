@@ -38,6 +38,16 @@ pub enum OutputLayout {
     Point,
 }
 
+impl OutputLayout {
+    /// Its name in a sidecar, in ONNX metadata and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputLayout::Quantile => "quantile",
+            OutputLayout::Point => "point",
+        }
+    }
+}
+
 /// The sidecar of a chain MLP's weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -2,6 +2,9 @@
 
 use std::path::PathBuf;
 
+/// A reader's own error, kept as the [`Error`]'s source.
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
 /// Result alias used throughout `teleop-model`.
 pub type Result<T> = std::result::Result<T, Error>;
 
@@ -27,7 +30,18 @@ pub enum Error {
         #[source]
         source: safetensors::SafeTensorError,
     },
-    /// An ONNX model cannot be read, or does not follow a controller's conventions.
+    /// tract cannot read, optimise or run an ONNX graph.
+    #[error("{path}: {stage}: {source:#}")]
+    OnnxGraph {
+        /// The file involved.
+        path: PathBuf,
+        /// What was being done: "not a readable ONNX model", "running the graph".
+        stage: &'static str,
+        /// tract's error.
+        #[source]
+        source: Cause,
+    },
+    /// An ONNX model does not follow a controller's conventions.
     #[error("{path}: {reason}")]
     Onnx {
         /// The file involved.
@@ -59,12 +73,15 @@ pub enum Error {
     },
     /// A PyTorch checkpoint could not be read (not a zip or pickle torch
     /// wrote, a truncated or corrupted storage).
-    #[error("{path}: not a readable PyTorch checkpoint: {reason}")]
+    #[error("{path}: not a readable PyTorch checkpoint ({reading}): {source}")]
     Checkpoint {
         /// The file involved.
         path: PathBuf,
-        /// What the reader said.
-        reason: String,
+        /// What was being read: "the file", "tensor `enc.0.weight`".
+        reading: String,
+        /// The reader's error.
+        #[source]
+        source: Cause,
     },
     /// A required tensor is absent from the file.
     #[error("{path}: missing tensor `{key}`")]

@@ -57,7 +57,8 @@ impl TensorFile {
             let reader =
                 pytorch_reader::PytorchReader::new(path).map_err(|e| Error::Checkpoint {
                     path: path.to_path_buf(),
-                    reason: e.to_string(),
+                    reading: "the file".into(),
+                    source: e.into(),
                 })?;
             return Ok(Self::PyTorch {
                 path: path.to_path_buf(),
@@ -87,7 +88,8 @@ impl TensorFile {
             let reader =
                 pytorch_reader::PytorchReader::new(&fd).map_err(|e| Error::Checkpoint {
                     path: path.to_path_buf(),
-                    reason: e.to_string(),
+                    reading: "the file".into(),
+                    source: e.into(),
                 })?;
             return Ok(Self::PyTorch {
                 path: path.to_path_buf(),
@@ -141,7 +143,8 @@ fn read_pytorch_f32(
     }
     let bytes = t.read().map_err(|e| Error::Checkpoint {
         path: path.to_path_buf(),
-        reason: format!("tensor `{key}`: {e}"),
+        reading: format!("tensor `{key}`"),
+        source: e.into(),
     })?;
     let values = bytes
         .chunks_exact(4)
@@ -179,16 +182,16 @@ pub fn load_mlp(path: &Path) -> Result<LoadedMlp> {
 /// `/proc/self/fd` path). The tensors' bytes are PyTorch's float32, so the
 /// result equals the same weights' safetensors copy bit for bit.
 pub fn load_mlp_pytorch(file: &Path, path: &Path) -> Result<LoadedMlp> {
-    let bad = |reason: String| Error::Checkpoint {
-        path: path.to_path_buf(),
-        reason,
-    };
     let open = |key: Option<&str>| {
         match key {
             None => pytorch_reader::PytorchReader::new(file),
             Some(k) => pytorch_reader::PytorchReader::with_top_level_key(file, k),
         }
-        .map_err(|e| bad(e.to_string()))
+        .map_err(|e| Error::Checkpoint {
+            path: path.to_path_buf(),
+            reading: key.map_or_else(|| "the file".into(), |k| format!("its `{k}` entry")),
+            source: e.into(),
+        })
     };
     let mut reader = open(None)?;
     // A training checkpoint nests the weights: `{"state_dict": {...}, "epoch": ...}`.

@@ -53,6 +53,7 @@ pub mod controller;
 pub mod ensemble;
 pub mod error;
 pub mod io;
+pub mod load_options;
 pub mod network;
 #[cfg(feature = "onnx")]
 pub mod onnx;
@@ -70,6 +71,7 @@ pub use ensemble::{
     TrainedEnsemble, train_ensemble,
 };
 pub use error::{Error, Result};
+pub use load_options::LoadOptions;
 pub use network::{Activation, ForwardScratch, Linear, Mlp, Model};
 #[cfg(feature = "onnx")]
 pub use onnx::{OnnxController, OnnxEngine, OnnxScratch};

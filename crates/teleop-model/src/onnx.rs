@@ -29,6 +29,7 @@ use tract_onnx::prelude::*;
 
 use crate::chain::{ChainController, ChainScratch, OutputLayout};
 use crate::error::{Error, Result};
+use crate::load_options::LoadOptions;
 use crate::network::{Activation, Linear};
 use crate::predictor::{Predictor, PredictorDims, PredictorKind, PredictorOutput, check_f32_range};
 
@@ -70,6 +71,9 @@ pub struct OnnxController {
     engine: OnnxEngine,
     dims: PredictorDims,
     kind: PredictorKind,
+    /// One output read as `[lower | mean | upper]` because its width is 3A
+    /// and nothing said otherwise ([`Self::output_guessed`]).
+    output_guessed: bool,
 }
 
 /// Reusable buffers of an [`OnnxController`].
@@ -134,28 +138,28 @@ fn width_of(v: &pb::ValueInfoProto) -> Option<usize> {
 impl OnnxController {
     /// Loads the ONNX file at `path`; `S` and `L` from its metadata.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, &LoadOptions::default())
+    }
+
+    /// Loads the ONNX file at `path`, with what its metadata does not say
+    /// from `options`.
+    pub fn load_with(path: &Path, options: &LoadOptions) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|source| Error::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::from_bytes(&bytes, path, None)
+        Self::from_bytes(&bytes, path, options)
     }
 
-    /// Loads the ONNX file at `path` with `S` and `L` given (they override
-    /// the metadata).
-    pub fn load_with(path: &Path, state_dim: usize, input_dim: usize) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_bytes(&bytes, path, Some((state_dim, input_dim)))
-    }
-
-    /// [`Self::load`] of a file's bytes, already read; `path` names it in errors.
-    pub fn from_bytes(bytes: &[u8], path: &Path, split: Option<(usize, usize)>) -> Result<Self> {
+    /// [`Self::load_with`] of a file's bytes, already read; `path` names it in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path, options: &LoadOptions) -> Result<Self> {
         let proto = tract_onnx::onnx()
             .proto_model_for_read(&mut &bytes[..])
-            .map_err(|e| bad(path, format!("not a readable ONNX model: {e}")))?;
+            .map_err(|e| Error::OnnxGraph {
+                path: path.to_path_buf(),
+                stage: "not a readable ONNX model",
+                source: e.into(),
+            })?;
         let Some(graph) = proto.graph.as_ref() else {
             return Err(bad(path, "the model has no graph"));
         };
@@ -201,16 +205,32 @@ impl OnnxController {
                 })
                 .transpose()
         };
-        let (state, inp) = match (split, dim_prop("state_dim")?, dim_prop("input_dim")?) {
-            (Some(s), _, _) => s,
-            (None, Some(s), Some(l)) => (s, l),
-            (None, Some(s), None) if s <= width => (s, width - s),
-            (None, None, Some(l)) if l <= width => (width - l, l),
-            _ => {
+        // One of S and L gives the other; a width beyond the input is kept
+        // as given, for the sum check below to name.
+        let complete = |s: Option<usize>, l: Option<usize>| match (s, l) {
+            (Some(s), Some(l)) => Some((s, l)),
+            (Some(s), None) => Some((s, width.saturating_sub(s))),
+            (None, Some(l)) => Some((width.saturating_sub(l), l)),
+            (None, None) => None,
+        };
+        let metadata = complete(dim_prop("state_dim")?, dim_prop("input_dim")?);
+        let given = complete(options.state_dim, options.input_dim);
+        let (state, inp) = match (metadata, given) {
+            (Some(m), Some(g)) if m != g => {
                 return Err(bad(
                     path,
                     format!(
-                        "the input is {width} wide (S + L) but the model's metadata gives no state_dim and input_dim: add them (onnx.helper.set_model_props) or pass them"
+                        "{} give state {} + input {}, but the model's metadata says {} + {}",
+                        options.source, g.0, g.1, m.0, m.1
+                    ),
+                ));
+            }
+            (Some(split), _) | (None, Some(split)) => split,
+            (None, None) => {
+                return Err(bad(
+                    path,
+                    format!(
+                        "the input is {width} wide (S + L) but the model's metadata gives no state_dim and input_dim: pass --state-dim or --input-dim (cteleop replay otherwise takes them from the recording's columns), or add them to the model (onnx.helper.set_model_props)"
                     ),
                 ));
             }
@@ -221,11 +241,20 @@ impl OnnxController {
                 format!("state_dim {state} + input_dim {inp} is not the input's width {width}"),
             ));
         }
-        let outputs = Self::output_layout(path, graph, props.get("output").copied())?;
+        let (mut outputs, guessed) =
+            Self::output_layout(path, graph, props.get("output").copied(), options.output)?;
         let out_widths: Vec<Option<usize>> = graph.output.iter().map(width_of).collect();
         if let Outputs::Stacked | Outputs::Point = outputs
             && let Some((layers, acts)) = chain_of(graph, &initializers, input.name.as_str())
         {
+            // A width that is not 3A can only be a point.
+            if guessed
+                && layers
+                    .last()
+                    .is_some_and(|l| !l.out_dim().is_multiple_of(3))
+            {
+                outputs = Outputs::Point;
+            }
             let layout = match outputs {
                 Outputs::Point => OutputLayout::Point,
                 _ => OutputLayout::Quantile,
@@ -236,6 +265,7 @@ impl OnnxController {
                 kind: chain.kind(),
                 engine: OnnxEngine::Native(chain),
                 dims,
+                output_guessed: guessed && outputs == Outputs::Stacked,
             });
         }
         let plan = tract_onnx::onnx()
@@ -243,7 +273,11 @@ impl OnnxController {
             .and_then(|m| m.with_input_fact(0, f32::fact([1, width]).into()))
             .and_then(|m| m.into_optimized())
             .and_then(|m| m.into_runnable())
-            .map_err(|e| bad(path, format!("tract cannot run this graph: {e:#}")))?;
+            .map_err(|e| Error::OnnxGraph {
+                path: path.to_path_buf(),
+                stage: "tract cannot run this graph",
+                source: e.into(),
+            })?;
         // The action width, from the graph or from one run on zeros.
         let probe = TractGraph {
             plan: std::sync::Arc::new(plan),
@@ -251,9 +285,14 @@ impl OnnxController {
             outputs,
             path: path.to_path_buf(),
         };
-        let raw = probe
-            .run(&vec![0.0; width])
-            .map_err(|e| bad(path, format!("running the graph on zeros: {e:#}")))?;
+        let raw = probe.run(&vec![0.0; width]).map_err(|e| Error::OnnxGraph {
+            path: path.to_path_buf(),
+            stage: "running the graph on zeros",
+            source: e.into(),
+        })?;
+        if guessed && !raw[0].len().is_multiple_of(3) {
+            outputs = Outputs::Point;
+        }
         let action = match outputs {
             Outputs::Three(_) => raw[0].len(),
             Outputs::Stacked if raw[0].len().is_multiple_of(3) => raw[0].len() / 3,
@@ -262,7 +301,7 @@ impl OnnxController {
                 return Err(bad(
                     path,
                     format!(
-                        "one output {} wide: a quantile output is 3A ([lower | mean | upper]); name it `mean` or set metadata output = point for a point predictor",
+                        "one output {} wide: a quantile output is 3A ([lower | mean | upper]); pass --onnx-output point, name it `mean` or set metadata output = point for a point predictor",
                         raw[0].len()
                     ),
                 ));
@@ -283,6 +322,7 @@ impl OnnxController {
                 PredictorKind::Quantile
             },
             engine: OnnxEngine::Tract(probe),
+            output_guessed: guessed && outputs == Outputs::Stacked,
             dims: PredictorDims {
                 state,
                 input: inp,
@@ -291,16 +331,27 @@ impl OnnxController {
         })
     }
 
+    /// How the graph's outputs are laid out: from their number, the
+    /// metadata's `output`, `given` (where the metadata is silent) and a
+    /// single output's name or width. The flag says whether that was a
+    /// guess: one output whose width may be 3A, nothing saying which, is
+    /// read as `[lower | mean | upper]` (as a point once its width is seen
+    /// not to be 3A), and `--onnx-output` decides.
     fn output_layout(
         path: &Path,
         graph: &pb::GraphProto,
         declared: Option<&str>,
-    ) -> Result<Outputs> {
+        given: Option<OutputLayout>,
+    ) -> Result<(Outputs, bool)> {
         let names: Vec<&str> = graph.output.iter().map(|o| o.name.as_str()).collect();
         let find = |n: &str| names.iter().position(|x| *x == n);
+        let single = |o: OutputLayout| match o {
+            OutputLayout::Point => Outputs::Point,
+            OutputLayout::Quantile => Outputs::Stacked,
+        };
         match (names.len(), declared) {
             (3, _) => match (find("lower"), find("mean"), find("upper")) {
-                (Some(l), Some(m), Some(u)) => Ok(Outputs::Three([l, m, u])),
+                (Some(l), Some(m), Some(u)) => Ok((Outputs::Three([l, m, u]), false)),
                 _ => Err(bad(
                     path,
                     format!(
@@ -309,14 +360,41 @@ impl OnnxController {
                     ),
                 )),
             },
-            (1, Some("point")) => Ok(Outputs::Point),
-            (1, Some("quantile")) => Ok(Outputs::Stacked),
-            (1, Some(other)) => Err(bad(
-                path,
-                format!("metadata output = `{other}`: expected point or quantile"),
-            )),
-            (1, None) if matches!(names[0], "mean" | "action") => Ok(Outputs::Point),
-            (1, None) => Ok(Outputs::Stacked),
+            (1, Some(d)) => {
+                let declared = match d {
+                    "point" => OutputLayout::Point,
+                    "quantile" => OutputLayout::Quantile,
+                    other => {
+                        return Err(bad(
+                            path,
+                            format!("metadata output = `{other}`: expected point or quantile"),
+                        ));
+                    }
+                };
+                match given {
+                    Some(g) if g != declared => Err(bad(
+                        path,
+                        format!(
+                            "--onnx-output {} contradicts the model's metadata output = {d}",
+                            g.name()
+                        ),
+                    )),
+                    _ => Ok((single(declared), false)),
+                }
+            }
+            (1, None) => Ok(match given {
+                Some(g) => (single(g), false),
+                None if matches!(names[0], "mean" | "action") => (Outputs::Point, false),
+                None if graph
+                    .output
+                    .first()
+                    .and_then(width_of)
+                    .is_some_and(|w| !w.is_multiple_of(3)) =>
+                {
+                    (Outputs::Point, false)
+                }
+                None => (Outputs::Stacked, true),
+            }),
             _ => Err(bad(
                 path,
                 format!(
@@ -335,6 +413,13 @@ impl OnnxController {
     /// Whether the graph runs in our own network.
     pub fn is_native(&self) -> bool {
         matches!(self.engine, OnnxEngine::Native(_))
+    }
+
+    /// Whether its single output was read as `[lower | mean | upper]` only
+    /// because its width is a multiple of 3: a 3A-wide point predictor needs
+    /// `--onnx-output point` ([`LoadOptions::output`]).
+    pub fn output_guessed(&self) -> bool {
+        self.output_guessed
     }
 }
 
@@ -394,9 +479,10 @@ impl Predictor for OnnxController {
                 scratch
                     .input
                     .extend(state.iter().chain(input).map(|v| *v as f32));
-                let raw = graph.run(&scratch.input).map_err(|e| Error::Onnx {
+                let raw = graph.run(&scratch.input).map_err(|e| Error::OnnxGraph {
                     path: graph.path.clone(),
-                    reason: format!("{e:#}"),
+                    stage: "running the graph",
+                    source: e.into(),
                 })?;
                 let a = self.dims.action;
                 out.resize(a);

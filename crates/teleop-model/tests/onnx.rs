@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 
 use tract_onnx::prelude::Framework;
 
-use teleop_model::{Error, OnnxController, OnnxEngine, Predictor, PredictorKind, PredictorOutput};
+use teleop_model::{
+    Error, LoadOptions, OnnxController, OnnxEngine, OutputLayout, Predictor, PredictorKind,
+    PredictorOutput,
+};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -123,7 +126,10 @@ fn bad_files_and_layouts_are_errors_naming_the_file_and_the_graph() {
         let p = dir.path().join(name);
         std::fs::write(&p, bytes).unwrap();
         let err = OnnxController::load(&p).unwrap_err();
-        assert!(matches!(err, Error::Onnx { .. }), "{name}: {err:?}");
+        assert!(
+            matches!(err, Error::Onnx { .. } | Error::OnnxGraph { .. }),
+            "{name}: {err:?}"
+        );
         assert!(err.to_string().contains(name), "{err}");
     }
     // An op tract does not know (the residual graph's LayerNormalization, renamed).
@@ -165,11 +171,21 @@ fn bad_files_and_layouts_are_errors_naming_the_file_and_the_graph() {
         let err = OnnxController::load(&p).unwrap_err().to_string();
         assert!(err.contains(needle) && err.contains(name), "{err}");
     }
-    // A split of the input that is not its width.
-    let err = OnnxController::load_with(&fixture("goal_acqr.onnx"), 7, 3)
+    // A split that contradicts the metadata names where it came from.
+    let flags = |s, l| LoadOptions {
+        state_dim: Some(s),
+        input_dim: Some(l),
+        source: "--state-dim/--input-dim",
+        output: None,
+    };
+    let err = OnnxController::load_with(&fixture("goal_acqr.onnx"), &flags(7, 3))
         .unwrap_err()
         .to_string();
-    assert!(err.contains("is not the input's width 9"), "{err}");
+    assert!(
+        err.contains("--state-dim/--input-dim give state 7 + input 3")
+            && err.contains("metadata says 7 + 2"),
+        "{err}"
+    );
     // A wrong-width call is a typed error, never a panic.
     let net = OnnxController::load(&fixture("residual.onnx")).unwrap();
     let mut out = PredictorOutput::default();
@@ -180,5 +196,94 @@ fn bad_files_and_layouts_are_errors_naming_the_file_and_the_graph() {
     assert!(
         net.predict_into(&[f64::NAN; 7], &[0.0; 2], &mut Default::default(), &mut out)
             .is_err()
+    );
+}
+
+/// `point.onnx` with its metadata cleared and its one output renamed from
+/// `mean`: what `torch.onnx.export` writes for a point predictor.
+fn bare_point(dir: &std::path::Path, name: &str) -> std::path::PathBuf {
+    let mut proto = tract_onnx::onnx()
+        .proto_model_for_path(fixture("point.onnx"))
+        .unwrap();
+    proto.metadata_props.clear();
+    let g = proto.graph.as_mut().unwrap();
+    let old = g.output[0].name.clone();
+    for n in &mut g.node {
+        for o in &mut n.output {
+            if *o == old {
+                *o = "output".into();
+            }
+        }
+    }
+    g.output[0].name = "output".into();
+    let p = dir.join(name);
+    std::fs::write(&p, prost::Message::encode_to_vec(&proto)).unwrap();
+    p
+}
+
+#[test]
+fn an_exported_graph_without_metadata_takes_its_split_from_the_caller() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = bare_point(dir.path(), "exported.onnx");
+    let err = OnnxController::load(&p).unwrap_err().to_string();
+    assert!(
+        err.contains("gives no state_dim and input_dim") && err.contains("--state-dim"),
+        "{err}"
+    );
+    let given = |s: Option<usize>, l: Option<usize>| LoadOptions {
+        state_dim: s,
+        input_dim: l,
+        source: "the recording's columns",
+        output: None,
+    };
+    for options in [
+        given(Some(7), Some(2)),
+        given(Some(7), None),
+        given(None, Some(2)),
+    ] {
+        let net = OnnxController::load_with(&p, &options).unwrap();
+        assert_eq!((net.dims().state, net.dims().input), (7, 2), "{options:?}");
+    }
+    let err = OnnxController::load_with(&p, &given(Some(7), Some(3)))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("is not the input's width 9"), "{err}");
+}
+
+#[test]
+fn one_output_whose_width_is_not_3a_is_a_point_predictor() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = bare_point(dir.path(), "seven.onnx");
+    let split = LoadOptions {
+        state_dim: Some(7),
+        input_dim: Some(2),
+        ..LoadOptions::default()
+    };
+    let net = OnnxController::load_with(&p, &split).unwrap();
+    assert_eq!(net.kind(), PredictorKind::Point);
+    assert_eq!(net.dims().action, 7);
+    assert!(!net.output_guessed());
+    assert_eq!(agrees(&net, "point", 1e-5), 200);
+}
+
+#[test]
+fn a_3a_wide_output_is_read_as_quantiles_unless_told_and_says_so() {
+    // goal_acqr.onnx: one 21-wide output and no `output` metadata.
+    let guessed = OnnxController::load(&fixture("goal_acqr.onnx")).unwrap();
+    assert_eq!(guessed.kind(), PredictorKind::Quantile);
+    assert!(guessed.output_guessed());
+    let told = |output| LoadOptions {
+        output: Some(output),
+        ..LoadOptions::default()
+    };
+    let quantile =
+        OnnxController::load_with(&fixture("goal_acqr.onnx"), &told(OutputLayout::Quantile))
+            .unwrap();
+    assert!(!quantile.output_guessed());
+    let point =
+        OnnxController::load_with(&fixture("goal_acqr.onnx"), &told(OutputLayout::Point)).unwrap();
+    assert_eq!(
+        (point.kind(), point.dims().action),
+        (PredictorKind::Point, 21)
     );
 }

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_data::Transitions;
 use teleop_experiments::{
-    ReplayOptions, load_replay_model, locate_paper_data, published_runs as runs,
+    ReplayOptions, load_options_from, load_replay_model, locate_paper_data, published_runs as runs,
     replay as run_replay, replay_settings,
 };
 
@@ -57,8 +57,8 @@ pub fn replay<'py>(
     let kind: MethodKind = method.parse().map_err(raise)?;
     let json = py.allow_threads(|| -> anyhow::Result<String> {
         let settings = replay_settings(kind, paper_exact, alpha, gamma, None, beta)?;
-        let model = load_replay_model(&files)?;
         let mut rows = Transitions::read_csv(&data)?;
+        let model = load_replay_model(&files, &load_options_from(&rows))?;
         if let Some(g) = &group {
             rows = rows.filter_id("group", g)?;
         }

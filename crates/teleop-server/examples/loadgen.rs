@@ -390,7 +390,8 @@ fn snapshot_stall() {
         let (id, mut s) = store.open_session("big", &client, settings).unwrap();
         for k in 0..STEPS {
             let m = (k as f64 * 0.37).sin();
-            s.decide_with(&[], &[], &[m - 0.5], &[m], &[m + 0.5]).unwrap();
+            s.decide_with(&[], &[], &[m - 0.5], &[m], &[m + 0.5])
+                .unwrap();
             s.feedback(&[m + (k as f64 * 0.11).cos()]).unwrap();
             store.commit_step(id, &s).unwrap();
         }
@@ -423,11 +424,15 @@ fn snapshot_stall() {
             while !flag.load(std::sync::atomic::Ordering::Relaxed) {
                 let (s, u, act) = sample(k);
                 let t0 = begin.elapsed();
-                w.send(Message::text(json!({"type": "decide", "state": s, "input": u}).to_string()))
-                    .unwrap();
+                w.send(Message::text(
+                    json!({"type": "decide", "state": s, "input": u}).to_string(),
+                ))
+                .unwrap();
                 recv(&mut w).unwrap();
-                w.send(Message::text(json!({"type": "feedback", "t": k, "action": act}).to_string()))
-                    .unwrap();
+                w.send(Message::text(
+                    json!({"type": "feedback", "t": k, "action": act}).to_string(),
+                ))
+                .unwrap();
                 let r = recv(&mut w).unwrap();
                 assert_eq!(r["type"], "step", "{r}");
                 times.push((t0, begin.elapsed() - t0));
@@ -444,8 +449,10 @@ fn snapshot_stall() {
         b.send(Message::text(decide.to_string())).unwrap();
         recv(&mut b).unwrap();
         let from = begin.elapsed();
-        b.send(Message::text(json!({"type": "feedback", "action": [0.1]}).to_string()))
-            .unwrap();
+        b.send(Message::text(
+            json!({"type": "feedback", "action": [0.1]}).to_string(),
+        ))
+        .unwrap();
         let r = recv(&mut b).unwrap();
         let to = begin.elapsed();
         assert_eq!(r["type"], "step", "{r}");
@@ -465,7 +472,11 @@ fn snapshot_stall() {
     all.sort_by(f64::total_cmp);
     println!(
         "snapshot of a {STEPS}-step acqr session: the step took {} ms (5 runs)",
-        stalls.iter().map(|x| format!("{x:.1}")).collect::<Vec<_>>().join(", ")
+        stalls
+            .iter()
+            .map(|x| format!("{x:.1}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     println!(
         "another session at 1 kHz, its {} round trips during those snapshot steps (µs): p50 {:.0}, p99 {:.0}, max {:.0}; all {} round trips of the runs: p50 {:.0}, p99 {:.0}, max {:.0}; load average {}",
