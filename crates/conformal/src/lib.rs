@@ -69,6 +69,7 @@ mod methods;
 mod metrics;
 mod monitor;
 mod paper;
+mod param_guard;
 mod params;
 mod persistent;
 mod pid;
@@ -88,13 +89,11 @@ pub use dtaci::{
 };
 pub use error::{Error, Result};
 pub use interval::{Interval, IntervalKind, Prediction, check_vector};
-pub use method::{
-    AciBound, CheckedParams, MethodKind, MethodProps, MethodSpec, ParamGuard, ValidMethodSpec,
-    WarmStart,
-};
+pub use method::{AciBound, MethodKind, MethodProps, MethodSpec, ValidMethodSpec, WarmStart};
 pub use metrics::{RunMetrics, RunSummary, rolling_coverage};
 pub use monitor::{Flag, UncertaintyMonitor};
 pub use paper::{PaperAcqr, PaperAcqrState, PaperMethod, paper_round_up};
+pub use param_guard::{CheckedParams, ParamGuard};
 pub use params::{AcqrParams, AcqrValidParams, DEFAULT_ALPHA, DEFAULT_GAMMA, aci_bound};
 pub use persistent::{
     PERSISTENT_WINDOW, PersistentCalibrator, PersistentInner, PersistentInnerState,

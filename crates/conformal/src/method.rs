@@ -12,61 +12,13 @@
 //! properties ([`MethodProps`]). This file holds what the rows have in common:
 //! the macro that turns the table into [`MethodKind`], [`MethodSpec`] and
 //! [`ValidMethodSpec`], and the traits a method's parameters implement
-//! ([`ParamGuard`] after linfa's, and [`CheckedParams`]).
+//! (in `crate::param_guard`).
 
 use std::fmt;
 use std::str::FromStr;
 
 use crate::error::{Error, Result};
 use crate::score::ScoreFunction;
-
-/// Parameters as set, checked once into a valid type (linfa's `ParamGuard`):
-/// every method's parameter struct implements it, so generic code sets and
-/// checks any of them the same way.
-pub trait ParamGuard: Sized {
-    /// The checked parameters.
-    type Checked: CheckedParams;
-
-    /// Checks every setting.
-    fn check(self) -> Result<Self::Checked>;
-
-    /// Target miscoverage alpha, in (0, 1).
-    fn with_alpha(self, alpha: f64) -> Self;
-
-    /// The nonconformity score.
-    fn with_score(self, score: ScoreFunction) -> Self;
-
-    /// The ACI step size gamma, for the parameters that have one (`None`:
-    /// these parameters have no gamma).
-    fn with_gamma(self, _gamma: f64) -> Option<Self> {
-        None
-    }
-}
-
-/// What generic code reads of checked parameters.
-pub trait CheckedParams: Clone + PartialEq + fmt::Debug {
-    /// Target miscoverage.
-    fn alpha(&self) -> f64;
-
-    /// Nonconformity score.
-    fn score(&self) -> ScoreFunction;
-
-    /// The ACI step size gamma, if these parameters have one.
-    fn gamma(&self) -> Option<f64> {
-        None
-    }
-
-    /// Score window, if any (`None`: every score kept, or no score store).
-    fn window(&self) -> Option<usize> {
-        None
-    }
-
-    /// The ACI long-run bound on `|mean err - alpha|` after `steps` steps of
-    /// one uninterrupted run, where these parameters define one.
-    fn aci_bound(&self, _steps: u64) -> Option<f64> {
-        None
-    }
-}
 
 /// Whether a method learns from held-out scores before its first step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -192,7 +144,7 @@ macro_rules! define_methods {
         /// The checked parameters of each method.
         #[derive(Debug, Clone, PartialEq)]
         pub(crate) enum Checked {
-            $( $variant(<$params as $crate::method::ParamGuard>::Checked), )+
+            $( $variant(<$params as $crate::param_guard::ParamGuard>::Checked), )+
         }
 
         impl MethodSpec {
@@ -203,7 +155,7 @@ macro_rules! define_methods {
 
             /// Target miscoverage alpha, in (0, 1), for any method. Default 0.1.
             pub fn alpha(self, alpha: f64) -> Self {
-                use $crate::method::ParamGuard as _;
+                use $crate::param_guard::ParamGuard as _;
                 match self {
                     $(MethodSpec::$variant(p) => MethodSpec::$variant(p.with_alpha(alpha)),)+
                 }
@@ -213,7 +165,7 @@ macro_rules! define_methods {
             /// accept only the multiplicative one). Default: multiplicative,
             /// eps 0.001.
             pub fn score(self, score: $crate::ScoreFunction) -> Self {
-                use $crate::method::ParamGuard as _;
+                use $crate::param_guard::ParamGuard as _;
                 match self { $(MethodSpec::$variant(p) => MethodSpec::$variant(p.with_score(score)),)+ }
             }
 
@@ -222,7 +174,7 @@ macro_rules! define_methods {
             /// step sizes and PID a learning rate, so for them (and for the
             /// methods with a fixed lambda) this is [`Error::NotAParameter`](crate::Error::NotAParameter).
             pub fn gamma(self, gamma: f64) -> $crate::Result<Self> {
-                use $crate::method::ParamGuard as _;
+                use $crate::param_guard::ParamGuard as _;
                 let method = self.kind();
                 let not = $crate::Error::NotAParameter { method: method.name(), parameter: "gamma" };
                 if !method.props().gamma {
@@ -239,7 +191,7 @@ macro_rules! define_methods {
                 Ok($crate::ValidMethodSpec(match self {
                     $(MethodSpec::$variant(p) => {
                         let check: fn($params) -> $crate::Result<
-                            <$params as $crate::method::ParamGuard>::Checked,
+                            <$params as $crate::param_guard::ParamGuard>::Checked,
                         > = $check;
                         Checked::$variant(check(p)?)
                     })+
@@ -261,7 +213,7 @@ macro_rules! define_methods {
 
             /// The target miscoverage alpha.
             pub fn alpha(&self) -> f64 {
-                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::alpha(p),)+ }
+                match &self.0 { $(Checked::$variant(p) => $crate::param_guard::CheckedParams::alpha(p),)+ }
             }
 
             /// The ACI step size gamma, for the methods that have one.
@@ -269,18 +221,18 @@ macro_rules! define_methods {
                 if !self.kind().props().gamma {
                     return None;
                 }
-                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::gamma(p),)+ }
+                match &self.0 { $(Checked::$variant(p) => $crate::param_guard::CheckedParams::gamma(p),)+ }
             }
 
             /// The score window of the windowed methods (`None`: every score
             /// kept, or a method without a score store).
             pub fn window(&self) -> Option<usize> {
-                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::window(p),)+ }
+                match &self.0 { $(Checked::$variant(p) => $crate::param_guard::CheckedParams::window(p),)+ }
             }
 
             /// The nonconformity score.
             pub fn score(&self) -> $crate::ScoreFunction {
-                match &self.0 { $(Checked::$variant(p) => $crate::method::CheckedParams::score(p),)+ }
+                match &self.0 { $(Checked::$variant(p) => $crate::param_guard::CheckedParams::score(p),)+ }
             }
 
             /// The ACI long-run bound on `|mean err - alpha|` after `steps`
@@ -290,7 +242,7 @@ macro_rules! define_methods {
             /// not restart, so one bound covers them all.
             pub fn aci_bound(&self, steps: u64, restarts: u64) -> Option<f64> {
                 let one = match &self.0 {
-                    $(Checked::$variant(p) => $crate::method::CheckedParams::aci_bound(p, steps),)+
+                    $(Checked::$variant(p) => $crate::param_guard::CheckedParams::aci_bound(p, steps),)+
                 };
                 match self.kind().props().aci {
                     $crate::method::AciBound::None => None,
@@ -304,7 +256,7 @@ macro_rules! define_methods {
                 match &self.0 {
                     $(Checked::$variant(p) => {
                         let build: fn(
-                            &<$params as $crate::method::ParamGuard>::Checked,
+                            &<$params as $crate::param_guard::ParamGuard>::Checked,
                             usize,
                         ) -> $crate::Result<$crate::AnyCalibrator> = $build;
                         build(p, dim)

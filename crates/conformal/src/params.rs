@@ -76,7 +76,7 @@ macro_rules! shared_getters {
 
 pub(crate) use {shared_getters, shared_setters};
 
-impl crate::method::ParamGuard for AcqrParams {
+impl crate::param_guard::ParamGuard for AcqrParams {
     type Checked = AcqrValidParams;
 
     fn check(self) -> Result<AcqrValidParams> {
@@ -96,7 +96,7 @@ impl crate::method::ParamGuard for AcqrParams {
     }
 }
 
-impl crate::method::CheckedParams for AcqrValidParams {
+impl crate::param_guard::CheckedParams for AcqrValidParams {
     fn alpha(&self) -> f64 {
         AcqrValidParams::alpha(self)
     }

@@ -73,7 +73,7 @@ impl From<QrValidParams> for QrParams {
     }
 }
 
-impl crate::method::ParamGuard for QrParams {
+impl crate::param_guard::ParamGuard for QrParams {
     type Checked = QrValidParams;
 
     fn check(self) -> Result<QrValidParams> {
@@ -89,7 +89,7 @@ impl crate::method::ParamGuard for QrParams {
     }
 }
 
-impl crate::method::CheckedParams for QrValidParams {
+impl crate::param_guard::CheckedParams for QrValidParams {
     fn alpha(&self) -> f64 {
         QrValidParams::alpha(self)
     }

@@ -216,7 +216,7 @@ impl DtAciValidParams {
     }
 }
 
-impl crate::method::ParamGuard for DtAciParams {
+impl crate::param_guard::ParamGuard for DtAciParams {
     type Checked = DtAciValidParams;
 
     fn check(self) -> Result<DtAciValidParams> {
@@ -232,7 +232,7 @@ impl crate::method::ParamGuard for DtAciParams {
     }
 }
 
-impl crate::method::CheckedParams for DtAciValidParams {
+impl crate::param_guard::CheckedParams for DtAciValidParams {
     fn alpha(&self) -> f64 {
         DtAciValidParams::alpha(self)
     }

@@ -297,7 +297,7 @@ impl QuantileTrackerValidParams {
     }
 }
 
-impl crate::method::ParamGuard for QuantileTrackerParams {
+impl crate::param_guard::ParamGuard for QuantileTrackerParams {
     type Checked = QuantileTrackerValidParams;
 
     fn check(self) -> Result<QuantileTrackerValidParams> {
@@ -313,7 +313,7 @@ impl crate::method::ParamGuard for QuantileTrackerParams {
     }
 }
 
-impl crate::method::CheckedParams for QuantileTrackerValidParams {
+impl crate::param_guard::CheckedParams for QuantileTrackerValidParams {
     fn alpha(&self) -> f64 {
         QuantileTrackerValidParams::alpha(self)
     }
