@@ -5,8 +5,8 @@ use axum::response::{IntoResponse, Response};
 use teleop_session::Error as SessionError;
 
 use crate::error::Error;
-use crate::files::FileProblem;
-use crate::labels::LabelProblem;
+use crate::file_problem::FileProblem;
+use crate::labels::problem::LabelProblem;
 use crate::protocol::ErrorReply;
 
 /// An error as the client sees it.

@@ -167,7 +167,7 @@ pub enum Error {
         /// The path as the client gave it.
         given: String,
         /// What is wrong.
-        problem: crate::files::FileProblem,
+        problem: crate::file_problem::FileProblem,
     },
     /// A data file a client named is not a transitions CSV (the reason says
     /// where, never what the file holds).
@@ -183,7 +183,7 @@ pub enum Error {
     #[error("invalid labels: {problem}")]
     InvalidLabels {
         /// What is wrong with it.
-        problem: crate::labels::LabelProblem,
+        problem: crate::labels::problem::LabelProblem,
     },
     /// A label save would take the labels folder over its quota; nothing was written.
     #[error(

@@ -43,6 +43,7 @@ mod app;
 mod config;
 mod db_lock;
 mod error;
+mod file_problem;
 mod files;
 mod guard;
 mod handlers;
@@ -69,7 +70,7 @@ mod wal;
 
 pub use config::{DEFAULT_LABELS_QUOTA, MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
 pub use error::{Error, Result};
-pub use files::FileProblem;
+pub use file_problem::FileProblem;
 pub use labels::LabelProblem;
 pub use server::{Server, serve, serve_blocking};
 pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};

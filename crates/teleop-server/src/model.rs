@@ -11,7 +11,8 @@ use teleop_model::{
 };
 
 use crate::error::{Error, Result};
-use crate::files::{FileProblem, Folders};
+use crate::file_problem::FileProblem;
+use crate::files::Folders;
 
 /// The controller files a server opens: safetensors and PyTorch checkpoints
 /// (the paper's network, or your own chain MLP with its `<name>.json`
@@ -224,3 +225,7 @@ impl ModelHandle {
         }
     }
 }
+
+/// A live session of the server: the quantile controller shared by every
+/// session on the same file, or the client's own predictions.
+pub type Session = teleop_session::Session<ServedPredictor>;

@@ -15,7 +15,7 @@
 
 use conformal::CalibratorState;
 
-use crate::store::Session;
+use crate::model::Session;
 
 /// After a snapshot of `L` bytes, the next waits at least `L /` this many
 /// steps (and at least the store's `snapshot_every`): serialising and

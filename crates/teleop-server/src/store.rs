@@ -17,7 +17,7 @@
 //! loss too, at the price of one fsync per control step. The server moves
 //! WAL checkpoints (which fsync the database file) to a background thread
 //! ([`Store::checkpointer`]) so they do not stall a commit, and keeps the WAL
-//! under a cap ([`crate::wal`]).
+//! under a cap (`crate::wal`).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -34,17 +34,13 @@ use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::db_lock::DbLock;
 use crate::error::{Error, Result};
-pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor};
+pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor, Session};
 use crate::query::{
     IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, StepOrigin,
     summarize,
 };
 use crate::snapshot::{Snapshot, interval};
 pub use crate::wal::Checkpointer;
-
-/// A live session of the server: the quantile controller shared by every
-/// session on the same file, or the client's own predictions.
-pub type Session = teleop_session::Session<ServedPredictor>;
 
 /// How hard each commit is pushed to disk (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -213,7 +209,7 @@ impl Store {
     /// while this store lives, another [`Store::open`] of the same file, by
     /// whatever path (a symlink, a hard link), in this process or another,
     /// fails with [`Error::DatabaseInUse`] (an exclusive lock on the file
-    /// itself, [`crate::db_lock`]). Readers ([`Store::open_reader`]) are not
+    /// itself, `crate::db_lock`). Readers ([`Store::open_reader`]) are not
     /// excluded.
     ///
     /// The file is inspected before anything is written to it: another
@@ -275,7 +271,7 @@ impl Store {
 
     /// Opens readers of this store's file later, from any thread, keeping
     /// the writer's lock alive as long as one of them lives
-    /// ([`crate::db_lock`]).
+    /// (`crate::db_lock`).
     pub(crate) fn readers(&self) -> Readers {
         Readers {
             path: self.path.clone(),
@@ -411,7 +407,7 @@ impl Store {
     /// crosses 1000 WAL pages) and starts a thread that checkpoints
     /// passively every `every` from its own connection, and empties the WAL
     /// (a TRUNCATE checkpoint, which a commit waits for) whenever it passes
-    /// half of `max_wal_bytes` ([`crate::wal`]). Stopped (after a last
+    /// half of `max_wal_bytes` (`crate::wal`). Stopped (after a last
     /// checkpoint) when the returned [`Checkpointer`] is dropped.
     pub fn checkpointer(&mut self, every: Duration, max_wal_bytes: u64) -> Result<Checkpointer> {
         self.conn.pragma_update(None, "wal_autocheckpoint", 0)?;
@@ -532,7 +528,7 @@ impl Store {
 
     /// Whether session `id`, after `steps` steps, is due a snapshot: at least
     /// [`Store::snapshot_every`] steps after the last one, and more for a
-    /// large state ([`crate::snapshot`]).
+    /// large state (`crate::snapshot`).
     pub fn snapshot_due(&mut self, id: i64, steps: u64) -> Result<bool> {
         let next = match self.next_snapshot.get(&id) {
             Some(&next) => next,

@@ -35,7 +35,8 @@ use teleop_sim::{Gen3, HOME, cup, goal::Goal, joints_from_slice};
 use crate::api_error::ApiError;
 use crate::config::ServeConfig;
 use crate::error::{Error, Result};
-use crate::files::{FileProblem, Folders};
+use crate::file_problem::FileProblem;
+use crate::files::Folders;
 use crate::store::ModelHandle;
 
 const INDEX_HTML: &str = include_str!("../ui/index.html");

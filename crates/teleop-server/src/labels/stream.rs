@@ -9,7 +9,8 @@ use serde::de::{self, DeserializeSeed, IgnoredAny, MapAccess, SeqAccess, Visitor
 use serde::{Deserialize, Deserializer};
 use teleop_data::{COST_COLUMNS, Dims, TransitionsWriter};
 
-use super::{ID_COLUMNS, LabelProblem, MAX_ID_LEN, MAX_PERSON_LEN, MAX_SOURCE_LEN, refused};
+use super::problem::{LabelProblem, MAX_PERSON_LEN};
+use super::{ID_COLUMNS, MAX_ID_LEN, MAX_SOURCE_LEN, refused};
 use crate::error::{Error, Result};
 use crate::names::check_name;
 
