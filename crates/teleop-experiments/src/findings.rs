@@ -4,31 +4,11 @@
 //! threshold is judged at the paper's beta and at the derived beta, each
 //! labelled. A claim with nothing to judge it on does not hold.
 
-use serde::Serialize;
-
 use crate::error_test::ErrorTest;
 use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who, setting_label};
 use crate::paper_data::PublishedMethod;
-use crate::reproduce::{BetaSource, ConformanceRow, RunResult, SchemeResult};
-
-/// A claim of the paper, checked on one data source.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Finding {
-    /// `T1a`: the takeaway and, where it makes several claims, which.
-    pub id: &'static str,
-    /// The takeaway (1-5).
-    pub takeaway: u8,
-    /// Whose data.
-    pub source: DataSource,
-    /// The monitor's threshold, for a claim that depends on it.
-    pub beta: Option<BetaSource>,
-    /// What is claimed.
-    pub claim: String,
-    /// Whether it held.
-    pub holds: bool,
-    /// The numbers behind it.
-    pub detail: String,
-}
+use crate::results::Finding;
+use crate::results::{BetaSource, ConformanceRow, RunResult, SchemeResult};
 
 /// One user run of one of the paper's algorithms, as the takeaways read it.
 #[derive(Debug, Clone, PartialEq)]

@@ -16,6 +16,7 @@
 #![deny(missing_docs)]
 
 mod compare;
+mod distinct;
 mod error_test;
 mod figures;
 mod findings;
@@ -27,6 +28,7 @@ mod paper_tables;
 mod replay;
 mod report;
 mod reproduce;
+mod results;
 #[cfg(test)]
 mod testing;
 
@@ -36,7 +38,8 @@ pub use compare::{
     pool,
 };
 pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests};
-pub use findings::{Evidence, Finding, SchemeEvidence, UserEvidence, findings};
+pub use figures::{Figure, FigureGroup};
+pub use findings::{Evidence, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use live_default::{
     COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS, candidates as live_candidates,
@@ -56,7 +59,10 @@ pub use replay::{
 };
 pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{
-    BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Figure, FigureGroup,
-    JoystickMapSummary, LabelingCost, Loso, LosoRow, NetworkSummary, NoProgress, PidSetting,
-    Progress, ReproduceOptions, Results, RunResult, SchemeResult, reproduce,
+    JoystickMapSummary, Loso, LosoRow, NoProgress, PidSetting, Progress, ReproduceOptions,
+    reproduce,
+};
+pub use results::{
+    BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Finding, LabelingCost,
+    NetworkSummary, Results, RunResult, SchemeResult,
 };

@@ -171,7 +171,7 @@ pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
             rows.push(pooled(*source, kind, runs));
         }
     }
-    let sources: Vec<DataSource> = crate::report::first_appearance(rows.iter().map(|r| r.source));
+    let sources: Vec<DataSource> = crate::distinct::first_appearance(rows.iter().map(|r| r.source));
     let chosen = choose(&rows, &sources);
     Ok(LiveDefault {
         rows,

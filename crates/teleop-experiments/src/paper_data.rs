@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, Result, bail};
 use conformal::MethodKind;
 use teleop_data::Transitions;
-use teleop_model::{GaussianEnsemble, QuantileController};
+use teleop_model::{GaussianEnsemble, PredictorKind, QuantileController};
 use teleop_session::SessionSettings;
 
 use crate::keys::{Context, Env, RunKey, Who};
@@ -362,6 +362,21 @@ pub fn read_published(path: &Path) -> Result<PublishedMetrics> {
         mean_error_uncertain: num("mean_prediction_error_at_uncertain_states"),
         mean_error_certain: num("mean_prediction_error_at_certain_states"),
     })
+}
+
+/// The paper's algorithm a run stands for, if it is one of the paper's rows.
+pub(crate) fn paper_algorithm(
+    method: MethodKind,
+    predictor: PredictorKind,
+) -> Option<PublishedMethod> {
+    match (method, predictor) {
+        (MethodKind::AcqrPaper, PredictorKind::Quantile) => Some(PublishedMethod::Acqr),
+        (MethodKind::QrPaper, PredictorKind::Quantile) => Some(PublishedMethod::Qr),
+        (MethodKind::Qr | MethodKind::QrPaper, PredictorKind::Ensemble) => {
+            Some(PublishedMethod::Ensemble)
+        }
+        _ => None,
+    }
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@ use teleop_model::{Engine, PredictorInfo, PredictorKind};
 use crate::error_test::ErrorTest;
 use crate::keys::{Context, Env, Who};
 use crate::replay::ReplayReport;
-use crate::reproduce::{BetaSource, RunResult};
+use crate::results::{BetaSource, RunResult};
 
 /// A run with `coverage` and the mean prediction error at flagged and
 /// unflagged steps `errors`; the ensemble predictor for `qr`, as reproduce

@@ -6,8 +6,10 @@ use plotters::prelude::*;
 
 use crate::replay::TraceRow;
 
+mod figure;
 mod maps;
 mod timeline;
+pub use figure::{Figure, FigureGroup};
 pub use maps::{MapPanel, heatmaps_svg};
 pub use timeline::{flag_timeline_svg, rolling_coverage_svg, strip_svg};
 

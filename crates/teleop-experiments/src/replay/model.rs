@@ -62,7 +62,7 @@ impl ReplayModel {
 
     /// Whether an ONNX controller's single output was read as `[lower | mean
     /// | upper]` only because its width is a multiple of 3
-    /// ([`teleop_model::OnnxController::output_guessed`]).
+    /// (`teleop_model::OnnxController::output_guessed`, with the `onnx` feature).
     pub fn output_guessed(&self) -> bool {
         match self {
             #[cfg(feature = "onnx")]

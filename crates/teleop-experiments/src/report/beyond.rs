@@ -2,12 +2,14 @@
 //! PID scored out of sample, the pooled GridWorld networks, and every
 //! calibrator side by side.
 
-use super::{Table, first_appearance};
+use super::Table;
 use crate::compare::{CompareMetrics, CompareRow, pool};
+use crate::distinct::first_appearance;
 use conformal::MethodKind;
 
 use crate::order_stats::{median, quantile};
-use crate::reproduce::{Loso, Results, RunResult};
+use crate::reproduce::loso::Loso;
+use crate::results::{Results, RunResult};
 
 /// A GridWorld network whose mean interval exceeds this many times the
 /// median network's is reported as collapsed.

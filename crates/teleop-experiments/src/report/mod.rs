@@ -15,9 +15,10 @@ use anyhow::{Context as _, Result};
 use conformal::MethodKind;
 
 use crate::compare::CompareRow;
-use crate::findings::Finding;
+use crate::figures::{Figure, FigureGroup};
 use crate::keys::{Context, DataSource, SchemeKey, Who};
-use crate::reproduce::{Figure, FigureGroup, Results};
+use crate::results::Finding;
+use crate::results::Results;
 pub use paper::PAPER_TABLES;
 
 /// A table as header + rows of cells.
@@ -46,17 +47,6 @@ fn run_line(results: &Results) -> String {
         "full"
     };
     format!("Seed {}, {kind} run", results.options.seed)
-}
-
-/// The values of `items`, each once, in order of first appearance.
-pub(crate) fn first_appearance<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T> {
-    let mut out = Vec::new();
-    for x in items {
-        if !out.contains(&x) {
-            out.push(x);
-        }
-    }
-    out
 }
 
 /// How the GridWorld rows were obtained, and the unit of the tests.
@@ -443,7 +433,8 @@ mod tests {
     use crate::error_test::ErrorTest;
     use crate::keys::Env;
     use crate::paper_tables::paper_coverage_cell;
-    use crate::reproduce::{BetaSource, DerivedBeta, LabelingCost, ReproduceOptions};
+    use crate::reproduce::options::ReproduceOptions;
+    use crate::results::{BetaSource, DerivedBeta, LabelingCost};
     use crate::testing::run;
     use conformal::TTest;
     use paper::{coverage_table, error_table, labeling_cost_table};

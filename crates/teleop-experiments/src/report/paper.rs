@@ -4,12 +4,13 @@
 use anyhow::Result;
 use conformal::MethodKind;
 
-use super::{Table, first_appearance};
+use super::Table;
+use crate::distinct::first_appearance;
 use crate::error_test::ErrorTest;
 use crate::keys::{Context, DataSource, Env, Who};
 use crate::order_stats::median;
 use crate::paper_tables::paper_labeling_cost;
-use crate::reproduce::{BetaSource, ConformanceRow, Results, RunResult};
+use crate::results::{BetaSource, ConformanceRow, Results, RunResult};
 
 /// The captions of the paper's tables that the report reproduces, in order.
 pub const PAPER_TABLES: [&str; 6] = [
@@ -248,7 +249,7 @@ pub(super) fn thresholds_table(results: &Results) -> Option<Table> {
     if results.betas.is_empty() {
         return None;
     }
-    let flagged = |b: &crate::reproduce::DerivedBeta, runs: &[RunResult], who: Who| {
+    let flagged = |b: &crate::results::DerivedBeta, runs: &[RunResult], who: Who| {
         runs.iter()
             .find(|r| {
                 r.env == b.env
@@ -319,7 +320,7 @@ pub(super) fn thresholds_table(results: &Results) -> Option<Table> {
              setting's training population (never the target users); a pooled GridWorld network gets its own, from its own U_t. Our converged intervals are narrower than the authors', so at \
              the paper's beta the monitor can stay silent for an in-distribution user; every finding that depends on beta is judged \
              at both.",
-            crate::reproduce::DERIVED_BETA_QUANTILE
+            crate::results::DERIVED_BETA_QUANTILE
         ),
     })
 }

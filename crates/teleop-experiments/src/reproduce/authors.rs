@@ -9,15 +9,17 @@ use anyhow::{Context as _, Result};
 use conformal::MethodKind;
 use teleop_data::Transitions;
 
-use super::beta::BetaSource;
 use super::joystick::{JoystickMapSummary, calibrated_lambda, has_joystick_map, joystick_map};
 use super::run_figures::{RunFigures, walls};
-use super::{ConformanceRow, Figure, FigureGroup, Progress};
 use crate::error_test::ErrorTest;
 use crate::figures::{self, BetaLine};
+use crate::figures::{Figure, FigureGroup};
 use crate::keys::{Context, Env, setting_label};
 use crate::paper_data::{PublishedMethod, published_runs, read_published};
 use crate::replay::{TraceRow, replay};
+use crate::reproduce::progress::Progress;
+use crate::results::BetaSource;
+use crate::results::ConformanceRow;
 
 /// What replaying the authors' runs produced.
 pub(crate) struct Replayed {

@@ -18,75 +18,24 @@
 
 use anyhow::{Result, bail};
 use conformal::MethodKind;
-use serde::Serialize;
+use teleop_session::SessionSettings;
 use teleop_sim::{Counts, GenerateSpec, generate};
 
-use super::calibrate::replay_opts;
 use super::setting::{SeedKey, Setting};
-use super::{Progress, ReproduceOptions};
-use crate::keys::{Context, Env, Who};
+use crate::keys::Who;
 use crate::order_stats::{median, quantile};
-use crate::replay::{ReplayModel, replay_pooled};
+use crate::replay::{ReplayModel, ReplayOptions, replay_pooled};
+use crate::reproduce::options::ReproduceOptions;
+use crate::reproduce::progress::Progress;
+use crate::results::{DERIVED_BETA_QUANTILE, DerivedBeta};
 
-/// The quantile of the held-out `U_t` that becomes the derived beta.
-pub const DERIVED_BETA_QUANTILE: f64 = 0.95;
-
-/// Which threshold a result was computed at.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum BetaSource {
-    /// The paper's beta for the setting (section V).
-    Paper,
-    /// Derived from the controller's held-out training-population data.
-    Derived,
-}
-
-impl BetaSource {
-    /// Both, in report order.
-    pub const ALL: [BetaSource; 2] = [BetaSource::Paper, BetaSource::Derived];
-
-    /// How the report names it.
-    pub fn label(self) -> &'static str {
-        match self {
-            BetaSource::Paper => "the paper's beta",
-            BetaSource::Derived => "derived beta",
-        }
-    }
-}
-
-impl std::fmt::Display for BetaSource {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.label())
-    }
-}
-
-/// A setting's two thresholds.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct DerivedBeta {
-    /// Environment.
-    pub env: Env,
-    /// Uncertainty context.
-    pub context: Context,
-    /// The paper's beta.
-    pub paper: f64,
-    /// The derived beta (the median over networks, for a pooled setting).
-    pub derived: f64,
-    /// Each pooled network's own derived beta (empty for one network).
-    pub per_network: Vec<f64>,
-    /// The quantile of `U_t` it is.
-    pub quantile: f64,
-    /// Held-out training-population trajectories it was computed on (per
-    /// network, for a pooled setting).
-    pub held_out_trajectories: u64,
-    /// Steps whose `U_t` entered the quantile (over every pooled network).
-    pub held_out_steps: u64,
-}
-
-impl DerivedBeta {
-    /// The derived threshold of network `k` of the setting's pool.
-    pub fn for_network(&self, k: usize) -> f64 {
-        self.per_network.get(k).copied().unwrap_or(self.derived)
-    }
+/// Replay options of `method` at `beta`.
+pub(crate) fn replay_opts(method: MethodKind, beta: f64) -> Result<ReplayOptions> {
+    let settings = SessionSettings::new()
+        .method(method.spec())
+        .beta(beta)
+        .check()?;
+    Ok(ReplayOptions::new(settings))
 }
 
 /// The held-out population's counts: a quarter of the training population's,

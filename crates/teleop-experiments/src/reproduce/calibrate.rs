@@ -6,22 +6,25 @@ use std::path::Path;
 use anyhow::{Context as _, Result};
 use conformal::MethodKind;
 use teleop_model::PredictorKind;
-use teleop_session::SessionSettings;
 use teleop_sim::{GenerateSpec, generate};
 
-use super::beta::{BetaSource, DerivedBeta};
+use super::beta::replay_opts;
 use super::joystick::{JoystickMapSummary, calibrated_lambda, has_joystick_map, joystick_map};
 use super::run_figures::RunFigures;
 use super::setting::{SeedKey, Setting};
 use super::train::Trained;
-use super::{Figure, FigureGroup, NetworkSummary, Progress, ReproduceOptions, RunResult};
 use crate::compare::CompareRun;
 use crate::error_test::ErrorTest;
 use crate::figures::BetaLine;
+use crate::figures::{Figure, FigureGroup};
 use crate::keys::{RunKey, Who};
-use crate::paper_data::PublishedMethod;
+use crate::paper_data::{PublishedMethod, paper_algorithm};
 use crate::paper_tables::paper_coverage_cell;
-use crate::replay::{ReplayModel, ReplayOptions, ReplayOutcome, replay_pooled, replay_pooled_at};
+use crate::replay::{ReplayModel, ReplayOutcome, replay_pooled, replay_pooled_at};
+use crate::reproduce::options::ReproduceOptions;
+use crate::reproduce::progress::Progress;
+use crate::results::{BetaSource, DerivedBeta};
+use crate::results::{NetworkSummary, RunResult};
 
 /// The runs of the paper's coverage tables, per user: its ACQR and QR (the
 /// published loops, on the setting's pool of controllers), its ensemble
@@ -33,21 +36,6 @@ const RUNS: [(MethodKind, PredictorKind); 4] = [
     (MethodKind::Acqr, PredictorKind::Quantile),
 ];
 
-/// The paper's algorithm a run stands for, if it is one of the paper's rows.
-pub(crate) fn paper_algorithm(
-    method: MethodKind,
-    predictor: PredictorKind,
-) -> Option<PublishedMethod> {
-    match (method, predictor) {
-        (MethodKind::AcqrPaper, PredictorKind::Quantile) => Some(PublishedMethod::Acqr),
-        (MethodKind::QrPaper, PredictorKind::Quantile) => Some(PublishedMethod::Qr),
-        (MethodKind::Qr | MethodKind::QrPaper, PredictorKind::Ensemble) => {
-            Some(PublishedMethod::Ensemble)
-        }
-        _ => None,
-    }
-}
-
 /// How the report names a run of [`RUNS`].
 pub(crate) fn run_name(method: MethodKind, predictor: PredictorKind) -> &'static str {
     match paper_algorithm(method, predictor) {
@@ -56,15 +44,6 @@ pub(crate) fn run_name(method: MethodKind, predictor: PredictorKind) -> &'static
         Some(PublishedMethod::Ensemble) => "Ensemble",
         None => "ACQR, exact ACI",
     }
-}
-
-/// Replay options of `method` at `beta`.
-pub(crate) fn replay_opts(method: MethodKind, beta: f64) -> Result<ReplayOptions> {
-    let settings = SessionSettings::new()
-        .method(method.spec())
-        .beta(beta)
-        .check()?;
-    Ok(ReplayOptions::new(settings))
 }
 
 /// What calibrating one setting produced.

@@ -10,7 +10,7 @@ use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::{Predictor, PredictorOutput};
 
-use super::{Figure, FigureGroup};
+use crate::figures::{Figure, FigureGroup};
 use crate::figures::{MapPanel, heatmaps_svg};
 use crate::keys::{Context, Env, Who};
 use crate::replay::TraceRow;

@@ -10,9 +10,9 @@ use anyhow::Result;
 use conformal::{MethodSpec, QuantileTrackerParams, ValidMethodSpec};
 use serde::Serialize;
 
-use super::Progress;
 use crate::compare::{CompareMetrics, CompareRow, compare, paper_compare_runs};
 use crate::keys::SchemeKey;
+use crate::reproduce::progress::Progress;
 
 /// One candidate setting of persistent-pid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -13,60 +13,33 @@
 mod authors;
 mod beta;
 mod calibrate;
-mod joystick;
-mod loso;
+pub(crate) mod joystick;
+pub(crate) mod loso;
+pub(crate) mod options;
+pub(crate) mod progress;
 mod run_figures;
 mod schemes;
 mod setting;
 mod train;
 
-pub use beta::{BetaSource, DERIVED_BETA_QUANTILE, DerivedBeta};
 pub use joystick::JoystickMapSummary;
 pub use loso::{Loso, LosoRow, PidSetting};
+pub use options::ReproduceOptions;
+pub use progress::{NoProgress, Progress};
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context as _, Result};
-use conformal::{MethodKind, RunSummary};
-use serde::Serialize;
 use teleop_sim::{GenerateSpec, generate, render_svg};
 
 use crate::compare::{CompareRow, CompareRun, compare, compared_methods, paper_compare_runs};
-use crate::error_test::ErrorTest;
-use crate::findings::{Evidence, Finding, findings};
-use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who, setting_label};
-use crate::paper_data::PublishedMethod;
-use crate::paper_tables::{PaperCell, PaperErrorRow, paper_error_row};
-use crate::replay::{ReplayModel, ReplayReport};
+use crate::figures::{Figure, FigureGroup};
+use crate::findings::{Evidence, findings};
+use crate::keys::{Context, DataSource, Env, Who};
+use crate::replay::ReplayModel;
+use crate::results::{DerivedBeta, LabelingCost, Results, RunResult};
 use setting::{SETTINGS, SeedKey};
-
-/// Settings of a reproduction.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ReproduceOptions {
-    /// Smaller datasets and fewer epochs, same pipeline.
-    pub quick: bool,
-    /// Seed of every random choice.
-    pub seed: u64,
-    /// The authors' data folder, if any.
-    pub paper_data: Option<PathBuf>,
-    /// The web UI's labels folder, whose per-query timings fill our column
-    /// of the Labeling Cost table, if any.
-    pub labels: Option<PathBuf>,
-}
-
-/// One person's labelling cost, from the label mode's per-query timings.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LabelingCost {
-    /// Who labelled.
-    pub person: String,
-    /// Queries answered.
-    pub queries: u64,
-    /// Mean seconds per query (the paper's measure).
-    pub seconds_per_query: f64,
-    /// Median seconds per query.
-    pub median_seconds: f64,
-}
 
 /// The labelling cost of every person in `dir`.
 fn labeling_cost(dir: &Path) -> Result<Vec<LabelingCost>> {
@@ -81,287 +54,6 @@ fn labeling_cost(dir: &Path) -> Result<Vec<LabelingCost>> {
             median_seconds: p.median_seconds,
         })
         .collect())
-}
-
-/// Where a reproduction reports its progress (the binary draws bars).
-pub trait Progress {
-    /// A new stage with `total` units of work.
-    fn start(&mut self, label: &str, total: u64);
-    /// `n` units done; `message` is a short status (e.g. the loss).
-    fn advance(&mut self, n: u64, message: &str);
-    /// The stage is over.
-    fn finish(&mut self);
-}
-
-/// Progress that goes nowhere.
-#[derive(Debug, Default)]
-pub struct NoProgress;
-
-impl Progress for NoProgress {
-    fn start(&mut self, _: &str, _: u64) {}
-    fn advance(&mut self, _: u64, _: &str) {}
-    fn finish(&mut self) {}
-}
-
-/// One calibration run: a method on a simulated user's data.
-#[derive(Debug, Clone, Serialize)]
-pub struct RunResult {
-    /// Environment.
-    pub env: Env,
-    /// Uncertainty context.
-    pub context: Context,
-    /// Target user.
-    pub user: Who,
-    /// The method (`acqr-paper` and `qr-paper` are the paper's ACQR and QR,
-    /// `qr` on the ensemble predictor its ensemble baseline, `acqr` our exact ACQR).
-    pub method: MethodKind,
-    /// Which threshold the monitor used (`report.beta` is its value).
-    pub beta_source: BetaSource,
-    /// Our metrics (with the predictor kind). For a pooled setting the
-    /// summary has no t-test: see `error_test`.
-    pub report: ReplayReport,
-    /// The flagged-vs-unflagged error test on the right unit (per network).
-    pub error_test: ErrorTest,
-    /// Each pooled network's own numbers (empty for a single network).
-    pub per_network: Vec<NetworkSummary>,
-    /// The paper's coverage and interval length for this cell, if it has one.
-    pub paper: Option<PaperCell>,
-}
-
-/// One pooled network's run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct NetworkSummary {
-    /// Coverage.
-    pub coverage: f64,
-    /// Mean interval size over bounded steps.
-    pub mean_interval_size: f64,
-    /// Mean `lambda_t`, if the method has one.
-    pub mean_lambda: Option<f64>,
-}
-
-impl NetworkSummary {
-    /// A network's numbers from its run.
-    pub fn of(s: &RunSummary) -> Self {
-        Self {
-            coverage: s.coverage,
-            mean_interval_size: s.mean_interval_size,
-            mean_lambda: s.mean_lambda,
-        }
-    }
-}
-
-impl RunResult {
-    /// `env/context`.
-    pub fn setting(&self) -> String {
-        setting_label(self.env, self.context)
-    }
-
-    /// The paper's algorithm this run stands for, if it is one of its rows.
-    pub fn paper_algorithm(&self) -> Option<PublishedMethod> {
-        calibrate::paper_algorithm(self.method, self.report.predictor.kind)
-    }
-
-    /// The paper's prediction-error row for this run's user and setting.
-    pub fn paper_error(&self) -> Result<Option<PaperErrorRow>> {
-        paper_error_row(self.env, self.context, self.user)
-    }
-}
-
-/// Coverage of one input scheme on one goal.
-#[derive(Debug, Clone, Serialize)]
-pub struct SchemeResult {
-    /// Data source.
-    pub source: DataSource,
-    /// Input scheme.
-    pub scheme: SchemeKey,
-    /// Goal.
-    pub goal: Goal,
-    /// Calibration method.
-    pub method: MethodKind,
-    /// Steps in the trajectory.
-    pub n_steps: u64,
-    /// Coverage.
-    pub coverage: f64,
-    /// Fraction of steps flagged.
-    pub fraction_flagged: f64,
-    /// Fraction of steps whose interval was unbounded.
-    pub fraction_unbounded: f64,
-    /// Monitor threshold (the paper's for the goal).
-    pub beta: f64,
-    /// The controller's derived beta, where one exists (our controller).
-    pub derived_beta: Option<f64>,
-    /// Fraction of steps flagged at the derived beta.
-    pub fraction_flagged_at_derived_beta: Option<f64>,
-    /// `U_t` per step, for the flag timelines (not written to results.json).
-    #[serde(skip)]
-    pub uncertainty: Vec<f64>,
-}
-
-impl SchemeResult {
-    /// The fraction of steps flagged at `source`'s beta, if there is one.
-    pub fn fraction_flagged_at(&self, source: BetaSource) -> Option<f64> {
-        match source {
-            BetaSource::Paper => Some(self.fraction_flagged),
-            BetaSource::Derived => self.fraction_flagged_at_derived_beta,
-        }
-    }
-}
-
-/// One published run replayed paper-exactly.
-#[derive(Debug, Clone, Serialize)]
-pub struct ConformanceRow {
-    /// `env/context/method/user`.
-    pub run: String,
-    /// Environment.
-    pub env: Env,
-    /// Uncertainty context.
-    pub context: Context,
-    /// Target user.
-    pub user: Who,
-    /// The published method.
-    pub method: PublishedMethod,
-    /// The run's beta (the paper's).
-    pub beta: f64,
-    /// Published coverage.
-    pub published_coverage: f64,
-    /// Ours.
-    pub coverage: f64,
-    /// Published mean interval size.
-    pub published_size: f64,
-    /// Ours.
-    pub size: f64,
-    /// Published t statistic, if any.
-    pub published_t: Option<f64>,
-    /// Ours.
-    pub t: Option<f64>,
-    /// Our default (exact ACI) coverage on the same data, for ACQR runs.
-    pub exact_aci_coverage: Option<f64>,
-    /// Steps whose exact-ACI interval was unbounded.
-    pub exact_aci_unbounded: Option<u64>,
-    /// Fraction of steps flagged at the run's beta.
-    pub fraction_flagged: f64,
-    /// Mean `alpha_t` (ACQR runs).
-    pub mean_alpha: Option<f64>,
-    /// Mean `lambda_t` (ACQR runs).
-    pub mean_lambda: Option<f64>,
-    /// Mean prediction error at flagged steps (NaN: none).
-    pub mean_error_flagged: f64,
-    /// Mean prediction error at unflagged steps.
-    pub mean_error_unflagged: f64,
-    /// Student's and Welch's tests of the two (ACQR runs).
-    pub error_test: Option<ErrorTest>,
-    /// Coverage of each trajectory.
-    pub trajectory_coverage: Vec<f64>,
-}
-
-/// Where in the report a figure belongs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FigureGroup {
-    /// The joystick uncertainty maps (paper fig. 1).
-    JoystickMap,
-    /// Training populations (the D_train panels of figs. 3, 4 and 9).
-    TrainingData,
-    /// Our simulated users' runs (figs. 3-9).
-    OurRuns,
-    /// The authors' published runs, replayed.
-    AuthorsRuns,
-    /// Input schemes: coverage bars and flag timelines (figs. 5 and 11).
-    InputSchemes,
-    /// Per-trajectory coverage (beyond the paper).
-    TrajectoryCoverage,
-}
-
-impl FigureGroup {
-    /// Every group, in report order.
-    pub const ALL: [FigureGroup; 6] = [
-        FigureGroup::JoystickMap,
-        FigureGroup::TrainingData,
-        FigureGroup::OurRuns,
-        FigureGroup::AuthorsRuns,
-        FigureGroup::InputSchemes,
-        FigureGroup::TrajectoryCoverage,
-    ];
-
-    /// The report's heading for the group.
-    pub fn heading(self) -> &'static str {
-        match self {
-            FigureGroup::JoystickMap => {
-                "Figure 1: where in the joystick's input space the robot is unsure"
-            }
-            FigureGroup::TrainingData => {
-                "D_train: the training populations (figs. 3, 4 and 9, left)"
-            }
-            FigureGroup::OurRuns => {
-                "Our simulated users: calibration over time, intervals, flagged paths, rolling coverage (figs. 3-9)"
-            }
-            FigureGroup::AuthorsRuns => {
-                "The authors' published runs, replayed (figs. 3-9 from their data)"
-            }
-            FigureGroup::InputSchemes => {
-                "Input schemes: coverage and flag timelines (figs. 5 and 11)"
-            }
-            FigureGroup::TrajectoryCoverage => "Per-trajectory coverage (beyond the paper)",
-        }
-    }
-}
-
-/// A named SVG figure.
-#[derive(Debug, Clone, Serialize)]
-pub struct Figure {
-    /// File stem under `figures/`.
-    pub name: String,
-    /// Caption.
-    pub caption: String,
-    /// Where in the report it belongs.
-    pub group: FigureGroup,
-    /// SVG text (not serialised into results.json).
-    #[serde(skip)]
-    pub svg: String,
-}
-
-/// Everything a reproduction measured.
-#[derive(Debug, Clone, Serialize)]
-pub struct Results {
-    /// The options it ran with.
-    pub options: ReproduceOptions,
-    /// Training rows per setting.
-    pub training_rows: Vec<(String, usize)>,
-    /// Each setting's paper beta and the beta derived from its controller's
-    /// held-out training-population data.
-    pub betas: Vec<DerivedBeta>,
-    /// Every calibration run on the simulators, at the paper's beta.
-    pub runs: Vec<RunResult>,
-    /// The paper's ACQR on every simulated user at the derived beta.
-    pub runs_at_derived_beta: Vec<RunResult>,
-    /// Coverage per input scheme.
-    pub schemes: Vec<SchemeResult>,
-    /// The authors' published runs, replayed (when their data is present).
-    pub conformance: Vec<ConformanceRow>,
-    /// Every calibrator on every simulated run (issue 6's comparison).
-    pub comparison_simulated: Vec<CompareRow>,
-    /// Every calibrator on the authors' published runs and human labels.
-    pub comparison_authors: Vec<CompareRow>,
-    /// The method a live session starts with, measured on cold starts
-    /// (`crate::live_default`).
-    pub live_default: crate::live_default::LiveDefault,
-    /// The joystick uncertainty maps (paper fig. 1), ours and the authors'.
-    pub joystick_maps: Vec<JoystickMapSummary>,
-    /// persistent-pid left one scheme out on the human labels (authors' data).
-    pub leave_one_scheme_out: Option<Loso>,
-    /// Our labelling cost per person (from `labels`; empty: not measured).
-    pub labeling_cost: Vec<LabelingCost>,
-    /// The paper's findings, checked.
-    pub findings: Vec<Finding>,
-    /// Controllers pooled per setting, for the settings that pool more than one
-    /// (GridWorld; see `replay_pooled`).
-    pub pooled_nets: Vec<(String, u64)>,
-    /// Figures.
-    pub figures: Vec<Figure>,
-    /// Wall time in seconds (printed, not written: the files depend only on
-    /// the code, the options and the seed).
-    #[serde(skip)]
-    pub seconds: f64,
 }
 
 /// Demonstrations per preference in a D_train panel.
@@ -440,7 +132,7 @@ fn trajectory_coverage_figure(
     source: DataSource,
     keep: &dyn Fn(&CompareRow) -> bool,
 ) -> Result<Option<Figure>> {
-    let methods = crate::report::first_appearance(rows.iter().map(|r| r.method));
+    let methods = crate::distinct::first_appearance(rows.iter().map(|r| r.method));
     let groups: Vec<(String, Vec<f64>)> = methods
         .iter()
         .filter_map(|&m| {

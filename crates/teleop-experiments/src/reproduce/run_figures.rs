@@ -8,8 +8,8 @@ use teleop_data::Transitions;
 use teleop_sim::gridworld::{GridMap, SIZE};
 use teleop_sim::{Gen3, joints_from_slice};
 
-use super::{Figure, FigureGroup};
 use crate::figures::{self, BetaLine};
+use crate::figures::{Figure, FigureGroup};
 use crate::keys::{Context, Env};
 use crate::replay::TraceRow;
 

@@ -10,15 +10,18 @@ use teleop_data::Transitions;
 use teleop_model::QuantileController;
 use teleop_sim::{Counts, GenerateSpec, generate};
 
-use super::beta::BetaSource;
-use super::calibrate::replay_opts;
+use super::beta::replay_opts;
 use super::setting::SeedKey;
-use super::{Figure, FigureGroup, Progress, ReproduceOptions, SchemeResult};
 use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
+use crate::distinct::first_appearance;
 use crate::figures;
+use crate::figures::{Figure, FigureGroup};
 use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who};
 use crate::replay::{ReplayModel, replay};
-use crate::report::first_appearance;
+use crate::reproduce::options::ReproduceOptions;
+use crate::reproduce::progress::Progress;
+use crate::results::BetaSource;
+use crate::results::SchemeResult;
 
 fn scheme_rows(
     source: DataSource,

@@ -11,8 +11,9 @@ use teleop_model::{
 };
 
 use super::setting::{SeedKey, Setting, split};
-use super::{Progress, ReproduceOptions};
 use crate::keys::Env;
+use crate::reproduce::options::ReproduceOptions;
+use crate::reproduce::progress::Progress;
 
 /// Adam steps of a full run's training (at least the authors' epochs).
 const FULL_STEPS: usize = 2000;
