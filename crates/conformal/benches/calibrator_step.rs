@@ -2,7 +2,7 @@
 #![allow(clippy::expect_used, missing_docs)] // a benchmark: inputs are constants
 use std::hint::black_box;
 
-use conformal::{AcqrCalibrator, AcqrParams, Calibrator, Prediction};
+use conformal::{AcqrCalibrator, AcqrParams, Calibrator, QuantilePrediction};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 
 fn step(c: &mut Criterion) {
@@ -22,7 +22,7 @@ fn step(c: &mut Criterion) {
                 k = k.wrapping_add(1);
                 let y = [((k * 2_654_435_761) % 1000) as f64 * 4e-5 - 0.02; 7];
                 let interval = cal
-                    .interval(Prediction::new(&lower, &mean, &upper))
+                    .interval(QuantilePrediction::new(&lower, &mean, &upper))
                     .expect("valid prediction");
                 black_box(interval.uncertainty());
                 black_box(cal.observe(&y).expect("valid truth"))

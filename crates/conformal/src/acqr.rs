@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibrator::{Calibrator, Pending, Step, check_version, finite_score, restored};
 use crate::error::{Error, Result};
-use crate::interval::{Interval, IntervalKind, Prediction, check_vector};
+use crate::interval::{Interval, IntervalKind, QuantilePrediction, check_vector};
 use crate::params::AcqrValidParams;
 use crate::store::ScoreStore;
 
@@ -173,7 +173,7 @@ impl AcqrCalibrator {
         Ok(c)
     }
 
-    fn build_interval(&mut self, p: Prediction<'_>) {
+    fn build_interval(&mut self, p: QuantilePrediction<'_>) {
         self.pending.set(&p);
         match conformal_quantile(&self.store, self.alpha_t) {
             None => self.interval.set_unbounded(),
@@ -198,7 +198,7 @@ impl Calibrator for AcqrCalibrator {
         self.dim
     }
 
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
+    fn interval(&mut self, prediction: QuantilePrediction<'_>) -> Result<&Interval> {
         prediction.check(self.dim, self.params.reject_crossed())?;
         self.build_interval(prediction);
         Ok(&self.interval)
@@ -248,7 +248,7 @@ mod tests {
     #[test]
     fn first_nine_intervals_of_a_fresh_calibrator_are_unbounded() {
         let mut c = calibrator(0.005, 1);
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         for t in 0..12 {
             let kind = c.interval(p).unwrap().kind;
             // rank ceil(0.9 (n + 1)) <= n first holds at n = 9.
@@ -267,7 +267,7 @@ mod tests {
         .unwrap();
         // n = 19, alpha = 0.1: rank ceil(0.9 * 20) = 18
         let i = c
-            .interval(Prediction::new(&[-1.0], &[0.0], &[1.0]))
+            .interval(QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]))
             .unwrap();
         assert_eq!(i.lambda, 18.0);
         assert_eq!((i.lower[0], i.upper[0]), (-18.0, 18.0));
@@ -277,7 +277,7 @@ mod tests {
     fn alpha_update_follows_eq_9() {
         let mut c = calibrator(0.01, 1);
         c.warm_start(&[0.5; 20]).unwrap();
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         c.interval(p).unwrap();
         let s = c.observe(&[3.0]).unwrap(); // miss
         assert!(s.err);
@@ -292,7 +292,7 @@ mod tests {
     fn alpha_at_or_above_one_gives_empty_and_at_or_below_zero_unbounded() {
         // Large gamma drives alpha_t outside (0, 1) quickly.
         let mut c = calibrator(0.5, 1);
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         let mut saw_empty = false;
         let mut saw_unbounded_alpha = false;
         for t in 0..200 {
@@ -345,18 +345,18 @@ mod tests {
         ));
         let ok = [0.0, 0.0];
         assert!(matches!(
-            c.interval(Prediction::new(&ok, &ok, &[1.0])),
+            c.interval(QuantilePrediction::new(&ok, &ok, &[1.0])),
             Err(Error::DimensionMismatch { .. })
         ));
         assert!(matches!(
-            c.interval(Prediction::new(&[f64::INFINITY, 0.0], &ok, &ok)),
+            c.interval(QuantilePrediction::new(&[f64::INFINITY, 0.0], &ok, &ok)),
             Err(Error::NonFinite { what: "lower", .. })
         ));
         assert!(matches!(
-            c.interval(Prediction::new(&[2.0, 0.0], &ok, &[1.0, 1.0])),
+            c.interval(QuantilePrediction::new(&[2.0, 0.0], &ok, &[1.0, 1.0])),
             Err(Error::QuantilesCrossed { index: 0, .. })
         ));
-        c.interval(Prediction::new(&[-1.0, -1.0], &ok, &[1.0, 1.0]))
+        c.interval(QuantilePrediction::new(&[-1.0, -1.0], &ok, &[1.0, 1.0]))
             .unwrap();
         assert!(matches!(
             c.observe(&[f64::NAN, 0.0]),
@@ -410,7 +410,7 @@ mod tests {
             let mut cal = AcqrCalibrator::new(params, 1).unwrap();
             let mut misses = 0u64;
             for (t, &(m, dlo, dhi, y)) in c.steps.iter().enumerate() {
-                let s = cal.step(Prediction::new(&[m - dlo], &[m], &[m + dhi]), &[y]).unwrap();
+                let s = cal.step(QuantilePrediction::new(&[m - dlo], &[m], &[m + dhi]), &[y]).unwrap();
                 misses += u64::from(s.err);
                 let steps = t as u64 + 1;
                 let gap = (misses as f64 / steps as f64 - c.alpha).abs();
@@ -428,7 +428,7 @@ mod tests {
             let mut cal = AcqrCalibrator::new(params, 2).unwrap();
             let mut misses = 0u64;
             for t in 0..n {
-                let i = cal.interval(Prediction::new(&[-1.0, -1.0], &[0.0, 0.0], &[1.0, 1.0])).unwrap();
+                let i = cal.interval(QuantilePrediction::new(&[-1.0, -1.0], &[0.0, 0.0], &[1.0, 1.0])).unwrap();
                 let y = if i.kind.is_bounded() { [i.upper[0] + 1.0, 0.0] } else { [1e9, 0.0] };
                 let s = cal.observe(&y).unwrap();
                 misses += u64::from(s.err);

@@ -86,7 +86,7 @@ macro_rules! define_calibrators {
 
             fn interval(
                 &mut self,
-                prediction: $crate::Prediction<'_>,
+                prediction: $crate::QuantilePrediction<'_>,
             ) -> $crate::Result<&$crate::Interval> {
                 match self { $(AnyCalibrator::$variant(c) => $crate::Calibrator::interval(c, prediction),)+ }
             }
@@ -137,7 +137,7 @@ mod tests {
     use super::*;
     use crate::calibrator::Calibrator;
     use crate::error::Error;
-    use crate::interval::Prediction;
+    use crate::interval::QuantilePrediction;
     use crate::method::MethodKind;
 
     #[test]
@@ -153,7 +153,7 @@ mod tests {
             .unwrap()
             .build(1)
             .unwrap();
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         assert!(
             !split.interval(p).unwrap().kind.is_bounded(),
             "no scores yet"
@@ -165,7 +165,7 @@ mod tests {
 
     #[test]
     fn states_round_trip_and_resume_checks_the_method() {
-        let p = Prediction::new(&[-0.1, -0.2], &[0.0, 0.0], &[0.1, 0.3]);
+        let p = QuantilePrediction::new(&[-0.1, -0.2], &[0.0, 0.0], &[0.1, 0.3]);
         for kind in MethodKind::ALL {
             let spec = kind.spec().check().unwrap();
             let mut a = spec.build(2).unwrap();
@@ -200,7 +200,7 @@ mod tests {
 
     #[test]
     fn a_refused_observe_or_interval_changes_nothing() {
-        let p = Prediction::new(&[-0.1, -0.2], &[0.0, 0.0], &[0.1, 0.3]);
+        let p = QuantilePrediction::new(&[-0.1, -0.2], &[0.0, 0.0], &[0.1, 0.3]);
         let bad_truths: [&[f64]; 4] = [
             &[1e308, 0.0],
             &[f64::NAN, 0.0],
@@ -235,7 +235,7 @@ mod tests {
                 );
             }
             let before = c.state();
-            let bad = Prediction::new(&[f64::NAN, 0.0], &[0.0, 0.0], &[0.1, 0.3]);
+            let bad = QuantilePrediction::new(&[f64::NAN, 0.0], &[0.0, 0.0], &[0.1, 0.3]);
             assert!(c.interval(bad).is_err());
             assert_eq!(
                 c.state(),

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
-use crate::interval::{Interval, IntervalKind, Prediction};
+use crate::interval::{Interval, IntervalKind, QuantilePrediction};
 
 /// What one calibration step did, reported by [`Calibrator::observe`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -60,7 +60,7 @@ pub trait Calibrator {
     fn dim(&self) -> usize;
 
     /// The calibrated interval for `prediction`, before the truth is seen.
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval>;
+    fn interval(&mut self, prediction: QuantilePrediction<'_>) -> Result<&Interval>;
 
     /// Reveals the truth for the pending prediction and updates the state.
     fn observe(&mut self, truth: &[f64]) -> Result<Step>;
@@ -80,7 +80,7 @@ pub trait Calibrator {
     }
 
     /// `interval` then `observe` in one call.
-    fn step(&mut self, prediction: Prediction<'_>, truth: &[f64]) -> Result<Step> {
+    fn step(&mut self, prediction: QuantilePrediction<'_>, truth: &[f64]) -> Result<Step> {
         self.interval(prediction)?;
         self.observe(truth)
     }
@@ -117,11 +117,11 @@ pub(crate) fn check_version(version: u32) -> Result<()> {
 pub(crate) fn restored(
     pending: &Option<[Vec<f64>; 3]>,
     dim: usize,
-) -> Result<Option<Prediction<'_>>> {
+) -> Result<Option<QuantilePrediction<'_>>> {
     let Some([lower, mean, upper]) = pending else {
         return Ok(None);
     };
-    let p = Prediction::new(lower, mean, upper);
+    let p = QuantilePrediction::new(lower, mean, upper);
     p.check(dim, false)
         .map_err(|_| crate::error::Error::InvalidState {
             reason: "the pending prediction is malformed",
@@ -148,7 +148,7 @@ impl Pending {
         }
     }
 
-    pub fn set(&mut self, p: &Prediction<'_>) {
+    pub fn set(&mut self, p: &QuantilePrediction<'_>) {
         self.lower.copy_from_slice(p.lower);
         self.mean.copy_from_slice(p.mean);
         self.upper.copy_from_slice(p.upper);
@@ -161,13 +161,13 @@ impl Pending {
             .then(|| [self.lower.clone(), self.mean.clone(), self.upper.clone()])
     }
 
-    pub fn prediction(&self) -> Prediction<'_> {
-        Prediction::new(&self.lower, &self.mean, &self.upper)
+    pub fn prediction(&self) -> QuantilePrediction<'_> {
+        QuantilePrediction::new(&self.lower, &self.mean, &self.upper)
     }
 
     /// The pending prediction that `truth` answers: an error when there is
     /// none, or when `truth` does not have `dim` finite values.
-    pub fn answered_by(&self, truth: &[f64], dim: usize) -> Result<Prediction<'_>> {
+    pub fn answered_by(&self, truth: &[f64], dim: usize) -> Result<QuantilePrediction<'_>> {
         if !self.full {
             return Err(crate::error::Error::NoPendingPrediction);
         }

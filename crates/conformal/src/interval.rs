@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 ///
 /// Borrowed so that a control loop can pass its own buffers without copying.
 #[derive(Debug, Clone, Copy)]
-pub struct Prediction<'a> {
+pub struct QuantilePrediction<'a> {
     /// Predicted `alpha/2` quantile per dimension.
     pub lower: &'a [f64],
     /// Predicted mean (point prediction) per dimension.
@@ -18,8 +18,8 @@ pub struct Prediction<'a> {
     pub upper: &'a [f64],
 }
 
-impl<'a> Prediction<'a> {
-    /// Bundles the three vectors; checked by [`Prediction::check`].
+impl<'a> QuantilePrediction<'a> {
+    /// Bundles the three vectors; checked by [`QuantilePrediction::check`].
     pub fn new(lower: &'a [f64], mean: &'a [f64], upper: &'a [f64]) -> Self {
         Self { lower, mean, upper }
     }
@@ -193,13 +193,17 @@ mod tests {
     #[test]
     fn prediction_check_rejects_bad_input() {
         let ok = [0.0, 1.0];
-        assert!(Prediction::new(&ok, &ok, &ok).check(2, true).is_ok());
+        assert!(
+            QuantilePrediction::new(&ok, &ok, &ok)
+                .check(2, true)
+                .is_ok()
+        );
         assert!(matches!(
-            Prediction::new(&ok, &ok, &[1.0]).check(2, true),
+            QuantilePrediction::new(&ok, &ok, &[1.0]).check(2, true),
             Err(Error::DimensionMismatch { what: "upper", .. })
         ));
         assert!(matches!(
-            Prediction::new(&ok, &[0.0, f64::NAN], &ok).check(2, true),
+            QuantilePrediction::new(&ok, &[0.0, f64::NAN], &ok).check(2, true),
             Err(Error::NonFinite {
                 what: "mean",
                 index: 1,
@@ -207,11 +211,11 @@ mod tests {
             })
         ));
         assert!(matches!(
-            Prediction::new(&[0.0, 2.0], &ok, &ok).check(2, true),
+            QuantilePrediction::new(&[0.0, 2.0], &ok, &ok).check(2, true),
             Err(Error::QuantilesCrossed { index: 1, .. })
         ));
         assert!(
-            Prediction::new(&[0.0, 2.0], &ok, &ok)
+            QuantilePrediction::new(&[0.0, 2.0], &ok, &ok)
                 .check(2, false)
                 .is_ok()
         );

@@ -33,7 +33,7 @@
 //! saved and restored as one [`CalibratorState`]).
 //!
 //! ```
-//! use conformal::{AcqrCalibrator, AcqrParams, Calibrator, Prediction, UncertaintyMonitor};
+//! use conformal::{AcqrCalibrator, AcqrParams, Calibrator, QuantilePrediction, UncertaintyMonitor};
 //!
 //! let params = AcqrParams::new().alpha(0.1).gamma(0.005).check()?;
 //! let mut acqr = AcqrCalibrator::new(params, 2)?;
@@ -43,7 +43,7 @@
 //!     let x = t as f64 * 0.1;
 //!     // Your controller's output at this step.
 //!     let (lower, mean, upper) = ([x - 0.1, -0.1], [x, 0.0], [x + 0.1, 0.1]);
-//!     let interval = acqr.interval(Prediction::new(&lower, &mean, &upper))?;
+//!     let interval = acqr.interval(QuantilePrediction::new(&lower, &mean, &upper))?;
 //!     let flag = monitor.check(interval);
 //!     if flag.flagged {
 //!         // Too uncertain to act: stop or ask for help.
@@ -88,7 +88,7 @@ pub use dtaci::{
     DtAciState, DtAciValidParams,
 };
 pub use error::{Error, Result};
-pub use interval::{Interval, IntervalKind, Prediction, check_vector};
+pub use interval::{Interval, IntervalKind, QuantilePrediction, check_vector};
 pub use method::{AciBound, MethodKind, MethodProps, MethodSpec, ValidMethodSpec, WarmStart};
 pub use metrics::{RunMetrics, RunSummary, rolling_coverage};
 pub use monitor::{Flag, UncertaintyMonitor};

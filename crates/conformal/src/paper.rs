@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibrator::{Calibrator, Pending, Step, check_version};
 use crate::error::{Error, Result};
-use crate::interval::{Interval, IntervalKind, Prediction, check_vector};
+use crate::interval::{Interval, IntervalKind, QuantilePrediction, check_vector};
 use crate::params::AcqrParams;
 use crate::params::AcqrValidParams;
 use crate::score::ScoreFunction;
@@ -140,7 +140,7 @@ impl PaperAcqr {
                 .map_err(|_| invalid("a stored score is not finite"))?;
         }
         if let Some([lower, mean, upper]) = state.pending {
-            c.interval(Prediction::new(&lower, &mean, &upper))
+            c.interval(QuantilePrediction::new(&lower, &mean, &upper))
                 .map_err(|_| invalid("the pending prediction is malformed"))?;
         }
         Ok(c)
@@ -224,7 +224,7 @@ impl Calibrator for PaperAcqr {
         self.dim
     }
 
-    fn interval(&mut self, p: Prediction<'_>) -> Result<&Interval> {
+    fn interval(&mut self, p: QuantilePrediction<'_>) -> Result<&Interval> {
         p.check(self.dim, false)?;
         self.pending.set(&p);
         for d in 0..self.dim {
@@ -315,7 +315,7 @@ mod tests {
     fn lambda_lags_one_step_and_starts_at_one() {
         let params = AcqrParams::new().check().unwrap();
         let mut c = PaperAcqr::new(PaperMethod::Acqr, params, 1).unwrap();
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         assert_eq!(c.interval(p).unwrap().lambda, 1.0);
         let s = c.observe(&[3.0]).unwrap();
         assert!(s.err);
@@ -330,7 +330,7 @@ mod tests {
     fn qr_keeps_lambda_at_one() {
         let params = AcqrParams::new().check().unwrap();
         let mut c = PaperAcqr::new(PaperMethod::Qr, params, 1).unwrap();
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         for _ in 0..5 {
             assert_eq!(c.interval(p).unwrap().lambda, 1.0);
             c.observe(&[5.0]).unwrap();

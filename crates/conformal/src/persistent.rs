@@ -8,7 +8,7 @@ use crate::calibrator::{Calibrator, Step, check_version};
 use crate::dtaci::{DtAciCalibrator, DtAciState};
 use crate::dtaci::{DtAciParams, DtAciValidParams};
 use crate::error::{Error, Result};
-use crate::interval::{Interval, Prediction, check_vector};
+use crate::interval::{Interval, QuantilePrediction, check_vector};
 use crate::params::{AcqrParams, AcqrValidParams};
 use crate::pid::{QuantileTracker, QuantileTrackerState};
 
@@ -329,7 +329,7 @@ impl Calibrator for PersistentCalibrator {
         self.inner.cal().dim()
     }
 
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
+    fn interval(&mut self, prediction: QuantilePrediction<'_>) -> Result<&Interval> {
         let i = self.inner.cal_mut().interval(prediction)?;
         self.pending = true;
         Ok(i)
@@ -411,13 +411,13 @@ mod tests {
             let after_warm = c.state().inner;
             for t in 0..40 {
                 let (lo, m, hi, y) = sample(t);
-                c.step(Prediction::new(&lo, &m, &hi), &y).unwrap();
+                c.step(QuantilePrediction::new(&lo, &m, &hi), &y).unwrap();
             }
             let learned = c.state().inner;
             c.reset();
             assert_eq!(c.state().inner, learned, "{}: reset keeps state", c.name());
             let (lo, m, hi, y) = sample(0);
-            let s = c.step(Prediction::new(&lo, &m, &hi), &y).unwrap();
+            let s = c.step(QuantilePrediction::new(&lo, &m, &hi), &y).unwrap();
             assert_eq!(s.t, 0, "step index restarts per trajectory");
             assert!(s.kind.is_bounded(), "{}: warm state is bounded", c.name());
             c.forget().unwrap();
@@ -445,7 +445,7 @@ mod tests {
             warm.reset();
             for t in 0..12 {
                 let (lo, m, hi, y) = sample(traj * 12 + t);
-                let p = Prediction::new(&lo, &m, &hi);
+                let p = QuantilePrediction::new(&lo, &m, &hi);
                 n_cold += u32::from(!cold.step(p, &y).unwrap().kind.is_bounded());
                 n_warm += u32::from(!warm.step(p, &y).unwrap().kind.is_bounded());
             }
@@ -462,7 +462,7 @@ mod tests {
             PersistentCalibrator::new(PersistentInner::Acqr(acqr), TrajectoryPolicy::KeepScores);
         for t in 0..30 {
             let (lo, m, hi, y) = sample(t);
-            c.step(Prediction::new(&lo, &m, &hi), &y).unwrap();
+            c.step(QuantilePrediction::new(&lo, &m, &hi), &y).unwrap();
         }
         c.reset();
         let PersistentInner::Acqr(a) = c.inner() else {

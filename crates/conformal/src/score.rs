@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::interval::{Interval, IntervalKind, Prediction};
+use crate::interval::{Interval, IntervalKind, QuantilePrediction};
 
 /// The default half-width floor `epsilon` of paper eq. 5.
 pub const DEFAULT_EPSILON: f64 = 0.001;
@@ -57,7 +57,7 @@ impl ScoreFunction {
     }
 
     /// Score of `truth` against `pred`. Inputs are assumed checked.
-    pub fn score(&self, pred: &Prediction<'_>, truth: &[f64]) -> f64 {
+    pub fn score(&self, pred: &QuantilePrediction<'_>, truth: &[f64]) -> f64 {
         let mut s = f64::NEG_INFINITY;
         match *self {
             ScoreFunction::Multiplicative { epsilon } => {
@@ -80,7 +80,7 @@ impl ScoreFunction {
     }
 
     /// Writes the interval for expansion `lambda` (finite) into `out`.
-    pub fn interval(&self, pred: &Prediction<'_>, lambda: f64, out: &mut Interval) {
+    pub fn interval(&self, pred: &QuantilePrediction<'_>, lambda: f64, out: &mut Interval) {
         match *self {
             ScoreFunction::Multiplicative { epsilon } => {
                 for d in 0..pred.dim() {
@@ -112,8 +112,8 @@ impl ScoreFunction {
 mod tests {
     use super::*;
 
-    fn pred<'a>(lo: &'a [f64], m: &'a [f64], hi: &'a [f64]) -> Prediction<'a> {
-        Prediction::new(lo, m, hi)
+    fn pred<'a>(lo: &'a [f64], m: &'a [f64], hi: &'a [f64]) -> QuantilePrediction<'a> {
+        QuantilePrediction::new(lo, m, hi)
     }
 
     #[test]

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibrator::{Calibrator, Pending, Step, check_version, restored};
 use crate::error::{Error, Result};
-use crate::interval::{Interval, Prediction, check_vector};
+use crate::interval::{Interval, QuantilePrediction, check_vector};
 use crate::params::{DEFAULT_ALPHA, check_alpha, shared_getters, shared_setters};
 use crate::score::ScoreFunction;
 use crate::store::ScoreStore;
@@ -184,7 +184,7 @@ impl FixedLambda {
         score: ScoreFunction,
         alpha: f64,
         dim: usize,
-        calibration: impl IntoIterator<Item = (Prediction<'a>, &'a [f64])>,
+        calibration: impl IntoIterator<Item = (QuantilePrediction<'a>, &'a [f64])>,
     ) -> Result<Self> {
         let params = QrParams::new().alpha(alpha).score(score).check()?;
         let mut scores = Vec::new();
@@ -268,7 +268,7 @@ impl FixedLambda {
         Ok(c)
     }
 
-    fn build_interval(&mut self, prediction: Prediction<'_>) {
+    fn build_interval(&mut self, prediction: QuantilePrediction<'_>) {
         self.pending.set(&prediction);
         match self.lambda {
             Some(l) => self
@@ -313,7 +313,7 @@ impl Calibrator for FixedLambda {
         self.dim
     }
 
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
+    fn interval(&mut self, prediction: QuantilePrediction<'_>) -> Result<&Interval> {
         prediction.check(self.dim, self.params.reject_crossed)?;
         self.build_interval(prediction);
         Ok(&self.interval)
@@ -352,7 +352,7 @@ mod tests {
             1,
             preds
                 .iter()
-                .map(|(l, m, h, y)| (Prediction::new(l, m, h), &y[..])),
+                .map(|(l, m, h, y)| (QuantilePrediction::new(l, m, h), &y[..])),
         )
         .unwrap();
         // rank ceil(0.9 * 100) = 90
@@ -363,7 +363,7 @@ mod tests {
     fn uncalibrated_uses_the_networks_quantiles() {
         let mut qr = FixedLambda::uncalibrated(ScoreFunction::default(), 1).unwrap();
         let i = qr
-            .interval(Prediction::new(&[-1.0], &[0.0], &[2.0]))
+            .interval(QuantilePrediction::new(&[-1.0], &[0.0], &[2.0]))
             .unwrap();
         assert_eq!((i.lower[0], i.upper[0]), (-1.0, 2.0));
         assert!(qr.observe(&[2.5]).unwrap().err);
@@ -375,7 +375,7 @@ mod tests {
 
     #[test]
     fn split_cqr_rejects_bad_alpha() {
-        let none: Vec<(Prediction<'_>, &[f64])> = vec![];
+        let none: Vec<(QuantilePrediction<'_>, &[f64])> = vec![];
         assert!(matches!(
             FixedLambda::split_cqr(ScoreFunction::default(), 1.0, 1, none),
             Err(Error::InvalidAlpha { .. })

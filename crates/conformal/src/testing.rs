@@ -2,7 +2,7 @@
 
 use crate::any::{AnyCalibrator, CalibratorState};
 use crate::calibrator::Calibrator;
-use crate::interval::Prediction;
+use crate::interval::QuantilePrediction;
 
 /// One step's `(lower, mean, upper, truth)`.
 pub(crate) type Sample = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
@@ -27,7 +27,7 @@ pub(crate) fn assert_resumes_bit_for_bit(
             }
         }
         let (lo, m, hi, y) = sample(t);
-        let p = Prediction::new(&lo, &m, &hi);
+        let p = QuantilePrediction::new(&lo, &m, &hi);
         if t == save_at {
             a.interval(p).unwrap();
             let json = serde_json::to_string(&a.state()).unwrap();

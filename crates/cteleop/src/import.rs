@@ -5,63 +5,75 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use teleop_data::Transitions;
-use teleop_import::{BagMapping, Format, LeRobotMapping, Mappings, NpzMapping, read_recording};
+use teleop_import::{
+    BagMapping, FORMATS, Format, LeRobotMapping, Mappings, NpzMapping, read_recording,
+};
 
 /// How to read a recording: its format and which feature, topic or array is
 /// the state, the input, the intended action and the episode.
 #[derive(Debug, Clone, Args)]
 pub(crate) struct RecordingArgs {
-    /// Format of the recording: lerobot, rosbag2, npz or csv (default: from the path: a
-    /// folder with meta/info.json is a LeRobot dataset, a folder of .mcap/.db3 files or
-    /// one of them a ROS 2 bag, .npz a NumPy archive, anything else our CSV).
-    #[arg(long = "from")]
+    /// Format of the recording (default: from the path).
+    #[arg(long = "from", help = from_help())]
     from: Option<String>,
     /// LeRobot: the state feature.
-    #[arg(long, default_value = "observation.state")]
+    #[arg(long, default_value_t = LeRobotMapping::default().state)]
     state_feature: String,
     /// LeRobot: the low-dimensional input feature.
-    #[arg(long, default_value = "observation.input")]
+    #[arg(long, default_value_t = LeRobotMapping::default().input)]
     input_feature: String,
     /// LeRobot: the intended action feature.
-    #[arg(long, default_value = "action")]
+    #[arg(long, default_value_t = LeRobotMapping::default().action)]
     action_feature: String,
     /// LeRobot: the episode column.
-    #[arg(long, default_value = "episode_index")]
+    #[arg(long, default_value_t = LeRobotMapping::default().episode)]
     episode_feature: String,
     /// LeRobot: the intended action is the action feature as recorded (feature), or the
     /// next frame's state minus this one (next-state), for position-target actions.
-    #[arg(long, default_value = "feature")]
+    #[arg(long, default_value = LeRobotMapping::default().action_source.name())]
     action_from: String,
     /// ROS 2 bag: the sensor_msgs/msg/Joy topic (the input is its axes).
-    #[arg(long, default_value = "/joy")]
+    #[arg(long, default_value_t = BagMapping::default().joy_topic)]
     bag_joy_topic: String,
     /// ROS 2 bag: the sensor_msgs/msg/JointState topic (the state is its positions).
-    #[arg(long, default_value = "/joint_states")]
+    #[arg(long, default_value_t = BagMapping::default().joint_states_topic)]
     bag_joint_states_topic: String,
     /// ROS 2 bag: the Joy axes that make the input.
-    #[arg(long, value_delimiter = ',', default_values_t = [0usize, 1])]
+    #[arg(long, value_delimiter = ',', default_values_t = BagMapping::default().axes)]
     bag_axes: Vec<usize>,
     /// ROS 2 bag: the joints of the state, in order (default: the first JointState's).
     #[arg(long, value_delimiter = ',')]
     bag_joints: Vec<String>,
     /// ROS 2 bag: control ticks per second (the recording's control rate).
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = BagMapping::default().rate_hz, allow_negative_numbers = true)]
     bag_rate: f64,
     /// ROS 2 bag: a silence longer than this (seconds) in the joint states ends an episode.
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = BagMapping::default().gap_s, allow_negative_numbers = true)]
     bag_gap: f64,
     /// NPZ: the (T, S) state array.
-    #[arg(long, default_value = "state")]
+    #[arg(long, default_value_t = NpzMapping::default().state)]
     state_array: String,
     /// NPZ: the (T, L) input array.
-    #[arg(long, default_value = "input")]
+    #[arg(long, default_value_t = NpzMapping::default().input)]
     input_array: String,
     /// NPZ: the (T, A) intended action array.
-    #[arg(long, default_value = "action")]
+    #[arg(long, default_value_t = NpzMapping::default().action)]
     action_array: String,
     /// NPZ: the (T,) integer episode array (the default may be absent: one episode).
-    #[arg(long, default_value = "episode")]
+    #[arg(long, default_value_t = NpzMapping::default().episode.unwrap_or_default())]
     episode_array: String,
+}
+
+/// `--from`'s help: every row of teleop-import's format table.
+fn from_help() -> String {
+    let rows: Vec<String> = FORMATS
+        .iter()
+        .map(|f| format!("  {}: {}", f.name, f.what))
+        .collect();
+    format!(
+        "Format of the recording (default: from the path, in this order), one of:\n{}",
+        rows.join("\n")
+    )
 }
 
 impl RecordingArgs {

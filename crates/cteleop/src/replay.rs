@@ -6,8 +6,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use conformal::MethodKind;
 use teleop_experiments::{
-    ReplayOptions, load_options_from, load_replay_model, replay, replay_settings, write_json,
-    write_trace,
+    ReplayOptions, load_options_from, load_replay_model, needs_split, replay, replay_settings,
+    write_json, write_trace,
 };
 use teleop_model::{LoadOptions, OutputLayout, PredictorKind};
 
@@ -139,31 +139,35 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         ensemble_k: args.ensemble_k,
         ..ReplayOptions::new(settings)
     };
-    let (_, mut data) = args.recording.read(&args.data)?;
-    let recording = load_options_from(&data);
+    let output = args.onnx_output.map(|o| match o {
+        OnnxOutput::Quantile => OutputLayout::Quantile,
+        OnnxOutput::Point => OutputLayout::Point,
+    });
     let given = args.state_dim.is_some() || args.input_dim.is_some();
-    let load = LoadOptions {
-        state_dim: if given {
-            args.state_dim
-        } else {
-            recording.state_dim
-        },
-        input_dim: if given {
-            args.input_dim
-        } else {
-            recording.input_dim
-        },
-        source: if given {
-            "--state-dim/--input-dim"
-        } else {
-            recording.source
-        },
-        output: args.onnx_output.map(|o| match o {
-            OnnxOutput::Quantile => OutputLayout::Quantile,
-            OnnxOutput::Point => OutputLayout::Point,
-        }),
+    let flags = LoadOptions {
+        state_dim: args.state_dim,
+        input_dim: args.input_dim,
+        source: "--state-dim/--input-dim",
+        output,
     };
-    let model = load_replay_model(&args.models, &load)?;
+    // The model first, so that its errors come before the recording's; an
+    // ONNX graph that does not say its split takes it from the recording.
+    let first = match load_replay_model(&args.models, &flags) {
+        Ok(m) => Some(m),
+        Err(e) if !given && needs_split(&e) => None,
+        Err(e) => return Err(e),
+    };
+    let (_, mut data) = args.recording.read(&args.data)?;
+    let model = match first {
+        Some(m) => m,
+        None => load_replay_model(
+            &args.models,
+            &LoadOptions {
+                output,
+                ..load_options_from(&data)
+            },
+        )?,
+    };
     if model.output_guessed() {
         println!(
             "note: the controller's one output is {} wide, read as [lower | mean | upper] of {} actions; --onnx-output point reads it as a point prediction",

@@ -28,12 +28,14 @@ fn an_onnx_file_without_the_feature_says_how_to_get_it() {
     assert!(err.to_string().contains("--features onnx"), "{err}");
     let onnx =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/onnx/goal_acqr.onnx");
+    let data = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/fixtures/paper-data/gridworld/latent_prefs/calib_alice.csv");
     let (ok, stderr) = cteleop(&[
         "replay",
         "--model",
         onnx.to_str().unwrap(),
         "--data",
-        "x.csv",
+        data.to_str().unwrap(),
     ]);
     assert!(!ok);
     assert!(stderr.contains("--features onnx"), "{stderr}");

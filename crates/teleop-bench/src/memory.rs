@@ -3,7 +3,7 @@
 use std::hint::black_box;
 
 use anyhow::{Context, Result};
-use conformal::{AcqrCalibrator, AcqrParams, Calibrator, Prediction};
+use conformal::{AcqrCalibrator, AcqrParams, Calibrator, QuantilePrediction};
 use serde::Serialize;
 
 use crate::workloads::synthetic_truths;
@@ -54,7 +54,7 @@ pub fn memory(window: usize, steps: u64, checkpoints: &[u64]) -> Result<Vec<Memo
     for t in 1..=steps {
         // Vary the truth so the scores spread over the whole tree.
         let y = truths[(t as usize).wrapping_mul(7) % truths.len()];
-        cal.interval(Prediction::new(&lower, &mean, &upper))?;
+        cal.interval(QuantilePrediction::new(&lower, &mean, &upper))?;
         black_box(cal.observe(&[y; 7])?);
         if next.peek() == Some(&t) {
             next.next();

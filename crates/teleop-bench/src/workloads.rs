@@ -4,7 +4,7 @@ use std::hint::black_box;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use conformal::{AcqrCalibrator, AcqrParams, Calibrator, Prediction, UncertaintyMonitor};
+use conformal::{AcqrCalibrator, AcqrParams, Calibrator, QuantilePrediction, UncertaintyMonitor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
@@ -132,7 +132,7 @@ pub fn calibration_step(ns: &[usize], reps: usize) -> Result<Vec<Record>> {
         let mut k = 0usize;
         let timing = time_per_iter(reps, iters_for(2e7, 300.0), || {
             k = (k + 1) % truths.len();
-            let interval = cal.interval(Prediction::new(&lower, &mean, &upper))?;
+            let interval = cal.interval(QuantilePrediction::new(&lower, &mean, &upper))?;
             black_box(monitor.check(interval));
             black_box(cal.observe(&[truths[k]; 7])?);
             Ok(())

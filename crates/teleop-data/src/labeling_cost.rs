@@ -50,7 +50,7 @@ pub struct QueryCost {
 }
 
 /// One person's labelling cost.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct PersonCost {
     /// Who.
     pub person: String,

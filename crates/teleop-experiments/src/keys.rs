@@ -49,7 +49,23 @@ impl SchemeKey {
 
     /// The simulator's labeller of this scheme.
     pub fn scheme(self) -> teleop_sim::Result<teleop_sim::Scheme> {
-        teleop_sim::Scheme::parse(self.name())
+        use teleop_sim::{Person, Scheme};
+        let person = |i: u8| {
+            Person::preset(i)
+                .map(Scheme::Person)
+                .ok_or(teleop_sim::Error::UnknownName {
+                    what: "person preset",
+                    value: i.to_string(),
+                    expected: "2, 3, 4",
+                })
+        };
+        match self {
+            SchemeKey::HStar => Ok(Scheme::HStar),
+            SchemeKey::H1 => Ok(Scheme::H1),
+            SchemeKey::H2 => person(2),
+            SchemeKey::H3 => person(3),
+            SchemeKey::H4 => person(4),
+        }
     }
 
     /// Whether the scheme is the training population's own (in distribution).
@@ -177,8 +193,9 @@ mod tests {
             setting_label(Env::Cup, Context::ControlPrecision),
             "cup/control_prec"
         );
+        // Each key is its simulated scheme, and the scheme names itself so.
         for s in SchemeKey::ALL {
-            assert!(s.scheme().is_ok(), "{s}");
+            assert_eq!(s.scheme().unwrap().name(), s.name(), "{s}");
         }
     }
 }

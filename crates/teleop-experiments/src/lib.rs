@@ -54,8 +54,8 @@ pub use paper_data::{
 pub use paper_tables::{PaperCell, PaperErrorRow, paper_coverage_cell, paper_error_row};
 pub use replay::{
     ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, load_options_from,
-    load_replay_model, model_scores, replay, replay_pooled, replay_settings, write_json,
-    write_trace,
+    load_replay_model, model_scores, needs_split, replay, replay_pooled, replay_settings,
+    write_json, write_trace,
 };
 pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{
@@ -63,6 +63,6 @@ pub use reproduce::{
     reproduce,
 };
 pub use results::{
-    BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Finding, LabelingCost,
-    NetworkSummary, Results, RunResult, SchemeResult,
+    BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Finding, NetworkSummary,
+    Results, RunResult, SchemeResult,
 };

@@ -99,19 +99,6 @@ pub struct Finding {
     pub detail: String,
 }
 
-/// One person's labelling cost, from the label mode's per-query timings.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LabelingCost {
-    /// Who labelled.
-    pub person: String,
-    /// Queries answered.
-    pub queries: u64,
-    /// Mean seconds per query (the paper's measure).
-    pub seconds_per_query: f64,
-    /// Median seconds per query.
-    pub median_seconds: f64,
-}
-
 /// One calibration run: a method on a simulated user's data.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunResult {
@@ -293,7 +280,7 @@ pub struct Results {
     /// persistent-pid left one scheme out on the human labels (authors' data).
     pub leave_one_scheme_out: Option<Loso>,
     /// Our labelling cost per person (from `labels`; empty: not measured).
-    pub labeling_cost: Vec<LabelingCost>,
+    pub labeling_cost: Vec<teleop_data::PersonCost>,
     /// The paper's findings, checked.
     pub findings: Vec<Finding>,
     /// Controllers pooled per setting, for the settings that pool more than one

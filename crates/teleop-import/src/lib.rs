@@ -48,50 +48,119 @@ pub enum Format {
     Npz,
 }
 
-impl Format {
+/// What the tools know of one format: a row of [`FORMATS`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FormatInfo {
+    /// The format.
+    pub format: Format,
     /// The name `--from` takes.
-    pub fn name(self) -> &'static str {
-        match self {
-            Format::Csv => "csv",
-            Format::LeRobot => "lerobot",
-            Format::Rosbag2 => "rosbag2",
-            Format::Npz => "npz",
-        }
+    pub name: &'static str,
+    /// What it is, for help texts.
+    pub what: &'static str,
+    /// The extensions of a single file of this format (a folder format's
+    /// files, for one that also reads a lone file).
+    pub extensions: &'static [&'static str],
+    /// Whether a folder can be a recording of this format, and the file in
+    /// it that says so (`None`: any folder that no other row claims).
+    pub folder: Option<Option<&'static str>>,
+}
+
+/// Every format, in the order a path is tried: the one table the command
+/// line (`--from`), the server's recording list and the Python package read.
+/// A new format is a row here, its reader's file and its arm in
+/// [`read_recording`].
+pub const FORMATS: [FormatInfo; 4] = [
+    FormatInfo {
+        format: Format::LeRobot,
+        name: "lerobot",
+        what: "a LeRobot dataset folder (meta/info.json, parquet under data/)",
+        extensions: &[],
+        folder: Some(Some("meta/info.json")),
+    },
+    FormatInfo {
+        format: Format::Rosbag2,
+        name: "rosbag2",
+        what: "a ROS 2 bag: a folder of .mcap or .db3 files, or one of them",
+        extensions: &["mcap", "db3"],
+        folder: Some(None),
+    },
+    FormatInfo {
+        format: Format::Npz,
+        name: "npz",
+        what: "a NumPy .npz archive",
+        extensions: &["npz"],
+        folder: None,
+    },
+    FormatInfo {
+        format: Format::Csv,
+        name: "csv",
+        what: "our transitions CSV (any other file)",
+        extensions: &["csv"],
+        folder: None,
+    },
+];
+
+/// The extensions of every format that a single file can be, in table order
+/// (what the server lists as recordings).
+pub fn file_extensions() -> impl Iterator<Item = &'static str> {
+    FORMATS.iter().flat_map(|f| f.extensions.iter().copied())
+}
+
+/// The formats' names, for help texts and errors: "lerobot, rosbag2, npz or csv".
+pub fn format_names() -> String {
+    let names: Vec<&str> = FORMATS.iter().map(|f| f.name).collect();
+    match names.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+        _ => names.join(""),
+    }
+}
+
+impl Format {
+    /// Its row of [`FORMATS`].
+    pub fn info(self) -> &'static FormatInfo {
+        FORMATS
+            .iter()
+            .find(|f| f.format == self)
+            .unwrap_or(&FORMATS[FORMATS.len() - 1])
     }
 
-    /// The format of `path`, by its shape: a folder with `meta/info.json` is a
-    /// LeRobot dataset, a folder holding `.mcap` or `.db3` files (or such a
-    /// file) a ROS 2 bag, `.npz` a NumPy archive, anything else a CSV.
+    /// The name `--from` takes.
+    pub fn name(self) -> &'static str {
+        self.info().name
+    }
+
+    /// The format of `path`, by its shape ([`FORMATS`] in order): a folder is
+    /// the first folder format whose marker file it holds (a LeRobot
+    /// dataset's `meta/info.json`), else the folder format without one (a
+    /// ROS 2 bag); a file is the format of its extension, else a CSV.
     pub fn detect(path: &Path) -> Format {
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
         if path.is_dir() {
-            if path.join("meta").join("info.json").is_file() {
-                return Format::LeRobot;
-            }
-            return Format::Rosbag2;
+            let marked = FORMATS
+                .iter()
+                .find(|f| matches!(f.folder, Some(Some(marker)) if path.join(marker).is_file()));
+            let any = FORMATS.iter().find(|f| f.folder == Some(None));
+            return marked.or(any).map_or(Format::Csv, |f| f.format);
         }
-        match ext {
-            "mcap" | "db3" => Format::Rosbag2,
-            "npz" => Format::Npz,
-            _ => Format::Csv,
-        }
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        FORMATS
+            .iter()
+            .find(|f| f.extensions.iter().any(|e| e.eq_ignore_ascii_case(ext)))
+            .map_or(Format::Csv, |f| f.format)
     }
 }
 
 impl std::str::FromStr for Format {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "csv" => Ok(Format::Csv),
-            "lerobot" => Ok(Format::LeRobot),
-            "rosbag2" => Ok(Format::Rosbag2),
-            "npz" => Ok(Format::Npz),
-            _ => Err(Error::InvalidOption {
+        FORMATS
+            .iter()
+            .find(|f| f.name == s)
+            .map(|f| f.format)
+            .ok_or_else(|| Error::InvalidOption {
                 name: "--from",
                 value: s.to_owned(),
-                reason: "lerobot, rosbag2, npz or csv".into(),
-            }),
-        }
+                reason: format_names(),
+            })
     }
 }
 
@@ -147,4 +216,45 @@ pub fn read_recording(
         transitions,
         notices,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn every_format_has_one_row_whose_name_parses_back() {
+        for f in [Format::Csv, Format::LeRobot, Format::Rosbag2, Format::Npz] {
+            assert_eq!(FORMATS.iter().filter(|r| r.format == f).count(), 1, "{f:?}");
+            assert_eq!(f.name().parse::<Format>().unwrap(), f);
+        }
+        let err = "parquet".parse::<Format>().unwrap_err().to_string();
+        assert!(err.contains("lerobot, rosbag2, npz or csv"), "{err}");
+        assert_eq!(
+            file_extensions().collect::<Vec<_>>(),
+            ["mcap", "db3", "npz", "csv"]
+        );
+    }
+
+    #[test]
+    fn a_path_is_detected_by_the_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let lerobot = dir.path().join("ds");
+        std::fs::create_dir_all(lerobot.join("meta")).unwrap();
+        std::fs::write(lerobot.join("meta/info.json"), "{}").unwrap();
+        let bag = dir.path().join("bag");
+        std::fs::create_dir(&bag).unwrap();
+        for (path, format) in [
+            (lerobot, Format::LeRobot),
+            (bag, Format::Rosbag2),
+            (dir.path().join("run.MCAP"), Format::Rosbag2),
+            (dir.path().join("run.db3"), Format::Rosbag2),
+            (dir.path().join("run.npz"), Format::Npz),
+            (dir.path().join("run.csv"), Format::Csv),
+            (dir.path().join("run.txt"), Format::Csv),
+        ] {
+            assert_eq!(Format::detect(&path), format, "{}", path.display());
+        }
+    }
 }

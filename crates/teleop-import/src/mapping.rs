@@ -42,6 +42,16 @@ pub enum ActionSource {
     NextState,
 }
 
+impl ActionSource {
+    /// The name `--action-from` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Feature => "feature",
+            Self::NextState => "next-state",
+        }
+    }
+}
+
 impl std::str::FromStr for ActionSource {
     type Err = crate::Error;
     fn from_str(s: &str) -> crate::Result<Self> {

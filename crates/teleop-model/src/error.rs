@@ -41,6 +41,18 @@ pub enum Error {
         #[source]
         source: Cause,
     },
+    /// An ONNX graph's metadata does not say how its input splits into state
+    /// and joystick widths, and the caller did not either
+    /// ([`crate::LoadOptions`]).
+    #[error(
+        "{path}: the input is {width} wide (S + L) but the model's metadata gives no state_dim and input_dim: pass --state-dim or --input-dim (cteleop replay otherwise takes them from the recording's columns), or add them to the model (onnx.helper.set_model_props)"
+    )]
+    OnnxSplitUnknown {
+        /// The file involved.
+        path: PathBuf,
+        /// The input's width, S + L.
+        width: usize,
+    },
     /// An ONNX model does not follow a controller's conventions.
     #[error("{path}: {reason}")]
     Onnx {

@@ -227,12 +227,10 @@ impl OnnxController {
             }
             (Some(split), _) | (None, Some(split)) => split,
             (None, None) => {
-                return Err(bad(
-                    path,
-                    format!(
-                        "the input is {width} wide (S + L) but the model's metadata gives no state_dim and input_dim: pass --state-dim or --input-dim (cteleop replay otherwise takes them from the recording's columns), or add them to the model (onnx.helper.set_model_props)"
-                    ),
-                ));
+                return Err(Error::OnnxSplitUnknown {
+                    path: path.to_path_buf(),
+                    width,
+                });
             }
         };
         if state + inp != width {

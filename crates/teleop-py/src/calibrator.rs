@@ -2,7 +2,9 @@
 //! parameters as the CLI and the server), with the `Interval` it gives and the
 //! `Step` it reports.
 
-use conformal::{AnyCalibrator, Calibrator as _, IntervalKind, MethodKind, MethodSpec, Prediction};
+use conformal::{
+    AnyCalibrator, Calibrator as _, IntervalKind, MethodKind, MethodSpec, QuantilePrediction,
+};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -192,7 +194,7 @@ impl Calibrator {
     fn interval_of(&mut self, lower: &[f64], mean: &[f64], upper: &[f64]) -> PyResult<Interval> {
         let i = self
             .inner
-            .interval(Prediction::new(lower, mean, upper))
+            .interval(QuantilePrediction::new(lower, mean, upper))
             .map_err(raise)?;
         Ok(Interval {
             lower: i.lower.clone(),
@@ -304,7 +306,11 @@ impl Calibrator {
             for k in 0..t {
                 let r = k * a..(k + 1) * a;
                 let i = inner
-                    .interval(Prediction::new(&l[r.clone()], &m[r.clone()], &u[r.clone()]))
+                    .interval(QuantilePrediction::new(
+                        &l[r.clone()],
+                        &m[r.clone()],
+                        &u[r.clone()],
+                    ))
                     .map_err(|e| format!("row {k}: {e}"))?;
                 out.lower.extend_from_slice(&i.lower);
                 out.upper.extend_from_slice(&i.upper);

@@ -6,11 +6,11 @@ use std::path::PathBuf;
 use conformal::MethodKind;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use teleop_data::Transitions;
 use teleop_experiments::{
-    ReplayOptions, load_options_from, load_replay_model, locate_paper_data, published_runs as runs,
-    replay as run_replay, replay_settings,
+    ReplayOptions, load_options_from, load_replay_model, locate_paper_data, needs_split,
+    published_runs as runs, replay as run_replay, replay_settings,
 };
+use teleop_import::Mappings;
 
 use crate::controller::Controller;
 use crate::errors::{raise, raise_chain};
@@ -35,7 +35,10 @@ fn model_files(model: &Bound<'_, PyAny>) -> PyResult<Vec<PathBuf>> {
 /// t-tests, `predictor`, `score`, ...).
 ///
 /// `model`: a controller file (or a `Controller`), or a list of ensemble
-/// member files. `data`: a transitions CSV. `method`: any name of `methods()`;
+/// member files. `data`: a recording in any format `cteleop replay` reads (a
+/// transitions CSV, a ROS 2 bag, an `.npz`, a LeRobot dataset in a build with
+/// the `lerobot` feature), with each format's default mapping, its format
+/// detected from the path. `method`: any name of `methods()`;
 /// `paper_exact=True` runs the published loop of `acqr` or `qr` (the
 /// published numbers). `gamma`: `None` for the method's default. `group`:
 /// keep only rows whose `group` column equals it.
@@ -57,8 +60,14 @@ pub fn replay<'py>(
     let kind: MethodKind = method.parse().map_err(raise)?;
     let json = py.allow_threads(|| -> anyhow::Result<String> {
         let settings = replay_settings(kind, paper_exact, alpha, gamma, None, beta)?;
-        let mut rows = Transitions::read_csv(&data)?;
-        let model = load_replay_model(&files, &load_options_from(&rows))?;
+        let first = load_replay_model(&files, &teleop_model::LoadOptions::default());
+        let mut rows =
+            teleop_import::read_recording(&data, None, &Mappings::default())?.transitions;
+        // An ONNX graph that does not say its split takes it from the recording.
+        let model = match first {
+            Err(e) if needs_split(&e) => load_replay_model(&files, &load_options_from(&rows))?,
+            other => other?,
+        };
         if let Some(g) = &group {
             rows = rows.filter_id("group", g)?;
         }

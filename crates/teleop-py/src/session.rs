@@ -11,7 +11,7 @@ use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
 use teleop_server::query::{IntentSource, QueryAnswer, StepOrigin};
 use teleop_server::{Durability, LocalSession, ModelHandle, ServedPredictor, StoredSession};
-use teleop_session::SessionSettings;
+use teleop_session::{OwnedDecision, SessionSettings};
 
 use crate::arrays::{out1, vector};
 use crate::calibrator::{Step, kind_name, method_spec};
@@ -23,41 +23,49 @@ use crate::errors::{CalibrationError, raise};
 /// U_t, `flagged` (U_t > beta: stop, or ask the person for help), the
 /// interval's `kind` and the step index `t`.
 #[pyclass(module = "conformal_teleop", frozen)]
-pub struct Decision {
-    #[pyo3(get)]
-    t: u64,
-    action: Vec<f64>,
-    lower: Vec<f64>,
-    upper: Vec<f64>,
-    #[pyo3(get)]
-    uncertainty: f64,
-    #[pyo3(get)]
-    flagged: bool,
-    #[pyo3(get)]
-    kind: &'static str,
-}
+pub struct Decision(OwnedDecision);
 
 #[pymethods]
 impl Decision {
+    /// The step index.
+    #[getter]
+    fn t(&self) -> u64 {
+        self.0.t
+    }
+    /// U_t = ||upper - lower||_2.
+    #[getter]
+    fn uncertainty(&self) -> f64 {
+        self.0.uncertainty
+    }
+    /// U_t > beta: stop, or ask the person for help.
+    #[getter]
+    fn flagged(&self) -> bool {
+        self.0.flagged
+    }
+    /// `Bounded`, `Unbounded` or `Empty`.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        kind_name(self.0.kind)
+    }
     /// The action to execute, per dimension.
     #[getter]
     fn action<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        out1(py, self.action.clone())
+        out1(py, self.0.action.clone())
     }
     /// Calibrated lower bound per dimension.
     #[getter]
     fn lower<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        out1(py, self.lower.clone())
+        out1(py, self.0.lower.clone())
     }
     /// Calibrated upper bound per dimension.
     #[getter]
     fn upper<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        out1(py, self.upper.clone())
+        out1(py, self.0.upper.clone())
     }
     fn __repr__(&self) -> String {
         format!(
             "Decision(t={}, flagged={}, uncertainty={})",
-            self.t, self.flagged, self.uncertainty
+            self.0.t, self.0.flagged, self.0.uncertainty
         )
     }
 }
@@ -209,15 +217,7 @@ impl Session {
             }
         }
         .map_err(raise)?;
-        Ok(Decision {
-            t: d.t,
-            action: d.action.to_vec(),
-            lower: d.lower.to_vec(),
-            upper: d.upper.to_vec(),
-            uncertainty: d.uncertainty,
-            flagged: d.flagged,
-            kind: kind_name(d.kind),
-        })
+        Ok(Decision(d.into()))
     }
 
     /// What the person intended at the pending decision: calibrates (and, when

@@ -71,6 +71,26 @@ def test_replay_takes_the_clis_settings_and_reproduces_a_published_gridworld_run
         ct.replay(GRID / "epoch_final.safetensors", GRID_DATA.with_name("missing.csv"))
 
 
+def test_replay_reads_every_recording_format_the_cli_reads(tmp_path):
+    # The published GridWorld run as a NumPy archive (state, input, action and
+    # an episode per trajectory) replays as its CSV does.
+    rows = np.genfromtxt(GRID_DATA, delimiter=",", names=True)
+    npz = tmp_path / "calib_alice.npz"
+    np.savez(npz, state=np.stack([rows["s0"], rows["s1"]], axis=1),
+             input=rows["u0"][:, None], action=np.stack([rows["a0"], rows["a1"]], axis=1),
+             episode=(rows["episode"] * 1000 + rows["traj"]).astype(np.int64))
+    from_csv = ct.replay(GRID / "epoch_final.safetensors", GRID_DATA, method="acqr",
+                         paper_exact=True, beta=0.05)
+    from_npz = ct.replay(GRID / "epoch_final.safetensors", npz, method="acqr",
+                         paper_exact=True, beta=0.05)
+    for k in ["n_steps", "coverage", "mean_interval_size", "n_flagged"]:
+        assert from_npz[k] == from_csv[k], k
+    with pytest.raises(ct.CalibrationError, match="state"):
+        bad = tmp_path / "bad.npz"
+        np.savez(bad, nothing=np.zeros(3))
+        ct.replay(GRID / "epoch_final.safetensors", bad)
+
+
 def test_all_27_published_runs_through_replay_equal_the_cli(paper_data, cteleop, tmp_path):
     runs = ct.published_runs(paper_data)
     assert len(runs) == 27

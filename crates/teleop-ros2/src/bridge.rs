@@ -3,6 +3,7 @@
 
 use conformal::Step;
 use teleop_server::LocalSession;
+use teleop_session::OwnedDecision;
 use teleop_sim::wrap_angle;
 
 use crate::config::{BridgeConfig, FeedbackSource};
@@ -67,23 +68,6 @@ impl Reason {
     }
 }
 
-/// The decision of a tick that decided.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Decided {
-    /// Step index.
-    pub t: u64,
-    /// The controller's action (joint displacement per step).
-    pub action: Vec<f64>,
-    /// Calibrated lower bound per joint.
-    pub lower: Vec<f64>,
-    /// Calibrated upper bound per joint.
-    pub upper: Vec<f64>,
-    /// U_t = ||upper - lower||_2 (paper eq. 11).
-    pub uncertainty: f64,
-    /// U_t > beta.
-    pub flagged: bool,
-}
-
 /// What one tick produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tick {
@@ -93,7 +77,7 @@ pub struct Tick {
     /// Why.
     pub reason: Reason,
     /// This tick's decision, if it decided.
-    pub decided: Option<Decided>,
+    pub decided: Option<OwnedDecision>,
     /// The calibration step this tick completed (the feedback of the last
     /// commanded decision), if any.
     pub feedback: Option<Step>,
@@ -317,7 +301,12 @@ impl Bridge {
         }
     }
 
-    fn stop(&mut self, reason: Reason, decided: Option<Decided>, feedback: Option<Step>) -> Tick {
+    fn stop(
+        &mut self,
+        reason: Reason,
+        decided: Option<OwnedDecision>,
+        feedback: Option<Step>,
+    ) -> Tick {
         match &reason {
             Reason::NoJoystick
             | Reason::StaleJoystick
@@ -376,14 +365,7 @@ impl Bridge {
             return self.stop(Reason::Idle, None, feedback);
         };
         let decided = match self.live.session_mut().decide(&q, &u) {
-            Ok(d) => Decided {
-                t: d.t,
-                action: d.action.to_vec(),
-                lower: d.lower.to_vec(),
-                upper: d.upper.to_vec(),
-                uncertainty: d.uncertainty,
-                flagged: d.flagged,
-            },
+            Ok(d) => OwnedDecision::from(d),
             Err(e) => return self.stop(Reason::Error(e.to_string()), None, feedback),
         };
         if !decided.flagged {

@@ -58,7 +58,7 @@ pub use teleop_rosmsg as messages;
 pub mod node;
 pub mod status;
 
-pub use bridge::{Bridge, Counts, Decided, Reason, Tick};
+pub use bridge::{Bridge, Counts, Reason, Tick};
 pub use config::{BridgeConfig, BridgeParams, FeedbackSource, Topics};
 pub use error::{Error, Result};
 pub use joints::{positions_in_order, urdf_joints, urdf_limits};

@@ -34,24 +34,14 @@ pub(crate) const SCHEMA_VERSION: i64 = 4;
 /// The oldest schema this build migrates.
 const OLDEST: i64 = 2;
 
-/// Version 4's tables. `alpha`, `lambda`, `uncertainty` and `seconds` have no
-/// declared type, hence BLOB affinity: SQLite stores a REAL as given. A
-/// column with REAL affinity stores a REAL that has no fractional part as an
-/// integer on disk and loses the sign of a zero: a `-0.0` lambda came back
-/// `+0.0` and the bit-for-bit resume check refused the session for ever
-/// (issue 27).
-const SCHEMA: &str = "
-CREATE TABLE sessions (
-    id INTEGER PRIMARY KEY,
-    user TEXT NOT NULL,
-    model TEXT NOT NULL,
-    model_hash INTEGER NOT NULL,
-    action_dim INTEGER NOT NULL,
-    settings TEXT NOT NULL,
-    created_ms INTEGER NOT NULL,
-    UNIQUE (user, model)
-);
-CREATE TABLE steps (
+/// Version 4's `steps` table under the name `$name` (the schema's, and
+/// the migration's new table): one definition for both.
+macro_rules! steps_table {
+    ($name:literal) => {
+        concat!(
+            "CREATE TABLE ",
+            $name,
+            " (
     session INTEGER NOT NULL REFERENCES sessions(id),
     n INTEGER NOT NULL,
     state BLOB NOT NULL,
@@ -68,19 +58,58 @@ CREATE TABLE steps (
     source TEXT,
     PRIMARY KEY (session, n)
 ) WITHOUT ROWID;
-CREATE TABLE queries (
+"
+        )
+    };
+}
+
+/// Version 4's `queries` table under the name `$name`.
+macro_rules! queries_table {
+    ($name:literal) => {
+        concat!(
+            "CREATE TABLE ",
+            $name,
+            " (
     session INTEGER NOT NULL REFERENCES sessions(id),
     n INTEGER NOT NULL,
     answer TEXT NOT NULL,
     seconds NOT NULL,
     PRIMARY KEY (session, n)
 ) WITHOUT ROWID;
-CREATE TABLE snapshots (
+"
+        )
+    };
+}
+
+/// Version 4's tables. `alpha`, `lambda`, `uncertainty` and `seconds` have no
+/// declared type, hence BLOB affinity: SQLite stores a REAL as given. A
+/// column with REAL affinity stores a REAL that has no fractional part as an
+/// integer on disk and loses the sign of a zero: a `-0.0` lambda came back
+/// `+0.0` and the bit-for-bit resume check refused the session for ever
+/// (issue 27).
+const SCHEMA: &str = concat!(
+    "
+CREATE TABLE sessions (
+    id INTEGER PRIMARY KEY,
+    user TEXT NOT NULL,
+    model TEXT NOT NULL,
+    model_hash INTEGER NOT NULL,
+    action_dim INTEGER NOT NULL,
+    settings TEXT NOT NULL,
+    created_ms INTEGER NOT NULL,
+    UNIQUE (user, model)
+);
+",
+    steps_table!("steps"),
+    "",
+    queries_table!("queries"),
+    "CREATE TABLE snapshots (
     session INTEGER PRIMARY KEY REFERENCES sessions(id),
     n INTEGER NOT NULL,
     state TEXT NOT NULL
 );
-";
+"
+);
 
 /// Version 2 to 3: where each intended action came from (`NULL`, not stated,
 /// for the old steps), and the query log.
@@ -100,43 +129,25 @@ CREATE TABLE queries (
 /// holds may have been a `-0.0` whose sign SQLite dropped: it is written as
 /// the INTEGER 0, which the resume check takes for either zero (every other
 /// value, read back as the REAL it was, is compared bit for bit).
-const MIGRATE_3_TO_4: &str = "
-CREATE TABLE steps_v4 (
-    session INTEGER NOT NULL REFERENCES sessions(id),
-    n INTEGER NOT NULL,
-    state BLOB NOT NULL,
-    input BLOB NOT NULL,
-    lower BLOB NOT NULL,
-    mean BLOB NOT NULL,
-    upper BLOB NOT NULL,
-    truth BLOB NOT NULL,
-    err INTEGER NOT NULL,
-    alpha,
-    lambda,
-    uncertainty,
-    flagged INTEGER NOT NULL,
-    source TEXT,
-    PRIMARY KEY (session, n)
-) WITHOUT ROWID;
-INSERT INTO steps_v4 SELECT session, n, state, input, lower, mean, upper, truth, err,
+const MIGRATE_3_TO_4: &str = concat!(
+    "
+",
+    steps_table!("steps_v4"),
+    "INSERT INTO steps_v4 SELECT session, n, state, input, lower, mean, upper, truth, err,
     CASE WHEN alpha = 0 THEN 0 ELSE alpha END,
     CASE WHEN lambda = 0 THEN 0 ELSE lambda END,
     CASE WHEN uncertainty = 0 THEN 0 ELSE uncertainty END,
     flagged, source FROM steps;
 DROP TABLE steps;
 ALTER TABLE steps_v4 RENAME TO steps;
-CREATE TABLE queries_v4 (
-    session INTEGER NOT NULL REFERENCES sessions(id),
-    n INTEGER NOT NULL,
-    answer TEXT NOT NULL,
-    seconds NOT NULL,
-    PRIMARY KEY (session, n)
-) WITHOUT ROWID;
-INSERT INTO queries_v4 SELECT session, n, answer,
+",
+    queries_table!("queries_v4"),
+    "INSERT INTO queries_v4 SELECT session, n, answer,
     CASE WHEN seconds = 0 THEN 0 ELSE seconds END FROM queries;
 DROP TABLE queries;
 ALTER TABLE queries_v4 RENAME TO queries;
-";
+"
+);
 
 const SESSIONS: (&str, &[&str]) = (
     "sessions",

@@ -86,9 +86,6 @@ pub struct SessionInfo {
 /// How long a statement waits for another connection's lock.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// How long a commit's own WAL checkpoint waits for readers
-/// ([`crate::wal::backstop_at`]).
-const BACKSTOP_WAIT: Duration = Duration::from_millis(20);
 
 /// The SQLite store of every user's sessions.
 #[derive(Debug)]
@@ -407,7 +404,7 @@ impl Store {
     /// crosses 1000 WAL pages) and starts a thread that checkpoints
     /// passively every `every` from its own connection, and empties the WAL
     /// (a TRUNCATE checkpoint, which a commit waits for) whenever it passes
-    /// half of `max_wal_bytes` (`crate::wal`). Stopped (after a last
+    /// a quarter of `max_wal_bytes` (`crate::wal`). Stopped (after a last
     /// checkpoint) when the returned [`Checkpointer`] is dropped.
     pub fn checkpointer(&mut self, every: Duration, max_wal_bytes: u64) -> Result<Checkpointer> {
         self.conn.pragma_update(None, "wal_autocheckpoint", 0)?;
@@ -605,13 +602,12 @@ impl Store {
         if let Some((wal, at)) = &self.wal_backstop
             && std::fs::metadata(wal).is_ok_and(|m| m.len() >= *at)
         {
-            // Waiting briefly: with a reader on an old frame (a long export)
-            // the next commit tries again rather than this one stalling.
-            let _ = self.conn.busy_timeout(BACKSTOP_WAIT);
+            // At the cap, the commit waits for the checkpoint (the busy
+            // timeout at most: a reader on an old frame for that long, a
+            // long export, lets the WAL pass the cap until it ends).
             let _ = self
                 .conn
                 .query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
-            self.conn.busy_timeout(BUSY_TIMEOUT)?;
         }
         if let Some(s) = snapshot {
             // A state that does not round-trip is tried again a setting's

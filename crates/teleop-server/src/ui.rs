@@ -44,9 +44,12 @@ const INDEX_HTML: &str = include_str!("../ui/index.html");
 const JS: &str = "text/javascript; charset=utf-8";
 
 /// The page's static files under `/ui/`: ours, and three.js vendored from
-/// the npm registry with its licence (`ui/vendor/three/README.md` says which
-/// version and how to update it).
-const ASSETS: [(&str, &str, &str); 7] = [
+/// the npm registry with its licence, kept at the workspace root
+/// (`vendor/three/README.md` says which version and how to update it).
+const ASSETS: [(&str, &str, &str); 10] = [
+    ("/ui/common.js", JS, include_str!("../ui/common.js")),
+    ("/ui/teleop.js", JS, include_str!("../ui/teleop.js")),
+    ("/ui/label.js", JS, include_str!("../ui/label.js")),
     ("/ui/app.js", JS, include_str!("../ui/app.js")),
     ("/ui/view3d.js", JS, include_str!("../ui/view3d.js")),
     (
@@ -57,22 +60,22 @@ const ASSETS: [(&str, &str, &str); 7] = [
     (
         "/ui/vendor/three/three.module.min.js",
         JS,
-        include_str!("../ui/vendor/three/three.module.min.js"),
+        include_str!("../../../vendor/three/three.module.min.js"),
     ),
     (
         "/ui/vendor/three/three.core.min.js",
         JS,
-        include_str!("../ui/vendor/three/three.core.min.js"),
+        include_str!("../../../vendor/three/three.core.min.js"),
     ),
     (
         "/ui/vendor/three/OrbitControls.js",
         JS,
-        include_str!("../ui/vendor/three/OrbitControls.js"),
+        include_str!("../../../vendor/three/OrbitControls.js"),
     ),
     (
         "/ui/vendor/three/LICENSE",
         "text/plain; charset=utf-8",
-        include_str!("../ui/vendor/three/LICENSE"),
+        include_str!("../../../vendor/three/LICENSE"),
     ),
 ];
 
@@ -202,8 +205,7 @@ fn catalog_json(s: &UiState) -> Value {
             }));
         }
     }
-    let data: Vec<Value> = RECORDING_EXTENSIONS
-        .iter()
+    let data: Vec<Value> = teleop_import::file_extensions()
         .flat_map(|ext| s.data.list(ext, 3))
         .map(|(path, shown)| json!({"path": path.to_string_lossy(), "name": shown}))
         .collect();
@@ -398,11 +400,6 @@ fn data_problem(e: &teleop_data::Error) -> String {
     }
 }
 
-/// The files the data folder's recordings may be: our CSV, and the
-/// single-file recordings `teleop-import` reads (a NumPy archive, a ROS 2
-/// bag's MCAP or SQLite storage file).
-const RECORDING_EXTENSIONS: [&str; 4] = ["csv", "npz", "mcap", "db3"];
-
 /// What went wrong reading a recording, naming only what the importer was
 /// asked for (the array, topic or joint), never the file's own contents.
 fn recording_problem(e: &teleop_import::Error) -> String {
@@ -419,7 +416,9 @@ fn recording_problem(e: &teleop_import::Error) -> String {
 fn trajectory_json(s: &UiState, given: &str) -> Result<String> {
     let real = s.data.resolve(given)?;
     let ext = real.extension().and_then(|e| e.to_str()).unwrap_or("");
-    if !RECORDING_EXTENSIONS.contains(&ext) {
+    // The files the data folder's recordings may be: every single-file
+    // format of teleop-import's table.
+    if !teleop_import::file_extensions().any(|e| e == ext) {
         return Err(s
             .data
             .refuse(given, FileProblem::WrongExtension { expected: "csv" }));

@@ -4,14 +4,15 @@
 //! (a commit every millisecond) they never catch up with it either: SQLite
 //! only rewinds the WAL when a write starts with every frame copied back, so
 //! the file grew about 8 MiB/s at 1 kHz, without end (issue 27). So the
-//! checkpoint thread watches the file: once it passes half the cap, a
+//! checkpoint thread watches the file: once it passes a quarter of the cap, a
 //! TRUNCATE checkpoint copies the rest back and empties it. That checkpoint
 //! holds the write lock while it runs (a commit waits through its busy
 //! timeout meanwhile); as the passive checkpoints between have already
 //! copied most frames, it is short. `journal_size_limit` also cuts the file
 //! down whenever SQLite rewinds it by itself. Should the thread fall behind
 //! (starved on a loaded machine), a commit that leaves the WAL past three
-//! quarters of the cap empties it itself before it returns.
+//! quarters of the cap empties it itself before it returns, waiting for the
+//! checkpoint: at the cap, commits slow down rather than the file grow.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -51,10 +52,11 @@ impl Drop for Checkpointer {
     }
 }
 
-/// The size the WAL is emptied at: half the cap, so that what is written
-/// between two looks, and the checkpoint's own wait, stay under the cap.
+/// The size the checkpoint thread empties the WAL at: a quarter of the cap,
+/// so that what is written between two looks, and the checkpoint's own
+/// wait, stay well under the cap.
 pub(crate) fn truncate_at(max_wal_bytes: u64) -> u64 {
-    max_wal_bytes / 2
+    max_wal_bytes / 4
 }
 
 /// The size at which a commit empties the WAL itself, the checkpoint thread

@@ -39,7 +39,7 @@ mod session;
 mod settings;
 
 pub use error::{Error, Result};
-pub use session::{Decision, Session, StepRecord, replay_step};
+pub use session::{Decision, OwnedDecision, Session, StepRecord, replay_step};
 pub use settings::{
     DEFAULT_BETA, LIVE_DEFAULT_METHOD, SessionSettings, ValidSessionSettings, ranges,
 };

@@ -1,6 +1,8 @@
 //! One user's session with one controller: decide, then feedback.
 
-use conformal::{AnyCalibrator, Calibrator, IntervalKind, Prediction, Step, UncertaintyMonitor};
+use conformal::{
+    AnyCalibrator, Calibrator, IntervalKind, QuantilePrediction, Step, UncertaintyMonitor,
+};
 use teleop_model::{Predictor, PredictorDims, PredictorOutput};
 
 use crate::error::{Error, Result};
@@ -36,6 +38,41 @@ pub struct Decision<'a> {
     /// `Bounded`, `Unbounded` or `Empty`.
     #[cfg_attr(feature = "openapi", schema(value_type = String, example = "Bounded"))]
     pub kind: IntervalKind,
+}
+
+/// A [`Decision`] that owns its vectors: what a caller keeps past the
+/// session's next call (the Python package's `Decision`, the ROS 2 bridge's
+/// tick).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnedDecision {
+    /// Index of this step in the session (0-based).
+    pub t: u64,
+    /// The controller's point prediction, per joint.
+    pub action: Vec<f64>,
+    /// Calibrated lower bound per joint (`-inf` when unbounded).
+    pub lower: Vec<f64>,
+    /// Calibrated upper bound per joint (`+inf` when unbounded).
+    pub upper: Vec<f64>,
+    /// `U_t = ||upper - lower||_2` (paper eq. 11).
+    pub uncertainty: f64,
+    /// `U_t > beta`.
+    pub flagged: bool,
+    /// `Bounded`, `Unbounded` or `Empty`.
+    pub kind: IntervalKind,
+}
+
+impl From<Decision<'_>> for OwnedDecision {
+    fn from(d: Decision<'_>) -> Self {
+        Self {
+            t: d.t,
+            action: d.action.to_vec(),
+            lower: d.lower.to_vec(),
+            upper: d.upper.to_vec(),
+            uncertainty: d.uncertainty,
+            flagged: d.flagged,
+            kind: d.kind,
+        }
+    }
 }
 
 /// The last completed step, as the persistence layer records it.
@@ -307,7 +344,7 @@ impl<P: Predictor> Session<P> {
     /// Calibrates the prediction in `out` for `(state, input)`: the interval
     /// and the monitor's flag become the pending decision.
     fn calibrate(&mut self, state: &[f64], input: &[f64]) -> Result<Decision<'_>> {
-        let interval = self.calibrator.interval(Prediction::new(
+        let interval = self.calibrator.interval(QuantilePrediction::new(
             &self.out.lower,
             &self.out.mean,
             &self.out.upper,
@@ -398,7 +435,7 @@ pub fn replay_step(
     upper: &[f64],
     truth: &[f64],
 ) -> Result<Step> {
-    calibrator.interval(Prediction::new(lower, mean, upper))?;
+    calibrator.interval(QuantilePrediction::new(lower, mean, upper))?;
     Ok(calibrator.observe(truth)?)
 }
 

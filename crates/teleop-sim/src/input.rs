@@ -126,12 +126,18 @@ impl Scheme {
         }
     }
 
-    /// Short name (`hstar`, `h1`, `person`).
+    /// Short name: `hstar`, `h1`, `h2` to `h4` for a [`Person::preset`],
+    /// `person` for any other person.
     pub fn name(&self) -> &'static str {
         match self {
             Scheme::HStar => "hstar",
             Scheme::H1 => "h1",
-            Scheme::Person(_) => "person",
+            Scheme::Person(p) => match (2..=4).find(|&i| Person::preset(i) == Some(*p)) {
+                Some(2) => "h2",
+                Some(3) => "h3",
+                Some(4) => "h4",
+                _ => "person",
+            },
         }
     }
 

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::acqr::conformal_quantile;
 use crate::calibrator::{Calibrator, Pending, Step, check_version, finite_score, restored};
 use crate::error::{Error, Result};
-use crate::interval::{Interval, Prediction, check_vector};
+use crate::interval::{Interval, QuantilePrediction, check_vector};
 use crate::store::ScoreStore;
 
 mod params;
@@ -282,7 +282,7 @@ impl DtAciCalibrator {
         Ok(c)
     }
 
-    fn build_interval(&mut self, p: Prediction<'_>, alpha_t: f64) {
+    fn build_interval(&mut self, p: QuantilePrediction<'_>, alpha_t: f64) {
         self.pending.set(&p);
         self.alpha_t = alpha_t;
         match conformal_quantile(&self.store, alpha_t) {
@@ -340,7 +340,7 @@ impl Calibrator for DtAciCalibrator {
         self.dim
     }
 
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
+    fn interval(&mut self, prediction: QuantilePrediction<'_>) -> Result<&Interval> {
         prediction.check(self.dim, self.params.reject_crossed)?;
         let alpha_t = self.next_alpha();
         self.build_interval(prediction, alpha_t);
@@ -445,7 +445,7 @@ mod tests {
         let mut c = cal(DtAciOutput::Mean);
         c.warm_start(&[0.3, 0.9, 1.4, 2.0, 0.1, 0.7, 1.1, 1.8, 2.6, 0.5, 1.2, 3.0])
             .unwrap();
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         for &y in &[0.05, 0.6, 1.15, 1.5, 2.2, 2.9, 3.5] {
             let beta = c.beta(y);
             for a in [0.01, 0.05, 0.1, 0.2, 0.4, 0.7] {
@@ -463,7 +463,7 @@ mod tests {
     #[test]
     fn weight_leaves_the_slow_experts_after_a_shift() {
         let mut c = cal(DtAciOutput::Mean);
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         for t in 0..400 {
             // In distribution, then scores jump 5x.
             let y = if t < 200 {
@@ -575,7 +575,7 @@ mod tests {
             let mut expert_misses = vec![0u64; params.gammas().len()];
             for (t, &(m, dlo, dhi, y)) in c.steps.iter().enumerate() {
                 let before = cal.expert_alphas().to_vec();
-                cal.step(Prediction::new(&[m - dlo], &[m], &[m + dhi]), &[y]).unwrap();
+                cal.step(QuantilePrediction::new(&[m - dlo], &[m], &[m + dhi]), &[y]).unwrap();
                 let steps = t as u64 + 1;
                 for (k, (a0, a1)) in before.iter().zip(cal.expert_alphas()).enumerate() {
                     // The expert missed iff its level went down.
@@ -599,7 +599,7 @@ mod tests {
             let params = DtAciParams::new().check().unwrap();
             let mut cal = DtAciCalibrator::new(params, 1).unwrap();
             for t in 0..n {
-                let i = cal.interval(Prediction::new(&[-1.0], &[0.0], &[1.0])).unwrap();
+                let i = cal.interval(QuantilePrediction::new(&[-1.0], &[0.0], &[1.0])).unwrap();
                 let y = if i.kind.is_bounded() { [i.upper[0] + 1.0] } else { [1e9] };
                 cal.observe(&y).unwrap();
                 let steps = t as u64 + 1;

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::acqr::conformal_quantile;
 use crate::calibrator::{Calibrator, Pending, Step, check_version, finite_score, restored};
 use crate::error::{Error, Result};
-use crate::interval::{Interval, Prediction, check_vector};
+use crate::interval::{Interval, QuantilePrediction, check_vector};
 use crate::store::ScoreStore;
 
 mod params;
@@ -271,7 +271,7 @@ impl QuantileTracker {
         if q.is_infinite() { q } else { p.g_inv(q) }
     }
 
-    fn build_interval(&mut self, p: Prediction<'_>) {
+    fn build_interval(&mut self, p: QuantilePrediction<'_>) {
         self.pending.set(&p);
         self.q_t = self.next_quantile();
         if self.q_t == f64::INFINITY {
@@ -299,7 +299,7 @@ impl Calibrator for QuantileTracker {
         self.dim
     }
 
-    fn interval(&mut self, prediction: Prediction<'_>) -> Result<&Interval> {
+    fn interval(&mut self, prediction: QuantilePrediction<'_>) -> Result<&Interval> {
         prediction.check(self.dim, self.params.reject_crossed)?;
         self.build_interval(prediction);
         Ok(&self.interval)
@@ -355,7 +355,7 @@ mod tests {
     #[test]
     fn quantile_update_follows_eq_3() {
         let mut c = tracker(plain().adaptive_lr(false).integrator_gain(0.0));
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         assert_eq!(c.interval(p).unwrap().lambda, 1.0);
         assert!(c.observe(&[3.0]).unwrap().err);
         assert!((c.proportional() - (1.0 + 0.1 * 0.9)).abs() < 1e-15);
@@ -378,7 +378,7 @@ mod tests {
     #[test]
     fn a_fresh_tracker_is_bounded_from_the_first_step() {
         let mut c = tracker(QuantileTrackerParams::new());
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         for t in 0..50 {
             assert!(c.interval(p).unwrap().kind.is_bounded(), "t={t}");
             c.observe(&[(t as f64 * 0.3).sin()]).unwrap();
@@ -389,7 +389,7 @@ mod tests {
     fn coverage_converges_on_a_scale_shift() {
         // Scores jump 100x: the proportional learning rate follows.
         let mut c = tracker(QuantileTrackerParams::new());
-        let p = Prediction::new(&[-0.01], &[0.0], &[0.01]);
+        let p = QuantilePrediction::new(&[-0.01], &[0.0], &[0.01]);
         let mut misses = 0;
         for t in 0..2000 {
             let scale = if t < 500 { 0.01 } else { 1.0 };
@@ -406,7 +406,7 @@ mod tests {
     #[test]
     fn scorecaster_follows_a_score_that_drifts_within_a_trajectory() {
         // Scores grow 50x over 100 steps (as for an unfamiliar user).
-        let p = Prediction::new(&[-1.0], &[0.0], &[1.0]);
+        let p = QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]);
         let mut with = tracker(QuantileTrackerParams::new());
         let mut without = tracker(plain());
         let (mut miss_with, mut miss_without) = (0, 0);
@@ -487,7 +487,7 @@ mod tests {
             let mut cal = QuantileTracker::new(params, 1).unwrap();
             let mut misses = 0u64;
             for (t, &(m, dlo, dhi, y)) in steps.iter().enumerate() {
-                let s = cal.step(Prediction::new(&[m - dlo], &[m], &[m + dhi]), &[y]).unwrap();
+                let s = cal.step(QuantilePrediction::new(&[m - dlo], &[m], &[m + dhi]), &[y]).unwrap();
                 misses += u64::from(s.err);
                 let n = t as u64 + 1;
                 let gap = (misses as f64 / n as f64 - alpha).abs();
@@ -506,7 +506,7 @@ mod tests {
             let mut cal = QuantileTracker::new(params, 1).unwrap();
             let mut misses = 0u64;
             for t in 0..n {
-                let i = cal.interval(Prediction::new(&[-1.0], &[0.0], &[1.0])).unwrap();
+                let i = cal.interval(QuantilePrediction::new(&[-1.0], &[0.0], &[1.0])).unwrap();
                 // Just outside a bounded interval (f64::MAX beyond a huge one).
                 let u = i.upper[0];
                 let y = if !i.kind.is_bounded() { [1e300] } else if u < 1e300 { [u + 1.0 + u.abs()] } else { [f64::MAX] };
@@ -530,7 +530,7 @@ mod tests {
             let mut misses = 0u64;
             for (t, u) in ys.iter().enumerate() {
                 // Multiplicative score with unit half-widths: score = y.
-                let s = cal.step(Prediction::new(&[-1.0], &[0.0], &[1.0]), &[u * b]).unwrap();
+                let s = cal.step(QuantilePrediction::new(&[-1.0], &[0.0], &[1.0]), &[u * b]).unwrap();
                 misses += u64::from(s.err);
                 let n = t as f64 + 1.0;
                 let gap = (misses as f64 / n - alpha).abs();

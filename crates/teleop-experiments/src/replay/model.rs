@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use conformal::{Prediction, ScoreFunction};
+use conformal::{QuantilePrediction, ScoreFunction};
 
 use teleop_data::Transitions;
 use teleop_model::{
@@ -110,16 +110,29 @@ pub fn load_replay_model(
 }
 
 /// What a recording tells a controller file that does not say how its input
-/// splits (an ONNX graph from `torch.onnx.export`): the recording's state and
-/// input widths.
+/// splits (an ONNX graph from `torch.onnx.export`): the recording's state
+/// width, the rest of the input being the joystick's. For a second try after
+/// [`needs_split`] (a recording may hold more input columns than a model
+/// reads, so it never contradicts a model that says its own split).
 pub fn load_options_from(data: &Transitions) -> LoadOptions {
-    let d = data.dims();
     LoadOptions {
-        state_dim: Some(d.state),
-        input_dim: Some(d.input),
+        state_dim: Some(data.dims().state),
+        input_dim: None,
         source: "the recording's columns",
         output: None,
     }
+}
+
+/// Whether loading failed only because an ONNX graph does not say how its
+/// input splits ([`teleop_model::Error::OnnxSplitUnknown`]): load again with
+/// [`load_options_from`] the recording.
+pub fn needs_split(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<teleop_model::Error>(),
+            Some(teleop_model::Error::OnnxSplitUnknown { .. })
+        )
+    })
 }
 
 /// Checks that `data` has the columns the model needs.
@@ -163,7 +176,7 @@ pub fn model_scores(
                 &mut out,
             )
             .with_context(|| format!("{}: row {}", data.source().display(), i + 1))?;
-        let p = Prediction::new(&out.lower, &out.mean, &out.upper);
+        let p = QuantilePrediction::new(&out.lower, &out.mean, &out.upper);
         scores.push(score.score(&p, &data.action(i)[..a]));
     }
     Ok(scores)

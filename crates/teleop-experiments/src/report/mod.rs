@@ -434,10 +434,11 @@ mod tests {
     use crate::keys::Env;
     use crate::paper_tables::paper_coverage_cell;
     use crate::reproduce::options::ReproduceOptions;
-    use crate::results::{BetaSource, DerivedBeta, LabelingCost};
+    use crate::results::{BetaSource, DerivedBeta};
     use crate::testing::run;
     use conformal::TTest;
     use paper::{coverage_table, error_table, labeling_cost_table};
+    use teleop_data::PersonCost;
 
     fn results() -> Results {
         let mut runs = Vec::new();
@@ -581,9 +582,10 @@ mod tests {
         assert_eq!(ops, ["H2", "H3", "H4", "ours"]);
         assert_eq!(t.rows[0][1], "10");
         assert!(t.rows[3][2].starts_with("not measured"));
-        r.labeling_cost = vec![LabelingCost {
+        r.labeling_cost = vec![PersonCost {
             person: "ann".into(),
             queries: 12,
+            seconds: 51.0,
             seconds_per_query: 4.25,
             median_seconds: 4.0,
         }];

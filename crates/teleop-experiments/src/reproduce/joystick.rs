@@ -5,7 +5,7 @@
 //! and each joint's interval width.
 
 use anyhow::{Context as _, Result, bail};
-use conformal::{Interval, Prediction, ScoreFunction};
+use conformal::{Interval, QuantilePrediction, ScoreFunction};
 use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::{Predictor, PredictorOutput};
@@ -96,7 +96,7 @@ pub(crate) fn joystick_map(
                 .predict_into(state, &[x, y], &mut scratch, &mut out)
                 .with_context(|| format!("{label}: predicting at input ({x}, {y})"))?;
             score.interval(
-                &Prediction::new(&out.lower, &out.mean, &out.upper),
+                &QuantilePrediction::new(&out.lower, &out.mean, &out.upper),
                 lambda,
                 &mut interval,
             );

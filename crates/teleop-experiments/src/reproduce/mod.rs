@@ -38,22 +38,14 @@ use crate::figures::{Figure, FigureGroup};
 use crate::findings::{Evidence, findings};
 use crate::keys::{Context, DataSource, Env, Who};
 use crate::replay::ReplayModel;
-use crate::results::{DerivedBeta, LabelingCost, Results, RunResult};
+use crate::results::{DerivedBeta, Results, RunResult};
 use setting::{SETTINGS, SeedKey};
 
 /// The labelling cost of every person in `dir`.
-fn labeling_cost(dir: &Path) -> Result<Vec<LabelingCost>> {
+fn labeling_cost(dir: &Path) -> Result<Vec<teleop_data::PersonCost>> {
     let costs = teleop_data::read_query_costs(dir)
         .with_context(|| format!("reading the labels' timings in {}", dir.display()))?;
-    Ok(teleop_data::cost_per_person(&costs)
-        .into_iter()
-        .map(|p| LabelingCost {
-            person: p.person,
-            queries: p.queries,
-            seconds_per_query: p.seconds_per_query,
-            median_seconds: p.median_seconds,
-        })
-        .collect())
+    Ok(teleop_data::cost_per_person(&costs))
 }
 
 /// Demonstrations per preference in a D_train panel.
