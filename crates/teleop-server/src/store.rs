@@ -86,7 +86,6 @@ pub struct SessionInfo {
 /// How long a statement waits for another connection's lock.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 
-
 /// The SQLite store of every user's sessions.
 #[derive(Debug)]
 pub struct Store {
