@@ -37,7 +37,9 @@ def same(a, b):
 
 
 def test_methods_are_the_cli_names():
-    assert ct.methods() == ["acqr", "acqr-paper", "qr", "qr-paper", "split-cqr", "dtaci",
+    # In the method table's order (crates/conformal/src/methods.rs), as `cteleop replay
+    # --help` lists them.
+    assert ct.methods() == ["acqr-paper", "qr-paper", "qr", "split-cqr", "acqr", "dtaci",
                             "pid", "persistent-acqr", "persistent-pid", "persistent-dtaci"]
 
 
