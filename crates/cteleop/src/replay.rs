@@ -9,7 +9,7 @@ use teleop_experiments::{
     ReplayOptions, load_options_from, load_replay_model, needs_split, replay, replay_settings,
     write_json, write_trace,
 };
-use teleop_model::{LoadOptions, OutputLayout, PredictorKind};
+use teleop_model::{LoadOptions, OutputLayout, Predictor, PredictorKind};
 
 /// Arguments of `cteleop replay`.
 #[derive(Debug, Args)]
@@ -192,7 +192,7 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
             PredictorKind::Point => conformal::ScoreFunction::Additive,
             _ => score,
         };
-        opts.warm_start = model.scores(&held_out, score)?;
+        opts.warm_start = teleop_experiments::model_scores(&model, &held_out, score)?;
     }
     let outcome = replay(&model, &data, &opts)?;
     if let Some(path) = &args.state {

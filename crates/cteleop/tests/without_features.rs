@@ -24,7 +24,7 @@ fn cteleop(args: &[&str]) -> (bool, String) {
 
 #[test]
 fn an_onnx_file_without_the_feature_says_how_to_get_it() {
-    let err = teleop_model::AnyController::load(Path::new("net.onnx")).unwrap_err();
+    let err = teleop_model::AnyPredictor::load(Path::new("net.onnx")).unwrap_err();
     assert!(err.to_string().contains("--features onnx"), "{err}");
     let onnx =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/onnx/goal_acqr.onnx");

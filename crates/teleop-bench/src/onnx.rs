@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use serde_json::json;
-use teleop_model::{OnnxController, Predictor, PredictorOutput};
+use teleop_model::{OnnxController, Predictor, QuantileOutput};
 
 use crate::timing::{Record, time_per_iter};
 
@@ -56,7 +56,7 @@ pub fn onnx(reps: usize) -> Result<Vec<Record>> {
         let rows = inputs(name)?;
         let s = net.dims().state;
         let mut scratch = Default::default();
-        let mut out = PredictorOutput::default();
+        let mut out = QuantileOutput::default();
         let mut k = 0usize;
         let est = if native { 1_500.0 } else { 20_000.0 };
         let timing = time_per_iter(reps, (2e8 / est) as u64, || {

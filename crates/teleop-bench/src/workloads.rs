@@ -150,7 +150,7 @@ pub fn calibration_step(ns: &[usize], reps: usize) -> Result<Vec<Record>> {
 /// Single-input forward pass of the workload's controller.
 pub fn forward(w: &Workload, reps: usize) -> Result<Vec<Record>> {
     let mut scratch = ControllerScratch::default();
-    let mut out = teleop_model::Prediction::new(7);
+    let mut out = teleop_model::QuantileOutput::<f32>::new(7);
     let mut k = 0usize;
     let timing = time_per_iter(reps, iters_for(2e7, 1000.0), || {
         k = (k + 1) % w.rows.len();

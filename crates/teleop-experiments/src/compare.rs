@@ -2,6 +2,7 @@
 //! published Alice/Bob runs and the human-annotation trajectories.
 
 use std::path::{Path, PathBuf};
+use teleop_model::AnyPredictor;
 
 use anyhow::{Context, Result, bail};
 use conformal::{MethodKind, RunSummary, ScoreFunction, ValidMethodSpec};
@@ -12,7 +13,7 @@ use teleop_session::SessionSettings;
 
 use crate::keys::{Goal, RunKey, SchemeKey};
 use crate::paper_data::{PublishedMethod, published_runs};
-use crate::replay::{ReplayModel, ReplayOptions, model_scores, replay};
+use crate::replay::{ReplayOptions, model_scores, replay};
 
 /// The goal-reaching latent-preference model used for the human annotations.
 pub const HUMAN_MODEL: &str = "models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors";
@@ -229,7 +230,7 @@ pub fn compare(runs: &[CompareRun], methods: &[ValidMethodSpec]) -> Result<Vec<C
             }
             None => Vec::new(),
         };
-        let model = ReplayModel::from(net);
+        let model = AnyPredictor::from(net);
         for m in methods {
             let settings = SessionSettings::new()
                 .method(m.clone().into())

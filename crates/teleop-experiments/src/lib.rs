@@ -2,7 +2,7 @@
 //! transitions through a controller and a calibrator, and the authors'
 //! published runs to check them against.
 //!
-//! - [`replay`] runs a [`ReplayModel`] over a [`teleop_data::Transitions`]
+//! - [`replay`] runs a [`teleop_model::AnyPredictor`] over a [`teleop_data::Transitions`]
 //!   table with [`ReplayOptions`] and returns a [`ReplayReport`] and a trace.
 //! - [`published_runs`] lists every run whose metrics the authors published;
 //!   [`read_published`] reads those metrics.
@@ -53,9 +53,8 @@ pub use paper_data::{
 };
 pub use paper_tables::{PaperCell, PaperErrorRow, paper_coverage_cell, paper_error_row};
 pub use replay::{
-    ReplayModel, ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, load_options_from,
-    load_replay_model, model_scores, needs_split, replay, replay_pooled, replay_settings,
-    write_json, write_trace,
+    ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, load_options_from, load_replay_model,
+    model_scores, needs_split, replay, replay_pooled, replay_settings, write_json, write_trace,
 };
 pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{

@@ -19,12 +19,13 @@
 use anyhow::{Context as _, Result};
 use conformal::{DEFAULT_ALPHA, MethodKind, RunSummary};
 use serde::Serialize;
+use teleop_model::AnyPredictor;
 use teleop_model::QuantileController;
 use teleop_session::SessionSettings;
 
 use crate::compare::{CompareRun, read_data};
 use crate::keys::DataSource;
-use crate::replay::{ReplayModel, ReplayOptions, replay};
+use crate::replay::{ReplayOptions, replay};
 
 /// The first steps of a session the measurement looks at.
 pub const STARTUP_STEPS: usize = 20;
@@ -139,7 +140,7 @@ pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
             let net = QuantileController::load(model_path)
                 .with_context(|| format!("loading {}", model_path.display()))?;
             let data = read_data(&run.data, run.group.as_deref())?;
-            let model = ReplayModel::from(net);
+            let model = AnyPredictor::from(net);
             for (slot, kind) in per_method.iter_mut().zip(candidates.iter().copied()) {
                 let settings = SessionSettings::new()
                     .method(kind.spec())

@@ -1,6 +1,7 @@
 //! The authors' published data: where it is and which runs it holds.
 
 use std::path::{Path, PathBuf};
+use teleop_model::AnyPredictor;
 
 use anyhow::{Context as _, Result, bail};
 use conformal::MethodKind;
@@ -9,7 +10,7 @@ use teleop_model::{GaussianEnsemble, PredictorKind, QuantileController};
 use teleop_session::SessionSettings;
 
 use crate::keys::{Context, Env, RunKey, Who};
-use crate::replay::{ReplayModel, ReplayOptions};
+use crate::replay::ReplayOptions;
 
 /// Environment variable that points at a copy of the paper's data folder.
 pub const PAPER_DATA_ENV: &str = "CTELEOP_PAPER_DATA";
@@ -177,20 +178,20 @@ impl PublishedRun {
 
     /// The run's model under `root`: its quantile controller, or the five
     /// ensemble members (from the safetensors copies).
-    pub fn load_model(&self, root: &Path) -> Result<ReplayModel> {
+    pub fn load_model(&self, root: &Path) -> Result<AnyPredictor> {
         self.load_model_as(root, WeightFormat::Safetensors)
     }
 
     /// [`Self::load_model`] from the files of `format`: the authors' original
     /// `.pt` checkpoints hold the same weights as the safetensors copies.
-    pub fn load_model_as(&self, root: &Path, format: WeightFormat) -> Result<ReplayModel> {
+    pub fn load_model_as(&self, root: &Path, format: WeightFormat) -> Result<AnyPredictor> {
         let files = self.model_files_as(root, format);
         Ok(match (self.method, files.as_slice()) {
-            (PublishedMethod::Ensemble, _) => ReplayModel::Ensemble(
+            (PublishedMethod::Ensemble, _) => AnyPredictor::Ensemble(
                 GaussianEnsemble::load_members(&files)
                     .with_context(|| format!("loading the ensemble of {}", self.label()))?,
             ),
-            (_, [file, ..]) => ReplayModel::from(
+            (_, [file, ..]) => AnyPredictor::from(
                 QuantileController::load(file)
                     .with_context(|| format!("loading {}", file.display()))?,
             ),

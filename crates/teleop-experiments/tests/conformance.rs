@@ -30,7 +30,7 @@ fn check_run_as(run: &PublishedRun, root: &Path, format: WeightFormat) {
     check_run_with(run, root, &run.load_model_as(root, format).unwrap());
 }
 
-fn check_run_with(run: &PublishedRun, root: &Path, model: &teleop_experiments::ReplayModel) {
+fn check_run_with(run: &PublishedRun, root: &Path, model: &teleop_model::AnyPredictor) {
     let published = read_published(&root.join(&run.results)).unwrap();
     let data = run.load_data(root).unwrap();
     let opts = run.options(run.method.paper_method()).unwrap();
@@ -182,7 +182,7 @@ fn the_exported_onnx_network_reproduces_the_published_goal_reaching_runs() {
     };
     let onnx =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/onnx/goal_acqr.onnx");
-    let model = teleop_experiments::ReplayModel::load(&onnx).unwrap();
+    let model = teleop_model::AnyPredictor::load(&onnx).unwrap();
     assert_eq!(model.info().engine, teleop_model::Engine::OnnxFastPath);
     let runs: Vec<_> = published_runs()
         .into_iter()

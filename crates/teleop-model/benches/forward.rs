@@ -7,7 +7,7 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use teleop_model::{
     CombineMode, ControllerConfig, ControllerScratch, EnsemblePrediction, EnsembleScratch,
-    GaussianEnsemble, Prediction, QuantileController, VarianceHead,
+    GaussianEnsemble, QuantileController, QuantileOutput, VarianceHead,
 };
 
 fn bench(c: &mut Criterion) {
@@ -17,7 +17,7 @@ fn bench(c: &mut Criterion) {
 
     let net = QuantileController::init(config, 1).unwrap_or_else(|e| panic!("{e}"));
     let mut scratch = ControllerScratch::default();
-    let mut out = Prediction::new(7);
+    let mut out = QuantileOutput::<f32>::new(7);
     c.bench_function("forward_single_7dof", |b| {
         b.iter(|| {
             net.forward_into(black_box(&s), black_box(&u), &mut scratch, &mut out)

@@ -323,7 +323,7 @@ impl crate::predictor::Predictor for ChainController {
         state: &[f64],
         input: &[f64],
         scratch: &mut ChainScratch,
-        out: &mut crate::predictor::PredictorOutput,
+        out: &mut crate::predictor::QuantileOutput,
     ) -> Result<()> {
         crate::predictor::check_f32_range("state", state)?;
         crate::predictor::check_f32_range("input", input)?;
@@ -355,7 +355,7 @@ impl crate::predictor::Predictor for ChainController {
 mod tests {
     use super::*;
     use crate::network::forward_chain_f64;
-    use crate::predictor::{Predictor, PredictorOutput};
+    use crate::predictor::{Predictor, QuantileOutput};
 
     fn layer(out: usize, inp: usize, seed: u32) -> Linear {
         let w = (0..out * inp)
@@ -380,7 +380,7 @@ mod tests {
         .unwrap();
         assert_eq!(net.dims().action, 7);
         let (s, u) = ([0.1, -0.2, 0.3, 0.0, 0.5, -0.6, 0.7], [0.25, -0.5]);
-        let mut out = PredictorOutput::default();
+        let mut out = QuantileOutput::default();
         net.predict_into(&s, &u, &mut ChainScratch::default(), &mut out)
             .unwrap();
         let x: Vec<f64> = s.iter().chain(&u).map(|v| f64::from(*v as f32)).collect();
@@ -450,7 +450,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!(net.kind(), PredictorKind::Point);
-        let mut out = PredictorOutput::default();
+        let mut out = QuantileOutput::default();
         net.predict_into(&[0.3, 0.4], &[1.0], &mut ChainScratch::default(), &mut out)
             .unwrap();
         assert_eq!(out.lower, out.mean);

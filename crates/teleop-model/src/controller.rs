@@ -12,6 +12,7 @@ use crate::io::{
     load_mlp_pytorch_bytes, save_mlp,
 };
 use crate::network::{ForwardScratch, Mlp, Model};
+use crate::predictor::QuantileOutput;
 
 /// The quantile controller `f(state, input) -> (q_lo, mean, q_hi)`, each `A` wide.
 ///
@@ -25,87 +26,6 @@ pub struct QuantileController {
     metadata: ModelMetadata,
 }
 
-/// One prediction of the quantile controller (`f32`, as the network computes it).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Prediction {
-    lower: Vec<f32>,
-    mean: Vec<f32>,
-    upper: Vec<f32>,
-}
-
-impl Prediction {
-    /// A zeroed prediction for `action_dim` dimensions (reuse it across calls).
-    pub fn new(action_dim: usize) -> Self {
-        Self {
-            lower: vec![0.0; action_dim],
-            mean: vec![0.0; action_dim],
-            upper: vec![0.0; action_dim],
-        }
-    }
-    /// Lower quantile `q_lo` (the `alpha/2` quantile), length `A`.
-    pub fn lower(&self) -> &[f32] {
-        &self.lower
-    }
-    /// Mean prediction, length `A`.
-    pub fn mean(&self) -> &[f32] {
-        &self.mean
-    }
-    /// Upper quantile `q_hi` (the `1 - alpha/2` quantile), length `A`.
-    pub fn upper(&self) -> &[f32] {
-        &self.upper
-    }
-    fn fill_from(&mut self, raw: &[f32], a: usize) {
-        for v in [&mut self.lower, &mut self.mean, &mut self.upper] {
-            v.resize(a, 0.0);
-        }
-        self.lower.copy_from_slice(&raw[..a]);
-        self.mean.copy_from_slice(&raw[a..2 * a]);
-        self.upper.copy_from_slice(&raw[2 * a..3 * a]);
-    }
-}
-
-/// Predictions for many rows, row-major (`rows * A` values per field).
-#[derive(Debug, Clone, PartialEq)]
-pub struct BatchPrediction {
-    action_dim: usize,
-    lower: Vec<f32>,
-    mean: Vec<f32>,
-    upper: Vec<f32>,
-}
-
-impl BatchPrediction {
-    /// Number of rows.
-    pub fn rows(&self) -> usize {
-        self.mean.len().checked_div(self.action_dim).unwrap_or(0)
-    }
-    /// Action width `A`.
-    pub fn action_dim(&self) -> usize {
-        self.action_dim
-    }
-    /// All lower quantiles, row-major.
-    pub fn lower(&self) -> &[f32] {
-        &self.lower
-    }
-    /// All means, row-major.
-    pub fn mean(&self) -> &[f32] {
-        &self.mean
-    }
-    /// All upper quantiles, row-major.
-    pub fn upper(&self) -> &[f32] {
-        &self.upper
-    }
-    /// `(lower, mean, upper)` of row `i`, or `None` past the end.
-    pub fn row(&self, i: usize) -> Option<(&[f32], &[f32], &[f32])> {
-        let a = self.action_dim;
-        let r = i * a..(i + 1) * a;
-        Some((
-            self.lower.get(r.clone())?,
-            self.mean.get(r.clone())?,
-            self.upper.get(r)?,
-        ))
-    }
-}
-
 /// Scratch for [`QuantileController::forward_into`]: the trunk's buffers plus the raw output
 /// (and, for [`crate::Predictor::predict_into`], the `f32` prediction).
 #[derive(Debug, Clone, Default)]
@@ -113,7 +33,7 @@ pub struct ControllerScratch {
     trunk: ForwardScratch,
     raw: Vec<f32>,
     /// The `f32` output of the [`crate::Predictor`] implementation.
-    pub(crate) out: Prediction,
+    pub(crate) out: QuantileOutput<f32>,
 }
 
 impl QuantileController {
@@ -239,7 +159,7 @@ impl QuantileController {
         &self,
         fill: impl FnOnce(&mut [f32]),
         scratch: &mut ControllerScratch,
-        out: &mut Prediction,
+        out: &mut QuantileOutput<f32>,
     ) -> Result<()> {
         let o = self.mlp.out_dim();
         if scratch.raw.len() != o {
@@ -258,7 +178,7 @@ impl QuantileController {
         state: &[f64],
         input: &[f64],
         scratch: &mut ControllerScratch,
-        out: &mut Prediction,
+        out: &mut QuantileOutput<f32>,
     ) -> Result<()> {
         self.check_lengths(state.len(), input.len())?;
         let s = state.len();
@@ -280,7 +200,7 @@ impl QuantileController {
         state: &[f32],
         input: &[f32],
         scratch: &mut ControllerScratch,
-        out: &mut Prediction,
+        out: &mut QuantileOutput<f32>,
     ) -> Result<()> {
         self.check_lengths(state.len(), input.len())?;
         self.run(
@@ -295,15 +215,15 @@ impl QuantileController {
     }
 
     /// Convenience forward pass that allocates its result.
-    pub fn predict(&self, state: &[f64], input: &[f64]) -> Result<Prediction> {
-        let mut out = Prediction::new(self.config().action_dim);
+    pub fn predict(&self, state: &[f64], input: &[f64]) -> Result<QuantileOutput<f32>> {
+        let mut out = QuantileOutput::new(self.config().action_dim);
         self.forward_into(state, input, &mut ControllerScratch::default(), &mut out)?;
         Ok(out)
     }
 
     /// Forward pass of many rows: `states` is `rows * S` values, `inputs` `rows * L`
     /// (row-major). Each row gives exactly what [`Self::forward_into`] gives.
-    pub fn forward_batch(&self, states: &[f64], inputs: &[f64]) -> Result<BatchPrediction> {
+    pub fn forward_batch(&self, states: &[f64], inputs: &[f64]) -> Result<QuantileOutput<f32>> {
         let c = *self.config();
         if !states.len().is_multiple_of(c.state_dim) {
             return Err(Error::RaggedRows {
@@ -321,14 +241,9 @@ impl QuantileController {
             });
         }
         let a = c.action_dim;
-        let mut batch = BatchPrediction {
-            action_dim: a,
-            lower: vec![0.0; rows * a],
-            mean: vec![0.0; rows * a],
-            upper: vec![0.0; rows * a],
-        };
+        let mut batch = QuantileOutput::new(rows * a);
         let mut scratch = ControllerScratch::default();
-        let mut p = Prediction::new(a);
+        let mut p = QuantileOutput::new(a);
         for (r, (s, u)) in states
             .chunks_exact(c.state_dim)
             .zip(inputs.chunks_exact(c.input_dim))
@@ -389,7 +304,7 @@ mod tests {
         let c = QuantileController::load(&p).unwrap();
         assert_eq!(*c.config(), ControllerConfig::PAPER_7DOF);
         let mut scratch = ControllerScratch::default();
-        let mut out = Prediction::new(7);
+        let mut out = QuantileOutput::new(7);
         for k in 0..200 {
             let (s, u) = sample_state(k);
             c.forward_into(&s, &u, &mut scratch, &mut out).unwrap();
@@ -468,7 +383,7 @@ mod tests {
     fn wrong_slice_lengths_are_errors_not_panics() {
         let c = QuantileController::init(ControllerConfig::PAPER_7DOF, 1).unwrap();
         let mut s = ControllerScratch::default();
-        let mut out = Prediction::new(7);
+        let mut out = QuantileOutput::new(7);
         assert!(matches!(
             c.forward_into(&[0.0; 6], &[0.0; 2], &mut s, &mut out),
             Err(Error::DimensionMismatch {
@@ -499,10 +414,10 @@ mod tests {
             inputs.extend(u);
         }
         let b = c.forward_batch(&states, &inputs).unwrap();
-        assert_eq!(b.rows(), 20);
+        assert_eq!(b.mean.len() / 7, 20);
         let mut scratch = ControllerScratch::default();
-        let mut p = Prediction::new(7);
-        let mut p32 = Prediction::new(7);
+        let mut p = QuantileOutput::new(7);
+        let mut p32 = QuantileOutput::new(7);
         for k in 0..20 {
             let (s, u) = sample_state(k);
             c.forward_into(&s, &u, &mut scratch, &mut p).unwrap();
@@ -511,13 +426,13 @@ mod tests {
             c.forward_into_f32(&s32, &u32, &mut scratch, &mut p32)
                 .unwrap();
             assert_eq!(p, p32);
-            let (lo, m, hi) = b.row(k).unwrap();
+            let (lo, m, hi) = b.row(k, 7).unwrap();
             assert_eq!((lo, m, hi), (p.lower(), p.mean(), p.upper()));
             // Model trait path gives the same raw output.
             let x: Vec<f32> = s32.iter().chain(&u32).copied().collect();
             let raw = c.forward_rows(&x).unwrap();
             assert_eq!(&raw[7..14], p.mean());
         }
-        assert!(b.row(20).is_none());
+        assert!(b.row(20, 7).is_none());
     }
 }

@@ -14,6 +14,7 @@ use crate::config::{ControllerConfig, ModelMetadata, NetworkKind, VarianceHead};
 use crate::error::{Error, Result};
 use crate::io::{infer_config, load_mlp, save_mlp};
 use crate::network::{ForwardScratch, Mlp};
+use crate::predictor::QuantileOutput;
 use crate::train::{EpochReport, Objective, Trainer, TrainingData, ValidTrainOptions, adam_config};
 
 /// Default number of members.
@@ -42,17 +43,14 @@ impl Default for CombineMode {
     }
 }
 
-/// A combined ensemble prediction, per dimension (`A` values each).
+/// A combined ensemble prediction: its bounds and, beside them, what only
+/// an ensemble has (its per-dimension half-widths and the paper's size).
 ///
 /// In [`CombineMode::PaperExact`] every value is an `f32` result widened to `f64`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct EnsemblePrediction {
-    /// Combined mean.
-    pub mean: Vec<f64>,
-    /// `mean - half_width`.
-    pub lower: Vec<f64>,
-    /// `mean + half_width`.
-    pub upper: Vec<f64>,
+    /// Combined mean and `mean -+ half_width`.
+    pub output: QuantileOutput,
     /// Interval half-width (`k` sigma; NaN when the variance is negative).
     pub half_width: Vec<f64>,
     /// Mean half-width over dimensions (the paper's reported interval size).
@@ -62,9 +60,10 @@ pub struct EnsemblePrediction {
 impl EnsemblePrediction {
     /// Whether `y` lies in `[lower, upper]` in every dimension (NaN bounds: not covered).
     pub fn covers(&self, y: &[f64]) -> bool {
-        y.len() == self.mean.len()
+        let o = &self.output;
+        y.len() == o.mean.len()
             && y.iter()
-                .zip(self.lower.iter().zip(&self.upper))
+                .zip(o.lower.iter().zip(&o.upper))
                 .all(|(v, (lo, hi))| lo <= v && v <= hi)
     }
 }
@@ -355,14 +354,8 @@ impl GaussianEnsemble {
         check_combine(mode)?;
         self.member_outputs_into(state, input, scratch)?;
         let a = self.config().action_dim;
-        for v in [
-            &mut out.mean,
-            &mut out.lower,
-            &mut out.upper,
-            &mut out.half_width,
-        ] {
-            v.resize(a, 0.0);
-        }
+        out.output.resize(a);
+        out.half_width.resize(a, 0.0);
         match mode {
             CombineMode::Mixture { k } => combine_mixture(&scratch.means, &scratch.vars, a, k, out),
             CombineMode::PaperExact => {
@@ -417,10 +410,10 @@ fn combine_mixture(means: &[f32], vars: &[f32], a: usize, k: f64, out: &mut Ense
             / m;
         let mean_var = of_members(vars, j, a).sum::<f64>() / m;
         let hw = k * (mean_var + spread).sqrt();
-        out.mean[j] = mu;
+        out.output.mean[j] = mu;
         out.half_width[j] = hw;
-        out.lower[j] = mu - hw;
-        out.upper[j] = mu + hw;
+        out.output.lower[j] = mu - hw;
+        out.output.upper[j] = mu + hw;
     }
     out.size = out.half_width.iter().sum::<f64>() / a as f64;
 }
@@ -445,10 +438,10 @@ fn combine_paper(
         let mu = s / m as f32;
         let var = combined_var - mu * mu;
         let hw = var.sqrt();
-        out.mean[j] = f64::from(mu);
+        out.output.mean[j] = f64::from(mu);
         out.half_width[j] = f64::from(hw);
-        out.lower[j] = f64::from(mu - hw);
-        out.upper[j] = f64::from(mu + hw);
+        out.output.lower[j] = f64::from(mu - hw);
+        out.output.upper[j] = f64::from(mu + hw);
     }
     flat.clear();
     flat.extend(out.half_width.iter().map(|&h| h as f32));
@@ -574,16 +567,14 @@ mod tests {
         let means = [1.0f32, 3.0, 3.0, 5.0];
         let vars = [1.0f32; 4];
         let mut out = EnsemblePrediction {
-            mean: vec![0.0; 2],
-            lower: vec![0.0; 2],
-            upper: vec![0.0; 2],
+            output: QuantileOutput::new(2),
             half_width: vec![0.0; 2],
             size: 0.0,
         };
         let mut flat = Vec::new();
         combine_paper(&means, &vars, 2, &mut flat, &mut out);
         // mean = [2, 4]; pooled = mean(1+1, 9+1, 9+1, 25+1) = 12; var = [12 - 4, 12 - 16].
-        assert_eq!(out.mean, vec![2.0, 4.0]);
+        assert_eq!(out.output.mean, vec![2.0, 4.0]);
         assert_eq!(out.half_width[0], 8f32.sqrt() as f64);
         assert!(out.half_width[1].is_nan());
         assert!(out.size.is_nan());
@@ -607,11 +598,11 @@ mod tests {
         let u = [0.2, -0.1];
         let p = e.predict(&s, &u, CombineMode::PaperExact).unwrap();
         let q = e.predict(&s, &u, CombineMode::default()).unwrap();
-        assert_eq!(p.mean.len(), 7);
+        assert_eq!(p.output.mean.len(), 7);
         for j in 0..7 {
-            assert!((p.mean[j] - q.mean[j]).abs() < 1e-6);
+            assert!((p.output.mean[j] - q.output.mean[j]).abs() < 1e-6);
         }
-        assert!(p.mean.iter().all(|v| v.is_finite()));
+        assert!(p.output.mean.iter().all(|v| v.is_finite()));
         let g =
             GaussianEnsemble::load_dir(dir.join("models/2d_nav_latent_prefs_ensemble")).unwrap();
         assert_eq!(*g.config(), ControllerConfig::GRIDWORLD);

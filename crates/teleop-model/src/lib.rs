@@ -6,15 +6,16 @@
 //! - [`QuantileController`]: the paper's controller, `state ++ input -> [q_lo | mean | q_hi]`;
 //!   [`QuantileController::load`] reads the authors' `epoch_final.safetensors` (or ours),
 //!   [`QuantileController::forward_into`] runs one input without allocating
-//!   ([`ControllerScratch`], [`Prediction`]).
+//!   ([`ControllerScratch`], [`QuantileOutput`]).
 //! - [`GaussianEnsemble`]: the deep-ensemble baseline, `M` members predicting
 //!   `[mean | variance]`, combined per [`CombineMode`] into an [`EnsemblePrediction`].
 //! - [`Predictor`]: what a calibrated session asks of any controller, `(state, input) ->
-//!   (lower, mean, upper)` in `f64` ([`PredictorOutput`], widths in [`PredictorDims`]);
+//!   (lower, mean, upper)` in `f64` ([`QuantileOutput`], widths in [`PredictorDims`]);
 //!   both networks implement it.
-//! - [`AnyController`]: whatever controller file you have (the paper's network, your own
-//!   chain MLP with a JSON sidecar, an ONNX graph with the `onnx` feature), chosen by the
-//!   file; [`Engine`] says what computes it.
+//! - [`AnyPredictor`]: the one predictor type: whatever controller file you have (the
+//!   paper's network, your own chain MLP with a JSON sidecar, an ONNX graph with the `onnx`
+//!   feature) chosen by the file, an ensemble's members, or the client's own predictions;
+//!   [`Engine`] says what computes it.
 //! - [`ControllerConfig`] (dimensions `S, L, H, A`), [`ModelMetadata`] (stored in the
 //!   safetensors header), [`Mlp`] (the shared six-layer trunk) and the [`Model`] trait.
 //! - Training: [`TrainOptions`] checked into [`ValidTrainOptions`], [`TrainingData`],
@@ -29,12 +30,12 @@
 //! activations.
 //!
 //! ```
-//! use teleop_model::{ControllerConfig, QuantileController, ControllerScratch, Prediction};
+//! use teleop_model::{ControllerConfig, QuantileController, ControllerScratch, QuantileOutput};
 //!
 //! // A tiny randomly initialised GridWorld controller (no files needed).
 //! let net = QuantileController::init(ControllerConfig::GRIDWORLD, 42)?;
 //! let mut scratch = ControllerScratch::default();
-//! let mut out = Prediction::new(2);
+//! let mut out = QuantileOutput::<f32>::new(2);
 //! net.forward_into(&[3.0, 4.0], &[1.0], &mut scratch, &mut out)?;
 //! assert_eq!(out.mean().len(), 2);
 //! assert!(out.lower().iter().chain(out.upper()).all(|v| v.is_finite()));
@@ -62,10 +63,13 @@ pub mod standardize;
 pub mod train;
 
 pub use adam::{Adam, AdamConfig};
-pub use any::{AnyController, AnyScratch, CONTROLLER_EXTENSIONS, Engine, PredictorInfo, is_onnx};
+pub use any::{
+    AnyPredictor, AnyScratch, CONTROLLER_EXTENSIONS, CONTROLLER_EXTENSIONS_TEXT, Engine,
+    PredictorInfo, is_onnx,
+};
 pub use chain::{ChainController, ChainScratch, OutputLayout, Sidecar};
 pub use config::{ControllerConfig, ModelMetadata, NetworkKind, VarianceHead};
-pub use controller::{BatchPrediction, ControllerScratch, Prediction, QuantileController};
+pub use controller::{ControllerScratch, QuantileController};
 pub use ensemble::{
     CombineMode, DEFAULT_MEMBERS, EnsemblePrediction, EnsembleScratch, GaussianEnsemble,
     TrainedEnsemble, train_ensemble,
@@ -76,7 +80,7 @@ pub use network::{Activation, ForwardScratch, Linear, Mlp, Model};
 #[cfg(feature = "onnx")]
 pub use onnx::{OnnxController, OnnxEngine, OnnxScratch};
 pub use predictor::{
-    ClientPredictor, MAX_CLIENT_WIDTH, Predictor, PredictorDims, PredictorKind, PredictorOutput,
+    ClientPredictor, MAX_CLIENT_WIDTH, Predictor, PredictorDims, PredictorKind, QuantileOutput,
     check_f32_range,
 };
 pub use standardize::InputStandardizer;
@@ -93,7 +97,7 @@ mod tests {
     fn public_types_are_send_and_sync() {
         assert_send_sync::<super::QuantileController>();
         assert_send_sync::<super::GaussianEnsemble>();
-        assert_send_sync::<super::AnyController>();
+        assert_send_sync::<super::AnyPredictor>();
         assert_send_sync::<super::Trainer>();
         assert_send_sync::<super::Error>();
     }

@@ -31,7 +31,7 @@ use crate::chain::{ChainController, ChainScratch, OutputLayout};
 use crate::error::{Error, Result};
 use crate::load_options::LoadOptions;
 use crate::network::{Activation, Linear};
-use crate::predictor::{Predictor, PredictorDims, PredictorKind, PredictorOutput, check_f32_range};
+use crate::predictor::{Predictor, PredictorDims, PredictorKind, QuantileOutput, check_f32_range};
 
 /// How a graph's outputs give `(lower, mean, upper)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -459,7 +459,7 @@ impl Predictor for OnnxController {
         state: &[f64],
         input: &[f64],
         scratch: &mut OnnxScratch,
-        out: &mut PredictorOutput,
+        out: &mut QuantileOutput,
     ) -> Result<()> {
         match &self.engine {
             OnnxEngine::Native(chain) => chain.predict_into(state, input, &mut scratch.chain, out),

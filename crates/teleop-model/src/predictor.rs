@@ -72,32 +72,71 @@ impl PredictorKind {
     }
 }
 
-/// One prediction in `f64`: `lower`, `mean` and `upper`, `A` values each.
-/// Reused from step to step, so predicting allocates nothing.
+/// What a quantile regressor predicts: `lower`, `mean` and `upper`, `A`
+/// values each. The one output type of every model: `f32` as a network
+/// computes it ([`QuantileController::forward_into`]), `f64` as the
+/// calibrator reads it ([`Predictor::predict_into`], the default), and
+/// row-major `rows * A` values per field for a batch
+/// ([`QuantileController::forward_batch`], [`Self::row`]). Reused from step to
+/// step, so predicting allocates nothing.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct PredictorOutput {
-    /// Lower bound (the `alpha/2` quantile of a quantile regressor).
-    pub lower: Vec<f64>,
+pub struct QuantileOutput<T = f64> {
+    /// Lower bound (the `alpha/2` quantile `q_lo` of a quantile regressor).
+    pub lower: Vec<T>,
     /// Point prediction: the action to execute.
-    pub mean: Vec<f64>,
-    /// Upper bound (the `1 - alpha/2` quantile).
-    pub upper: Vec<f64>,
+    pub mean: Vec<T>,
+    /// Upper bound (the `1 - alpha/2` quantile `q_hi`).
+    pub upper: Vec<T>,
 }
 
-impl PredictorOutput {
-    /// A zeroed output for `action_dim` dimensions.
-    pub fn new(action_dim: usize) -> Self {
+impl<T: Copy + Default> QuantileOutput<T> {
+    /// A zeroed output of `len` values per field (`A`, or `rows * A`).
+    pub fn new(len: usize) -> Self {
         Self {
-            lower: vec![0.0; action_dim],
-            mean: vec![0.0; action_dim],
-            upper: vec![0.0; action_dim],
+            lower: vec![T::default(); len],
+            mean: vec![T::default(); len],
+            upper: vec![T::default(); len],
         }
+    }
+
+    /// The lower bounds.
+    pub fn lower(&self) -> &[T] {
+        &self.lower
+    }
+
+    /// The point predictions.
+    pub fn mean(&self) -> &[T] {
+        &self.mean
+    }
+
+    /// The upper bounds.
+    pub fn upper(&self) -> &[T] {
+        &self.upper
+    }
+
+    /// `(lower, mean, upper)` of row `i` of a batch `action_dim` wide, or
+    /// `None` past the end.
+    pub fn row(&self, i: usize, action_dim: usize) -> Option<(&[T], &[T], &[T])> {
+        let r = i.checked_mul(action_dim)?..(i + 1).checked_mul(action_dim)?;
+        Some((
+            self.lower.get(r.clone())?,
+            self.mean.get(r.clone())?,
+            self.upper.get(r)?,
+        ))
     }
 
     pub(crate) fn resize(&mut self, a: usize) {
         for v in [&mut self.lower, &mut self.mean, &mut self.upper] {
-            v.resize(a, 0.0);
+            v.resize(a, T::default());
         }
+    }
+
+    /// Splits a raw network output `[lower | mean | upper]` (`3A` values).
+    pub(crate) fn fill_from(&mut self, raw: &[T], a: usize) {
+        self.resize(a);
+        self.lower.copy_from_slice(&raw[..a]);
+        self.mean.copy_from_slice(&raw[a..2 * a]);
+        self.upper.copy_from_slice(&raw[2 * a..3 * a]);
     }
 }
 
@@ -108,12 +147,12 @@ impl PredictorOutput {
 /// buffers the model needs, so that a steady-state call allocates nothing.
 ///
 /// ```
-/// use teleop_model::{ControllerConfig, Predictor, PredictorOutput, QuantileController};
+/// use teleop_model::{ControllerConfig, Predictor, QuantileOutput, QuantileController};
 ///
 /// let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 1)?;
 /// assert_eq!(net.dims().input_width(), 9);
 /// let mut scratch = Default::default();
-/// let mut out = PredictorOutput::default();
+/// let mut out = QuantileOutput::default();
 /// net.predict_into(&[0.0; 7], &[0.5, -0.2], &mut scratch, &mut out)?;
 /// assert_eq!(out.mean.len(), 7);
 /// assert!(net.predict_into(&[0.0; 6], &[0.5, -0.2], &mut scratch, &mut out).is_err());
@@ -135,7 +174,7 @@ pub trait Predictor {
         state: &[f64],
         input: &[f64],
         scratch: &mut Self::Scratch,
-        out: &mut PredictorOutput,
+        out: &mut QuantileOutput,
     ) -> Result<()>;
 }
 
@@ -158,7 +197,7 @@ macro_rules! forward_predictor {
                 state: &[f64],
                 input: &[f64],
                 scratch: &mut Self::Scratch,
-                out: &mut PredictorOutput,
+                out: &mut QuantileOutput,
             ) -> Result<()> {
                 (**self).predict_into(state, input, scratch, out)
             }
@@ -219,7 +258,7 @@ impl Predictor for ClientPredictor {
         _state: &[f64],
         _input: &[f64],
         _scratch: &mut (),
-        _out: &mut PredictorOutput,
+        _out: &mut QuantileOutput,
     ) -> Result<()> {
         Err(Error::ClientPredictions)
     }
@@ -277,7 +316,7 @@ impl Predictor for QuantileController {
         state: &[f64],
         input: &[f64],
         scratch: &mut ControllerScratch,
-        out: &mut PredictorOutput,
+        out: &mut QuantileOutput,
     ) -> Result<()> {
         let p = with_own_output(
             state,
@@ -317,7 +356,7 @@ impl Predictor for GaussianEnsemble {
         state: &[f64],
         input: &[f64],
         scratch: &mut EnsembleScratch,
-        out: &mut PredictorOutput,
+        out: &mut QuantileOutput,
     ) -> Result<()> {
         let p = with_own_output(
             state,
@@ -326,10 +365,7 @@ impl Predictor for GaussianEnsemble {
             |s| &mut s.out,
             |s, p| self.combine_into(state, input, self.combine(), s, p),
         )?;
-        out.resize(p.mean.len());
-        out.lower.copy_from_slice(&p.lower);
-        out.mean.copy_from_slice(&p.mean);
-        out.upper.copy_from_slice(&p.upper);
+        out.clone_from(&p.output);
         Ok(())
     }
 }
@@ -343,7 +379,7 @@ mod tests {
         let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 3).unwrap();
         let (s, u) = ([0.1; 7], [0.2, -0.3]);
         let f32_out = net.predict(&s, &u).unwrap();
-        let mut out = PredictorOutput::default();
+        let mut out = QuantileOutput::default();
         net.predict_into(&s, &u, &mut ControllerScratch::default(), &mut out)
             .unwrap();
         for d in 0..7 {
@@ -356,7 +392,7 @@ mod tests {
     #[test]
     fn values_beyond_f32_are_refused() {
         let net = QuantileController::init(ControllerConfig::GRIDWORLD, 3).unwrap();
-        let mut out = PredictorOutput::default();
+        let mut out = QuantileOutput::default();
         let mut scratch = ControllerScratch::default();
         for bad in [1e39, -1e39, f64::NAN, f64::INFINITY] {
             assert!(matches!(
@@ -384,13 +420,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(e.kind(), PredictorKind::Ensemble);
-        let mut out = PredictorOutput::default();
+        let mut out = QuantileOutput::default();
         e.predict_into(&[1.0, 2.0], &[0.5], &mut Default::default(), &mut out)
             .unwrap();
         let direct = e
             .predict(&[1.0, 2.0], &[0.5], crate::ensemble::CombineMode::default())
             .unwrap();
-        assert_eq!(out.lower, direct.lower);
-        assert_eq!(out.upper, direct.upper);
+        assert_eq!(out, direct.output);
     }
 }

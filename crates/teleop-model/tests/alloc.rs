@@ -10,7 +10,7 @@ use std::hint::black_box;
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 use teleop_model::{
     CombineMode, ControllerConfig, ControllerScratch, EnsemblePrediction, EnsembleScratch,
-    ForwardScratch, GaussianEnsemble, Model, Prediction, QuantileController, VarianceHead,
+    ForwardScratch, GaussianEnsemble, Model, QuantileController, QuantileOutput, VarianceHead,
 };
 
 #[global_allocator]
@@ -42,11 +42,11 @@ fn steady_state_inference_does_not_allocate() {
 
     let net = QuantileController::init(config, 1).unwrap();
     let mut scratch = ControllerScratch::default();
-    let mut out = Prediction::default();
+    let mut out = QuantileOutput::<f32>::default();
     let n = allocations(|s, u| net.forward_into(s, u, &mut scratch, &mut out).unwrap());
     assert_eq!(n, 0, "QuantileController::forward_into allocated {n} times");
 
-    let mut out32 = Prediction::default();
+    let mut out32 = QuantileOutput::<f32>::default();
     let n = allocations(|s, u| {
         let (s32, u32) = (s.map(|v| v as f32), u.map(|v| v as f32));
         net.forward_into_f32(&s32, &u32, &mut scratch, &mut out32)

@@ -11,7 +11,7 @@ use tract_onnx::prelude::Framework;
 
 use teleop_model::{
     Error, LoadOptions, OnnxController, OnnxEngine, OutputLayout, Predictor, PredictorKind,
-    PredictorOutput,
+    QuantileOutput,
 };
 
 fn fixture(name: &str) -> PathBuf {
@@ -47,7 +47,7 @@ fn agrees(net: &OnnxController, name: &str, rel: f64) -> usize {
     let (inputs, outputs) = reference(name);
     let d = net.dims();
     let mut scratch = Default::default();
-    let mut out = PredictorOutput::default();
+    let mut out = QuantileOutput::default();
     for (k, x) in inputs.iter().enumerate() {
         net.predict_into(&x[..d.state], &x[d.state..], &mut scratch, &mut out)
             .unwrap();
@@ -85,7 +85,7 @@ fn the_papers_network_takes_the_fast_path_and_agrees_with_onnxruntime() {
     if st.is_file() {
         let q = teleop_model::QuantileController::load(&st).unwrap();
         let (inputs, _) = reference("goal_acqr");
-        let (mut a, mut b) = (PredictorOutput::default(), PredictorOutput::default());
+        let (mut a, mut b) = (QuantileOutput::default(), QuantileOutput::default());
         let (mut sa, mut sb) = (Default::default(), Default::default());
         for x in &inputs {
             net.predict_into(&x[..7], &x[7..], &mut sa, &mut a).unwrap();
@@ -188,7 +188,7 @@ fn bad_files_and_layouts_are_errors_naming_the_file_and_the_graph() {
     );
     // A wrong-width call is a typed error, never a panic.
     let net = OnnxController::load(&fixture("residual.onnx")).unwrap();
-    let mut out = PredictorOutput::default();
+    let mut out = QuantileOutput::default();
     assert!(
         net.predict_into(&[0.0; 6], &[0.0; 2], &mut Default::default(), &mut out)
             .is_err()

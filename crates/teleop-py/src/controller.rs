@@ -8,7 +8,7 @@ use std::sync::Arc;
 use numpy::PyArray2;
 use pyo3::prelude::*;
 use teleop_model::{
-    AnyController, Mlp, OutputLayout, Predictor, PredictorDims, PredictorOutput, forward_rows_fast,
+    AnyPredictor, Mlp, OutputLayout, Predictor, PredictorDims, QuantileOutput, forward_rows_fast,
 };
 
 use crate::arrays::{matrix, out2};
@@ -27,7 +27,7 @@ type Bounds<'py> = (
 /// `onnx-tract`), `kind` whether it is a quantile or a point predictor.
 #[pyclass(module = "conformal_teleop", frozen)]
 pub struct Controller {
-    pub(crate) net: Arc<AnyController>,
+    pub(crate) net: Arc<AnyPredictor>,
     pub(crate) path: PathBuf,
 }
 
@@ -36,7 +36,7 @@ pub struct Controller {
 /// `.onnx` (in a build with the `onnx` feature).
 #[pyfunction]
 pub fn load_controller(path: PathBuf) -> PyResult<Controller> {
-    let net = AnyController::load(&path).map_err(raise)?;
+    let net = AnyPredictor::load(&path).map_err(raise)?;
     Ok(Controller {
         net: Arc::new(net),
         path,
@@ -81,7 +81,7 @@ impl Controller {
                 Vec::with_capacity(n * d.action),
             );
             let mut scratch = Default::default();
-            let mut out = PredictorOutput::default();
+            let mut out = QuantileOutput::default();
             for k in 0..n {
                 net.predict_into(
                     &s[k * d.state..(k + 1) * d.state],

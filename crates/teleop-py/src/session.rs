@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
 use teleop_server::query::{IntentSource, QueryAnswer, StepOrigin};
-use teleop_server::{Durability, LocalSession, ModelHandle, ServedPredictor, StoredSession};
+use teleop_server::{Durability, LocalSession, ModelHandle, StoredSession};
 use teleop_session::{OwnedDecision, SessionSettings};
 
 use crate::arrays::{out1, vector};
@@ -149,7 +149,7 @@ impl Session {
                 ModelHandle::load(&path).map_err(raise)?
             }
         };
-        let client = matches!(handle.predictor(), ServedPredictor::Client(_));
+        let client = handle.is_client();
         let action_dim = handle.predictor().dims().action;
         let settings = SessionSettings::new()
             .method(method_spec(method, alpha, gamma, params)?)

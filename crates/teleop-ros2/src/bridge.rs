@@ -406,8 +406,8 @@ mod tests {
     use std::sync::Arc;
     use std::time::Duration;
 
-    use teleop_model::{AnyController, ControllerConfig, QuantileController};
-    use teleop_server::{ServedPredictor, Session};
+    use teleop_model::{AnyPredictor, ControllerConfig, QuantileController};
+    use teleop_server::Session;
     use teleop_session::SessionSettings;
 
     use super::*;
@@ -416,7 +416,7 @@ mod tests {
     fn session(config: ControllerConfig, settings: SessionSettings) -> LocalSession {
         let net = QuantileController::init(config, 3).unwrap_or_else(|e| panic!("{e}"));
         let settings = settings.check().unwrap_or_else(|e| panic!("{e}"));
-        let net = ServedPredictor::Model(Arc::new(AnyController::from(net)));
+        let net = Arc::new(AnyPredictor::from(net));
         LocalSession::Memory(Session::new(net, settings).unwrap_or_else(|e| panic!("{e}")))
     }
 

@@ -22,14 +22,14 @@
 //!
 //! ```
 //! use std::sync::Arc;
-//! use teleop_model::{AnyController, ControllerConfig, QuantileController};
+//! use teleop_model::{AnyPredictor, ControllerConfig, QuantileController};
 //! use teleop_ros2::{Bridge, BridgeParams, Reason, messages::{JointState, Joy}};
-//! use teleop_server::{LocalSession, ServedPredictor, Session};
+//! use teleop_server::{LocalSession, Session};
 //! use teleop_session::SessionSettings;
 //!
 //! let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 1)?;
 //! let settings = SessionSettings::new().method("pid".parse()?).beta(10.0).check()?;
-//! let net = ServedPredictor::Model(Arc::new(AnyController::from(net)));
+//! let net = Arc::new(AnyPredictor::from(net));
 //! let session = Session::new(net, settings)?;
 //! let params = BridgeParams::default();
 //! let joints = params.joints.clone();

@@ -255,7 +255,7 @@ impl App {
         if l.broken {
             return Err(broken());
         }
-        let client = l.model.controller().is_none();
+        let client = l.model.is_client();
         let d = match (&req.lower, &req.mean, &req.upper) {
             (None, None, None) if !client => l.session.decide(&req.state, &req.input),
             (Some(lower), Some(mean), Some(upper)) if client => {

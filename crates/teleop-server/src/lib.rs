@@ -76,7 +76,7 @@ pub use server::{Server, serve, serve_blocking};
 pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
-    ModelHandle, ServedPredictor, Session, SessionInfo, Store, check_compatible, check_user,
+    ModelHandle, Session, SessionInfo, Store, check_compatible, check_user,
 };
 pub use stored::{LocalSession, StoredSession};
 pub use wal::{DEFAULT_MAX_WAL_BYTES, MIN_MAX_WAL_BYTES};

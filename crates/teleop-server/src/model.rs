@@ -5,10 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use teleop_model::{
-    AnyController, AnyScratch, ClientPredictor, Engine, Predictor, PredictorDims, PredictorKind,
-    PredictorOutput, Sidecar,
-};
+use teleop_model::{AnyPredictor, ClientPredictor, PredictorDims, Sidecar};
 
 use crate::error::{Error, Result};
 use crate::file_problem::FileProblem;
@@ -19,56 +16,6 @@ use crate::files::Folders;
 /// sidecar), and ONNX graphs in a build with the `onnx` feature.
 pub use teleop_model::CONTROLLER_EXTENSIONS;
 
-/// The predictor behind a served session.
-#[derive(Debug, Clone)]
-pub enum ServedPredictor {
-    /// A controller file, shared by every session on it.
-    Model(Arc<AnyController>),
-    /// Predictions computed by the client and sent with each decision.
-    Client(ClientPredictor),
-}
-
-impl ServedPredictor {
-    /// What computes the predictions.
-    pub fn engine(&self) -> Engine {
-        match self {
-            ServedPredictor::Model(m) => m.engine(),
-            ServedPredictor::Client(_) => Engine::Client,
-        }
-    }
-}
-
-impl Predictor for ServedPredictor {
-    type Scratch = AnyScratch;
-
-    fn dims(&self) -> PredictorDims {
-        match self {
-            ServedPredictor::Model(m) => m.dims(),
-            ServedPredictor::Client(c) => c.dims(),
-        }
-    }
-
-    fn kind(&self) -> PredictorKind {
-        match self {
-            ServedPredictor::Model(m) => m.kind(),
-            ServedPredictor::Client(c) => c.kind(),
-        }
-    }
-
-    fn predict_into(
-        &self,
-        state: &[f64],
-        input: &[f64],
-        scratch: &mut AnyScratch,
-        out: &mut PredictorOutput,
-    ) -> teleop_model::Result<()> {
-        match self {
-            ServedPredictor::Model(m) => m.predict_into(state, input, scratch, out),
-            ServedPredictor::Client(c) => c.predict_into(state, input, &mut (), out),
-        }
-    }
-}
-
 /// A session's predictor with its identity: a controller loaded from a file,
 /// with a hash of the file's bytes so a session can tell when its weights
 /// changed; or a client predictor, named `client:SxLxA` by its widths.
@@ -76,7 +23,7 @@ impl Predictor for ServedPredictor {
 pub struct ModelHandle {
     path: PathBuf,
     hash: u64,
-    predictor: ServedPredictor,
+    predictor: Arc<AnyPredictor>,
 }
 
 /// The prefix of a client predictor's name.
@@ -105,11 +52,7 @@ impl ModelHandle {
             return Err(folders.refuse(
                 given,
                 FileProblem::WrongExtension {
-                    expected: if CONTROLLER_EXTENSIONS.contains(&"onnx") {
-                        "safetensors, pt, pth or onnx"
-                    } else {
-                        "safetensors, pt or pth"
-                    },
+                    expected: teleop_model::CONTROLLER_EXTENSIONS_TEXT,
                 },
             ));
         }
@@ -138,11 +81,11 @@ impl ModelHandle {
             None
         };
         // The extension of the resolved file says how to parse the bytes.
-        let net = AnyController::from_bytes(&bytes, &path, sidecar.as_ref())
+        let net = AnyPredictor::from_bytes(&bytes, &path, sidecar.as_ref())
             .map_err(|_| folders.refuse(given, FileProblem::Malformed))?;
         Ok(Self {
             hash,
-            predictor: ServedPredictor::Model(Arc::new(net)),
+            predictor: Arc::new(net),
             path,
         })
     }
@@ -159,7 +102,7 @@ impl ModelHandle {
                 dims.state, dims.input, dims.action
             )),
             hash: 0,
-            predictor: ServedPredictor::Client(predictor),
+            predictor: Arc::new(AnyPredictor::Client(predictor)),
         })
     }
 
@@ -212,20 +155,17 @@ impl ModelHandle {
         self.hash
     }
 
-    /// The predictor.
-    pub fn predictor(&self) -> &ServedPredictor {
+    /// The predictor, shared by every session on the same file.
+    pub fn predictor(&self) -> &Arc<AnyPredictor> {
         &self.predictor
     }
 
-    /// The controller file's network, unless the client predicts.
-    pub fn controller(&self) -> Option<&Arc<AnyController>> {
-        match &self.predictor {
-            ServedPredictor::Model(m) => Some(m),
-            ServedPredictor::Client(_) => None,
-        }
+    /// Whether the client computes the predictions (no controller file).
+    pub fn is_client(&self) -> bool {
+        matches!(*self.predictor, AnyPredictor::Client(_))
     }
 }
 
 /// A live session of the server: the quantile controller shared by every
 /// session on the same file, or the client's own predictions.
-pub type Session = teleop_session::Session<ServedPredictor>;
+pub type Session = teleop_session::Session<Arc<AnyPredictor>>;

@@ -34,7 +34,7 @@ use teleop_session::{ValidSessionSettings, replay_step};
 
 use crate::db_lock::DbLock;
 use crate::error::{Error, Result};
-pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, ServedPredictor, Session};
+pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, Session};
 use crate::query::{
     IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, StepOrigin,
     summarize,

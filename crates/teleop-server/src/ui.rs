@@ -190,8 +190,9 @@ fn catalog_json(s: &UiState) -> Value {
         // Files that are not controllers (ensemble members, tensors without a
         // sidecar that fits) are skipped.
         if let Ok(m) = ModelHandle::open(&s.models, &path.to_string_lossy(), s.max_model_bytes)
-            && let Some(net) = m.controller()
+            && !m.is_client()
         {
+            let net = m.predictor();
             let d = net.dims();
             models.push(json!({
                 "path": m.path().to_string_lossy(),

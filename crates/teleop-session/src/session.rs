@@ -3,7 +3,7 @@
 use conformal::{
     AnyCalibrator, Calibrator, IntervalKind, QuantilePrediction, Step, UncertaintyMonitor,
 };
-use teleop_model::{Predictor, PredictorDims, PredictorOutput};
+use teleop_model::{Predictor, PredictorDims, QuantileOutput};
 
 use crate::error::{Error, Result};
 use crate::settings::ValidSessionSettings;
@@ -176,11 +176,11 @@ pub struct Session<P: Predictor> {
     monitor: UncertaintyMonitor,
     calibrator: AnyCalibrator,
     /// The predictor's output of the decide in progress.
-    out: PredictorOutput,
+    out: QuantileOutput,
     /// The pending (or last) decision's inputs, prediction and interval.
     state: Vec<f64>,
     input: Vec<f64>,
-    pred: PredictorOutput,
+    pred: QuantileOutput,
     ilower: Vec<f64>,
     iupper: Vec<f64>,
     truth: Vec<f64>,
@@ -223,10 +223,10 @@ impl<P: Predictor> Session<P> {
             dims,
             settings,
             calibrator,
-            out: PredictorOutput::new(a),
+            out: QuantileOutput::new(a),
             state: vec![0.0; dims.state],
             input: vec![0.0; dims.input],
-            pred: PredictorOutput::new(a),
+            pred: QuantileOutput::new(a),
             ilower: vec![0.0; a],
             iupper: vec![0.0; a],
             truth: vec![0.0; a],
@@ -373,7 +373,7 @@ impl<P: Predictor> Session<P> {
     }
 
     /// The controller's prediction behind the pending (or last) decision.
-    pub fn prediction(&self) -> &PredictorOutput {
+    pub fn prediction(&self) -> &QuantileOutput {
         &self.pred
     }
 

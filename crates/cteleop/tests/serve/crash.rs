@@ -11,7 +11,7 @@ use std::time::Duration;
 use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::{ServedPredictor, Session};
+use teleop_server::Session;
 use teleop_session::SessionSettings;
 use tungstenite::Message;
 
@@ -127,7 +127,7 @@ fn a_killed_server_resumes_every_acknowledged_step_bit_identically() {
         .unwrap();
     let db = dir.path().join("live.db");
     let open = json!({"user": "alice", "model": model, "method": "acqr", "beta": 0.05});
-    let net = Arc::new(teleop_model::AnyController::from(
+    let net = Arc::new(teleop_model::AnyPredictor::from(
         QuantileController::load(&model).unwrap(),
     ));
     let settings = SessionSettings::new()
@@ -136,7 +136,7 @@ fn a_killed_server_resumes_every_acknowledged_step_bit_identically() {
         .check()
         .unwrap();
     let mut reference = Reference {
-        session: Session::new(ServedPredictor::Model(net), settings).unwrap(),
+        session: Session::new(net, settings).unwrap(),
     };
 
     // Round 0: SIGKILL with a feedback in flight, at a known step.

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use conformal::MethodKind;
 use serde_json::{Value, json};
 use teleop_model::QuantileController;
-use teleop_server::{ServedPredictor, Session};
+use teleop_server::Session;
 use teleop_session::SessionSettings;
 
 use crate::lab::Lab;
@@ -37,7 +37,7 @@ fn state(s: &Spawned, id: i64) -> Value {
 }
 
 fn reference(lab: &Lab, method: MethodKind) -> Session {
-    let net = Arc::new(teleop_model::AnyController::from(
+    let net = Arc::new(teleop_model::AnyPredictor::from(
         QuantileController::load(lab.model()).unwrap(),
     ));
     let settings = SessionSettings::new()
@@ -45,7 +45,7 @@ fn reference(lab: &Lab, method: MethodKind) -> Session {
         .beta(0.05)
         .check()
         .unwrap();
-    Session::new(ServedPredictor::Model(net), settings).unwrap()
+    Session::new(net, settings).unwrap()
 }
 
 fn post(s: &Spawned, path: &str, body: &Value) -> (u16, Value) {

@@ -1,111 +1,24 @@
-//! The models a replay runs, read from their files, and their scores on a recording.
-
-use std::path::Path;
+//! The model a replay runs ([`AnyPredictor`]), read from its files, and its scores on a recording.
 
 use anyhow::{Context, Result, bail};
 use conformal::{QuantilePrediction, ScoreFunction};
 
 use teleop_data::Transitions;
-use teleop_model::{
-    AnyController, Engine, GaussianEnsemble, LoadOptions, Predictor, PredictorInfo, PredictorKind,
-    PredictorOutput, QuantileController,
-};
+use teleop_model::{AnyPredictor, LoadOptions, Predictor, QuantileOutput};
 
-/// The models a replay runs.
-#[derive(Debug, Clone)]
-pub enum ReplayModel {
-    /// A controller file: the paper's network, your own chain MLP, or an
-    /// ONNX graph (see [`AnyController`]).
-    Controller(AnyController),
-    /// Ensemble members.
-    Ensemble(GaussianEnsemble),
-}
-
-impl From<QuantileController> for ReplayModel {
-    fn from(q: QuantileController) -> Self {
-        ReplayModel::Controller(AnyController::Paper(q))
-    }
-}
-
-impl ReplayModel {
-    /// The widths the model reads and predicts.
-    pub fn dims(&self) -> teleop_model::PredictorDims {
-        match self {
-            ReplayModel::Controller(m) => m.dims(),
-            ReplayModel::Ensemble(e) => e.dims(),
-        }
-    }
-
-    /// What kind of predictor this is.
-    pub fn kind(&self) -> PredictorKind {
-        match self {
-            ReplayModel::Controller(m) => m.kind(),
-            ReplayModel::Ensemble(e) => e.kind(),
-        }
-    }
-
-    /// Engine, kind and widths (the replay JSON's `predictor`).
-    pub fn info(&self) -> PredictorInfo {
-        match self {
-            ReplayModel::Controller(m) => m.info(),
-            ReplayModel::Ensemble(e) => PredictorInfo::of(e, Engine::Ensemble),
-        }
-    }
-
-    /// The paper's network, when this is one.
-    pub fn as_paper(&self) -> Option<&QuantileController> {
-        match self {
-            ReplayModel::Controller(m) => m.as_paper(),
-            ReplayModel::Ensemble(_) => None,
-        }
-    }
-
-    /// Whether an ONNX controller's single output was read as `[lower | mean
-    /// | upper]` only because its width is a multiple of 3
-    /// (`teleop_model::OnnxController::output_guessed`, with the `onnx` feature).
-    pub fn output_guessed(&self) -> bool {
-        match self {
-            #[cfg(feature = "onnx")]
-            ReplayModel::Controller(AnyController::Onnx(o)) => o.output_guessed(),
-            _ => false,
-        }
-    }
-
-    /// The controller at `path`, whatever it is ([`AnyController::load`]):
-    /// ONNX (with the `onnx` feature), a chain MLP when a sidecar (`path`
-    /// with `.json`) sits beside it, the paper's network otherwise.
-    pub fn load(path: &Path) -> Result<Self> {
-        Self::load_with(path, &LoadOptions::default())
-    }
-
-    /// [`Self::load`], with what an ONNX file does not say from `options`.
-    pub fn load_with(path: &Path, options: &LoadOptions) -> Result<Self> {
-        AnyController::load_with(path, options)
-            .map(ReplayModel::Controller)
-            .with_context(|| format!("loading {}", path.display()))
-    }
-
-    /// The nonconformity scores of this model on `data` (see [`model_scores`]).
-    pub fn scores(&self, data: &Transitions, score: ScoreFunction) -> Result<Vec<f64>> {
-        match self {
-            ReplayModel::Controller(m) => model_scores(m, data, score),
-            ReplayModel::Ensemble(e) => model_scores(e, data, score),
-        }
-    }
-}
-
-/// The model of a replay from its files: one controller file (any
-/// [`AnyController`]), or the members of an ensemble.
+/// The model of a replay from its files: one controller file, or the
+/// members of an ensemble ([`AnyPredictor::load_files`]).
 pub fn load_replay_model(
     files: &[std::path::PathBuf],
     options: &LoadOptions,
-) -> Result<ReplayModel> {
+) -> Result<AnyPredictor> {
     match files {
         [] => bail!("no model file"),
-        [one] => ReplayModel::load_with(one, options),
-        members => Ok(ReplayModel::Ensemble(
-            GaussianEnsemble::load_members(members).context("loading the ensemble members")?,
-        )),
+        [one] => AnyPredictor::load_with(one, options)
+            .with_context(|| format!("loading {}", one.display())),
+        members => {
+            AnyPredictor::load_files(members, options).context("loading the ensemble members")
+        }
     }
 }
 
@@ -165,7 +78,7 @@ pub fn model_scores(
     check_columns(data, dims)?;
     let (s, l, a) = (dims.state, dims.input, dims.action);
     let mut scratch = Default::default();
-    let mut out = PredictorOutput::new(a);
+    let mut out = QuantileOutput::new(a);
     let mut scores = Vec::with_capacity(data.len());
     for i in 0..data.len() {
         model

@@ -7,12 +7,13 @@ use conformal::{
 };
 use serde::Serialize;
 use teleop_data::Transitions;
+use teleop_model::AnyPredictor;
 use teleop_model::{CombineMode, GaussianEnsemble, Predictor, PredictorInfo, PredictorKind};
 use teleop_session::{Session, ValidSessionSettings};
 
 use crate::error_test::{StepErrors, StepTests};
 
-use super::model::{ReplayModel, check_columns};
+use super::model::check_columns;
 use super::options::ReplayOptions;
 use super::trace::{TraceRow, trace_row};
 
@@ -140,7 +141,7 @@ fn calibrator(method: &ValidMethodSpec, dim: usize, opts: &ReplayOptions) -> Res
 /// reset at the start of each trajectory, as in the paper (a persistent
 /// method keeps it).
 pub fn replay(
-    model: &ReplayModel,
+    model: &AnyPredictor,
     data: &Transitions,
     opts: &ReplayOptions,
 ) -> Result<ReplayOutcome> {
@@ -229,7 +230,7 @@ impl Pass<'_> {
 /// samples, so with several models the pooled summary carries no t-test; each model's own
 /// tests over the distinct user steps are in [`ReplayOutcome::per_model_tests`].
 pub fn replay_pooled(
-    models: &[ReplayModel],
+    models: &[AnyPredictor],
     data: &Transitions,
     opts: &ReplayOptions,
 ) -> Result<ReplayOutcome> {
@@ -240,7 +241,7 @@ pub fn replay_pooled(
 /// `models[k]` (a threshold derived from each network's own data). The
 /// report's `beta` is then the median of `betas`.
 pub fn replay_pooled_at(
-    models: &[ReplayModel],
+    models: &[AnyPredictor],
     data: &Transitions,
     opts: &ReplayOptions,
     betas: &[f64],
@@ -256,7 +257,7 @@ pub fn replay_pooled_at(
 }
 
 fn replay_models(
-    models: &[ReplayModel],
+    models: &[AnyPredictor],
     data: &Transitions,
     opts: &ReplayOptions,
     betas: Option<&[f64]>,
@@ -300,14 +301,7 @@ fn replay_models(
             None => opts,
         };
         let (settings, info, state) = match model {
-            ReplayModel::Controller(net) => {
-                let settings = settings_for(net.kind(), opts)?;
-                let cal = calibrator(settings.method(), dims.action, opts)?;
-                let mut session = Session::resume(net, settings.clone(), cal, 0)?;
-                pass.run(&mut session, None)?;
-                (settings, model.info(), session.calibrator().state())
-            }
-            ReplayModel::Ensemble(ens) => {
+            AnyPredictor::Ensemble(ens) => {
                 let mode = if opts.paper_exact() {
                     CombineMode::PaperExact
                 } else {
@@ -322,6 +316,13 @@ fn replay_models(
                     .paper_exact()
                     .then_some(|s| s.scratch().prediction().size);
                 pass.run(&mut session, size)?;
+                (settings, model.info(), session.calibrator().state())
+            }
+            net => {
+                let settings = settings_for(net.kind(), opts)?;
+                let cal = calibrator(settings.method(), dims.action, opts)?;
+                let mut session = Session::resume(net, settings.clone(), cal, 0)?;
+                pass.run(&mut session, None)?;
                 (settings, model.info(), session.calibrator().state())
             }
         };

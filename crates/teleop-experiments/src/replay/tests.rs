@@ -1,6 +1,7 @@
 #![allow(clippy::unwrap_used)]
 use super::*;
 use teleop_data::Transitions;
+use teleop_model::AnyPredictor;
 use teleop_model::{CombineMode, Engine, GaussianEnsemble, PredictorKind, QuantileController};
 use teleop_session::SessionSettings;
 use teleop_sim::{Context, Env, GenerateSpec, Who, generate};
@@ -10,8 +11,8 @@ fn gridworld_alice() -> Transitions {
     generate(&spec).unwrap().to_transitions().unwrap()
 }
 
-fn net(seed: u64) -> ReplayModel {
-    ReplayModel::from(
+fn net(seed: u64) -> AnyPredictor {
+    AnyPredictor::from(
         QuantileController::init(teleop_model::ControllerConfig::GRIDWORLD, seed).unwrap(),
     )
 }
@@ -84,7 +85,7 @@ fn pooling_needs_a_model_and_equal_dimensions() {
     let data = gridworld_alice();
     let opts = opts("acqr", 0.05);
     assert!(replay_pooled(&[], &data, &opts).is_err());
-    let seven = ReplayModel::from(
+    let seven = AnyPredictor::from(
         QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 1).unwrap(),
     );
     let err = replay_pooled(&[net(1), seven], &data, &opts).unwrap_err();
@@ -101,15 +102,20 @@ fn the_ensembles_own_interval_is_replayed_exactly() {
         teleop_model::VarianceHead::Softplus,
     )
     .unwrap();
-    let out = replay(&ReplayModel::Ensemble(ens.clone()), &data, &opts("qr", 1.0)).unwrap();
+    let out = replay(
+        &AnyPredictor::Ensemble(ens.clone()),
+        &data,
+        &opts("qr", 1.0),
+    )
+    .unwrap();
     assert_eq!(out.report.predictor.kind, PredictorKind::Ensemble);
     assert_eq!(out.report.predictor.engine, Engine::Ensemble);
     for (r, i) in out.trace.iter().zip(0..) {
         let p = ens
             .predict(data.state(i), data.input(i), CombineMode::default())
             .unwrap();
-        assert_eq!(r.lower, p.lower, "row {i}");
-        assert_eq!(r.upper, p.upper, "row {i}");
+        assert_eq!(r.lower, p.output.lower, "row {i}");
+        assert_eq!(r.upper, p.output.upper, "row {i}");
     }
 }
 

@@ -18,13 +18,14 @@
 
 use anyhow::{Result, bail};
 use conformal::MethodKind;
+use teleop_model::AnyPredictor;
 use teleop_session::SessionSettings;
 use teleop_sim::{Counts, GenerateSpec, generate};
 
 use super::setting::{SeedKey, Setting};
 use crate::keys::Who;
 use crate::order_stats::{median, quantile};
-use crate::replay::{ReplayModel, ReplayOptions, replay_pooled};
+use crate::replay::{ReplayOptions, replay_pooled};
 use crate::reproduce::options::ReproduceOptions;
 use crate::reproduce::progress::Progress;
 use crate::results::{DERIVED_BETA_QUANTILE, DerivedBeta};
@@ -52,7 +53,7 @@ fn held_out_counts(training: Counts) -> Counts {
 /// calibrated by the paper's ACQR through the setting's pool of controllers.
 pub(crate) fn derive(
     setting: &Setting,
-    pool: &[ReplayModel],
+    pool: &[AnyPredictor],
     opts: &ReproduceOptions,
     progress: &mut dyn Progress,
 ) -> Result<DerivedBeta> {

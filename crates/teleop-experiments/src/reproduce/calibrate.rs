@@ -2,6 +2,7 @@
 //! users with the paper's methods, and draw the per-user figures.
 
 use std::path::Path;
+use teleop_model::AnyPredictor;
 
 use anyhow::{Context as _, Result};
 use conformal::MethodKind;
@@ -20,7 +21,7 @@ use crate::figures::{Figure, FigureGroup};
 use crate::keys::{RunKey, Who};
 use crate::paper_data::{PublishedMethod, paper_algorithm};
 use crate::paper_tables::paper_coverage_cell;
-use crate::replay::{ReplayModel, ReplayOutcome, replay_pooled, replay_pooled_at};
+use crate::replay::{ReplayOutcome, replay_pooled, replay_pooled_at};
 use crate::reproduce::options::ReproduceOptions;
 use crate::reproduce::progress::Progress;
 use crate::results::{BetaSource, DerivedBeta};
@@ -59,12 +60,12 @@ pub(crate) struct Calibrated {
 }
 
 /// A setting's pool of controllers as replay models.
-pub(crate) fn pool_of(trained: &Trained) -> Vec<ReplayModel> {
+pub(crate) fn pool_of(trained: &Trained) -> Vec<AnyPredictor> {
     trained
         .controllers
         .iter()
         .cloned()
-        .map(ReplayModel::from)
+        .map(AnyPredictor::from)
         .collect()
 }
 
@@ -112,7 +113,7 @@ pub(crate) fn calibrate(
     progress: &mut dyn Progress,
 ) -> Result<Calibrated> {
     let pool = pool_of(trained);
-    let ensemble = [ReplayModel::Ensemble(trained.ensemble.clone())];
+    let ensemble = [AnyPredictor::Ensemble(trained.ensemble.clone())];
     let mut done = Calibrated {
         runs: Vec::new(),
         derived_runs: Vec::new(),

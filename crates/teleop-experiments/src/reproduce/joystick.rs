@@ -8,7 +8,7 @@ use anyhow::{Context as _, Result, bail};
 use conformal::{Interval, QuantilePrediction, ScoreFunction};
 use serde::Serialize;
 use teleop_data::Transitions;
-use teleop_model::{Predictor, PredictorOutput};
+use teleop_model::{Predictor, QuantileOutput};
 
 use crate::figures::{Figure, FigureGroup};
 use crate::figures::{MapPanel, heatmaps_svg};
@@ -86,7 +86,7 @@ pub(crate) fn joystick_map(
     let axis = grid(data);
     let score = ScoreFunction::default();
     let mut scratch = Default::default();
-    let mut out = PredictorOutput::new(dims.action);
+    let mut out = QuantileOutput::new(dims.action);
     let mut interval = Interval::new(dims.action);
     let mut u = Vec::with_capacity(GRID * GRID);
     let mut widths = vec![Vec::with_capacity(GRID * GRID); dims.action];

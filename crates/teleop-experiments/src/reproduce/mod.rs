@@ -29,6 +29,7 @@ pub use progress::{NoProgress, Progress};
 
 use std::path::Path;
 use std::time::Instant;
+use teleop_model::AnyPredictor;
 
 use anyhow::{Context as _, Result};
 use teleop_sim::{GenerateSpec, generate, render_svg};
@@ -37,7 +38,6 @@ use crate::compare::{CompareRow, CompareRun, compare, compared_methods, paper_co
 use crate::figures::{Figure, FigureGroup};
 use crate::findings::{Evidence, findings};
 use crate::keys::{Context, DataSource, Env, Who};
-use crate::replay::ReplayModel;
 use crate::results::{DerivedBeta, Results, RunResult};
 use setting::{SETTINGS, SeedKey};
 
@@ -61,7 +61,7 @@ struct Simulated {
     compare_runs: Vec<CompareRun>,
     joystick_maps: Vec<JoystickMapSummary>,
     /// The goal-reaching latent-preference controller, for the input schemes.
-    goal_model: Option<ReplayModel>,
+    goal_model: Option<AnyPredictor>,
 }
 
 /// Stages 1 and 2: train and calibrate every setting.
@@ -112,7 +112,7 @@ fn simulate(opts: &ReproduceOptions, out: &Path, progress: &mut dyn Progress) ->
                 .controllers
                 .into_iter()
                 .next()
-                .map(ReplayModel::from);
+                .map(AnyPredictor::from);
         }
     }
     Ok(sim)

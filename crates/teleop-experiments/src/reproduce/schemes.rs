@@ -3,6 +3,7 @@
 //! labels with their published weights.
 
 use std::path::Path;
+use teleop_model::AnyPredictor;
 
 use anyhow::{Context as _, Result};
 use conformal::MethodKind;
@@ -17,7 +18,7 @@ use crate::distinct::first_appearance;
 use crate::figures;
 use crate::figures::{Figure, FigureGroup};
 use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who};
-use crate::replay::{ReplayModel, replay};
+use crate::replay::replay;
 use crate::reproduce::options::ReproduceOptions;
 use crate::reproduce::progress::Progress;
 use crate::results::BetaSource;
@@ -27,7 +28,7 @@ fn scheme_rows(
     source: DataSource,
     scheme: SchemeKey,
     goal: Goal,
-    model: &ReplayModel,
+    model: &AnyPredictor,
     data: &Transitions,
     methods: &[MethodKind],
     derived_beta: Option<f64>,
@@ -65,7 +66,7 @@ fn scheme_rows(
 /// Simulated people following each scheme reach both goals once; our
 /// goal-reaching controller calibrates each trajectory afresh.
 pub(crate) fn simulated(
-    model: &ReplayModel,
+    model: &AnyPredictor,
     derived_beta: f64,
     opts: &ReproduceOptions,
     progress: &mut dyn Progress,
@@ -110,7 +111,7 @@ pub(crate) fn simulated(
 /// latent-preference controller.
 pub(crate) fn authors(root: &Path) -> Result<Vec<SchemeResult>> {
     let model_path = root.join(HUMAN_MODEL);
-    let model = ReplayModel::from(
+    let model = AnyPredictor::from(
         QuantileController::load(&model_path)
             .with_context(|| format!("loading {}", model_path.display()))?,
     );

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::QuantileController;
-use teleop_server::{Error, ServeConfig, ServedPredictor, Session};
+use teleop_server::{Error, ServeConfig, Session};
 use teleop_session::SessionSettings;
 use tungstenite::Message;
 
@@ -34,11 +34,11 @@ fn http_and_websocket_drive_a_session_like_the_library() {
     );
 
     // The same steps through an in-process session, for comparison.
-    let net = Arc::new(teleop_model::AnyController::from(
+    let net = Arc::new(teleop_model::AnyPredictor::from(
         QuantileController::load(&path).unwrap(),
     ));
     let settings = SessionSettings::new().beta(0.05).check().unwrap();
-    let mut reference = Session::new(ServedPredictor::Model(net), settings).unwrap();
+    let mut reference = Session::new(net, settings).unwrap();
 
     // Step 0 over plain HTTP.
     let (st, u, a) = sample(0);
@@ -424,14 +424,14 @@ fn concurrent_sessions_and_reopenings_do_not_interfere() {
     }
     reopener.join().unwrap();
     // Every session holds exactly its own 150 steps, computed as in-process.
-    let net = Arc::new(teleop_model::AnyController::from(
+    let net = Arc::new(teleop_model::AnyPredictor::from(
         QuantileController::load(&path).unwrap(),
     ));
     let settings = SessionSettings::new()
         .method(Method::PersistentDtaci.spec())
         .check()
         .unwrap();
-    let mut reference = Session::new(ServedPredictor::Model(net), settings).unwrap();
+    let mut reference = Session::new(net, settings).unwrap();
     for k in 0..150 {
         let (st, u, a) = sample(k);
         reference.decide(&st, &u).unwrap();

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use conformal::MethodKind as Method;
 use serde_json::{Value, json};
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::{ServedPredictor, Session};
+use teleop_server::Session;
 use teleop_session::SessionSettings;
 
 use crate::support::{sample, ws};
@@ -70,11 +70,7 @@ fn a_client_predictor_session_calibrates_the_clients_own_predictions() {
         .beta(0.05)
         .check()
         .unwrap();
-    let mut reference = Session::new(
-        ServedPredictor::Model(Arc::new(net.clone().into())),
-        settings,
-    )
-    .unwrap();
+    let mut reference = Session::new(Arc::new(net.clone().into()), settings).unwrap();
     let predict = |k: u64| {
         let (s, u, a) = sample(k);
         let p = net.predict(&s, &u).unwrap();
@@ -240,14 +236,14 @@ fn served_and_in_process(
     let (st, info) = open(addr, user, file, "acqr");
     assert_eq!(st, 200, "{}: {info}", file.display());
     let id = info["session"].as_i64().unwrap();
-    let net = Arc::new(teleop_model::AnyController::load(file).unwrap());
+    let net = Arc::new(teleop_model::AnyPredictor::load(file).unwrap());
     let settings = SessionSettings::new()
         .beta(0.05)
         .check()
         .unwrap()
         .for_kind(teleop_model::Predictor::kind(&*net))
         .unwrap();
-    let mut reference = Session::new(ServedPredictor::Model(net), settings).unwrap();
+    let mut reference = Session::new(net, settings).unwrap();
     let dims = reference.dims();
     let (mut served, mut local) = (Vec::new(), Vec::new());
     for k in 0..n {
