@@ -84,10 +84,7 @@ impl AcqrCalibrator {
         if dim == 0 {
             return Err(Error::ZeroDimension);
         }
-        let store = match params.window() {
-            Some(w) => ScoreStore::with_window(w)?,
-            None => ScoreStore::new(),
-        };
+        let store = ScoreStore::windowed(params.window())?;
         Ok(Self {
             params,
             dim,
@@ -153,20 +150,9 @@ impl AcqrCalibrator {
                 reason: "alpha_t is not finite",
             });
         }
-        if let Some(w) = params.window()
-            && state.scores.len() > w
-        {
-            return Err(Error::InvalidState {
-                reason: "more scores than the window holds",
-            });
-        }
+        c.store = ScoreStore::restored(params.window(), state.scores)?;
         c.alpha_t = state.alpha_t;
         c.t = state.t;
-        for s in state.scores {
-            c.store.push(s).map_err(|_| Error::InvalidState {
-                reason: "a stored score is not finite",
-            })?;
-        }
         if let Some(p) = restored(&state.pending, c.dim)? {
             c.build_interval(p);
         }

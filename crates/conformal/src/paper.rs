@@ -134,11 +134,7 @@ impl PaperAcqr {
         c.q = state.q;
         c.lambda = state.lambda;
         c.t = state.t;
-        for s in state.scores {
-            c.store
-                .push(s)
-                .map_err(|_| invalid("a stored score is not finite"))?;
-        }
+        c.store = ScoreStore::restored(None, state.scores)?;
         if let Some([lower, mean, upper]) = state.pending {
             c.interval(QuantilePrediction::new(&lower, &mean, &upper))
                 .map_err(|_| invalid("the pending prediction is malformed"))?;

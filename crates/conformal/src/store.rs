@@ -62,6 +62,31 @@ impl ScoreStore {
         })
     }
 
+    /// A store of `window` scores, or unbounded with `None`.
+    pub fn windowed(window: Option<usize>) -> Result<Self> {
+        match window {
+            Some(w) => Self::with_window(w),
+            None => Ok(Self::new()),
+        }
+    }
+
+    /// A store of `window` holding a saved calibrator's `scores` (oldest
+    /// first), as it held them: a saved state with more scores than the window
+    /// holds, or one that is not finite, is an [`Error::InvalidState`].
+    pub(crate) fn restored(window: Option<usize>, scores: Vec<f64>) -> Result<Self> {
+        let invalid = |reason| Error::InvalidState { reason };
+        if window.is_some_and(|w| scores.len() > w) {
+            return Err(invalid("more scores than the window holds"));
+        }
+        let mut store = Self::windowed(window)?;
+        for s in scores {
+            store
+                .push(s)
+                .map_err(|_| invalid("a stored score is not finite"))?;
+        }
+        Ok(store)
+    }
+
     /// The window size, if any.
     pub fn window(&self) -> Option<usize> {
         self.window

@@ -15,6 +15,32 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `cteleop generate` of alice's latent preferences in `env`, to `out`.
+fn generate_alice(env: &str, seed: u64, out: &Path) {
+    let seed = seed.to_string();
+    let o = cteleop(&[
+        "generate",
+        "--env",
+        env,
+        "--context",
+        "latent-prefs",
+        "--who",
+        "alice",
+        "--seed",
+        &seed,
+        "--out",
+        s(out),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// `cteleop replay --model MODEL --data DATA` and `extra`.
+fn replay(model: &str, data: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["replay", "--model", model, "--data", data];
+    args.extend_from_slice(extra);
+    cteleop(&args)
+}
+
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/paper-data")
 }
@@ -31,22 +57,21 @@ fn the_issue_replay_call_prints_and_writes_the_published_numbers() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("out.json");
     let trace = dir.path().join("trace.csv");
-    let o = cteleop(&[
-        "replay",
-        "--model",
+    let o = replay(
         s(&root.join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors")),
-        "--data",
         s(&root.join("goal7dof/latent_prefs/calib_alice.csv")),
-        "--method",
-        "acqr",
-        "--paper-exact",
-        "--beta",
-        "0.05",
-        "--json",
-        s(&json),
-        "--trace",
-        s(&trace),
-    ]);
+        &[
+            "--method",
+            "acqr",
+            "--paper-exact",
+            "--beta",
+            "0.05",
+            "--json",
+            s(&json),
+            "--trace",
+            s(&trace),
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("coverage            0.9190"), "{out}");
@@ -233,15 +258,7 @@ fn generate_is_deterministic_and_replayable() {
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
     let model = fixtures().join("models/2d_nav_latent_prefs_acqr/epoch_final.safetensors");
-    let o = cteleop(&[
-        "replay",
-        "--model",
-        s(&model),
-        "--data",
-        s(&a),
-        "--beta",
-        "1.5",
-    ]);
+    let o = replay(s(&model), s(&a), &["--beta", "1.5"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let o = cteleop(&["generate", "--env", "moon", "--out", s(&a)]);
     assert!(!o.status.success() && stderr(&o).contains("moon"));
@@ -314,17 +331,11 @@ fn a_users_state_carries_over_between_sessions_exactly() {
         whole["n_flagged"].as_u64().unwrap()
     );
     // A state is only for persistent methods.
-    let o = cteleop(&[
-        "replay",
-        "--model",
+    let o = replay(
         s(&model),
-        "--data",
         s(&all),
-        "--method",
-        "acqr",
-        "--state",
-        s(&state),
-    ]);
+        &["--method", "acqr", "--state", s(&state)],
+    );
     assert!(!o.status.success() && stderr(&o).contains("persistent"));
 }
 
@@ -333,20 +344,7 @@ fn your_own_mlp_replays_with_its_sidecar_and_a_point_predictor_calibrates_additi
     use teleop_model::{Activation, ChainController, Linear, OutputLayout};
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("alice.csv");
-    let o = cteleop(&[
-        "generate",
-        "--env",
-        "gridworld",
-        "--context",
-        "latent-prefs",
-        "--who",
-        "alice",
-        "--seed",
-        "3",
-        "--out",
-        s(&data),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    generate_alice("gridworld", 3, &data);
     // A ReLU chain 3 -> 8 -> 6 ([lower | mean | upper] of 2 actions) and a point predictor 3 -> 2.
     let lin = |o: usize, i: usize| {
         let w = (0..o * i)
@@ -383,19 +381,11 @@ fn your_own_mlp_replays_with_its_sidecar_and_a_point_predictor_calibrates_additi
             "the sidecar is written beside"
         );
         let json = dir.path().join(format!("{name}.out.json"));
-        let o = cteleop(&[
-            "replay",
-            "--model",
+        let o = replay(
             s(&path),
-            "--data",
             s(&data),
-            "--method",
-            "acqr",
-            "--beta",
-            "1",
-            "--json",
-            s(&json),
-        ]);
+            &["--method", "acqr", "--beta", "1", "--json", s(&json)],
+        );
         assert!(o.status.success(), "{name}: {}", stderr(&o));
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -419,13 +409,7 @@ fn your_own_mlp_replays_with_its_sidecar_and_a_point_predictor_calibrates_additi
         .unwrap()
         .replace("\"input_dim\": 1", "\"input_dim\": 2");
     std::fs::write(&bad, text).unwrap();
-    let o = cteleop(&[
-        "replay",
-        "--model",
-        s(&dir.path().join("q.safetensors")),
-        "--data",
-        s(&data),
-    ]);
+    let o = replay(s(&dir.path().join("q.safetensors")), s(&data), &[]);
     assert!(!o.status.success());
     assert!(
         stderr(&o).contains("q.safetensors") && !stderr(&o).contains("panicked"),
@@ -438,20 +422,7 @@ fn your_own_mlp_replays_with_its_sidecar_and_a_point_predictor_calibrates_additi
 fn train_with_hidden_widths_and_an_activation_writes_a_chain_and_its_sidecar() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("alice.csv");
-    let o = cteleop(&[
-        "generate",
-        "--env",
-        "gridworld",
-        "--context",
-        "latent-prefs",
-        "--who",
-        "alice",
-        "--seed",
-        "4",
-        "--out",
-        s(&data),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    generate_alice("gridworld", 4, &data);
     let net = dir.path().join("mine.safetensors");
     let o = cteleop(&[
         "train",
@@ -478,15 +449,7 @@ fn train_with_hidden_widths_and_an_activation_writes_a_chain_and_its_sidecar() {
     );
     assert_eq!(sidecar["output"], "quantile");
     let json = dir.path().join("out.json");
-    let o = cteleop(&[
-        "replay",
-        "--model",
-        s(&net),
-        "--data",
-        s(&data),
-        "--json",
-        s(&json),
-    ]);
+    let o = replay(s(&net), s(&data), &["--json", s(&json)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -520,31 +483,10 @@ fn replay_takes_onnx_files_and_says_which_engine_ran_them() {
     let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures");
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("goal.csv");
-    let o = cteleop(&[
-        "generate",
-        "--env",
-        "goal",
-        "--context",
-        "latent-prefs",
-        "--who",
-        "alice",
-        "--seed",
-        "1",
-        "--out",
-        s(&data),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    generate_alice("goal", 1, &data);
     let run = |model: &std::path::Path, name: &str| -> serde_json::Value {
         let json = dir.path().join(format!("{name}.json"));
-        let o = cteleop(&[
-            "replay",
-            "--model",
-            s(model),
-            "--data",
-            s(&data),
-            "--json",
-            s(&json),
-        ]);
+        let o = replay(s(model), s(&data), &["--json", s(&json)]);
         assert!(o.status.success(), "{name}: {}", stderr(&o));
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
     };
@@ -565,29 +507,15 @@ fn replay_takes_onnx_files_and_says_which_engine_ran_them() {
         out.contains("one output is 21 wide") && out.contains("--onnx-output point"),
         "{out}"
     );
-    let o = cteleop(&[
-        "replay",
-        "--model",
-        s(&goal),
-        "--data",
-        s(&data),
-        "--onnx-output",
-        "quantile",
-    ]);
+    let o = replay(s(&goal), s(&data), &["--onnx-output", "quantile"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!String::from_utf8_lossy(&o.stdout).contains("note:"));
     // A split that contradicts the model's metadata says where it came from.
-    let o = cteleop(&[
-        "replay",
-        "--model",
+    let o = replay(
         s(&goal),
-        "--data",
         s(&data),
-        "--state-dim",
-        "7",
-        "--input-dim",
-        "3",
-    ]);
+        &["--state-dim", "7", "--input-dim", "3"],
+    );
     assert!(!o.status.success());
     assert!(
         stderr(&o).contains("--state-dim/--input-dim give state 7 + input 3"),

@@ -54,17 +54,7 @@ impl TensorFile {
     /// Opens `path` by its extension (`.pt`, `.pth`: PyTorch; otherwise safetensors).
     pub(crate) fn open(path: &Path) -> Result<Self> {
         if is_pytorch_checkpoint(path) {
-            let reader =
-                pytorch_reader::PytorchReader::new(path).map_err(|e| Error::Checkpoint {
-                    path: path.to_path_buf(),
-                    reading: "the file".into(),
-                    source: e.into(),
-                })?;
-            return Ok(Self::PyTorch {
-                path: path.to_path_buf(),
-                reader: Box::new(reader),
-                _file: None,
-            });
+            return Self::pytorch(path, path, None);
         }
         let bytes = fs::read(path).map_err(|source| Error::Io {
             path: path.to_path_buf(),
@@ -80,22 +70,27 @@ impl TensorFile {
         })
     }
 
+    /// A PyTorch checkpoint read from `from` (the file, or the unnamed copy
+    /// `file` of its bytes), named `path` in errors.
+    fn pytorch(path: &Path, from: &Path, file: Option<std::fs::File>) -> Result<Self> {
+        let reader = pytorch_reader::PytorchReader::new(from).map_err(|e| Error::Checkpoint {
+            path: path.to_path_buf(),
+            reading: "the file".into(),
+            source: e.into(),
+        })?;
+        Ok(Self::PyTorch {
+            path: path.to_path_buf(),
+            reader: Box::new(reader),
+            _file: file,
+        })
+    }
+
     /// [`Self::open`] of a file's bytes, already read; `path` names it in
     /// errors and its extension says the format.
     pub(crate) fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         if is_pytorch_checkpoint(path) {
             let (file, fd) = unnamed_copy(bytes, path)?;
-            let reader =
-                pytorch_reader::PytorchReader::new(&fd).map_err(|e| Error::Checkpoint {
-                    path: path.to_path_buf(),
-                    reading: "the file".into(),
-                    source: e.into(),
-                })?;
-            return Ok(Self::PyTorch {
-                path: path.to_path_buf(),
-                reader: Box::new(reader),
-                _file: Some(file),
-            });
+            return Self::pytorch(path, &fd, Some(file));
         }
         SafeTensors::deserialize(bytes).map_err(|source| Error::SafeTensors {
             path: path.to_path_buf(),

@@ -39,7 +39,6 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
-use teleop_model::{ControllerConfig, QuantileController};
 use teleop_server::{Durability, ServeConfig};
 use tungstenite::Message;
 
@@ -51,7 +50,7 @@ const MAX_SCENARIO: Duration = Duration::from_secs(30);
 
 #[path = "../tests/support/mod.rs"]
 mod support;
-use support::{InProcess, in_process, recv, sample};
+use support::{InProcess, in_process, paper_controller, recv, sample, unsnapshotted_session};
 
 fn start(db: &Path, durability: Durability) -> InProcess {
     start_with(db, durability, teleop_server::DEFAULT_MAX_WAL_BYTES)
@@ -281,11 +280,7 @@ fn arg(name: &str) -> Option<String> {
 /// trips' percentiles.
 fn wal_run(minutes: f64, max_wal_bytes: u64) {
     let dir = tempfile::tempdir().unwrap();
-    let model = dir.path().join("controller.safetensors");
-    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
-        .unwrap()
-        .save(&model)
-        .unwrap();
+    let model = paper_controller(dir.path());
     let db = dir.path().join("wal.db");
     // 0: no cap (what the server did before issue 27), as the largest cap.
     let cap = if max_wal_bytes == 0 {
@@ -370,33 +365,9 @@ fn wal_run(minutes: f64, max_wal_bytes: u64) {
 fn snapshot_stall() {
     const STEPS: u64 = 300_000;
     let dir = tempfile::tempdir().unwrap();
-    let model = dir.path().join("controller.safetensors");
-    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
-        .unwrap()
-        .save(&model)
-        .unwrap();
+    let model = paper_controller(dir.path());
     let master = dir.path().join("master.db");
-    let big = {
-        let client = teleop_server::ModelHandle::client(teleop_model::PredictorDims {
-            state: 0,
-            input: 0,
-            action: 1,
-        })
-        .unwrap();
-        let mut store = teleop_server::Store::open(&master, Durability::Normal)
-            .unwrap()
-            .with_snapshot_every(u64::MAX);
-        let settings = teleop_session::SessionSettings::new().check().unwrap();
-        let (id, mut s) = store.open_session("big", &client, settings).unwrap();
-        for k in 0..STEPS {
-            let m = (k as f64 * 0.37).sin();
-            s.decide_with(&[], &[], &[m - 0.5], &[m], &[m + 0.5])
-                .unwrap();
-            s.feedback(&[m + (k as f64 * 0.11).cos()]).unwrap();
-            store.commit_step(id, &s).unwrap();
-        }
-        id
-    };
+    let big = unsnapshotted_session(&master, "big", STEPS);
     let (mut overlapped, mut all, mut stalls) = (Vec::new(), Vec::new(), Vec::new());
     for rep in 0..5 {
         let db = dir.path().join(format!("run{rep}.db"));
@@ -508,11 +479,7 @@ fn main() {
     let scale = if quick { 0.2 } else { 1.0 };
     let n = |x: f64| (x * scale).max(100.0) as u64;
     let dir = tempfile::tempdir().unwrap();
-    let model = dir.path().join("controller.safetensors");
-    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
-        .unwrap()
-        .save(&model)
-        .unwrap();
+    let model = paper_controller(dir.path());
     let mut rows = Vec::new();
     let long_steps = if quick { 60_000 } else { 300_000 };
     let long = long_session(&dir.path().join("normal.db"), &model, long_steps);

@@ -139,6 +139,27 @@ fn open_request(user: &str, method: MethodKind) -> OpenRequest {
 /// The session's step count and its calibrator's state as `Debug` text,
 /// which prints every f64 so that it reads back to the same bits (`-0.0`,
 /// subnormals), unlike `==` on the state (`-0.0 == 0.0`).
+/// A client decision of these bounds.
+fn decision(lower: Vec<f64>, mean: Vec<f64>, upper: Vec<f64>) -> DecideRequest {
+    DecideRequest {
+        lower: Some(lower),
+        mean: Some(mean),
+        upper: Some(upper),
+        ..DecideRequest::default()
+    }
+}
+
+/// Feedback of this intended action, nothing else said.
+fn feedback_of(action: Vec<f64>) -> FeedbackRequest {
+    FeedbackRequest {
+        seq: None,
+        t: None,
+        action,
+        source: None,
+        query: None,
+    }
+}
+
 fn bits(app: &App, id: i64) -> (u64, String, conformal::CalibratorState) {
     let live = app.live(id).unwrap();
     let l = live.lock().unwrap();
@@ -156,22 +177,11 @@ fn check(method: MethodKind, class: Class, seed: u64, steps: u64) -> Result<u64,
     let live = server.live(id).unwrap();
     for _ in 0..steps {
         let [lower, mean, upper, truth] = values(class, &mut rng);
-        let decide = DecideRequest {
-            lower: Some(lower),
-            mean: Some(mean),
-            upper: Some(upper),
-            ..DecideRequest::default()
-        };
+        let decide = decision(lower, mean, upper);
         // A prediction or a truth a method refuses (crossed bounds, a score
         // beyond its scale) changes nothing and is skipped.
         if server.decide(&live, &decide).is_ok() {
-            let feedback = FeedbackRequest {
-                seq: None,
-                t: None,
-                action: truth,
-                source: None,
-                query: None,
-            };
+            let feedback = feedback_of(truth);
             let _ = server.feedback(&live, &feedback);
         }
     }
@@ -179,20 +189,9 @@ fn check(method: MethodKind, class: Class, seed: u64, steps: u64) -> Result<u64,
     // (a resume starts after the last acknowledged step): end on an
     // acknowledged step.
     if live.lock().unwrap().session.pending().is_some() {
-        let decide = DecideRequest {
-            lower: Some(vec![-1.0; DIM]),
-            mean: Some(vec![0.0; DIM]),
-            upper: Some(vec![1.0; DIM]),
-            ..DecideRequest::default()
-        };
+        let decide = decision(vec![-1.0; DIM], vec![0.0; DIM], vec![1.0; DIM]);
         server.decide(&live, &decide).unwrap();
-        let feedback = FeedbackRequest {
-            seq: None,
-            t: None,
-            action: vec![0.25; DIM],
-            source: None,
-            query: None,
-        };
+        let feedback = feedback_of(vec![0.25; DIM]);
         server.feedback(&live, &feedback).unwrap();
     }
     drop(live);
@@ -250,20 +249,9 @@ fn a_negative_zero_truth_resumes_for_every_method() {
         let id = server.open(&open_request("z", method)).unwrap().session;
         let live = server.live(id).unwrap();
         for _ in 0..30 {
-            let decide = DecideRequest {
-                lower: Some(vec![-1.0; DIM]),
-                mean: Some(vec![0.0; DIM]),
-                upper: Some(vec![1.0; DIM]),
-                ..DecideRequest::default()
-            };
+            let decide = decision(vec![-1.0; DIM], vec![0.0; DIM], vec![1.0; DIM]);
             server.decide(&live, &decide).unwrap();
-            let feedback = FeedbackRequest {
-                seq: None,
-                t: None,
-                action: vec![-0.0; DIM],
-                source: None,
-                query: None,
-            };
+            let feedback = feedback_of(vec![-0.0; DIM]);
             server.feedback(&live, &feedback).unwrap();
         }
         drop(live);

@@ -161,43 +161,25 @@ const SESSIONS: (&str, &[&str]) = (
         "created_ms",
     ],
 );
-const STEPS_2: (&str, &[&str]) = (
-    "steps",
-    &[
-        "session",
-        "n",
-        "state",
-        "input",
-        "lower",
-        "mean",
-        "upper",
-        "truth",
-        "err",
-        "alpha",
-        "lambda",
-        "uncertainty",
-        "flagged",
-    ],
-);
-const STEPS_3: (&str, &[&str]) = (
-    "steps",
-    &[
-        "session",
-        "n",
-        "state",
-        "input",
-        "lower",
-        "mean",
-        "upper",
-        "truth",
-        "err",
-        "alpha",
-        "lambda",
-        "uncertainty",
-        "flagged",
-        "source",
-    ],
-);
+/// The steps' columns in order; version 2 had every one but the last.
+const STEP_COLUMNS: &[&str] = &[
+    "session",
+    "n",
+    "state",
+    "input",
+    "lower",
+    "mean",
+    "upper",
+    "truth",
+    "err",
+    "alpha",
+    "lambda",
+    "uncertainty",
+    "flagged",
+    "source",
+];
+const STEPS_2: (&str, &[&str]) = ("steps", STEP_COLUMNS.split_at(STEP_COLUMNS.len() - 1).0);
+const STEPS_3: (&str, &[&str]) = ("steps", STEP_COLUMNS);
 const QUERIES: (&str, &[&str]) = ("queries", &["session", "n", "answer", "seconds"]);
 const SNAPSHOTS: (&str, &[&str]) = ("snapshots", &["session", "n", "state"]);
 

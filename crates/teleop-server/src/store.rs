@@ -598,15 +598,27 @@ impl Store {
             .execute(params![id, (rec.n + 1) as i64, json])?;
         }
         tx.commit()?;
-        if let Some((wal, at)) = &self.wal_backstop
-            && std::fs::metadata(wal).is_ok_and(|m| m.len() >= *at)
-        {
-            // At the cap, the commit waits for the checkpoint (the busy
-            // timeout at most: a reader on an old frame for that long, a
-            // long export, lets the WAL pass the cap until it ends).
-            let _ = self
-                .conn
-                .query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |_| Ok(()));
+        if let Some((wal, at)) = &self.wal_backstop {
+            // At the cap, the commit waits for the WAL to be emptied (the busy
+            // timeout at most: a reader on an old frame for that long, a long
+            // export, lets the WAL pass the cap until it ends). A checkpoint
+            // the thread is running makes this one busy at once, without
+            // waiting (SQLite's rule for a second checkpointer): it is tried
+            // again, with this connection not writing meanwhile, so that the
+            // thread's TRUNCATE, which needs no writer, can finish.
+            let size = |w: &Path| std::fs::metadata(w).map_or(0, |m| m.len());
+            let deadline = std::time::Instant::now() + BUSY_TIMEOUT;
+            while size(wal) >= *at && std::time::Instant::now() < deadline {
+                let done = self
+                    .conn
+                    .query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |r| {
+                        r.get::<_, i64>(0)
+                    });
+                let busy = !matches!(done, Ok(0));
+                if busy {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
         }
         if let Some(s) = snapshot {
             // A state that does not round-trip is tried again a setting's

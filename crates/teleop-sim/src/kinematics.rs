@@ -90,73 +90,34 @@ pub struct JointSpec {
 // The URDF's rounded angles (1.5708, 3.1416) are kept on purpose: the
 // recordings were computed with them.
 #[allow(clippy::approx_constant)]
+#[rustfmt::skip]
 pub const GEN3_JOINTS: [JointSpec; DOF] = [
-    JointSpec {
-        name: "gen3_joint_1",
-        xyz: [0.0, 0.0, 0.15643],
-        rpy: [3.1416, 2.7629E-18, -4.9305E-36],
-        axis: [0.0, 0.0, 1.0],
-        limit: JointLimit::Continuous,
-        max_velocity: 1.3963,
-    },
-    JointSpec {
-        name: "gen3_joint_2",
-        xyz: [0.0, 0.005375, -0.12838],
-        rpy: [1.5708, 2.1343E-17, -1.1102E-16],
-        axis: [0.0, 0.0, 1.0],
-        limit: JointLimit::Revolute {
-            lower: -2.41,
-            upper: 2.41,
-        },
-        max_velocity: 1.3963,
-    },
-    JointSpec {
-        name: "gen3_joint_3",
-        xyz: [0.0, -0.21038, -0.006375],
-        rpy: [-1.5708, 1.2326E-32, -2.9122E-16],
-        axis: [0.0, 0.0, 1.0],
-        limit: JointLimit::Continuous,
-        max_velocity: 1.3963,
-    },
-    JointSpec {
-        name: "gen3_joint_4",
-        xyz: [0.0, 0.006375, -0.21038],
-        rpy: [1.5708, -6.6954E-17, -1.6653E-16],
-        axis: [0.0, 0.0, 1.0],
-        limit: JointLimit::Revolute {
-            lower: -2.66,
-            upper: 2.66,
-        },
-        max_velocity: 1.3963,
-    },
-    JointSpec {
-        name: "gen3_joint_5",
-        xyz: [0.0, -0.20843, -0.006375],
-        rpy: [-1.5708, 2.2204E-16, -6.373E-17],
-        axis: [0.0, 0.0, 1.0],
-        limit: JointLimit::Continuous,
-        max_velocity: 1.2218,
-    },
-    JointSpec {
-        name: "gen3_joint_6",
-        xyz: [0.0, 0.00017505, -0.10593],
-        rpy: [1.5708, 9.2076E-28, -8.2157E-15],
-        axis: [0.0, 0.0, 1.0],
-        limit: JointLimit::Revolute {
-            lower: -2.23,
-            upper: 2.23,
-        },
-        max_velocity: 1.2218,
-    },
-    JointSpec {
-        name: "gen3_joint_7",
-        xyz: [0.0, -0.10593, -0.00017505],
-        rpy: [-1.5708, -5.5511E-17, 9.6396E-17],
-        axis: [0.0, 0.0, 1.0],
-        limit: JointLimit::Continuous,
-        max_velocity: 1.2218,
-    },
+    z_joint("gen3_joint_1", [0.0, 0.0, 0.15643], [3.1416, 2.7629E-18, -4.9305E-36], JointLimit::Continuous, 1.3963),
+    z_joint("gen3_joint_2", [0.0, 0.005375, -0.12838], [1.5708, 2.1343E-17, -1.1102E-16], JointLimit::Revolute { lower: -2.41, upper: 2.41 }, 1.3963),
+    z_joint("gen3_joint_3", [0.0, -0.21038, -0.006375], [-1.5708, 1.2326E-32, -2.9122E-16], JointLimit::Continuous, 1.3963),
+    z_joint("gen3_joint_4", [0.0, 0.006375, -0.21038], [1.5708, -6.6954E-17, -1.6653E-16], JointLimit::Revolute { lower: -2.66, upper: 2.66 }, 1.3963),
+    z_joint("gen3_joint_5", [0.0, -0.20843, -0.006375], [-1.5708, 2.2204E-16, -6.373E-17], JointLimit::Continuous, 1.2218),
+    z_joint("gen3_joint_6", [0.0, 0.00017505, -0.10593], [1.5708, 9.2076E-28, -8.2157E-15], JointLimit::Revolute { lower: -2.23, upper: 2.23 }, 1.2218),
+    z_joint("gen3_joint_7", [0.0, -0.10593, -0.00017505], [-1.5708, -5.5511E-17, 9.6396E-17], JointLimit::Continuous, 1.2218),
 ];
+
+/// A joint turning about its frame's z axis (every joint of the Gen3).
+const fn z_joint(
+    name: &'static str,
+    xyz: [f64; 3],
+    rpy: [f64; 3],
+    limit: JointLimit,
+    max_velocity: f64,
+) -> JointSpec {
+    JointSpec {
+        name,
+        xyz,
+        rpy,
+        axis: [0.0, 0.0, 1.0],
+        limit,
+        max_velocity,
+    }
+}
 
 /// The fixed joint `gen3_end_effector` from `gen3_bracelet_link` to
 /// `gen3_end_effector_link`: (xyz, rpy).

@@ -127,10 +127,7 @@ impl DtAciCalibrator {
         if dim == 0 {
             return Err(Error::ZeroDimension);
         }
-        let store = match params.window {
-            Some(w) => ScoreStore::with_window(w)?,
-            None => ScoreStore::new(),
-        };
+        let store = ScoreStore::windowed(params.window)?;
         let k = params.gammas.len();
         let rng = match params.output {
             DtAciOutput::Sample { seed } => seed,
@@ -257,11 +254,7 @@ impl DtAciCalibrator {
         {
             return Err(invalid("a DtACI value is not finite"));
         }
-        if let Some(w) = c.params.window
-            && state.scores.len() > w
-        {
-            return Err(invalid("more scores than the window holds"));
-        }
+        c.store = ScoreStore::restored(c.params.window, state.scores)?;
         c.experts = state.experts;
         c.weights = state.weights;
         c.prev_probs = state.prev_probs;
@@ -270,11 +263,6 @@ impl DtAciCalibrator {
         c.rng = state.rng;
         c.expected_misses = state.expected_misses;
         c.drift = state.drift;
-        for s in state.scores {
-            c.store
-                .push(s)
-                .map_err(|_| invalid("a stored score is not finite"))?;
-        }
         if let Some(p) = restored(&state.pending, c.dim)? {
             // Rebuild with the saved alpha_t: the coin was already tossed.
             c.build_interval(p, c.alpha_t);

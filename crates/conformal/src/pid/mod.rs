@@ -238,9 +238,7 @@ impl QuantileTracker {
         if state.misses > state.t {
             return Err(invalid("more misses than steps"));
         }
-        if state.recent.len() > params.lr_window {
-            return Err(invalid("more scores than the window holds"));
-        }
+        c.recent = ScoreStore::restored(Some(params.lr_window), state.recent)?;
         if state.last.is_some_and(|l| !l.is_finite()) {
             return Err(invalid("the last score is not finite"));
         }
@@ -248,11 +246,6 @@ impl QuantileTracker {
         c.misses = state.misses;
         c.t = state.t;
         c.last = state.last;
-        for s in state.recent {
-            c.recent
-                .push(s)
-                .map_err(|_| invalid("a stored score is not finite"))?;
-        }
         c.q_t = c.next_quantile();
         if let Some(p) = restored(&state.pending, c.dim)? {
             c.build_interval(p);

@@ -2,7 +2,7 @@
 //! while a message waits, every refusal as the documented JSON, and names that do not print
 //! as themselves. Each on a real `cteleop serve` on loopback, bounded in time.
 
-use std::io::{Read, Write};
+use std::io::Write;
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
@@ -10,7 +10,7 @@ use serde_json::{Value, json};
 use tungstenite::Message;
 
 use crate::lab::Lab;
-use crate::support::{self, Spawned, http, http_json, recv, sample, ws};
+use crate::support::{self, Spawned, http, http_json, read_response, recv, sample, ws};
 
 fn open(s: &Spawned, lab: &Lab, user: &str) -> i64 {
     let (st, v) = http_json(
@@ -193,18 +193,10 @@ fn raw(s: &Spawned, request: &str) -> (u16, Value, String) {
     let mut c = TcpStream::connect(s.addr).unwrap();
     c.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
     c.write_all(request.as_bytes()).unwrap();
-    let mut out = Vec::new();
-    let _ = c.read_to_end(&mut out);
-    let text = String::from_utf8_lossy(&out).into_owned();
-    let status = text
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let (status, head, body) = read_response(&mut c);
     (
         status,
-        serde_json::from_str(body).unwrap_or(Value::Null),
+        serde_json::from_str(&body).unwrap_or(Value::Null),
         head.to_ascii_lowercase(),
     )
 }

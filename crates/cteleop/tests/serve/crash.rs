@@ -1,10 +1,9 @@
 //! `cteleop serve` killed with SIGKILL mid-stream loses no acknowledged step,
 //! and the restarted server's calibrator continues bit-identically (issue 8).
 
-use std::io::{BufRead, BufReader};
+use std::ffi::OsStr;
 use std::net::SocketAddr;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -17,57 +16,25 @@ use tungstenite::Message;
 
 const TIMEOUT: Duration = Duration::from_secs(20);
 
-/// The server process, killed on drop.
-struct Server {
-    child: Child,
-    addr: SocketAddr,
+/// `cteleop serve` on `db`, snapshots every 64 steps, its controllers beside
+/// the database; killed on drop.
+fn start(db: &Path) -> Spawned {
+    let models = db.parent().unwrap();
+    let args: [&OsStr; 8] = [
+        "--snapshot-every".as_ref(),
+        "64".as_ref(),
+        "--max-rate".as_ref(),
+        "1000000".as_ref(),
+        "--models".as_ref(),
+        models.as_os_str(),
+        "--db".as_ref(),
+        db.as_os_str(),
+    ];
+    spawn_serve(EXE, &args).unwrap_or_else(|e| panic!("the server did not start: {e}"))
 }
 
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start(db: &Path) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cteleop"))
-        .args([
-            "serve",
-            "--addr",
-            "127.0.0.1:0",
-            "--snapshot-every",
-            "64",
-            "--max-rate",
-            "1000000",
-            "--models",
-        ])
-        .arg(db.parent().unwrap())
-        .arg("--db")
-        .arg(db)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("the binary starts");
-    let stdout = child.stdout.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(stdout).read_line(&mut line);
-        let _ = tx.send(line);
-    });
-    let line = rx
-        .recv_timeout(TIMEOUT)
-        .expect("the server prints its address");
-    let addr = line
-        .strip_prefix("listening on http://")
-        .and_then(|r| r.split_whitespace().next())
-        .and_then(|a| a.parse().ok())
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"));
-    Server { child, addr }
-}
-
-use crate::support::{self, Ws, recv, sample};
+use crate::lab::EXE;
+use crate::support::{self, Spawned, Ws, recv, sample, spawn_serve};
 
 fn post(addr: SocketAddr, path: &str, body: &Value) -> Value {
     let (status, v) = support::http_json(addr, "POST", path, body);

@@ -19,6 +19,34 @@ const SAVE: &str = "/v1/ui/labels";
 
 /// Request `r`'s `n` labels: every value is unique to the request and the label, so a row
 /// that belongs to another request, or a garbled one, is told apart.
+/// Requests `4 * round` to `4 * round + 3`, each the save `request(r)` says
+/// (its server and body), sent at once from four threads; every one must be
+/// saved. Their answers, by request.
+fn saves_at_once(
+    round: usize,
+    request: impl Fn(usize) -> (std::net::SocketAddr, Value),
+) -> Vec<(usize, Value)> {
+    let barrier = Arc::new(Barrier::new(4));
+    let threads: Vec<_> = (round * 4..round * 4 + 4)
+        .map(|r| {
+            let (addr, body) = request(r);
+            let barrier = barrier.clone();
+            std::thread::spawn(move || {
+                barrier.wait();
+                (r, http_json(addr, "POST", SAVE, &body))
+            })
+        })
+        .collect();
+    threads
+        .into_iter()
+        .map(|t| {
+            let (r, (status, out)) = t.join().unwrap();
+            assert_eq!(status, 200, "request {r}: {out}");
+            (r, out)
+        })
+        .collect()
+}
+
 fn labels(r: usize, n: usize) -> Vec<Value> {
     (0..n)
         .map(|k| {
@@ -98,24 +126,11 @@ fn concurrent_saves_of_one_person_each_keep_exactly_their_own_rows() {
     let addr = server.addr;
     let mut saved: Vec<(usize, Value)> = Vec::new();
     for round in 0..10 {
-        let barrier = Arc::new(Barrier::new(4));
-        let threads: Vec<_> = (0..4)
-            .map(|i| {
-                let r = round * 4 + i;
-                let barrier = barrier.clone();
-                std::thread::spawn(move || {
-                    let body = json!({"person": "ann", "source": "rec.csv",
-                                      "labels": labels(r, 3 + r % 5)});
-                    barrier.wait();
-                    (r, http_json(addr, "POST", SAVE, &body))
-                })
-            })
-            .collect();
-        for t in threads {
-            let (r, (status, out)) = t.join().unwrap();
-            assert_eq!(status, 200, "request {r}: {out}");
-            saved.push((r, out));
-        }
+        saved.extend(saves_at_once(round, |r| {
+            let body = json!({"person": "ann", "source": "rec.csv",
+                              "labels": labels(r, 3 + r % 5)});
+            (addr, body)
+        }));
     }
     let files: BTreeSet<&str> = saved.iter().map(|s| s.1["csv"].as_str().unwrap()).collect();
     assert_eq!(files.len(), 40, "every save has its own file");
@@ -176,22 +191,12 @@ fn two_servers_sharing_a_labels_folder_keep_every_save_whole() {
     let addrs = [first.addr, second.addr];
     let mut saved = Vec::new();
     for round in 0..5 {
-        let barrier = Arc::new(Barrier::new(4));
-        let threads: Vec<_> = (0..4)
-            .map(|i| {
-                let (r, addr, barrier) = (round * 4 + i, addrs[i % 2], barrier.clone());
-                std::thread::spawn(move || {
-                    let body = json!({"person": "ann", "labels": labels(r, 2 + r % 3)});
-                    barrier.wait();
-                    (r, http_json(addr, "POST", SAVE, &body))
-                })
-            })
-            .collect();
-        for t in threads {
-            let (r, (status, out)) = t.join().unwrap();
-            assert_eq!(status, 200, "request {r}: {out}");
-            saved.push((r, out));
-        }
+        saved.extend(saves_at_once(round, |r| {
+            (
+                addrs[r % 2],
+                json!({"person": "ann", "labels": labels(r, 2 + r % 3)}),
+            )
+        }));
     }
     for (r, out) in &saved {
         assert_holds_request(out, "ann", *r, 2 + r % 3);
@@ -392,32 +397,25 @@ fn formula_and_invisible_label_values_are_refused_and_nothing_is_written() {
         );
     }
     // An empty (or missing) group or trajectory would write a CSV its reader refuses.
+    let refused = |list: &[Value]| {
+        let (st, e) = http_json(
+            server.addr,
+            "POST",
+            SAVE,
+            &json!({"person": "ann", "labels": list}),
+        );
+        assert_eq!(
+            (st, e["code"].as_str()),
+            (400, Some("invalid_labels")),
+            "{e}"
+        );
+    };
     for field in ["group", "traj"] {
         let mut list = labels(0, 2);
         list[1][field] = json!("");
-        let (st, e) = http_json(
-            server.addr,
-            "POST",
-            SAVE,
-            &json!({"person": "ann", "labels": list}),
-        );
-        assert_eq!(
-            (st, e["code"].as_str()),
-            (400, Some("invalid_labels")),
-            "{e}"
-        );
+        refused(&list);
         list[1].as_object_mut().unwrap().remove(field);
-        let (st, e) = http_json(
-            server.addr,
-            "POST",
-            SAVE,
-            &json!({"person": "ann", "labels": list}),
-        );
-        assert_eq!(
-            (st, e["code"].as_str()),
-            (400, Some("invalid_labels")),
-            "{e}"
-        );
+        refused(&list);
     }
     assert!(snapshot(&dir).is_empty(), "{:?}", snapshot(&dir).keys());
     // Names that print as themselves and negative numbers are kept as they are; the source

@@ -14,7 +14,7 @@ use serde_json::{Value, json};
 use tungstenite::Message;
 
 use crate::lab::{EXE, Lab};
-use crate::support::{Spawned, Ws, http, http_json, recv, sample, spawn_serve, ws};
+use crate::support::{self, Spawned, Ws, http, http_json, recv, sample, spawn_serve, ws};
 
 /// `cteleop serve` on the lab's folders with the database at `db`.
 fn serve_db(lab: &Lab, db: &Path, extra: &[&str]) -> Result<Spawned, String> {
@@ -290,27 +290,7 @@ fn a_long_sessions_snapshot_does_not_stall_another_sessions_stream() {
     let client = json!({"user": "big", "predictor": "client", "action_dim": 1});
     // The long session, logged without a snapshot, so that its first step
     // in the server makes one of the whole state.
-    let big = {
-        let model = teleop_server::ModelHandle::client(teleop_model::PredictorDims {
-            state: 0,
-            input: 0,
-            action: 1,
-        })
-        .unwrap();
-        let mut store = teleop_server::Store::open(&db, teleop_server::Durability::Normal)
-            .unwrap()
-            .with_snapshot_every(u64::MAX);
-        let settings = teleop_session::SessionSettings::new().check().unwrap();
-        let (id, mut s) = store.open_session("big", &model, settings).unwrap();
-        for k in 0..STEPS {
-            let m = (k as f64 * 0.37).sin();
-            s.decide_with(&[], &[], &[m - 0.5], &[m], &[m + 0.5])
-                .unwrap();
-            s.feedback(&[m + (k as f64 * 0.11).cos()]).unwrap();
-            store.commit_step(id, &s).unwrap();
-        }
-        id
-    };
+    let big = support::unsnapshotted_session(&db, "big", STEPS);
     let server = lab.serve(&["--max-rate", "1000000"]);
     let a = server.addr;
     assert_eq!(

@@ -10,6 +10,42 @@ use serde_json::Value;
 use teleop_server::{ServeConfig, Server};
 use tungstenite::Message;
 
+/// A fresh controller of the paper's size (seed 1), saved as
+/// `dir/controller.safetensors`.
+pub fn paper_controller(dir: &std::path::Path) -> std::path::PathBuf {
+    let model = dir.join("controller.safetensors");
+    teleop_model::QuantileController::init(teleop_model::ControllerConfig::PAPER_7DOF, 1)
+        .unwrap()
+        .save(&model)
+        .unwrap();
+    model
+}
+
+/// A client session of one action of `user`, `steps` steps long and without a
+/// snapshot (so that its next step in a server makes one of the whole state),
+/// written straight into the store at `db`: its id.
+pub fn unsnapshotted_session(db: &std::path::Path, user: &str, steps: u64) -> i64 {
+    let client = teleop_server::ModelHandle::client(teleop_model::PredictorDims {
+        state: 0,
+        input: 0,
+        action: 1,
+    })
+    .unwrap();
+    let mut store = teleop_server::Store::open(db, teleop_server::Durability::Normal)
+        .unwrap()
+        .with_snapshot_every(u64::MAX);
+    let settings = teleop_session::SessionSettings::new().check().unwrap();
+    let (id, mut s) = store.open_session(user, &client, settings).unwrap();
+    for k in 0..steps {
+        let m = (k as f64 * 0.37).sin();
+        s.decide_with(&[], &[], &[m - 0.5], &[m], &[m + 0.5])
+            .unwrap();
+        s.feedback(&[m + (k as f64 * 0.11).cos()]).unwrap();
+        store.commit_step(id, &s).unwrap();
+    }
+    id
+}
+
 /// How long any one read may block.
 pub const TIMEOUT: Duration = Duration::from_secs(20);
 
@@ -92,6 +128,13 @@ pub fn http(
         body.len()
     )
     .unwrap();
+    let (status, _, body) = read_response(&mut s);
+    (status, body)
+}
+
+/// Reads a response to its end: its status (0 when there is none), its head
+/// and its body.
+pub fn read_response(s: &mut TcpStream) -> (u16, String, String) {
     let mut out = Vec::new();
     let _ = s.read_to_end(&mut out);
     let text = String::from_utf8_lossy(&out).into_owned();
@@ -100,8 +143,8 @@ pub fn http(
         .nth(1)
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
-    let body = text.split_once("\r\n\r\n").map_or("", |x| x.1).to_owned();
-    (status, body)
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    (status, head.to_owned(), body.to_owned())
 }
 
 /// A JSON request and its JSON reply (`Null` when the body is not JSON).
