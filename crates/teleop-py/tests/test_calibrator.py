@@ -3,6 +3,7 @@ for bit, every layout of a float array is read the same, every bad input is a
 CalibrationError (a ValueError) and changes nothing."""
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
@@ -36,11 +37,20 @@ def same(a, b):
     return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
 
 
-def test_methods_are_the_cli_names():
+def test_methods_are_the_cli_names(cteleop):
     # In the method table's order (crates/conformal/src/methods.rs), as `cteleop replay
-    # --help` lists them.
-    assert ct.methods() == ["acqr-paper", "qr-paper", "qr", "split-cqr", "acqr", "dtaci",
-                            "pid", "persistent-acqr", "persistent-pid", "persistent-dtaci"]
+    # --help` lists them: the published loops first, then every other, each once. A method
+    # added to the table shows up here (and in every test below) without this file changing.
+    names = ct.methods()
+    assert names[:2] == ["acqr-paper", "qr-paper"]
+    assert len(set(names)) == len(names)
+    for name in ["qr", "split-cqr", "acqr", "dtaci", "pid",
+                 "persistent-acqr", "persistent-pid", "persistent-dtaci"]:
+        assert name in names
+    help_text = subprocess.run([str(cteleop), "replay", "--help"], capture_output=True,
+                               text=True, check=True).stdout
+    for name in names:
+        assert name in help_text, name
 
 
 @pytest.mark.parametrize("method", ct.methods())
