@@ -25,7 +25,8 @@ use crate::ensemble::{EnsembleScratch, GaussianEnsemble};
 use crate::error::Result;
 use crate::load_options::LoadOptions;
 use crate::network::Mlp;
-use crate::predictor::{ClientPredictor, Predictor, PredictorDims, PredictorKind, QuantileOutput};
+use crate::output::QuantileOutput;
+use crate::predictor::{ClientPredictor, Predictor, PredictorDims, PredictorKind};
 
 /// The file extensions a controller is read from (`onnx` only in a build
 /// with the `onnx` feature).

@@ -323,7 +323,7 @@ impl crate::predictor::Predictor for ChainController {
         state: &[f64],
         input: &[f64],
         scratch: &mut ChainScratch,
-        out: &mut crate::predictor::QuantileOutput,
+        out: &mut crate::output::QuantileOutput,
     ) -> Result<()> {
         crate::predictor::check_f32_range("state", state)?;
         crate::predictor::check_f32_range("input", input)?;
@@ -355,7 +355,8 @@ impl crate::predictor::Predictor for ChainController {
 mod tests {
     use super::*;
     use crate::network::forward_chain_f64;
-    use crate::predictor::{Predictor, QuantileOutput};
+    use crate::output::QuantileOutput;
+    use crate::predictor::Predictor;
 
     fn layer(out: usize, inp: usize, seed: u32) -> Linear {
         let w = (0..out * inp)

@@ -12,7 +12,7 @@ use crate::io::{
     load_mlp_pytorch_bytes, save_mlp,
 };
 use crate::network::{ForwardScratch, Mlp, Model};
-use crate::predictor::QuantileOutput;
+use crate::output::QuantileOutput;
 
 /// The quantile controller `f(state, input) -> (q_lo, mean, q_hi)`, each `A` wide.
 ///

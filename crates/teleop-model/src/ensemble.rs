@@ -14,7 +14,7 @@ use crate::config::{ControllerConfig, ModelMetadata, NetworkKind, VarianceHead};
 use crate::error::{Error, Result};
 use crate::io::{infer_config, load_mlp, save_mlp};
 use crate::network::{ForwardScratch, Mlp};
-use crate::predictor::QuantileOutput;
+use crate::output::QuantileOutput;
 use crate::train::{EpochReport, Objective, Trainer, TrainingData, ValidTrainOptions, adam_config};
 
 /// Default number of members.

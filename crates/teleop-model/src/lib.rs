@@ -58,6 +58,7 @@ pub mod load_options;
 pub mod network;
 #[cfg(feature = "onnx")]
 pub mod onnx;
+pub mod output;
 pub mod predictor;
 pub mod standardize;
 pub mod train;
@@ -79,9 +80,9 @@ pub use load_options::LoadOptions;
 pub use network::{Activation, ForwardScratch, Linear, Mlp, Model};
 #[cfg(feature = "onnx")]
 pub use onnx::{OnnxController, OnnxEngine, OnnxScratch};
+pub use output::QuantileOutput;
 pub use predictor::{
-    ClientPredictor, MAX_CLIENT_WIDTH, Predictor, PredictorDims, PredictorKind, QuantileOutput,
-    check_f32_range,
+    ClientPredictor, MAX_CLIENT_WIDTH, Predictor, PredictorDims, PredictorKind, check_f32_range,
 };
 pub use standardize::InputStandardizer;
 pub use train::{

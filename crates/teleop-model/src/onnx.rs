@@ -31,7 +31,8 @@ use crate::chain::{ChainController, ChainScratch, OutputLayout};
 use crate::error::{Error, Result};
 use crate::load_options::LoadOptions;
 use crate::network::{Activation, Linear};
-use crate::predictor::{Predictor, PredictorDims, PredictorKind, QuantileOutput, check_f32_range};
+use crate::output::QuantileOutput;
+use crate::predictor::{Predictor, PredictorDims, PredictorKind, check_f32_range};
 
 /// How a graph's outputs give `(lower, mean, upper)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -513,7 +513,7 @@ mod tests {
         let mut covered = 0usize;
         let (mut total, mut misorder) = (0usize, 0usize);
         let mut scratch = crate::controller::ControllerScratch::default();
-        let mut p = crate::predictor::QuantileOutput::<f32>::new(2);
+        let mut p = crate::output::QuantileOutput::<f32>::new(2);
         for (x, y) in data.x().chunks_exact(3).zip(data.y().chunks_exact(2)) {
             trained
                 .model
