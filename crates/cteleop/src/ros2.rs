@@ -10,7 +10,7 @@ use teleop_experiments::replay_settings;
 use teleop_model::Predictor;
 use teleop_ros2::node::{NodeSettings, run as run_node};
 use teleop_ros2::{Bridge, BridgeParams, FeedbackSource, Topics, urdf_joints, urdf_limits};
-use teleop_server::{Durability, LocalSession, ModelHandle, Session, StoredSession};
+use teleop_store::{Durability, LocalSession, ModelHandle, Session, StoredSession};
 
 /// Drive a robot arm through ROS 2: Joy and JointState in, calibrated joint velocities out.
 #[derive(Debug, Args)]

@@ -9,9 +9,9 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
-use teleop_server::query::{IntentSource, QueryAnswer, StepOrigin};
-use teleop_server::{Durability, LocalSession, ModelHandle, StoredSession};
 use teleop_session::{OwnedDecision, SessionSettings};
+use teleop_store::query::{IntentSource, QueryAnswer, StepOrigin};
+use teleop_store::{Durability, LocalSession, ModelHandle, StoredSession};
 
 use crate::arrays::{out1, vector};
 use crate::calibrator::{Step, kind_name, method_spec};
@@ -170,7 +170,7 @@ impl Session {
             }
             (None, None) => Ok(Self {
                 inner: Mutex::new(LocalSession::Memory(
-                    teleop_server::Session::new(handle.predictor().clone(), settings)
+                    teleop_store::Session::new(handle.predictor().clone(), settings)
                         .map_err(raise)?,
                 )),
                 client,

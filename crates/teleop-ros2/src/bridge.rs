@@ -2,9 +2,9 @@
 //! tick, with every safety stop decided here (and tested here).
 
 use conformal::Step;
-use teleop_server::LocalSession;
 use teleop_session::OwnedDecision;
 use teleop_sim::wrap_angle;
+use teleop_store::LocalSession;
 
 use crate::config::{BridgeConfig, FeedbackSource};
 use crate::error::{Error, Result};
@@ -407,8 +407,8 @@ mod tests {
     use std::time::Duration;
 
     use teleop_model::{AnyPredictor, ControllerConfig, QuantileController};
-    use teleop_server::Session;
     use teleop_session::SessionSettings;
+    use teleop_store::Session;
 
     use super::*;
     use crate::config::BridgeParams;

@@ -47,7 +47,7 @@ pub enum Error {
     Session(#[from] teleop_session::Error),
     /// The session's store failed.
     #[error(transparent)]
-    Store(#[from] teleop_server::Error),
+    Store(#[from] teleop_store::Error),
     /// The DDS layer failed.
     #[error("ROS 2: {source}")]
     Dds {

@@ -24,7 +24,7 @@
 //! use std::sync::Arc;
 //! use teleop_model::{AnyPredictor, ControllerConfig, QuantileController};
 //! use teleop_ros2::{Bridge, BridgeParams, Reason, messages::{JointState, Joy}};
-//! use teleop_server::{LocalSession, Session};
+//! use teleop_store::{LocalSession, Session};
 //! use teleop_session::SessionSettings;
 //!
 //! let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 1)?;

@@ -5,9 +5,9 @@ use axum::response::{IntoResponse, Response};
 use teleop_session::Error as SessionError;
 
 use crate::error::Error;
-use crate::file_problem::FileProblem;
 use crate::labels::problem::LabelProblem;
 use crate::protocol::ErrorReply;
+use teleop_store::{Error as StoreError, FileProblem};
 
 /// An error as the client sees it.
 #[derive(Debug)]
@@ -68,37 +68,45 @@ fn file_code(p: FileProblem) -> (StatusCode, &'static str) {
     }
 }
 
+/// The status and code of a store error.
+fn store_code(e: &StoreError) -> (StatusCode, &'static str) {
+    use StatusCode as S;
+    match e {
+        StoreError::Session { source } => match source {
+            SessionError::DimensionMismatch { .. } => {
+                (S::UNPROCESSABLE_ENTITY, "dimension_mismatch")
+            }
+            SessionError::NonFinite { .. } => (S::UNPROCESSABLE_ENTITY, "non_finite"),
+            SessionError::NoPendingDecision => (S::CONFLICT, "no_pending_decision"),
+            SessionError::ModelDimensions { .. } => (S::CONFLICT, "model_changed"),
+            SessionError::SettingOutOfRange { .. } => {
+                (S::UNPROCESSABLE_ENTITY, "setting_out_of_range")
+            }
+            SessionError::Calibration { source } => calibration_code(source),
+            SessionError::Model { .. } => (S::UNPROCESSABLE_ENTITY, "model"),
+            SessionError::PointNeedsAdditiveScore => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
+            _ => (S::INTERNAL_SERVER_ERROR, "internal"),
+        },
+        StoreError::SessionNotFound { .. } => (S::NOT_FOUND, "not_found"),
+        StoreError::SettingsConflict { .. } => (S::CONFLICT, "settings_conflict"),
+        StoreError::ModelChanged { .. } => (S::CONFLICT, "model_changed"),
+        StoreError::InvalidUser { .. } => (S::BAD_REQUEST, "invalid_user"),
+        StoreError::Calibration { source } => calibration_code(source),
+        StoreError::File { problem, .. } => file_code(*problem),
+        StoreError::InvalidRequest { .. } => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
+        _ => (S::INTERNAL_SERVER_ERROR, "internal"),
+    }
+}
+
 impl From<Error> for ApiError {
     fn from(e: Error) -> Self {
         use StatusCode as S;
         let (status, code) = match &e {
-            Error::Session { source } => match source {
-                SessionError::DimensionMismatch { .. } => {
-                    (S::UNPROCESSABLE_ENTITY, "dimension_mismatch")
-                }
-                SessionError::NonFinite { .. } => (S::UNPROCESSABLE_ENTITY, "non_finite"),
-                SessionError::NoPendingDecision => (S::CONFLICT, "no_pending_decision"),
-                SessionError::ModelDimensions { .. } => (S::CONFLICT, "model_changed"),
-                SessionError::SettingOutOfRange { .. } => {
-                    (S::UNPROCESSABLE_ENTITY, "setting_out_of_range")
-                }
-                SessionError::Calibration { source } => calibration_code(source),
-                SessionError::Model { .. } => (S::UNPROCESSABLE_ENTITY, "model"),
-                SessionError::PointNeedsAdditiveScore => {
-                    (S::UNPROCESSABLE_ENTITY, "invalid_request")
-                }
-                _ => (S::INTERNAL_SERVER_ERROR, "internal"),
-            },
+            Error::Store(source) => store_code(source),
+            Error::InvalidRequest { .. } => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
             Error::StaleFeedback { .. } => (S::CONFLICT, "stale_feedback"),
-            Error::SessionNotFound { .. } => (S::NOT_FOUND, "not_found"),
-            Error::SettingsConflict { .. } => (S::CONFLICT, "settings_conflict"),
-            Error::ModelChanged { .. } => (S::CONFLICT, "model_changed"),
-            Error::InvalidUser { .. } => (S::BAD_REQUEST, "invalid_user"),
-            Error::Calibration { source } => calibration_code(source),
-            Error::File { problem, .. } => file_code(*problem),
             Error::InvalidData { .. } => (S::UNPROCESSABLE_ENTITY, "data_malformed"),
             Error::InvalidConfig { .. } => (S::BAD_REQUEST, "bad_request"),
-            Error::InvalidRequest { .. } => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
             Error::TooManySessions { .. } => (S::SERVICE_UNAVAILABLE, "too_many_sessions"),
             Error::InvalidLabels { problem } => match problem {
                 LabelProblem::TooLarge { .. } => (S::PAYLOAD_TOO_LARGE, "body_too_large"),
@@ -119,6 +127,12 @@ impl From<Error> for ApiError {
             eprintln!("error: {e}");
         }
         ApiError::new(status, code, message)
+    }
+}
+
+impl From<StoreError> for ApiError {
+    fn from(e: StoreError) -> Self {
+        Error::Store(e).into()
     }
 }
 

@@ -13,14 +13,14 @@ use tokio::sync::Semaphore;
 use crate::api_error::{ApiError, lock};
 use crate::config::ServeConfig;
 use crate::error::{Error, Result};
-use crate::files::Folders;
 use crate::protocol::{
     ClientMessage, DecideRequest, DecisionReply, FeedbackRequest, OpenRequest, PredictorSource,
     SessionReply, StepReply,
 };
-use crate::query::StepOrigin;
 use crate::sessions::{Live, LiveSessions};
-use crate::store::{Durability, ModelHandle, Readers, Store};
+use teleop_store::Folders;
+use teleop_store::query::StepOrigin;
+use teleop_store::{Durability, ModelHandle, Readers, Store};
 
 /// The server's state shared by every request.
 pub(crate) struct App {
@@ -128,7 +128,11 @@ impl App {
     }
 
     pub(crate) fn open_model(&self, given: &str) -> Result<ModelHandle> {
-        ModelHandle::open(&self.models, given, self.config.max_model_bytes)
+        Ok(ModelHandle::open(
+            &self.models,
+            given,
+            self.config.max_model_bytes,
+        )?)
     }
 
     /// The predictor an open request names: a controller file, or the
@@ -155,11 +159,11 @@ impl App {
                         reason: "\"predictor\": \"client\" needs action_dim (the width of lower, mean and upper)",
                     });
                 };
-                ModelHandle::client(PredictorDims {
+                Ok(ModelHandle::client(PredictorDims {
                     state: req.state_dim.unwrap_or(0),
                     input: req.input_dim.unwrap_or(0),
                     action,
-                })
+                })?)
             }
         }
     }
@@ -198,7 +202,7 @@ impl App {
     }
 
     pub(crate) fn open(&self, req: &OpenRequest) -> std::result::Result<SessionReply, ApiError> {
-        crate::store::check_user(&req.user)?;
+        teleop_store::check_user(&req.user)?;
         let model = self.requested_predictor(req)?;
         // Lock order everywhere: sessions map, then a session, then the store.
         let mut sessions = lock(&self.sessions)?;
@@ -216,12 +220,12 @@ impl App {
             // Already live: the in-memory session is the authority.
             let mut l = lock(&live)?;
             if l.model.hash() != model.hash() {
-                return Err(Error::ModelChanged {
+                return Err(teleop_store::Error::ModelChanged {
                     path: PathBuf::from(&req.model),
                 }
                 .into());
             }
-            crate::store::check_compatible(&req.user, &info.settings, &settings)?;
+            teleop_store::check_compatible(&req.user, &info.settings, &settings)?;
             // Check the new beta before storing anything.
             l.session.set_beta(settings.beta()).map_err(Error::from)?;
             lock(&self.store)?.update_settings(info.id, &settings)?;
@@ -342,7 +346,7 @@ impl App {
 
     /// A read-only store on its own connection, for long reads.
     pub(crate) fn reader(&self) -> Result<Store> {
-        self.readers.open()
+        Ok(self.readers.open()?)
     }
 }
 

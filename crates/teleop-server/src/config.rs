@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::error::{Error, Result};
-use crate::store::{DEFAULT_SNAPSHOT_EVERY, Durability};
-use crate::wal::{DEFAULT_MAX_WAL_BYTES, MIN_MAX_WAL_BYTES};
+use teleop_store::{DEFAULT_MAX_WAL_BYTES, MIN_MAX_WAL_BYTES};
+use teleop_store::{DEFAULT_SNAPSHOT_EVERY, Durability};
 
 /// Environment variable read for the access token when no token is given.
 pub const TOKEN_ENV: &str = "CTELEOP_TOKEN";
@@ -25,7 +25,7 @@ pub struct ServeConfig {
     /// Address to bind (default `127.0.0.1:8787`; port 0 picks a free one).
     pub addr: SocketAddr,
     /// SQLite database file (default `cteleop.db`). One server at a time may
-    /// hold it ([`Error::DatabaseInUse`]).
+    /// hold it ([`teleop_store::Error::DatabaseInUse`]).
     pub db: PathBuf,
     /// Allow a non-loopback address (default false; needs a token too).
     pub allow_remote: bool,

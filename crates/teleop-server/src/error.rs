@@ -6,40 +6,14 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    /// The calibration core rejected a parameter or a value.
-    #[error("calibration: {source}")]
-    Calibration {
-        /// The underlying error.
-        #[from]
-        source: conformal::Error,
-    },
-    /// The controller could not be loaded or run.
-    #[error("controller: {source}")]
-    Model {
-        /// The underlying error.
-        #[from]
-        source: teleop_model::Error,
-    },
-    /// A transitions table could not be built or written.
-    #[error("transitions: {source}")]
-    Data {
-        /// The underlying error.
-        #[from]
-        source: teleop_data::Error,
-    },
-    /// The SQLite database failed.
-    #[error("database: {source}")]
-    Database {
-        /// The underlying error.
-        #[from]
-        source: rusqlite::Error,
-    },
-    /// A saved calibrator state could not be encoded or decoded.
-    #[error("calibrator snapshot: {source}")]
-    Snapshot {
-        /// The underlying error.
-        #[from]
-        source: serde_json::Error,
+    /// The store refused or failed (see [`teleop_store::Error`]).
+    #[error(transparent)]
+    Store(#[from] teleop_store::Error),
+    /// A request asks for something its session cannot do.
+    #[error("invalid request: {reason}")]
+    InvalidRequest {
+        /// What is wrong with it.
+        reason: &'static str,
     },
     /// A file or socket operation failed.
     #[error("{}: {source}", path.display())]
@@ -56,55 +30,6 @@ pub enum Error {
         expected: u64,
         /// The step the feedback named.
         got: u64,
-    },
-    /// No session has this id.
-    #[error("no session {id}")]
-    SessionNotFound {
-        /// The id asked for.
-        id: i64,
-    },
-    /// The session exists with different calibration settings.
-    #[error(
-        "user {user:?} already has a session for this controller with a different {field}; use the stored settings or another controller path"
-    )]
-    SettingsConflict {
-        /// The user.
-        user: String,
-        /// The setting that differs.
-        field: &'static str,
-    },
-    /// The controller file changed since the session was created.
-    #[error(
-        "{}: the controller changed since this user's session was created (its calibration belongs to the old weights)",
-        path.display()
-    )]
-    ModelChanged {
-        /// The controller path.
-        path: PathBuf,
-    },
-    /// The step log does not replay to the values it recorded.
-    #[error("session {id}: the step log is inconsistent at step {step}: {reason}")]
-    CorruptLog {
-        /// Session id.
-        id: i64,
-        /// Step index.
-        step: u64,
-        /// What disagrees.
-        reason: &'static str,
-    },
-    /// A user name that does not print as itself ([`crate::names`]).
-    #[error("invalid user name: {problem}")]
-    InvalidUser {
-        /// What is wrong with it.
-        problem: crate::names::NameProblem,
-    },
-    /// A request asks for something its session cannot do (a prediction
-    /// sent to a session whose controller predicts, or none to one whose
-    /// client predicts).
-    #[error("invalid request: {reason}")]
-    InvalidRequest {
-        /// What is wrong.
-        reason: &'static str,
     },
     /// A server setting is invalid.
     #[error("invalid server setting: {reason}")]
@@ -125,49 +50,6 @@ pub enum Error {
     TokenRequired {
         /// The address.
         addr: std::net::SocketAddr,
-    },
-    /// The database was written by another version of the schema (a newer
-    /// one, or one too old to migrate); it was left unchanged.
-    #[error("{}: database schema version {found}, this server reads versions 2 to {expected} and writes {expected}; the file was left unchanged: use a new --db file", path.display())]
-    SchemaVersion {
-        /// The database file.
-        path: PathBuf,
-        /// The version found.
-        found: i64,
-        /// The version this server writes.
-        expected: i64,
-    },
-    /// The file is another program's SQLite database (tables that are not
-    /// this store's); it was left unchanged.
-    #[error("{}: not a cteleop database ({reason}); the file was left unchanged: use a new --db file", path.display())]
-    ForeignDatabase {
-        /// The database file.
-        path: PathBuf,
-        /// What differs from this store's tables.
-        reason: String,
-    },
-    /// A session could not be stepped or configured.
-    #[error("{source}")]
-    Session {
-        /// The session's error.
-        #[from]
-        source: teleop_session::Error,
-    },
-    /// Another server (or store) holds the database.
-    #[error("{}: the database is in use by another writer (a cteleop serve or a Python ct.Session; one writer per database file)", path.display())]
-    DatabaseInUse {
-        /// The database file.
-        path: PathBuf,
-    },
-    /// A file a client named was refused.
-    #[error("{kind} file {given:?}: {problem}")]
-    File {
-        /// What the file is (`model`, `data`).
-        kind: &'static str,
-        /// The path as the client gave it.
-        given: String,
-        /// What is wrong.
-        problem: crate::file_problem::FileProblem,
     },
     /// A data file a client named is not a transitions CSV (the reason says
     /// where, never what the file holds).
@@ -212,3 +94,23 @@ pub enum Error {
 
 /// Result with this crate's [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// The errors the store wraps arrive here through it (so that `?` works on
+/// a session, a model or a calibrator call in a handler).
+macro_rules! through_the_store {
+    ($($source:ty),+) => {$(
+        impl From<$source> for Error {
+            fn from(e: $source) -> Self {
+                Error::Store(e.into())
+            }
+        }
+    )+};
+}
+
+through_the_store!(
+    conformal::Error,
+    teleop_model::Error,
+    teleop_data::Error,
+    teleop_session::Error,
+    serde_json::Error
+);

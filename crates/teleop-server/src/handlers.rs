@@ -11,13 +11,13 @@ use axum::response::{IntoResponse, Response};
 use crate::api_error::json_response;
 use crate::api_error::{ApiError, lock};
 use crate::app::{App, parse, reply_of, to_json};
-use crate::error::{Error, Result};
+use crate::error::Error;
 use crate::protocol::{
     DecideRequest, DecisionReply, ErrorReply, FeedbackRequest, OpenRequest, SessionReply, StepReply,
 };
-use crate::query::QueriesReply;
 use crate::sessions::Live;
-use crate::store::Store;
+use teleop_store::Store;
+use teleop_store::query::QueriesReply;
 
 pub(crate) type ApiResult = std::result::Result<Response, ApiError>;
 
@@ -26,12 +26,12 @@ pub(crate) fn ok_json(body: String) -> ApiResult {
 }
 
 /// Runs a long read on a blocking thread with its own database connection.
-pub(crate) async fn read_db<T: Send + 'static>(
+pub(crate) async fn read_db<T: Send + 'static, E: Into<Error>>(
     app: &Arc<App>,
-    f: impl FnOnce(Store) -> Result<T> + Send + 'static,
+    f: impl FnOnce(Store) -> std::result::Result<T, E> + Send + 'static,
 ) -> std::result::Result<T, ApiError> {
     let app = app.clone();
-    tokio::task::spawn_blocking(move || app.reader().and_then(f))
+    tokio::task::spawn_blocking(move || app.reader().and_then(|s| f(s).map_err(Into::into)))
         .await
         .map_err(|_| ApiError::from(Error::Poisoned))?
         .map_err(ApiError::from)
@@ -166,7 +166,7 @@ pub(crate) async fn transitions(
             path: PathBuf::from(format!("session {id} transitions")),
             source,
         })?;
-        Ok(csv)
+        Ok::<_, Error>(csv)
     })
     .await?;
     Ok((

@@ -1,8 +1,8 @@
-//! The live system: every user's calibrated sessions kept in SQLite and
-//! served over HTTP and WebSocket, with a web UI.
+//! The live system: every user's calibrated sessions, kept in the store
+//! (`teleop-store`), served over HTTP and WebSocket, with a web UI.
 //!
 //! A session itself ([`teleop_session::Session`]: decide, then feedback) lives
-//! in `teleop-session`; this crate persists and serves it.
+//! in `teleop-session` and is persisted by `teleop-store`; this crate serves it.
 //!
 //! - [`Store`]: every user's sessions in SQLite (WAL): a step log committed
 //!   before each feedback is acknowledged, plus periodic snapshots, so a
@@ -41,45 +41,33 @@
 mod api_error;
 mod app;
 mod config;
-mod db_lock;
 mod error;
-mod file_problem;
-mod files;
 mod guard;
 mod handlers;
 mod labels;
 mod listener;
-mod model;
-pub mod names;
 pub mod openapi;
 pub mod protocol;
-pub mod query;
 #[cfg(test)]
 mod roundtrip;
-mod schema;
 mod server;
 mod sessions;
-mod snapshot;
-mod store;
-mod stored;
 mod stream;
 #[cfg(test)]
 mod transactional;
 mod ui;
-mod wal;
 
 pub use config::{DEFAULT_LABELS_QUOTA, MIN_TOKEN_LEN, ServeConfig, TOKEN_ENV, ValidServeConfig};
 pub use error::{Error, Result};
-pub use file_problem::FileProblem;
 pub use labels::LabelProblem;
 pub use server::{Server, serve, serve_blocking};
-pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
-pub use store::{
-    CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
-    ModelHandle, Session, SessionInfo, Store, check_compatible, check_user,
+// The store's types, under the names every server user has known them by.
+pub use teleop_store::{
+    CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_MAX_WAL_BYTES, DEFAULT_SNAPSHOT_EVERY, Durability,
+    FileProblem, LocalSession, MAX_USER_LEN, MIN_MAX_WAL_BYTES, ModelHandle,
+    SNAPSHOT_BYTES_PER_STEP, Session, SessionInfo, Snapshot, Store, StoredSession,
+    check_compatible, check_user, names, query,
 };
-pub use stored::{LocalSession, StoredSession};
-pub use wal::{DEFAULT_MAX_WAL_BYTES, MIN_MAX_WAL_BYTES};
 
 #[cfg(test)]
 mod tests {

@@ -7,7 +7,7 @@ use conformal::Step;
 use serde::{Deserialize, Serialize};
 use teleop_session::{Decision, SessionSettings};
 
-use crate::query::{IntentSource, QueryAnswer};
+use teleop_store::query::{IntentSource, QueryAnswer};
 
 /// `POST /v1/sessions`: create or open the session of `user` with the
 /// controller at `model`, or (`"predictor": "client"`) with the client's own

@@ -12,7 +12,7 @@ use proptest::prelude::*;
 use crate::app::App;
 use crate::config::ServeConfig;
 use crate::protocol::{DecideRequest, FeedbackRequest, OpenRequest, PredictorSource};
-use crate::store::{Durability, Store};
+use teleop_store::{Durability, Store};
 
 /// Action width of the sessions.
 const DIM: usize = 2;

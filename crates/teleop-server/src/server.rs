@@ -18,7 +18,7 @@ use crate::config::ValidServeConfig;
 use crate::error::{Error, Result};
 use crate::guard::{Guard, guard};
 use crate::listener::{ConnLimits, serve_connections};
-use crate::store::{Checkpointer, Store};
+use teleop_store::{Checkpointer, Store};
 
 use crate::handlers::{
     decide, feedback, health, list_sessions, open_session, queries, session_info, session_state,

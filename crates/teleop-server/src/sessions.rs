@@ -8,9 +8,9 @@ use std::sync::{Arc, Mutex};
 
 use crate::api_error::{ApiError, lock};
 use crate::error::Error;
-use crate::query::StepOrigin;
-use crate::snapshot::Snapshot;
-use crate::store::{ModelHandle, Session, Store};
+use teleop_store::Snapshot;
+use teleop_store::query::StepOrigin;
+use teleop_store::{ModelHandle, Session, Store};
 
 /// One live session.
 pub(crate) struct Live {
@@ -61,12 +61,12 @@ impl Live {
     }
 
     /// Not acknowledged: back to the last committed state.
-    fn undo(&mut self, store: &mut Store, e: Error) -> ApiError {
+    fn undo(&mut self, store: &mut Store, e: impl Into<Error>) -> ApiError {
         match store.resume(self.id, &self.model) {
             Ok(s) => self.session = s,
             Err(_) => self.broken = true,
         }
-        ApiError::from(e)
+        ApiError::from(e.into())
     }
 }
 

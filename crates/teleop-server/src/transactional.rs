@@ -14,7 +14,7 @@ use teleop_session::{Session, SessionSettings};
 use crate::app::App;
 use crate::config::ServeConfig;
 use crate::protocol::{DecideRequest, FeedbackRequest, OpenRequest};
-use crate::store::{Durability, Store};
+use teleop_store::{Durability, Store};
 
 /// One message of a client.
 #[derive(Debug, Clone)]
@@ -81,14 +81,14 @@ fn bad_feedback(how: usize, pending: Option<u64>) -> FeedbackRequest {
         6 => a.truncate(3),
         // An answer out of range, or one that contradicts its source.
         7 => {
-            query = Some(crate::query::QueryAnswer {
+            query = Some(teleop_store::query::QueryAnswer {
                 answer: "goal:blue".into(),
                 seconds: f64::NAN,
             });
         }
         8 => {
-            source = Some(crate::query::IntentSource::Decided);
-            query = Some(crate::query::QueryAnswer {
+            source = Some(teleop_store::query::IntentSource::Decided);
+            query = Some(teleop_store::query::QueryAnswer {
                 answer: "goal:blue".into(),
                 seconds: 1.0,
             });

@@ -35,9 +35,9 @@ use teleop_sim::{Gen3, HOME, cup, goal::Goal, joints_from_slice};
 use crate::api_error::ApiError;
 use crate::config::ServeConfig;
 use crate::error::{Error, Result};
-use crate::file_problem::FileProblem;
-use crate::files::Folders;
-use crate::store::ModelHandle;
+use teleop_store::FileProblem;
+use teleop_store::Folders;
+use teleop_store::ModelHandle;
 
 const INDEX_HTML: &str = include_str!("../ui/index.html");
 
@@ -183,7 +183,7 @@ fn grid_rows(map: GridMap) -> Vec<String> {
 
 fn catalog_json(s: &UiState) -> Value {
     let mut models = Vec::new();
-    let files = crate::store::CONTROLLER_EXTENSIONS
+    let files = teleop_store::CONTROLLER_EXTENSIONS
         .iter()
         .flat_map(|ext| s.models.list(ext, 3));
     for (path, shown) in files {
@@ -422,7 +422,8 @@ fn trajectory_json(s: &UiState, given: &str) -> Result<String> {
     if !teleop_import::file_extensions().any(|e| e == ext) {
         return Err(s
             .data
-            .refuse(given, FileProblem::WrongExtension { expected: "csv" }));
+            .refuse(given, FileProblem::WrongExtension { expected: "csv" })
+            .into());
     }
     let reader = s.data.open(&real, given, s.max_data_bytes)?;
     let t = if ext == "csv" {

@@ -185,8 +185,8 @@ fn a_second_server_through_a_symlink_or_a_hard_link_is_refused() {
             .unwrap_or_else(|| panic!("a second server on {} started", other.display()));
         assert!(err.contains("in use by another writer"), "{err}");
         assert!(matches!(
-            teleop_server::Store::open(other, teleop_server::Durability::Normal),
-            Err(teleop_server::Error::DatabaseInUse { .. })
+            teleop_store::Store::open(other, teleop_store::Durability::Normal),
+            Err(teleop_store::Error::DatabaseInUse { .. })
         ));
     }
     assert_eq!(

@@ -19,7 +19,7 @@
 //!   folder over `--labels-quota` is refused (`labels_quota`, 507) before anything is
 //!   written.
 //! - **Names that print as themselves.** `person` is 1 to 64 of `A-Z a-z 0-9 - _`; it,
-//!   every label's `group` and `traj` and the `source` pass [`crate::names::check_name`]
+//!   every label's `group` and `traj` and the `source` pass [`teleop_store::names::check_name`]
 //!   (no formula start, no invisible, bidirectional or non-ASCII space character).
 //! - **A refused save changes nothing** (no file, no summary row), and its error names no
 //!   server path: a failure on the server's side is `internal`, with the details in the

@@ -1,7 +1,7 @@
 //! Why a label save was refused: what the client sent, never what the
 //! server holds.
 
-use crate::names::NameProblem;
+use teleop_store::names::NameProblem;
 
 /// Most characters of a save's `person`.
 pub(crate) const MAX_PERSON_LEN: usize = 64;
@@ -31,7 +31,7 @@ pub enum LabelProblem {
     /// `person` is outside its character set.
     #[error("person must be 1 to {MAX_PERSON_LEN} characters from A-Z a-z 0-9 - _")]
     Person,
-    /// A name does not print as itself ([`crate::names`]).
+    /// A name does not print as itself ([`teleop_store::names`]).
     #[error("{}{field}: {problem}", at(*.index))]
     Name {
         /// `person`, `source`, `group` or `traj`.

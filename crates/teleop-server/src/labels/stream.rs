@@ -12,7 +12,7 @@ use teleop_data::{COST_COLUMNS, Dims, TransitionsWriter};
 use super::problem::{LabelProblem, MAX_PERSON_LEN};
 use super::{ID_COLUMNS, MAX_ID_LEN, MAX_SOURCE_LEN, refused};
 use crate::error::{Error, Result};
-use crate::names::check_name;
+use teleop_store::names::check_name;
 
 /// One labelled query of the label page. `group` and `traj` borrow from the body when they
 /// hold no escapes.
@@ -291,7 +291,7 @@ impl<W: Write> Labels for Files<'_, W> {
                     refused(LabelProblem::NonFinite { index, what })
                 }
                 teleop_data::Error::Write { source, .. } => io_error(source),
-                other => Error::Data { source: other },
+                other => Error::from(other),
             })?;
         self.cell.clear();
         // Display: the shortest form that reads back as the same number.

@@ -1,7 +1,7 @@
 //! The label saves' unit tests: through [`LabelsFolder::save`], on a temporary folder.
 
 use super::*;
-use crate::names::NameProblem;
+use teleop_store::names::NameProblem;
 
 fn label(t: u64, group: &str) -> Value {
     json!({"group": group, "traj": "1", "t": t, "state": vec![0.1; 7],

@@ -4,8 +4,9 @@
 
 use conformal::MethodKind as Method;
 use teleop_model::{ControllerConfig, QuantileController};
-use teleop_server::{Durability, Error, ModelHandle, Store};
+use teleop_server::{Durability, ModelHandle, Store};
 use teleop_session::SessionSettings;
+use teleop_store::Error;
 
 use crate::support::sample;
 use crate::{bits, model};

@@ -14,21 +14,23 @@ use crate::file_problem::FileProblem;
 
 /// Folders files of one kind may be opened from.
 #[derive(Debug, Clone)]
-pub(crate) struct Folders {
+pub struct Folders {
     /// What the files are, for errors (`model`, `data`).
     kind: &'static str,
     roots: Vec<PathBuf>,
 }
 
 impl Folders {
-    pub(crate) fn new(kind: &'static str, roots: &[PathBuf]) -> Self {
+    /// The folders `roots`, of files of this `kind` (`model`, `data`).
+    pub fn new(kind: &'static str, roots: &[PathBuf]) -> Self {
         Self {
             kind,
             roots: roots.to_vec(),
         }
     }
 
-    pub(crate) fn refuse(&self, given: &str, problem: FileProblem) -> Error {
+    /// The error refusing the file the client named `given`.
+    pub fn refuse(&self, given: &str, problem: FileProblem) -> Error {
         Error::File {
             kind: self.kind,
             given: given.to_owned(),
@@ -47,7 +49,7 @@ impl Folders {
 
     /// The file `given` names, resolved, if it lies inside one of the folders:
     /// an absolute path as it is, a relative one under each folder in turn.
-    pub(crate) fn resolve(&self, given: &str) -> Result<PathBuf> {
+    pub fn resolve(&self, given: &str) -> Result<PathBuf> {
         let roots = self.canonical_roots();
         let path = Path::new(given);
         let candidates: Vec<PathBuf> = if path.is_absolute() {
@@ -80,7 +82,7 @@ impl Folders {
     /// swapped in after resolving does not hang the server) and checked on
     /// the open descriptor; the reader stops at `limit + 1` bytes whatever
     /// happens to the file meanwhile.
-    pub(crate) fn open(&self, real: &Path, given: &str, limit: u64) -> Result<std::io::Take<File>> {
+    pub fn open(&self, real: &Path, given: &str, limit: u64) -> Result<std::io::Take<File>> {
         let mut options = OpenOptions::new();
         options.read(true);
         #[cfg(unix)]
@@ -104,7 +106,7 @@ impl Folders {
     }
 
     /// [`Folders::resolve`], [`Folders::open`] and the whole file, read once.
-    pub(crate) fn read(&self, given: &str, limit: u64) -> Result<(PathBuf, Vec<u8>)> {
+    pub fn read(&self, given: &str, limit: u64) -> Result<(PathBuf, Vec<u8>)> {
         let real = self.resolve(given)?;
         let mut reader = self.open(&real, given, limit)?;
         let mut bytes = Vec::new();
@@ -120,7 +122,7 @@ impl Folders {
     /// Files under the folders (at most `depth` levels down) whose name ends
     /// in `.ext`, resolved inside the folders, sorted; with the path relative
     /// to their folder for display.
-    pub(crate) fn list(&self, ext: &str, depth: usize) -> Vec<(PathBuf, String)> {
+    pub fn list(&self, ext: &str, depth: usize) -> Vec<(PathBuf, String)> {
         let roots = self.canonical_roots();
         let mut out = Vec::new();
         for root in &self.roots {

@@ -185,7 +185,7 @@ struct Row {
 
 /// Opens read-only views of a writer's database ([`Store::readers`]).
 #[derive(Debug, Clone)]
-pub(crate) struct Readers {
+pub struct Readers {
     path: PathBuf,
     lock: Option<Arc<DbLock>>,
 }
@@ -193,7 +193,7 @@ pub(crate) struct Readers {
 impl Readers {
     /// A read-only store on its own connection ([`Store::open_reader`]) that
     /// keeps the writer's lock alive while it lives.
-    pub(crate) fn open(&self) -> Result<Store> {
+    pub fn open(&self) -> Result<Store> {
         let mut store = Store::open_reader(&self.path)?;
         store.lock = self.lock.clone();
         Ok(store)
@@ -220,7 +220,8 @@ impl Store {
         let found = crate::schema::inspect(&conn, path)?;
         let mode: String = conn.query_row("PRAGMA journal_mode = WAL", [], |r| r.get(0))?;
         if !mode.eq_ignore_ascii_case("wal") {
-            return Err(Error::InvalidConfig {
+            return Err(Error::Unsupported {
+                path: path.to_path_buf(),
                 reason: "the database does not support WAL mode",
             });
         }
@@ -268,7 +269,7 @@ impl Store {
     /// Opens readers of this store's file later, from any thread, keeping
     /// the writer's lock alive as long as one of them lives
     /// (`crate::db_lock`).
-    pub(crate) fn readers(&self) -> Readers {
+    pub fn readers(&self) -> Readers {
         Readers {
             path: self.path.clone(),
             lock: self.lock.clone(),

@@ -43,7 +43,7 @@ impl ModelHandle {
     /// Opens the controller `given` names inside `folders` (a regular file of
     /// at most `limit` bytes, read once: the hash and the weights come from
     /// the same bytes). Errors name `given`, not where it resolved to.
-    pub(crate) fn open(folders: &Folders, given: &str, limit: u64) -> Result<Self> {
+    pub fn open(folders: &Folders, given: &str, limit: u64) -> Result<Self> {
         let (path, bytes) = folders.read(given, limit)?;
         if !CONTROLLER_EXTENSIONS
             .iter()
@@ -108,7 +108,7 @@ impl ModelHandle {
 
     /// The predictor a stored session names: `client:SxLxA`, or a controller
     /// file opened through `folders`.
-    pub(crate) fn reopen(folders: &Folders, stored: &str, limit: u64) -> Result<Self> {
+    pub fn reopen(folders: &Folders, stored: &str, limit: u64) -> Result<Self> {
         let dims = stored.strip_prefix(CLIENT_PREFIX).and_then(|d| {
             let v: Vec<usize> = d
                 .split('x')

@@ -1,0 +1,159 @@
+//! Errors of the store.
+
+use std::path::PathBuf;
+
+/// What can go wrong keeping, resuming or exporting a session. A refused
+/// call leaves the store as it was.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// The calibration core rejected a parameter or a value.
+    #[error("calibration: {source}")]
+    Calibration {
+        /// The underlying error.
+        #[from]
+        source: conformal::Error,
+    },
+    /// The controller could not be loaded or run.
+    #[error("controller: {source}")]
+    Model {
+        /// The underlying error.
+        #[from]
+        source: teleop_model::Error,
+    },
+    /// A transitions table could not be built or written.
+    #[error("transitions: {source}")]
+    Data {
+        /// The underlying error.
+        #[from]
+        source: teleop_data::Error,
+    },
+    /// The SQLite database failed.
+    #[error("database: {source}")]
+    Database {
+        /// The underlying error.
+        #[from]
+        source: rusqlite::Error,
+    },
+    /// A saved calibrator state could not be encoded or decoded.
+    #[error("calibrator snapshot: {source}")]
+    Snapshot {
+        /// The underlying error.
+        #[from]
+        source: serde_json::Error,
+    },
+    /// A file or socket operation failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or address concerned.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// No session has this id.
+    #[error("no session {id}")]
+    SessionNotFound {
+        /// The id asked for.
+        id: i64,
+    },
+    /// The session exists with different calibration settings.
+    #[error(
+        "user {user:?} already has a session for this controller with a different {field}; use the stored settings or another controller path"
+    )]
+    SettingsConflict {
+        /// The user.
+        user: String,
+        /// The setting that differs.
+        field: &'static str,
+    },
+    /// The controller file changed since the session was created.
+    #[error(
+        "{}: the controller changed since this user's session was created (its calibration belongs to the old weights)",
+        path.display()
+    )]
+    ModelChanged {
+        /// The controller path.
+        path: PathBuf,
+    },
+    /// The step log does not replay to the values it recorded.
+    #[error("session {id}: the step log is inconsistent at step {step}: {reason}")]
+    CorruptLog {
+        /// Session id.
+        id: i64,
+        /// Step index.
+        step: u64,
+        /// What disagrees.
+        reason: &'static str,
+    },
+    /// A user name that does not print as itself ([`crate::names`]).
+    #[error("invalid user name: {problem}")]
+    InvalidUser {
+        /// What is wrong with it.
+        problem: crate::names::NameProblem,
+    },
+    /// A request asks for something its session cannot do (a prediction
+    /// sent to a session whose controller predicts, or none to one whose
+    /// client predicts).
+    #[error("invalid request: {reason}")]
+    InvalidRequest {
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// The database was written by another version of the schema (a newer
+    /// one, or one too old to migrate); it was left unchanged.
+    #[error("{}: database schema version {found}, this server reads versions 2 to {expected} and writes {expected}; the file was left unchanged: use a new --db file", path.display())]
+    SchemaVersion {
+        /// The database file.
+        path: PathBuf,
+        /// The version found.
+        found: i64,
+        /// The version this server writes.
+        expected: i64,
+    },
+    /// The file is another program's SQLite database (tables that are not
+    /// this store's); it was left unchanged.
+    #[error("{}: not a cteleop database ({reason}); the file was left unchanged: use a new --db file", path.display())]
+    ForeignDatabase {
+        /// The database file.
+        path: PathBuf,
+        /// What differs from this store's tables.
+        reason: String,
+    },
+    /// A session could not be stepped or configured.
+    #[error("{source}")]
+    Session {
+        /// The session's error.
+        #[from]
+        source: teleop_session::Error,
+    },
+    /// Another server (or store) holds the database.
+    #[error("{}: the database is in use by another writer (a cteleop serve or a Python ct.Session; one writer per database file)", path.display())]
+    DatabaseInUse {
+        /// The database file.
+        path: PathBuf,
+    },
+    /// A file a client named was refused.
+    #[error("{kind} file {given:?}: {problem}")]
+    File {
+        /// What the file is (`model`, `data`).
+        kind: &'static str,
+        /// The path as the client gave it.
+        given: String,
+        /// What is wrong.
+        problem: crate::file_problem::FileProblem,
+    },
+    /// A lock was poisoned by a panicking thread (a bug).
+    #[error("internal state lock poisoned")]
+    Poisoned,
+    /// The database cannot hold sessions (e.g. it refuses WAL mode).
+    #[error("{}: {reason}", path.display())]
+    Unsupported {
+        /// The database file.
+        path: PathBuf,
+        /// What it refused.
+        reason: &'static str,
+    },
+}
+
+/// Result alias for the store.
+pub type Result<T> = std::result::Result<T, Error>;
