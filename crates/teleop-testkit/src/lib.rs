@@ -1,6 +1,6 @@
 //! What the tests share, as dev-dependency of every crate that tests against an outside
 //! resource: one rule for a resource a test needs (the authors' data, a browser, a Python
-//! with numpy, root for a network namespace).
+//! with numpy, root for a network namespace, a PostgreSQL server: [`Postgres`]).
 //!
 //! [`need`]: found, the test runs; missing, it fails when the `CI` environment variable
 //! is set and non-empty (CI always provides its resources: a test must not pass because
@@ -14,6 +14,10 @@
 //! ```
 
 use std::path::{Path, PathBuf};
+
+mod postgres;
+
+pub use postgres::{PG_BIN_ENV, Postgres};
 
 /// The environment variable that points at a copy of the authors' data folder (the
 /// same one `cteleop reproduce` and the libraries read).
@@ -66,6 +70,11 @@ pub fn paper_data(what: &str) -> Option<PathBuf> {
         ))
     };
     need(what, found)
+}
+
+/// A throwaway PostgreSQL server for the test `what` ([`need`], [`Postgres::start`]).
+pub fn postgres(what: &str) -> Option<Postgres> {
+    need(what, Postgres::start())
 }
 
 /// A file of the workspace's `tests/fixtures`.
