@@ -145,6 +145,18 @@ pub enum Error {
     /// A lock was poisoned by a panicking thread (a bug).
     #[error("internal state lock poisoned")]
     Poisoned,
+    /// The PostgreSQL engine could not connect or its server refused a
+    /// statement (`target` names the user, host, port and database, never
+    /// the password).
+    #[cfg(feature = "postgres")]
+    #[error("{target}: {}", postgres_detail(.source))]
+    Postgres {
+        /// `postgres://user@host:port/db`.
+        target: String,
+        /// The driver's error.
+        #[source]
+        source: postgres::Error,
+    },
     /// The database cannot hold sessions (e.g. it refuses WAL mode).
     #[error("{}: {reason}", path.display())]
     Unsupported {
@@ -153,6 +165,20 @@ pub enum Error {
         /// What it refused.
         reason: &'static str,
     },
+}
+
+/// What PostgreSQL or the connection said, on one line: the server's message
+/// and its SQLSTATE, or the driver's error and its cause (the driver's own
+/// text alone is only "db error").
+#[cfg(feature = "postgres")]
+fn postgres_detail(e: &postgres::Error) -> String {
+    use std::error::Error as _;
+    let text = match (e.as_db_error(), e.source()) {
+        (Some(db), _) => format!("{} (SQLSTATE {})", db.message(), db.code().code()),
+        (None, Some(cause)) => format!("{e}: {cause}"),
+        (None, None) => e.to_string(),
+    };
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// Result alias for the store.

@@ -15,6 +15,8 @@
 //!   cap by a checkpoint thread ([`Checkpointer`]).
 //! - [`StoredSession`] / [`LocalSession`]: a session and its store as one
 //!   value, for a front end that steps one user (the ROS 2 bridge, Python).
+//! - `PgStore` (cargo feature `postgres`): the same sessions in one shared
+//!   PostgreSQL database, resumed alike (a first part of issue 29).
 //! - Controller files opened only inside given folders ([`ModelHandle`],
 //!   [`FileProblem`]), user names checked ([`names`]), what a step's intended
 //!   action came from ([`query`]).
@@ -43,8 +45,11 @@ mod db_lock;
 mod error;
 mod file_problem;
 mod files;
+mod log;
 mod model;
 pub mod names;
+#[cfg(feature = "postgres")]
+mod postgres;
 pub mod query;
 mod schema;
 mod snapshot;
@@ -55,6 +60,8 @@ mod wal;
 pub use error::{Error, Result};
 pub use file_problem::FileProblem;
 pub use files::Folders;
+#[cfg(feature = "postgres")]
+pub use postgres::{PG_SCHEMA_VERSION, PgStore};
 pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,

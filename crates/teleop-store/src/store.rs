@@ -24,16 +24,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use conformal::{AnyCalibrator, CalibratorState};
 use rusqlite::types::ValueRef;
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
 use teleop_data::{Transitions, TransitionsBuilder};
 use teleop_model::Predictor;
-use teleop_session::{ValidSessionSettings, replay_step};
+use teleop_session::ValidSessionSettings;
 
 use crate::db_lock::DbLock;
 use crate::error::{Error, Result};
+use crate::log::{Logged, LoggedStep, blob, real, replay_log, start_calibrator, unblob};
 pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, Session};
 use crate::query::{
     IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, StepOrigin,
@@ -106,47 +106,17 @@ pub struct Store {
     wal_backstop: Option<(PathBuf, u64)>,
 }
 
-fn blob(v: &[f64]) -> Vec<u8> {
-    v.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
-fn unblob(b: &[u8], dim: usize, id: i64, step: u64) -> Result<Vec<f64>> {
-    if b.len() != dim * 8 {
-        return Err(Error::CorruptLog {
-            id,
-            step,
-            reason: "a vector has the wrong length",
-        });
-    }
-    Ok(b.chunks_exact(8)
-        .map(|c| {
-            let mut a = [0u8; 8];
-            a.copy_from_slice(c);
-            f64::from_le_bytes(a)
-        })
-        .collect())
-}
-
-fn same(a: f64, b: f64) -> bool {
-    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
-}
-
-/// Whether a logged real is `x`, bit for bit. `NULL` is a NaN. An INTEGER
-/// comes from a file of schema 3 or older, whose REAL columns stored an
-/// integral value as an integer: the migration kept that only for its zeros,
-/// whose sign SQLite had dropped, so either zero matches one
-/// ([`crate::schema`]).
-fn logged_is(v: ValueRef<'_>, x: f64) -> bool {
+/// A logged real of SQLite as the log replay reads it ([`Logged`]).
+fn logged(v: ValueRef<'_>) -> Logged {
     match v {
-        ValueRef::Null => x.is_nan(),
-        ValueRef::Real(r) => same(r, x),
-        ValueRef::Integer(0) => x == 0.0,
-        ValueRef::Integer(i) => same(i as f64, x),
-        ValueRef::Text(_) | ValueRef::Blob(_) => false,
+        ValueRef::Real(r) => Logged::Real(r),
+        ValueRef::Integer(i) => Logged::Integer(i),
+        ValueRef::Text(_) | ValueRef::Blob(_) => Logged::Other,
+        ValueRef::Null => Logged::Null,
     }
 }
 
-fn now_ms() -> i64 {
+pub(crate) fn now_ms() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX))
@@ -447,53 +417,31 @@ impl Store {
                 |r| Ok((r.get(0)?, r.get(1)?)),
             )
             .optional()?;
-        let (mut n, mut calibrator) = match snap {
-            Some((n, json)) => {
-                let state: CalibratorState = serde_json::from_str(&json)?;
-                let c = AnyCalibrator::resume(state, settings.method(), dim).map_err(|_| {
-                    Error::CorruptLog {
-                        id,
-                        step: n as u64,
-                        reason: "the snapshot is for another method or dimension",
-                    }
-                })?;
-                (n as u64, c)
-            }
-            None => (0, settings.method().build(dim)?),
-        };
+        let (n, mut calibrator) =
+            start_calibrator(id, &settings, dim, snap.map(|(n, json)| (n as u64, json)))?;
         let mut stmt = self.conn.prepare(
             "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty FROM steps WHERE session = ?1 AND n >= ?2 ORDER BY n",
         )?;
-        let mut rows = stmt.query(params![id, n as i64])?;
-        while let Some(r) = rows.next()? {
-            let k: i64 = r.get(0)?;
-            if k as u64 != n {
-                return Err(Error::CorruptLog {
-                    id,
-                    step: n,
-                    reason: "a step is missing",
-                });
-            }
-            let v = |i: usize| -> Result<Vec<f64>> {
-                let b: Vec<u8> = r.get(i)?;
-                unblob(&b, dim, id, n)
-            };
-            let (lo, mean, hi, truth) = (v(1)?, v(2)?, v(3)?, v(4)?);
-            let step = replay_step(&mut calibrator, &lo, &mean, &hi, &truth)?;
-            let err: bool = r.get(5)?;
-            if err != step.err
-                || !logged_is(r.get_ref(6)?, step.alpha)
-                || !logged_is(r.get_ref(7)?, step.lambda)
-                || !logged_is(r.get_ref(8)?, step.uncertainty)
-            {
-                return Err(Error::CorruptLog {
-                    id,
-                    step: n,
-                    reason: "re-applying the step does not reproduce the logged values",
-                });
-            }
-            n += 1;
-        }
+        let rows = stmt.query_map(params![id, n as i64], |r| {
+            Ok(LoggedStep {
+                n: r.get::<_, i64>(0)? as u64,
+                lower: r.get(1)?,
+                mean: r.get(2)?,
+                upper: r.get(3)?,
+                truth: r.get(4)?,
+                err: r.get(5)?,
+                alpha: logged(r.get_ref(6)?),
+                lambda: logged(r.get_ref(7)?),
+                uncertainty: logged(r.get_ref(8)?),
+            })
+        })?;
+        let n = replay_log(
+            id,
+            dim,
+            n,
+            &mut calibrator,
+            rows.map(|r| r.map_err(Error::from)),
+        )?;
         Ok(Session::resume(
             model.predictor().clone(),
             settings,
@@ -565,7 +513,6 @@ impl Store {
             let mut stmt = tx.prepare_cached(
                 "INSERT INTO steps (session, n, state, input, lower, mean, upper, truth, err, alpha, lambda, uncertainty, flagged, source) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
             )?;
-            let real = |x: f64| (!x.is_nan()).then_some(x);
             stmt.execute(params![
                 id,
                 rec.n as i64,

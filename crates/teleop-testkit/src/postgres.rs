@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 pub const PG_BIN_ENV: &str = "CTELEOP_PG_BIN";
 
 /// A running throwaway PostgreSQL server (superuser `postgres`, trusted on its
-/// socket and on loopback).
+/// socket; over loopback every role needs its password).
 #[derive(Debug)]
 pub struct Postgres {
     bin: PathBuf,
@@ -140,7 +140,15 @@ impl Postgres {
         initdb
             .arg("-D")
             .arg(&data)
-            .args(["-U", "postgres", "--auth=trust", "-E", "UTF8"])
+            // The superuser on the socket without a password; every role over
+            // TCP with its password (so that a wrong one is refused).
+            .args([
+                "-U",
+                "postgres",
+                "--auth-local=trust",
+                "--auth-host=scram-sha-256",
+            ])
+            .args(["-E", "UTF8"])
             .args(["--locale=C.UTF-8", "--no-sync"]);
         run(initdb)?;
         let options = format!(

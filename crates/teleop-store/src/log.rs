@@ -1,0 +1,172 @@
+//! Resuming a session from its log, whatever engine holds it: the snapshot
+//! (if any) is loaded, then every logged step after it is re-applied, each
+//! one checked to report the `err`, `alpha`, `lambda` and `U` that were
+//! logged, bit for bit ([`replay_log`]). Either the calibrator is the one that
+//! acknowledged the last step, or resuming fails with [`Error::CorruptLog`].
+
+use conformal::{AnyCalibrator, CalibratorState};
+use teleop_session::{ValidSessionSettings, replay_step};
+
+use crate::error::{Error, Result};
+
+/// A logged real as an engine reads it back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Logged {
+    /// `NULL`: the value was a NaN.
+    Null,
+    /// A real.
+    Real(f64),
+    /// An integer: a file of schema 3 or older stored an integral REAL as an
+    /// integer; the migration kept that only for its zeros, whose sign SQLite
+    /// had dropped, so either zero matches one (`crate::schema`).
+    Integer(i64),
+    /// Anything else (a text, a blob): no real matches it.
+    Other,
+}
+
+impl Logged {
+    /// Whether this is `x`, bit for bit.
+    pub(crate) fn is(self, x: f64) -> bool {
+        match self {
+            Logged::Null => x.is_nan(),
+            Logged::Real(r) => same(r, x),
+            Logged::Integer(0) => x == 0.0,
+            Logged::Integer(i) => same(i as f64, x),
+            Logged::Other => false,
+        }
+    }
+}
+
+/// A real to log: `None` (NULL) for a NaN.
+pub(crate) fn real(x: f64) -> Option<f64> {
+    (!x.is_nan()).then_some(x)
+}
+
+fn same(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+}
+
+/// The little-endian bytes of a vector, as every engine stores it.
+pub(crate) fn blob(v: &[f64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// A stored vector of `dim` values (step `step` of session `id`, for errors).
+pub(crate) fn unblob(b: &[u8], dim: usize, id: i64, step: u64) -> Result<Vec<f64>> {
+    if b.len() != dim * 8 {
+        return Err(Error::CorruptLog {
+            id,
+            step,
+            reason: "a vector has the wrong length",
+        });
+    }
+    Ok(b.chunks_exact(8)
+        .map(|c| {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(c);
+            f64::from_le_bytes(a)
+        })
+        .collect())
+}
+
+/// One logged step, as an engine reads it back.
+#[derive(Debug, Clone)]
+pub(crate) struct LoggedStep {
+    /// Its step number.
+    pub n: u64,
+    /// The prediction's bounds and mean, and the intended action (bytes).
+    pub lower: Vec<u8>,
+    pub mean: Vec<u8>,
+    pub upper: Vec<u8>,
+    pub truth: Vec<u8>,
+    /// What the calibrator reported: miss, `alpha_t`, `lambda_t`, `U`.
+    pub err: bool,
+    pub alpha: Logged,
+    pub lambda: Logged,
+    pub uncertainty: Logged,
+}
+
+/// The calibrator to replay session `id`'s log onto: its snapshot's, taken
+/// after `n` steps, or a fresh one at step 0. Returns the step to replay from.
+pub(crate) fn start_calibrator(
+    id: i64,
+    settings: &ValidSessionSettings,
+    dim: usize,
+    snapshot: Option<(u64, String)>,
+) -> Result<(u64, AnyCalibrator)> {
+    match snapshot {
+        Some((n, json)) => {
+            let state: CalibratorState = serde_json::from_str(&json)?;
+            let c = AnyCalibrator::resume(state, settings.method(), dim).map_err(|_| {
+                Error::CorruptLog {
+                    id,
+                    step: n,
+                    reason: "the snapshot is for another method or dimension",
+                }
+            })?;
+            Ok((n, c))
+        }
+        None => Ok((0, settings.method().build(dim)?)),
+    }
+}
+
+/// Re-applies session `id`'s logged steps from step `n` on (in order) to
+/// `calibrator`, checking each against what was logged. Returns the number of
+/// steps the session has then.
+pub(crate) fn replay_log(
+    id: i64,
+    dim: usize,
+    mut n: u64,
+    calibrator: &mut AnyCalibrator,
+    steps: impl IntoIterator<Item = Result<LoggedStep>>,
+) -> Result<u64> {
+    for logged in steps {
+        let r = logged?;
+        if r.n != n {
+            return Err(Error::CorruptLog {
+                id,
+                step: n,
+                reason: "a step is missing",
+            });
+        }
+        let v = |b: &[u8]| unblob(b, dim, id, n);
+        let (lo, mean, hi, truth) = (v(&r.lower)?, v(&r.mean)?, v(&r.upper)?, v(&r.truth)?);
+        let step = replay_step(calibrator, &lo, &mean, &hi, &truth)?;
+        if r.err != step.err
+            || !r.alpha.is(step.alpha)
+            || !r.lambda.is(step.lambda)
+            || !r.uncertainty.is(step.uncertainty)
+        {
+            return Err(Error::CorruptLog {
+                id,
+                step: n,
+                reason: "re-applying the step does not reproduce the logged values",
+            });
+        }
+        n += 1;
+    }
+    Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logged_reals_compare_bit_for_bit_and_legacy_zeros_match_either_sign() {
+        assert!(Logged::Real(-0.0).is(-0.0) && !Logged::Real(-0.0).is(0.0));
+        assert!(Logged::Null.is(f64::NAN) && !Logged::Null.is(0.0));
+        assert!(Logged::Integer(0).is(-0.0) && Logged::Integer(0).is(0.0));
+        assert!(Logged::Integer(3).is(3.0) && !Logged::Integer(3).is(3.5));
+        assert!(!Logged::Other.is(f64::NAN));
+        assert_eq!(real(f64::NAN), None);
+        assert_eq!(
+            unblob(&blob(&[1.5, -0.0]), 2, 1, 0).unwrap()[1].to_bits(),
+            (-0.0f64).to_bits()
+        );
+        assert!(matches!(
+            unblob(&[0; 7], 1, 1, 0),
+            Err(Error::CorruptLog { .. })
+        ));
+    }
+}

@@ -1,0 +1,170 @@
+//! The PostgreSQL engine against a real server (a throwaway cluster,
+//! `teleop_testkit::Postgres`): sessions resume bit for bit for every method,
+//! through snapshots; bad connections are one-line errors without the
+//! password; a foreign or newer database is refused and left unchanged.
+#![cfg(feature = "postgres")]
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
+
+use conformal::MethodKind;
+use teleop_model::{ControllerConfig, QuantileController};
+use teleop_session::SessionSettings;
+use teleop_store::{Error, ModelHandle, PgStore};
+use teleop_testkit::Postgres;
+
+const PASSWORD: &str = "s3cret-pw";
+
+/// A server with the role `teleop` (password [`PASSWORD`]) owning `calib`.
+fn server(what: &str) -> Option<Postgres> {
+    let pg = teleop_testkit::postgres(what)?;
+    pg.psql(
+        "postgres",
+        &format!("CREATE ROLE teleop LOGIN PASSWORD '{PASSWORD}'"),
+    )
+    .unwrap();
+    pg.psql("postgres", "CREATE DATABASE calib OWNER teleop")
+        .unwrap();
+    Some(pg)
+}
+
+fn sample(k: u64) -> ([f64; 7], [f64; 2], [f64; 7]) {
+    let f = |i: u64| ((k * 13 + i) as f64 * 0.37).sin();
+    (
+        std::array::from_fn(|i| f(i as u64) * 0.5),
+        [f(20), f(21)],
+        // Some intended actions are exactly -0.0: the sign must come back.
+        std::array::from_fn(|i| {
+            if k.is_multiple_of(7) {
+                -0.0
+            } else {
+                f(30 + i as u64) * 0.01
+            }
+        }),
+    )
+}
+
+#[test]
+fn every_method_resumes_bit_for_bit_from_postgres() {
+    let Some(pg) = server("the PostgreSQL engine") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("net.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 3)
+        .unwrap()
+        .save(&file)
+        .unwrap();
+    let model = ModelHandle::load(&file).unwrap();
+    let url = pg.url("teleop", Some(PASSWORD), "calib");
+    for (i, method) in MethodKind::ALL.into_iter().enumerate() {
+        let settings = SessionSettings::new()
+            .method(method.spec())
+            .check()
+            .unwrap();
+        let user = format!("user-{i}");
+        let (id, live) = {
+            let mut store = PgStore::open(&url).unwrap().with_snapshot_every(40);
+            let (id, mut s) = store.open_session(&user, &model, settings.clone()).unwrap();
+            for k in 0..150 {
+                let (state, input, truth) = sample(k);
+                s.decide(&state, &input).unwrap();
+                s.feedback(&truth).unwrap();
+                store.commit_step(id, &s).unwrap();
+            }
+            (id, s)
+        };
+        // Another connection, as another process would open it.
+        let mut store = PgStore::open(&url).unwrap();
+        let resumed = store.resume(id, &model).unwrap();
+        assert_eq!(resumed.steps(), 150, "{method:?}");
+        assert_eq!(
+            serde_json::to_string(&resumed.calibrator().state()).unwrap(),
+            serde_json::to_string(&live.calibrator().state()).unwrap(),
+            "{method:?}"
+        );
+        // Opening the same user's session again resumes it too.
+        let (again, s) = store.open_session(&user, &model, settings).unwrap();
+        assert_eq!((again, s.steps()), (id, 150));
+        assert_eq!(store.info(id).unwrap().steps, 150);
+    }
+    let mut store = PgStore::open(&url).unwrap();
+    assert_eq!(store.sessions().unwrap().len(), MethodKind::ALL.len());
+    // A step committed twice is refused, not applied twice.
+    let (id, mut s) = store
+        .open_session("twice", &model, SessionSettings::new().check().unwrap())
+        .unwrap();
+    let (state, input, truth) = sample(1);
+    s.decide(&state, &input).unwrap();
+    s.feedback(&truth).unwrap();
+    store.commit_step(id, &s).unwrap();
+    assert!(matches!(
+        store.commit_step(id, &s),
+        Err(Error::Postgres { .. })
+    ));
+    assert_eq!(store.info(id).unwrap().steps, 1);
+}
+
+#[test]
+fn bad_connections_are_one_line_errors_that_never_show_the_password() {
+    let Some(pg) = server("the PostgreSQL engine's connection errors") else {
+        return;
+    };
+    let port = pg.port();
+    let cases = [
+        (
+            format!("postgres://teleop:{PASSWORD}x@127.0.0.1:{port}/calib"),
+            "password",
+        ),
+        (
+            format!("postgres://teleop:{PASSWORD}@127.0.0.1:{port}/absent"),
+            "absent",
+        ),
+        // A port nobody listens on (the server's, plus one, is as good as any).
+        (
+            format!("postgres://teleop:{PASSWORD}@127.0.0.1:{}/calib", port + 1),
+            &format!("127.0.0.1:{}", port + 1),
+        ),
+        (
+            "postgres://teleop@127.0.0.1:notaport/calib".to_string(),
+            "URL",
+        ),
+    ];
+    for (url, needle) in &cases {
+        let err = PgStore::open(url).unwrap_err().to_string();
+        assert!(err.contains(needle), "{url}: {err}");
+        assert!(!err.contains(PASSWORD), "{err}");
+        assert!(!err.contains('\n'), "one line: {err}");
+    }
+}
+
+#[test]
+fn a_foreign_or_newer_database_is_refused_and_left_unchanged() {
+    let Some(pg) = server("the PostgreSQL engine's schema check") else {
+        return;
+    };
+    for db in ["other_app", "newer"] {
+        pg.psql("postgres", &format!("CREATE DATABASE {db} OWNER teleop"))
+            .unwrap();
+    }
+    pg.psql(
+        "other_app",
+        "CREATE TABLE steps (x INTEGER); INSERT INTO steps VALUES (1)",
+    )
+    .unwrap();
+    let url = |db| pg.url("teleop", Some(PASSWORD), db);
+    assert!(matches!(
+        PgStore::open(&url("other_app")),
+        Err(Error::ForeignDatabase { .. })
+    ));
+    let tables = "SELECT string_agg(table_name, ',' ORDER BY table_name) FROM information_schema.tables WHERE table_schema = 'public'";
+    assert_eq!(pg.psql("other_app", tables).unwrap(), "steps");
+    // A database of ours at a later version than this build's.
+    drop(PgStore::open(&url("newer")).unwrap());
+    pg.psql("newer", "UPDATE cteleop_schema SET version = version + 1")
+        .unwrap();
+    let before = pg.psql("newer", tables).unwrap();
+    assert!(matches!(
+        PgStore::open(&url("newer")),
+        Err(Error::SchemaVersion { .. })
+    ));
+    assert_eq!(pg.psql("newer", tables).unwrap(), before);
+}
