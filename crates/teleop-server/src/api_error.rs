@@ -88,6 +88,7 @@ fn store_code(e: &StoreError) -> (StatusCode, &'static str) {
             _ => (S::INTERNAL_SERVER_ERROR, "internal"),
         },
         StoreError::SessionNotFound { .. } => (S::NOT_FOUND, "not_found"),
+        StoreError::SessionElsewhere { .. } => (S::CONFLICT, "session_elsewhere"),
         StoreError::SettingsConflict { .. } => (S::CONFLICT, "settings_conflict"),
         StoreError::ModelChanged { .. } => (S::CONFLICT, "model_changed"),
         StoreError::InvalidUser { .. } => (S::BAD_REQUEST, "invalid_user"),

@@ -157,6 +157,17 @@ pub enum Error {
         #[source]
         source: postgres::Error,
     },
+    /// Another live process owns this session (its lease has not expired):
+    /// ask again after `retry_after_ms`, or on the process that owns it.
+    #[error("session {id} is open elsewhere ({owner}); try again in {retry_after_ms} ms")]
+    SessionElsewhere {
+        /// The session.
+        id: i64,
+        /// Its owner's name (empty when this store lost a lease it held).
+        owner: String,
+        /// How long its lease has left.
+        retry_after_ms: u64,
+    },
     /// The database cannot hold sessions (e.g. it refuses WAL mode).
     #[error("{}: {reason}", path.display())]
     Unsupported {

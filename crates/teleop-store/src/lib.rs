@@ -61,7 +61,7 @@ pub use error::{Error, Result};
 pub use file_problem::FileProblem;
 pub use files::Folders;
 #[cfg(feature = "postgres")]
-pub use postgres::{PG_SCHEMA_VERSION, PgStore};
+pub use postgres::{DEFAULT_LEASE_TTL, PG_SCHEMA_VERSION, PgStore};
 pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,

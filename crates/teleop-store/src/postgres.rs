@@ -15,8 +15,17 @@
 //! ([`Error::SchemaVersion`]); neither is altered. Concurrent first opens
 //! create the tables once (a transaction-level advisory lock).
 //!
-//! What this engine does not do yet (issue 29): one owner per session across
-//! replicas (a lease), TLS (`sslmode=require` is refused by the connection),
+//! One owner per session: a store owns the sessions it opened through a
+//! lease row (owner, epoch, expiry; [`PgStore::claim`]), renewed by each
+//! commit and by [`PgStore::renew`], given up on drop, and expiring
+//! [`DEFAULT_LEASE_TTL`] after its owner stopped (killed, cut off, hung);
+//! another store asking for the session meanwhile gets
+//! [`Error::SessionElsewhere`] with how long to wait. A commit checks the lease
+//! in its own transaction, at the epoch claimed, so a former owner that lost
+//! its lease writes nothing (a lease survives a PostgreSQL restart, unlike an
+//! advisory lock held on a connection).
+//!
+//! What this engine does not do yet (issue 29): TLS (`sslmode=require` is refused by the connection),
 //! `~/.pgpass`, exports and query summaries; `cteleop serve` still runs on
 //! SQLite only.
 
@@ -90,15 +99,39 @@ CREATE TABLE snapshots (
     n BIGINT NOT NULL,
     state TEXT NOT NULL
 );
+CREATE TABLE leases (
+    session BIGINT PRIMARY KEY REFERENCES sessions(id),
+    owner TEXT NOT NULL,
+    epoch BIGINT NOT NULL,
+    expires_at TIMESTAMPTZ NOT NULL
+);
 ";
+
+/// How long a session stays its owner's without a commit or a renewal.
+pub const DEFAULT_LEASE_TTL: std::time::Duration = std::time::Duration::from_millis(1500);
 
 /// Every user's sessions in one PostgreSQL database.
 pub struct PgStore {
     client: Client,
+    /// This process's name as a session's owner (unique per store).
+    owner: String,
+    lease_ttl: std::time::Duration,
+    /// The sessions this store owns, with the epoch of its lease on each.
+    leases: std::collections::HashMap<i64, i64>,
     /// `postgres://user@host:port/db`, without the password: what errors name.
     target: String,
     snapshot_every: u64,
     next_snapshot: std::collections::HashMap<i64, u64>,
+}
+
+impl Drop for PgStore {
+    /// Gives up every session it owns, so another store may take them at once
+    /// (a killed process's leases expire after their TTL instead).
+    fn drop(&mut self) {
+        let _ = self
+            .client
+            .execute("DELETE FROM leases WHERE owner = $1", &[&self.owner]);
+    }
 }
 
 impl std::fmt::Debug for PgStore {
@@ -152,8 +185,20 @@ impl PgStore {
             target: target.clone(),
             source,
         })?;
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let host = std::fs::read_to_string("/etc/hostname").unwrap_or_default();
+        let owner = format!(
+            "{}:{}:{}:{}",
+            host.trim(),
+            std::process::id(),
+            now_ms(),
+            NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        );
         let mut store = Self {
             client,
+            owner,
+            lease_ttl: DEFAULT_LEASE_TTL,
+            leases: std::collections::HashMap::new(),
             target,
             snapshot_every: DEFAULT_SNAPSHOT_EVERY,
             next_snapshot: std::collections::HashMap::new(),
@@ -166,6 +211,97 @@ impl PgStore {
     pub fn with_snapshot_every(mut self, steps: u64) -> Self {
         self.snapshot_every = steps.max(1);
         self
+    }
+
+    /// How long a session stays this store's without a commit or a
+    /// [`Self::renew`] (default [`DEFAULT_LEASE_TTL`]; at least 100 ms).
+    pub fn with_lease_ttl(mut self, ttl: std::time::Duration) -> Self {
+        self.lease_ttl = ttl.max(std::time::Duration::from_millis(100));
+        self
+    }
+
+    /// This store's name as a session's owner.
+    pub fn owner(&self) -> &str {
+        &self.owner
+    }
+
+    fn ttl_ms(&self) -> f64 {
+        self.lease_ttl.as_secs_f64() * 1000.0
+    }
+
+    /// Takes session `id` for this store: free, expired or already its own,
+    /// it is leased for the TTL (a new epoch, so that a former owner's late
+    /// commits are refused); another live owner's lease is
+    /// [`Error::SessionElsewhere`], with how long it has left.
+    pub fn claim(&mut self, id: i64) -> Result<()> {
+        let pg = on(&self.target);
+        let ttl = self.ttl_ms();
+        let won = self
+            .client
+            .query_opt(
+                "INSERT INTO leases (session, owner, epoch, expires_at) \
+                 VALUES ($1, $2, 1, clock_timestamp() + make_interval(secs => $3::FLOAT8 / 1000)) \
+                 ON CONFLICT (session) DO UPDATE SET owner = excluded.owner, \
+                 epoch = leases.epoch + 1, expires_at = excluded.expires_at \
+                 WHERE leases.owner = excluded.owner OR leases.expires_at <= clock_timestamp() \
+                 RETURNING epoch",
+                &[&id, &self.owner, &ttl],
+            )
+            .map_err(&pg)?;
+        if let Some(row) = won {
+            self.leases.insert(id, row.get(0));
+            return Ok(());
+        }
+        let held = self
+            .client
+            .query_opt(
+                "SELECT owner, GREATEST(0, EXTRACT(EPOCH FROM expires_at - clock_timestamp()) * 1000)::FLOAT8 \
+                 FROM leases WHERE session = $1",
+                &[&id],
+            )
+            .map_err(&pg)?;
+        let (owner, left): (String, f64) =
+            held.map_or((String::new(), 0.0), |r| (r.get(0), r.get(1)));
+        Err(Error::SessionElsewhere {
+            id,
+            owner,
+            retry_after_ms: left.ceil() as u64,
+        })
+    }
+
+    /// Renews the lease of every session this store owns (call it more often
+    /// than the TTL while a session is idle: a commit renews its own). Drops
+    /// the ones it lost; returns how many it still holds.
+    pub fn renew(&mut self) -> Result<usize> {
+        let pg = on(&self.target);
+        let ttl = self.ttl_ms();
+        let kept: Vec<i64> = self
+            .client
+            .query(
+                "UPDATE leases SET expires_at = clock_timestamp() + make_interval(secs => $2::FLOAT8 / 1000) \
+                 WHERE owner = $1 AND expires_at > clock_timestamp() RETURNING session",
+                &[&self.owner, &ttl],
+            )
+            .map_err(&pg)?
+            .iter()
+            .map(|r| r.get(0))
+            .collect();
+        self.leases.retain(|id, _| kept.contains(id));
+        Ok(self.leases.len())
+    }
+
+    /// Gives session `id` up (another store may claim it at once).
+    pub fn release(&mut self, id: i64) -> Result<()> {
+        let pg = on(&self.target);
+        if let Some(epoch) = self.leases.remove(&id) {
+            self.client
+                .execute(
+                    "DELETE FROM leases WHERE session = $1 AND owner = $2 AND epoch = $3",
+                    &[&id, &self.owner, &epoch],
+                )
+                .map_err(pg)?;
+        }
+        Ok(())
     }
 
     /// `postgres://user@host:port/db` (no password).
@@ -326,7 +462,10 @@ impl PgStore {
             .map_err(pg)?
             .map(|r| r.get(0));
         match id {
-            Some(id) => Ok((id, session)),
+            Some(id) => {
+                self.claim(id)?;
+                Ok((id, session))
+            }
             None => self.open_session(user, model, serde_json::from_str(&json)?),
         }
     }
@@ -347,6 +486,7 @@ impl PgStore {
     /// Rebuilds session `id` from its snapshot and step log, bit-identical
     /// to the calibrator that acknowledged its last step.
     pub fn resume(&mut self, id: i64, model: &ModelHandle) -> Result<Session> {
+        self.claim(id)?;
         let pg = on(&self.target);
         let row = self
             .client
@@ -432,7 +572,33 @@ impl PgStore {
             target: target.clone(),
             source,
         };
+        let Some(&epoch) = self.leases.get(&id) else {
+            return Err(Error::SessionElsewhere {
+                id,
+                owner: String::new(),
+                retry_after_ms: 0,
+            });
+        };
+        let ttl = self.ttl_ms();
         let mut tx = self.client.transaction().map_err(pg)?;
+        // The lease first: still this store's, at the epoch it claimed (a
+        // store whose lease expired and was taken writes nothing), renewed.
+        let held = tx
+            .execute(
+                "UPDATE leases SET expires_at = clock_timestamp() + make_interval(secs => $4::FLOAT8 / 1000) \
+                 WHERE session = $1 AND owner = $2 AND epoch = $3 AND expires_at > clock_timestamp()",
+                &[&id, &self.owner, &epoch, &ttl],
+            )
+            .map_err(pg)?;
+        if held == 0 {
+            drop(tx);
+            self.leases.remove(&id);
+            return Err(Error::SessionElsewhere {
+                id,
+                owner: String::new(),
+                retry_after_ms: 0,
+            });
+        }
         tx.execute(
             "INSERT INTO steps (session, n, state, input, lower, mean, upper, truth, err, alpha, \
              lambda, uncertainty, flagged, source) \

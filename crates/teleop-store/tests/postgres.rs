@@ -168,3 +168,87 @@ fn a_foreign_or_newer_database_is_refused_and_left_unchanged() {
     ));
     assert_eq!(pg.psql("newer", tables).unwrap(), before);
 }
+
+#[test]
+fn a_session_has_one_owner_and_is_free_within_two_seconds_of_its_death() {
+    let Some(pg) = server("the PostgreSQL engine's leases") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("net.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 3)
+        .unwrap()
+        .save(&file)
+        .unwrap();
+    let model = ModelHandle::load(&file).unwrap();
+    let url = pg.url("teleop", Some(PASSWORD), "calib");
+    let settings = SessionSettings::new().check().unwrap();
+    let step = |store: &mut PgStore, id, s: &mut teleop_store::Session, k| {
+        let (state, input, truth) = sample(k);
+        s.decide(&state, &input).unwrap();
+        s.feedback(&truth).unwrap();
+        store.commit_step(id, s)
+    };
+    let mut a = PgStore::open(&url).unwrap();
+    let (id, mut sa) = a.open_session("ann", &model, settings.clone()).unwrap();
+    step(&mut a, id, &mut sa, 0).unwrap();
+    // A second store is refused while the first lives, with a retry hint.
+    let mut b = PgStore::open(&url).unwrap();
+    match b.open_session("ann", &model, settings.clone()) {
+        Err(Error::SessionElsewhere {
+            id: got,
+            owner,
+            retry_after_ms,
+        }) => {
+            assert_eq!((got, owner.as_str()), (id, a.owner()));
+            assert!(retry_after_ms <= 1500, "{retry_after_ms}");
+        }
+        other => panic!("expected session_elsewhere, got {other:?}"),
+    }
+    // Given up on drop: free at once.
+    drop(a);
+    let (_, mut sb) = b.open_session("ann", &model, settings.clone()).unwrap();
+    assert_eq!(sb.steps(), 1);
+    step(&mut b, id, &mut sb, 1).unwrap();
+    // An owner that dies without giving up (its connection left open, as a
+    // hung or cut-off process's): the session is free once its lease expires.
+    let t = std::time::Instant::now();
+    std::mem::forget(b);
+    let mut c = PgStore::open(&url).unwrap();
+    let mut sc = loop {
+        match c.open_session("ann", &model, settings.clone()) {
+            Ok((_, s)) => break s,
+            Err(Error::SessionElsewhere { retry_after_ms, .. }) => {
+                std::thread::sleep(std::time::Duration::from_millis(
+                    retry_after_ms.clamp(10, 200),
+                ));
+            }
+            Err(e) => panic!("{e}"),
+        }
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(5),
+            "never freed"
+        );
+    };
+    let freed = t.elapsed();
+    eprintln!("a dead owner's session was free after {freed:?}");
+    assert!(freed <= std::time::Duration::from_secs(2), "{freed:?}");
+    assert_eq!(sc.steps(), 2, "nothing acknowledged was lost");
+    // A former owner whose lease was taken writes nothing (fencing): a store
+    // with a short lease loses it to another, then commits in vain.
+    step(&mut c, id, &mut sc, 2).unwrap();
+    drop(c);
+    let mut d = PgStore::open(&url)
+        .unwrap()
+        .with_lease_ttl(std::time::Duration::from_millis(100));
+    let (_, mut sd) = d.open_session("ann", &model, settings.clone()).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut e = PgStore::open(&url).unwrap();
+    let (_, se) = e.open_session("ann", &model, settings).unwrap();
+    assert!(matches!(
+        step(&mut d, id, &mut sd, 3),
+        Err(Error::SessionElsewhere { .. })
+    ));
+    assert_eq!(e.info(id).unwrap().steps, 3);
+    assert_eq!(se.steps(), 3);
+}
