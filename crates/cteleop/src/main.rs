@@ -3,6 +3,7 @@
 //! The binary only parses arguments and wires the library crates together;
 //! see `cteleop --help`.
 
+mod db;
 mod generate;
 mod import;
 mod replay;
@@ -38,6 +39,8 @@ enum Command {
     Serve(serve::ServeArgs),
     /// Convert a LeRobot dataset, a ROS 2 bag or a NumPy archive into a transitions CSV.
     Import(import::ImportArgs),
+    /// The calibration store: copy a SQLite file into PostgreSQL.
+    Db(db::DbArgs),
     /// Drive a robot arm through ROS 2: Joy and JointState in, calibrated joint velocities out.
     #[cfg(feature = "ros2")]
     Ros2(Box<ros2::Ros2Args>),
@@ -59,6 +62,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Import(args) => import::run(args),
+        Command::Db(args) => db::run(args),
         #[cfg(feature = "ros2")]
         Command::Ros2(args) => ros2::run(*args),
         #[cfg(not(feature = "ros2"))]

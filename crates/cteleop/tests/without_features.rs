@@ -1,7 +1,12 @@
 //! The default build (no cargo features): what needs a feature says which one and how to
 //! get it, from the library and from the binary. `.ci/run` runs this target without
 //! features (everything else runs with every feature, where this file is empty).
-#![cfg(not(any(feature = "onnx", feature = "lerobot", feature = "ros2")))]
+#![cfg(not(any(
+    feature = "onnx",
+    feature = "lerobot",
+    feature = "ros2",
+    feature = "postgres"
+)))]
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
 use std::path::{Path, PathBuf};
@@ -67,4 +72,19 @@ fn the_ros2_bridge_without_the_feature_says_how_to_build_it() {
     let (ok, stderr) = cteleop(&["ros2", "--urdf", "robot.urdf", "--model", "net.safetensors"]);
     assert!(!ok);
     assert!(stderr.contains("--features ros2"), "{stderr}");
+}
+
+#[test]
+fn copying_into_postgres_without_the_feature_says_how_to_build_it() {
+    let (ok, stderr) = cteleop(&[
+        "db",
+        "copy",
+        "--from",
+        "lab.db",
+        "--to",
+        "postgres://lab:secret@127.0.0.1:1/fleet",
+    ]);
+    assert!(!ok);
+    assert!(stderr.contains("--features postgres"), "{stderr}");
+    assert!(!stderr.contains("secret"), "{stderr}");
 }

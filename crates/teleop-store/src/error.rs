@@ -168,6 +168,15 @@ pub enum Error {
         /// How long its lease has left.
         retry_after_ms: u64,
     },
+    /// A copy would give a user a second session with the same controller
+    /// in the target: nothing was copied.
+    #[error("the target already holds {user:?}'s session with {}; nothing was copied", model.display())]
+    CopyConflict {
+        /// The user.
+        user: String,
+        /// The controller.
+        model: PathBuf,
+    },
     /// The database cannot hold sessions (e.g. it refuses WAL mode).
     #[error("{}: {reason}", path.display())]
     Unsupported {

@@ -41,6 +41,8 @@
 //! ```
 #![deny(missing_docs)]
 
+#[cfg(feature = "postgres")]
+mod copy;
 mod db_lock;
 mod error;
 mod file_problem;
@@ -57,6 +59,8 @@ mod store;
 mod stored;
 mod wal;
 
+#[cfg(feature = "postgres")]
+pub use copy::{CopyReport, copy_to_postgres};
 pub use error::{Error, Result};
 pub use file_problem::FileProblem;
 pub use files::Folders;

@@ -116,9 +116,23 @@ pub(crate) fn start_calibrator(
 pub(crate) fn replay_log(
     id: i64,
     dim: usize,
+    n: u64,
+    calibrator: &mut AnyCalibrator,
+    steps: impl IntoIterator<Item = Result<LoggedStep>>,
+) -> Result<u64> {
+    replay_log_with(id, dim, n, calibrator, steps, |_, _| Ok(()))
+}
+
+/// [`replay_log`], handing each checked step and what re-applying it reported
+/// to `each` (a copy writes the reported values: exact, where an old file's
+/// logged zero lost its sign).
+pub(crate) fn replay_log_with(
+    id: i64,
+    dim: usize,
     mut n: u64,
     calibrator: &mut AnyCalibrator,
     steps: impl IntoIterator<Item = Result<LoggedStep>>,
+    mut each: impl FnMut(&LoggedStep, &conformal::Step) -> Result<()>,
 ) -> Result<u64> {
     for logged in steps {
         let r = logged?;
@@ -143,6 +157,7 @@ pub(crate) fn replay_log(
                 reason: "re-applying the step does not reproduce the logged values",
             });
         }
+        each(&r, &step)?;
         n += 1;
     }
     Ok(n)

@@ -304,6 +304,11 @@ impl PgStore {
         Ok(())
     }
 
+    /// The connection (for the copy from another engine).
+    pub(crate) fn client(&mut self) -> &mut Client {
+        &mut self.client
+    }
+
     /// `postgres://user@host:port/db` (no password).
     pub fn target(&self) -> &str {
         &self.target

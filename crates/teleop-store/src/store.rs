@@ -257,6 +257,12 @@ impl Store {
         self.snapshot_every
     }
 
+    /// The connection (for the copy into another engine).
+    #[cfg(feature = "postgres")]
+    pub(crate) fn connection(&self) -> &Connection {
+        &self.conn
+    }
+
     /// The database file.
     pub fn path(&self) -> &Path {
         &self.path

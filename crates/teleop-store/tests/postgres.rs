@@ -252,3 +252,102 @@ fn a_session_has_one_owner_and_is_free_within_two_seconds_of_its_death() {
     assert_eq!(e.info(id).unwrap().steps, 3);
     assert_eq!(se.steps(), 3);
 }
+
+#[test]
+fn a_labs_file_copies_into_postgres_and_resumes_to_the_same_state() {
+    use teleop_store::query::{QueryAnswer, StepOrigin};
+    use teleop_store::{Durability, Store, copy_to_postgres};
+    let Some(pg) = server("copying a SQLite file into PostgreSQL") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("net.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 5)
+        .unwrap()
+        .save(&file)
+        .unwrap();
+    let model = ModelHandle::load(&file).unwrap();
+    let lab = dir.path().join("lab.db");
+    let methods = [
+        MethodKind::Acqr,
+        MethodKind::PersistentPid,
+        MethodKind::Dtaci,
+    ];
+    let mut states = Vec::new();
+    {
+        let mut store = Store::open(&lab, Durability::Normal)
+            .unwrap()
+            .with_snapshot_every(50);
+        for (i, method) in methods.into_iter().enumerate() {
+            let settings = SessionSettings::new()
+                .method(method.spec())
+                .check()
+                .unwrap();
+            let (id, mut s) = store
+                .open_session(&format!("p{i}"), &model, settings)
+                .unwrap();
+            for k in 0..120 {
+                let (state, input, truth) = sample(k + i as u64);
+                s.decide(&state, &input).unwrap();
+                s.feedback(&truth).unwrap();
+                let origin = if k % 30 == 0 {
+                    let answer = QueryAnswer {
+                        answer: "goal:blue".into(),
+                        seconds: 1.5,
+                    };
+                    StepOrigin::new(None, Some(answer)).unwrap()
+                } else {
+                    StepOrigin::default()
+                };
+                store.commit_step_from(id, &s, &origin).unwrap();
+            }
+            states.push((
+                format!("p{i}"),
+                serde_json::to_string(&s.calibrator().state()).unwrap(),
+            ));
+        }
+    }
+    let before = std::fs::read(&lab).unwrap();
+    let url = pg.url("teleop", Some(PASSWORD), "calib");
+    let mut target = PgStore::open(&url).unwrap();
+    let report = copy_to_postgres(&lab, &mut target).unwrap();
+    assert_eq!(
+        (
+            report.sessions,
+            report.steps,
+            report.queries,
+            report.snapshots
+        ),
+        (3, 360, 12, 3)
+    );
+    assert_eq!(
+        std::fs::read(&lab).unwrap(),
+        before,
+        "the file is only read"
+    );
+    for (user, state) in &states {
+        let info = target.find(user, model.path()).unwrap().unwrap();
+        let resumed = target.resume(info.id, &model).unwrap();
+        assert_eq!(resumed.steps(), 120);
+        assert_eq!(
+            &serde_json::to_string(&resumed.calibrator().state()).unwrap(),
+            state,
+            "{user}"
+        );
+    }
+    // Copying again would give the same users second sessions: refused, nothing written.
+    let count = |pg: &Postgres| {
+        pg.psql(
+            "calib",
+            "SELECT (SELECT COUNT(*) FROM sessions) || ',' || (SELECT COUNT(*) FROM steps)",
+        )
+        .unwrap()
+    };
+    let was = count(&pg);
+    assert!(matches!(
+        copy_to_postgres(&lab, &mut target),
+        Err(Error::CopyConflict { .. })
+    ));
+    assert_eq!(count(&pg), was);
+    assert_eq!(was, "3,360");
+}

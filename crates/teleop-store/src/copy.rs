@@ -1,0 +1,211 @@
+//! Moving a lab's SQLite file into PostgreSQL ([`copy_to_postgres`]): every
+//! session, its steps, its queries and its snapshot, in one transaction.
+//!
+//! Each session's log is replayed on the way (as a resume would), and the
+//! values the replay reports are what is written: the copy resumes to the
+//! same calibrator bit for bit, even where a file of an old schema kept a
+//! zero without its sign. A log that does not replay is not copied
+//! ([`Error::CorruptLog`]); neither is anything else then.
+
+use std::path::{Path, PathBuf};
+
+use rusqlite::types::ValueRef;
+use serde::Serialize;
+use teleop_session::ValidSessionSettings;
+
+use crate::error::{Error, Result};
+use crate::log::{Logged, LoggedStep, real, replay_log_with, start_calibrator};
+use crate::postgres::PgStore;
+use crate::schema::{Found, SCHEMA_VERSION, inspect};
+use crate::store::Store;
+
+/// What a copy moved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct CopyReport {
+    /// Sessions copied.
+    pub sessions: u64,
+    /// Steps copied.
+    pub steps: u64,
+    /// Answered queries copied.
+    pub queries: u64,
+    /// Snapshots copied.
+    pub snapshots: u64,
+}
+
+fn logged(v: ValueRef<'_>) -> Logged {
+    match v {
+        ValueRef::Real(r) => Logged::Real(r),
+        ValueRef::Integer(i) => Logged::Integer(i),
+        ValueRef::Null => Logged::Null,
+        ValueRef::Text(_) | ValueRef::Blob(_) => Logged::Other,
+    }
+}
+
+/// A step row's columns the replay does not read.
+struct Rest {
+    state: Vec<u8>,
+    input: Vec<u8>,
+    flagged: bool,
+    source: Option<String>,
+}
+
+/// Copies every session of the SQLite file `from` (of the current schema:
+/// open it once with `cteleop serve` to migrate an older one) into `to`, in
+/// one transaction: a session the target already holds (the same user and
+/// controller) refuses the whole copy ([`Error::CopyConflict`]), and nothing
+/// is written. The file is only read.
+pub fn copy_to_postgres(from: &Path, to: &mut PgStore) -> Result<CopyReport> {
+    if !from.is_file() {
+        return Err(Error::Io {
+            path: from.to_path_buf(),
+            source: std::io::Error::from(std::io::ErrorKind::NotFound),
+        });
+    }
+    let source = Store::open_reader(from)?;
+    let conn = source.connection();
+    match inspect(conn, from)? {
+        Found::Version(SCHEMA_VERSION) => {}
+        Found::Empty => {
+            return Err(Error::ForeignDatabase {
+                path: from.to_path_buf(),
+                reason: "it holds no sessions table".into(),
+            });
+        }
+        Found::Version(found) => {
+            return Err(Error::SchemaVersion {
+                path: from.to_path_buf(),
+                found,
+                expected: SCHEMA_VERSION,
+            });
+        }
+    }
+    // One read transaction: the file as of one commit, should a server write it.
+    let read = conn.unchecked_transaction()?;
+    let sessions: Vec<(i64, String, String, i64, i64, String, i64)> = read
+        .prepare(
+            "SELECT id, user, model, model_hash, action_dim, settings, created_ms FROM sessions ORDER BY id",
+        )?
+        .query_map([], |r| {
+            Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?, r.get(6)?))
+        })?
+        .collect::<rusqlite::Result<_>>()?;
+    let target = to.target().to_owned();
+    let pg = move |source| Error::Postgres {
+        target: target.clone(),
+        source,
+    };
+    let mut tx = to.client().transaction().map_err(&pg)?;
+    let mut report = CopyReport {
+        sessions: 0,
+        steps: 0,
+        queries: 0,
+        snapshots: 0,
+    };
+    for (old_id, user, model, hash, action_dim, settings_json, created_ms) in sessions {
+        let new_id: i64 = tx
+            .query_opt(
+                "INSERT INTO sessions (\"user\", model, model_hash, action_dim, settings, created_ms) \
+                 VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT (\"user\", model) DO NOTHING RETURNING id",
+                &[&user, &model, &hash, &action_dim, &settings_json, &created_ms],
+            )
+            .map_err(&pg)?
+            .map(|r| r.get(0))
+            .ok_or_else(|| Error::CopyConflict {
+                user: user.clone(),
+                model: PathBuf::from(&model),
+            })?;
+        let settings: ValidSessionSettings = serde_json::from_str(&settings_json)?;
+        let dim = action_dim as usize;
+        let (n, mut calibrator) = start_calibrator(old_id, &settings, dim, None)?;
+        let mut rest = Vec::new();
+        let steps: Vec<Result<LoggedStep>> = read
+            .prepare(
+                "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty, state, input, flagged, source \
+                 FROM steps WHERE session = ?1 ORDER BY n",
+            )?
+            .query_map([old_id], |r| {
+                rest.push(Rest {
+                    state: r.get(9)?,
+                    input: r.get(10)?,
+                    flagged: r.get(11)?,
+                    source: r.get(12)?,
+                });
+                Ok(LoggedStep {
+                    n: r.get::<_, i64>(0)? as u64,
+                    lower: r.get(1)?,
+                    mean: r.get(2)?,
+                    upper: r.get(3)?,
+                    truth: r.get(4)?,
+                    err: r.get(5)?,
+                    alpha: logged(r.get_ref(6)?),
+                    lambda: logged(r.get_ref(7)?),
+                    uncertainty: logged(r.get_ref(8)?),
+                })
+            })?
+            .map(|r| r.map_err(Error::from))
+            .collect();
+        let mut k = 0;
+        let insert = tx
+            .prepare(
+                "INSERT INTO steps (session, n, state, input, lower, mean, upper, truth, err, alpha, \
+                 lambda, uncertainty, flagged, source) \
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
+            )
+            .map_err(&pg)?;
+        let copied = replay_log_with(old_id, dim, n, &mut calibrator, steps, |logged, step| {
+            let r = &rest[k];
+            k += 1;
+            tx.execute(
+                &insert,
+                &[
+                    &new_id,
+                    &(logged.n as i64),
+                    &r.state,
+                    &r.input,
+                    &logged.lower,
+                    &logged.mean,
+                    &logged.upper,
+                    &logged.truth,
+                    &step.err,
+                    &real(step.alpha),
+                    &real(step.lambda),
+                    &real(step.uncertainty),
+                    &r.flagged,
+                    &r.source,
+                ],
+            )
+            .map_err(&pg)?;
+            Ok(())
+        })?;
+        report.steps += copied;
+        let queries: Vec<(i64, String, f64)> = read
+            .prepare("SELECT n, answer, seconds FROM queries WHERE session = ?1 ORDER BY n")?
+            .query_map([old_id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?
+            .collect::<rusqlite::Result<_>>()?;
+        for (n, answer, seconds) in queries {
+            tx.execute(
+                "INSERT INTO queries (session, n, answer, seconds) VALUES ($1, $2, $3, $4)",
+                &[&new_id, &n, &answer, &seconds],
+            )
+            .map_err(&pg)?;
+            report.queries += 1;
+        }
+        let snapshot: Option<(i64, String)> =
+            rusqlite::OptionalExtension::optional(read.query_row(
+                "SELECT n, state FROM snapshots WHERE session = ?1",
+                [old_id],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            ))?;
+        if let Some((n, state)) = snapshot {
+            tx.execute(
+                "INSERT INTO snapshots (session, n, state) VALUES ($1, $2, $3)",
+                &[&new_id, &n, &state],
+            )
+            .map_err(&pg)?;
+            report.snapshots += 1;
+        }
+        report.sessions += 1;
+    }
+    tx.commit().map_err(&pg)?;
+    Ok(report)
+}
