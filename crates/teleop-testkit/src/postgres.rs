@@ -115,6 +115,16 @@ impl Postgres {
     /// path must stay under 108 bytes) and starts its server; `Err` says what
     /// is missing or what failed.
     pub fn start() -> Result<Self, String> {
+        Self::start_with(false)
+    }
+
+    /// [`Self::start`], with every commit flushed to disk as a production
+    /// server does (`fsync` on; the tests' servers skip it), for measurements.
+    pub fn start_durable() -> Result<Self, String> {
+        Self::start_with(true)
+    }
+
+    fn start_with(durable: bool) -> Result<Self, String> {
         static NEXT: AtomicU64 = AtomicU64::new(0);
         let bin = find_bin()?;
         let dir = PathBuf::from(format!(
@@ -152,9 +162,10 @@ impl Postgres {
             .args(["--locale=C.UTF-8", "--no-sync"]);
         run(initdb)?;
         let options = format!(
-            "-k {} -p {} -c listen_addresses=127.0.0.1 -c fsync=off",
+            "-k {} -p {} -c listen_addresses=127.0.0.1 -c fsync={}",
             pg.dir.display(),
-            pg.port
+            pg.port,
+            if durable { "on" } else { "off" }
         );
         let mut start = pg.server_command("pg_ctl");
         start
