@@ -18,11 +18,13 @@ fn pct(sorted: &[f64], p: f64) -> f64 {
 }
 
 /// Per-step milliseconds of `steps` paced steps through `commit`.
+type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
 fn paced(
     steps: u64,
     session: &mut Session,
     mut commit: impl FnMut(&Session) -> teleop_store::Result<()>,
-) -> Vec<f64> {
+) -> Res<Vec<f64>> {
     let start = Instant::now();
     let mut times = Vec::with_capacity(steps as usize);
     for k in 0..steps {
@@ -32,51 +34,43 @@ fn paced(
         }
         let x = (k as f64 * 0.37).sin();
         let t = Instant::now();
-        session.decide(&[x * 0.5; 7], &[x, -x]).expect("decide");
-        session.feedback(&[x * 0.01; 7]).expect("feedback");
-        commit(session).expect("commit");
+        session.decide(&[x * 0.5; 7], &[x, -x])?;
+        session.feedback(&[x * 0.01; 7])?;
+        commit(session)?;
         times.push(t.elapsed().as_secs_f64() * 1000.0);
     }
     times.sort_by(f64::total_cmp);
-    times
+    Ok(times)
 }
 
-fn main() {
+fn main() -> Res<()> {
     let steps: u64 = std::env::args()
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(10_000);
-    let dir = tempfile::tempdir().expect("a temporary folder");
+    let dir = tempfile::tempdir()?;
     let file = dir.path().join("net.safetensors");
-    QuantileController::init(ControllerConfig::PAPER_7DOF, 1)
-        .and_then(|q| q.save(&file))
-        .expect("a controller");
-    let model = ModelHandle::load(&file).expect("the controller");
-    let settings = SessionSettings::new().check().expect("settings");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, 1).and_then(|q| q.save(&file))?;
+    let model = ModelHandle::load(&file)?;
+    let settings = SessionSettings::new().check()?;
     let mut rows = Vec::new();
     for (name, durability) in [
         ("SQLite, synchronous=NORMAL (default)", Durability::Normal),
         ("SQLite, synchronous=FULL", Durability::Full),
     ] {
         let db = dir.path().join(format!("{durability:?}.db"));
-        let mut store = Store::open(&db, durability).expect("the SQLite store");
-        let (id, mut s) = store
-            .open_session("bench", &model, settings.clone())
-            .expect("a session");
-        rows.push((name, paced(steps, &mut s, |s| store.commit_step(id, s))));
+        let mut store = Store::open(&db, durability)?;
+        let (id, mut s) = store.open_session("bench", &model, settings.clone())?;
+        rows.push((name, paced(steps, &mut s, |s| store.commit_step(id, s))?));
     }
-    let pg = teleop_testkit::Postgres::start_durable().expect("a PostgreSQL server");
+    let pg = teleop_testkit::Postgres::start_durable()?;
     pg.psql("postgres", "CREATE ROLE bench LOGIN PASSWORD 'bench'")
-        .and_then(|_| pg.psql("postgres", "CREATE DATABASE bench OWNER bench"))
-        .expect("a database");
-    let mut store =
-        PgStore::open(&pg.url("bench", Some("bench"), "bench")).expect("the PostgreSQL store");
-    let (id, mut s) = store
-        .open_session("bench", &model, settings)
-        .expect("a session");
+        .and_then(|_| pg.psql("postgres", "CREATE DATABASE bench OWNER bench"))?;
+    let mut store = PgStore::open(&pg.url("bench", Some("bench"), "bench"))?;
+    let (id, mut s) = store.open_session("bench", &model, settings)?;
     rows.push((
         "PostgreSQL 127.0.0.1, synchronous_commit=on, fsync=on",
-        paced(steps, &mut s, |s| store.commit_step(id, s)),
+        paced(steps, &mut s, |s| store.commit_step(id, s))?,
     ));
     let base = pct(&rows[0].1, 0.99);
     println!("{steps} steps at 1 kHz, one session (decide + feedback + commit), ms per step:\n");
@@ -91,4 +85,5 @@ fn main() {
             pct(t, 0.99) / base
         );
     }
+    Ok(())
 }

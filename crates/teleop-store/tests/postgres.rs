@@ -334,6 +334,29 @@ fn a_labs_file_copies_into_postgres_and_resumes_to_the_same_state() {
             state,
             "{user}"
         );
+        // The exports are the file's, byte for byte (but for the session's id).
+        let lab_store = Store::open_reader(&lab).unwrap();
+        let lab_id = lab_store.find(user, model.path()).unwrap().unwrap().id;
+        let csv = |t: teleop_data::Transitions| {
+            let mut out = Vec::new();
+            t.write_to(&mut out).unwrap();
+            String::from_utf8(out).unwrap()
+        };
+        let ours = csv(target.transitions(info.id).unwrap());
+        let theirs = csv(lab_store.transitions(lab_id).unwrap());
+        assert_eq!(
+            ours.replace(&format!(",{},", info.id), ",ID,"),
+            theirs.replace(&format!(",{lab_id},"), ",ID,"),
+            "{user}"
+        );
+        assert_eq!(ours.lines().count(), 121);
+        let (mut q, mut r) = (
+            target.queries(info.id).unwrap(),
+            lab_store.queries(lab_id).unwrap(),
+        );
+        assert_eq!(q.count, 4);
+        (q.session, r.session) = (0, 0);
+        assert_eq!(q, r, "{user}");
     }
     // Copying again would give the same users second sessions: refused, nothing written.
     let count = |pg: &Postgres| {

@@ -26,8 +26,7 @@
 //! advisory lock held on a connection).
 //!
 //! What this engine does not do yet (issue 29): TLS (`sslmode=require` is refused by the connection),
-//! `~/.pgpass`, exports and query summaries; `cteleop serve` still runs on
-//! SQLite only.
+//! `~/.pgpass`; `cteleop serve` still runs on SQLite only.
 
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -42,6 +41,9 @@ use crate::query::{IntentSource, StepOrigin};
 use crate::snapshot::{Snapshot, interval};
 use crate::store::{DEFAULT_SNAPSHOT_EVERY, ModelHandle, Session, SessionInfo};
 use crate::store::{check_compatible, check_user, now_ms};
+
+mod export;
+mod lease;
 
 /// The schema version this build reads and writes.
 pub const PG_SCHEMA_VERSION: i32 = 1;
@@ -158,7 +160,7 @@ fn target_of(config: &Config) -> String {
 }
 
 /// The error of a failed call to the database at `target`.
-fn on(target: &str) -> impl Fn(postgres::Error) -> Error + '_ {
+pub(crate) fn on(target: &str) -> impl Fn(postgres::Error) -> Error + '_ {
     move |source| Error::Postgres {
         target: target.to_owned(),
         source,
@@ -225,83 +227,8 @@ impl PgStore {
         &self.owner
     }
 
-    fn ttl_ms(&self) -> f64 {
+    pub(crate) fn ttl_ms(&self) -> f64 {
         self.lease_ttl.as_secs_f64() * 1000.0
-    }
-
-    /// Takes session `id` for this store: free, expired or already its own,
-    /// it is leased for the TTL (a new epoch, so that a former owner's late
-    /// commits are refused); another live owner's lease is
-    /// [`Error::SessionElsewhere`], with how long it has left.
-    pub fn claim(&mut self, id: i64) -> Result<()> {
-        let pg = on(&self.target);
-        let ttl = self.ttl_ms();
-        let won = self
-            .client
-            .query_opt(
-                "INSERT INTO leases (session, owner, epoch, expires_at) \
-                 VALUES ($1, $2, 1, clock_timestamp() + make_interval(secs => $3::FLOAT8 / 1000)) \
-                 ON CONFLICT (session) DO UPDATE SET owner = excluded.owner, \
-                 epoch = leases.epoch + 1, expires_at = excluded.expires_at \
-                 WHERE leases.owner = excluded.owner OR leases.expires_at <= clock_timestamp() \
-                 RETURNING epoch",
-                &[&id, &self.owner, &ttl],
-            )
-            .map_err(&pg)?;
-        if let Some(row) = won {
-            self.leases.insert(id, row.get(0));
-            return Ok(());
-        }
-        let held = self
-            .client
-            .query_opt(
-                "SELECT owner, GREATEST(0, EXTRACT(EPOCH FROM expires_at - clock_timestamp()) * 1000)::FLOAT8 \
-                 FROM leases WHERE session = $1",
-                &[&id],
-            )
-            .map_err(&pg)?;
-        let (owner, left): (String, f64) =
-            held.map_or((String::new(), 0.0), |r| (r.get(0), r.get(1)));
-        Err(Error::SessionElsewhere {
-            id,
-            owner,
-            retry_after_ms: left.ceil() as u64,
-        })
-    }
-
-    /// Renews the lease of every session this store owns (call it more often
-    /// than the TTL while a session is idle: a commit renews its own). Drops
-    /// the ones it lost; returns how many it still holds.
-    pub fn renew(&mut self) -> Result<usize> {
-        let pg = on(&self.target);
-        let ttl = self.ttl_ms();
-        let kept: Vec<i64> = self
-            .client
-            .query(
-                "UPDATE leases SET expires_at = clock_timestamp() + make_interval(secs => $2::FLOAT8 / 1000) \
-                 WHERE owner = $1 AND expires_at > clock_timestamp() RETURNING session",
-                &[&self.owner, &ttl],
-            )
-            .map_err(&pg)?
-            .iter()
-            .map(|r| r.get(0))
-            .collect();
-        self.leases.retain(|id, _| kept.contains(id));
-        Ok(self.leases.len())
-    }
-
-    /// Gives session `id` up (another store may claim it at once).
-    pub fn release(&mut self, id: i64) -> Result<()> {
-        let pg = on(&self.target);
-        if let Some(epoch) = self.leases.remove(&id) {
-            self.client
-                .execute(
-                    "DELETE FROM leases WHERE session = $1 AND owner = $2 AND epoch = $3",
-                    &[&id, &self.owner, &epoch],
-                )
-                .map_err(pg)?;
-        }
-        Ok(())
     }
 
     /// The connection (for the copy from another engine).

@@ -1,0 +1,124 @@
+//! What a session's log gives back out of PostgreSQL: its transitions and its
+//! queries, exactly as the SQLite engine gives them.
+
+use super::{PgStore, on};
+use crate::error::{Error, Result};
+use crate::log::unblob;
+use crate::query::IntentSource;
+
+impl PgStore {
+    /// Session `id` as a transitions table, exactly as
+    /// [`crate::Store::transitions`] gives it.
+    pub fn transitions(&mut self, id: i64) -> Result<teleop_data::Transitions> {
+        let pg = on(&self.target);
+        let session = self
+            .client
+            .query_opt(
+                "SELECT \"user\", action_dim FROM sessions WHERE id = $1",
+                &[&id],
+            )
+            .map_err(&pg)?
+            .ok_or(Error::SessionNotFound { id })?;
+        let (user, dim): (String, i64) = (session.get(0), session.get(1));
+        let dim = dim as usize;
+        let rows = self
+            .client
+            .query(
+                "SELECT n, state, input, truth FROM steps WHERE session = $1 ORDER BY n",
+                &[&id],
+            )
+            .map_err(&pg)?;
+        let mut builder: Option<teleop_data::TransitionsBuilder> = None;
+        let sid = id.to_string();
+        for r in &rows {
+            let n = r.get::<_, i64>(0) as u64;
+            let (s, u, a): (Vec<u8>, Vec<u8>, Vec<u8>) = (r.get(1), r.get(2), r.get(3));
+            let (sd, ud) = (s.len() / 8, u.len() / 8);
+            let (s, u, a) = (
+                unblob(&s, sd, id, n)?,
+                unblob(&u, ud, id, n)?,
+                unblob(&a, dim, id, n)?,
+            );
+            let b = builder.get_or_insert_with(|| {
+                teleop_data::TransitionsBuilder::new(&["user", "session"], sd, ud, dim, 0)
+            });
+            b.push(&[&user, &sid], n, &s, &u, &a, &[])?;
+        }
+        Ok(builder
+            .unwrap_or_else(|| {
+                teleop_data::TransitionsBuilder::new(&["user", "session"], 0, 0, dim, 0)
+            })
+            .build())
+    }
+
+    /// Session `id`'s ask-for-help queries, as [`crate::Store::queries`]
+    /// gives them (one read transaction).
+    pub fn queries(&mut self, id: i64) -> Result<crate::query::QueriesReply> {
+        use crate::query::{LoggedQuery, MAX_LISTED_QUERIES, SourceCounts, summarize};
+        let pg = on(&self.target);
+        let mut tx = self
+            .client
+            .build_transaction()
+            .isolation_level(postgres::IsolationLevel::RepeatableRead)
+            .read_only(true)
+            .start()
+            .map_err(&pg)?;
+        if tx
+            .query_opt("SELECT 1 FROM sessions WHERE id = $1", &[&id])
+            .map_err(&pg)?
+            .is_none()
+        {
+            return Err(Error::SessionNotFound { id });
+        }
+        let counts = tx
+            .query_one(
+                "SELECT COUNT(*), COUNT(*) FILTER (WHERE flagged) FROM steps WHERE session = $1",
+                &[&id],
+            )
+            .map_err(&pg)?;
+        let (steps, flagged): (i64, i64) = (counts.get(0), counts.get(1));
+        let mut sources = SourceCounts::default();
+        for r in tx
+            .query(
+                "SELECT source, COUNT(*) FROM steps WHERE session = $1 GROUP BY source",
+                &[&id],
+            )
+            .map_err(&pg)?
+        {
+            let (name, n): (Option<String>, i64) = (r.get(0), r.get(1));
+            let slot = match name.as_deref().and_then(IntentSource::from_name) {
+                Some(IntentSource::Decided) => &mut sources.decided,
+                Some(IntentSource::Person) => &mut sources.person,
+                Some(IntentSource::Query) => &mut sources.query,
+                None => &mut sources.unstated,
+            };
+            *slot += n as u64;
+        }
+        let all: Vec<LoggedQuery> = tx
+            .query(
+                "SELECT q.n, q.answer, q.seconds, s.flagged FROM queries q JOIN steps s \
+                 ON s.session = q.session AND s.n = q.n WHERE q.session = $1 ORDER BY q.n",
+                &[&id],
+            )
+            .map_err(&pg)?
+            .iter()
+            .map(|r| LoggedQuery {
+                t: r.get::<_, i64>(0) as u64,
+                answer: r.get(1),
+                seconds: r.get(2),
+                flagged: r.get(3),
+            })
+            .collect();
+        tx.commit().map_err(&pg)?;
+        let seconds: Vec<f64> = all.iter().map(|q| q.seconds).collect();
+        let listed = all[all.len().saturating_sub(MAX_LISTED_QUERIES)..].to_vec();
+        Ok(summarize(
+            id,
+            steps as u64,
+            flagged as u64,
+            sources,
+            &seconds,
+            listed,
+        ))
+    }
+}
