@@ -13,12 +13,26 @@ use teleop_store::{Durability, ModelHandle, PgStore, Store};
 const PASSWORD: &str = "lab-pw-42";
 
 fn db_copy(from: &std::path::Path, to: &str) -> (bool, String, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_cteleop"))
-        .args(["db", "copy", "--from"])
+    db_copy_with(from, to, None)
+}
+
+/// `cteleop db copy`, with `PGPASSFILE` set to `pgpass` if given (and never
+/// the caller's own password file or PGPASSWORD).
+fn db_copy_with(
+    from: &std::path::Path,
+    to: &str,
+    pgpass: Option<&std::path::Path>,
+) -> (bool, String, String) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_cteleop"));
+    cmd.args(["db", "copy", "--from"])
         .arg(from)
         .args(["--to", to])
-        .output()
-        .unwrap();
+        .env_remove("PGPASSWORD")
+        .env(
+            "PGPASSFILE",
+            pgpass.unwrap_or(std::path::Path::new("/nonexistent")),
+        );
+    let o = cmd.output().unwrap();
     (
         o.status.success(),
         String::from_utf8_lossy(&o.stdout).into_owned(),
@@ -74,6 +88,25 @@ fn a_labs_file_copies_and_resumes_and_bad_targets_fail_cleanly() {
         live
     );
     drop(store);
+    // The password from a private ~/.pgpass-style file, as libpq users keep it;
+    // a file others may read is ignored (and the connection refused).
+    pg.psql("postgres", "CREATE DATABASE fleet2 OWNER lab")
+        .unwrap();
+    let pgpass = dir.path().join("pgpass");
+    std::fs::write(
+        &pgpass,
+        format!("127.0.0.1:{}:fleet2:lab:{PASSWORD}\n", pg.port()),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&pgpass, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let bare = pg.url("lab", None, "fleet2");
+    let (ok, _, err) = db_copy_with(&lab, &bare, Some(&pgpass));
+    assert!(!ok && err.contains("password"), "{err}");
+    std::fs::set_permissions(&pgpass, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let (ok, out, err) = db_copy_with(&lab, &bare, Some(&pgpass));
+    assert!(ok, "{err}");
+    assert!(out.contains("copied 1 sessions"), "{out}");
     let wrong = pg.url("lab", Some("not-the-pw"), "fleet");
     for (to, needle) in [
         (url.as_str(), "already holds"),

@@ -25,8 +25,8 @@
 //! its lease writes nothing (a lease survives a PostgreSQL restart, unlike an
 //! advisory lock held on a connection).
 //!
-//! What this engine does not do yet (issue 29): TLS (`sslmode=require` is refused by the connection),
-//! `~/.pgpass`; `cteleop serve` still runs on SQLite only.
+//! What this engine does not do yet (issue 29): TLS (`sslmode=require` is refused by the connection);
+//! `cteleop serve` still runs on SQLite only.
 
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -44,6 +44,7 @@ use crate::store::{check_compatible, check_user, now_ms};
 
 mod export;
 mod lease;
+mod pgpass;
 
 /// The schema version this build reads and writes.
 pub const PG_SCHEMA_VERSION: i32 = 1;
@@ -144,14 +145,23 @@ impl std::fmt::Debug for PgStore {
     }
 }
 
-/// Where a configuration connects, without its password.
-fn target_of(config: &Config) -> String {
-    let host = match config.get_hosts().first() {
+/// The first host a configuration names (`localhost` when none).
+fn host_of(config: &Config) -> String {
+    match config.get_hosts().first() {
         Some(postgres::config::Host::Tcp(h)) => h.clone(),
         Some(postgres::config::Host::Unix(p)) => p.display().to_string(),
         None => "localhost".into(),
-    };
-    let port = config.get_ports().first().copied().unwrap_or(5432);
+    }
+}
+
+/// The first port a configuration names (5432 when none).
+fn port_of(config: &Config) -> u16 {
+    config.get_ports().first().copied().unwrap_or(5432)
+}
+
+/// Where a configuration connects, without its password.
+fn target_of(config: &Config) -> String {
+    let (host, port) = (host_of(config), port_of(config));
     format!(
         "postgres://{}@{host}:{port}/{}",
         config.get_user().unwrap_or("?"),
@@ -169,7 +179,8 @@ pub(crate) fn on(target: &str) -> impl Fn(postgres::Error) -> Error + '_ {
 
 impl PgStore {
     /// Connects to the database a `postgres://` URL names (the password from
-    /// the URL, else `$PGPASSWORD`) and brings its schema up: created in an
+    /// the URL, else `$PGPASSWORD`, else the password file `$PGPASSFILE` or
+    /// `~/.pgpass`, as libpq reads it) and brings its schema up: created in an
     /// empty database, refused (and left as it is) when foreign or newer.
     /// Errors name the user, host, port and database, never the password.
     pub fn open(url: &str) -> Result<Self> {
@@ -181,6 +192,18 @@ impl PgStore {
             && let Some(pw) = std::env::var_os("PGPASSWORD")
         {
             config.password(pw.as_encoded_bytes());
+        }
+        if config.get_password().is_none()
+            && let Some(file) = pgpass::default_path()
+            && let Some(pw) = pgpass::lookup(
+                &file,
+                &host_of(&config),
+                port_of(&config),
+                config.get_dbname().unwrap_or(""),
+                config.get_user().unwrap_or(""),
+            )
+        {
+            config.password(pw);
         }
         let target = target_of(&config);
         let client = config.connect(NoTls).map_err(|source| Error::Postgres {
