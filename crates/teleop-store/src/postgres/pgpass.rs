@@ -17,19 +17,16 @@ pub(crate) fn default_path() -> Option<PathBuf> {
 
 /// Splits a line at its unescaped colons, unescaping `\:` and `\\`.
 fn fields(line: &str) -> Vec<String> {
-    let mut out = vec![String::new()];
+    let (mut out, mut field) = (Vec::new(), String::new());
     let mut chars = line.chars();
     while let Some(c) = chars.next() {
         match c {
-            '\\' => {
-                if let Some(next) = chars.next() {
-                    out.last_mut().map(|f| f.push(next));
-                }
-            }
-            ':' => out.push(String::new()),
-            c => out.last_mut().map_or((), |f| f.push(c)),
+            '\\' => field.extend(chars.next()),
+            ':' => out.push(std::mem::take(&mut field)),
+            c => field.push(c),
         }
     }
+    out.push(field);
     out
 }
 
