@@ -92,7 +92,6 @@ fn store_code(e: &StoreError) -> (StatusCode, &'static str) {
         StoreError::SettingsConflict { .. } => (S::CONFLICT, "settings_conflict"),
         StoreError::ModelChanged { .. } => (S::CONFLICT, "model_changed"),
         StoreError::InvalidUser { .. } => (S::BAD_REQUEST, "invalid_user"),
-        StoreError::Calibration { source } => calibration_code(source),
         StoreError::File { problem, .. } => file_code(*problem),
         StoreError::InvalidRequest { .. } => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
         _ => (S::INTERNAL_SERVER_ERROR, "internal"),

@@ -69,13 +69,8 @@ pub use teleop_store::{
     check_compatible, check_user, names, query,
 };
 
-#[cfg(test)]
-mod tests {
-    fn assert_send_sync<T: Send + Sync>() {}
-
-    #[test]
-    fn sessions_are_send_and_sync() {
-        assert_send_sync::<super::Session>();
-        assert_send_sync::<super::Error>();
-    }
-}
+// The server's error crosses threads (handlers run on the runtime's workers).
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<Error>();
+};

@@ -9,15 +9,14 @@
 
 use std::path::{Path, PathBuf};
 
-use rusqlite::types::ValueRef;
 use serde::Serialize;
 use teleop_session::ValidSessionSettings;
 
 use crate::error::{Error, Result};
-use crate::log::{Logged, LoggedStep, real, replay_log_with, start_calibrator};
+use crate::log::{LoggedStep, real, replay_log_with, start_calibrator};
 use crate::postgres::PgStore;
 use crate::schema::{Found, SCHEMA_VERSION, inspect};
-use crate::store::Store;
+use crate::store::{Store, logged_step};
 
 /// What a copy moved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -30,15 +29,6 @@ pub struct CopyReport {
     pub queries: u64,
     /// Snapshots copied.
     pub snapshots: u64,
-}
-
-fn logged(v: ValueRef<'_>) -> Logged {
-    match v {
-        ValueRef::Real(r) => Logged::Real(r),
-        ValueRef::Integer(i) => Logged::Integer(i),
-        ValueRef::Null => Logged::Null,
-        ValueRef::Text(_) | ValueRef::Blob(_) => Logged::Other,
-    }
 }
 
 /// A step row's columns the replay does not read.
@@ -130,17 +120,7 @@ pub fn copy_to_postgres(from: &Path, to: &mut PgStore) -> Result<CopyReport> {
                     flagged: r.get(11)?,
                     source: r.get(12)?,
                 });
-                Ok(LoggedStep {
-                    n: r.get::<_, i64>(0)? as u64,
-                    lower: r.get(1)?,
-                    mean: r.get(2)?,
-                    upper: r.get(3)?,
-                    truth: r.get(4)?,
-                    err: r.get(5)?,
-                    alpha: logged(r.get_ref(6)?),
-                    lambda: logged(r.get_ref(7)?),
-                    uncertainty: logged(r.get_ref(8)?),
-                })
+                logged_step(r)
             })?
             .map(|r| r.map_err(Error::from))
             .collect();

@@ -7,20 +7,6 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
-    /// The calibration core rejected a parameter or a value.
-    #[error("calibration: {source}")]
-    Calibration {
-        /// The underlying error.
-        #[from]
-        source: conformal::Error,
-    },
-    /// The controller could not be loaded or run.
-    #[error("controller: {source}")]
-    Model {
-        /// The underlying error.
-        #[from]
-        source: teleop_model::Error,
-    },
     /// A transitions table could not be built or written.
     #[error("transitions: {source}")]
     Data {
@@ -199,6 +185,24 @@ fn postgres_detail(e: &postgres::Error) -> String {
         (None, None) => e.to_string(),
     };
     text.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// A calibrator's or a model's error, as the session it came from reports
+/// it ([`Error::Session`]): one place, whatever raised it.
+impl From<conformal::Error> for Error {
+    fn from(source: conformal::Error) -> Self {
+        Error::Session {
+            source: source.into(),
+        }
+    }
+}
+
+impl From<teleop_model::Error> for Error {
+    fn from(source: teleop_model::Error) -> Self {
+        Error::Session {
+            source: source.into(),
+        }
+    }
 }
 
 /// Result alias for the store.

@@ -143,6 +143,20 @@ pub struct SourceCounts {
     pub unstated: u64,
 }
 
+impl SourceCounts {
+    /// Counts `n` steps whose logged source is `name` (`None`, or a name
+    /// this build does not know: unstated).
+    pub(crate) fn add(&mut self, name: Option<&str>, n: u64) {
+        let slot = match name.and_then(IntentSource::from_name) {
+            Some(IntentSource::Decided) => &mut self.decided,
+            Some(IntentSource::Person) => &mut self.person,
+            Some(IntentSource::Query) => &mut self.query,
+            None => &mut self.unstated,
+        };
+        *slot += n;
+    }
+}
+
 /// `GET /v1/sessions/{id}/queries`: the session's ask-for-help queries.
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct QueriesReply {

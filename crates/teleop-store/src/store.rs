@@ -107,13 +107,29 @@ pub struct Store {
 }
 
 /// A logged real of SQLite as the log replay reads it ([`Logged`]).
-fn logged(v: ValueRef<'_>) -> Logged {
+pub(crate) fn logged(v: ValueRef<'_>) -> Logged {
     match v {
         ValueRef::Real(r) => Logged::Real(r),
         ValueRef::Integer(i) => Logged::Integer(i),
         ValueRef::Text(_) | ValueRef::Blob(_) => Logged::Other,
         ValueRef::Null => Logged::Null,
     }
+}
+
+/// The step a SQLite row gives whose first columns are `n, lower, mean,
+/// upper, truth, err, alpha, lambda, uncertainty`.
+pub(crate) fn logged_step(r: &rusqlite::Row<'_>) -> rusqlite::Result<LoggedStep> {
+    Ok(LoggedStep {
+        n: r.get::<_, i64>(0)? as u64,
+        lower: r.get(1)?,
+        mean: r.get(2)?,
+        upper: r.get(3)?,
+        truth: r.get(4)?,
+        err: r.get(5)?,
+        alpha: logged(r.get_ref(6)?),
+        lambda: logged(r.get_ref(7)?),
+        uncertainty: logged(r.get_ref(8)?),
+    })
 }
 
 pub(crate) fn now_ms() -> i64 {
@@ -428,19 +444,7 @@ impl Store {
         let mut stmt = self.conn.prepare(
             "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty FROM steps WHERE session = ?1 AND n >= ?2 ORDER BY n",
         )?;
-        let rows = stmt.query_map(params![id, n as i64], |r| {
-            Ok(LoggedStep {
-                n: r.get::<_, i64>(0)? as u64,
-                lower: r.get(1)?,
-                mean: r.get(2)?,
-                upper: r.get(3)?,
-                truth: r.get(4)?,
-                err: r.get(5)?,
-                alpha: logged(r.get_ref(6)?),
-                lambda: logged(r.get_ref(7)?),
-                uncertainty: logged(r.get_ref(8)?),
-            })
-        })?;
+        let rows = stmt.query_map(params![id, n as i64], logged_step)?;
         let n = replay_log(
             id,
             dim,
@@ -635,13 +639,7 @@ impl Store {
         let mut rows = stmt.query([id])?;
         while let Some(r) = rows.next()? {
             let (name, n): (Option<String>, i64) = (r.get(0)?, r.get(1)?);
-            let slot = match name.as_deref().and_then(IntentSource::from_name) {
-                Some(IntentSource::Decided) => &mut sources.decided,
-                Some(IntentSource::Person) => &mut sources.person,
-                Some(IntentSource::Query) => &mut sources.query,
-                None => &mut sources.unstated,
-            };
-            *slot += n as u64;
+            sources.add(name.as_deref(), n as u64);
         }
         let mut stmt = tx.prepare(
             "SELECT q.n, q.answer, q.seconds, s.flagged FROM queries q JOIN steps s \

@@ -26,6 +26,16 @@ fn server(what: &str) -> Option<Postgres> {
     Some(pg)
 }
 
+/// A fresh paper-sized controller of `seed`, saved in `dir`.
+fn controller(dir: &std::path::Path, seed: u64) -> ModelHandle {
+    let file = dir.join("net.safetensors");
+    QuantileController::init(ControllerConfig::PAPER_7DOF, seed)
+        .unwrap()
+        .save(&file)
+        .unwrap();
+    ModelHandle::load(&file).unwrap()
+}
+
 fn sample(k: u64) -> ([f64; 7], [f64; 2], [f64; 7]) {
     let f = |i: u64| ((k * 13 + i) as f64 * 0.37).sin();
     (
@@ -48,12 +58,7 @@ fn every_method_resumes_bit_for_bit_from_postgres() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("net.safetensors");
-    QuantileController::init(ControllerConfig::PAPER_7DOF, 3)
-        .unwrap()
-        .save(&file)
-        .unwrap();
-    let model = ModelHandle::load(&file).unwrap();
+    let model = controller(dir.path(), 3);
     let url = pg.url("teleop", Some(PASSWORD), "calib");
     for (i, method) in MethodKind::ALL.into_iter().enumerate() {
         let settings = SessionSettings::new()
@@ -175,12 +180,7 @@ fn a_session_has_one_owner_and_is_free_within_two_seconds_of_its_death() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("net.safetensors");
-    QuantileController::init(ControllerConfig::PAPER_7DOF, 3)
-        .unwrap()
-        .save(&file)
-        .unwrap();
-    let model = ModelHandle::load(&file).unwrap();
+    let model = controller(dir.path(), 3);
     let url = pg.url("teleop", Some(PASSWORD), "calib");
     let settings = SessionSettings::new().check().unwrap();
     let step = |store: &mut PgStore, id, s: &mut teleop_store::Session, k| {
@@ -261,12 +261,7 @@ fn a_labs_file_copies_into_postgres_and_resumes_to_the_same_state() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("net.safetensors");
-    QuantileController::init(ControllerConfig::PAPER_7DOF, 5)
-        .unwrap()
-        .save(&file)
-        .unwrap();
-    let model = ModelHandle::load(&file).unwrap();
+    let model = controller(dir.path(), 5);
     let lab = dir.path().join("lab.db");
     let methods = [
         MethodKind::Acqr,

@@ -4,7 +4,6 @@
 use super::{PgStore, on};
 use crate::error::{Error, Result};
 use crate::log::unblob;
-use crate::query::IntentSource;
 
 impl PgStore {
     /// Session `id` as a transitions table, exactly as
@@ -86,13 +85,7 @@ impl PgStore {
             .map_err(&pg)?
         {
             let (name, n): (Option<String>, i64) = (r.get(0), r.get(1));
-            let slot = match name.as_deref().and_then(IntentSource::from_name) {
-                Some(IntentSource::Decided) => &mut sources.decided,
-                Some(IntentSource::Person) => &mut sources.person,
-                Some(IntentSource::Query) => &mut sources.query,
-                None => &mut sources.unstated,
-            };
-            *slot += n as u64;
+            sources.add(name.as_deref(), n as u64);
         }
         let all: Vec<LoggedQuery> = tx
             .query(
