@@ -369,3 +369,94 @@ fn a_labs_file_copies_into_postgres_and_resumes_to_the_same_state() {
     assert_eq!(count(&pg), was);
     assert_eq!(was, "3,360");
 }
+
+/// Every class of value a session accepts comes back bit for bit from
+/// PostgreSQL, for every method: `-0.0` (truths, means, and so scores and
+/// lambdas), subnormals, and the largest values an f32 network takes.
+#[test]
+fn every_value_class_resumes_bit_for_bit_from_postgres_for_every_method() {
+    let Some(pg) = server("the PostgreSQL engine's value classes") else {
+        return;
+    };
+    const DIM: usize = 3;
+    let f32_max = f64::from(f32::MAX);
+    let tiny = [
+        0.0,
+        -0.0,
+        f64::from_bits(1),
+        -f64::from_bits(1),
+        f64::MIN_POSITIVE,
+        -f64::MIN_POSITIVE / 7.0,
+        f64::from(f32::MIN_POSITIVE) / 5.0,
+    ];
+    let big = [f32_max, -f32_max, f32_max / 2.0, 0.0, -0.0, 1.0];
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut pick = |from: &[f64]| {
+        seed = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        from[(seed >> 33) as usize % from.len()]
+    };
+    let client = ModelHandle::client(teleop_model::PredictorDims {
+        state: 0,
+        input: 0,
+        action: DIM,
+    })
+    .unwrap();
+    let url = pg.url("teleop", Some(PASSWORD), "calib");
+    for (i, method) in MethodKind::ALL.into_iter().enumerate() {
+        for class in 0..3 {
+            let settings = SessionSettings::new()
+                .method(method.spec())
+                .check()
+                .unwrap();
+            let user = format!("v{i}-{class}");
+            let (id, live) = {
+                let mut store = PgStore::open(&url).unwrap().with_snapshot_every(25);
+                let (id, mut s) = store.open_session(&user, &client, settings).unwrap();
+                for _ in 0..60 {
+                    let (mut lo, mut mean, mut hi, mut truth) = (vec![], vec![], vec![], vec![]);
+                    for _ in 0..DIM {
+                        let (l, m, h, t) = match class {
+                            0 => {
+                                let m = pick(&[0.0, 0.0, -0.0]);
+                                (-1.0, m, 1.0, pick(&[-0.0, -0.0, 0.0, 1e-4]))
+                            }
+                            1 => {
+                                let (m, w) = (pick(&tiny), pick(&tiny).abs());
+                                (m - w, m, m + w, pick(&tiny))
+                            }
+                            _ => (-f32_max, pick(&big), f32_max, pick(&big)),
+                        };
+                        lo.push(l);
+                        mean.push(m);
+                        hi.push(h);
+                        truth.push(t);
+                    }
+                    // A refused decision or feedback changes nothing: go on.
+                    if s.decide_with(&[], &[], &lo, &mean, &hi).is_err()
+                        || s.feedback(&truth).is_err()
+                    {
+                        continue;
+                    }
+                    store.commit_step(id, &s).unwrap();
+                }
+                // End on an acknowledged step (a decision whose feedback was
+                // refused stays pending in memory only).
+                s.decide_with(&[], &[], &[-1.0; DIM], &[0.0; DIM], &[1.0; DIM])
+                    .unwrap();
+                s.feedback(&[0.25; DIM]).unwrap();
+                store.commit_step(id, &s).unwrap();
+                (id, s)
+            };
+            let mut store = PgStore::open(&url).unwrap();
+            let resumed = store.resume(id, &client).unwrap();
+            assert_eq!(resumed.steps(), live.steps(), "{method:?} class {class}");
+            assert_eq!(
+                serde_json::to_string(&resumed.calibrator().state()).unwrap(),
+                serde_json::to_string(&live.calibrator().state()).unwrap(),
+                "{method:?} class {class}"
+            );
+        }
+    }
+}
