@@ -69,6 +69,35 @@ pub(crate) fn unblob(b: &[u8], dim: usize, id: i64, step: u64) -> Result<Vec<f64
         .collect())
 }
 
+/// Session `id` of `user` as a transitions table (id columns `user` and
+/// `session`, `t`, `s*`, `u*`, the intended actions `a*`), from its logged
+/// steps `(n, state, input, truth)` in order: every engine's export.
+pub(crate) fn transitions_of(
+    id: i64,
+    user: &str,
+    dim: usize,
+    steps: impl IntoIterator<Item = Result<(u64, Vec<u8>, Vec<u8>, Vec<u8>)>>,
+) -> Result<teleop_data::Transitions> {
+    use teleop_data::TransitionsBuilder;
+    let mut builder: Option<TransitionsBuilder> = None;
+    let sid = id.to_string();
+    for step in steps {
+        let (n, s, u, a) = step?;
+        let (sd, ud) = (s.len() / 8, u.len() / 8);
+        let (s, u, a) = (
+            unblob(&s, sd, id, n)?,
+            unblob(&u, ud, id, n)?,
+            unblob(&a, dim, id, n)?,
+        );
+        let b = builder
+            .get_or_insert_with(|| TransitionsBuilder::new(&["user", "session"], sd, ud, dim, 0));
+        b.push(&[user, &sid], n, &s, &u, &a, &[])?;
+    }
+    Ok(builder
+        .unwrap_or_else(|| TransitionsBuilder::new(&["user", "session"], 0, 0, dim, 0))
+        .build())
+}
+
 /// One logged step, as an engine reads it back.
 #[derive(Debug, Clone)]
 pub(crate) struct LoggedStep {

@@ -27,13 +27,13 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use rusqlite::types::ValueRef;
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::Serialize;
-use teleop_data::{Transitions, TransitionsBuilder};
+use teleop_data::Transitions;
 use teleop_model::Predictor;
 use teleop_session::ValidSessionSettings;
 
 use crate::db_lock::DbLock;
 use crate::error::{Error, Result};
-use crate::log::{Logged, LoggedStep, blob, real, replay_log, start_calibrator, unblob};
+use crate::log::{Logged, LoggedStep, blob, real, replay_log, start_calibrator, transitions_of};
 pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, Session};
 use crate::query::{
     IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, StepOrigin,
@@ -600,26 +600,10 @@ impl Store {
         let mut stmt = self
             .conn
             .prepare("SELECT n, state, input, truth FROM steps WHERE session = ?1 ORDER BY n")?;
-        let mut rows = stmt.query([id])?;
-        let mut builder: Option<TransitionsBuilder> = None;
-        let sid = id.to_string();
-        while let Some(r) = rows.next()? {
-            let n: i64 = r.get(0)?;
-            let (s, u, a): (Vec<u8>, Vec<u8>, Vec<u8>) = (r.get(1)?, r.get(2)?, r.get(3)?);
-            let (sd, ud) = (s.len() / 8, u.len() / 8);
-            let (s, u, a) = (
-                unblob(&s, sd, id, n as u64)?,
-                unblob(&u, ud, id, n as u64)?,
-                unblob(&a, dim, id, n as u64)?,
-            );
-            let b = builder.get_or_insert_with(|| {
-                TransitionsBuilder::new(&["user", "session"], sd, ud, dim, 0)
-            });
-            b.push(&[&row.user, &sid], n as u64, &s, &u, &a, &[])?;
-        }
-        Ok(builder
-            .unwrap_or_else(|| TransitionsBuilder::new(&["user", "session"], 0, 0, dim, 0))
-            .build())
+        let steps = stmt.query_map([id], |r| {
+            Ok((r.get::<_, i64>(0)? as u64, r.get(1)?, r.get(2)?, r.get(3)?))
+        })?;
+        transitions_of(id, &row.user, dim, steps.map(|r| r.map_err(Error::from)))
     }
 
     /// Session `id`'s ask-for-help queries: counts, rate and cost, and the

@@ -3,7 +3,7 @@
 
 use super::{PgStore, on};
 use crate::error::{Error, Result};
-use crate::log::unblob;
+use crate::log::transitions_of;
 
 impl PgStore {
     /// Session `id` as a transitions table, exactly as
@@ -27,27 +27,10 @@ impl PgStore {
                 &[&id],
             )
             .map_err(&pg)?;
-        let mut builder: Option<teleop_data::TransitionsBuilder> = None;
-        let sid = id.to_string();
-        for r in &rows {
-            let n = r.get::<_, i64>(0) as u64;
-            let (s, u, a): (Vec<u8>, Vec<u8>, Vec<u8>) = (r.get(1), r.get(2), r.get(3));
-            let (sd, ud) = (s.len() / 8, u.len() / 8);
-            let (s, u, a) = (
-                unblob(&s, sd, id, n)?,
-                unblob(&u, ud, id, n)?,
-                unblob(&a, dim, id, n)?,
-            );
-            let b = builder.get_or_insert_with(|| {
-                teleop_data::TransitionsBuilder::new(&["user", "session"], sd, ud, dim, 0)
-            });
-            b.push(&[&user, &sid], n, &s, &u, &a, &[])?;
-        }
-        Ok(builder
-            .unwrap_or_else(|| {
-                teleop_data::TransitionsBuilder::new(&["user", "session"], 0, 0, dim, 0)
-            })
-            .build())
+        let steps = rows
+            .iter()
+            .map(|r| Ok((r.get::<_, i64>(0) as u64, r.get(1), r.get(2), r.get(3))));
+        transitions_of(id, &user, dim, steps)
     }
 
     /// Session `id`'s ask-for-help queries, as [`crate::Store::queries`]

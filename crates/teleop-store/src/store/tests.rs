@@ -2,6 +2,7 @@
 //! files left as they were, one writer per file.
 
 use super::*;
+use crate::log::unblob;
 
 #[test]
 fn blobs_round_trip_bit_for_bit() {
