@@ -67,6 +67,8 @@ pub(crate) fn run(
                 trajectory_coverage: vec![coverage, coverage],
             },
             n_crossed_quantiles: 0,
+            query: "always".into(),
+            labels: 100,
         },
         paper: None,
     }

@@ -480,7 +480,11 @@ mod tests {
             .unwrap_or_else(|| panic!("the first step is calibrated"));
         assert_eq!(step.t, 0);
         assert_eq!(b.live().session().steps(), 1);
-        let rec = b.live().session().last_step().map(|r| r.truth.to_vec());
+        let rec = b
+            .live()
+            .session()
+            .last_step()
+            .and_then(|r| r.truth.map(<[f64]>::to_vec));
         let want: Vec<f64> = first.command.iter().map(|c| wrap_angle(c / 10.0)).collect();
         let got = rec.unwrap_or_default();
         for (g, w) in got.iter().zip(&want) {
@@ -583,7 +587,11 @@ mod tests {
             .ok();
         let t = b.tick(0.2);
         assert!(t.feedback.is_some());
-        let truth = b.live().session().last_step().map(|r| r.truth.to_vec());
+        let truth = b
+            .live()
+            .session()
+            .last_step()
+            .and_then(|r| r.truth.map(<[f64]>::to_vec));
         assert_eq!(truth, Some(vec![0.001; 7]));
         // A refused Joy or JointState leaves the last good one in force.
         assert!(

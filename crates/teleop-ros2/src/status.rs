@@ -36,7 +36,7 @@ pub const STATUS_LABEL: &str =
 pub fn status_message(bridge: &Bridge, tick: &Tick) -> Float64MultiArray {
     let a = bridge.config().joints.len();
     let session = bridge.live().session();
-    let last = session.last_step().map(|r| r.step);
+    let last = session.last_step().and_then(|r| r.step);
     let nan = vec![f64::NAN; a];
     let mut data = Vec::with_capacity(4 * a + 7);
     match &tick.decided {

@@ -67,6 +67,31 @@ pub enum Error {
         /// The accepted range, in words.
         range: &'static str,
     },
+    /// A query policy that does not parse or is out of range.
+    #[error("query policy: {reason}")]
+    InvalidQueryPolicy {
+        /// What is wrong, naming the value.
+        reason: String,
+    },
+    /// A label for a step the policy did not ask.
+    #[error("step {t} was not asked (p_t = {label_prob}): end it with no label")]
+    NotAsked {
+        /// The pending step.
+        t: u64,
+        /// Its probability of being asked.
+        label_prob: f64,
+    },
+    /// A query policy other than `always` with a method that needs every
+    /// label (the published loops).
+    #[error(
+        "query policy {policy} needs a method that calibrates on a fraction of the labels; {method} needs every one"
+    )]
+    PolicyNeedsIntermittent {
+        /// The policy.
+        policy: String,
+        /// The method.
+        method: &'static str,
+    },
 }
 
 /// Result with this crate's [`Error`].

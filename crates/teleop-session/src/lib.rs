@@ -35,11 +35,13 @@
 #![deny(missing_docs)]
 
 mod error;
+mod policy;
 mod session;
 mod settings;
 
 pub use error::{Error, Result};
-pub use session::{Decision, OwnedDecision, Session, StepRecord, replay_step};
+pub use policy::{BUDGET_GAIN, BUDGET_SHAPE, MAX_BUDGET_STEPS, QueryPolicy, label_draw};
+pub use session::{Decision, OwnedDecision, Replayed, Session, StepRecord, replay_step};
 pub use settings::{
     DEFAULT_BETA, LIVE_DEFAULT_METHOD, SessionSettings, ValidSessionSettings, ranges,
 };

@@ -38,6 +38,41 @@ pub struct Decision<'a> {
     /// `Bounded`, `Unbounded` or `Empty`.
     #[cfg_attr(feature = "openapi", schema(value_type = String, example = "Bounded"))]
     pub kind: IntervalKind,
+    /// Whether the query policy asks the person for the intended action at
+    /// this step (`feedback` with it); otherwise the step ends with no label.
+    pub ask: bool,
+    /// `p_t`: the probability with which this step was going to be asked,
+    /// fixed before the draw from the past and this interval only.
+    pub label_prob: f64,
+}
+
+impl Decision<'_> {
+    /// Whether `truth` lies in the interval at every joint: `!err_t` (paper
+    /// eq. 10) as the calibrator would have found it. An evaluation that
+    /// knows every truth scores the steps that ended with no label with it.
+    pub fn covers(&self, truth: &[f64]) -> bool {
+        match self.kind {
+            IntervalKind::Unbounded => true,
+            IntervalKind::Empty => false,
+            IntervalKind::Bounded => truth
+                .iter()
+                .zip(self.lower.iter().zip(self.upper))
+                .all(|(y, (lo, hi))| lo <= y && y <= hi),
+        }
+    }
+
+    /// Interval size: the length averaged over joints (paper eq. 13), `inf`
+    /// when unbounded, 0 when empty.
+    pub fn size(&self) -> f64 {
+        match self.kind {
+            IntervalKind::Unbounded => f64::INFINITY,
+            IntervalKind::Empty => 0.0,
+            IntervalKind::Bounded => {
+                let sum: f64 = self.upper.iter().zip(self.lower).map(|(h, l)| h - l).sum();
+                sum / self.lower.len() as f64
+            }
+        }
+    }
 }
 
 /// A [`Decision`] that owns its vectors: what a caller keeps past the
@@ -59,6 +94,10 @@ pub struct OwnedDecision {
     pub flagged: bool,
     /// `Bounded`, `Unbounded` or `Empty`.
     pub kind: IntervalKind,
+    /// Whether the query policy asks for the intended action.
+    pub ask: bool,
+    /// `p_t`, the probability of asking.
+    pub label_prob: f64,
 }
 
 impl From<Decision<'_>> for OwnedDecision {
@@ -71,6 +110,8 @@ impl From<Decision<'_>> for OwnedDecision {
             uncertainty: d.uncertainty,
             flagged: d.flagged,
             kind: d.kind,
+            ask: d.ask,
+            label_prob: d.label_prob,
         }
     }
 }
@@ -90,12 +131,19 @@ pub struct StepRecord<'a> {
     pub pred_mean: &'a [f64],
     /// The controller's predicted upper bound.
     pub pred_upper: &'a [f64],
-    /// The intended action given to `feedback`.
-    pub truth: &'a [f64],
-    /// What the calibrator reported.
-    pub step: Step,
+    /// The intended action given to `feedback`; `None` for a step that
+    /// ended with no label.
+    pub truth: Option<&'a [f64]>,
+    /// What the calibrator reported; `None` for a step with no label.
+    pub step: Option<Step>,
+    /// `U_t` of the decision.
+    pub uncertainty: f64,
     /// Whether the decision was flagged.
     pub flagged: bool,
+    /// Whether the query policy asked (a step asked may go unanswered).
+    pub asked: bool,
+    /// `p_t`, the probability with which the step was going to be asked.
+    pub label_prob: f64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -103,6 +151,15 @@ struct Pending {
     uncertainty: f64,
     flagged: bool,
     kind: IntervalKind,
+    ask: bool,
+    label_prob: f64,
+}
+
+/// How the last step ended.
+#[derive(Debug, Clone, Copy)]
+struct Last {
+    step: Option<Step>,
+    pending: Pending,
 }
 
 /// The largest magnitude a value may have: the controllers compute in `f32`.
@@ -185,23 +242,27 @@ pub struct Session<P: Predictor> {
     iupper: Vec<f64>,
     truth: Vec<f64>,
     pending: Option<Pending>,
-    last: Option<(Step, bool)>,
+    last: Option<Last>,
     steps: u64,
+    /// Steps the query policy asked, of `steps`.
+    asked: u64,
 }
 
 impl<P: Predictor> Session<P> {
     /// A fresh session for `predictor` with a new calibrator.
     pub fn new(predictor: P, settings: ValidSessionSettings) -> Result<Self> {
         let calibrator = settings.method().build(predictor.dims().action)?;
-        Self::resume(predictor, settings, calibrator, 0)
+        Self::resume(predictor, settings, calibrator, 0, 0)
     }
 
-    /// A session continuing from `calibrator`, which has seen `steps` feedbacks.
+    /// A session continuing from `calibrator`, which has seen `steps` steps,
+    /// `asked` of them asked by the query policy.
     pub fn resume(
         predictor: P,
         settings: ValidSessionSettings,
         calibrator: AnyCalibrator,
         steps: u64,
+        asked: u64,
     ) -> Result<Self> {
         let dims = predictor.dims();
         if predictor.kind() == teleop_model::PredictorKind::Point
@@ -233,6 +294,7 @@ impl<P: Predictor> Session<P> {
             pending: None,
             last: None,
             steps,
+            asked: asked.min(steps),
         };
         // One prediction sizes the scratch buffers, so the first real decide
         // does not allocate either. A predictor that cannot predict here (a
@@ -271,9 +333,15 @@ impl<P: Predictor> Session<P> {
         &self.calibrator
     }
 
-    /// Feedbacks applied since the session was created (across restarts).
+    /// Steps ended (with a label or without) since the session was created
+    /// (across restarts).
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    /// Of [`Session::steps`], those the query policy asked.
+    pub fn asked(&self) -> u64 {
+        self.asked
     }
 
     /// The step index of the pending decision, if any.
@@ -351,6 +419,17 @@ impl<P: Predictor> Session<P> {
         ))?;
         // Nothing failed: the decision becomes the pending one.
         let flag = self.monitor.check(interval);
+        let label_prob = self.settings.query().label_prob(
+            flag.uncertainty,
+            flag.flagged,
+            self.settings.beta(),
+            self.steps,
+            self.asked,
+        );
+        // p_t is fixed before the draw; p_t = 1 asks without drawing.
+        let ask = label_prob >= 1.0
+            || (label_prob > 0.0
+                && crate::policy::label_draw(self.settings.label_seed(), self.steps) < label_prob);
         self.ilower.copy_from_slice(&interval.lower);
         self.iupper.copy_from_slice(&interval.upper);
         let kind = interval.kind;
@@ -363,6 +442,8 @@ impl<P: Predictor> Session<P> {
             uncertainty: flag.uncertainty,
             flagged: flag.flagged,
             kind,
+            ask,
+            label_prob,
         });
         Ok(self.decision())
     }
@@ -382,6 +463,8 @@ impl<P: Predictor> Session<P> {
             uncertainty: f64::INFINITY,
             flagged: true,
             kind: IntervalKind::Unbounded,
+            ask: false,
+            label_prob: 0.0,
         });
         Decision {
             t: self.steps,
@@ -391,58 +474,113 @@ impl<P: Predictor> Session<P> {
             uncertainty: p.uncertainty,
             flagged: p.flagged,
             kind: p.kind,
+            ask: p.ask,
+            label_prob: p.label_prob,
         }
     }
 
     /// Tells the calibrator the action the person intended for the pending
-    /// decision; returns what the calibration step did. The action must have
-    /// `A` finite `f32` values; otherwise nothing changes.
+    /// decision, which the query policy asked; returns what the calibration
+    /// step did. The update is weighted by `1 / p_t` (`p_t = 1`, every step
+    /// asked, is the paper's update). The action must have `A` finite `f32`
+    /// values, and the step must have been asked ([`Error::NotAsked`]: end
+    /// it with [`Session::skip`]); otherwise nothing changes.
     pub fn feedback(&mut self, intended_action: &[f64]) -> Result<Step> {
         let Some(p) = self.pending else {
             return Err(Error::NoPendingDecision);
         };
+        if !p.ask {
+            return Err(Error::NotAsked {
+                t: self.steps,
+                label_prob: p.label_prob,
+            });
+        }
         check("action", intended_action, self.truth.len())?;
-        let step = self.calibrator.observe(intended_action)?;
+        let step = self
+            .calibrator
+            .observe_labelled(intended_action, p.label_prob)?;
         self.truth.copy_from_slice(intended_action);
-        self.pending = None;
-        self.last = Some((step, p.flagged));
-        self.steps += 1;
+        self.end_step(Some(step), p);
         Ok(step)
     }
 
-    /// The step completed by the last successful [`Session::feedback`].
+    /// Ends the pending step with no label: the policy did not ask, or the
+    /// person did not answer. The calibrator learns nothing from it; the
+    /// next step follows. A method that needs every label refuses
+    /// (`conformal::Error::NoIntermittent`), and nothing changes.
+    pub fn skip(&mut self) -> Result<()> {
+        let Some(p) = self.pending else {
+            return Err(Error::NoPendingDecision);
+        };
+        self.calibrator.skip()?;
+        self.end_step(None, p);
+        Ok(())
+    }
+
+    fn end_step(&mut self, step: Option<Step>, pending: Pending) {
+        self.pending = None;
+        self.last = Some(Last { step, pending });
+        self.steps += 1;
+        self.asked += u64::from(pending.ask);
+    }
+
+    /// The step ended by the last successful [`Session::feedback`] or
+    /// [`Session::skip`].
     pub fn last_step(&self) -> Option<StepRecord<'_>> {
-        self.last.map(|(step, flagged)| StepRecord {
+        self.last.map(|last| StepRecord {
             n: self.steps - 1,
             state: &self.state,
             input: &self.input,
             pred_lower: &self.pred.lower,
             pred_mean: &self.pred.mean,
             pred_upper: &self.pred.upper,
-            truth: &self.truth,
-            step,
-            flagged,
+            truth: last.step.map(|_| &self.truth[..]),
+            step: last.step,
+            uncertainty: last.pending.uncertainty,
+            flagged: last.pending.flagged,
+            asked: last.pending.ask,
+            label_prob: last.pending.label_prob,
         })
     }
 }
 
+/// What re-applying a logged step did: its interval's `U_t`, and the
+/// calibration step when it had a label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Replayed {
+    /// `U_t` of the re-computed interval.
+    pub uncertainty: f64,
+    /// The calibration step; `None` for a step with no label.
+    pub step: Option<Step>,
+}
+
 /// Re-applies a logged step to a calibrator without the controller (how a
-/// store resumes a session from its log).
+/// store resumes a session from its log): its prediction, then its label
+/// (the intended action and `p_t`) or none.
 pub fn replay_step(
     calibrator: &mut AnyCalibrator,
     lower: &[f64],
     mean: &[f64],
     upper: &[f64],
-    truth: &[f64],
-) -> Result<Step> {
-    calibrator.interval(QuantilePrediction::new(lower, mean, upper))?;
-    Ok(calibrator.observe(truth)?)
+    label: Option<(&[f64], f64)>,
+) -> Result<Replayed> {
+    let uncertainty = calibrator
+        .interval(QuantilePrediction::new(lower, mean, upper))?
+        .uncertainty();
+    let step = match label {
+        Some((truth, p)) => Some(calibrator.observe_labelled(truth, p)?),
+        None => {
+            calibrator.skip()?;
+            None
+        }
+    };
+    Ok(Replayed { uncertainty, step })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::settings::SessionSettings;
+    use crate::settings::{DEFAULT_BETA, SessionSettings};
     use conformal::MethodKind;
     use teleop_model::{ControllerConfig, QuantileController};
 
@@ -592,5 +730,132 @@ mod tests {
         assert!(d.flagged);
         assert_eq!(d.kind, IntervalKind::Unbounded);
         assert_eq!(d.uncertainty, f64::INFINITY);
+    }
+
+    fn with_policy(method: MethodKind, query: &str, seed: u64) -> Session<QuantileController> {
+        let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 3).unwrap();
+        let settings = SessionSettings::new()
+            .method(method.spec())
+            .beta(0.5)
+            .query(query.parse().unwrap())
+            .label_seed(seed)
+            .check()
+            .unwrap();
+        Session::new(net, settings).unwrap()
+    }
+
+    /// Steps `s` `n` times, labelling the asked steps; returns the asks.
+    fn drive(s: &mut Session<QuantileController>, from: u64, n: u64) -> Vec<(bool, f64)> {
+        (from..from + n)
+            .map(|k| {
+                let x = k as f64 * 0.01;
+                let d = s.decide(&[x; 7], &[0.3, -0.1]).unwrap();
+                let asked = (d.ask, d.label_prob);
+                if asked.0 {
+                    s.feedback(&[0.002 * x; 7]).unwrap();
+                } else {
+                    s.skip().unwrap();
+                }
+                asked
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_policy_asks_some_steps_and_a_resumed_session_asks_the_same() {
+        let mut whole = with_policy(MethodKind::Pid, "budget:25,100", 9);
+        let asks = drive(&mut whole, 0, 400);
+        let asked = asks.iter().filter(|a| a.0).count() as u64;
+        assert_eq!(whole.asked(), asked);
+        assert!((85..=115).contains(&asked), "{asked} of 400");
+        assert!(asks.iter().all(|a| a.1 >= 0.0625 && a.1 <= 1.0));
+        // The same session stopped after 150 steps and resumed from its
+        // calibrator and counts asks the same questions after.
+        let mut first = with_policy(MethodKind::Pid, "budget:25,100", 9);
+        let head = drive(&mut first, 0, 150);
+        let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 3).unwrap();
+        let cal = AnyCalibrator::resume(first.calibrator().state(), first.settings().method(), 7)
+            .unwrap();
+        let mut resumed = Session::resume(
+            net,
+            first.settings().clone(),
+            cal,
+            first.steps(),
+            first.asked(),
+        )
+        .unwrap();
+        let tail = drive(&mut resumed, 150, 250);
+        assert_eq!([head, tail].concat(), asks);
+        assert_eq!(resumed.calibrator().state(), whole.calibrator().state());
+        // Another label seed asks other steps.
+        let other = drive(
+            &mut with_policy(MethodKind::Pid, "budget:25,100", 10),
+            0,
+            400,
+        );
+        assert_ne!(other, asks);
+    }
+
+    #[test]
+    fn an_unasked_step_takes_no_label_and_a_refused_call_changes_nothing() {
+        let mut s = with_policy(MethodKind::Acqr, "random:0.3", 1);
+        let mut refused = 0;
+        for k in 0..60 {
+            let d = s.decide(&[0.01 * f64::from(k); 7], &[0.3, -0.1]).unwrap();
+            let (t, ask) = (d.t, d.ask);
+            if ask {
+                s.feedback(&[0.0; 7]).unwrap();
+            } else {
+                let before = s.calibrator().state();
+                assert!(matches!(
+                    s.feedback(&[0.0; 7]),
+                    Err(Error::NotAsked { t: n, label_prob: 0.3 }) if n == t
+                ));
+                assert_eq!(s.calibrator().state(), before);
+                assert_eq!(s.pending(), Some(t));
+                s.skip().unwrap();
+                refused += 1;
+            }
+            // A second label for the step: nothing pending any more.
+            assert!(matches!(
+                s.feedback(&[0.0; 7]),
+                Err(Error::NoPendingDecision)
+            ));
+            assert!(matches!(s.skip(), Err(Error::NoPendingDecision)));
+            let rec = s.last_step().unwrap();
+            assert_eq!(
+                (rec.asked, rec.truth.is_some(), rec.label_prob),
+                (ask, ask, 0.3)
+            );
+        }
+        assert!(refused > 20, "{refused}");
+        assert_eq!(s.steps(), 60);
+        // `always` with a published loop is fine; any other policy is not.
+        let paper = SessionSettings::new().method(MethodKind::AcqrPaper.spec());
+        assert!(paper.clone().check().is_ok());
+        assert!(matches!(
+            paper.query("random:0.5".parse().unwrap()).check(),
+            Err(Error::PolicyNeedsIntermittent { .. })
+        ));
+    }
+
+    #[test]
+    fn asking_every_step_is_the_paper_update_bit_for_bit() {
+        for method in [MethodKind::Acqr, MethodKind::Pid, MethodKind::Dtaci] {
+            let mut a = session(method);
+            let mut b = with_policy(method, "always", 5);
+            b.set_beta(DEFAULT_BETA).unwrap();
+            for k in 0..80 {
+                let x = f64::from(k) * 0.01;
+                let da = a.decide(&[x; 7], &[0.3, -0.1]).unwrap().uncertainty;
+                let db = b.decide(&[x; 7], &[0.3, -0.1]).unwrap();
+                assert!(db.ask && db.label_prob == 1.0);
+                assert_eq!(da.to_bits(), db.uncertainty.to_bits());
+                let sa = a.feedback(&[0.002 * x; 7]).unwrap();
+                let sb = b.feedback(&[0.002 * x; 7]).unwrap();
+                assert_eq!(format!("{sa:?}"), format!("{sb:?}"));
+            }
+            assert_eq!(a.calibrator().state(), b.calibrator().state());
+        }
     }
 }

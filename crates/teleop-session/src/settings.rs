@@ -5,6 +5,7 @@ use conformal::{MethodSpec, UncertaintyMonitor, ValidMethodSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::policy::QueryPolicy;
 
 /// Default uncertainty threshold `beta` (the paper's goal-reaching value).
 pub const DEFAULT_BETA: f64 = 0.05;
@@ -48,6 +49,24 @@ pub struct SessionSettings {
     pub method: MethodSpec,
     /// A step with `U_t > beta` is flagged (default [`DEFAULT_BETA`]).
     pub beta: f64,
+    /// When the robot asks for the intended action ([`QueryPolicy`]; default
+    /// `always`): `always`, `random:P`, `flagged`, `uncertainty:PMIN,PMAX` or
+    /// `budget:LABELS,STEPS`.
+    #[serde(default, skip_serializing_if = "is_always")]
+    #[cfg_attr(feature = "openapi", schema(value_type = String, example = "budget:25,100"))]
+    pub query: QueryPolicy,
+    /// The seed of the policy's draws (default 0): with the step index it
+    /// fixes which steps are asked ([`crate::label_draw`]).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub label_seed: u64,
+}
+
+fn is_always(q: &QueryPolicy) -> bool {
+    *q == QueryPolicy::Always
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 impl Default for SessionSettings {
@@ -55,6 +74,8 @@ impl Default for SessionSettings {
         Self {
             method: MethodSpec::default(),
             beta: DEFAULT_BETA,
+            query: QueryPolicy::Always,
+            label_seed: 0,
         }
     }
 }
@@ -77,13 +98,39 @@ impl SessionSettings {
         self
     }
 
+    /// When to ask for the intended action.
+    pub fn query(mut self, query: QueryPolicy) -> Self {
+        self.query = query;
+        self
+    }
+
+    /// The seed of the query policy's draws.
+    pub fn label_seed(mut self, seed: u64) -> Self {
+        self.label_seed = seed;
+        self
+    }
+
     /// Checks every value once, against the calibration core and against
-    /// the session [`ranges`].
+    /// the session [`ranges`]. A policy that leaves steps unlabelled needs a
+    /// method that learns from a fraction of the labels (not a published
+    /// loop).
     pub fn check(self) -> Result<ValidSessionSettings> {
         let method = self.method.check()?;
         let monitor = UncertaintyMonitor::new(self.beta)?;
         check_ranges(&method, self.beta)?;
-        Ok(ValidSessionSettings { method, monitor })
+        let query = self.query.check()?;
+        if query != QueryPolicy::Always && method.kind().props().published {
+            return Err(Error::PolicyNeedsIntermittent {
+                policy: query.to_string(),
+                method: method.name(),
+            });
+        }
+        Ok(ValidSessionSettings {
+            method,
+            monitor,
+            query,
+            label_seed: self.label_seed,
+        })
     }
 }
 
@@ -117,6 +164,8 @@ fn check_ranges(method: &ValidMethodSpec, beta: f64) -> Result<()> {
 pub struct ValidSessionSettings {
     method: ValidMethodSpec,
     monitor: UncertaintyMonitor,
+    query: QueryPolicy,
+    label_seed: u64,
 }
 
 impl TryFrom<SessionSettings> for ValidSessionSettings {
@@ -132,6 +181,8 @@ impl From<ValidSessionSettings> for SessionSettings {
         Self {
             method: v.method.into(),
             beta: v.monitor.beta(),
+            query: v.query,
+            label_seed: v.label_seed,
         }
     }
 }
@@ -150,6 +201,24 @@ impl ValidSessionSettings {
     /// The threshold beta.
     pub fn beta(&self) -> f64 {
         self.monitor.beta()
+    }
+
+    /// When to ask for the intended action.
+    pub fn query(&self) -> QueryPolicy {
+        self.query
+    }
+
+    /// The seed of the query policy's draws.
+    pub fn label_seed(&self) -> u64 {
+        self.label_seed
+    }
+
+    /// The same settings asking by `query` with draws seeded by `label_seed`.
+    pub fn with_query(&self, query: QueryPolicy, label_seed: u64) -> Result<Self> {
+        SessionSettings::from(self.clone())
+            .query(query)
+            .label_seed(label_seed)
+            .check()
     }
 
     /// The same settings with another threshold (calibration unchanged).
@@ -172,6 +241,8 @@ impl ValidSessionSettings {
                 MethodSpec::from(self.method().clone()).score(conformal::ScoreFunction::Additive),
             )
             .beta(self.beta())
+            .query(self.query)
+            .label_seed(self.label_seed)
             .check()
     }
 }

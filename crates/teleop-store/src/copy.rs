@@ -13,9 +13,10 @@ use serde::Serialize;
 use teleop_session::ValidSessionSettings;
 
 use crate::error::{Error, Result};
-use crate::log::{LoggedStep, real, replay_log_with, start_calibrator};
+use crate::log::{EncodedStep, LoggedStep, real, replay_log_with, start_calibrator};
+use crate::query::IntentSource;
 use crate::schema::{Found, SCHEMA_VERSION, inspect};
-use crate::sqlite::{Sqlite, logged_step};
+use crate::sqlite::{LOGGED_COLUMNS, Sqlite, logged_step};
 use crate::store::Store;
 
 /// What a copy moved.
@@ -122,16 +123,16 @@ pub fn copy_to_postgres(from: &Path, labels: Option<&Path>, to: &mut Store) -> R
         let (n, mut calibrator) = start_calibrator(old_id, &settings, dim, None)?;
         let mut rest = Vec::new();
         let steps: Vec<Result<LoggedStep>> = read
-            .prepare(
-                "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty, state, input, flagged, source \
-                 FROM steps WHERE session = ?1 ORDER BY n",
-            )?
+            .prepare(&format!(
+                "SELECT {LOGGED_COLUMNS}, state, input, flagged, source \
+                 FROM steps WHERE session = ?1 ORDER BY n"
+            ))?
             .query_map([old_id], |r| {
                 rest.push(Rest {
-                    state: r.get(9)?,
-                    input: r.get(10)?,
-                    flagged: r.get(11)?,
-                    source: r.get(12)?,
+                    state: r.get(11)?,
+                    input: r.get(12)?,
+                    flagged: r.get(13)?,
+                    source: r.get(14)?,
                 });
                 logged_step(r)
             })?
@@ -139,31 +140,44 @@ pub fn copy_to_postgres(from: &Path, labels: Option<&Path>, to: &mut Store) -> R
             .collect();
         let mut k = 0;
         let insert = tx.prepare(crate::postgres::INSERT_STEP).map_err(&pg)?;
-        let copied = replay_log_with(old_id, dim, n, &mut calibrator, steps, |logged, step| {
-            let r = &rest[k];
-            k += 1;
-            tx.execute(
-                &insert,
-                &[
-                    &new_id,
-                    &(logged.n as i64),
-                    &r.state,
-                    &r.input,
-                    &logged.lower,
-                    &logged.mean,
-                    &logged.upper,
-                    &logged.truth,
-                    &step.err,
-                    &real(step.alpha),
-                    &real(step.lambda),
-                    &real(step.uncertainty),
-                    &r.flagged,
-                    &r.source,
-                ],
-            )
-            .map_err(&pg)?;
-            Ok(())
-        })?;
+        let copied = replay_log_with(
+            old_id,
+            dim,
+            n,
+            &mut calibrator,
+            steps,
+            |logged, replayed| {
+                let r = &rest[k];
+                k += 1;
+                let source = match r.source.as_deref() {
+                    None => None,
+                    Some(name) => Some(IntentSource::from_name(name).ok_or(Error::CorruptLog {
+                        id: old_id,
+                        step: logged.n,
+                        reason: "a step's source is not decided, person or query",
+                    })?),
+                };
+                let step = EncodedStep {
+                    n: logged.n as i64,
+                    state: r.state.clone(),
+                    input: r.input.clone(),
+                    lower: logged.lower.clone(),
+                    mean: logged.mean.clone(),
+                    upper: logged.upper.clone(),
+                    truth: logged.truth.clone(),
+                    err: replayed.step.map(|s| s.err),
+                    alpha: replayed.step.and_then(|s| real(s.alpha)),
+                    lambda: replayed.step.and_then(|s| real(s.lambda)),
+                    uncertainty: real(replayed.uncertainty),
+                    flagged: r.flagged,
+                    source: source.map(IntentSource::name),
+                    label_prob: logged.label_prob_value(),
+                    asked: logged.asked,
+                };
+                crate::postgres::insert_step(&mut tx, new_id, &insert, &step).map_err(&pg)?;
+                Ok(())
+            },
+        )?;
         report.steps += copied;
         let queries: Vec<(i64, String, f64)> = read
             .prepare("SELECT n, answer, seconds FROM queries WHERE session = ?1 ORDER BY n")?

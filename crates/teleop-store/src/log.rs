@@ -5,7 +5,7 @@
 //! acknowledged the last step, or resuming fails with [`Error::CorruptLog`].
 
 use conformal::{AnyCalibrator, CalibratorState};
-use teleop_session::{ValidSessionSettings, replay_step};
+use teleop_session::{Replayed, StepRecord, ValidSessionSettings, replay_step};
 
 use crate::error::{Error, Result};
 
@@ -71,18 +71,20 @@ pub(crate) fn unblob(b: &[u8], dim: usize, id: i64, step: u64) -> Result<Vec<f64
 
 /// Session `id` of `user` as a transitions table (id columns `user` and
 /// `session`, `t`, `s*`, `u*`, the intended actions `a*`), from its logged
-/// steps `(n, state, input, truth)` in order: every engine's export.
+/// steps `(n, state, input, truth)` in order: every engine's export. A step
+/// with no label (`truth` `None`) has no intended action to export.
 pub(crate) fn transitions_of(
     id: i64,
     user: &str,
     dim: usize,
-    steps: impl IntoIterator<Item = Result<(u64, Vec<u8>, Vec<u8>, Vec<u8>)>>,
+    steps: impl IntoIterator<Item = Result<(u64, Vec<u8>, Vec<u8>, Option<Vec<u8>>)>>,
 ) -> Result<teleop_data::Transitions> {
     use teleop_data::TransitionsBuilder;
     let mut builder: Option<TransitionsBuilder> = None;
     let sid = id.to_string();
     for step in steps {
         let (n, s, u, a) = step?;
+        let Some(a) = a else { continue };
         let (sd, ud) = (s.len() / 8, u.len() / 8);
         let (s, u, a) = (
             unblob(&s, sd, id, n)?,
@@ -103,16 +105,92 @@ pub(crate) fn transitions_of(
 pub(crate) struct LoggedStep {
     /// Its step number.
     pub n: u64,
-    /// The prediction's bounds and mean, and the intended action (bytes).
+    /// The prediction's bounds and mean, and the intended action (bytes;
+    /// `None` for a step with no label).
     pub lower: Vec<u8>,
     pub mean: Vec<u8>,
     pub upper: Vec<u8>,
-    pub truth: Vec<u8>,
-    /// What the calibrator reported: miss, `alpha_t`, `lambda_t`, `U`.
-    pub err: bool,
+    pub truth: Option<Vec<u8>>,
+    /// What the calibrator reported: miss, `alpha_t`, `lambda_t` (`None`,
+    /// NULL, with no label), `U`.
+    pub err: Option<bool>,
     pub alpha: Logged,
     pub lambda: Logged,
     pub uncertainty: Logged,
+    /// `p_t` of the step (a REAL, or the INTEGER 1 an old file's migration
+    /// may hold) and whether it was asked.
+    pub label_prob: Logged,
+    pub asked: bool,
+}
+
+impl LoggedStep {
+    /// `p_t` as logged (NaN when it is no number).
+    pub(crate) fn label_prob_value(&self) -> f64 {
+        match self.label_prob {
+            Logged::Real(p) => p,
+            Logged::Integer(i) => i as f64,
+            Logged::Null | Logged::Other => f64::NAN,
+        }
+    }
+
+    /// `p_t` as logged, if it is one (a real in [0, 1]).
+    fn label_prob(&self, id: i64) -> Result<f64> {
+        let p = self.label_prob_value();
+        if (0.0..=1.0).contains(&p) {
+            Ok(p)
+        } else {
+            Err(Error::CorruptLog {
+                id,
+                step: self.n,
+                reason: "a step's label_prob is not a probability",
+            })
+        }
+    }
+}
+
+/// A step record as both engines bind it: the vectors as blobs, the reals
+/// NULL for a NaN, and for a step with no label `truth`, `err`, `alpha` and
+/// `lambda` NULL. The one place a step becomes column values.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct EncodedStep {
+    pub n: i64,
+    pub state: Vec<u8>,
+    pub input: Vec<u8>,
+    pub lower: Vec<u8>,
+    pub mean: Vec<u8>,
+    pub upper: Vec<u8>,
+    pub truth: Option<Vec<u8>>,
+    pub err: Option<bool>,
+    pub alpha: Option<f64>,
+    pub lambda: Option<f64>,
+    pub uncertainty: Option<f64>,
+    pub flagged: bool,
+    pub source: Option<&'static str>,
+    pub label_prob: f64,
+    pub asked: bool,
+}
+
+impl EncodedStep {
+    /// The record of a step the session just ended.
+    pub(crate) fn of(rec: &StepRecord<'_>, source: Option<&'static str>) -> Self {
+        Self {
+            n: rec.n as i64,
+            state: blob(rec.state),
+            input: blob(rec.input),
+            lower: blob(rec.pred_lower),
+            mean: blob(rec.pred_mean),
+            upper: blob(rec.pred_upper),
+            truth: rec.truth.map(blob),
+            err: rec.step.map(|s| s.err),
+            alpha: rec.step.and_then(|s| real(s.alpha)),
+            lambda: rec.step.and_then(|s| real(s.lambda)),
+            uncertainty: real(rec.uncertainty),
+            flagged: rec.flagged,
+            source,
+            label_prob: rec.label_prob,
+            asked: rec.asked,
+        }
+    }
 }
 
 /// The calibrator to replay session `id`'s log onto: its snapshot's, taken
@@ -161,7 +239,7 @@ pub(crate) fn replay_log_with(
     mut n: u64,
     calibrator: &mut AnyCalibrator,
     steps: impl IntoIterator<Item = Result<LoggedStep>>,
-    mut each: impl FnMut(&LoggedStep, &conformal::Step) -> Result<()>,
+    mut each: impl FnMut(&LoggedStep, &Replayed) -> Result<()>,
 ) -> Result<u64> {
     for logged in steps {
         let r = logged?;
@@ -173,20 +251,38 @@ pub(crate) fn replay_log_with(
             });
         }
         let v = |b: &[u8]| unblob(b, dim, id, n);
-        let (lo, mean, hi, truth) = (v(&r.lower)?, v(&r.mean)?, v(&r.upper)?, v(&r.truth)?);
-        let step = replay_step(calibrator, &lo, &mean, &hi, &truth)?;
-        if r.err != step.err
-            || !r.alpha.is(step.alpha)
-            || !r.lambda.is(step.lambda)
-            || !r.uncertainty.is(step.uncertainty)
-        {
+        let (lo, mean, hi) = (v(&r.lower)?, v(&r.mean)?, v(&r.upper)?);
+        let truth = r.truth.as_deref().map(v).transpose()?;
+        let p = r.label_prob(id)?;
+        let replayed = replay_step(
+            calibrator,
+            &lo,
+            &mean,
+            &hi,
+            truth.as_deref().map(|t| (t, p)),
+        )?;
+        let reproduced = match replayed.step {
+            Some(step) => {
+                r.err == Some(step.err)
+                    && r.alpha.is(step.alpha)
+                    && r.lambda.is(step.lambda)
+                    && r.uncertainty.is(step.uncertainty)
+            }
+            None => {
+                r.err.is_none()
+                    && r.alpha == Logged::Null
+                    && r.lambda == Logged::Null
+                    && r.uncertainty.is(replayed.uncertainty)
+            }
+        };
+        if !reproduced {
             return Err(Error::CorruptLog {
                 id,
                 step: n,
                 reason: "re-applying the step does not reproduce the logged values",
             });
         }
-        each(&r, &step)?;
+        each(&r, &replayed)?;
         n += 1;
     }
     Ok(n)

@@ -1,14 +1,17 @@
 //! The store's tables, their versions, and how an old file is brought up to
 //! date.
 //!
-//! Version 4 (this build writes it):
+//! Version 5 (this build writes it):
 //!
 //! - `sessions(id, user, model, model_hash, action_dim, settings, created_ms)`,
 //!   unique on `(user, model)`: one session per user and controller.
 //! - `steps(session, n, state, input, lower, mean, upper, truth, err, alpha,
-//!   lambda, uncertainty, flagged, source)`: one row per acknowledged
-//!   feedback; `source` is where the intended action came from
+//!   lambda, uncertainty, flagged, source, label_prob, asked)`: one row per
+//!   acknowledged step; `source` is where the intended action came from
 //!   ([`crate::query::IntentSource`], `NULL` when the client did not say).
+//!   A step that ended with no label has `truth`, `err`, `alpha` and
+//!   `lambda` `NULL`; `label_prob` is the `p_t` with which the query policy
+//!   was going to ask, `asked` whether it did (`teleop_session::QueryPolicy`).
 //!   Vectors are little-endian `f64` blobs; `alpha`, `lambda` and
 //!   `uncertainty` are declared without a type, so that SQLite keeps each
 //!   REAL exactly as it was given (see [`SCHEMA`]).
@@ -17,8 +20,10 @@
 //! - `snapshots(session, n, state)`: the calibrator's serde state (JSON)
 //!   after `n` steps, rewritten as [`crate::snapshot`] spaces them.
 //!
-//! Version 3 declared the reals `REAL`, version 2 had no `steps.source` and
-//! no `queries`; both are migrated on open, in one transaction. A file is
+//! Version 4 needed a label at every step (no `label_prob`, `asked`; `truth`
+//! and `err` `NOT NULL`), version 3 declared the reals `REAL`, version 2 had
+//! no `steps.source` and no `queries`; each is migrated on open, in one
+//! transaction. A file is
 //! inspected before anything is written to it: another program's database,
 //! or one of a newer version, is refused unchanged ([`inspect`]).
 
@@ -29,18 +34,19 @@ use rusqlite::Connection;
 use crate::error::{Error, Result};
 
 /// The schema this build writes.
-pub(crate) const SCHEMA_VERSION: i64 = 4;
+pub(crate) const SCHEMA_VERSION: i64 = 5;
 
 /// The PostgreSQL schema's version (`crate::postgres`, behind the feature
 /// `postgres`; [`crate::migrate`] reports it either way): 1 the sessions'
-/// tables and leases, 2 wanted leases, 3 label mode's saves.
-pub(crate) const PG_VERSION: i64 = 3;
+/// tables and leases, 2 wanted leases, 3 label mode's saves, 4 steps with
+/// no label (`label_prob`, `asked`).
+pub(crate) const PG_VERSION: i64 = 4;
 
 /// The oldest schema this build migrates.
 const OLDEST: i64 = 2;
 
-/// Version 4's `steps` table under the name `$name` (the schema's, and
-/// the migration's new table): one definition for both.
+/// Version 5's `steps` table under the name `$name` (the schema's, and
+/// the migrations' new table): one definition for all.
 macro_rules! steps_table {
     ($name:literal) => {
         concat!(
@@ -54,13 +60,15 @@ macro_rules! steps_table {
     lower BLOB NOT NULL,
     mean BLOB NOT NULL,
     upper BLOB NOT NULL,
-    truth BLOB NOT NULL,
-    err INTEGER NOT NULL,
+    truth BLOB,
+    err INTEGER,
     alpha,
     lambda,
     uncertainty,
     flagged INTEGER NOT NULL,
     source TEXT,
+    label_prob NOT NULL,
+    asked INTEGER NOT NULL,
     PRIMARY KEY (session, n)
 ) WITHOUT ROWID;
 "
@@ -86,7 +94,7 @@ macro_rules! queries_table {
     };
 }
 
-/// Version 4's tables. `alpha`, `lambda`, `uncertainty` and `seconds` have no
+/// Version 5's tables. `alpha`, `lambda`, `uncertainty` and `seconds` have no
 /// declared type, hence BLOB affinity: SQLite stores a REAL as given. A
 /// column with REAL affinity stores a REAL that has no fractional part as an
 /// integer on disk and loses the sign of a zero: a `-0.0` lambda came back
@@ -129,28 +137,44 @@ CREATE TABLE queries (
 ) WITHOUT ROWID;
 ";
 
-/// Version 3 to 4: the reals' columns lose their REAL type. SQLite cannot
-/// change a column's type, so both tables are rebuilt. A zero the old file
-/// holds may have been a `-0.0` whose sign SQLite dropped: it is written as
-/// the INTEGER 0, which the resume check takes for either zero (every other
-/// value, read back as the REAL it was, is compared bit for bit).
-const MIGRATE_3_TO_4: &str = concat!(
+/// Version 3 to 5: the reals' columns lose their REAL type (version 4's
+/// change), and the steps gain `label_prob` and `asked` (every old step was
+/// asked with `p_t = 1`). SQLite cannot change a column's type, so both
+/// tables are rebuilt. A zero the old file holds may have been a `-0.0`
+/// whose sign SQLite dropped: it is written as the INTEGER 0, which the
+/// resume check takes for either zero (every other value, read back as the
+/// REAL it was, is compared bit for bit).
+const MIGRATE_3_TO_5: &str = concat!(
     "
 ",
-    steps_table!("steps_v4"),
-    "INSERT INTO steps_v4 SELECT session, n, state, input, lower, mean, upper, truth, err,
+    steps_table!("steps_v5"),
+    "INSERT INTO steps_v5 SELECT session, n, state, input, lower, mean, upper, truth, err,
     CASE WHEN alpha = 0 THEN 0 ELSE alpha END,
     CASE WHEN lambda = 0 THEN 0 ELSE lambda END,
     CASE WHEN uncertainty = 0 THEN 0 ELSE uncertainty END,
-    flagged, source FROM steps;
+    flagged, source, 1.0, 1 FROM steps;
 DROP TABLE steps;
-ALTER TABLE steps_v4 RENAME TO steps;
+ALTER TABLE steps_v5 RENAME TO steps;
 ",
     queries_table!("queries_v4"),
     "INSERT INTO queries_v4 SELECT session, n, answer,
     CASE WHEN seconds = 0 THEN 0 ELSE seconds END FROM queries;
 DROP TABLE queries;
 ALTER TABLE queries_v4 RENAME TO queries;
+"
+);
+
+/// Version 4 to 5: a step may end with no label (`truth` and `err` lose
+/// `NOT NULL`, which needs a rebuild), and each records its `p_t` and
+/// whether it was asked; every old step was asked with `p_t = 1`.
+const MIGRATE_4_TO_5: &str = concat!(
+    "
+",
+    steps_table!("steps_v5"),
+    "INSERT INTO steps_v5 SELECT session, n, state, input, lower, mean, upper, truth, err,
+    alpha, lambda, uncertainty, flagged, source, 1.0, 1 FROM steps;
+DROP TABLE steps;
+ALTER TABLE steps_v5 RENAME TO steps;
 "
 );
 
@@ -166,7 +190,8 @@ const SESSIONS: (&str, &[&str]) = (
         "created_ms",
     ],
 );
-/// The steps' columns in order; version 2 had every one but the last.
+/// The steps' columns in order; version 2 had every one but the last three,
+/// versions 3 and 4 every one but the last two.
 const STEP_COLUMNS: &[&str] = &[
     "session",
     "n",
@@ -182,9 +207,12 @@ const STEP_COLUMNS: &[&str] = &[
     "uncertainty",
     "flagged",
     "source",
+    "label_prob",
+    "asked",
 ];
-const STEPS_2: (&str, &[&str]) = ("steps", STEP_COLUMNS.split_at(STEP_COLUMNS.len() - 1).0);
-const STEPS_3: (&str, &[&str]) = ("steps", STEP_COLUMNS);
+const STEPS_2: (&str, &[&str]) = ("steps", STEP_COLUMNS.split_at(STEP_COLUMNS.len() - 3).0);
+const STEPS_3: (&str, &[&str]) = ("steps", STEP_COLUMNS.split_at(STEP_COLUMNS.len() - 2).0);
+const STEPS_5: (&str, &[&str]) = ("steps", STEP_COLUMNS);
 const QUERIES: (&str, &[&str]) = ("queries", &["session", "n", "answer", "seconds"]);
 const SNAPSHOTS: (&str, &[&str]) = ("snapshots", &["session", "n", "state"]);
 
@@ -192,7 +220,8 @@ const SNAPSHOTS: (&str, &[&str]) = ("snapshots", &["session", "n", "state"]);
 fn tables_of(version: i64) -> &'static [(&'static str, &'static [&'static str])] {
     match version {
         2 => &[SESSIONS, SNAPSHOTS, STEPS_2],
-        _ => &[QUERIES, SESSIONS, SNAPSHOTS, STEPS_3],
+        3 | 4 => &[QUERIES, SESSIONS, SNAPSHOTS, STEPS_3],
+        _ => &[QUERIES, SESSIONS, SNAPSHOTS, STEPS_5],
     }
 }
 
@@ -270,8 +299,9 @@ pub(crate) fn inspect(conn: &Connection, path: &Path) -> Result<Found> {
 pub(crate) fn bring_up_to_date(conn: &mut Connection, found: Found) -> Result<()> {
     let steps: &[&str] = match found {
         Found::Empty => &[SCHEMA],
-        Found::Version(2) => &[MIGRATE_2_TO_3, MIGRATE_3_TO_4],
-        Found::Version(3) => &[MIGRATE_3_TO_4],
+        Found::Version(2) => &[MIGRATE_2_TO_3, MIGRATE_3_TO_5],
+        Found::Version(3) => &[MIGRATE_3_TO_5],
+        Found::Version(4) => &[MIGRATE_4_TO_5],
         Found::Version(_) => return Ok(()),
     };
     let tx = conn.transaction()?;
@@ -283,7 +313,21 @@ pub(crate) fn bring_up_to_date(conn: &mut Connection, found: Found) -> Result<()
     Ok(())
 }
 
-/// Turns a version 4 file back into what version 3 wrote (its reals in
+/// Turns a version 5 file whose every step was labelled back into what
+/// version 4 wrote, for the tests of the migration.
+#[cfg(test)]
+pub(crate) fn downgrade_to_4(conn: &Connection) {
+    conn.execute_batch(
+        "BEGIN;
+        ALTER TABLE steps DROP COLUMN label_prob;
+        ALTER TABLE steps DROP COLUMN asked;
+        PRAGMA user_version = 4;
+        COMMIT;",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+}
+
+/// Turns a version 5 file back into what version 3 wrote (its reals in
 /// `REAL` columns, losing the sign of their zeros as version 3 did), for the
 /// tests of the migration.
 #[cfg(test)]
@@ -316,7 +360,8 @@ pub(crate) fn downgrade_to_3(conn: &Connection) {
             seconds REAL NOT NULL,
             PRIMARY KEY (session, n)
         ) WITHOUT ROWID;
-        INSERT INTO steps SELECT * FROM steps_4;
+        INSERT INTO steps SELECT session, n, state, input, lower, mean, upper, truth, err,
+            alpha, lambda, uncertainty, flagged, source FROM steps_4;
         INSERT INTO queries SELECT * FROM queries_4;
         DROP TABLE steps_4;
         DROP TABLE queries_4;
@@ -397,6 +442,7 @@ mod tests {
         )
         .unwrap();
         let step = "INSERT INTO steps VALUES (1, ?1, x'', x'', x'', x'', x'', x'', 0, ?2, ?3, NULL, 0, NULL)";
+        let step5 = "INSERT INTO steps VALUES (1, ?1, x'', x'', x'', x'', x'', x'', 0, ?2, ?3, NULL, 0, NULL, 1.0, 1)";
         conn.execute(step, rusqlite::params![0, -0.0, 0.1]).unwrap();
         conn.execute(step, rusqlite::params![1, 3.0, 1e-310])
             .unwrap();
@@ -428,7 +474,7 @@ mod tests {
             Found::Version(SCHEMA_VERSION)
         );
         // The new columns keep a -0.0 now.
-        conn.execute(step, rusqlite::params![2, -0.0, -0.0])
+        conn.execute(step5, rusqlite::params![2, -0.0, -0.0])
             .unwrap();
         let (class, b) = bits(&conn, "(SELECT alpha FROM steps WHERE n = 2)", "alpha");
         assert_eq!((class.as_str(), b), ("real", (-0.0f64).to_bits()));

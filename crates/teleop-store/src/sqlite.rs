@@ -27,12 +27,39 @@ use teleop_session::ValidSessionSettings;
 use crate::db_lock::DbLock;
 use crate::error::{Error, Result};
 use crate::info::{Durability, SessionInfo, StepWrite, StoredModel, now_ms};
-use crate::log::{Logged, LoggedStep, blob, real, replay_log, start_calibrator, transitions_of};
+use crate::log::{EncodedStep, Logged, LoggedStep, replay_log, start_calibrator, transitions_of};
 use crate::model::ModelHandle;
 use crate::query::{
     IntentSource, LoggedQuery, MAX_LISTED_QUERIES, QueriesReply, SourceCounts, summarize,
 };
 pub use crate::wal::Checkpointer;
+
+/// Inserts step `e` of session `id`.
+pub(crate) fn insert_step(conn: &Connection, id: i64, e: &EncodedStep) -> Result<()> {
+    conn.prepare_cached(
+        "INSERT INTO steps (session, n, state, input, lower, mean, upper, truth, err, alpha, lambda, uncertainty, flagged, source, label_prob, asked) \
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
+    )?
+    .execute(params![
+        id,
+        e.n,
+        e.state,
+        e.input,
+        e.lower,
+        e.mean,
+        e.upper,
+        e.truth,
+        e.err,
+        e.alpha,
+        e.lambda,
+        e.uncertainty,
+        e.flagged,
+        e.source,
+        e.label_prob,
+        e.asked,
+    ])?;
+    Ok(())
+}
 
 /// How long a statement waits for another connection's lock.
 const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -63,8 +90,11 @@ pub(crate) fn logged(v: ValueRef<'_>) -> Logged {
     }
 }
 
-/// The step a SQLite row gives whose first columns are `n, lower, mean,
-/// upper, truth, err, alpha, lambda, uncertainty`.
+/// The columns [`logged_step`] reads, first in a query, in order.
+pub(crate) const LOGGED_COLUMNS: &str =
+    "n, lower, mean, upper, truth, err, alpha, lambda, uncertainty, label_prob, asked";
+
+/// The step a SQLite row gives whose first columns are [`LOGGED_COLUMNS`].
 pub(crate) fn logged_step(r: &rusqlite::Row<'_>) -> rusqlite::Result<LoggedStep> {
     Ok(LoggedStep {
         n: r.get::<_, i64>(0)? as u64,
@@ -76,6 +106,8 @@ pub(crate) fn logged_step(r: &rusqlite::Row<'_>) -> rusqlite::Result<LoggedStep>
         alpha: logged(r.get_ref(6)?),
         lambda: logged(r.get_ref(7)?),
         uncertainty: logged(r.get_ref(8)?),
+        label_prob: logged(r.get_ref(9)?),
+        asked: r.get(10)?,
     })
 }
 
@@ -240,7 +272,12 @@ impl Sqlite {
         id: i64,
         settings: &ValidSessionSettings,
         dim: usize,
-    ) -> Result<(u64, AnyCalibrator)> {
+    ) -> Result<(u64, u64, AnyCalibrator)> {
+        let asked: i64 = self.conn.query_row(
+            "SELECT COUNT(*) FROM steps WHERE session = ?1 AND asked",
+            [id],
+            |r| r.get(0),
+        )?;
         let snap: Option<(i64, String)> = self
             .conn
             .query_row(
@@ -251,9 +288,9 @@ impl Sqlite {
             .optional()?;
         let (n, mut calibrator) =
             start_calibrator(id, settings, dim, snap.map(|(n, json)| (n as u64, json)))?;
-        let mut stmt = self.conn.prepare(
-            "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty FROM steps WHERE session = ?1 AND n >= ?2 ORDER BY n",
-        )?;
+        let mut stmt = self.conn.prepare(&format!(
+            "SELECT {LOGGED_COLUMNS} FROM steps WHERE session = ?1 AND n >= ?2 ORDER BY n"
+        ))?;
         let rows = stmt.query_map(params![id, n as i64], logged_step)?;
         let n = replay_log(
             id,
@@ -262,7 +299,7 @@ impl Sqlite {
             &mut calibrator,
             rows.map(|r| r.map_err(Error::from)),
         )?;
-        Ok((n, calibrator))
+        Ok((n, asked as u64, calibrator))
     }
 
     /// The step count and size of session `id`'s snapshot, if it has one.
@@ -289,25 +326,11 @@ impl Sqlite {
         } = *step;
         let tx = self.conn.transaction()?;
         {
-            let mut stmt = tx.prepare_cached(
-                "INSERT INTO steps (session, n, state, input, lower, mean, upper, truth, err, alpha, lambda, uncertainty, flagged, source) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
-            )?;
-            stmt.execute(params![
+            insert_step(
+                &tx,
                 id,
-                rec.n as i64,
-                blob(rec.state),
-                blob(rec.input),
-                blob(rec.pred_lower),
-                blob(rec.pred_mean),
-                blob(rec.pred_upper),
-                blob(rec.truth),
-                rec.step.err,
-                real(rec.step.alpha),
-                real(rec.step.lambda),
-                real(rec.step.uncertainty),
-                rec.flagged,
-                origin.source().map(IntentSource::name),
-            ])?;
+                &EncodedStep::of(rec, origin.source().map(IntentSource::name)),
+            )?;
             if let Some(q) = origin.query() {
                 tx.prepare_cached(
                     "INSERT INTO queries (session, n, answer, seconds) VALUES (?1, ?2, ?3, ?4)",

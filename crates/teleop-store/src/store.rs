@@ -383,12 +383,13 @@ impl Store {
             });
         }
         let settings: ValidSessionSettings = serde_json::from_str(&row.settings)?;
-        let (n, calibrator) = engine!(self, e => e.replay(id, &settings, row.dim))?;
+        let (n, asked, calibrator) = engine!(self, e => e.replay(id, &settings, row.dim))?;
         Ok(Session::resume(
             model.predictor().clone(),
             settings,
             calibrator,
             n,
+            asked,
         )?)
     }
 

@@ -683,7 +683,7 @@ fn a_read_only_role_is_refused_at_open_and_an_older_schema_is_migrated() {
     let url = pg.url("teleop", Some(PASSWORD), "calib");
     let db: teleop_store::DbUrl = url.parse().unwrap();
     let created = teleop_store::migrate(&db).unwrap();
-    assert_eq!((created.from, created.to), (None, 3));
+    assert_eq!((created.from, created.to), (None, 4));
     pg.psql("postgres", "CREATE ROLE viewer LOGIN PASSWORD 'view-pw-9'")
         .unwrap();
     pg.psql(
@@ -720,29 +720,56 @@ fn a_read_only_role_is_refused_at_open_and_an_older_schema_is_migrated() {
         before,
         "a refused open changed nothing"
     );
-    // Version 2 (no labels yet) and version 1 (nor wanted leases) are
-    // brought to 3, once.
-    let to_2 = "DROP TABLE label_queries, labels; UPDATE cteleop_schema SET version = 2";
-    pg.psql("calib", to_2).unwrap();
+    // Version 3 (a label at every step), version 2 (no label mode's saves
+    // yet) and version 1 (nor wanted leases) are brought to 4, once.
+    let to_3 = "ALTER TABLE steps DROP COLUMN label_prob, DROP COLUMN asked, \
+                ALTER COLUMN truth SET NOT NULL, ALTER COLUMN err SET NOT NULL; \
+                UPDATE cteleop_schema SET version = 3";
+    pg.psql("calib", to_3).unwrap();
     let m = teleop_store::migrate(&db).unwrap();
-    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(2), 3));
-    pg.psql("calib", to_2).unwrap();
+    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(3), 4));
+    let to_2 =
+        format!("{to_3}; DROP TABLE label_queries, labels; UPDATE cteleop_schema SET version = 2");
+    pg.psql("calib", &to_2).unwrap();
+    let m = teleop_store::migrate(&db).unwrap();
+    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(2), 4));
+    pg.psql("calib", &to_2).unwrap();
     pg.psql(
         "calib",
         "ALTER TABLE leases DROP COLUMN wanted_at; UPDATE cteleop_schema SET version = 1",
     )
     .unwrap();
     let m = teleop_store::migrate(&db).unwrap();
-    assert_eq!((m.from, m.to), (Some(1), 3));
-    assert_eq!(teleop_store::migrate(&db).unwrap().from, Some(3));
+    assert_eq!((m.from, m.to), (Some(1), 4));
+    assert_eq!(teleop_store::migrate(&db).unwrap().from, Some(4));
+    // The migrated schema takes steps with no label, and resumes them.
     let dir = tempfile::tempdir().unwrap();
     let model = controller(dir.path(), 4);
     let mut store = Store::connect(&db, Durability::Normal).unwrap();
-    let (id, mut s) = store
-        .open_session("ana", &model, SessionSettings::new().check().unwrap())
+    let settings = SessionSettings::new()
+        .method(conformal::MethodKind::Pid.spec())
+        .query("random:0.5".parse().unwrap())
+        .label_seed(2)
+        .check()
         .unwrap();
-    let (state, input, truth) = sample(1);
-    s.decide(&state, &input).unwrap();
-    s.feedback(&truth).unwrap();
-    store.commit_step(id, &s).unwrap();
+    let (id, mut s) = store.open_session("ana", &model, settings).unwrap();
+    for k in 0..40 {
+        let (state, input, truth) = sample(k);
+        if s.decide(&state, &input).unwrap().ask {
+            s.feedback(&truth).unwrap();
+        } else {
+            s.skip().unwrap();
+        }
+        store.commit_step(id, &s).unwrap();
+    }
+    let (steps, asked, state) = (s.steps(), s.asked(), s.calibrator().state());
+    assert!((5..35).contains(&asked), "{asked} of 40 asked");
+    drop(s);
+    store.release(id).unwrap();
+    let resumed = store.resume(id, &model).unwrap();
+    assert_eq!((resumed.steps(), resumed.asked()), (steps, asked));
+    assert_eq!(
+        serde_json::to_string(&resumed.calibrator().state()).unwrap(),
+        serde_json::to_string(&state).unwrap()
+    );
 }

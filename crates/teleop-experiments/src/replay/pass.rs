@@ -3,7 +3,7 @@
 use anyhow::{Context, Result, bail};
 use conformal::{
     AnyCalibrator, CalibratorState, MethodKind, MethodSpec, QrParams, RunMetrics, RunSummary,
-    ScoreFunction, ValidMethodSpec,
+    ScoreFunction, Step, ValidMethodSpec,
 };
 use serde::Serialize;
 use teleop_data::Transitions;
@@ -42,6 +42,13 @@ pub struct ReplayReport {
     pub summary: RunSummary,
     /// Steps where the predicted bounds crossed (lower > upper somewhere).
     pub n_crossed_quantiles: u64,
+    /// When the replay asked for the intended action
+    /// ([`teleop_session::QueryPolicy`], `always` by default).
+    pub query: String,
+    /// Steps asked and labelled, of `n_steps`: the labels the calibrator
+    /// learned from. `coverage` is over every step all the same (the
+    /// recording knows every intended action).
+    pub labels: u64,
 }
 
 /// A replay's report and its per-step trace.
@@ -115,6 +122,8 @@ fn settings_for(kind: PredictorKind, opts: &ReplayOptions) -> Result<ValidSessio
     Ok(teleop_session::SessionSettings::new()
         .method(own)
         .beta(opts.settings.beta())
+        .query(opts.settings.query())
+        .label_seed(opts.settings.label_seed())
         .check()?)
 }
 
@@ -160,6 +169,8 @@ struct Pass<'a> {
     step_errors: StepErrors,
     trace: Vec<TraceRow>,
     crossed: u64,
+    /// Steps labelled, pooled across models.
+    labels: u64,
     truth: Vec<f64>,
 }
 
@@ -185,12 +196,33 @@ impl Pass<'_> {
                     .decide(&data.state(i)[..s], &data.input(i)[..l])
                     .with_context(row)?;
                 let (lower, mean, upper) = (d.lower.to_vec(), d.action.to_vec(), d.upper.to_vec());
-                let flagged = d.flagged;
+                let (flagged, ask, label_prob) = (d.flagged, d.ask, d.label_prob);
+                intended_action(&data.action(i)[..a], paper_exact, &mut self.truth);
+                // A step the policy does not ask ends with no label; it is
+                // scored all the same (the recording knows its truth).
+                let unlabelled = (!ask).then(|| Step {
+                    t: d.t,
+                    err: !d.covers(&self.truth),
+                    score: f64::NAN,
+                    alpha: f64::NAN,
+                    lambda: f64::NAN,
+                    kind: d.kind,
+                    uncertainty: d.uncertainty,
+                    interval_size: d.size(),
+                });
                 let published_size = size.map(|f| f(session));
                 let p = session.prediction();
                 self.crossed += u64::from(p.lower.iter().zip(&p.upper).any(|(lo, hi)| lo > hi));
-                intended_action(&data.action(i)[..a], paper_exact, &mut self.truth);
-                let mut step = session.feedback(&self.truth).with_context(row)?;
+                let mut step = match unlabelled {
+                    Some(step) => {
+                        session.skip().with_context(row)?;
+                        step
+                    }
+                    None => {
+                        self.labels += 1;
+                        session.feedback(&self.truth).with_context(row)?
+                    }
+                };
                 if let Some(s) = published_size {
                     step.interval_size = s;
                 }
@@ -208,6 +240,7 @@ impl Pass<'_> {
                     i,
                     &step,
                     flagged,
+                    (ask, label_prob),
                     lower,
                     mean,
                     upper,
@@ -282,6 +315,7 @@ fn replay_models(
         step_errors: StepErrors::default(),
         trace: Vec::with_capacity(data.len() * models.len()),
         crossed: 0,
+        labels: 0,
         truth: Vec::with_capacity(dims.action),
     };
     let mut last: Option<(ValidMethodSpec, PredictorInfo, CalibratorState)> = None;
@@ -310,7 +344,7 @@ fn replay_models(
                 let ens = ens.clone().with_combine(mode)?;
                 let settings = settings_for(ens.kind(), opts)?;
                 let cal = calibrator(settings.method(), dims.action, opts)?;
-                let mut session = Session::resume(&ens, settings.clone(), cal, 0)?;
+                let mut session = Session::resume(&ens, settings.clone(), cal, 0, 0)?;
                 // The published size: numpy's float32 mean of the 1-sigma half-widths.
                 let size: Option<fn(&Session<&GaussianEnsemble>) -> f64> = opts
                     .paper_exact()
@@ -321,7 +355,7 @@ fn replay_models(
             net => {
                 let settings = settings_for(net.kind(), opts)?;
                 let cal = calibrator(settings.method(), dims.action, opts)?;
-                let mut session = Session::resume(net, settings.clone(), cal, 0)?;
+                let mut session = Session::resume(net, settings.clone(), cal, 0, 0)?;
                 pass.run(&mut session, None)?;
                 (settings, model.info(), session.calibrator().state())
             }
@@ -358,6 +392,8 @@ fn replay_models(
             },
             summary,
             n_crossed_quantiles: pass.crossed,
+            query: opts.settings.query().to_string(),
+            labels: pass.labels,
         },
         trace: pass.trace,
         state,

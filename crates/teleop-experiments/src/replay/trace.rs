@@ -23,6 +23,10 @@ pub struct TraceRow {
     pub uncertainty: f64,
     /// `U_t > beta`.
     pub flagged: bool,
+    /// Whether the step was asked and labelled (the query policy's draw).
+    pub labelled: bool,
+    /// `p_t`, the probability with which the step was going to be asked.
+    pub label_prob: f64,
     /// Interval lower bound per dimension.
     pub lower: Vec<f64>,
     /// Point prediction per dimension.
@@ -39,6 +43,7 @@ pub(super) fn trace_row(
     i: usize,
     step: &Step,
     flagged: bool,
+    (labelled, label_prob): (bool, f64),
     lower: Vec<f64>,
     mean: Vec<f64>,
     upper: Vec<f64>,
@@ -52,6 +57,8 @@ pub(super) fn trace_row(
         lambda: step.lambda,
         uncertainty: step.uncertainty,
         flagged,
+        labelled,
+        label_prob,
         lower,
         mean,
         upper,
@@ -75,9 +82,19 @@ pub fn write_trace(trace: &[TraceRow], path: &Path) -> Result<()> {
     let dim = trace.first().map_or(0, |r| r.truth.len());
     teleop_data::write_atomic(path, |w| {
         let mut out = csv::Writer::from_writer(w);
-        let mut header: Vec<String> = ["trajectory", "t", "err", "alpha", "lambda", "U", "flagged"]
-            .map(String::from)
-            .to_vec();
+        let mut header: Vec<String> = [
+            "trajectory",
+            "t",
+            "err",
+            "alpha",
+            "lambda",
+            "U",
+            "flagged",
+            "labelled",
+            "label_prob",
+        ]
+        .map(String::from)
+        .to_vec();
         for d in 0..dim {
             header.extend([
                 format!("lower{d}"),
@@ -98,6 +115,8 @@ pub fn write_trace(trace: &[TraceRow], path: &Path) -> Result<()> {
                 format!("{:?}", r.lambda),
                 format!("{:?}", r.uncertainty),
                 u8::from(r.flagged).to_string(),
+                u8::from(r.labelled).to_string(),
+                format!("{:?}", r.label_prob),
             ]);
             for d in 0..dim {
                 record.extend(

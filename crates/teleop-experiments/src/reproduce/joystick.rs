@@ -182,6 +182,8 @@ mod tests {
             lambda,
             uncertainty: 1.0,
             flagged: false,
+            labelled: true,
+            label_prob: 1.0,
             lower: vec![],
             mean: vec![],
             upper: vec![],

@@ -42,7 +42,7 @@ use teleop_session::ValidSessionSettings;
 
 use crate::error::{Error, Result};
 use crate::info::{SessionInfo, StepWrite, StoredModel, now_ms};
-use crate::log::{Logged, LoggedStep, blob, real, replay_log, start_calibrator};
+use crate::log::{EncodedStep, Logged, LoggedStep, replay_log, start_calibrator};
 use crate::model::ModelHandle;
 use crate::query::IntentSource;
 
@@ -50,114 +50,46 @@ mod export;
 pub(crate) mod labels;
 mod lease;
 mod pgpass;
+mod schema;
 mod tls;
+
+use schema::{
+    CREATE, LABEL_TABLES, MIGRATE_1_TO_2, MIGRATE_2_TO_3, MIGRATE_3_TO_4, SCHEMA_LOCK, TABLES,
+};
+pub(crate) use schema::{INSERT_QUERY, INSERT_STEP};
 
 /// The schema version this build reads and writes.
 pub const PG_SCHEMA_VERSION: i32 = crate::schema::PG_VERSION as i32;
 
-/// The tables of the schema (the first is its marker).
-const TABLES: [&str; 5] = [
-    "cteleop_schema",
-    "sessions",
-    "steps",
-    "queries",
-    "snapshots",
-];
-
-/// Any number that names the schema's creation lock (pg_advisory_xact_lock).
-const SCHEMA_LOCK: i64 = 0x6374_656c_656f_7001;
-
-const CREATE: &str = "
-CREATE TABLE cteleop_schema (version INTEGER NOT NULL);
-CREATE TABLE sessions (
-    id BIGSERIAL PRIMARY KEY,
-    \"user\" TEXT NOT NULL,
-    model TEXT NOT NULL,
-    model_hash BIGINT NOT NULL,
-    action_dim BIGINT NOT NULL,
-    settings TEXT NOT NULL,
-    created_ms BIGINT NOT NULL,
-    UNIQUE (\"user\", model)
-);
-CREATE TABLE steps (
-    session BIGINT NOT NULL REFERENCES sessions(id),
-    n BIGINT NOT NULL,
-    state BYTEA NOT NULL,
-    input BYTEA NOT NULL,
-    lower BYTEA NOT NULL,
-    mean BYTEA NOT NULL,
-    upper BYTEA NOT NULL,
-    truth BYTEA NOT NULL,
-    err BOOLEAN NOT NULL,
-    alpha DOUBLE PRECISION,
-    lambda DOUBLE PRECISION,
-    uncertainty DOUBLE PRECISION,
-    flagged BOOLEAN NOT NULL,
-    source TEXT,
-    PRIMARY KEY (session, n)
-);
-CREATE TABLE queries (
-    session BIGINT NOT NULL REFERENCES sessions(id),
-    n BIGINT NOT NULL,
-    answer TEXT NOT NULL,
-    seconds DOUBLE PRECISION NOT NULL,
-    PRIMARY KEY (session, n)
-);
-CREATE TABLE snapshots (
-    session BIGINT PRIMARY KEY REFERENCES sessions(id),
-    n BIGINT NOT NULL,
-    state TEXT NOT NULL
-);
-CREATE TABLE leases (
-    session BIGINT PRIMARY KEY REFERENCES sessions(id),
-    owner TEXT NOT NULL,
-    epoch BIGINT NOT NULL,
-    expires_at TIMESTAMPTZ NOT NULL,
-    wanted_at TIMESTAMPTZ
-);
-";
-
-/// Label mode's saves (version 3): what the labels folder holds on SQLite.
-const LABEL_TABLES: &str = "
-CREATE TABLE labels (
-    id BIGSERIAL PRIMARY KEY,
-    name TEXT NOT NULL UNIQUE,
-    person TEXT NOT NULL,
-    created_ms BIGINT NOT NULL,
-    queries BIGINT NOT NULL,
-    seconds DOUBLE PRECISION NOT NULL,
-    source TEXT NOT NULL,
-    csv TEXT NOT NULL,
-    cost TEXT NOT NULL
-);
-CREATE TABLE label_queries (
-    label BIGINT NOT NULL REFERENCES labels(id),
-    query BIGINT NOT NULL,
-    person TEXT NOT NULL,
-    grp TEXT NOT NULL,
-    traj TEXT NOT NULL,
-    t BIGINT NOT NULL,
-    seconds DOUBLE PRECISION NOT NULL,
-    PRIMARY KEY (label, query)
-);
-";
-
-/// Version 1 to 2: a store refused a session marks it wanted, so that an
-/// owner not using it gives it up at once.
-const MIGRATE_1_TO_2: &str = "ALTER TABLE leases ADD COLUMN wanted_at TIMESTAMPTZ;
-UPDATE cteleop_schema SET version = 2;";
-
-/// Version 2 to 3: label mode's labels and their costs in the database.
-const MIGRATE_2_TO_3: &str = "UPDATE cteleop_schema SET version = 3;";
-
-/// A step row: what `write_step` and the copy from SQLite insert.
-pub(crate) const INSERT_STEP: &str = "INSERT INTO steps (session, n, state, input, lower, mean, upper, \
-     truth, err, alpha, lambda, uncertainty, flagged, source) \
-     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)";
-
-/// An answered query's row.
-pub(crate) const INSERT_QUERY: &str =
-    "INSERT INTO queries (session, n, answer, seconds) VALUES ($1, $2, $3, $4)";
+/// Inserts step `e` of session `id` ([`INSERT_STEP`]).
+pub(crate) fn insert_step(
+    tx: &mut postgres::Transaction<'_>,
+    id: i64,
+    statement: &(impl postgres::ToStatement + ?Sized),
+    e: &EncodedStep,
+) -> std::result::Result<u64, postgres::Error> {
+    tx.execute(
+        statement,
+        &[
+            &id,
+            &e.n,
+            &e.state,
+            &e.input,
+            &e.lower,
+            &e.mean,
+            &e.upper,
+            &e.truth,
+            &e.err,
+            &e.alpha,
+            &e.lambda,
+            &e.uncertainty,
+            &e.flagged,
+            &e.source,
+            &e.label_prob,
+            &e.asked,
+        ],
+    )
+}
 
 /// How long a session stays its owner's without a commit or a renewal.
 pub const DEFAULT_LEASE_TTL: std::time::Duration = std::time::Duration::from_millis(1500);
@@ -453,12 +385,15 @@ impl PgStore {
                 Some(PG_SCHEMA_VERSION) if found.len() == TABLES.len() => {
                     had = Some(i64::from(PG_SCHEMA_VERSION));
                 }
-                Some(v @ 1..=2) if found.len() == TABLES.len() => {
+                Some(v @ 1..=3) if found.len() == TABLES.len() => {
                     if v == 1 {
                         tx.batch_execute(MIGRATE_1_TO_2).map_err(pg)?;
                     }
-                    tx.batch_execute(LABEL_TABLES).map_err(pg)?;
-                    tx.batch_execute(MIGRATE_2_TO_3).map_err(pg)?;
+                    if v <= 2 {
+                        tx.batch_execute(LABEL_TABLES).map_err(pg)?;
+                        tx.batch_execute(MIGRATE_2_TO_3).map_err(pg)?;
+                    }
+                    tx.batch_execute(MIGRATE_3_TO_4).map_err(pg)?;
                     had = Some(i64::from(v));
                 }
                 Some(v) if v > PG_SCHEMA_VERSION => {
@@ -627,7 +562,7 @@ impl PgStore {
         id: i64,
         settings: &ValidSessionSettings,
         dim: usize,
-    ) -> Result<(u64, AnyCalibrator)> {
+    ) -> Result<(u64, u64, AnyCalibrator)> {
         let target = self.target.clone();
         let pg = on(&target);
         let mut tx = self.snapshot_read()?;
@@ -640,9 +575,16 @@ impl PgStore {
             r.get::<_, Option<f64>>(i)
                 .map_or(Logged::Null, Logged::Real)
         };
+        let asked: i64 = tx
+            .query_one(
+                "SELECT COUNT(*) FROM steps WHERE session = $1 AND asked",
+                &[&id],
+            )
+            .map_err(&pg)?
+            .get(0);
         let rows = tx
             .query(
-                "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty \
+                "SELECT n, lower, mean, upper, truth, err, alpha, lambda, uncertainty, label_prob, asked \
                  FROM steps WHERE session = $1 AND n >= $2 ORDER BY n",
                 &[&id, &(n as i64)],
             )
@@ -659,10 +601,12 @@ impl PgStore {
                 alpha: real(r, 6),
                 lambda: real(r, 7),
                 uncertainty: real(r, 8),
+                label_prob: real(r, 9),
+                asked: r.get(10),
             })
         });
         let n = replay_log(id, dim, n, &mut calibrator, steps)?;
-        Ok((n, calibrator))
+        Ok((n, asked as u64, calibrator))
     }
 
     /// The step count and size of session `id`'s snapshot, if it has one.
@@ -712,24 +656,11 @@ impl PgStore {
             self.leases.remove(&id);
             return Err(Error::lease_lost(id));
         }
-        tx.execute(
+        insert_step(
+            &mut tx,
+            id,
             INSERT_STEP,
-            &[
-                &id,
-                &(rec.n as i64),
-                &blob(rec.state),
-                &blob(rec.input),
-                &blob(rec.pred_lower),
-                &blob(rec.pred_mean),
-                &blob(rec.pred_upper),
-                &blob(rec.truth),
-                &rec.step.err,
-                &real(rec.step.alpha),
-                &real(rec.step.lambda),
-                &real(rec.step.uncertainty),
-                &rec.flagged,
-                &origin.source().map(IntentSource::name),
-            ],
+            &EncodedStep::of(rec, origin.source().map(IntentSource::name)),
         )
         .map_err(&pg)?;
         if let Some(q) = origin.query() {

@@ -327,3 +327,104 @@ fn a_large_state_is_snapshotted_less_often_and_resumes_from_its_snapshot() {
         state_bits(&session)
     );
 }
+
+/// Steps `session` `n` times, labelling the asked steps and committing each.
+fn drive_asking(store: &mut Store, id: i64, session: &mut Session, from: u64, n: u64) -> Vec<bool> {
+    (from..from + n)
+        .map(|k| {
+            let x = k as f64 * 0.003;
+            let d = session.decide(&[x; 7], &[0.01, -x]).unwrap();
+            let ask = d.ask;
+            if ask {
+                session.feedback(&[0.001 * x; 7]).unwrap();
+            } else {
+                session.skip().unwrap();
+            }
+            store.commit_step(id, session).unwrap();
+            ask
+        })
+        .collect()
+}
+
+#[test]
+fn a_session_with_unlabelled_steps_resumes_bit_for_bit_and_asks_the_same_questions() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("db.sqlite");
+    let model = model(dir.path());
+    let settings = teleop_session::SessionSettings::new()
+        .method(conformal::MethodKind::Pid.spec())
+        .beta(0.5)
+        .query("budget:25,100".parse().unwrap())
+        .label_seed(4)
+        .check()
+        .unwrap();
+    // The same session run through without a restart.
+    let whole = {
+        let mut store = Store::open(&dir.path().join("whole.sqlite"), Durability::Normal).unwrap();
+        let (id, mut s) = store.open_session("ann", &model, settings.clone()).unwrap();
+        let asks = drive_asking(&mut store, id, &mut s, 0, 260);
+        (asks, state_bits(&s))
+    };
+    let (id, head) = {
+        let mut store = Store::open(&db, Durability::Normal)
+            .unwrap()
+            .with_snapshot_every(50);
+        let (id, mut s) = store.open_session("ann", &model, settings.clone()).unwrap();
+        (id, drive_asking(&mut store, id, &mut s, 0, 130))
+    };
+    let unlabelled: i64 = Connection::open(&db)
+        .unwrap()
+        .query_row(
+            "SELECT COUNT(*) FROM steps WHERE truth IS NULL AND err IS NULL AND NOT asked",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert_eq!(unlabelled as usize, head.iter().filter(|a| !**a).count());
+    assert!(unlabelled > 50, "{unlabelled} of 130 not asked");
+    let mut store = Store::open(&db, Durability::Normal).unwrap();
+    let mut resumed = store.resume(id, &model).unwrap();
+    assert_eq!(resumed.steps(), 130);
+    assert_eq!(resumed.asked(), head.iter().filter(|a| **a).count() as u64);
+    let tail = drive_asking(&mut store, id, &mut resumed, 130, 130);
+    assert_eq!([head, tail].concat(), whole.0);
+    assert_eq!(state_bits(&resumed), whole.1);
+    // Only the labelled steps are exported as transitions.
+    let t = store.transitions(id).unwrap();
+    assert_eq!(t.len() as u64, resumed.asked());
+}
+
+#[test]
+fn a_version_4_file_is_migrated_to_steps_asked_with_p_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("old.sqlite");
+    let model = model(dir.path());
+    let live = {
+        let mut store = Store::open(&db, Durability::Normal).unwrap();
+        let settings = teleop_session::SessionSettings::new().check().unwrap();
+        let (id, mut session) = store.open_session("ann", &model, settings).unwrap();
+        for k in 0..5 {
+            session
+                .decide(&[0.0; 7], &[0.01 * f64::from(k), 0.0])
+                .unwrap();
+            session.feedback(&[0.001; 7]).unwrap();
+            store.commit_step(id, &session).unwrap();
+        }
+        state_bits(&session)
+    };
+    crate::schema::downgrade_to_4(&Connection::open(&db).unwrap());
+    let mut store = Store::open(&db, Durability::Normal).unwrap();
+    let conn = Connection::open(&db).unwrap();
+    let (version, asked, p): (i64, i64, f64) = (
+        conn.query_row("PRAGMA user_version", [], |r| r.get(0))
+            .unwrap(),
+        conn.query_row("SELECT COUNT(*) FROM steps WHERE asked", [], |r| r.get(0))
+            .unwrap(),
+        conn.query_row("SELECT MIN(label_prob) FROM steps", [], |r| r.get(0))
+            .unwrap(),
+    );
+    assert_eq!((version, asked, p), (crate::schema::SCHEMA_VERSION, 5, 1.0));
+    let resumed = store.resume(1, &model).unwrap();
+    assert_eq!((resumed.steps(), resumed.asked()), (5, 5));
+    assert_eq!(state_bits(&resumed), live);
+}

@@ -1,0 +1,123 @@
+//! The PostgreSQL schema: its tables, its versions and the migrations
+//! between them, and the rows every writer inserts.
+//!
+//! Version 4 (this build writes it) holds what SQLite's version 5 does
+//! (`crate::schema`): a step with no label has `truth` and `err` NULL, and
+//! each step its `label_prob` and `asked`.
+
+/// The tables of the schema (the first is its marker).
+pub(super) const TABLES: [&str; 5] = [
+    "cteleop_schema",
+    "sessions",
+    "steps",
+    "queries",
+    "snapshots",
+];
+
+/// Any number that names the schema's creation lock (pg_advisory_xact_lock).
+pub(super) const SCHEMA_LOCK: i64 = 0x6374_656c_656f_7001;
+
+pub(super) const CREATE: &str = "
+CREATE TABLE cteleop_schema (version INTEGER NOT NULL);
+CREATE TABLE sessions (
+    id BIGSERIAL PRIMARY KEY,
+    \"user\" TEXT NOT NULL,
+    model TEXT NOT NULL,
+    model_hash BIGINT NOT NULL,
+    action_dim BIGINT NOT NULL,
+    settings TEXT NOT NULL,
+    created_ms BIGINT NOT NULL,
+    UNIQUE (\"user\", model)
+);
+CREATE TABLE steps (
+    session BIGINT NOT NULL REFERENCES sessions(id),
+    n BIGINT NOT NULL,
+    state BYTEA NOT NULL,
+    input BYTEA NOT NULL,
+    lower BYTEA NOT NULL,
+    mean BYTEA NOT NULL,
+    upper BYTEA NOT NULL,
+    truth BYTEA,
+    err BOOLEAN,
+    alpha DOUBLE PRECISION,
+    lambda DOUBLE PRECISION,
+    uncertainty DOUBLE PRECISION,
+    flagged BOOLEAN NOT NULL,
+    source TEXT,
+    label_prob DOUBLE PRECISION NOT NULL,
+    asked BOOLEAN NOT NULL,
+    PRIMARY KEY (session, n)
+);
+CREATE TABLE queries (
+    session BIGINT NOT NULL REFERENCES sessions(id),
+    n BIGINT NOT NULL,
+    answer TEXT NOT NULL,
+    seconds DOUBLE PRECISION NOT NULL,
+    PRIMARY KEY (session, n)
+);
+CREATE TABLE snapshots (
+    session BIGINT PRIMARY KEY REFERENCES sessions(id),
+    n BIGINT NOT NULL,
+    state TEXT NOT NULL
+);
+CREATE TABLE leases (
+    session BIGINT PRIMARY KEY REFERENCES sessions(id),
+    owner TEXT NOT NULL,
+    epoch BIGINT NOT NULL,
+    expires_at TIMESTAMPTZ NOT NULL,
+    wanted_at TIMESTAMPTZ
+);
+";
+
+/// Label mode's saves (version 3): what the labels folder holds on SQLite.
+pub(super) const LABEL_TABLES: &str = "
+CREATE TABLE labels (
+    id BIGSERIAL PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    person TEXT NOT NULL,
+    created_ms BIGINT NOT NULL,
+    queries BIGINT NOT NULL,
+    seconds DOUBLE PRECISION NOT NULL,
+    source TEXT NOT NULL,
+    csv TEXT NOT NULL,
+    cost TEXT NOT NULL
+);
+CREATE TABLE label_queries (
+    label BIGINT NOT NULL REFERENCES labels(id),
+    query BIGINT NOT NULL,
+    person TEXT NOT NULL,
+    grp TEXT NOT NULL,
+    traj TEXT NOT NULL,
+    t BIGINT NOT NULL,
+    seconds DOUBLE PRECISION NOT NULL,
+    PRIMARY KEY (label, query)
+);
+";
+
+/// Version 1 to 2: a store refused a session marks it wanted, so that an
+/// owner not using it gives it up at once.
+pub(super) const MIGRATE_1_TO_2: &str = "ALTER TABLE leases ADD COLUMN wanted_at TIMESTAMPTZ;
+UPDATE cteleop_schema SET version = 2;";
+
+/// Version 2 to 3: label mode's labels and their costs in the database.
+pub(super) const MIGRATE_2_TO_3: &str = "UPDATE cteleop_schema SET version = 3;";
+
+/// Version 3 to 4: a step may end with no label (`truth` and `err` NULL),
+/// and each records its `p_t` and whether it was asked; every old step was
+/// asked with `p_t = 1`.
+pub(super) const MIGRATE_3_TO_4: &str = "ALTER TABLE steps ALTER COLUMN truth DROP NOT NULL;
+ALTER TABLE steps ALTER COLUMN err DROP NOT NULL;
+ALTER TABLE steps ADD COLUMN label_prob DOUBLE PRECISION NOT NULL DEFAULT 1;
+ALTER TABLE steps ALTER COLUMN label_prob DROP DEFAULT;
+ALTER TABLE steps ADD COLUMN asked BOOLEAN NOT NULL DEFAULT TRUE;
+ALTER TABLE steps ALTER COLUMN asked DROP DEFAULT;
+UPDATE cteleop_schema SET version = 4;";
+
+/// A step row: what `write_step` and the copy from SQLite insert.
+pub(crate) const INSERT_STEP: &str = "INSERT INTO steps (session, n, state, input, lower, mean, upper, \
+     truth, err, alpha, lambda, uncertainty, flagged, source, label_prob, asked) \
+     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16)";
+
+/// An answered query's row.
+pub(crate) const INSERT_QUERY: &str =
+    "INSERT INTO queries (session, n, answer, seconds) VALUES ($1, $2, $3, $4)";
