@@ -49,6 +49,15 @@ pub(crate) struct ReplayArgs {
     /// Half-width floor epsilon of the multiplicative score, > 0 (default 0.001).
     #[arg(long)]
     epsilon: Option<f64>,
+    /// When to ask for the intended action: always (every step, the paper),
+    /// random:P, flagged (only U > beta; outside the coverage guarantee),
+    /// uncertainty:PMIN,PMAX or budget:LABELS,STEPS. A step not asked ends
+    /// with no label; coverage is still over every step.
+    #[arg(long, default_value = "always", value_name = "POLICY")]
+    query: teleop_session::QueryPolicy,
+    /// Seed of the query policy's draws: the same seed asks the same steps.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    label_seed: u64,
     /// Keep only rows whose `group` column equals this (e.g. 010).
     #[arg(long)]
     group: Option<String>,
@@ -126,7 +135,9 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         args.gamma,
         args.epsilon,
         args.beta,
-    )?;
+    )?
+    .with_query(args.query, args.label_seed)
+    .context("--query")?;
     let kind = settings.method().kind();
     if args.state.is_some() && !kind.is_persistent() {
         bail!("--state needs a persistent-* method, not {kind}");
@@ -226,6 +237,15 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         println!("  a point predictor: its interval is mean +- lambda_t (the additive score)");
     }
     println!("  coverage            {:.4}", m.coverage);
+    if r.query != "always" {
+        println!(
+            "  labels              {} of {} steps ({:.1} %, --query {}; coverage over every step)",
+            r.labels,
+            m.n_steps,
+            100.0 * r.labels as f64 / m.n_steps.max(1) as f64,
+            r.query
+        );
+    }
     println!(
         "  mean interval size  {:.6} (std {:.6})",
         m.mean_interval_size, m.std_interval_size

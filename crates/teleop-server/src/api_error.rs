@@ -93,6 +93,11 @@ fn store_code(e: &StoreError) -> (StatusCode, &'static str) {
             SessionError::Calibration { source } => calibration_code(source),
             SessionError::Model { .. } => (S::UNPROCESSABLE_ENTITY, "model"),
             SessionError::PointNeedsAdditiveScore => (S::UNPROCESSABLE_ENTITY, "invalid_request"),
+            SessionError::NotAsked { .. } => (S::CONFLICT, "not_asked"),
+            SessionError::InvalidQueryPolicy { .. }
+            | SessionError::PolicyNeedsIntermittent { .. } => {
+                (S::UNPROCESSABLE_ENTITY, "invalid_query_policy")
+            }
             _ => (S::INTERNAL_SERVER_ERROR, "internal"),
         },
         StoreError::SessionNotFound { .. } => (S::NOT_FOUND, "not_found"),

@@ -127,9 +127,15 @@ pub(crate) fn requested_settings(
     if let Some(v) = req.epsilon {
         method = method.epsilon(v);
     }
+    let query = match &req.query {
+        Some(q) => q.parse().map_err(teleop_store::Error::from)?,
+        None => base.query,
+    };
     let settings = SessionSettings::new()
         .method(method)
-        .beta(req.beta.unwrap_or(base.beta));
+        .beta(req.beta.unwrap_or(base.beta))
+        .query(query)
+        .label_seed(req.label_seed.unwrap_or(base.label_seed));
     Ok(settings.check()?)
 }
 
@@ -362,14 +368,16 @@ impl App {
                 Some(_) => {}
             }
         }
-        let step = l
-            .session
-            .feedback(&req.action)
-            .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
-        let flagged = l.session.last_step().is_some_and(|r| r.flagged);
-        let n = l.session.steps() - 1;
+        match &req.action {
+            Some(action) => l.session.feedback(action).map(|_| ()),
+            None => l.session.skip(),
+        }
+        .map_err(|e| ApiError::from(Error::from(e)).seq(req.seq))?;
         l.commit(&self.store, &origin).map_err(|e| e.seq(req.seq))?;
-        to_json(&StepReply::new(req.seq, n, &step, flagged))
+        let Some(rec) = l.session.last_step() else {
+            return Err(ApiError::from(Error::from(SessionError::NoPendingDecision)).seq(req.seq));
+        };
+        to_json(&StepReply::new(req.seq, &rec, l.session.asked()))
     }
 
     /// Runs `f`, which waits for a SQLite commit. With `Durability::Full`

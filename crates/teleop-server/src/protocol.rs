@@ -3,9 +3,8 @@
 //! Non-finite numbers (an unbounded interval's `inf` bounds and `U`, PID's
 //! `NaN` alpha) are sent as `null`.
 
-use conformal::Step;
 use serde::{Deserialize, Serialize};
-use teleop_session::{Decision, SessionSettings};
+use teleop_session::{Decision, SessionSettings, StepRecord};
 
 use teleop_store::query::{IntentSource, QueryAnswer};
 
@@ -52,6 +51,17 @@ pub struct OpenRequest {
     /// Uncertainty threshold (may change between openings).
     #[serde(default)]
     pub beta: Option<f64>,
+    /// When to ask for the intended action: `always` (default), `random:P`,
+    /// `flagged`, `uncertainty:PMIN,PMAX` or `budget:LABELS,STEPS`
+    /// ([`teleop_session::QueryPolicy`]); each decision says whether it asks
+    /// (`ask`) and with which probability (`label_prob`). Fixed for the
+    /// session, like the method.
+    #[serde(default)]
+    #[schema(example = "budget:25,100")]
+    pub query: Option<String>,
+    /// Seed of the query policy's draws (default 0); fixed for the session.
+    #[serde(default)]
+    pub label_seed: Option<u64>,
 }
 
 /// Where a session's predictions come from.
@@ -139,8 +149,13 @@ pub struct FeedbackRequest {
     /// If given, must equal the pending decision's `t` (else `stale_feedback`).
     #[serde(default)]
     pub t: Option<u64>,
-    /// The action the person intended, `A` values.
-    pub action: Vec<f64>,
+    /// The action the person intended, `A` values; `null` ends the step
+    /// with no label (the query policy did not ask, or the person did not
+    /// answer). Required: a missing `action` is refused, not taken for no
+    /// label. A label for a step the policy did not ask is `not_asked`.
+    #[serde(deserialize_with = "present")]
+    #[schema(value_type = Option<Vec<f64>>)]
+    pub action: Option<Vec<f64>>,
     /// Where `action` came from, kept in the step log (`decided`, `person`
     /// or `query`; omitted: not stated).
     #[serde(default)]
@@ -151,10 +166,15 @@ pub struct FeedbackRequest {
     pub query: Option<QueryAnswer>,
 }
 
+/// `action`: required, and `null` for no label.
+fn present<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Vec<f64>>, D::Error> {
+    Option::<Vec<f64>>::deserialize(d)
+}
+
 /// Reply to a decide request: `{"type": "decision", "seq": .., "t": ..,
 /// "action": [..], "lower": [..], "upper": [..], "uncertainty": .., "flagged":
-/// .., "kind": ..}` (the fields of [`Decision`]; `null` bounds and `U` when
-/// unbounded).
+/// .., "kind": .., "ask": .., "label_prob": ..}` (the fields of [`Decision`];
+/// `null` bounds and `U` when unbounded).
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct DecisionReply<'a> {
     /// Always `"decision"`.
@@ -188,8 +208,11 @@ pub struct StepReply {
     pub seq: Option<u64>,
     /// Step index (the decision's `t`).
     pub t: u64,
+    /// Whether the step ended with the intended action (`false`: no label;
+    /// `err`, `score`, `alpha` and `lambda` are then `null`).
+    pub labelled: bool,
     /// Whether the intended action fell outside the interval.
-    pub err: bool,
+    pub err: Option<bool>,
     /// Nonconformity score of the intended action.
     #[schema(value_type = Option<f64>)]
     pub score: f64,
@@ -206,22 +229,26 @@ pub struct StepReply {
     pub flagged: bool,
     /// Steps acknowledged so far, this one included.
     pub steps: u64,
+    /// Of `steps`, those the query policy asked.
+    pub asked: u64,
 }
 
 impl StepReply {
-    /// The reply for step `t`.
-    pub fn new(seq: Option<u64>, t: u64, step: &Step, flagged: bool) -> Self {
+    /// The reply for step `rec` of a session that has asked `asked` steps.
+    pub fn new(seq: Option<u64>, rec: &StepRecord<'_>, asked: u64) -> Self {
         Self {
             kind_tag: "step",
             seq,
-            t,
-            err: step.err,
-            score: step.score,
-            alpha: step.alpha,
-            lambda: step.lambda,
-            uncertainty: step.uncertainty,
-            flagged,
-            steps: t + 1,
+            t: rec.n,
+            labelled: rec.step.is_some(),
+            err: rec.step.map(|s| s.err),
+            score: rec.step.map_or(f64::NAN, |s| s.score),
+            alpha: rec.step.map_or(f64::NAN, |s| s.alpha),
+            lambda: rec.step.map_or(f64::NAN, |s| s.lambda),
+            uncertainty: rec.uncertainty,
+            flagged: rec.flagged,
+            steps: rec.n + 1,
+            asked,
         }
     }
 }

@@ -144,7 +144,7 @@ fn feedback_of(action: Vec<f64>) -> FeedbackRequest {
     FeedbackRequest {
         seq: None,
         t: None,
-        action,
+        action: Some(action),
         source: None,
         query: None,
     }

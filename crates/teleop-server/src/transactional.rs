@@ -1,7 +1,9 @@
 //! A refused message changes nothing: for random interleavings of valid and
 //! invalid decides and feedbacks, every method's session equals a session
 //! that only ever saw the valid ones, in memory and after a restart from the
-//! database (issue 14).
+//! database (issue 14). With a query policy that leaves steps unasked, a
+//! step may also end with no label, and a label for a step that was not
+//! asked, or a second one, is refused (issue 30).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -27,6 +29,8 @@ enum Op {
     BadDecide(usize, usize),
     /// A feedback that must be refused.
     BadFeedback(usize),
+    /// A feedback with no label (`action: null`).
+    NoLabel,
 }
 
 fn sample(k: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
@@ -51,6 +55,7 @@ fn op() -> impl Strategy<Value = Op> {
         3 => (0u64..40, any::<bool>()).prop_map(|(k, t)| Op::Feedback(k, t)),
         2 => (0usize..4, 0usize..POISON.len()).prop_map(|(w, p)| Op::BadDecide(w, p)),
         3 => (0usize..10).prop_map(Op::BadFeedback),
+        2 => Just(Op::NoLabel),
     ]
 }
 
@@ -100,7 +105,7 @@ fn bad_feedback(how: usize, pending: Option<u64>) -> FeedbackRequest {
     FeedbackRequest {
         seq: None,
         t,
-        action: a,
+        action: Some(a),
         source,
         query,
     }
@@ -119,7 +124,7 @@ fn app(dir: &Path) -> App {
     App::new(config, store)
 }
 
-fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError> {
+fn run(method: MethodKind, query: &str, ops: &[Op]) -> std::result::Result<(), TestCaseError> {
     let dir = tempfile::tempdir().unwrap();
     let model = dir.path().join("net.safetensors");
     let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 4).unwrap();
@@ -127,12 +132,14 @@ fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError>
     let settings = SessionSettings::new()
         .method(method.spec())
         .beta(0.05)
+        .query(query.parse().unwrap())
+        .label_seed(3)
         .check()
         .unwrap();
     let net = Arc::new(net);
     let mut reference = Session::new(net.clone(), settings.clone()).unwrap();
-    // The acknowledged steps: (the decide answered, the feedback).
-    let mut committed: Vec<(u64, u64)> = Vec::new();
+    // The acknowledged steps: (the decide answered, the feedback, if any).
+    let mut committed: Vec<(u64, Option<u64>)> = Vec::new();
     let mut decided: Option<u64> = None;
     let open = OpenRequest {
         user: "ann".into(),
@@ -142,6 +149,8 @@ fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError>
         gamma: None,
         epsilon: None,
         beta: Some(0.05),
+        query: Some(query.into()),
+        label_seed: Some(3),
         ..OpenRequest::default()
     };
     let server = app(dir.path());
@@ -170,14 +179,28 @@ fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError>
                 let req = FeedbackRequest {
                     seq: None,
                     t,
-                    action: a.clone(),
+                    action: Some(a.clone()),
                     source: None,
                     query: None,
                 };
                 let ours = server.feedback(&live, &req).is_ok();
                 prop_assert_eq!(ours, reference.feedback(&a).is_ok());
                 if ours && let Some(d) = decided.take() {
-                    committed.push((d, *k));
+                    committed.push((d, Some(*k)));
+                }
+            }
+            Op::NoLabel => {
+                let req = FeedbackRequest {
+                    seq: None,
+                    t: None,
+                    action: None,
+                    source: None,
+                    query: None,
+                };
+                let ours = server.feedback(&live, &req).is_ok();
+                prop_assert_eq!(ours, reference.skip().is_ok());
+                if ours && let Some(d) = decided.take() {
+                    committed.push((d, None));
                 }
             }
             Op::BadDecide(what, poison) => {
@@ -216,7 +239,11 @@ fn run(method: MethodKind, ops: &[Op]) -> std::result::Result<(), TestCaseError>
     for (d, f) in committed {
         let (s, u, _) = sample(d);
         acknowledged.decide(&s, &u).unwrap();
-        acknowledged.feedback(&sample(f).2).unwrap();
+        match f {
+            Some(f) => acknowledged.feedback(&sample(f).2).map(|_| ()),
+            None => acknowledged.skip(),
+        }
+        .unwrap();
     }
     prop_assert_eq!(
         l.session.calibrator().state(),
@@ -235,7 +262,10 @@ proptest! {
         ops in proptest::collection::vec(op(), 1..40),
     ) {
         for method in MethodKind::ALL {
-            run(method, &ops)?;
+            run(method, "always", &ops)?;
+            if !method.props().published {
+                run(method, "random:0.5", &ops)?;
+            }
         }
     }
 }

@@ -250,6 +250,13 @@ pub(crate) fn replay_log_with(
                 reason: "a step is missing",
             });
         }
+        if r.truth.is_some() && !r.asked {
+            return Err(Error::CorruptLog {
+                id,
+                step: n,
+                reason: "a step that was not asked has a label",
+            });
+        }
         let v = |b: &[u8]| unblob(b, dim, id, n);
         let (lo, mean, hi) = (v(&r.lower)?, v(&r.mean)?, v(&r.upper)?);
         let truth = r.truth.as_deref().map(v).transpose()?;

@@ -60,6 +60,9 @@ pub fn check_compatible(
         "method"
     } else if stored.method() != new.method() {
         "method parameters (alpha, gamma, epsilon, ...)"
+    } else if stored.query() != new.query() || stored.label_seed() != new.label_seed() {
+        // Which steps were asked, and with what p_t, is part of the log.
+        "query policy (query, label_seed)"
     } else {
         return Ok(());
     };
