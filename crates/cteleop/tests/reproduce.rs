@@ -5,6 +5,91 @@
 
 use std::process::Command;
 
+/// Issue 30's targets on the quick run: the judgement in results.json agrees
+/// with its pooled numbers and the report states it; (c) and the budget hold;
+/// asking only on flags is shown failing (a).
+fn fewer_labels_are_judged(results: &serde_json::Value, md: &str, authors: bool) {
+    let f = &results["fewer_labels"];
+    assert_eq!(f["label_seeds"].as_u64(), Some(20));
+    assert!(md.contains("## Calibrating on a fraction of the labels"));
+    assert!(
+        md.contains("(figures/fewer_labels_2.svg)"),
+        "the simulators' figure"
+    );
+    let pooled = f["pooled"].as_array().unwrap();
+    let find = |group: &str, method: &str, policy: &str| {
+        pooled
+            .iter()
+            .find(|p| p["runs"] == group && p["method"] == method && p["policy"] == policy)
+            .unwrap_or_else(|| panic!("{group} {method} {policy}"))
+    };
+    let cov = |p: &serde_json::Value| p["coverage"]["mean"].as_f64().unwrap();
+    // Every policy keeps its budget on the simulators (labels / steps).
+    for method in ["acqr", "pid", "iqt"] {
+        for (policy, budget) in [("budget:25,100", 0.25), ("random:0.1", 0.1)] {
+            let used = find("simulators", method, policy)["label_fraction"]["mean"]
+                .as_f64()
+                .unwrap();
+            assert!((used - budget).abs() < 0.04, "{method} {policy}: {used}");
+        }
+    }
+    if !authors {
+        assert!(f["targets"].as_array().unwrap().is_empty());
+        return;
+    }
+    let targets = f["targets"].as_array().unwrap();
+    assert_eq!(targets.len(), 3);
+    for t in targets {
+        let m = t["method"].as_str().unwrap();
+        let every = cov(find("human labels H1-H4", m, "always"));
+        let budget = cov(find("human labels H1-H4", m, "budget:25,100"));
+        let flagged = cov(find("human labels H1-H4", m, "flagged"));
+        assert_eq!(t["human_coverage_every_step"].as_f64(), Some(every));
+        assert_eq!(t["human_coverage_budget"].as_f64(), Some(budget));
+        assert_eq!(
+            t["a_holds"].as_bool(),
+            Some((budget - every).abs() <= 0.02),
+            "{m}"
+        );
+        // Asking only where flagged never sees the misses it does not flag.
+        assert!(
+            every - flagged > 0.2,
+            "{m}: flagged-only {flagged} vs {every}"
+        );
+        // (c): the monitor still raises at least 90 % of the every-step flags.
+        assert!(t["flags_kept"].as_f64().unwrap() >= 0.9, "{m}: {t}");
+        assert_eq!(t["c_holds"].as_bool(), Some(true));
+        let used = t["label_fraction"].as_f64().unwrap();
+        assert!(
+            (0.2..=0.27).contains(&used),
+            "{m} used {used} of the labels"
+        );
+        let outside = t["runs_outside"].as_array().unwrap();
+        assert_eq!(t["b_holds"].as_bool(), Some(outside.is_empty()));
+        for o in outside {
+            let c = o[1].as_f64().unwrap();
+            assert!(!(0.85..=0.95).contains(&c), "{m}: {o}");
+        }
+        // The report says each verdict, with the numbers.
+        let verdict = |ok: bool| if ok { "holds" } else { "DOES NOT HOLD" };
+        let line = md
+            .lines()
+            .find(|l| l.starts_with(&format!("| {m} | ")) && l.contains("vs every step"))
+            .unwrap_or_else(|| panic!("no targets row for {m}"));
+        assert!(
+            line.contains(&format!(
+                "{}: {budget:.3} vs every step {every:.3}",
+                verdict((budget - every).abs() <= 0.02)
+            )),
+            "{line}"
+        );
+        assert!(
+            line.contains(&format!("{}: outside:", verdict(outside.is_empty()))),
+            "{line}"
+        );
+    }
+}
+
 #[test]
 fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     let dir = tempfile::tempdir().unwrap();
@@ -204,6 +289,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     );
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    fewer_labels_are_judged(&results, &md, paper_data.is_some());
     let schemes = "Coverage per input scheme";
     for caption in teleop_experiments::PAPER_TABLES.into_iter().chain([
         schemes,

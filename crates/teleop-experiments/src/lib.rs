@@ -18,6 +18,7 @@
 mod compare;
 mod distinct;
 mod error_test;
+mod fewer_labels;
 mod figures;
 mod findings;
 mod keys;
@@ -38,6 +39,10 @@ pub use compare::{
     pool,
 };
 pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests};
+pub use fewer_labels::{
+    BUDGETS, FewerLabels, FewerLabelsRow, LABEL_SEEDS, LabelTargets, PooledLabels, Spread,
+    TARGET_POLICY,
+};
 pub use figures::{Figure, FigureGroup};
 pub use findings::{Evidence, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};

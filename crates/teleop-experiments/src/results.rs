@@ -281,6 +281,8 @@ pub struct Results {
     pub leave_one_scheme_out: Option<Loso>,
     /// Our labelling cost per person (from `labels`; empty: not measured).
     pub labeling_cost: Vec<teleop_data::PersonCost>,
+    /// Calibrating on a fraction of the labels: every policy and budget.
+    pub fewer_labels: crate::fewer_labels::FewerLabels,
     /// The paper's findings, checked.
     pub findings: Vec<Finding>,
     /// Controllers pooled per setting, for the settings that pool more than one

@@ -26,9 +26,11 @@ async function init() {
   $('t-method').value = catalog.live_default;
   $('t-method').addEventListener('change', methodNote);
   methodNote();
+  $('t-query').addEventListener('change', () => queryNote(true));
+  queryNote(true);
   fillSelect($('l-data'), catalog.data.length ? catalog.data : [{ name: '(none found: type a path below)', path: '' }], (d) => d.name, (d) => d.path);
   updateModelList();
-  $('t-env').addEventListener('change', () => { updateModelList(); T.session = null; delete document.body.dataset.sessionEnv; msg($('t-msg'), ''); T.env = envById($('t-env').value); setStatus('idle', 'Start a session'); tResetRobot(); });
+  $('t-env').addEventListener('change', () => { updateModelList(); T.session = null; showLabels(); delete document.body.dataset.sessionEnv; msg($('t-msg'), ''); T.env = envById($('t-env').value); setStatus('idle', 'Start a session'); tResetRobot(); });
   $('t-start').addEventListener('click', tStart);
   $('t-intent').addEventListener('change', () => { T.intentSource = Number($('t-intent').value) > 0 ? 'person' : 'decided'; });
   $('t-done').addEventListener('click', doneShowing);

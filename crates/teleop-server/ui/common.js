@@ -74,11 +74,12 @@ function linePlot(canvas, series, opts = {}) {
   for (const s of series) {
     if (opts.infTop) { // unbounded (null) values: a tick at the top edge
       ctx.fillStyle = s.color;
-      s.data.forEach((v, i) => { if (v === null || !isFinite(v)) ctx.fillRect(X(i) - 1, T, 2, 6); });
+      s.data.forEach((v, i) => { if (v !== undefined && (v === null || !isFinite(v))) ctx.fillRect(X(i) - 1, T, 2, 6); });
     }
     ctx.strokeStyle = s.color; ctx.lineWidth = 2; ctx.beginPath();
     let pen = false;
     s.data.forEach((v, i) => {
+      if (v === undefined) return; // no sample (a step without a label): the line bridges it
       if (v === null || !isFinite(v)) { pen = false; return; }
       const y = Math.max(T, Math.min(h - B, Y(v)));
       if (pen) ctx.lineTo(X(i), y); else ctx.moveTo(X(i), y);

@@ -9,7 +9,11 @@ const T = { session: null, env: null, joints: null, cell: null, links: null, ee:
   // still in force for the run of flagged steps it was given in, "show me" steering, and where
   // the standing intended action comes from (decided / person / query).
   // holding: null, or the answer ('accept' or a goal) in force for the current run of flagged steps.
-  query: null, holding: null, showMe: null, intentSource: 'decided', queries: null };
+  query: null, holding: null, showMe: null, intentSource: 'decided', queries: null,
+  // The session's query policy ('always', or one that asks at some steps only), the labels
+  // it has asked (the step reply's `asked`, null until the first step of this page) and the
+  // steps acknowledged; and how many of this page's steps were labelled.
+  policy: 'always', asked: null, stepsDone: 0, nLabelled: 0 };
 const tJoy = joystick($('t-joy'), {});
 
 function tInput() {
@@ -84,22 +88,28 @@ async function tStart() {
   const model = $('t-model-path').value.trim() || $('t-model').value;
   if (!model) { msg($('t-msg'), 'Choose a controller (run `cteleop reproduce --quick` for out/models, or type a path).', true); return; }
   try {
-    const s = await api('POST', '/v1/sessions', { user: $('t-user').value.trim() || 'guest', model,
-      method: $('t-method').value, alpha: Number($('t-alpha').value), beta: Number($('t-beta').value) });
+    const open = { user: $('t-user').value.trim() || 'guest', model,
+      method: $('t-method').value, alpha: Number($('t-alpha').value), beta: Number($('t-beta').value) };
+    const policy = queryPolicy();
+    if (policy !== 'always') open.query = policy; // always: the request as before the policies
+    const s = await api('POST', '/v1/sessions', open);
     const want = env.kind === 'arm' ? 7 : 2;
     if (s.state_dim !== want) throw new Error(`controller expects a ${s.state_dim}-dim state, ${env.label} has ${want}`);
     // Everything of the old session goes before the first await, so that no
     // step of the new one starts from the old robot.
     closeQuery(); T.showMe = null; $('t-done').classList.add('hidden'); T.holding = null;
     T.session = s; T.env = env; T.hist = { u: [], alpha: [], lambda: [], flags: [] }; T.last = null;
-    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0; T.queries = null;
+    T.nFlags = 0; T.nCovered = 0; T.nSteps = 0; T.nLabelled = 0; T.queries = null;
+    T.policy = s.settings.query || 'always'; T.asked = s.steps === 0 ? 0 : null; T.stepsDone = s.steps;
     T.intentSource = Number($('t-intent').value) > 0 ? 'person' : 'decided';
     tResetRobot();
     showFeedback(null);
     $('m-beta').textContent = fmt(s.settings.beta, 3); $('m-method').textContent = s.method;
     for (const m of ['m-u', 'm-alpha', 'm-lambda', 'm-flags', 'm-cov', 'm-queries', 'm-spq']) $(m).textContent = '–';
     $('t-step').textContent = String(s.steps);
-    msg($('t-msg'), `Session ${s.session} (${s.method}, ${s.steps} earlier steps). Drive with the arrow keys.`);
+    showLabels();
+    const asks = T.policy === 'always' ? '' : `, asking ${T.policy}`;
+    msg($('t-msg'), `Session ${s.session} (${s.method}${asks}, ${s.steps} earlier steps). Drive with the arrow keys.`);
     setStatus('ok', 'Ready: push the joystick');
     document.body.dataset.sessionEnv = env.id;
     document.activeElement && document.activeElement.blur();
@@ -108,7 +118,7 @@ async function tStart() {
   } catch (e) {
     // One session per user and controller keeps its method: say what to do.
     const conflict = /^settings_conflict/.test(e.message);
-    msg($('t-msg'), conflict ? `${e.message}. This user's calibration with this controller is kept with the method it began with: pick that method, or type a new user name for a fresh session.` : e.message, true);
+    msg($('t-msg'), conflict ? `${e.message}. This user's calibration with this controller is kept with the method and query policy it began with: pick those, or type a new user name for a fresh session.` : e.message, true);
   }
 }
 
@@ -129,6 +139,44 @@ function methodNote() {
     el.append(b);
   }
 }
+
+// When the robot asks for the intended action (the session's query policy, fixed once it
+// is opened): the five forms, their parameters' defaults, and what each does.
+const QUERY_FORMS = {
+  always: { arg: null, note: 'every step is fed back (the paper\'s setting); the question appears only on a flagged step.' },
+  random: { arg: '0.3', hint: 'P', note: 'each step is asked with probability P.' },
+  flagged: { arg: null, note: 'only flagged steps (U_t > beta) are asked: outside the coverage guarantee, which needs every step to have a chance.' },
+  uncertainty: { arg: '0.1,1', hint: 'PMIN,PMAX', note: 'p_t rises from PMIN at U_t = 0 to PMAX from U_t = beta on.' },
+  budget: { arg: '25,100', hint: 'LABELS,STEPS', note: 'about LABELS labels every STEPS steps, asked where U_t is large.' },
+};
+
+// The policy as the open request writes it: `always`, `random:0.3`, `budget:25,100`, ...
+function queryPolicy() {
+  const kind = $('t-query').value, form = QUERY_FORMS[kind];
+  return form && form.arg !== null ? `${kind}:${$('t-query-arg').value.replace(/\s+/g, '')}` : kind;
+}
+
+// The parameter field follows the chosen form (its default filled in); the note says what it does.
+function queryNote(changed) {
+  const kind = $('t-query').value, form = QUERY_FORMS[kind] || QUERY_FORMS.always, arg = $('t-query-arg');
+  arg.disabled = form.arg === null;
+  if (changed) arg.value = form.arg === null ? '' : form.arg;
+  arg.placeholder = form.hint || 'no parameter';
+  const rest = kind === 'always' ? '' : ' The question appears at each asked step, flagged or not; your answer is its label. The other steps go unlabelled. Not with the published loops.';
+  $('t-query-note').textContent = `${form.hint ? kind + ':' + form.hint : kind}: ${form.note}${rest}`;
+}
+
+// "labels used / steps": the labels the policy has asked, of the steps acknowledged.
+function showLabels() {
+  const on = T.session && T.policy !== 'always', kv = $('t-labels-kv'), el = $('t-labels');
+  kv.classList.toggle('hidden', !on);
+  if (!on) return;
+  const asked = T.asked === null ? '–' : String(T.asked);
+  el.textContent = `${asked} / ${T.stepsDone}`;
+  kv.dataset.asked = T.asked === null ? '' : String(T.asked);
+  kv.dataset.steps = String(T.stepsDone);
+}
+function labelsText() { return `labels ${T.asked === null ? '–' : T.asked} / ${T.stepsDone} steps`; }
 
 function setStatus(kind, text) { const el = $('t-status'); el.className = 'status ' + kind; el.dataset.state = kind; el.textContent = text; }
 
@@ -166,6 +214,12 @@ async function tStep(input, intendedOverride) {
       openQuery(d, input);
       return;
     }
+    // A policy other than always asks at the steps it picks, flagged or not. A standing
+    // answer labels the rest of its flagged run; a GridWorld arrow key is its own answer.
+    if (T.policy !== 'always' && d.ask && !T.holding && !intendedOverride) {
+      openQuery(d, input);
+      return;
+    }
     let intended = d.action.slice(), moves = !d.flagged || !stop;
     if (env.kind === 'arm') {
       const goal = T.targets && T.targets[Number($('t-intent').value) || 0];
@@ -185,7 +239,10 @@ async function tStep(input, intendedOverride) {
 // action, or by the intended one where the person said what they meant).
 async function tFinish(d, input, intended, source, moves, query, followIntended) {
   const sess = T.session, env = T.env;
-  const body = { action: intended, t: d.t, source };
+  // A step the policy did not ask ends with no label (`action: null`); the robot still
+  // moves by what was decided or answered. (With `always` every step is asked.)
+  const labelled = d.ask !== false;
+  const body = labelled ? { action: intended, t: d.t, source } : { action: null, t: d.t };
   if (query) body.query = query;
   const s = await api('POST', `/v1/sessions/${sess.session}/feedback`, body);
   T.fedBack = d; // acknowledged: this decision is no longer pending
@@ -202,14 +259,21 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   }
   d.unit = env.kind === 'arm' ? 'rad / step' : 'cells / step';
   T.last = d; T.stopped = d.flagged && !moved;
-  T.nSteps += 1; if (d.flagged) T.nFlags += 1; if (!s.err) T.nCovered += 1;
+  const got = s.labelled !== false;
+  T.nSteps += 1; if (d.flagged) T.nFlags += 1;
+  if (got) { T.nLabelled += 1; if (!s.err) T.nCovered += 1; }
   const push = (a, v) => { a.push(v); if (a.length > HISTORY) a.shift(); };
-  push(T.hist.u, d.uncertainty); push(T.hist.alpha, s.alpha); push(T.hist.lambda, s.lambda); push(T.hist.flags, d.flagged);
+  // An unlabelled step has no alpha_t or lambda_t of its own: no sample (undefined), which
+  // the plot bridges, unlike null (unbounded, or PID's alpha), which it leaves as a gap.
+  push(T.hist.u, d.uncertainty); push(T.hist.alpha, got ? s.alpha : undefined); push(T.hist.lambda, got ? s.lambda : undefined); push(T.hist.flags, d.flagged);
   $('t-step').textContent = String(s.steps);
+  T.stepsDone = s.steps; if (typeof s.asked === 'number') T.asked = s.asked;
+  showLabels();
   // PID tracks the quantile itself: it has no alpha_t (sent as null).
-  $('m-u').textContent = fmt(d.uncertainty); $('m-alpha').textContent = s.alpha === null ? 'none' : fmt(s.alpha); $('m-lambda').textContent = fmt(s.lambda);
-  $('m-flags').textContent = `${T.nFlags} / ${T.nSteps}`; $('m-cov').textContent = (100 * T.nCovered / T.nSteps).toFixed(0) + '%';
-  showFeedback({ source, t: d.t, answer: query ? query.answer : null });
+  $('m-u').textContent = fmt(d.uncertainty);
+  if (got) { $('m-alpha').textContent = s.alpha === null ? 'none' : fmt(s.alpha); $('m-lambda').textContent = fmt(s.lambda); }
+  $('m-flags').textContent = `${T.nFlags} / ${T.nSteps}`; $('m-cov').textContent = T.nLabelled ? (100 * T.nCovered / T.nLabelled).toFixed(0) + '%' : '–';
+  showFeedback({ source, t: d.t, answer: query ? query.answer : null, labelled: got });
   if (query) await refreshQueries(); else showQueries(s.steps);
   if (env.kind === 'arm' && Math.max(...T.joints.map((q, j) => Math.abs(q - T.env.home[j]))) > 3) msg($('t-msg'), 'The arm is far from home: Reset robot to start.', true);
   const beta = fmt(T.session.settings.beta, 3);
@@ -219,7 +283,7 @@ async function tFinish(d, input, intended, source, moves, query, followIntended)
   else if (d.flagged && (accepted || T.holding === 'accept')) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta} · going on as it decided`);
   else if (d.flagged && d.kind !== 'Bounded') setStatus('flagged', `UNSURE: the calibrator cannot bound the action (${d.kind.toLowerCase()} interval)`);
   else if (d.flagged) setStatus('flagged', `UNSURE: U_t ${fmt(d.uncertainty)} > beta ${beta}`);
-  else setStatus('ok', `Moving · U_t ${fmt(d.uncertainty)} ≤ beta ${beta}`);
+  else setStatus('ok', `Moving · U_t ${fmt(d.uncertainty)} ≤ beta ${beta}${got ? '' : ' · not asked'}`);
   if (moved || env.kind === 'grid') await refreshArm(); else drawTeleop();
 }
 
@@ -236,14 +300,28 @@ function queryChoices(env) {
   return out;
 }
 
+// The question: at a flagged step (stop on), or at a step the query policy asks.
 function openQuery(d, input, shownAt) {
-  const env = T.env;
+  const env = T.env, policy = T.policy !== 'always';
   T.query = { d, input, shownAt: shownAt ?? performance.now() };
-  T.stopped = true;
-  const why = d.kind !== 'Bounded' ? 'it cannot bound the action yet' : `U_t ${fmt(d.uncertainty)} > beta ${fmt(T.session.settings.beta, 3)}`;
-  setStatus('flagged', `STOP: the robot is not sure what you mean (${why}): ask for help`);
+  T.stopped = !!d.flagged;
   $('t-ask-q').textContent = env.kind === 'grid' ? 'Which way did you mean?' : env.id === 'arm-cup' ? 'Which part of the mug are you reaching for?' : 'Which goal are you heading for?';
-  $('t-ask-why').textContent = `The arm stopped: ${why}. Your answer is fed back to the calibrator for this step and the next ones.`;
+  const p = `p_t ${fmt(d.label_prob, 2)}`;
+  if (d.flagged) {
+    const why = d.kind !== 'Bounded' ? 'it cannot bound the action yet' : `U_t ${fmt(d.uncertainty)} > beta ${fmt(T.session.settings.beta, 3)}`;
+    setStatus('flagged', `STOP: the robot is not sure what you mean (${why}): ask for help`);
+    const fed = !policy ? 'Your answer is fed back to the calibrator for this step and the next ones.'
+      : d.ask ? `The query policy (${T.policy}) asks this step too (${p}): your answer is its label, and stands for the rest of this run of flagged steps.`
+        : `The query policy (${T.policy}) did not ask this step (${p}): your answer steers the arm, but this step ends with no label.`;
+    $('t-ask-why').textContent = `The arm stopped: ${why}. ${fed}`;
+  } else {
+    setStatus('asking', `ASK: the robot asks what you mean (${p})`);
+    $('t-ask-why').textContent = `The query policy (${T.policy}) asks for this step's label (${p}; U_t ${fmt(d.uncertainty)} ≤ beta ${fmt(T.session.settings.beta, 3)}). The arm waits for your answer, which is fed back to the calibrator for this step.`;
+  }
+  $('t-ask').classList.toggle('policy', !d.flagged);
+  $('t-ask').dataset.kind = d.flagged ? 'flagged' : 'policy';
+  $('t-ask-labels').classList.toggle('hidden', !policy);
+  $('t-ask-labels').textContent = policy ? `${labelsText()} so far` : '';
   const box = $('t-ask-choices'); box.innerHTML = '';
   const choices = queryChoices(env).concat([{ answer: 'accept', label: 'Go on as it decided' }]);
   choices.forEach((c, k) => {
@@ -287,7 +365,8 @@ async function answerQuery(c) {
     // The answer stands once it is fed back: the goal for the next steps' feedback, and
     // (arm) for the rest of this run of flagged steps. A GridWorld answer is one move.
     const follows = c.intent !== undefined || env.kind === 'grid';
-    T.holding = env.kind === 'arm' ? (c.intent !== undefined ? 'goal' : 'accept') : null;
+    // (Only a flagged step's answer holds: an asked unflagged step's is that step's.)
+    T.holding = env.kind === 'arm' && q.d.flagged ? (c.intent !== undefined ? 'goal' : 'accept') : null;
     try {
       await tFinish(q.d, q.input, intended, 'query', true, query, follows);
     } finally {
@@ -344,6 +423,10 @@ function showQueries(steps) {
 function showFeedback(f) {
   const el = $('t-fb');
   if (!f) { el.textContent = 'Feedback: –'; el.dataset.source = ''; return; }
+  if (f.labelled === false) {
+    el.textContent = `Feedback at t = ${f.t}: no label (the policy did not ask${f.answer ? `; your answer "${f.answer}" steered the arm` : ''})`;
+    el.dataset.source = 'none'; el.dataset.t = String(f.t); return;
+  }
   const what = { decided: "the robot's own action (accepted)", person: 'your goal, as you set it', query: f.answer ? `your answer "${f.answer}"` : 'your answer, still in force' }[f.source] || f.source;
   el.textContent = `Feedback at t = ${f.t}: ${what}`;
   el.dataset.source = f.source;

@@ -309,3 +309,15 @@ pub(crate) fn start_session(cdp: &mut Cdp, env: &str, user: &str, beta: &str, st
 pub(crate) fn queries(cdp: &mut Cdp) -> Value {
     cdp.eval("api('GET', '/v1/sessions/' + T.session.session + '/queries')")
 }
+
+/// Chooses the query policy the next session opens with: the form `kind`
+/// (`always`, `random`, ...) and its parameters `arg`; returns the policy
+/// as the page will send it.
+pub(crate) fn set_query(cdp: &mut Cdp, kind: &str, arg: &str) -> Value {
+    cdp.eval(&format!(
+        "(() => {{ const q = document.getElementById('t-query'); q.value = {kind:?};\
+           q.dispatchEvent(new Event('change'));\
+           const a = document.getElementById('t-query-arg'); if (!a.disabled) a.value = {arg:?};\
+           return queryPolicy(); }})()"
+    ))
+}

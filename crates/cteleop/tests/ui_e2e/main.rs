@@ -5,14 +5,18 @@
 //! steps' intervals are bounded and the 3-D view renders; with beta 0 a flag
 //! stops the arm and raises the question, whose answer (a key press) is fed
 //! back with the query and holds for the next steps (read back from the
-//! server's query log); GridWorld asks which way; label mode plays each
+//! server's query log); a query policy other than `always` (`random:0.3`)
+//! asks at its own steps, flagged or not, ends the others with no label and
+//! counts labels used / steps, while `always` asks only on flags and labels
+//! every step; GridWorld asks which way; label mode plays each
 //! motion (a click while it plays is not a label), replays it, labels three
 //! queries, saves, and calibrates on the saved CSV with `cteleop replay`;
 //! a GridWorld recording plays and takes a label too.
 //! Chromium is Debian's `chromium` (`.ci/run` installs it); without it the
 //! test fails under `CI` and is skipped elsewhere.
 //! `CTELEOP_UI_SCREENSHOTS=DIR` saves the screenshots there
-//! (docs/ui-teleoperate.png, ui-ask.png, ui-gridworld.png, ui-label.png).
+//! (docs/ui-teleoperate.png, ui-ask.png, ui-gridworld.png, ui-label.png;
+//! and ui-ask-policy.png, the question a query policy asks).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers
 
 use std::path::{Path, PathBuf};
@@ -109,12 +113,28 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         cdp.eval("!!document.getElementById('t-use-exact')"),
         json!(true)
     );
+    // The query policy starts at always: every step asked, as before the policies.
+    assert_eq!(
+        cdp.eval(
+            "[document.getElementById('t-query').value, queryPolicy(),\
+              document.getElementById('t-query-arg').disabled]"
+        ),
+        json!(["always", "always", true])
+    );
 
     // 1. A new user drives: the first steps have bounded intervals and are not all flagged.
     start_session(&mut cdp, "arm-goal", "newcomer", "0.05", false);
     assert_eq!(
         cdp.eval("document.getElementById('m-method').textContent"),
         json!(default)
+    );
+    // Opened without a query (the server's default, always): no labels counter.
+    assert_eq!(
+        cdp.eval(
+            "[T.session.settings.query === undefined, T.policy,\
+              document.getElementById('t-labels-kv').classList.contains('hidden')]"
+        ),
+        json!([true, "always", true])
     );
     hold_until(
         &mut cdp,
@@ -212,6 +232,14 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         json!(["goal:blue", "goal:red", "show-me", "accept"]),
         "{asked}"
     );
+    assert_eq!(
+        cdp.eval(
+            "[document.getElementById('t-ask').dataset.kind,\
+              document.getElementById('t-ask-labels').classList.contains('hidden')]"
+        ),
+        json!(["flagged", true]),
+        "always: the question of a flag, with no labels count"
+    );
     cdp.screenshot(&shot("ui-ask.png"));
     std::thread::sleep(Duration::from_millis(400)); // the answer takes a moment
     cdp.key("keyDown", "1", 49); // 1: the blue goal
@@ -257,6 +285,11 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
     assert!(after["rate"].as_f64().unwrap() > 0.0);
     let shown = cdp.eval("document.getElementById('m-queries').textContent");
     assert!(shown.as_str().unwrap().starts_with("1 ("), "{shown}");
+    // always: every step labelled, every step asked.
+    assert_eq!(
+        cdp.eval("[T.nLabelled === T.nSteps, T.asked === T.stepsDone]"),
+        json!([true, true])
+    );
     let goal = cdp.eval("T.targets[Number(document.getElementById('t-intent').value)].answer");
     assert_eq!(
         goal,
@@ -329,6 +362,136 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         went[0].as_f64().unwrap() > 0.002 * went[1].as_f64().unwrap(),
         "the end effector went left (+y) about 3 mm a step as shown: {went}"
     );
+
+    // A query policy, random:0.3: about a third of the steps are asked,
+    // flagged or not. With beta 10 no step is flagged: the steps it does not
+    // ask end with no label while the arm moves on as decided, and the first
+    // it asks raises the question, whose answer is that step's label. Which
+    // steps it asks depends on the label seed (0) and t alone.
+    let picks: Vec<u64> = (0..400)
+        .filter(|&t| teleop_session::label_draw(0, t) < 0.3)
+        .take(2)
+        .collect();
+    let (t0, t1) = (picks[0], picks[1]);
+    assert_eq!(set_query(&mut cdp, "random", "0.3"), json!("random:0.3"));
+    start_session(&mut cdp, "arm-goal", "sampled", "10", true);
+    assert_eq!(
+        cdp.eval("[T.session.settings.query, document.getElementById('t-labels').textContent]"),
+        json!(["random:0.3", "0 / 0"])
+    );
+    let home = cdp.eval("T.joints.slice()");
+    hold_until(
+        &mut cdp,
+        "ArrowUp",
+        38,
+        "the policy's question",
+        "document.getElementById('t-ask').dataset.open === '1'",
+    );
+    let asked = cdp.eval(
+        "({ t: T.query.d.t, n: T.nSteps, flagged: T.query.d.flagged, ask: T.query.d.ask,\
+            p: T.query.d.label_prob, kind: document.getElementById('t-ask').dataset.kind,\
+            q: document.getElementById('t-ask-q').textContent,\
+            labels: document.getElementById('t-ask-labels').textContent,\
+            counter: document.getElementById('t-labels').textContent,\
+            state: document.getElementById('t-status').dataset.state,\
+            fb: document.getElementById('t-fb').dataset.source, joints: T.joints.slice() })",
+    );
+    assert_eq!(
+        asked["t"],
+        json!(t0),
+        "the first step the policy asks: {asked}"
+    );
+    assert_eq!(asked["n"], json!(t0), "{asked}");
+    assert_eq!(asked["flagged"], json!(false), "{asked}");
+    assert_eq!(asked["ask"], json!(true), "{asked}");
+    assert_eq!(asked["p"], json!(0.3), "{asked}");
+    assert_eq!(asked["kind"], json!("policy"), "{asked}");
+    assert_eq!(asked["state"], json!("asking"), "{asked}");
+    assert_eq!(
+        asked["q"],
+        json!("Which goal are you heading for?"),
+        "{asked}"
+    );
+    assert_eq!(
+        asked["labels"],
+        json!(format!("labels 0 / {t0} steps so far")),
+        "{asked}"
+    );
+    assert_eq!(asked["counter"], json!(format!("0 / {t0}")), "{asked}");
+    if t0 > 0 {
+        assert_eq!(asked["fb"], json!("none"), "no label: {asked}");
+        assert_ne!(asked["joints"], home, "the arm moved on: {asked}");
+    }
+    if shots.is_some() {
+        cdp.screenshot(&shot("ui-ask-policy.png"));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    cdp.key("keyDown", "1", 49); // 1: the blue goal
+    cdp.key("keyUp", "1", 49);
+    cdp.wait_for(
+        "the policy's answer to be fed back",
+        "document.getElementById('t-fb').dataset.source === 'query' && \
+         document.getElementById('m-queries').parentElement.dataset.count === '1'",
+    );
+    assert_eq!(
+        cdp.eval("document.getElementById('t-labels').textContent"),
+        json!(format!("1 / {}", t0 + 1))
+    );
+    hold_until(
+        &mut cdp,
+        "ArrowUp",
+        38,
+        "the policy's second question",
+        "document.getElementById('t-ask').dataset.open === '1'",
+    );
+    let again = cdp
+        .eval("[T.query.d.t, T.query.d.flagged, document.getElementById('t-labels').textContent]");
+    assert_eq!(again, json!([t1, false, format!("1 / {t1}")]));
+    let sampled = queries(&mut cdp);
+    assert_eq!(sampled["count"], json!(1), "{sampled}");
+    assert_eq!(sampled["steps"], json!(t1), "{sampled}");
+    assert_eq!(sampled["flagged"], json!(0), "{sampled}");
+    let q = &sampled["queries"][0];
+    assert_eq!(
+        (&q["t"], &q["flagged"], &q["answer"]),
+        (&json!(t0), &json!(false), &json!("goal:blue")),
+        "{sampled}"
+    );
+    // The one label is the answer's; every other step went with no label
+    // (no source), whatever the standing goal.
+    assert_eq!(sampled["sources"]["query"], json!(1), "{sampled}");
+    assert_eq!(sampled["sources"]["unstated"], json!(t1 - 1), "{sampled}");
+    // A flagged step the policy does not ask (beta 0, step 0) still stops the
+    // arm and asks for help, as with always; the answer steers the arm and is
+    // logged as a query, but the step ends with no label.
+    assert!(t0 > 0, "step 0 is not asked at seed 0: {picks:?}");
+    start_session(&mut cdp, "arm-goal", "sampled-stop", "0", true);
+    hold_until(
+        &mut cdp,
+        "ArrowUp",
+        38,
+        "the flag's question",
+        "document.getElementById('t-ask').dataset.open === '1'",
+    );
+    assert_eq!(
+        cdp.eval(
+            "[T.query.d.t, T.query.d.flagged, T.query.d.ask,\
+              document.getElementById('t-ask').dataset.kind]"
+        ),
+        json!([0, true, false, "flagged"])
+    );
+    cdp.key("keyDown", "1", 49);
+    cdp.key("keyUp", "1", 49);
+    cdp.wait_for(
+        "the unlabelled answer",
+        "document.getElementById('t-fb').dataset.source === 'none' && \
+         document.getElementById('m-queries').parentElement.dataset.count === '1'",
+    );
+    assert_eq!(
+        cdp.eval("[document.getElementById('t-labels').textContent, T.nLabelled, T.holding]"),
+        json!(["0 / 1", 0, "goal"])
+    );
+    assert_eq!(set_query(&mut cdp, "always", ""), json!("always"));
 
     // GridWorld with beta 0: Space asks which way; an arrow key answers.
     start_session(&mut cdp, "grid-latent", "gridder", "0", true);

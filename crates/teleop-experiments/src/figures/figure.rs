@@ -18,17 +18,20 @@ pub enum FigureGroup {
     InputSchemes,
     /// Per-trajectory coverage (beyond the paper).
     TrajectoryCoverage,
+    /// Coverage against the labels used, per query policy (issue 30).
+    FewerLabels,
 }
 
 impl FigureGroup {
     /// Every group, in report order.
-    pub const ALL: [FigureGroup; 6] = [
+    pub const ALL: [FigureGroup; 7] = [
         FigureGroup::JoystickMap,
         FigureGroup::TrainingData,
         FigureGroup::OurRuns,
         FigureGroup::AuthorsRuns,
         FigureGroup::InputSchemes,
         FigureGroup::TrajectoryCoverage,
+        FigureGroup::FewerLabels,
     ];
 
     /// The report's heading for the group.
@@ -50,6 +53,9 @@ impl FigureGroup {
                 "Input schemes: coverage and flag timelines (figs. 5 and 11)"
             }
             FigureGroup::TrajectoryCoverage => "Per-trajectory coverage (beyond the paper)",
+            FigureGroup::FewerLabels => {
+                "Calibrating on a fraction of the labels (beyond the paper)"
+            }
         }
     }
 }

@@ -11,7 +11,9 @@ mod maps;
 mod timeline;
 pub use figure::{Figure, FigureGroup};
 pub use maps::{MapPanel, heatmaps_svg};
-pub use timeline::{flag_timeline_svg, rolling_coverage_svg, strip_svg};
+pub use timeline::{
+    TradeoffSeries, flag_timeline_svg, labels_tradeoff_svg, rolling_coverage_svg, strip_svg,
+};
 
 const BLUE: RGBColor = RGBColor(31, 119, 180);
 const ORANGE: RGBColor = RGBColor(255, 127, 14);

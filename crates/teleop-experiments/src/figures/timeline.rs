@@ -178,3 +178,94 @@ pub fn strip_svg(title: &str, groups: &[(String, Vec<f64>)], target: f64) -> Res
     }
     Ok(svg)
 }
+
+/// One curve or point set of [`labels_tradeoff_svg`].
+pub struct TradeoffSeries {
+    /// Legend name.
+    pub name: String,
+    /// `(fraction of steps labelled, coverage over every step)` points.
+    pub points: Vec<(f64, f64)>,
+    /// Colour index (one per method).
+    pub color: usize,
+    /// Dashed line (another policy of the same method).
+    pub dashed: bool,
+    /// Markers only, no line (a policy with one setting).
+    pub markers: bool,
+}
+
+/// Coverage over every step against the fraction of steps labelled, one
+/// curve per method and policy, with the target.
+pub fn labels_tradeoff_svg(title: &str, series: &[TradeoffSeries], target: f64) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 380)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let low = series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+            .filter(|y| y.is_finite())
+            .fold(0.8f64, f64::min)
+            .max(0.0)
+            - 0.02;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..1.02, low..1.01)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("fraction of steps labelled (labels / steps)")
+            .y_desc("coverage over every step")
+            .draw()
+            .map_err(err)?;
+        for s in series {
+            let color = SERIES[s.color % SERIES.len()];
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|p| p.1.is_finite())
+                .collect();
+            let style = color.stroke_width(2);
+            let anno = if s.markers {
+                chart
+                    .draw_series(pts.iter().map(|&p| Cross::new(p, 6, style)))
+                    .map_err(err)?
+            } else if s.dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(pts.clone(), 5, 4, style))
+                    .map_err(err)?
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), style).point_size(3))
+                    .map_err(err)?
+            };
+            let (dashed, markers) = (s.dashed, s.markers);
+            anno.label(s.name.clone()).legend(move |(x, y)| {
+                if markers {
+                    Cross::new((x + 7, y), 4, color.stroke_width(2)).into_dyn()
+                } else if dashed {
+                    PathElement::new([(x, y), (x + 5, y)], color.stroke_width(2)).into_dyn()
+                } else {
+                    PathElement::new([(x, y), (x + 15, y)], color.stroke_width(2)).into_dyn()
+                }
+            });
+        }
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, target), (1.02, target)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))
+            .map_err(err)?
+            .label(format!("target {target}"))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
+        legend(&mut chart, SeriesLabelPosition::LowerRight, 0.85)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}

@@ -18,6 +18,7 @@ mod options;
 mod pass;
 mod trace;
 
+pub(crate) use model::check_columns;
 pub use model::{load_options_from, load_replay_model, model_scores, needs_split};
 pub use options::{ReplayOptions, replay_settings};
 pub use pass::{ReplayOutcome, ReplayReport, replay, replay_pooled, replay_pooled_at};

@@ -49,7 +49,7 @@ pub fn needs_split(e: &anyhow::Error) -> bool {
 }
 
 /// Checks that `data` has the columns the model needs.
-pub(super) fn check_columns(data: &Transitions, dims: teleop_model::PredictorDims) -> Result<()> {
+pub(crate) fn check_columns(data: &Transitions, dims: teleop_model::PredictorDims) -> Result<()> {
     let d = data.dims();
     for (what, have, need) in [
         ("state", d.state, dims.state),

@@ -6,6 +6,7 @@
 //! self-contained HTML page.
 
 mod beyond;
+mod labels;
 mod paper;
 
 use std::fmt::Write as _;
@@ -206,6 +207,7 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
         .map(Block::Table),
     );
     b.extend(beyond::live_default_table(&results.live_default).map(Block::Table));
+    b.extend(labels::blocks(results));
     b.push(Block::H2("Figures".into()));
     for group in FigureGroup::ALL {
         let figs: Vec<&Figure> = results
@@ -514,6 +516,7 @@ mod tests {
             joystick_maps: Vec::new(),
             leave_one_scheme_out: None,
             labeling_cost: Vec::new(),
+            fewer_labels: Default::default(),
             findings: Vec::new(),
             pooled_nets: vec![("gridworld/latent_prefs".into(), 64)],
             figures: vec![Figure {
@@ -590,7 +593,12 @@ mod tests {
             median_seconds: 4.0,
         }];
         let t = labeling_cost_table(&r).unwrap();
-        assert_eq!(t.rows[3], ["ann", "-", "4.2 (median 4.0, 12 queries)"]);
+        // Without the fewer-labels experiment, nothing is saved to show.
+        assert_eq!(
+            t.rows[3],
+            ["ann", "-", "4.2 (median 4.0, 12 queries)", "-", "-", "-", "-", "-"]
+        );
+        assert_eq!(t.header.len(), 8);
     }
 
     #[test]

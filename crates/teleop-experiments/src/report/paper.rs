@@ -207,13 +207,19 @@ pub(super) fn labeling_cost_table(results: &Results) -> Result<Table> {
     let mut rows: Vec<Vec<String>> = paper_labeling_cost()?
         .iter()
         .map(|c| {
-            vec![
+            let mut row = vec![
                 c.operator.to_uppercase(),
                 format!("{}", c.seconds_per_query),
                 "-".into(),
-            ]
+            ];
+            row.extend(super::labels::seconds_saved(
+                &results.fewer_labels,
+                c.seconds_per_query,
+            ));
+            row
         })
         .collect();
+    let saved = super::labels::saved_policies().len();
     if results.labeling_cost.is_empty() {
         rows.push(vec![
             "ours".into(),
@@ -221,26 +227,46 @@ pub(super) fn labeling_cost_table(results: &Results) -> Result<Table> {
             "not measured (no per-query timings: pass --labels DIR, the web UI's labels folder)"
                 .into(),
         ]);
+        rows.last_mut()
+            .into_iter()
+            .for_each(|r| r.extend(std::iter::repeat_n("-".to_string(), saved)));
     }
     for p in &results.labeling_cost {
-        rows.push(vec![
+        let mut row = vec![
             p.person.clone(),
             "-".into(),
             format!(
                 "{:.1} (median {:.1}, {} queries)",
                 p.seconds_per_query, p.median_seconds, p.queries
             ),
-        ]);
+        ];
+        row.extend(super::labels::seconds_saved(
+            &results.fewer_labels,
+            p.seconds_per_query,
+        ));
+        rows.push(row);
     }
+    let mut header: Vec<String> = [
+        "Human operator",
+        "Paper: avg. query respond time (s)",
+        "Ours: avg. seconds per query",
+    ]
+    .map(String::from)
+    .to_vec();
+    header.extend(
+        super::labels::saved_policies()
+            .iter()
+            .map(|q| format!("Saved per 100 steps, {q} (s)")),
+    );
     Ok(Table {
         caption: caption.into(),
-        header: ["Human operator", "Paper: avg. query respond time (s)", "Ours: avg. seconds per query"]
-            .map(String::from)
-            .to_vec(),
+        header,
         rows,
         note: "The paper's operators H2-H4 timed whole annotation sessions (interface loading included) over the 35 + 100 steps of the two \
                calibration trajectories. Ours are the web UI's label mode: seconds from showing a motion to the click, per query, read from \
-               the labels folder's *-cost.csv files."
+               the labels folder's *-cost.csv files. Saved: the seconds of labelling a policy saves per 100 steps at that person's cost \
+               per query, (1 - labels used) x 100 x seconds, with the labels ACQR's budget runs used on H1-H4 (see \"Calibrating on a \
+               fraction of the labels\"; the simulators' when the authors' data is absent)."
             .into(),
     })
 }

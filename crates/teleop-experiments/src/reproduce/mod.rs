@@ -205,6 +205,23 @@ pub fn reproduce(
         progress.finish();
         leave_one_scheme_out = Some(loso::leave_one_scheme_out(root, progress)?);
     }
+    progress.start("calibrating on a fraction of the labels", 1);
+    let mut label_runs: Vec<(CompareRun, DataSource)> = sim
+        .compare_runs
+        .iter()
+        .map(|r| (r.clone(), DataSource::Simulated))
+        .collect();
+    if let Some(root) = &opts.paper_data {
+        label_runs.extend(
+            paper_compare_runs(root)
+                .into_iter()
+                .map(|r| (r, DataSource::Authors)),
+        );
+    }
+    let fewer_labels =
+        crate::fewer_labels::fewer_labels(&label_runs, crate::fewer_labels::LABEL_SEEDS)?;
+    figures.extend(crate::fewer_labels::figures(&fewer_labels)?);
+    progress.finish();
     progress.start("the live default method (cold starts)", 1);
     let mut live_sets = vec![(DataSource::Simulated, cold(&sim.compare_runs))];
     if let Some(root) = &opts.paper_data {
@@ -246,6 +263,7 @@ pub fn reproduce(
         joystick_maps,
         leave_one_scheme_out,
         labeling_cost,
+        fewer_labels,
         findings,
         pooled_nets: SETTINGS
             .iter()
