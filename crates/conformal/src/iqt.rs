@@ -158,9 +158,11 @@ impl IqtValidParams {
     /// The bound of the module docs on `|(1/T) sum (O_t / p_t)(err_(t,d) - a)|`
     /// after `steps` steps with a fixed step (`lr_window = 0`), scores in
     /// `[0, score_bound]` and every label probability at least `p_min`;
-    /// `None` with an adaptive step.
+    /// `None` with an adaptive step, and for `p_min <= 0`: a policy that
+    /// may never ask a step (asking only on flagged ones) is outside the
+    /// guarantee.
     pub fn tracking_bound(&self, steps: u64, score_bound: f64, p_min: f64) -> Option<f64> {
-        if self.lr_window != 0 || steps == 0 {
+        if self.lr_window != 0 || steps == 0 || p_min <= 0.0 || p_min.is_nan() {
             return None;
         }
         let eta = self.lr * self.scale;

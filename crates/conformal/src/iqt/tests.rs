@@ -151,6 +151,47 @@ fn labelled_at_random_iqt_keeps_the_miscoverage_of_every_step_within_its_bound()
     check_guarantee(&saw, steps, 3.0, p_min);
 }
 
+/// Asking only where the interval is wide (`U_t > beta`: here `q > q_flag`;
+/// `p_t = 1` there and 0 elsewhere) is outside the guarantee: there is no
+/// bound for `p_min = 0`, and it never sees the misses of the narrow
+/// intervals it does not ask about, so its miscoverage over every step stays
+/// far above the target on the i.i.d. scores the random policy covers.
+#[test]
+fn asking_only_on_flagged_steps_is_outside_the_guarantee() {
+    let (steps, q_flag) = (3000u64, 1.0);
+    let params = additive(0.05, 0);
+    let a = params.alpha() / 2.0;
+    assert_eq!(params.tracking_bound(steps, 3.0, 0.0), None);
+    let bound = params.tracking_bound(steps, 3.0, 0.2).unwrap();
+    let mut misses = Vec::new();
+    for seed in 0..50u64 {
+        let mut draws = Draws(seed.wrapping_mul(0x2545_f491_4f6c_dd1d) + 1);
+        let mut c = IqtCalibrator::new(params, 2).unwrap();
+        let mut missed = 0u64;
+        for _ in 0..steps {
+            predict(&mut c);
+            let y = [6.0 * draws.next() - 3.0, 6.0 * draws.next() - 3.0];
+            let q = c.quantiles().to_vec();
+            let err = (0..2).any(|d| (LO[d] - y[d]).max(y[d] - HI[d]) > q[d]);
+            missed += u64::from(err);
+            if q.iter().any(|q| *q > q_flag) {
+                c.observe_labelled(&y, 1.0).unwrap();
+            } else {
+                c.skip().unwrap();
+            }
+        }
+        misses.push(missed as f64 / steps as f64);
+    }
+    let mean = misses.iter().sum::<f64>() / misses.len() as f64;
+    // The joint target is alpha = 2a; the random policy stays within a +
+    // bound per joint. Asking only on flags misses far more.
+    assert!(
+        mean > 2.0 * (a + bound) + 0.2,
+        "flagged-only miscoverage {mean} vs target {}",
+        2.0 * a
+    );
+}
+
 #[test]
 fn a_session_with_unlabelled_steps_resumes_bit_for_bit() {
     let params = IqtParams::new().lr_window(5).check().unwrap();
