@@ -597,3 +597,90 @@ fn db_migrate_creates_brings_up_and_refuses_what_it_cannot_open() {
     ]);
     assert!(!o.status.success() && stderr(&o).contains("password file is for a postgres://"));
 }
+
+#[test]
+fn replay_asks_a_fraction_of_the_steps_by_its_query_policy_and_label_seed() {
+    let root = fixtures();
+    let data = root.join("gridworld/latent_prefs/calib_alice.csv");
+    let model = root.join("models/2d_nav_latent_prefs_acqr/epoch_final.safetensors");
+    let dir = tempfile::tempdir().unwrap();
+    let run = |query: &str, seed: &str, name: &str| -> (serde_json::Value, String) {
+        let json = dir.path().join(format!("{name}.json"));
+        let trace = dir.path().join(format!("{name}.csv"));
+        let o = replay(
+            s(&model),
+            s(&data),
+            &[
+                "--method",
+                "pid",
+                "--beta",
+                "1.5",
+                "--query",
+                query,
+                "--label-seed",
+                seed,
+                "--json",
+                s(&json),
+                "--trace",
+                s(&trace),
+            ],
+        );
+        assert!(o.status.success(), "{query}: {}", stderr(&o));
+        (
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap(),
+            std::fs::read_to_string(&trace).unwrap(),
+        )
+    };
+    let (every, _) = run("always", "0", "every");
+    let n = every["n_steps"].as_u64().unwrap();
+    assert_eq!(every["labels"].as_u64(), Some(n));
+    assert_eq!(every["query"], "always");
+    let (half, trace) = run("random:0.5", "3", "half");
+    let labels = half["labels"].as_u64().unwrap();
+    assert_eq!(
+        half["n_steps"].as_u64(),
+        Some(n),
+        "coverage is over every step"
+    );
+    assert!(labels > n / 4 && labels < 3 * n / 4, "{labels} of {n}");
+    // The trace says which steps were labelled, with p_t.
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (labelled, p) = (col("labelled"), col("label_prob"));
+    let rows: Vec<Vec<&str>> = trace
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(
+        rows.iter().filter(|r| r[labelled] == "1").count() as u64,
+        labels
+    );
+    assert!(rows.iter().all(|r| r[p] == "0.5"));
+    // The same seed asks the same steps; another seed others.
+    assert_eq!(run("random:0.5", "3", "again").0, half);
+    assert_ne!(run("random:0.5", "4", "other").1, trace);
+    // A policy that does not parse, or one the published loop cannot take: one line each.
+    for (query, method, needle) in [
+        ("budget:0,100", "pid", "a budget needs at least 1 label"),
+        ("random:1.5", "pid", "not in (0, 1]"),
+        ("sometimes", "pid", "is not a query policy"),
+        ("random:0.5", "acqr-paper", "needs every one"),
+    ] {
+        let o = replay(
+            s(&model),
+            s(&data),
+            &[
+                "--method",
+                method,
+                "--query",
+                query,
+                "--json",
+                s(&dir.path().join("bad.json")),
+            ],
+        );
+        assert!(!o.status.success(), "{query}");
+        assert!(stderr(&o).contains(needle), "{query}: {}", stderr(&o));
+        assert!(!dir.path().join("bad.json").exists(), "nothing written");
+    }
+}
