@@ -118,8 +118,12 @@ def replay(
     alpha: float = 0.1,
     gamma: Optional[float] = None,
     group: Optional[str] = None,
+    query: str = "always",
+    label_seed: int = 0,
 ) -> Dict[str, Any]:
-    """cteleop replay: the same dict as `cteleop replay --json`."""
+    """cteleop replay: the same dict as `cteleop replay --json`. `query` and `label_seed`
+    are `--query POLICY --label-seed N`: a step not asked ends with no label, the dict's
+    `labels` counts the steps asked (of `n_steps`) and `query` names the policy."""
 
 def published_runs(root: Optional[Path] = None) -> List[Dict[str, Any]]:
     """The authors' 27 published runs: replay's arguments for each, its label and results file."""
@@ -130,6 +134,11 @@ class Decision:
     uncertainty: float
     flagged: bool
     kind: str
+    ask: bool
+    """Whether the query policy asks for this step's intended action: feedback(intended);
+    a step not asked ends with feedback(None)."""
+    label_prob: float
+    """p_t, the probability with which this step was going to be asked (1 under "always")."""
     @property
     def action(self) -> npt.NDArray[np.float64]: ...
     @property
@@ -140,7 +149,12 @@ class Decision:
 class Session:
     """One user's live session: decide, act, feedback; optionally persisted in the
     store `cteleop serve` keeps: an SQLite file, or `postgres://...` (a build with
-    the feature postgres), where the session is this process's while it lives."""
+    the feature postgres), where the session is this process's while it lives.
+
+    `query` says which steps ask for the intended action: "always" (the paper), "random:P",
+    "flagged", "uncertainty:PMIN,PMAX" or "budget:LABELS,STEPS", its draws seeded by
+    `label_seed` (a stored session keeps both); a bad policy raises CalibrationError naming
+    it. A step not asked (`decision.ask` false) ends with feedback(None) or skip()."""
     def __init__(
         self,
         controller: Union[Controller, Path, None] = None,
@@ -152,6 +166,8 @@ class Session:
         alpha: Optional[float] = None,
         gamma: Optional[float] = None,
         beta: float = 0.05,
+        query: str = "always",
+        label_seed: int = 0,
         db: Optional[Union[str, Path]] = None,
         user: Optional[str] = None,
         db_password_file: Optional[Path] = None,
@@ -167,15 +183,24 @@ class Session:
     ) -> Decision: ...
     def feedback(
         self,
-        intended: ArrayLike,
+        intended: Optional[ArrayLike],
         *,
         source: Optional[str] = None,
         answer: Optional[str] = None,
         seconds: Optional[float] = None,
-    ) -> Step: ...
+    ) -> Optional[Step]:
+        """Calibrates on the intended action of the pending step, which the query policy
+        asked (a label for a step not asked is refused); None ends the step with no label
+        and returns None."""
+    def skip(self) -> None:
+        """Ends the pending step with no label: feedback(None)."""
     def queries(self) -> Optional[str]: ...
     @property
-    def steps(self) -> int: ...
+    def steps(self) -> int:
+        """Steps ended, with a label or without."""
+    @property
+    def asked(self) -> int:
+        """Of steps, those the query policy asked for the intended action."""
     @property
     def settings(self) -> str: ...
     @property

@@ -32,6 +32,16 @@ pub(crate) struct Ros2Args {
     /// ACI step size gamma, in (0, 1].
     #[arg(long)]
     gamma: Option<f64>,
+    /// When to ask for the intended action: always (every step, the paper),
+    /// random:P, flagged (only U > beta; outside the coverage guarantee),
+    /// uncertainty:PMIN,PMAX or budget:LABELS,STEPS. An asked step is
+    /// calibrated on its --feedback; any other ends with no label.
+    #[arg(long, default_value = "always", value_name = "POLICY")]
+    query: teleop_session::QueryPolicy,
+    /// Seed of the query policy's draws: the same seed asks the same steps
+    /// (a stored session keeps its policy and seed).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    label_seed: u64,
     /// The store keeping the user's calibration, the one `cteleop serve` uses (an
     /// SQLite file, one writer at a time, or postgres://...). Without it (nor
     /// $CTELEOP_DB) the calibration lives in memory only.
@@ -87,7 +97,7 @@ pub(crate) struct Ros2Args {
     /// Joint velocity commands (ros2_control's forward velocity controller).
     #[arg(long, default_value = "/velocity_controller/commands")]
     command_topic: String,
-    /// Status: interval, U, beta, alpha, lambda, flag (Float64MultiArray).
+    /// Status: interval, U, beta, alpha, lambda, flag, ask, p_t (Float64MultiArray).
     #[arg(long, default_value = "/cteleop/status")]
     status_topic: String,
     /// diagnostic_msgs/msg/DiagnosticArray topic.
@@ -105,7 +115,9 @@ pub(crate) struct Ros2Args {
 }
 
 pub(crate) fn run(args: Ros2Args) -> Result<()> {
-    let settings = replay_settings(args.method, false, args.alpha, args.gamma, None, args.beta)?;
+    let settings = replay_settings(args.method, false, args.alpha, args.gamma, None, args.beta)?
+        .with_query(args.query, args.label_seed)
+        .context("--query")?;
     let model = ModelHandle::load(&args.model)
         .with_context(|| format!("opening the controller {}", args.model.display()))?;
     let dims = model.predictor().dims();

@@ -289,7 +289,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     );
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    fewer_labels_are_judged(&results, &md, paper_data.is_some());
+    fewer_labels_are_judged(&results, &md, paper_data);
     let schemes = "Coverage per input scheme";
     for caption in teleop_experiments::PAPER_TABLES.into_iter().chain([
         schemes,

@@ -252,11 +252,11 @@ fn the_bridge_drives_a_simulated_gen3_through_cyclone_dds_and_stops_when_it_shou
     let status = rows(&r.log, "status");
     let driven = status
         .iter()
-        .filter(|(t, s)| *t > 2.0 && *t < 5.0 && s.len() == 35 && s[34] == 0.0)
+        .filter(|(t, s)| *t > 2.0 && *t < 5.0 && s.len() == 37 && s[34] == 0.0)
         .count();
     assert!(driven > 10, "status rows with reason 'driving': {driven}");
     assert!(
-        status.iter().any(|(_, s)| s.len() == 35 && s[34] == 3.0),
+        status.iter().any(|(_, s)| s.len() == 37 && s[34] == 3.0),
         "a status with reason 'stale joystick'"
     );
     let diags = r.log["diagnostics"].as_array().map_or(0, Vec::len);
@@ -297,7 +297,7 @@ fn the_bridge_drives_a_simulated_gen3_through_cyclone_dds_and_stops_when_it_shou
     assert!(
         status
             .iter()
-            .any(|(t, s)| *t < 4.0 && s.len() == 35 && s[32] == 1.0 && s[34] == 6.0),
+            .any(|(t, s)| *t < 4.0 && s.len() == 37 && s[32] == 1.0 && s[34] == 6.0),
         "a status saying: flagged, stopped to ask"
     );
     let resumed = in_window(&commands, 4.4, 6.0);
@@ -313,6 +313,131 @@ fn the_bridge_drives_a_simulated_gen3_through_cyclone_dds_and_stops_when_it_shou
     assert!(
         r.stderr.contains("waiting for the confirm button") || r.stderr.contains("press confirm")
     );
+}
+
+/// Issue 30: under `--query random:0.5` the status says, per decision,
+/// whether the step was asked (4A+7) and with what p_t (4A+8); the stored
+/// session keeps its policy, so another seed for it is refused.
+#[test]
+fn under_a_query_policy_the_status_says_which_steps_were_asked() {
+    let Some(python) = python_or_skip() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let db = dir.path().join("robot.db");
+    let db_arg = db.to_string_lossy().into_owned();
+    let d = towards_goal();
+    let phases = json!([
+        {"until": 1.0, "axes": [0.0, 0.0]},
+        {"until": 4.5, "axes": d},
+    ]);
+    let args = [
+        "--db",
+        &db_arg,
+        "--user",
+        "bob",
+        "--beta",
+        "1000",
+        "--method",
+        "pid",
+        "--query",
+        "random:0.5",
+        "--label-seed",
+        "3",
+    ];
+    let r = run(dir.path(), &python, &args, &phases, 4.0);
+    assert_eq!(r.status, 0, "{}", r.stderr);
+    let status = rows(&r.log, "status");
+    let driving: Vec<&Vec<f64>> = status
+        .iter()
+        .filter(|(_, s)| s.len() == 37 && s[34] == 0.0)
+        .map(|(_, s)| s)
+        .collect();
+    assert!(driving.len() > 10, "driving status rows: {}", driving.len());
+    assert!(
+        driving.iter().all(|s| s[36] == 0.5),
+        "p_t = 0.5 on every step"
+    );
+    let asked = driving.iter().filter(|s| s[35] == 1.0).count();
+    let not = driving.iter().filter(|s| s[35] == 0.0).count();
+    assert!(
+        asked > 0 && not > 0 && asked + not == driving.len(),
+        "{asked} asked, {not} not"
+    );
+    assert!(r.stdout.contains("of them asked"), "{}", r.stdout);
+    let mut store = teleop_server::Store::open_reader(&db).unwrap_or_else(|e| panic!("{e}"));
+    let sessions = store.sessions().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(sessions.len(), 1);
+    assert!(sessions[0].steps > 10, "steps: {}", sessions[0].steps);
+    assert_eq!(sessions[0].settings.query().to_string(), "random:0.5");
+    drop(store);
+    // The stored session asked by seed 3: seed 4 would ask other steps of its log.
+    let model = fixtures().join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors");
+    let out = Command::new(EXE)
+        .arg("ros2")
+        .args(["--model", &model.to_string_lossy()])
+        .args(&args[..args.len() - 1])
+        .arg("4")
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("query policy"),
+        "{err}"
+    );
+}
+
+#[test]
+fn query_and_label_seed_are_documented_and_a_bad_policy_is_a_one_line_error() {
+    let help = Command::new(EXE)
+        .args(["ros2", "--help"])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let help = String::from_utf8_lossy(&help.stdout);
+    for needle in [
+        "--query <POLICY>",
+        "--label-seed <N>",
+        "random:P",
+        "uncertainty:PMIN,PMAX",
+        "budget:LABELS,STEPS",
+        "[default: always]",
+    ] {
+        assert!(help.contains(needle), "{needle} in\n{help}");
+    }
+    let model = fixtures().join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors");
+    let m = model.to_string_lossy().into_owned();
+    for (args, named) in [
+        (vec!["--query", "never"], "never"),
+        (vec!["--query", "random:0"], "random:0"),
+        (vec!["--query", "budget:25,10"], "budget:25,10"),
+        (vec!["--query", "uncertainty:0.5"], "uncertainty:0.5"),
+        (vec!["--label-seed", "x"], "--label-seed"),
+        // A published loop needs every label.
+        (
+            vec!["--method", "acqr-paper", "--query", "random:0.5"],
+            "random:0.5",
+        ),
+    ] {
+        let out = Command::new(EXE)
+            .args(["ros2", "--model", &m, "--run-for", "0.1"])
+            .args(&args)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(errors.len(), 1, "{args:?}: {err}");
+        assert!(
+            errors[0].contains(named) && errors[0].contains(args[args.len() - 2]),
+            "{args:?}: {err}"
+        );
+        assert!(
+            err.lines()
+                .all(|l| l.is_empty() || l.starts_with("error:") || l.contains("--help")),
+            "{args:?}: one line, then clap's hint at most:\n{err}"
+        );
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
 }
 
 fn states_of(r: &Run) -> Vec<(f64, Vec<f64>)> {

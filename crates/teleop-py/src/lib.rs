@@ -9,7 +9,8 @@
 //! One file per concept: `arrays` (conversions), `calibrator`
 //! (`Calibrator`, `Interval`, `Step`), `monitor` (`Monitor`), `controller`
 //! (`load_controller`, `Controller`), `replay` (`replay`, `published_runs`),
-//! `session` (`Session`, `Decision`).
+//! `session` (`Session`, `Decision`), `live` (a session in memory or in
+//! the store, each step committed as it ends).
 
 use pyo3::prelude::*;
 

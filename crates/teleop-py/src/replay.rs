@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
 use conformal::MethodKind;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -11,6 +12,7 @@ use teleop_experiments::{
     published_runs as runs, replay as run_replay, replay_settings,
 };
 use teleop_import::Mappings;
+use teleop_session::QueryPolicy;
 
 use crate::controller::Controller;
 use crate::errors::{raise, raise_chain};
@@ -41,9 +43,14 @@ fn model_files(model: &Bound<'_, PyAny>) -> PyResult<Vec<PathBuf>> {
 /// detected from the path. `method`: any name of `methods()`;
 /// `paper_exact=True` runs the published loop of `acqr` or `qr` (the
 /// published numbers). `gamma`: `None` for the method's default. `group`:
-/// keep only rows whose `group` column equals it.
+/// keep only rows whose `group` column equals it. `query` and `label_seed`:
+/// which steps ask for the intended action, as `cteleop replay --query
+/// POLICY --label-seed N` (`"always"`, `"random:P"`, `"flagged"`,
+/// `"uncertainty:PMIN,PMAX"`, `"budget:LABELS,STEPS"`); a step not asked
+/// ends with no label, the report's `labels` counts those asked and
+/// `coverage` is over every step.
 #[pyfunction]
-#[pyo3(signature = (model, data, method = "acqr", paper_exact = false, beta = 0.05, alpha = 0.1, gamma = None, group = None))]
+#[pyo3(signature = (model, data, method = "acqr", paper_exact = false, beta = 0.05, alpha = 0.1, gamma = None, group = None, query = "always", label_seed = 0))]
 #[allow(clippy::too_many_arguments)]
 pub fn replay<'py>(
     py: Python<'py>,
@@ -55,11 +62,18 @@ pub fn replay<'py>(
     alpha: f64,
     gamma: Option<f64>,
     group: Option<String>,
+    query: &str,
+    label_seed: u64,
 ) -> PyResult<Bound<'py, PyAny>> {
     let files = model_files(model)?;
     let kind: MethodKind = method.parse().map_err(raise)?;
+    let policy: QueryPolicy = query
+        .parse()
+        .map_err(|e| raise(format!("query={query:?}: {e}")))?;
     let json = py.allow_threads(|| -> anyhow::Result<String> {
-        let settings = replay_settings(kind, paper_exact, alpha, gamma, None, beta)?;
+        let settings = replay_settings(kind, paper_exact, alpha, gamma, None, beta)?
+            .with_query(policy, label_seed)
+            .with_context(|| format!("query={query:?}"))?;
         let first = load_replay_model(&files, &teleop_model::LoadOptions::default());
         let mut rows =
             teleop_import::read_recording(&data, None, &Mappings::default())?.transitions;

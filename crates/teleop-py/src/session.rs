@@ -9,7 +9,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
-use teleop_session::{OwnedDecision, SessionSettings};
+use teleop_session::{OwnedDecision, QueryPolicy, SessionSettings};
 use teleop_store::query::{IntentSource, QueryAnswer, StepOrigin};
 use teleop_store::{Durability, LocalSession, ModelHandle, StoredSession};
 
@@ -21,7 +21,9 @@ use crate::errors::{CalibrationError, raise};
 /// What the session decided for one step: the `action` to execute (the
 /// controller's mean), the calibrated `lower` and `upper` bounds, `uncertainty`
 /// U_t, `flagged` (U_t > beta: stop, or ask the person for help), the
-/// interval's `kind` and the step index `t`.
+/// interval's `kind`, the step index `t`, and whether the query policy asks
+/// for the intended action, `ask` (then `feedback(intended)`; otherwise
+/// `feedback(None)`), with probability `label_prob` (p_t).
 #[pyclass(module = "conformal_teleop", frozen)]
 pub struct Decision(OwnedDecision);
 
@@ -47,6 +49,18 @@ impl Decision {
     fn kind(&self) -> &'static str {
         kind_name(self.0.kind)
     }
+    /// Whether the query policy asks for this step's intended action: give it
+    /// with `feedback(intended)`; a step not asked ends with `feedback(None)`.
+    #[getter]
+    fn ask(&self) -> bool {
+        self.0.ask
+    }
+    /// p_t: the probability with which this step was going to be asked (1
+    /// under `query="always"`).
+    #[getter]
+    fn label_prob(&self) -> f64 {
+        self.0.label_prob
+    }
     /// The action to execute, per dimension.
     #[getter]
     fn action<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
@@ -64,8 +78,8 @@ impl Decision {
     }
     fn __repr__(&self) -> String {
         format!(
-            "Decision(t={}, flagged={}, uncertainty={})",
-            self.0.t, self.0.flagged, self.0.uncertainty
+            "Decision(t={}, flagged={}, uncertainty={}, ask={}, label_prob={})",
+            self.0.t, self.0.flagged, self.0.uncertainty, self.0.ask, self.0.label_prob
         )
     }
 }
@@ -75,7 +89,7 @@ impl Decision {
 /// once the person's intended action is known `feedback(intended)` calibrates.
 ///
 ///     Session(controller, method="acqr", alpha=None, gamma=None, beta=0.05,
-///             db=None, user=None, **params)
+///             query="always", label_seed=0, db=None, user=None, **params)
 ///     Session(None, action_dim=A, state_dim=0, input_dim=0, ...)   # your own predictions
 ///
 /// `controller` is a `Controller` or a controller file. With `None` and
@@ -86,6 +100,16 @@ impl Decision {
 /// for both): reopening continues the user's calibration bit for bit, and
 /// every feedback is committed before it returns. A point predictor is
 /// calibrated with the additive score whatever method is named.
+///
+/// `query` says which steps ask the person for the intended action:
+/// `"always"` (every step, the paper), `"random:P"`, `"flagged"` (only
+/// U_t > beta; outside the coverage guarantee), `"uncertainty:PMIN,PMAX"` or
+/// `"budget:LABELS,STEPS"`; `label_seed` seeds its draws (the same seed asks
+/// the same steps, and a stored session keeps both). Each decision says
+/// whether it `ask`s; a step not asked ends with `feedback(None)` (or
+/// `skip()`), and the calibrator learns from the asked ones weighted by
+/// 1 / p_t. Any policy but `"always"` needs a method that calibrates on a
+/// fraction of the labels (not a published loop).
 #[pyclass(module = "conformal_teleop")]
 pub struct Session {
     inner: Mutex<LocalSession>,
@@ -107,7 +131,8 @@ fn locked(inner: &Mutex<LocalSession>) -> PyResult<std::sync::MutexGuard<'_, Loc
 impl Session {
     #[new]
     #[pyo3(signature = (controller = None, *, action_dim = None, state_dim = 0, input_dim = 0,
-        method = "acqr", alpha = None, gamma = None, beta = 0.05, db = None, user = None, db_password_file = None, **params))]
+        method = "acqr", alpha = None, gamma = None, beta = 0.05, query = "always", label_seed = 0,
+        db = None, user = None, db_password_file = None, **params))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         controller: Option<&Bound<'_, PyAny>>,
@@ -118,11 +143,16 @@ impl Session {
         alpha: Option<f64>,
         gamma: Option<f64>,
         beta: f64,
+        query: &str,
+        label_seed: u64,
         db: Option<PathBuf>,
         user: Option<String>,
         db_password_file: Option<PathBuf>,
         params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
+        let policy: QueryPolicy = query
+            .parse()
+            .map_err(|e| raise(format!("query={query:?}: {e}")))?;
         // A file path, sqlite:FILE or postgres://...: one string names the store.
         let db = db
             .map(|d| {
@@ -170,6 +200,8 @@ impl Session {
         let settings = SessionSettings::new()
             .method(method_spec(method, alpha, gamma, params)?)
             .beta(beta)
+            .query(policy)
+            .label_seed(label_seed)
             .check()
             .and_then(|s| s.for_kind(handle.predictor().kind()))
             .map_err(raise)?;
@@ -242,15 +274,22 @@ impl Session {
     /// `"query"`), and, when the step asked the person for help, their
     /// `answer` (e.g. `"goal:blue"`) and the `seconds` it took: the query log
     /// `queries()` reads back, as the server's.
+    ///
+    /// `intended=None` ends the step with no label (returns `None`): a step
+    /// the query policy did not ask (`decision.ask` false), or one the person
+    /// did not answer. A label for a step not asked is refused, and nothing
+    /// changes.
     #[pyo3(signature = (intended, *, source=None, answer=None, seconds=None))]
     fn feedback(
         &mut self,
-        intended: &Bound<'_, PyAny>,
+        intended: Option<&Bound<'_, PyAny>>,
         source: Option<&str>,
         answer: Option<String>,
         seconds: Option<f64>,
-    ) -> PyResult<Step> {
-        let y = vector(intended, "intended", Some(self.action_dim))?;
+    ) -> PyResult<Option<Step>> {
+        let y = intended
+            .map(|y| vector(y, "intended", Some(self.action_dim)))
+            .transpose()?;
         let source = source
             .map(|s| {
                 IntentSource::from_name(s).ok_or_else(|| {
@@ -270,32 +309,57 @@ impl Session {
             }
         };
         let origin = StepOrigin::new(source, query).map_err(raise)?;
-        let step = locked(&self.inner)?
-            .feedback_from(&y, &origin)
-            .map_err(raise)?;
-        Ok(step.into())
+        let mut inner = locked(&self.inner)?;
+        let Some(y) = y else {
+            inner.skip_from(&origin).map_err(raise)?;
+            return Ok(None);
+        };
+        if let Some(d) = inner.session().pending_decision()
+            && !d.ask
+        {
+            return Err(CalibrationError::new_err(format!(
+                "step {} was not asked (label_prob = {}): the query policy takes no label for it; \
+                 end it with feedback(None)",
+                d.t, d.label_prob
+            )));
+        }
+        let step = inner.feedback_from(&y, &origin).map_err(raise)?;
+        Ok(Some(step.into()))
+    }
+
+    /// Ends the pending step with no label: `feedback(None)`.
+    fn skip(&mut self) -> PyResult<()> {
+        locked(&self.inner)?
+            .skip_from(&StepOrigin::default())
+            .map_err(raise)
     }
 
     /// A persisted session's ask-for-help queries as JSON (`count`, `rate`,
     /// `seconds_per_query`, `sources`, `queries`, as
     /// `GET /v1/sessions/{id}/queries`); `None` in memory.
     fn queries(&self) -> PyResult<Option<String>> {
-        match &mut *locked(&self.inner)? {
-            LocalSession::Memory(_) => Ok(None),
-            LocalSession::Stored(s) => {
-                let q = s.queries().map_err(raise)?;
-                serde_json::to_string(&q).map(Some).map_err(raise)
-            }
+        match locked(&self.inner)?.queries().map_err(raise)? {
+            None => Ok(None),
+            Some(q) => serde_json::to_string(&q).map(Some).map_err(raise),
         }
     }
 
-    /// Steps calibrated so far.
+    /// Steps ended so far, with a label or without (across restarts).
     #[getter]
     fn steps(&self) -> PyResult<u64> {
         Ok(locked(&self.inner)?.session().steps())
     }
 
-    /// The method and beta in force, as JSON (`{"method": {...}, "beta": ...}`).
+    /// Of `steps`, those the query policy asked for the intended action
+    /// (labels asked; all of them under `query="always"`).
+    #[getter]
+    fn asked(&self) -> PyResult<u64> {
+        Ok(locked(&self.inner)?.session().asked())
+    }
+
+    /// The method, beta and query policy in force, as JSON (`{"method": {...},
+    /// "beta": ..., "query": ..., "label_seed": ...}`; `query` and
+    /// `label_seed` are left out at their defaults).
     #[getter]
     fn settings(&self) -> PyResult<String> {
         serde_json::to_string(locked(&self.inner)?.session().settings()).map_err(raise)
@@ -317,9 +381,11 @@ impl Session {
             .map(|s| {
                 let s = s.session();
                 format!(
-                    "Session(method={:?}, steps={}, persisted={})",
+                    "Session(method={:?}, query={:?}, steps={}, asked={}, persisted={})",
                     s.settings().method().name(),
+                    s.settings().query().to_string(),
                     s.steps(),
+                    s.asked(),
                     self.id.is_some()
                 )
             })

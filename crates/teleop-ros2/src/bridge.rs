@@ -4,13 +4,13 @@
 use conformal::Step;
 use teleop_session::OwnedDecision;
 use teleop_sim::wrap_angle;
-use teleop_store::LocalSession;
 
 use crate::config::{BridgeConfig, FeedbackSource};
 use crate::error::{Error, Result};
 use crate::joints::positions_in_order;
 use crate::joystick::{confirm_pressed, joystick_input};
 use crate::messages::{Float64MultiArray, JointState, Joy};
+use teleop_store::LocalSession;
 
 /// Why the bridge sent what it sent this tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -79,8 +79,11 @@ pub struct Tick {
     /// This tick's decision, if it decided.
     pub decided: Option<OwnedDecision>,
     /// The calibration step this tick completed (the feedback of the last
-    /// commanded decision), if any.
+    /// commanded decision, when the query policy asked for it), if any.
     pub feedback: Option<Step>,
+    /// Whether this tick ended the last commanded step with no label (the
+    /// query policy did not ask for it).
+    pub skipped: bool,
 }
 
 /// Counts kept for the diagnostics.
@@ -100,6 +103,11 @@ pub struct Counts {
     pub stale: u64,
     /// Ticks stopped on an error, and refused messages.
     pub errors: u64,
+    /// Commanded steps labelled with their intended action (asked by the
+    /// query policy).
+    pub labelled: u64,
+    /// Commanded steps ended with no label (not asked by the query policy).
+    pub skipped: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -113,14 +121,18 @@ struct JoySample {
 struct Commanded {
     at: f64,
     q: Vec<f64>,
+    /// Whether the query policy asked for this step's intended action.
+    ask: bool,
 }
 
 /// The bridge: feed it messages as they arrive (`on_*`, with the time they
 /// arrived, seconds on a monotonic clock) and call [`Bridge::tick`] at the
 /// control rate; send each [`Tick::command`].
 ///
-/// Every tick first completes the calibration step of the last command
-/// (its feedback), then stops the arm (a zero command) when the joystick or
+/// Every tick first completes the calibration step of the last command: its
+/// feedback when the session's query policy asked for it (and the intended
+/// action is known by then; otherwise the next decision supersedes it), no
+/// label ([`LocalSession::skip`]) when the policy did not ask. Then it stops the arm (a zero command) when the joystick or
 /// the joint states are missing or older than their timeouts, while a stop
 /// on a flag waits for the confirm button (a fresh press: released, then
 /// pressed; it then drives through the run of flagged steps it answered, and
@@ -323,21 +335,44 @@ impl Bridge {
             reason,
             decided,
             feedback,
+            skipped: false,
         }
     }
 
     /// One control step at time `now`.
     pub fn tick(&mut self, now: f64) -> Tick {
         self.counts.ticks += 1;
-        let mut feedback = None;
-        if let Some(c) = self.commanded.take()
-            && let Some(y) = self.intended(&c)
-        {
-            match self.live.feedback(&y) {
-                Ok(step) => feedback = Some(step),
-                Err(e) => return self.stop(Reason::Error(e.to_string()), None, None),
-            }
+        let (feedback, skipped) = match self.end_commanded() {
+            Ok(ended) => ended,
+            Err(e) => return self.stop(Reason::Error(e.to_string()), None, None),
+        };
+        let mut tick = self.step(now, feedback);
+        tick.skipped = skipped;
+        tick
+    }
+
+    /// Ends the last commanded step: labelled with its intended action when
+    /// the policy asked and the action is known, with no label when the
+    /// policy did not ask; `(feedback, skipped)`.
+    fn end_commanded(&mut self) -> Result<(Option<Step>, bool)> {
+        let Some(c) = self.commanded.take() else {
+            return Ok((None, false));
+        };
+        if !c.ask {
+            self.live.skip()?;
+            self.counts.skipped += 1;
+            return Ok((None, true));
         }
+        let Some(y) = self.intended(&c) else {
+            return Ok((None, false));
+        };
+        let step = self.live.feedback(&y)?;
+        self.counts.labelled += 1;
+        Ok((Some(step), false))
+    }
+
+    /// The tick after the last step ended: stop, or decide and command.
+    fn step(&mut self, now: f64, feedback: Option<Step>) -> Tick {
         let joy = match &self.joy {
             None => return self.stop(Reason::NoJoystick, None, feedback),
             Some(j) if now - j.at > self.config.joy_timeout.as_secs_f64() => {
@@ -385,13 +420,18 @@ impl Bridge {
             .zip(&self.config.velocity_limits)
             .map(|(a, limit)| (a * rate).clamp(-limit, *limit))
             .collect();
-        self.commanded = Some(Commanded { at: now, q });
+        self.commanded = Some(Commanded {
+            at: now,
+            q,
+            ask: decided.ask,
+        });
         self.counts.driven += 1;
         Tick {
             command,
             reason: Reason::Driving,
             decided: Some(decided),
             feedback,
+            skipped: false,
         }
     }
 
@@ -625,5 +665,145 @@ mod tests {
         };
         let config = params.check(2, 2).unwrap_or_else(|e| panic!("{e}"));
         assert!(Bridge::new(config, live).is_err());
+    }
+    fn pid_asking(query: &str, seed: u64) -> SessionSettings {
+        let method = "pid".parse().unwrap_or_else(|e| panic!("{e:?}"));
+        let query = query.parse().unwrap_or_else(|e| panic!("{e}"));
+        SessionSettings::new()
+            .method(method)
+            .beta(1e6)
+            .query(query)
+            .label_seed(seed)
+    }
+
+    /// Ticks `b` at steps `from..from + n` (joint positions and stick set by
+    /// the step index, so that a resumed bridge sees what a whole one saw);
+    /// each tick's decision.
+    fn ticks(b: &mut Bridge, from: u64, n: u64) -> Vec<(Tick, OwnedDecision)> {
+        (from..from + n)
+            .map(|k| {
+                let now = (k - from) as f64 * 0.1;
+                let x = 0.01 * k as f64;
+                b.on_joy(now, &joy(0.5 + x as f32, 0))
+                    .unwrap_or_else(|e| panic!("{e}"));
+                b.on_joint_state(now, &arm(b, &[0.1 + x; 7]))
+                    .unwrap_or_else(|e| panic!("{e}"));
+                let tick = b.tick(now + 0.01);
+                assert_eq!(tick.reason, Reason::Driving, "step {k}");
+                let d = tick.decided.clone().unwrap_or_else(|| panic!("decided"));
+                (tick, d)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn under_a_random_policy_the_bridge_labels_the_asked_steps_and_skips_the_rest() {
+        // Issue 30: only the steps the policy asks are labelled.
+        let config = BridgeParams::default()
+            .check(7, 2)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let live = session(ControllerConfig::PAPER_7DOF, pid_asking("random:0.5", 7));
+        let mut b = Bridge::new(config, live).unwrap_or_else(|e| panic!("{e}"));
+        let run = ticks(&mut b, 0, 60);
+        let mut asked = 0;
+        for (k, (tick, d)) in run.iter().enumerate() {
+            assert_eq!(d.t, k as u64, "every commanded step ended");
+            assert_eq!(d.label_prob, 0.5);
+            assert_eq!(d.ask, teleop_session::label_draw(7, d.t) < 0.5);
+            // The status carries ask and p_t last.
+            let status = crate::status::status_message(&b, tick);
+            assert_eq!(status.data.len(), 4 * 7 + 9);
+            assert_eq!(status.data[4 * 7 + 7], f64::from(u8::from(d.ask)));
+            assert_eq!(status.data[4 * 7 + 8], 0.5);
+            // This tick ended the previous step: labelled if it was asked.
+            let Some(prev) = k.checked_sub(1).map(|j| &run[j].1) else {
+                assert!(tick.feedback.is_none() && !tick.skipped);
+                continue;
+            };
+            asked += u64::from(prev.ask);
+            assert_eq!(tick.feedback.is_some(), prev.ask, "step {}", prev.t);
+            assert_eq!(tick.skipped, !prev.ask);
+        }
+        let (labelled, skipped) = (b.counts().labelled, b.counts().skipped);
+        assert_eq!((labelled, labelled + skipped), (asked, 59));
+        assert!(
+            labelled > 15 && skipped > 15,
+            "{labelled} labelled, {skipped} skipped"
+        );
+        let s = b.live().session();
+        assert_eq!((s.steps(), s.asked()), (59, asked));
+        let last = s.last_step().unwrap_or_else(|| panic!("a step ended"));
+        assert_eq!(
+            (last.asked, last.truth.is_some(), last.label_prob),
+            (run[58].1.ask, run[58].1.ask, 0.5)
+        );
+        assert_eq!(
+            crate::status::STATUS_LABEL.split(',').count(),
+            4 + 9,
+            "the label names every entry after the four vectors"
+        );
+    }
+
+    #[test]
+    fn a_stored_bridge_logs_its_unlabelled_steps_and_resumes_asking_the_same() {
+        use teleop_store::{DbUrl, Durability, ModelHandle, Store};
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let file = dir.path().join("net.safetensors");
+        QuantileController::init(ControllerConfig::PAPER_7DOF, 3)
+            .and_then(|n| n.save(&file))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let model = ModelHandle::load(&file).unwrap_or_else(|e| panic!("{e}"));
+        let settings = pid_asking("random:0.5", 11)
+            .check()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let config = || {
+            BridgeParams::default()
+                .check(7, 2)
+                .unwrap_or_else(|e| panic!("{e}"))
+        };
+        let memory = LocalSession::Memory(
+            Session::new(model.predictor().clone(), settings.clone())
+                .unwrap_or_else(|e| panic!("{e}")),
+        );
+        let mut whole = Bridge::new(config(), memory).unwrap_or_else(|e| panic!("{e}"));
+        let asks = |run: &[(Tick, OwnedDecision)]| -> Vec<bool> {
+            run.iter().map(|(_, d)| d.ask).collect()
+        };
+        let all = asks(&ticks(&mut whole, 0, 30));
+        assert!(all.contains(&true) && all.contains(&false));
+
+        let db = DbUrl::Sqlite(dir.path().join("robot.db"));
+        let open = || {
+            let live = LocalSession::Stored(
+                teleop_store::StoredSession::open(
+                    &db,
+                    Durability::Normal,
+                    "ana",
+                    model.clone(),
+                    settings.clone(),
+                )
+                .unwrap_or_else(|e| panic!("{e}")),
+            );
+            Bridge::new(config(), live).unwrap_or_else(|e| panic!("{e}"))
+        };
+        let mut first = open();
+        assert!(first.live().id().is_some());
+        let head = asks(&ticks(&mut first, 0, 12));
+        drop(first);
+        // Step 11 was commanded but not ended: 11 steps are in the log, the
+        // unlabelled ones too.
+        let mut reader = Store::open_reader(dir.path().join("robot.db").as_path())
+            .unwrap_or_else(|e| panic!("{e}"));
+        let info = reader.sessions().unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(info.len(), 1);
+        assert_eq!(info[0].steps, 11);
+        drop(reader);
+        let mut again = open();
+        assert_eq!(again.live().session().steps(), 11);
+        let tail = asks(&ticks(&mut again, 11, 19));
+        assert_eq!([&head[..11], &tail[..]].concat(), all);
+        let (a, b) = (again.live().session(), whole.live().session());
+        assert_eq!((a.steps(), a.asked()), (b.steps(), b.asked()));
+        assert_eq!(a.calibrator().state(), b.calibrator().state());
     }
 }

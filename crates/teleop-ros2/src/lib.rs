@@ -14,6 +14,12 @@
 //! person presses the confirm button. Commands are clipped to per-joint
 //! velocity limits (from the URDF or the configuration).
 //!
+//! The session's query policy (`teleop_session::QueryPolicy`, `cteleop ros2
+//! --query`) says which steps are labelled: an asked step is calibrated on
+//! its intended action, any other ends with no label (`teleop_store::LocalSession::skip`); the
+//! status carries each decision's `ask` and `p_t`. The session lives in
+//! memory or in the store `cteleop serve` uses (`teleop_store::LocalSession`).
+//!
 //! Everything but the DDS transport is here and runs without ROS:
 //! [`Bridge`] takes messages and produces each tick's command, so every
 //! safety rule is tested without a network. The node itself (`node`, on
@@ -24,7 +30,8 @@
 //! use std::sync::Arc;
 //! use teleop_model::{AnyPredictor, ControllerConfig, QuantileController};
 //! use teleop_ros2::{Bridge, BridgeParams, Reason, messages::{JointState, Joy}};
-//! use teleop_store::{LocalSession, Session};
+//! use teleop_store::LocalSession;
+//! use teleop_store::Session;
 //! use teleop_session::SessionSettings;
 //!
 //! let net = QuantileController::init(ControllerConfig::PAPER_7DOF, 1)?;

@@ -207,7 +207,7 @@ pub fn run(mut bridge: Bridge, settings: &NodeSettings) -> Result<()> {
     }
     let c = bridge.counts();
     println!(
-        "cteleop ros2: stopped after {} ticks ({} driven, {} flagged, {} stops to ask, {} confirmed, {} stale stops, {} errors); {} steps calibrated",
+        "cteleop ros2: stopped after {} ticks ({} driven, {} flagged, {} stops to ask, {} confirmed, {} stale stops, {} errors); {} steps calibrated, {} of them asked; this run labelled {} and ended {} with no label",
         c.ticks,
         c.driven,
         c.flagged,
@@ -215,7 +215,10 @@ pub fn run(mut bridge: Bridge, settings: &NodeSettings) -> Result<()> {
         c.confirmed,
         c.stale,
         c.errors,
-        bridge.live().session().steps()
+        bridge.live().session().steps(),
+        bridge.live().session().asked(),
+        c.labelled,
+        c.skipped
     );
     drop((joy, states, correction, command, status, diag));
     drop(node);

@@ -17,9 +17,11 @@
 //! | 4A+4 | 1 | flagged (U_t > beta): 1 or 0 |
 //! | 4A+5 | 1 | the step index t |
 //! | 4A+6 | 1 | the reason code ([`crate::Reason::code`]) |
+//! | 4A+7 | 1 | ask: 1 if the query policy asks for this step's intended action (it is labelled), else 0 (it ends with no label) |
+//! | 4A+8 | 1 | label_prob `p_t`: the probability with which the step was going to be asked |
 //!
 //! On a tick that did not decide (stopped before deciding, or idle) the
-//! bounds, action, U_t, flagged and t are NaN. The layout's one dimension is
+//! bounds, action, U_t, flagged, t, ask and label_prob are NaN. The layout's one dimension is
 //! labelled with this table (`STATUS_LABEL`), so a reader can check it.
 
 use crate::Reason;
@@ -29,8 +31,7 @@ use crate::messages::{
 };
 
 /// The label of the status vector's one dimension: its layout.
-pub const STATUS_LABEL: &str =
-    "lower[A],upper[A],action[A],command[A],uncertainty,beta,alpha,lambda,flagged,t,reason";
+pub const STATUS_LABEL: &str = "lower[A],upper[A],action[A],command[A],uncertainty,beta,alpha,lambda,flagged,t,reason,ask,label_prob";
 
 /// The status message of `tick`.
 pub fn status_message(bridge: &Bridge, tick: &Tick) -> Float64MultiArray {
@@ -38,7 +39,7 @@ pub fn status_message(bridge: &Bridge, tick: &Tick) -> Float64MultiArray {
     let session = bridge.live().session();
     let last = session.last_step().and_then(|r| r.step);
     let nan = vec![f64::NAN; a];
-    let mut data = Vec::with_capacity(4 * a + 7);
+    let mut data = Vec::with_capacity(4 * a + 9);
     match &tick.decided {
         Some(d) => {
             data.extend_from_slice(&d.lower);
@@ -52,12 +53,19 @@ pub fn status_message(bridge: &Bridge, tick: &Tick) -> Float64MultiArray {
         }
     }
     data.extend_from_slice(&tick.command);
-    let (u, flagged, t) = tick
-        .decided
-        .as_ref()
-        .map_or((f64::NAN, f64::NAN, f64::NAN), |d| {
-            (d.uncertainty, f64::from(u8::from(d.flagged)), d.t as f64)
-        });
+    let bit = |b: bool| f64::from(u8::from(b));
+    let (u, flagged, t, ask, label_prob) =
+        tick.decided
+            .as_ref()
+            .map_or((f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN), |d| {
+                (
+                    d.uncertainty,
+                    bit(d.flagged),
+                    d.t as f64,
+                    bit(d.ask),
+                    d.label_prob,
+                )
+            });
     data.extend([
         u,
         session.settings().beta(),
@@ -66,6 +74,8 @@ pub fn status_message(bridge: &Bridge, tick: &Tick) -> Float64MultiArray {
         flagged,
         t,
         f64::from(tick.reason.code()),
+        ask,
+        label_prob,
     ]);
     Float64MultiArray::vector(STATUS_LABEL, data)
 }
@@ -103,7 +113,11 @@ pub fn diagnostics(bridge: &Bridge, tick: &Tick, now: f64, user: &str) -> Diagno
             values: vec![
                 kv("method", session.settings().method().name().to_owned()),
                 kv("beta", session.settings().beta().to_string()),
+                kv("query policy", session.settings().query().to_string()),
                 kv("steps calibrated", session.steps().to_string()),
+                kv("steps asked", session.asked().to_string()),
+                kv("steps labelled", c.labelled.to_string()),
+                kv("steps without a label", c.skipped.to_string()),
                 kv(
                     "session id",
                     bridge

@@ -1,6 +1,7 @@
 //! One user's session kept in a [`Store`] by a front end that drives it
-//! itself (the Python package, the ROS 2 bridge): every feedback is committed
-//! before it is acknowledged, and a step the database refuses is taken back.
+//! itself (the Python package, the ROS 2 bridge): every step, with a label
+//! or without one, is committed before it is acknowledged, and a step the
+//! database refuses is taken back.
 
 use conformal::Step;
 
@@ -72,11 +73,31 @@ impl StoredSession {
     /// from and the ask-for-help query it answers ([`crate::query`]).
     pub fn feedback_from(&mut self, intended: &[f64], origin: &StepOrigin) -> Result<Step> {
         let step = self.session.feedback(intended)?;
+        self.commit(origin)?;
+        Ok(step)
+    }
+
+    /// Ends the pending step with no label (the query policy did not ask, or
+    /// the person did not answer: `teleop_session::Session::skip`) and
+    /// commits it, as [`StoredSession::feedback`] does.
+    pub fn skip(&mut self) -> Result<()> {
+        self.skip_from(&StepOrigin::default())
+    }
+
+    /// [`StoredSession::skip`], logging the step's origin (an ask-for-help
+    /// query answered at a step that is not a label).
+    pub fn skip_from(&mut self, origin: &StepOrigin) -> Result<()> {
+        self.session.skip()?;
+        self.commit(origin)
+    }
+
+    /// Commits the step just ended; on failure, back to the last committed.
+    fn commit(&mut self, origin: &StepOrigin) -> Result<()> {
         if let Err(e) = self.store.commit_step_from(self.id, &self.session, origin) {
             self.session = self.store.resume(self.id, &self.model)?;
             return Err(e);
         }
-        Ok(step)
+        Ok(())
     }
 
     /// This session's ask-for-help queries, read from the database.
@@ -138,6 +159,29 @@ impl LocalSession {
         }
     }
 
+    /// Ends the pending step with no label (and, when stored, commits it:
+    /// [`StoredSession::skip`]).
+    pub fn skip(&mut self) -> Result<()> {
+        self.skip_from(&StepOrigin::default())
+    }
+
+    /// [`LocalSession::skip`] with the step's origin, which a stored session
+    /// logs.
+    pub fn skip_from(&mut self, origin: &StepOrigin) -> Result<()> {
+        match self {
+            Self::Memory(s) => Ok(s.skip()?),
+            Self::Stored(s) => s.skip_from(origin),
+        }
+    }
+
+    /// The stored session's ask-for-help queries; `None` in memory.
+    pub fn queries(&mut self) -> Result<Option<QueriesReply>> {
+        match self {
+            Self::Memory(_) => Ok(None),
+            Self::Stored(s) => s.queries().map(Some),
+        }
+    }
+
     /// The session's id in the database, when stored.
     pub fn id(&self) -> Option<i64> {
         match self {
@@ -192,6 +236,67 @@ mod tests {
         let again = StoredSession::open(&db, Durability::Normal, "ana", model, settings())
             .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!((again.id(), again.session().steps()), (id, 5));
+        assert_eq!(
+            serde_json::to_string(&again.session().calibrator().state()).ok(),
+            state
+        );
+    }
+
+    #[test]
+    fn steps_with_no_label_are_committed_and_resumed_and_an_unasked_label_is_refused() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let db = DbUrl::Sqlite(dir.path().join("s.db"));
+        let model = ModelHandle::client(PredictorDims {
+            state: 0,
+            input: 0,
+            action: 2,
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        let settings = SessionSettings::new()
+            .method(conformal::MethodKind::Pid.spec())
+            .query("random:0.4".parse().unwrap_or_else(|e| panic!("{e}")))
+            .label_seed(8)
+            .check()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let open = || {
+            LocalSession::Stored(
+                StoredSession::open(
+                    &db,
+                    Durability::Normal,
+                    "ana",
+                    model.clone(),
+                    settings.clone(),
+                )
+                .unwrap_or_else(|e| panic!("{e}")),
+            )
+        };
+        let mut s = open();
+        for k in 0..30 {
+            let m = [k as f64 * 0.01, 0.0];
+            let ask = s
+                .session_mut()
+                .decide_with(&[], &[], &[m[0] - 0.1, -0.1], &m, &[m[0] + 0.1, 0.1])
+                .unwrap_or_else(|e| panic!("{e}"))
+                .ask;
+            if ask {
+                s.feedback(&[m[0], 0.05]).unwrap_or_else(|e| panic!("{e}"));
+            } else {
+                assert!(s.feedback(&[m[0], 0.05]).is_err(), "not asked");
+                s.skip().unwrap_or_else(|e| panic!("{e}"));
+            }
+            assert!(s.skip().is_err(), "nothing pending");
+        }
+        let (asked, state) = (
+            s.session().asked(),
+            serde_json::to_string(&s.session().calibrator().state()).ok(),
+        );
+        assert!((4..26).contains(&asked), "{asked} of 30");
+        drop(s);
+        let again = open();
+        assert_eq!(
+            (again.session().steps(), again.session().asked()),
+            (30, asked)
+        );
         assert_eq!(
             serde_json::to_string(&again.session().calibrator().state()).ok(),
             state

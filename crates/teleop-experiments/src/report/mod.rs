@@ -596,7 +596,16 @@ mod tests {
         // Without the fewer-labels experiment, nothing is saved to show.
         assert_eq!(
             t.rows[3],
-            ["ann", "-", "4.2 (median 4.0, 12 queries)", "-", "-", "-", "-", "-"]
+            [
+                "ann",
+                "-",
+                "4.2 (median 4.0, 12 queries)",
+                "-",
+                "-",
+                "-",
+                "-",
+                "-"
+            ]
         );
         assert_eq!(t.header.len(), 8);
     }
