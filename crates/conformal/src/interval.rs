@@ -81,6 +81,34 @@ pub enum IntervalKind {
     Empty,
 }
 
+impl IntervalKind {
+    /// Whether `truth` lies in the (closed) box `[lower, upper]` of this
+    /// kind in every dimension: `!err_t` (paper eq. 10).
+    pub fn contains(self, lower: &[f64], upper: &[f64], truth: &[f64]) -> bool {
+        match self {
+            IntervalKind::Unbounded => true,
+            IntervalKind::Empty => false,
+            IntervalKind::Bounded => truth
+                .iter()
+                .zip(lower.iter().zip(upper))
+                .all(|(y, (lo, hi))| lo <= y && y <= hi),
+        }
+    }
+
+    /// The size of the box `[lower, upper]` of this kind: the length averaged
+    /// over dimensions (paper eq. 13), `inf` when unbounded, 0 when empty.
+    pub fn size(self, lower: &[f64], upper: &[f64]) -> f64 {
+        match self {
+            IntervalKind::Unbounded => f64::INFINITY,
+            IntervalKind::Empty => 0.0,
+            IntervalKind::Bounded => {
+                let sum: f64 = upper.iter().zip(lower).map(|(h, l)| h - l).sum();
+                sum / lower.len() as f64
+            }
+        }
+    }
+}
+
 /// A calibrated prediction interval, one `[lower, upper]` per dimension.
 ///
 /// Owned and reused between steps so the hot path does not allocate.
@@ -115,27 +143,13 @@ impl Interval {
 
     /// Whether `truth` lies in the (closed) interval in every dimension.
     pub fn contains(&self, truth: &[f64]) -> bool {
-        match self.kind {
-            IntervalKind::Unbounded => true,
-            IntervalKind::Empty => false,
-            IntervalKind::Bounded => truth
-                .iter()
-                .zip(self.lower.iter().zip(&self.upper))
-                .all(|(y, (lo, hi))| lo <= y && y <= hi),
-        }
+        self.kind.contains(&self.lower, &self.upper, truth)
     }
 
     /// Interval size: the length averaged over dimensions (paper eq. 13): `inf` when
     /// unbounded, 0 when empty.
     pub fn size(&self) -> f64 {
-        match self.kind {
-            IntervalKind::Unbounded => f64::INFINITY,
-            IntervalKind::Empty => 0.0,
-            IntervalKind::Bounded => {
-                let sum: f64 = self.upper.iter().zip(&self.lower).map(|(h, l)| h - l).sum();
-                sum / self.dim() as f64
-            }
-        }
+        self.kind.size(&self.lower, &self.upper)
     }
 
     /// Scalar uncertainty `U = ||upper - lower||_2` (paper eq. 11): `inf` when

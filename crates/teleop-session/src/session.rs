@@ -51,27 +51,13 @@ impl Decision<'_> {
     /// eq. 10) as the calibrator would have found it. An evaluation that
     /// knows every truth scores the steps that ended with no label with it.
     pub fn covers(&self, truth: &[f64]) -> bool {
-        match self.kind {
-            IntervalKind::Unbounded => true,
-            IntervalKind::Empty => false,
-            IntervalKind::Bounded => truth
-                .iter()
-                .zip(self.lower.iter().zip(self.upper))
-                .all(|(y, (lo, hi))| lo <= y && y <= hi),
-        }
+        self.kind.contains(self.lower, self.upper, truth)
     }
 
     /// Interval size: the length averaged over joints (paper eq. 13), `inf`
     /// when unbounded, 0 when empty.
     pub fn size(&self) -> f64 {
-        match self.kind {
-            IntervalKind::Unbounded => f64::INFINITY,
-            IntervalKind::Empty => 0.0,
-            IntervalKind::Bounded => {
-                let sum: f64 = self.upper.iter().zip(self.lower).map(|(h, l)| h - l).sum();
-                sum / self.lower.len() as f64
-            }
-        }
+        self.kind.size(self.lower, self.upper)
     }
 }
 

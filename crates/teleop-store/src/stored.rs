@@ -259,16 +259,14 @@ mod tests {
             .check()
             .unwrap_or_else(|e| panic!("{e}"));
         let open = || {
-            LocalSession::Stored(
-                StoredSession::open(
-                    &db,
-                    Durability::Normal,
-                    "ana",
-                    model.clone(),
-                    settings.clone(),
-                )
-                .unwrap_or_else(|e| panic!("{e}")),
-            )
+            let stored = StoredSession::open(
+                &db,
+                Durability::Normal,
+                "ana",
+                model.clone(),
+                settings.clone(),
+            );
+            LocalSession::Stored(stored.unwrap_or_else(|e| panic!("{e}")))
         };
         let mut s = open();
         for k in 0..30 {

@@ -277,6 +277,21 @@ pub(crate) fn hold(cdp: &mut Cdp, key: &str, code: u32, ms: u64) {
     cdp.key("keyUp", key, code);
 }
 
+/// Presses 1 (the blue goal) at an open question and waits for the answer's
+/// feedback, fed back with `source` (`query`, or `none` for no label), to be
+/// the session's one query.
+pub(crate) fn answer_blue(cdp: &mut Cdp, what: &str, source: &str) {
+    cdp.key("keyDown", "1", 49);
+    cdp.key("keyUp", "1", 49);
+    cdp.wait_for(
+        what,
+        &format!(
+            "document.getElementById('t-fb').dataset.source === '{source}' && \
+             document.getElementById('m-queries').parentElement.dataset.count === '1'"
+        ),
+    );
+}
+
 /// Holds `key` down until `js` holds (a slow machine steps more slowly).
 pub(crate) fn hold_until(cdp: &mut Cdp, key: &str, code: u32, what: &str, js: &str) {
     cdp.key("keyDown", key, code);

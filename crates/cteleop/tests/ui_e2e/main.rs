@@ -426,13 +426,7 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         cdp.screenshot(&shot("ui-ask-policy.png"));
     }
     std::thread::sleep(Duration::from_millis(300));
-    cdp.key("keyDown", "1", 49); // 1: the blue goal
-    cdp.key("keyUp", "1", 49);
-    cdp.wait_for(
-        "the policy's answer to be fed back",
-        "document.getElementById('t-fb').dataset.source === 'query' && \
-         document.getElementById('m-queries').parentElement.dataset.count === '1'",
-    );
+    answer_blue(&mut cdp, "the policy's answer to be fed back", "query");
     assert_eq!(
         cdp.eval("document.getElementById('t-labels').textContent"),
         json!(format!("1 / {}", t0 + 1))
@@ -480,13 +474,7 @@ fn web_ui_asks_for_help_plays_motions_and_labels_them() {
         ),
         json!([0, true, false, "flagged"])
     );
-    cdp.key("keyDown", "1", 49);
-    cdp.key("keyUp", "1", 49);
-    cdp.wait_for(
-        "the unlabelled answer",
-        "document.getElementById('t-fb').dataset.source === 'none' && \
-         document.getElementById('m-queries').parentElement.dataset.count === '1'",
-    );
+    answer_blue(&mut cdp, "the unlabelled answer", "none");
     assert_eq!(
         cdp.eval("[document.getElementById('t-labels').textContent, T.nLabelled, T.holding]"),
         json!(["0 / 1", 0, "goal"])

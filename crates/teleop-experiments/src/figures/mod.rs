@@ -45,6 +45,22 @@ pub(crate) fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow!("drawing a figure: {e}")
 }
 
+/// The dashed black target line from `x = 0` to `x_end`, with its legend
+/// entry.
+fn target_line(chart: &mut Chart<'_, '_>, x_end: f64, target: f64) -> Result<()> {
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0.0, target), (x_end, target)],
+            6,
+            4,
+            BLACK.stroke_width(1),
+        ))
+        .map_err(err)?
+        .label(format!("target {target}"))
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
+    Ok(())
+}
+
 /// The series legend at `position` on a white box of opacity `fill`.
 fn legend<'a, 'b: 'a>(
     chart: &mut Chart<'a, 'b>,
@@ -443,16 +459,7 @@ pub fn bars_svg(
                     Rectangle::new([(x, y - 5), (x + 15, y + 5)], color.filled())
                 });
         }
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(0.0, target), (n as f64, target)],
-                6,
-                4,
-                BLACK.stroke_width(1),
-            ))
-            .map_err(err)?
-            .label(format!("target {target}"))
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
+        target_line(&mut chart, n as f64, target)?;
         legend(&mut chart, SeriesLabelPosition::UpperRight, 0.85)?;
         root.present().map_err(err)?;
     }

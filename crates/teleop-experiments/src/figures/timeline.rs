@@ -5,7 +5,7 @@
 use anyhow::Result;
 use plotters::prelude::*;
 
-use super::{BLUE, GREEN, GREY, ORANGE, PINK, RED, err, group_labels, legend};
+use super::{BLUE, GREEN, GREY, ORANGE, PINK, RED, err, group_labels, legend, target_line};
 
 const SERIES: [RGBColor; 5] = [ORANGE, PINK, BLUE, GREEN, RED];
 
@@ -102,16 +102,7 @@ pub fn rolling_coverage_svg(
                     PathElement::new([(x, y), (x + 15, y)], color.stroke_width(2))
                 });
         }
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(0.0, target), (steps, target)],
-                6,
-                4,
-                BLACK.stroke_width(1),
-            ))
-            .map_err(err)?
-            .label(format!("target {target}"))
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
+        target_line(&mut chart, steps, target)?;
         legend(&mut chart, SeriesLabelPosition::LowerRight, 0.85)?;
         root.present().map_err(err)?;
     }
@@ -254,16 +245,7 @@ pub fn labels_tradeoff_svg(title: &str, series: &[TradeoffSeries], target: f64) 
                 }
             });
         }
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(0.0, target), (1.02, target)],
-                6,
-                4,
-                BLACK.stroke_width(1),
-            ))
-            .map_err(err)?
-            .label(format!("target {target}"))
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 15, y)], BLACK));
+        target_line(&mut chart, 1.02, target)?;
         legend(&mut chart, SeriesLabelPosition::LowerRight, 0.85)?;
         root.present().map_err(err)?;
     }

@@ -82,6 +82,15 @@ fn state_bits(s: &Session) -> String {
     serde_json::to_string(&s.calibrator().state()).unwrap()
 }
 
+/// Opens `db` again and checks that session `id` resumes as `live`, bit for bit.
+fn assert_reopens_as(db: &Path, id: i64, model: &ModelHandle, live: &Session) {
+    let mut store = Store::open(db, Durability::Normal).unwrap();
+    assert_eq!(
+        state_bits(&store.resume(id, model).unwrap()),
+        state_bits(live)
+    );
+}
+
 fn client(action: usize) -> ModelHandle {
     ModelHandle::client(teleop_model::PredictorDims {
         state: 0,
@@ -157,11 +166,7 @@ fn a_version_3_file_whose_zeros_lost_their_sign_opens_and_resumes() {
     }
     store.commit_step(id, &resumed).unwrap();
     drop(store);
-    let mut store = Store::open(&db, Durability::Normal).unwrap();
-    assert_eq!(
-        state_bits(&store.resume(id, &model).unwrap()),
-        state_bits(&live)
-    );
+    assert_reopens_as(&db, id, &model, &live);
 }
 
 #[test]
@@ -285,11 +290,7 @@ fn a_second_writer_is_refused_through_a_symlink_or_a_hard_link() {
     // The first writer carries on.
     let (id, live) = negative_zero_session(&mut store, &model);
     drop(store);
-    let mut store = Store::open(&hard, Durability::Normal).unwrap();
-    assert_eq!(
-        state_bits(&store.resume(id, &model).unwrap()),
-        state_bits(&live)
-    );
+    assert_reopens_as(&hard, id, &model, &live);
 }
 
 #[test]
