@@ -169,20 +169,28 @@ fn a_version_3_file_whose_zeros_lost_their_sign_opens_and_resumes() {
     assert_reopens_as(&db, id, &model, &live);
 }
 
+/// Writes `steps` labelled steps of a fresh session of `ann` to `db`;
+/// returns its state's bits.
+fn labelled_session(db: &Path, model: &ModelHandle, steps: u32) -> String {
+    let mut store = Store::open(db, Durability::Normal).unwrap();
+    let settings = teleop_session::SessionSettings::new().check().unwrap();
+    let (id, mut session) = store.open_session("ann", model, settings).unwrap();
+    for k in 0..steps {
+        session
+            .decide(&[0.0; 7], &[0.01 * f64::from(k + 1), 0.0])
+            .unwrap();
+        session.feedback(&[0.001; 7]).unwrap();
+        store.commit_step(id, &session).unwrap();
+    }
+    state_bits(&session)
+}
+
 #[test]
 fn versions_2_and_3_are_migrated_and_keep_their_steps_and_others_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("old.sqlite");
     let model = model(dir.path());
-    let live = {
-        let mut store = Store::open(&db, Durability::Normal).unwrap();
-        let settings = teleop_session::SessionSettings::new().check().unwrap();
-        let (id, mut session) = store.open_session("ann", &model, settings).unwrap();
-        session.decide(&[0.0; 7], &[0.01, 0.0]).unwrap();
-        session.feedback(&[0.001; 7]).unwrap();
-        store.commit_step(id, &session).unwrap();
-        state_bits(&session)
-    };
+    let live = labelled_session(&db, &model, 1);
     // Back to what version 2 wrote.
     downgrade_file_to_3(&db);
     Connection::open(&db)
@@ -400,19 +408,7 @@ fn a_version_4_file_is_migrated_to_steps_asked_with_p_one() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("old.sqlite");
     let model = model(dir.path());
-    let live = {
-        let mut store = Store::open(&db, Durability::Normal).unwrap();
-        let settings = teleop_session::SessionSettings::new().check().unwrap();
-        let (id, mut session) = store.open_session("ann", &model, settings).unwrap();
-        for k in 0..5 {
-            session
-                .decide(&[0.0; 7], &[0.01 * f64::from(k), 0.0])
-                .unwrap();
-            session.feedback(&[0.001; 7]).unwrap();
-            store.commit_step(id, &session).unwrap();
-        }
-        state_bits(&session)
-    };
+    let live = labelled_session(&db, &model, 5);
     crate::schema::downgrade_to_4(&Connection::open(&db).unwrap());
     let mut store = Store::open(&db, Durability::Normal).unwrap();
     let conn = Connection::open(&db).unwrap();
