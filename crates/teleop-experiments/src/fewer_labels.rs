@@ -12,8 +12,10 @@
 //!
 //! The policies' parameters are fixed before any run on the authors' data:
 //! `budget`'s shape and gain ([`teleop_session::BUDGET_SHAPE`],
-//! [`teleop_session::BUDGET_GAIN`]) and `uncertainty:0.1,1` were set on the
-//! simulators; nothing here is tuned on H1-H4.
+//! [`teleop_session::BUDGET_GAIN`]) were chosen so that its asked fraction
+//! settles on the budget on synthetic `U_t` sequences (the policy's unit
+//! test) and are checked on the simulators (the quick run's test);
+//! `uncertainty:0.1,1` is the example. Nothing is tuned on H1-H4.
 
 use anyhow::{Context as _, Result, bail};
 use conformal::MethodKind;

@@ -47,7 +47,8 @@ pub(super) fn blocks(results: &Results) -> Vec<Block<'static>> {
              U_t > beta (p_t = 0 elsewhere), never sees the misses of the steps it does not flag, and is outside the guarantee. \
              Every run here is replayed over {} label seeds; coverage is over every step (the recordings know every intended \
              action). budget:B,100 asks where U_t is large ({}), random:P at a fixed rate. The policies' parameters were fixed \
-             on the simulators; nothing is tuned on H1-H4.",
+             before any run on the authors' data (budget's shape 3 and gain 0.2 so that its asked fraction settles on the budget \
+             on synthetic sequences, checked on the simulators; uncertainty:0.1,1 as the issue gives it); nothing is tuned on H1-H4.",
             f.label_seeds,
             "p_t = min(1, m_t (1 + 3 min(1, U_t/beta))), m_t adapted so the asked fraction stays at B %"
         )),

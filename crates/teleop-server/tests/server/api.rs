@@ -275,6 +275,89 @@ fn malformed_messages_get_error_replies_and_the_session_survives() {
     assert_eq!((status, e["code"].as_str()), (404, Some("file_not_found")));
     let (status, e) = open(addr, "x", &path, "ensemble");
     assert_eq!((status, e["code"].as_str()), (400, Some("unknown_method")));
+    // A query policy that does not parse, or one a published loop cannot
+    // take: refused, and no session is created.
+    let (_, before) = http_json(addr, "GET", "/v1/sessions", Value::Null);
+    for (method, query) in [
+        ("pid", "budget:0,100"),
+        ("pid", "sometimes"),
+        ("pid", "random:1.5"),
+        ("acqr-paper", "random:0.5"),
+    ] {
+        let (status, e) = http_json(
+            addr,
+            "POST",
+            "/v1/sessions",
+            json!({"user": "q", "model": path, "method": method, "query": query}),
+        );
+        assert_eq!(
+            (status, e["code"].as_str()),
+            (422, Some("invalid_query_policy")),
+            "{query}: {e}"
+        );
+    }
+    let (_, after) = http_json(addr, "GET", "/v1/sessions", Value::Null);
+    assert_eq!(before, after, "nothing was created");
+    // Under a policy, a label for a step not asked is not_asked, and
+    // `"action": null` ends it; a missing action is a bad request.
+    let (status, info) = http_json(
+        addr,
+        "POST",
+        "/v1/sessions",
+        json!({"user": "q", "model": path, "method": "pid", "query": "random:0.5", "label_seed": 1}),
+    );
+    assert_eq!(status, 200, "{info}");
+    let id = info["session"].as_i64().unwrap();
+    let (st, u, a) = sample(1);
+    let (mut asked, mut skipped) = (0, 0);
+    for _ in 0..20 {
+        let (_, d) = http_json(
+            addr,
+            "POST",
+            &format!("/v1/sessions/{id}/decide"),
+            json!({"state": st, "input": u}),
+        );
+        let url = format!("/v1/sessions/{id}/feedback");
+        let (status, e) = http_json(addr, "POST", &url, json!({}));
+        assert_eq!(
+            (status, e["code"].as_str()),
+            (400, Some("bad_request")),
+            "{e}"
+        );
+        if d["ask"] == json!(true) {
+            let (status, step) = http_json(addr, "POST", &url, json!({"action": a}));
+            assert_eq!((status, &step["labelled"]), (200, &json!(true)), "{step}");
+            asked += 1;
+        } else {
+            assert_eq!(d["label_prob"], json!(0.5));
+            let (status, e) = http_json(addr, "POST", &url, json!({"action": a}));
+            assert_eq!(
+                (status, e["code"].as_str()),
+                (409, Some("not_asked")),
+                "{e}"
+            );
+            let (status, step) = http_json(addr, "POST", &url, json!({"action": null}));
+            assert_eq!(
+                (status, &step["labelled"], &step["err"]),
+                (200, &json!(false), &Value::Null)
+            );
+            skipped += 1;
+        }
+        let (status, e) = http_json(addr, "POST", &url, json!({"action": a}));
+        assert_eq!(
+            (status, e["code"].as_str()),
+            (409, Some("no_pending_decision")),
+            "a second label: {e}"
+        );
+    }
+    assert!(asked > 3 && skipped > 3, "{asked} asked, {skipped} not");
+    let (_, state) = http_json(
+        addr,
+        "GET",
+        &format!("/v1/sessions/{id}/state"),
+        Value::Null,
+    );
+    assert_eq!(state["steps"], json!(20));
     let (status, _) = http_json(addr, "GET", "/v1/health", Value::Null);
     assert_eq!(status, 200, "the server is still up");
 }
