@@ -98,7 +98,10 @@ fn the_issue_replay_call_prints_and_writes_the_published_numbers() {
     let mut lines = trace.lines();
     let header = lines.next().unwrap();
     assert!(
-        header.starts_with("trajectory,t,err,alpha,lambda,U,flagged,lower0,mean0,upper0,truth0")
+        header.starts_with(
+            "trajectory,t,err,alpha,lambda,U,flagged,labelled,label_prob,lower0,mean0,upper0,truth0"
+        ),
+        "{header}"
     );
     assert_eq!(lines.count(), 5629);
 }

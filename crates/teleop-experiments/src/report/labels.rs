@@ -209,12 +209,14 @@ pub(super) fn seconds_saved(f: &FewerLabels, seconds_per_query: f64) -> Vec<Stri
 }
 
 /// The policies whose savings the Labeling Cost table shows.
-pub(super) fn saved_policies() -> [&'static str; 5] {
+pub(super) fn saved_policies() -> [&'static str; 7] {
     [
         "budget:5,100",
         "budget:10,100",
         "budget:25,100",
         "budget:50,100",
+        "random:0.25",
+        UNCERTAINTY_POLICY,
         "flagged",
     ]
 }

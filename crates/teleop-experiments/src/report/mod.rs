@@ -604,10 +604,12 @@ mod tests {
                 "-",
                 "-",
                 "-",
+                "-",
+                "-",
                 "-"
             ]
         );
-        assert_eq!(t.header.len(), 8);
+        assert_eq!(t.header.len(), 10);
     }
 
     #[test]
