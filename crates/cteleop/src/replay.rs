@@ -255,15 +255,15 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
     println!("  longest miss streak {}", m.longest_miss_streak);
     if let (Some(t), Some(w)) = (&m.ttest, &m.welch_ttest) {
         println!(
-            "  error flagged {:.6} vs unflagged {:.6}: Student t({}) = {:.4}, p = {:.3e}; Welch t({:.1}) = {:.4}, p = {:.3e}",
+            "  error flagged {:.6} vs unflagged {:.6}: Student t({}) = {:.4}, p {}; Welch t({:.1}) = {:.4}, p {}",
             m.mean_prediction_error_at_uncertain_states,
             m.mean_prediction_error_at_certain_states,
             t.df,
             t.statistic,
-            t.pvalue,
+            teleop_experiments::format_p(t.pvalue),
             w.df,
             w.statistic,
-            w.pvalue
+            teleop_experiments::format_p(w.pvalue)
         );
     } else {
         println!("  error test          none (fewer than two flagged or unflagged steps)");

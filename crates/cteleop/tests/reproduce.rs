@@ -5,6 +5,34 @@
 
 use std::process::Command;
 
+/// Every `a OP b` the text prints (OP one of `<`, `>`, `=`; `a` the word
+/// right before it, `b` the first number within two words after) is true as
+/// printed.
+fn assert_inequalities_are_true(text: &str) {
+    let words: Vec<&str> = text.split_whitespace().collect();
+    let number = |w: &str| w.trim_end_matches([',', ';', ')', ':']).parse::<f64>().ok();
+    for (i, w) in words.iter().enumerate() {
+        if !["<", ">", "="].contains(w) {
+            continue;
+        }
+        // `QR 0.994 > ACQR 0.890`: a number right before the operator (an
+        // assignment such as `p = 4.5e-1` has a name there).
+        let left = i.checked_sub(1).and_then(|j| number(words[j]));
+        let right = words[i + 1..(i + 3).min(words.len())]
+            .iter()
+            .find_map(|w| number(w));
+        let (Some(a), Some(b)) = (left, right) else {
+            continue;
+        };
+        let ok = match *w {
+            "<" => a < b,
+            ">" => a > b,
+            _ => a == b,
+        };
+        assert!(ok, "{a} {w} {b} is false in: {text}");
+    }
+}
+
 /// Issue 30's targets on the quick run: the judgement in results.json agrees
 /// with its pooled numbers and the report states it; (c) and the budget hold;
 /// asking only on flags is shown failing (a).
@@ -181,8 +209,15 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
                 .collect();
             assert!(!of.is_empty(), "{id} on {source} data is missing");
             for f in of {
-                assert!(f["holds"].is_boolean(), "{f}");
-                assert!(!f["detail"].as_str().unwrap().is_empty(), "{f}");
+                let verdict = f["verdict"].as_str().unwrap();
+                assert!(
+                    ["holds", "does_not_hold", "cannot_be_judged"].contains(&verdict),
+                    "{f}"
+                );
+                let detail = f["detail"].as_str().unwrap();
+                assert!(!detail.is_empty(), "{f}");
+                assert_eq!(verdict == "does_not_hold", detail.contains("FAILS "), "{f}");
+                assert_inequalities_are_true(detail);
                 assert!(f["claim"].as_str().unwrap().contains("Takeaway"), "{f}");
             }
         }
@@ -223,9 +258,8 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         findings
             .iter()
             .find(|f| f["source"] == "simulated" && f["id"] == id)
-            .unwrap()["holds"]
-            .as_bool()
-            .unwrap()
+            .unwrap()["verdict"]
+            == "holds"
     };
     assert_eq!(verdict("T1a"), t1a);
     assert!(

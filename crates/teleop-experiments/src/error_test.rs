@@ -73,7 +73,12 @@ impl ReplicateTest {
     /// there are several.
     pub fn describe(&self) -> String {
         let t = &self.median;
-        let head = format!("t({:.0}) = {:.2}, p = {:.1e}", t.df, t.statistic, t.pvalue);
+        let head = format!(
+            "t({:.0}) = {:.2}, p {}",
+            t.df,
+            t.statistic,
+            format_p(t.pvalue)
+        );
         if self.n_tested > 1 {
             format!(
                 "{head} (median of {} nets; t from {:.2} to {:.2}; {:.0}% with p < 0.001)",
@@ -85,6 +90,17 @@ impl ReplicateTest {
         } else {
             head
         }
+    }
+}
+
+/// A p-value as the report prints it: `= 1.2e-65`, or `< 1e-300` below
+/// 1e-300, where f64 arithmetic has lost it (the t tails of tens of
+/// thousands of steps underflow to 0).
+pub fn format_p(p: f64) -> String {
+    if p < 1e-300 {
+        "< 1e-300".into()
+    } else {
+        format!("= {p:.1e}")
     }
 }
 

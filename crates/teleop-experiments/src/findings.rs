@@ -7,8 +7,8 @@
 use crate::error_test::ErrorTest;
 use crate::keys::{Context, DataSource, Env, Goal, SchemeKey, Who, setting_label};
 use crate::paper_data::PublishedMethod;
-use crate::results::Finding;
 use crate::results::{BetaSource, ConformanceRow, RunResult, SchemeResult};
+use crate::results::{Finding, Verdict};
 
 /// One user run of one of the paper's algorithms, as the takeaways read it.
 #[derive(Debug, Clone, PartialEq)]
@@ -185,24 +185,74 @@ pub fn findings(evidence: &[Evidence]) -> Vec<Finding> {
     out
 }
 
+/// One row of a claim: whether it supports the claim (`None`: it cannot be
+/// judged, the text says why) and its numbers, printed so that every
+/// inequality in it is true.
+type Check = (Option<bool>, String);
+
+/// `a` against `b` with the relation that holds between them as printed:
+/// `QR 0.994 > ACQR 0.890`. Values that print alike at 3 decimals but differ
+/// get more digits, so that a printed `<` or `>` is never false.
+pub(crate) fn vs(la: &str, a: f64, lb: &str, b: f64) -> String {
+    let digits = (3..=9)
+        .find(|&d| {
+            let (x, y) = (format!("{a:.d$}"), format!("{b:.d$}"));
+            (x == y) == (a == b)
+        })
+        .unwrap_or(9);
+    let op = if a < b {
+        "<"
+    } else if a > b {
+        ">"
+    } else {
+        "="
+    };
+    let side = |l: &str, v: f64| {
+        if l.is_empty() {
+            format!("{v:.digits$}")
+        } else {
+            format!("{l} {v:.digits$}")
+        }
+    };
+    format!("{} {op} {}", side(la, a), side(lb, b))
+}
+
 fn finding(
     e: &Evidence,
     takeaway: u8,
     id: &'static str,
     beta: Option<BetaSource>,
     claim: &str,
-    checks: Vec<(bool, String)>,
+    checks: Vec<Check>,
     empty: &str,
 ) -> Finding {
-    let holds = !checks.is_empty() && checks.iter().all(|c| c.0);
+    let judged = checks.iter().filter(|c| c.0.is_some()).count();
+    let failed = checks.iter().filter(|c| c.0 == Some(false)).count();
+    let open = checks.len() - judged;
+    let verdict = if failed > 0 {
+        Verdict::DoesNotHold
+    } else if judged > 0 {
+        Verdict::Holds
+    } else {
+        Verdict::CannotBeJudged
+    };
     let detail = if checks.is_empty() {
         empty.to_string()
     } else {
-        checks
+        let rows = checks
             .iter()
-            .map(|(ok, d)| if *ok { d.clone() } else { format!("NOT {d}") })
+            .map(|(ok, d)| match ok {
+                Some(true) => d.clone(),
+                Some(false) => format!("FAILS {d}"),
+                None => format!("cannot be judged: {d}"),
+            })
             .collect::<Vec<_>>()
-            .join("; ")
+            .join("; ");
+        let mut count = format!("{} of {judged} judged rows support it", judged - failed);
+        if open > 0 {
+            count.push_str(&format!(", {open} cannot be judged"));
+        }
+        format!("{count}: {rows}")
     };
     Finding {
         id,
@@ -210,7 +260,7 @@ fn finding(
         source: e.source,
         beta,
         claim: claim.into(),
-        holds,
+        verdict,
         detail,
     }
 }
@@ -242,27 +292,32 @@ fn takeaway_1(e: &Evidence) -> Vec<Finding> {
         .into_iter()
         .filter(|u| u.user == Who::Alice)
         .collect();
-    let below: Vec<(bool, String)> = alice
+    let below: Vec<Check> = alice
         .iter()
         .filter_map(|a| {
             let q = same_user(e, a, PublishedMethod::Qr, BetaSource::Paper)?;
             Some((
-                q.coverage < a.coverage,
+                Some(q.coverage < a.coverage),
                 format!(
-                    "{}: QR {:.3} < ACQR {:.3}",
+                    "{}: {}",
                     a.setting(),
-                    q.coverage,
-                    a.coverage
+                    vs("QR", q.coverage, "ACQR", a.coverage)
                 ),
             ))
         })
         .collect();
-    let band: Vec<(bool, String)> = alice
+    let band: Vec<Check> = alice
         .iter()
         .map(|a| {
+            let inside = (0.85..=0.95).contains(&a.coverage);
             (
-                (0.85..=0.95).contains(&a.coverage),
-                format!("{} {:.3} in [0.85, 0.95]", a.setting(), a.coverage),
+                Some(inside),
+                format!(
+                    "{} {:.3} {} [0.85, 0.95]",
+                    a.setting(),
+                    a.coverage,
+                    if inside { "in" } else { "not in" }
+                ),
             )
         })
         .collect();
@@ -308,7 +363,7 @@ fn takeaway_2(e: &Evidence, beta: BetaSource) -> Finding {
             let lambda = matches!((a.mean_lambda, b.mean_lambda), (Some(x), Some(y)) if x < y);
             let alpha = matches!((a.mean_alpha, b.mean_alpha), (Some(x), Some(y)) if x > y);
             Some((
-                flags && lambda && alpha,
+                Some(flags && lambda && alpha),
                 format!(
                     "{}: flagged {:.1}% vs {:.1}%{}, mean lambda_t {} vs {}{}, mean alpha_t {} vs {}{}",
                     a.setting(),
@@ -365,18 +420,17 @@ fn takeaway_3_coverage(e: &Evidence) -> Vec<Finding> {
             };
             if let Some(limit) = limit {
                 low.push((
-                    q.coverage < limit,
-                    format!("{s} {}: QR {:.3} < {limit:.2}", goal.label(), q.coverage),
+                    Some(q.coverage < limit),
+                    format!("{s} {}: {}", goal.label(), vs("QR", q.coverage, "", limit)),
                 ));
             }
             if let Some(a) = scheme(e, s, goal, PublishedMethod::Acqr) {
                 above.push((
-                    a.coverage > q.coverage,
+                    Some(a.coverage > q.coverage),
                     format!(
-                        "{s} {}: ACQR {:.3} > QR {:.3}",
+                        "{s} {}: {}",
                         goal.label(),
-                        a.coverage,
-                        q.coverage
+                        vs("ACQR", a.coverage, "QR", q.coverage)
                     ),
                 ));
             }
@@ -426,8 +480,10 @@ fn takeaway_3_flags(e: &Evidence, beta: BetaSource) -> Finding {
         let ordered = all[1..].iter().all(|&x| hstar < x)
             && [h2, h3, h4].iter().all(|&x| h1 < x)
             && all.iter().all(|&x| h4 >= x);
+        // Nothing flagged on any scheme: no ordering to see at this beta.
+        let judged = all.iter().any(|&x| x > 0.0).then_some(ordered);
         checks.push((
-            ordered,
+            judged,
             format!(
                 "{}: flagged H* {:.0}%, H1 {:.0}%, H2 {:.0}%, H3 {:.0}%, H4 {:.0}%",
                 goal.label(),
@@ -469,19 +525,30 @@ fn takeaway_4(e: &Evidence) -> Vec<Finding> {
             .map(|u| format!("{} {} {:.3}", u.setting(), u.user, u.coverage))
             .collect::<Vec<_>>()
     };
-    let mut grid: Vec<(bool, String)> = of(Env::GridWorld)
+    let mut grid: Vec<Check> = of(Env::GridWorld)
         .into_iter()
-        .map(|(c, s, u)| (c < TARGET, format!("{s} {u}: {c:.3} < {TARGET}")))
+        .map(|(c, s, u)| {
+            (
+                Some(c < TARGET),
+                format!("{s} {u}: {}", vs("", c, "", TARGET)),
+            )
+        })
         .collect();
     if !grid.is_empty() {
         let rest = others(Env::GridWorld);
         if !rest.is_empty() {
-            grid.push((true, format!("(not judged: {})", rest.join(", "))));
+            grid.push((
+                None,
+                format!(
+                    "outside the claim (not control precision): {}",
+                    rest.join(", ")
+                ),
+            ));
         }
     }
     let cup = of(Env::Cup)
         .into_iter()
-        .map(|(c, s, u)| (c >= 1.0, format!("{s} {u}: {c:.3} = 1")))
+        .map(|(c, s, u)| (Some(c >= 1.0), format!("{s} {u}: {}", vs("", c, "", 1.0))))
         .collect();
     vec![
         finding(
@@ -513,11 +580,11 @@ fn takeaway_5(e: &Evidence, beta: BetaSource) -> Finding {
         .map(|r| {
             let who = format!("{} {}", r.setting(), r.user);
             let Some(test) = &r.error_test else {
-                return (false, format!("{who}: no test"));
+                return (None, format!("{who}: no test"));
             };
             match (&test.student, &test.welch, test.significant()) {
                 (Some(s), Some(w), Some(sig)) => (
-                    sig && r.errors.0 > r.errors.1,
+                    Some(sig && r.errors.0 > r.errors.1),
                     format!(
                         "{who}: {:.4} vs {:.4}, Student {}, Welch {}",
                         r.errors.0,
@@ -527,7 +594,7 @@ fn takeaway_5(e: &Evidence, beta: BetaSource) -> Finding {
                     ),
                 ),
                 _ => (
-                    false,
+                    None,
                     format!(
                         "{who}: {}",
                         test.why_untested().unwrap_or_else(|| "no test".into())
@@ -667,7 +734,7 @@ mod tests {
             ["T1a", "T1b", "T2", "T3a", "T3b", "T3c", "T4a", "T4b", "T5"]
         );
         for x in &f {
-            assert!(x.holds, "{x:?}");
+            assert_eq!(x.verdict, Verdict::Holds, "{x:?}");
             assert!(!x.detail.is_empty());
         }
         assert_eq!(by_id(&f, "T3c").takeaway, 3);
@@ -690,15 +757,15 @@ mod tests {
             .unwrap();
         qr.coverage = 0.99;
         let f = findings(&[e]);
-        assert!(!by_id(&f, "T1a").holds);
+        assert_eq!(by_id(&f, "T1a").verdict, Verdict::DoesNotHold);
+        // The failing row prints the relation that is true, and the count.
+        let d = &by_id(&f, "T1a").detail;
         assert!(
-            by_id(&f, "T1a")
-                .detail
-                .contains("NOT goal/control_prec: QR 0.990"),
-            "{}",
-            by_id(&f, "T1a").detail
+            d.contains("FAILS goal/control_prec: QR 0.990 > ACQR 0.910"),
+            "{d}"
         );
-        assert!(by_id(&f, "T1b").holds);
+        assert!(d.starts_with("5 of 6 judged rows support it"), "{d}");
+        assert_eq!(by_id(&f, "T1b").verdict, Verdict::Holds);
         // T2: Alice's lambda above Bob's on one setting.
         let mut e = good();
         for u in e
@@ -710,7 +777,7 @@ mod tests {
         }
         let t2 = by_id(&findings(&[e]), "T2").clone();
         assert!(
-            !t2.holds && t2.detail.contains("(not lower)"),
+            t2.verdict == Verdict::DoesNotHold && t2.detail.contains("(not lower)"),
             "{}",
             t2.detail
         );
@@ -723,7 +790,7 @@ mod tests {
             })
             .unwrap()
             .coverage = 0.45;
-        assert!(!by_id(&findings(&[e]), "T3a").holds);
+        assert_eq!(by_id(&findings(&[e]), "T3a").verdict, Verdict::DoesNotHold);
         // T3c: H4 flagged less than H2.
         let mut e = good();
         e.schemes
@@ -731,7 +798,7 @@ mod tests {
             .find(|s| s.scheme == SchemeKey::H4 && s.method == PublishedMethod::Acqr)
             .unwrap()
             .flagged = vec![(BetaSource::Paper, 0.2)];
-        assert!(!by_id(&findings(&[e]), "T3c").holds);
+        assert_eq!(by_id(&findings(&[e]), "T3c").verdict, Verdict::DoesNotHold);
         // T4: the GridWorld ensemble at target.
         let mut e = good();
         for u in e
@@ -741,11 +808,38 @@ mod tests {
         {
             u.coverage = 0.95;
         }
-        assert!(!by_id(&findings(&[e]), "T4a").holds);
-        // T5: without flagged steps there is no test, and that is not a pass.
+        assert_eq!(by_id(&findings(&[e]), "T4a").verdict, Verdict::DoesNotHold);
+        // T5: without flagged steps there is no test: it cannot be judged,
+        // which is neither a pass nor a failure.
         let f = findings(&[good()]);
         let t5 = by_id(&f, "T5");
-        assert!(!t5.holds && t5.detail.contains("no test"), "{}", t5.detail);
+        assert_eq!(t5.verdict, Verdict::CannotBeJudged, "{}", t5.detail);
+        assert!(t5.detail.contains("cannot be judged: "), "{}", t5.detail);
+        // One run untestable among tested ones: the claim is judged on the
+        // others, and the detail counts both.
+        let mut e = good();
+        for u in &mut e.users {
+            if u.method == PublishedMethod::Acqr && u.env != Env::GridWorld {
+                u.error_test = Some(significant_test());
+            }
+        }
+        let t5 = by_id(&findings(&[e]), "T5").clone();
+        assert_eq!(t5.verdict, Verdict::Holds, "{}", t5.detail);
+        assert!(
+            t5.detail
+                .starts_with("6 of 6 judged rows support it, 3 cannot be judged"),
+            "{}",
+            t5.detail
+        );
+        // T3c with nothing flagged on any scheme cannot be judged.
+        let mut e = good();
+        for s in &mut e.schemes {
+            s.flagged = vec![(BetaSource::Paper, 0.0)];
+        }
+        assert_eq!(
+            by_id(&findings(&[e]), "T3c").verdict,
+            Verdict::CannotBeJudged
+        );
         // Nothing to judge on is not a pass.
         let empty = Evidence {
             source: DataSource::Authors,
@@ -753,7 +847,20 @@ mod tests {
             users: vec![],
             schemes: vec![],
         };
-        assert!(findings(&[empty]).iter().all(|f| !f.holds));
+        assert!(
+            findings(&[empty])
+                .iter()
+                .all(|f| f.verdict == Verdict::CannotBeJudged)
+        );
+    }
+
+    #[test]
+    fn printed_inequalities_are_true() {
+        assert_eq!(vs("QR", 0.994, "ACQR", 0.89), "QR 0.994 > ACQR 0.890");
+        assert_eq!(vs("", 0.9, "", 0.9), "0.900 = 0.900");
+        // Alike at 3 decimals but not equal: more digits.
+        assert_eq!(vs("a", 0.90001, "b", 0.9), "a 0.90001 > b 0.90000");
+        assert_eq!(vs("", 0.0999, "", 0.1), "0.0999 < 0.1000");
     }
 
     #[test]
@@ -769,6 +876,6 @@ mod tests {
             .iter()
             .find(|x| x.id == "T5" && x.beta == Some(BetaSource::Derived))
             .unwrap();
-        assert!(!t5d.holds && t5d.detail == "no ACQR runs");
+        assert!(t5d.verdict == Verdict::CannotBeJudged && t5d.detail == "no ACQR runs");
     }
 }

@@ -38,7 +38,7 @@ pub use compare::{
     WarmStartSource, compare, compared_methods, human_annotation, human_beta, paper_compare_runs,
     pool,
 };
-pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests};
+pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests, format_p};
 pub use fewer_labels::{
     BUDGETS, FewerLabels, FewerLabelsRow, LABEL_SEEDS, LabelTargets, PooledLabels, Spread,
     TARGET_POLICY,
@@ -68,5 +68,5 @@ pub use reproduce::{
 };
 pub use results::{
     BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Finding, NetworkSummary,
-    Results, RunResult, SchemeResult,
+    Results, RunResult, SchemeResult, Verdict,
 };

@@ -80,6 +80,30 @@ impl DerivedBeta {
     }
 }
 
+/// What the data says of a claim: three answers, never two.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Every row that can be judged supports it (and at least one can).
+    Holds,
+    /// At least one row contradicts it.
+    DoesNotHold,
+    /// No row can be judged here (no flagged step, one distinct flagged
+    /// step, nothing flagged at this beta, no runs): the detail says why.
+    CannotBeJudged,
+}
+
+impl Verdict {
+    /// `holds`, `DOES NOT HOLD` or `CANNOT BE JUDGED`, as the report prints it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Verdict::Holds => "holds",
+            Verdict::DoesNotHold => "DOES NOT HOLD",
+            Verdict::CannotBeJudged => "CANNOT BE JUDGED",
+        }
+    }
+}
+
 /// A claim of the paper, checked on one data source.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Finding {
@@ -93,8 +117,8 @@ pub struct Finding {
     pub beta: Option<BetaSource>,
     /// What is claimed.
     pub claim: String,
-    /// Whether it held.
-    pub holds: bool,
+    /// Whether it held, did not, or cannot be judged here.
+    pub verdict: Verdict,
     /// The numbers behind it.
     pub detail: String,
 }

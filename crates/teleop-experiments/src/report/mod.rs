@@ -18,8 +18,8 @@ use conformal::MethodKind;
 use crate::compare::CompareRow;
 use crate::figures::{Figure, FigureGroup};
 use crate::keys::{Context, DataSource, SchemeKey, Who};
-use crate::results::Finding;
 use crate::results::Results;
+use crate::results::{Finding, Verdict};
 pub use paper::PAPER_TABLES;
 
 /// A table as header + rows of cells.
@@ -73,10 +73,10 @@ fn pool_note(results: &Results) -> String {
 }
 
 /// A finding's line: verdict, id, threshold, claim, numbers.
-fn finding_line(f: &Finding) -> (bool, String, String) {
+fn finding_line(f: &Finding) -> (Verdict, String, String) {
     let at = f.beta.map(|b| format!(" (at {b})")).unwrap_or_default();
     (
-        f.holds,
+        f.verdict,
         format!("{}{at}: {}", f.id, f.claim),
         f.detail.clone(),
     )
@@ -243,9 +243,8 @@ fn markdown(results: &Results) -> Result<String> {
             }
             Block::Findings(fs) => {
                 for f in fs {
-                    let (holds, claim, detail) = finding_line(f);
-                    let verdict = if holds { "holds" } else { "DOES NOT HOLD" };
-                    let _ = writeln!(s, "- {verdict} **{claim}**: {detail}");
+                    let (verdict, claim, detail) = finding_line(f);
+                    let _ = writeln!(s, "- {} **{claim}**: {detail}", verdict.label());
                 }
                 let _ = writeln!(s);
             }
@@ -285,7 +284,7 @@ fn html(results: &Results) -> Result<String> {
          h1{font-size:1.6rem}h2{font-size:1.2rem;margin-top:2rem;border-bottom:1px solid #ddd;padding-bottom:.2rem}h3{font-size:1rem;margin-top:1.4rem}\
          table{border-collapse:collapse;font-size:.85rem;margin:.5rem 0}td,th{border:1px solid #ccc;padding:.25rem .5rem;text-align:right}\
          th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}.note{color:#555;font-size:.85rem}\
-         .ok{color:#1a7f37}.bad{color:#b42318}figure{display:inline-block;margin:.5rem;vertical-align:top;max-width:740px}\
+         .ok{color:#1a7f37}.bad{color:#b42318}.open{color:#9a6700}figure{display:inline-block;margin:.5rem;vertical-align:top;max-width:740px}\
          figcaption{font-size:.8rem;color:#444}svg{max-width:100%;height:auto}li{margin:.3rem 0}</style></head><body>\
          <h1>Reproduction of &ldquo;Conformalized Teleoperation&rdquo;</h1>",
     );
@@ -303,12 +302,16 @@ fn html(results: &Results) -> Result<String> {
             Block::Findings(fs) => {
                 s.push_str("<ul>");
                 for f in fs {
-                    let (holds, claim, detail) = finding_line(f);
+                    let (verdict, claim, detail) = finding_line(f);
                     let _ = write!(
                         s,
                         "<li><span class=\"{}\">{}</span> <b>{}</b>: {}</li>",
-                        if holds { "ok" } else { "bad" },
-                        if holds { "holds" } else { "does not hold" },
+                        match verdict {
+                            Verdict::Holds => "ok",
+                            Verdict::DoesNotHold => "bad",
+                            Verdict::CannotBeJudged => "open",
+                        },
+                        verdict.label().to_lowercase(),
                         escape(&claim),
                         escape(&detail)
                     );
@@ -421,7 +424,11 @@ pub fn summary(results: &Results) -> String {
         let _ = writeln!(
             s,
             "[{}] {} {} data{at}",
-            if f.holds { "ok" } else { "NO" },
+            match f.verdict {
+                Verdict::Holds => "ok",
+                Verdict::DoesNotHold => "NO",
+                Verdict::CannotBeJudged => "--",
+            },
             f.id,
             f.source
         );
