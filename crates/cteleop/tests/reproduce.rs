@@ -324,6 +324,14 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     fewer_labels_are_judged(&results, &md, paper_data);
+    // The notes on the authors' data, found by comparing rows.
+    assert_eq!(md.contains("## Notes on the authors' data"), paper_data);
+    if paper_data {
+        assert!(md.contains(
+            "cup7dof/latent_prefs/calib_alice.csv and cup7dof/latent_prefs/calib_bob.csv are the same file"
+        ));
+        assert!(md.contains("hold the same 2043 rows in the same order"));
+    }
     let schemes = "Coverage per input scheme";
     for caption in teleop_experiments::PAPER_TABLES.into_iter().chain([
         schemes,

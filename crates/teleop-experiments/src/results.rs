@@ -307,6 +307,9 @@ pub struct Results {
     pub labeling_cost: Vec<teleop_data::PersonCost>,
     /// Calibrating on a fraction of the labels: every policy and budget.
     pub fewer_labels: crate::fewer_labels::FewerLabels,
+    /// Which of the authors' recordings are the same rows (empty without
+    /// their data).
+    pub data_notes: crate::data_notes::DataNotes,
     /// The paper's findings, checked.
     pub findings: Vec<Finding>,
     /// Controllers pooled per setting, for the settings that pool more than one

@@ -82,6 +82,94 @@ fn finding_line(f: &Finding) -> (Verdict, String, String) {
     )
 }
 
+/// "Notes on the authors' data": the recordings that are the same rows, and
+/// the rows that repeat, found by comparing rows (`crate::data_notes`).
+fn data_notes_blocks(n: &crate::data_notes::DataNotes) -> Vec<Block<'static>> {
+    if n.recordings.is_empty() {
+        return Vec::new();
+    }
+    let name = |i: usize| {
+        let r = &n.recordings[i];
+        match &r.group {
+            Some(g) => format!("{} (group {g})", r.file),
+            None => r.file.clone(),
+        }
+    };
+    let mut notes: Vec<String> = n
+        .same_files
+        .iter()
+        .map(|(a, b)| format!("{a} and {b} are the same file, byte for byte"))
+        .collect();
+    for s in &n.shared {
+        let (ra, rb) = (&n.recordings[s.a], &n.recordings[s.b]);
+        notes.push(if s.identical {
+            format!(
+                "{} (used by {}) and {} (used by {}) hold the same {} rows in the same order",
+                name(s.a),
+                ra.runs.join(", "),
+                name(s.b),
+                rb.runs.join(", "),
+                ra.rows
+            )
+        } else {
+            format!(
+                "{:.1} % of the {} rows of {} (used by {}) are rows of {} (used by {})",
+                100.0 * s.share_of_a_in_b,
+                ra.rows,
+                name(s.a),
+                ra.runs.join(", "),
+                name(s.b),
+                rb.runs.join(", ")
+            )
+        });
+    }
+    if notes.is_empty() {
+        notes.push("no two recordings share more than half their rows".into());
+    }
+    let rows = n
+        .recordings
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            vec![
+                name(i),
+                r.runs.join(", "),
+                r.rows.to_string(),
+                format!(
+                    "{} ({:.1} %)",
+                    r.repeated,
+                    100.0 * r.repeated as f64 / r.rows.max(1) as f64
+                ),
+                r.repeated_at_rest.to_string(),
+            ]
+        })
+        .collect();
+    vec![
+        Block::H2("Notes on the authors' data".into()),
+        Block::Para(format!(
+            "Found by comparing rows (state, input and intended action, bit for bit) of every recording a published run \
+             calibrates on: {}. Where these rows are used, the runs that share them are not independent evidence.",
+            notes.join("; ")
+        )),
+        Block::Table(Table {
+            caption: "The authors' recordings: rows and verbatim repeats".into(),
+            header: [
+                "Recording",
+                "Used by",
+                "Rows",
+                "Rows repeating an earlier row",
+                "Of those, at rest (zero action)",
+            ]
+            .map(String::from)
+            .to_vec(),
+            rows,
+            note: "A repeated row is the same state, input and intended action as an earlier row of the same recording. The \
+                   step-level error tests count each distinct (state, input, action) once (the de-duplication this column measures)."
+                .into(),
+        }),
+    ]
+}
+
 fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
     use Context::{ControlPrecision, LatentPreferences};
     let mut b = vec![
@@ -127,6 +215,7 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
             b.push(Block::Findings(of));
         }
     }
+    b.extend(data_notes_blocks(&results.data_notes));
     b.extend(paper::thresholds_table(results).map(Block::Table));
     let [cov_a, cov_b, cov_prec, err_latent, err_prec, _] = PAPER_TABLES;
     b.push(Block::H2("The paper's tables".into()));
@@ -524,6 +613,7 @@ mod tests {
             leave_one_scheme_out: None,
             labeling_cost: Vec::new(),
             fewer_labels: Default::default(),
+            data_notes: Default::default(),
             findings: Vec::new(),
             pooled_nets: vec![("gridworld/latent_prefs".into(), 64)],
             figures: vec![Figure {

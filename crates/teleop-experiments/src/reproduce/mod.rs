@@ -184,6 +184,10 @@ pub fn reproduce(
         (Some(model), Some(beta)) => schemes::simulated(model, beta, opts, progress)?,
         _ => Vec::new(),
     };
+    let data_notes = match &opts.paper_data {
+        Some(root) => crate::data_notes::data_notes(root)?,
+        None => Default::default(),
+    };
     let mut conformance = Vec::new();
     let mut joystick_maps = sim.joystick_maps;
     if let Some(root) = &opts.paper_data {
@@ -264,6 +268,7 @@ pub fn reproduce(
         leave_one_scheme_out,
         labeling_cost,
         fewer_labels,
+        data_notes,
         findings,
         pooled_nets: SETTINGS
             .iter()
