@@ -243,6 +243,16 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
     }
     b.extend(paper::conformance_table(results).map(Block::Table));
     b.push(Block::H2("Beyond the paper".into()));
+    b.push(Block::Para(format!(
+        "Choices made after seeing data, disclosed: pid's defaults (and persistent-pid's, the same) were chosen by scanning its \
+         learning rate and window on the nine published Alice/Bob runs, and its log-scores and scorecaster after seeing the \
+         human-annotation scores, so its numbers on those runs and on H1-H4 are in-sample (the leave-one-scheme-out table scores \
+         it held out). The live default is chosen by the rule of its table on cold starts of our runs and the authors' and scored \
+         on the same runs. The derived beta is the {} quantile of U_t on held-out trajectories of the training population, a \
+         level we set (the paper gives none), with no interval over those trajectories. The query policies' parameters were \
+         fixed before any run on the authors' data.",
+        crate::results::DERIVED_BETA_QUANTILE
+    )));
     let all: &dyn Fn(&CompareRow) -> bool = &|_| true;
     let alice: &dyn Fn(&CompareRow) -> bool = &|r| r.key.user() == Some(Who::Alice);
     let bob: &dyn Fn(&CompareRow) -> bool = &|r| r.key.user() == Some(Who::Bob);
