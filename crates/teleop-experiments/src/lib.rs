@@ -39,7 +39,7 @@ pub use compare::{
     WarmStartSource, compare, compared_methods, human_annotation, human_beta, paper_compare_runs,
     pool,
 };
-pub use data_notes::{DataNotes, Recording, SharedRows, data_notes};
+pub use data_notes::{DataNotes, OVERLAP_NOTED, Recording, SharedRows, data_notes};
 pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests, format_p};
 pub use fewer_labels::{
     BUDGETS, FewerLabels, FewerLabelsRow, LABEL_SEEDS, LabelTargets, PooledLabels, Spread,
