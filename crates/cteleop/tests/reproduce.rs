@@ -324,6 +324,18 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     fewer_labels_are_judged(&results, &md, paper_data);
+    // Takeaway 4 on both ensembles of the authors' weights: the published
+    // combination and a per-joint mixture of the same members.
+    for id in ["T4a-mixture", "T4b-mixture"] {
+        assert_eq!(
+            findings
+                .iter()
+                .any(|f| f["source"] == "authors" && f["id"] == id),
+            paper_data,
+            "{id}"
+        );
+    }
+    assert_eq!(md.contains("Ensemble as a per-joint mixture"), paper_data);
     // The notes on the authors' data, found by comparing rows.
     assert_eq!(md.contains("## Notes on the authors' data"), paper_data);
     if paper_data {

@@ -69,6 +69,9 @@ pub struct Evidence {
     pub users: Vec<UserEvidence>,
     /// Input-scheme runs.
     pub schemes: Vec<SchemeEvidence>,
+    /// The ensemble runs again with the members combined as a per-joint
+    /// mixture (the authors' data: beside their published quirk).
+    pub mixture: Vec<UserEvidence>,
 }
 
 impl Evidence {
@@ -103,11 +106,31 @@ impl Evidence {
             betas: BetaSource::ALL.to_vec(),
             users,
             schemes: scheme_evidence(schemes, DataSource::Simulated, &BetaSource::ALL),
+            mixture: Vec::new(),
         }
     }
 
     /// The authors' data: their published runs replayed, and their human labels.
     pub fn authors(conformance: &[ConformanceRow], schemes: &[SchemeResult]) -> Self {
+        let mixture = conformance
+            .iter()
+            .filter_map(|c| {
+                let (coverage, _) = c.mixture?;
+                Some(UserEvidence {
+                    env: c.env,
+                    context: c.context,
+                    user: c.user,
+                    method: c.method,
+                    beta: BetaSource::Paper,
+                    coverage,
+                    fraction_flagged: c.fraction_flagged,
+                    mean_alpha: None,
+                    mean_lambda: None,
+                    errors: (c.mean_error_flagged, c.mean_error_unflagged),
+                    error_test: None,
+                })
+            })
+            .collect();
         let users = conformance
             .iter()
             .map(|c| UserEvidence {
@@ -129,6 +152,7 @@ impl Evidence {
             betas: vec![BetaSource::Paper],
             users,
             schemes: scheme_evidence(schemes, DataSource::Authors, &[BetaSource::Paper]),
+            mixture,
         }
     }
 }
@@ -177,7 +201,10 @@ pub fn findings(evidence: &[Evidence]) -> Vec<Finding> {
         for &b in &e.betas {
             out.push(takeaway_3_flags(e, b));
         }
-        out.extend(takeaway_4(e));
+        out.extend(takeaway_4(e, &e.users, Combination::Published));
+        if !e.mixture.is_empty() {
+            out.extend(takeaway_4(e, &e.mixture, Combination::Mixture));
+        }
         for &b in &e.betas {
             out.push(takeaway_5(e, b));
         }
@@ -509,8 +536,27 @@ fn takeaway_3_flags(e: &Evidence, beta: BetaSource) -> Finding {
 /// Takeaway 4: the ensemble is sensitive to the domain and without
 /// assurance: below target on GridWorld, 100% on cup grasping, both under low
 /// control precision (Table II).
-fn takeaway_4(e: &Evidence) -> Vec<Finding> {
-    let ensemble = runs(e, PublishedMethod::Ensemble, BetaSource::Paper);
+/// How the ensemble's members were combined for Takeaway 4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Combination {
+    /// As the paper's code does it (and our paper-exact replay).
+    Published,
+    /// A per-joint Gaussian mixture of the same members.
+    Mixture,
+}
+
+fn takeaway_4(e: &Evidence, users: &[UserEvidence], how: Combination) -> Vec<Finding> {
+    let ensemble: Vec<&UserEvidence> = users
+        .iter()
+        .filter(|u| u.method == PublishedMethod::Ensemble && u.beta == BetaSource::Paper)
+        .collect();
+    let (ids, of_members) = match how {
+        Combination::Published => (["T4a", "T4b"], ""),
+        Combination::Mixture => (
+            ["T4a-mixture", "T4b-mixture"],
+            " (the same five members combined as a per-joint Gaussian mixture, not the published average of the variance over every joint and member)",
+        ),
+    };
     let of = |env: Env| {
         ensemble
             .iter()
@@ -554,18 +600,22 @@ fn takeaway_4(e: &Evidence) -> Vec<Finding> {
         finding(
             e,
             4,
-            "T4a",
+            ids[0],
             None,
-            "Takeaway 4: the ensemble covers below the 0.9 target on GridWorld under low control precision",
+            &format!(
+                "Takeaway 4: the ensemble covers below the 0.9 target on GridWorld under low control precision{of_members}"
+            ),
             grid,
             "no ensemble runs",
         ),
         finding(
             e,
             4,
-            "T4b",
+            ids[1],
             None,
-            "Takeaway 4: the ensemble covers 100% on cup grasping under low control precision (its intervals are uninformatively wide there)",
+            &format!(
+                "Takeaway 4: the ensemble covers 100% on cup grasping under low control precision (its intervals are uninformatively wide there){of_members}"
+            ),
             cup,
             "no ensemble runs",
         ),
@@ -694,6 +744,7 @@ mod tests {
             betas: vec![BetaSource::Paper],
             users,
             schemes,
+            mixture: Vec::new(),
         }
     }
 
@@ -846,11 +897,39 @@ mod tests {
             betas: vec![BetaSource::Paper],
             users: vec![],
             schemes: vec![],
+            mixture: vec![],
         };
         assert!(
             findings(&[empty])
                 .iter()
                 .all(|f| f.verdict == Verdict::CannotBeJudged)
+        );
+    }
+
+    #[test]
+    fn takeaway_4_is_judged_on_each_combination_of_the_members() {
+        let mut e = good();
+        e.mixture = e
+            .users
+            .iter()
+            .filter(|u| u.method == PublishedMethod::Ensemble)
+            .cloned()
+            .map(|mut u| {
+                // The mixture covers the GridWorld target: T4a fails there only.
+                if u.env == Env::GridWorld {
+                    u.coverage = 0.93;
+                }
+                u
+            })
+            .collect();
+        let f = findings(&[e]);
+        assert_eq!(by_id(&f, "T4a").verdict, Verdict::Holds);
+        assert_eq!(by_id(&f, "T4a-mixture").verdict, Verdict::DoesNotHold);
+        assert_eq!(by_id(&f, "T4b-mixture").verdict, Verdict::Holds);
+        assert!(
+            by_id(&f, "T4a-mixture")
+                .claim
+                .contains("per-joint Gaussian mixture")
         );
     }
 

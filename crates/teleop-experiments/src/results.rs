@@ -258,6 +258,11 @@ pub struct ConformanceRow {
     pub exact_aci_coverage: Option<f64>,
     /// Steps whose exact-ACI interval was unbounded.
     pub exact_aci_unbounded: Option<u64>,
+    /// For an ensemble run: the coverage and mean interval size of the same
+    /// five members combined as a per-joint Gaussian mixture (each joint's
+    /// mixture mean and standard deviation, `k = 1`), beside the published
+    /// quirk that averages the variance over every joint and member.
+    pub mixture: Option<(f64, f64)>,
     /// Fraction of steps flagged at the run's beta.
     pub fraction_flagged: f64,
     /// Mean `alpha_t` (ACQR runs).

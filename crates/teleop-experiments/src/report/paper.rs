@@ -441,16 +441,21 @@ pub(super) fn conformance_table(results: &Results) -> Option<Table> {
                 c.exact_aci_coverage
                     .map_or("-".into(), |v| format!("{v:.4}")),
                 c.exact_aci_unbounded.map_or("-".into(), |v| v.to_string()),
+                c.mixture
+                    .map_or("-".into(), |(cov, size)| format!("{cov:.4} ({size:.5})")),
             ]
         })
         .collect();
     Some(Table {
         caption: "Reproduction of the authors' published runs (their weights and recordings)".into(),
-        header: ["Run", "Published coverage", "Ours (paper-exact)", "", "Published size", "Ours", "Published t (Student)", "Ours, every step", "Ours, distinct steps: Student", "Ours, distinct steps: Welch", "Exact-ACI coverage", "Exact-ACI unbounded steps"]
+        header: ["Run", "Published coverage", "Ours (paper-exact)", "", "Published size", "Ours", "Published t (Student)", "Ours, every step", "Ours, distinct steps: Student", "Ours, distinct steps: Welch", "Exact-ACI coverage", "Exact-ACI unbounded steps", "Ensemble as a per-joint mixture: coverage (size)"]
             .map(String::from)
             .to_vec(),
         rows,
-        note: "`--paper-exact` replays every published run; the last two columns are our default exact Gibbs-Candes calibrator on the same data. \
+        note: "`--paper-exact` replays every published run; the exact-ACI columns are our default exact Gibbs-Candes calibrator on the same data, and the last the ensemble's \
+               five members combined as a per-joint Gaussian mixture (k = 1) instead of the published average of the variance \
+               over every joint and member; its size is the mean interval length (eq. 13), twice a half-width, where the ensemble's \
+               published size is the mean 1-sigma half-width. \
                Published t is Student's over every step, as the authors computed it; ours on the same unit reproduces it. A \
                sound test counts each distinct step once: the authors' GridWorld users repeat the same 42 steps on each of their \
                18 trajectories, so their t(754) counts 18 copies of each step."

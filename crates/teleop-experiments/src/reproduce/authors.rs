@@ -45,6 +45,17 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
             .then(|| replay(&model, &data, &run.options(MethodKind::Acqr)?))
             .transpose()?
             .map(|o| o.report.summary);
+        // The same members as a correct per-joint mixture (the non-paper
+        // replay of an ensemble: `CombineMode::Mixture`), their own interval.
+        let mixture = (run.method == PublishedMethod::Ensemble)
+            .then(|| replay(&model, &data, &run.options(MethodKind::Qr)?))
+            .transpose()?
+            .map(|o| {
+                (
+                    o.report.summary.coverage,
+                    o.report.summary.mean_interval_size,
+                )
+            });
         let n = r.n_steps.max(1) as f64;
         rows.push(ConformanceRow {
             run: run.label(),
@@ -61,6 +72,7 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
             t: published.t_statistic.and(r.ttest.map(|t| t.statistic)),
             exact_aci_coverage: exact.as_ref().map(|d| d.coverage),
             exact_aci_unbounded: exact.as_ref().map(|d| d.n_unbounded),
+            mixture,
             fraction_flagged: r.n_flagged as f64 / n,
             mean_alpha: r.mean_alpha,
             mean_lambda: r.mean_lambda,
