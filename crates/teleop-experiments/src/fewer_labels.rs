@@ -243,7 +243,8 @@ fn measure_run(run: &CompareRun, source: DataSource, seeds: u64) -> Result<Vec<F
     }
     let mut rows = Vec::new();
     for method in METHODS {
-        let (_, every_flag) = replay_once(&p, method, run.beta, QueryPolicy::Always, 0)?;
+        let every = replay_once(&p, method, run.beta, QueryPolicy::Always, 0)?;
+        let every_flag = &every.1;
         let every_flagged = every_flag.iter().filter(|f| **f).count() as u64;
         for (policy, budget) in policies() {
             // `always` and `flagged` draw nothing: one seed says it all.
@@ -257,8 +258,12 @@ fn measure_run(run: &CompareRun, source: DataSource, seeds: u64) -> Result<Vec<F
             let mut kept = Vec::new();
             let mut flags_per_seed = Vec::new();
             for seed in 0..draws {
-                let (m, flags) = replay_once(&p, method, run.beta, policy, seed)
-                    .with_context(|| format!("{}: {} under {policy}", run.key, method))?;
+                // The every-step run above is `always`'s one draw.
+                let (m, flags) = match policy {
+                    QueryPolicy::Always => every.clone(),
+                    _ => replay_once(&p, method, run.beta, policy, seed)
+                        .with_context(|| format!("{}: {} under {policy}", run.key, method))?,
+                };
                 cov.push(m.covered as f64 / n_steps as f64);
                 size.push(if m.bounded > 0 {
                     m.size_sum / m.bounded as f64
@@ -268,7 +273,7 @@ fn measure_run(run: &CompareRun, source: DataSource, seeds: u64) -> Result<Vec<F
                 labels.push(m.labels as f64 / n_steps as f64);
                 let both = flags
                     .iter()
-                    .zip(&every_flag)
+                    .zip(every_flag)
                     .filter(|(a, b)| **a && **b)
                     .count() as u64;
                 kept.push(if every_flagged > 0 {

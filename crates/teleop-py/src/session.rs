@@ -314,16 +314,16 @@ impl Session {
             inner.skip_from(&origin).map_err(raise)?;
             return Ok(None);
         };
-        if let Some(d) = inner.session().pending_decision()
-            && !d.ask
-        {
-            return Err(CalibrationError::new_err(format!(
-                "step {} was not asked (label_prob = {}): the query policy takes no label for it; \
-                 end it with feedback(None)",
-                d.t, d.label_prob
-            )));
-        }
-        let step = inner.feedback_from(&y, &origin).map_err(raise)?;
+        let step = inner.feedback_from(&y, &origin).map_err(|e| match e {
+            // The session's refusal, with the Python way to end the step.
+            teleop_store::Error::Session {
+                source: teleop_session::Error::NotAsked { t, label_prob },
+            } => CalibrationError::new_err(format!(
+                "step {t} was not asked (label_prob = {label_prob}): the query policy takes no label for it; \
+                 end it with feedback(None)"
+            )),
+            e => raise(e),
+        })?;
         Ok(Some(step.into()))
     }
 
