@@ -115,6 +115,12 @@ pub enum Error {
         /// Count given.
         got: usize,
     },
+    /// Every value of a sample is the same: a t statistic is undefined.
+    #[error("{what}: every value is the same, no variance to test against")]
+    NoVariation {
+        /// Which statistic.
+        what: &'static str,
+    },
     /// The DtACI grid of step sizes is empty.
     #[error("the DtACI step-size grid must hold at least one gamma")]
     EmptyGammaGrid,

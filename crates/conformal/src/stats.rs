@@ -1,4 +1,6 @@
-//! Two-sample t-tests of prediction error at flagged vs unflagged steps.
+//! t-tests of prediction error at flagged vs unflagged steps: two-sample
+//! (one sample per step) and one-sample (per-unit differences, e.g. one per
+//! trajectory).
 
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};
@@ -79,6 +81,36 @@ pub fn welch_ttest(a: &[f64], b: &[f64]) -> Result<TTest> {
     })
 }
 
+/// One-sample t-test of `mean(x) = 0` (two-sided), `df = n - 1`: the test
+/// of paired differences, one per independent unit (the difference between
+/// a trajectory's mean error at flagged and at unflagged steps, so the unit
+/// is the trajectory rather than the autocorrelated step).
+pub fn one_sample_ttest(x: &[f64]) -> Result<TTest> {
+    const WHAT: &str = "one-sample t-test";
+    if x.len() < 2 {
+        return Err(Error::NotEnoughData {
+            what: WHAT,
+            needed: 2,
+            got: x.len(),
+        });
+    }
+    crate::interval::check_vector("t-test sample", x, x.len())?;
+    let n = x.len() as f64;
+    let (m, v) = mean_var(x);
+    // Differences equal up to rounding (verbatim-repeated trajectories) have
+    // no variance to test against: t would be rounding noise over 1e-17.
+    if v.sqrt() <= 1e-9 * m.abs() || v == 0.0 {
+        return Err(Error::NoVariation { what: WHAT });
+    }
+    let statistic = m / (v / n).sqrt();
+    let df = n - 1.0;
+    Ok(TTest {
+        statistic,
+        df,
+        pvalue: two_sided(statistic, df),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,6 +133,32 @@ mod tests {
         assert!((t.statistic + 1.897_366_596_101_027_5).abs() < 1e-12);
         assert!((t.df - 5.882_352_941_176_471).abs() < 1e-12);
         assert!((t.pvalue - 0.1075).abs() < 1e-3, "{}", t.pvalue);
+    }
+
+    #[test]
+    fn one_sample_matches_scipy() {
+        // [1, 2, 3]: mean 2, variance 1, t = 2 / sqrt(1/3) = 2 sqrt(3) on
+        // df 2, where the t distribution's CDF has the closed form
+        // 1/2 + t / (2 sqrt(2 + t^2)): p = 1 - t / sqrt(2 + t^2).
+        let t = one_sample_ttest(&[1.0, 2.0, 3.0]).unwrap();
+        let want = 2.0 * 3f64.sqrt();
+        assert!((t.statistic - want).abs() < 1e-12);
+        assert_eq!(t.df, 2.0);
+        assert!((t.pvalue - (1.0 - want / (2.0 + want * want).sqrt())).abs() < 1e-9);
+        assert!(matches!(
+            one_sample_ttest(&[0.2, 0.2, 0.2]),
+            Err(Error::NoVariation { .. })
+        ));
+        // Equal up to rounding is equal.
+        assert!(matches!(
+            one_sample_ttest(&[0.3, 0.1 + 0.2, 0.3]),
+            Err(Error::NoVariation { .. })
+        ));
+        assert!(matches!(
+            one_sample_ttest(&[0.2]),
+            Err(Error::NotEnoughData { got: 1, .. })
+        ));
+        assert!(one_sample_ttest(&[0.2, f64::NAN]).is_err());
     }
 
     #[test]

@@ -18,10 +18,15 @@
 //!   occurrences. On the 7-DoF data almost every step is distinct and this
 //!   is the paper's test; on GridWorld its `t(754)` counts 18 copies of 42
 //!   steps.
+//! - Steps within one trajectory are autocorrelated, so even distinct steps
+//!   are not independent. Beside the step-level tests sits a
+//!   trajectory-level one: per trajectory with both kinds of step, its mean
+//!   error at flagged steps minus its mean at unflagged ones, and a
+//!   one-sample t-test of those differences (the unit is the trajectory).
 
 use std::collections::HashMap;
 
-use conformal::{TTest, student_ttest, welch_ttest};
+use conformal::{TTest, one_sample_ttest, student_ttest, welch_ttest};
 use serde::Serialize;
 
 /// The significance level the paper reports (`p < 0.001`).
@@ -41,11 +46,14 @@ pub struct ReplicateTest {
     pub share_significant: f64,
     /// Networks tested.
     pub n_tested: u64,
+    /// Networks replayed (of which `n_tested` had a test).
+    pub n_networks: u64,
 }
 
 impl ReplicateTest {
-    /// Summarises one test per network; `None` when no network has one.
-    pub fn of(tests: &[TTest]) -> Option<Self> {
+    /// Summarises one test per network of the `n_networks` replayed; `None`
+    /// when no network has one.
+    pub fn of(tests: &[TTest], n_networks: usize) -> Option<Self> {
         let mut sorted: Vec<TTest> = tests.to_vec();
         sorted.sort_by(|a, b| a.statistic.total_cmp(&b.statistic));
         let median = *sorted.get((sorted.len().max(1) - 1) / 2)?;
@@ -60,6 +68,7 @@ impl ReplicateTest {
             t_max: sorted[n - 1].statistic,
             share_significant: significant as f64 / n as f64,
             n_tested: n as u64,
+            n_networks: n_networks.max(n) as u64,
         })
     }
 
@@ -79,10 +88,11 @@ impl ReplicateTest {
             t.statistic,
             format_p(t.pvalue)
         );
-        if self.n_tested > 1 {
+        if self.n_networks > 1 {
             format!(
-                "{head} (median of {} nets; t from {:.2} to {:.2}; {:.0}% with p < 0.001)",
+                "{head} (median of the {} of {} nets testable; t from {:.2} to {:.2}; {:.0}% with p < 0.001)",
                 self.n_tested,
+                self.n_networks,
                 self.t_min,
                 self.t_max,
                 100.0 * self.share_significant
@@ -111,12 +121,56 @@ pub struct StepErrors {
     /// Per distinct step, in order of first appearance: its error, how often
     /// it was flagged, how often it occurred.
     steps: Vec<(f64, u32, u32)>,
+    /// Per trajectory: the sum and count of the errors at its unflagged
+    /// (`[0]`) and flagged (`[1]`) steps, every occurrence counted.
+    trajectories: Vec<[(f64, u32); 2]>,
+}
+
+/// Mean, standard deviation and count of one group's errors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Moments {
+    /// Mean.
+    pub mean: f64,
+    /// Sample standard deviation (`n - 1`; NaN under two values).
+    pub sd: f64,
+    /// Values.
+    pub n: u64,
+}
+
+impl Moments {
+    fn of(x: &[f64]) -> Self {
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let ss: f64 = x.iter().map(|v| (v - mean) * (v - mean)).sum();
+        Self {
+            mean,
+            sd: if x.len() < 2 {
+                f64::NAN
+            } else {
+                (ss / (n - 1.0)).sqrt()
+            },
+            n: x.len() as u64,
+        }
+    }
 }
 
 impl StepErrors {
+    /// Starts a new trajectory: the steps recorded next belong to it.
+    pub fn start_trajectory(&mut self) {
+        self.trajectories.push(Default::default());
+    }
+
     /// Records one occurrence of the step whose state, input and intended
     /// action are `row` (compared bit for bit).
     pub fn record(&mut self, row: impl Iterator<Item = f64>, error: f64, flagged: bool) {
+        if self.trajectories.is_empty() {
+            self.start_trajectory();
+        }
+        if let Some(t) = self.trajectories.last_mut() {
+            let g = &mut t[usize::from(flagged)];
+            g.0 += error;
+            g.1 += 1;
+        }
         let key: Vec<u64> = row.map(f64::to_bits).collect();
         let k = *self.index.entry(key).or_insert_with(|| {
             self.steps.push((error, 0, 0));
@@ -147,15 +201,29 @@ impl StepErrors {
         (flagged, unflagged)
     }
 
+    /// Per trajectory with both flagged and unflagged steps: its mean error
+    /// at flagged steps minus its mean at unflagged ones.
+    pub fn trajectory_differences(&self) -> Vec<f64> {
+        self.trajectories
+            .iter()
+            .filter(|[u, f]| u.1 > 0 && f.1 > 0)
+            .map(|[u, f]| f.0 / f64::from(f.1) - u.0 / f64::from(u.1))
+            .collect()
+    }
+
     /// Student's and Welch's tests of the two groups (`None` where a group
-    /// has fewer than two steps).
+    /// has fewer than two steps), and the trajectory-level test.
     pub fn tests(&self) -> StepTests {
         let (f, u) = self.groups();
+        let d = self.trajectory_differences();
         StepTests {
             distinct_steps: self.distinct() as u64,
             n_flagged: f.len() as u64,
             student: student_ttest(&f, &u).ok(),
             welch: welch_ttest(&f, &u).ok(),
+            moments: (!f.is_empty() && !u.is_empty()).then(|| [Moments::of(&f), Moments::of(&u)]),
+            trajectories: d.len() as u64,
+            trajectory: one_sample_ttest(&d).ok(),
         }
     }
 }
@@ -171,6 +239,13 @@ pub struct StepTests {
     pub student: Option<TTest>,
     /// Welch's test.
     pub welch: Option<TTest>,
+    /// The errors of the distinct flagged and unflagged steps (the unit of
+    /// the two tests), when both groups have a step.
+    pub moments: Option<[Moments; 2]>,
+    /// Trajectories with both flagged and unflagged steps.
+    pub trajectories: u64,
+    /// The one-sample test of their differences (flagged minus unflagged).
+    pub trajectory: Option<TTest>,
 }
 
 /// The flagged-vs-unflagged error test of one row, on the right unit.
@@ -189,13 +264,34 @@ pub struct ErrorTest {
     pub student: Option<ReplicateTest>,
     /// Welch's test (unequal variances), the test the paper's text names.
     pub welch: Option<ReplicateTest>,
+    /// The errors at the distinct flagged and unflagged steps of the network
+    /// whose Student's test is the median (the only one, for one network):
+    /// means and SDs on the unit of the tests.
+    pub moments: Option<[Moments; 2]>,
+    /// The trajectory-level test (a one-sample t-test over trajectories of
+    /// flagged minus unflagged mean error), per network.
+    pub trajectory: Option<ReplicateTest>,
+    /// The most trajectories with both kinds of step any network had.
+    pub max_trajectories: u64,
 }
 
 impl ErrorTest {
     /// The test of a row from each network's own tests.
     pub fn of(per_network: &[StepTests]) -> Self {
+        let n = per_network.len();
         let student: Vec<TTest> = per_network.iter().filter_map(|s| s.student).collect();
         let welch: Vec<TTest> = per_network.iter().filter_map(|s| s.welch).collect();
+        let trajectory: Vec<TTest> = per_network.iter().filter_map(|s| s.trajectory).collect();
+        let student_test = ReplicateTest::of(&student, n);
+        // The network behind the median Student's test (the first with it).
+        let moments = student_test
+            .and_then(|r| {
+                per_network
+                    .iter()
+                    .find(|s| s.student == Some(r.median))
+                    .and_then(|s| s.moments)
+            })
+            .or_else(|| per_network.iter().find_map(|s| s.moments));
         Self {
             distinct_steps: per_network
                 .iter()
@@ -205,9 +301,30 @@ impl ErrorTest {
             n_networks: per_network.len() as u64,
             n_untested: (per_network.len() - student.len()) as u64,
             max_flagged_steps: per_network.iter().map(|s| s.n_flagged).max().unwrap_or(0),
-            student: ReplicateTest::of(&student),
-            welch: ReplicateTest::of(&welch),
+            student: student_test,
+            welch: ReplicateTest::of(&welch, n),
+            moments,
+            trajectory: ReplicateTest::of(&trajectory, n),
+            max_trajectories: per_network
+                .iter()
+                .map(|s| s.trajectories)
+                .max()
+                .unwrap_or(0),
         }
+    }
+
+    /// Why there is no trajectory-level test, when there is none.
+    pub fn why_no_trajectory_test(&self) -> Option<String> {
+        if self.trajectory.is_some() {
+            return None;
+        }
+        Some(match self.max_trajectories {
+            0 => "no trajectory has both flagged and unflagged steps".into(),
+            1 => "1 trajectory has both flagged and unflagged steps, too few to test".into(),
+            n => format!(
+                "{n} trajectories have both kinds of step but the same difference (verbatim repeats of one trajectory: one unit), too few to test"
+            ),
+        })
     }
 
     /// Why there is no test, when there is none: `no flagged steps` or `1
@@ -289,6 +406,48 @@ mod tests {
     }
 
     #[test]
+    fn the_trajectory_is_the_unit_of_the_trajectory_level_test() {
+        let mut m = StepErrors::default();
+        // Three trajectories: flagged steps err more by 0.3, 0.5 and 0.4 on
+        // average; a fourth has no flagged step and does not enter the test.
+        for (k, gap) in [0.3, 0.5, 0.4, f64::NAN].into_iter().enumerate() {
+            m.start_trajectory();
+            for i in 0..20 {
+                let flagged = !gap.is_nan() && i % 5 == 0;
+                let e = 0.1 + if flagged { gap } else { 0.0 } + 0.001 * f64::from(i);
+                m.record([k as f64, f64::from(i)].into_iter(), e, flagged);
+            }
+        }
+        let d = m.trajectory_differences();
+        assert_eq!(d.len(), 3);
+        // Flagged steps sit at i = 0, 5, 10, 15 (mean i 7.5), unflagged at
+        // the rest (mean i 10): the step trend shifts each difference by -0.0025.
+        for (x, gap) in d.iter().zip([0.3, 0.5, 0.4]) {
+            assert!((x - (gap - 0.0025)).abs() < 1e-12, "{x}");
+        }
+        let t = m.tests();
+        assert_eq!(t.trajectories, 3);
+        let tt = t.trajectory.unwrap();
+        assert_eq!(tt.df, 2.0, "df counts trajectories, not steps");
+        assert!(tt.statistic > 0.0);
+        let [f, u] = t.moments.unwrap();
+        assert_eq!((f.n, u.n), (12, 68));
+        assert!(f.mean > u.mean && f.sd > 0.0);
+        let row = ErrorTest::of(&[t]);
+        assert_eq!(row.max_trajectories, 3);
+        assert_eq!(row.why_no_trajectory_test(), None);
+        // One trajectory with both kinds of step: no trajectory-level test.
+        let one = network(40, 1, 0.0).tests();
+        assert_eq!((one.trajectories, one.trajectory), (1, None));
+        assert!(
+            ErrorTest::of(&[one])
+                .why_no_trajectory_test()
+                .unwrap()
+                .contains("too few")
+        );
+    }
+
+    #[test]
     fn a_step_counts_as_flagged_when_most_of_its_occurrences_were() {
         let mut m = StepErrors::default();
         let row = || [1.0, 2.0].into_iter();
@@ -322,7 +481,7 @@ mod tests {
             "{s:?}"
         );
         assert!(
-            s.describe().contains("median of 5 nets"),
+            s.describe().contains("median of the 5 of 5 nets testable"),
             "{}",
             s.describe()
         );

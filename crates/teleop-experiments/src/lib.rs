@@ -40,13 +40,19 @@ pub use compare::{
     pool,
 };
 pub use data_notes::{DataNotes, OVERLAP_NOTED, Recording, SharedRows, data_notes};
-pub use error_test::{ErrorTest, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests, format_p};
+pub use error_test::{
+    ErrorTest, Moments, ReplicateTest, SIGNIFICANT_P, StepErrors, StepTests, format_p,
+};
 pub use fewer_labels::{
     BUDGETS, FewerLabels, FewerLabelsRow, LABEL_SEEDS, LabelTargets, PooledLabels, Spread,
     TARGET_POLICY,
 };
 pub use figures::{Figure, FigureGroup};
-pub use findings::{Evidence, SchemeEvidence, UserEvidence, findings};
+pub use findings::{
+    ALPHA_TOLERANCE, COVERAGE_TOLERANCE, Evidence, FLAGGED_TOLERANCE, LAMBDA_TOLERANCE,
+    PAPER_INCONSISTENCIES, SchemeEvidence, TAKEAWAYS, TRAJECTORY_P, Takeaway, UserEvidence,
+    findings,
+};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use live_default::{
     COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS, candidates as live_candidates,
@@ -70,5 +76,5 @@ pub use reproduce::{
 };
 pub use results::{
     BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Finding, NetworkSummary,
-    Results, RunResult, SchemeResult, Verdict,
+    Results, RunResult, SchemeResult, Scope, Verdict,
 };

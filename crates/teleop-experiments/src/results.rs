@@ -104,6 +104,28 @@ impl Verdict {
     }
 }
 
+/// Whose reading of a takeaway a claim is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scope {
+    /// What the paper's sentence claims, on the setting it highlights (and
+    /// the appendix claims extending it), at the paper's beta.
+    Paper,
+    /// A wider reading of ours: every setting, the derived beta, a stricter
+    /// test, the ensemble combined correctly.
+    Ours,
+}
+
+impl Scope {
+    /// `the paper's scope` or `ours`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Scope::Paper => "the paper's scope",
+            Scope::Ours => "ours",
+        }
+    }
+}
+
 /// A claim of the paper, checked on one data source.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Finding {
@@ -111,6 +133,8 @@ pub struct Finding {
     pub id: &'static str,
     /// The takeaway (1-5).
     pub takeaway: u8,
+    /// The paper's claim, or a wider reading of ours.
+    pub scope: Scope,
     /// Whose data.
     pub source: DataSource,
     /// The monitor's threshold, for a claim that depends on it.
@@ -315,6 +339,8 @@ pub struct Results {
     /// Which of the authors' recordings are the same rows (empty without
     /// their data).
     pub data_notes: crate::data_notes::DataNotes,
+    /// The paper's takeaways, in its words.
+    pub takeaways: Vec<crate::findings::Takeaway>,
     /// The paper's findings, checked.
     pub findings: Vec<Finding>,
     /// Controllers pooled per setting, for the settings that pool more than one

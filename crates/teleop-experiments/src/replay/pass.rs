@@ -188,6 +188,7 @@ impl Pass<'_> {
         let data = self.data;
         for range in data.trajectories() {
             session.start_trajectory();
+            self.step_errors.start_trajectory();
             self.metrics.start_trajectory();
             self.model_metrics.start_trajectory();
             for i in range {

@@ -17,9 +17,10 @@ use conformal::MethodKind;
 
 use crate::compare::CompareRow;
 use crate::figures::{Figure, FigureGroup};
+use crate::findings::{ALPHA_TOLERANCE, COVERAGE_TOLERANCE, FLAGGED_TOLERANCE, LAMBDA_TOLERANCE};
 use crate::keys::{Context, DataSource, SchemeKey, Who};
 use crate::results::Results;
-use crate::results::{Finding, Verdict};
+use crate::results::{Finding, Scope, Verdict};
 pub use paper::PAPER_TABLES;
 
 /// A table as header + rows of cells.
@@ -62,22 +63,56 @@ fn pool_note(results: &Results) -> String {
         "GridWorld rows pool independently trained controllers ({pools}), each replaying \
          every trajectory of the user (a user's trajectories there are the same 42 steps, so \
          one network decides a row by a handful of steps); the 7-DoF rows use one controller; \
-         figures show the first. Statistics: the unit of every test is a distinct user step. The pooled \
+         figures show the first. Statistics: the unit of every step-level test is a distinct user step. The pooled \
          (network, step) pairs are replicates of the same steps, not independent samples, so each \
-         network is tested on its own and a pooled row reports the median network's test, the \
-         range of t over the networks and the share with p < 0.001; within a network a step that \
-         recurs verbatim (a GridWorld user walks the same 42 cells on each of 18 trajectories) \
-         counts once. No test's degrees of freedom exceed the distinct steps. Student's test (as \
-         the paper's numbers were computed) and Welch's (the test its text names) are shown side by side."
+         network is tested on its own and a pooled row reports how many networks were testable, the median \
+         network's test, the range of t over the networks and the share with p < 0.001. Within a network a step that \
+         recurs verbatim (the same state, input and intended action) counts once, flagged if most of its occurrences \
+         were: a GridWorld user walks the same 42 cells on each of 18 trajectories{}. No test's degrees of freedom \
+         exceed the distinct steps, and the means and SDs beside a test are over the same distinct steps. Steps \
+         within a trajectory are still autocorrelated, so beside the step-level tests stands a trajectory-level one \
+         (per trajectory, mean error at flagged minus unflagged steps; a one-sample t-test over trajectories). \
+         Student's test (as the paper's numbers were computed) and Welch's (the test its text names) are shown side by side.",
+        dedup_share(&results.data_notes)
     )
 }
 
-/// A finding's line: verdict, id, threshold, claim, numbers.
+/// `; on the authors' 7-DoF recordings it removes 7.8 % to 29.5 % of the
+/// rows (…)`, from the data notes' row counts.
+fn dedup_share(n: &crate::data_notes::DataNotes) -> String {
+    let seven: Vec<&crate::data_notes::Recording> = n
+        .recordings
+        .iter()
+        .filter(|r| !r.file.starts_with("gridworld") && r.rows > 0)
+        .collect();
+    let share = |r: &crate::data_notes::Recording| r.repeated as f64 / r.rows as f64;
+    let (Some(lo), Some(hi)) = (
+        seven.iter().map(|r| share(r)).min_by(f64::total_cmp),
+        seven.iter().map(|r| share(r)).max_by(f64::total_cmp),
+    ) else {
+        return String::new();
+    };
+    let rest: u64 = seven.iter().map(|r| r.repeated_at_rest).sum();
+    let repeated: u64 = seven.iter().map(|r| r.repeated).sum();
+    format!(
+        "; on the authors' 7-DoF recordings the same rule removes {:.1} % to {:.1} % of a recording's rows, \
+         {:.0} % of them rows at rest (zero action, repeated while the arm stands still; see the notes on the authors' data)",
+        100.0 * lo,
+        100.0 * hi,
+        100.0 * rest as f64 / repeated.max(1) as f64
+    )
+}
+
+/// A finding's line: verdict, id, source, threshold, claim, numbers.
 fn finding_line(f: &Finding) -> (Verdict, String, String) {
-    let at = f.beta.map(|b| format!(" (at {b})")).unwrap_or_default();
+    let at = f.beta.map(|b| format!(", at {b}")).unwrap_or_default();
+    let on = match f.source {
+        DataSource::Authors => "the authors' data",
+        DataSource::Simulated => "our simulators",
+    };
     (
         f.verdict,
-        format!("{}{at}: {}", f.id, f.claim),
+        format!("{} (on {on}{at}): {}", f.id, f.claim),
         f.detail.clone(),
     )
 }
@@ -186,33 +221,60 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
         )),
         Block::Para(pool_note(results)),
         Block::H2("Findings: the paper's five takeaways".into()),
+        Block::Para(format!(
+            "Each takeaway opens with the paper's sentence and where it highlights it. Under \"In the paper's scope\" is \
+             the verdict on exactly what it claims, at the paper's beta; a setting the claim does not cover is named and left \
+             out, with the reason. Under \"Ours\" are wider readings (every setting, the derived beta, a stricter test), each \
+             with its own verdict. A verdict is one of three: holds (no row contradicts it and at least one supports it), does \
+             not hold (a row contradicts it), cannot be judged here (no row can be: no flagged step, one distinct flagged step, \
+             nothing flagged at this beta, or a tie). Two numbers compared are a tie within a stated tolerance: coverage \
+             {COVERAGE_TOLERANCE}, flagged fraction {FLAGGED_TOLERANCE}, mean alpha_t {ALPHA_TOLERANCE}, mean lambda_t \
+             {:.0} % of the larger; on a pooled GridWorld row the median network's mean lambda_t decides, since a few \
+             networks whose intervals blew up carry the pooled mean. The authors' data are their weights, recordings and \
+             human labels: a claim that does not hold there is one their own data do not support as the paper states it.",
+            100.0 * LAMBDA_TOLERANCE
+        )),
     ];
-    for (source, heading) in [
-        (
-            DataSource::Authors,
-            "On the authors' data (their weights, recordings and human labels)",
-        ),
-        (DataSource::Simulated, "On our simulators and controllers"),
-    ] {
-        let of: Vec<&Finding> = results
-            .findings
+    b.push(Block::Para(format!(
+        "Where the paper disagrees with itself, on points that bear on a verdict: {}",
+        crate::findings::PAPER_INCONSISTENCIES
             .iter()
-            .filter(|f| f.source == source)
-            .collect();
-        b.push(Block::H3(heading.into()));
-        if source == DataSource::Authors && !of.is_empty() {
-            b.push(Block::Para(
-                "A claim that does not hold here is one the authors' own weights, recordings and labels do not \
-                 support as the paper states it; its numbers say where."
-                    .into(),
-            ));
-        }
-        if of.is_empty() {
-            b.push(Block::Para(
-                "Not checked: the authors' data was not found (pass --paper-data DIR).".into(),
-            ));
-        } else {
-            b.push(Block::Findings(of));
+            .enumerate()
+            .map(|(i, x)| format!("({}) {x}", i + 1))
+            .collect::<Vec<_>>()
+            .join(" ")
+    )));
+    if !results
+        .findings
+        .iter()
+        .any(|f| f.source == DataSource::Authors)
+    {
+        b.push(Block::Para(
+            "Not checked: the authors' data was not found (pass --paper-data DIR).".into(),
+        ));
+    }
+    for t in &results.takeaways {
+        let of = |scope: Scope| -> Vec<&Finding> {
+            results
+                .findings
+                .iter()
+                .filter(|f| f.takeaway == t.number && f.scope == scope)
+                .collect()
+        };
+        b.push(Block::H3(format!("Takeaway {}", t.number)));
+        b.push(Block::Para(format!(
+            "The paper: \"{}\" Highlighted on {}.",
+            t.quote, t.highlighted_on
+        )));
+        for (scope, heading) in [
+            (Scope::Paper, "In the paper's scope:"),
+            (Scope::Ours, "Ours (wider readings):"),
+        ] {
+            let fs = of(scope);
+            if !fs.is_empty() {
+                b.push(Block::Para(heading.into()));
+                b.push(Block::Findings(fs));
+            }
         }
     }
     b.extend(data_notes_blocks(&results.data_notes));
@@ -522,14 +584,15 @@ pub fn summary(results: &Results) -> String {
         let at = f.beta.map(|b| format!(" at {b}")).unwrap_or_default();
         let _ = writeln!(
             s,
-            "[{}] {} {} data{at}",
+            "[{}] {} {} data{at} ({})",
             match f.verdict {
                 Verdict::Holds => "ok",
                 Verdict::DoesNotHold => "NO",
                 Verdict::CannotBeJudged => "--",
             },
             f.id,
-            f.source
+            f.source,
+            f.scope.label()
         );
     }
     s
@@ -584,8 +647,11 @@ mod tests {
             n_networks: 1,
             n_untested: 0,
             max_flagged_steps: 10,
-            student: crate::error_test::ReplicateTest::of(&[t(98.0)]),
-            welch: crate::error_test::ReplicateTest::of(&[t(40.2)]),
+            student: crate::error_test::ReplicateTest::of(&[t(98.0)], 1),
+            welch: crate::error_test::ReplicateTest::of(&[t(40.2)], 1),
+            moments: None,
+            trajectory: None,
+            max_trajectories: 0,
         };
         let silent = &mut runs[0].report.summary;
         silent.n_flagged = 0;
@@ -624,6 +690,7 @@ mod tests {
             labeling_cost: Vec::new(),
             fewer_labels: Default::default(),
             data_notes: Default::default(),
+            takeaways: crate::findings::TAKEAWAYS.to_vec(),
             findings: Vec::new(),
             pooled_nets: vec![("gridworld/latent_prefs".into(), 64)],
             figures: vec![Figure {
@@ -645,7 +712,10 @@ mod tests {
         // Goal column: ours with the paper's value beside it; the other
         // environments have no run here.
         assert_eq!(t.rows[0][2], "0.910 (0.919)");
-        assert_eq!(t.rows[1][2], "1.000 (1.000)");
+        assert_eq!(
+            t.rows[1][2], "1.000 (1.0)",
+            "the paper's value to its own digits"
+        );
         assert_eq!(t.rows[2][2], "0.800 (0.821)");
         assert_eq!(t.rows[3][2], "0.920", "our exact ACQR has no paper value");
         assert_eq!(t.rows[0][1], "-");
@@ -667,17 +737,21 @@ mod tests {
             t.rows[0][2]
         );
         assert_eq!(t.rows[0][3], "no flagged steps");
-        assert!(t.rows[0][8].contains("t(5627) = 26.55"), "{}", t.rows[0][8]);
+        assert!(
+            t.rows[0][9].contains("t(5627) = 26.55, p <0.001"),
+            "{}",
+            t.rows[0][9]
+        );
         assert!(t.rows[1][2].starts_with("derived beta 0.0123"));
         assert!(
-            t.rows[1][6].starts_with("t(98) = 12.50"),
-            "{}",
-            t.rows[1][6]
-        );
-        assert!(
-            t.rows[1][7].starts_with("t(40) = 12.50"),
+            t.rows[1][7].starts_with("t(98) = 12.50"),
             "{}",
             t.rows[1][7]
+        );
+        assert!(
+            t.rows[1][8].starts_with("t(40) = 12.50"),
+            "{}",
+            t.rows[1][8]
         );
         for row in &t.rows {
             assert!(row.iter().all(|c| !c.contains("NaN")), "{row:?}");

@@ -33,8 +33,8 @@ const COVERAGE_ROWS: [(MethodKind, &str); 4] = [
 
 fn coverage_cell(r: &RunResult) -> String {
     let ours = r.report.summary.coverage;
-    match r.paper {
-        Some(p) => format!("{ours:.3} ({:.3})", p.coverage),
+    match &r.paper {
+        Some(p) => format!("{ours:.3} ({})", p.coverage),
         None => format!("{ours:.3}"),
     }
 }
@@ -46,7 +46,8 @@ fn length_cell(r: &RunResult) -> String {
     let s = &r.report.summary;
     let paper = r
         .paper
-        .map(|p| format!(" ({:.3})", p.length))
+        .as_ref()
+        .map(|p| format!(" ({})", p.length))
         .unwrap_or_default();
     if r.method == MethodKind::Qr {
         // The ensemble's interval is mean -+ 1 sigma: half its width is sigma.
@@ -113,6 +114,18 @@ fn mean_std(mean: f64, std: f64, n: u64) -> String {
     }
 }
 
+/// `0.0137 (0.0045) 151 vs 0.0063 (0.0015) 2042`: the error moments over
+/// the distinct steps the tests count.
+fn distinct_moments(t: &ErrorTest) -> String {
+    match &t.moments {
+        Some([f, u]) => format!(
+            "{:.4} ({:.4}) {} vs {:.4} ({:.4}) {}",
+            f.mean, f.sd, f.n, u.mean, u.sd, u.n
+        ),
+        None => "-".into(),
+    }
+}
+
 /// Student's and Welch's cells of an error test.
 fn test_cells(t: Option<&ErrorTest>) -> [String; 2] {
     let Some(t) = t else {
@@ -139,7 +152,7 @@ pub(super) fn error_table(results: &Results, context: Context, caption: &str) ->
             let paper = if run.beta_source == BetaSource::Paper {
                 run.paper_error()?.map_or("-".into(), |p| {
                     format!(
-                        "beta {}: {:.3} ({:.3}) vs {:.3} ({:.3}), t({:.0}) = {:.2}{}",
+                        "beta {}: {} ({}) vs {} ({}), t({}) = {}, p {}{}",
                         p.beta,
                         p.uncertain.0,
                         p.uncertain.1,
@@ -147,7 +160,8 @@ pub(super) fn error_table(results: &Results, context: Context, caption: &str) ->
                         p.certain.1,
                         p.df,
                         p.t,
-                        if p.beta != run.report.beta {
+                        p.p,
+                        if p.beta.value != run.report.beta {
                             format!(
                                 " (the paper prints beta {} where its runs used {})",
                                 p.beta, run.report.beta
@@ -178,6 +192,7 @@ pub(super) fn error_table(results: &Results, context: Context, caption: &str) ->
                     "{:.1}%",
                     100.0 * s.n_flagged as f64 / s.n_steps.max(1) as f64
                 ),
+                distinct_moments(&run.error_test),
                 student,
                 welch,
                 paper,
@@ -186,7 +201,7 @@ pub(super) fn error_table(results: &Results, context: Context, caption: &str) ->
     }
     Ok(Table {
         caption: caption.into(),
-        header: ["Environment", "Target user", "beta", "Error at uncertain inputs: mean (std)", "Error at certain inputs", "Flagged", "T-test (Student)", "T-test (Welch)", "Paper"]
+        header: ["Environment", "Target user", "beta", "Error at uncertain inputs: mean (std)", "Error at certain inputs", "Flagged", "The tests' unit, distinct steps: flagged vs unflagged, mean (SD) n", "T-test (Student)", "T-test (Welch)", "Paper"]
             .map(String::from)
             .to_vec(),
         rows,
@@ -196,7 +211,8 @@ pub(super) fn error_table(results: &Results, context: Context, caption: &str) ->
                one sample per distinct user step (a step that recurs verbatim, as a GridWorld user's 42 cells do on each of 18 \
                trajectories, counts once, flagged if most of its occurrences were): a pooled GridWorld row tests each network on its \
                own and reports the median network's test, the range of t over the networks and the share with p < 0.001, so no df \
-               exceeds the distinct steps. Means and standard deviations are over every step, as the paper's. The paper prints beta 1 for GridWorld under \
+               exceeds the distinct steps. The first two means and standard deviations are over every step, as the paper's; the column before the tests gives them \
+               over the distinct steps the tests count (of the median network, on a pooled row). The paper prints beta 1 for GridWorld under \
                latent preferences where its runs (and ours) used 1.5."
             .into(),
     })
@@ -214,7 +230,7 @@ pub(super) fn labeling_cost_table(results: &Results) -> Result<Table> {
             ];
             row.extend(super::labels::seconds_saved(
                 &results.fewer_labels,
-                c.seconds_per_query,
+                c.seconds_per_query.value,
             ));
             row
         })

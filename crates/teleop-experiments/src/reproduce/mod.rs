@@ -269,6 +269,7 @@ pub fn reproduce(
         labeling_cost,
         fewer_labels,
         data_notes,
+        takeaways: crate::findings::TAKEAWAYS.to_vec(),
         findings,
         pooled_nets: SETTINGS
             .iter()
