@@ -55,8 +55,8 @@ pub use findings::{
 };
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};
 pub use live_default::{
-    COVERAGE_SLACK, LiveDefault, LiveDefaultRow, STARTUP_STEPS, candidates as live_candidates,
-    measure as measure_live_default,
+    COVERAGE_SLACK, HeldOutChoice, LiveDefault, LiveDefaultRow, STARTUP_STEPS,
+    candidates as live_candidates, measure as measure_live_default,
 };
 pub use order_stats::{median, quantile};
 pub use paper_data::{

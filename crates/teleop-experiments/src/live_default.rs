@@ -86,6 +86,56 @@ pub struct LiveDefault {
     pub sources: Vec<DataSource>,
     /// The method the rule picks (`None`: no candidate is eligible on every data set).
     pub chosen: Option<MethodKind>,
+    /// The rule applied leave one data set out: chosen on the others, scored
+    /// on the one held out (empty with one data set).
+    pub held_out: Vec<HeldOutChoice>,
+}
+
+/// The rule applied without one data set, and how its choice does there.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HeldOutChoice {
+    /// The data set held out.
+    pub scored_on: DataSource,
+    /// What the rule picks on the others (`None`: nothing eligible there).
+    pub chosen: Option<MethodKind>,
+    /// Whether that choice meets the rule on the held-out data set.
+    pub eligible_there: bool,
+    /// Its pooled coverage there.
+    pub coverage_there: Option<f64>,
+    /// Its mean interval size there over the narrowest eligible one's there.
+    pub relative_size_there: Option<f64>,
+    /// What the rule picks on the held-out data set alone.
+    pub best_there: Option<MethodKind>,
+}
+
+/// Leave one data set out: choose on the others, score on the one left.
+fn held_out(rows: &[LiveDefaultRow], sources: &[DataSource]) -> Vec<HeldOutChoice> {
+    if sources.len() < 2 {
+        return Vec::new();
+    }
+    sources
+        .iter()
+        .map(|&s| {
+            let others: Vec<DataSource> = sources.iter().copied().filter(|&o| o != s).collect();
+            let chosen = choose(rows, &others);
+            let there = chosen.and_then(|m| rows.iter().find(|r| r.source == s && r.method == m));
+            let narrowest = rows
+                .iter()
+                .filter(|r| r.source == s && r.eligible)
+                .map(|r| r.mean_interval_size)
+                .fold(f64::INFINITY, f64::min);
+            HeldOutChoice {
+                scored_on: s,
+                chosen,
+                eligible_there: there.is_some_and(|r| r.eligible),
+                coverage_there: there.map(|r| r.coverage),
+                relative_size_there: there
+                    .filter(|_| narrowest.is_finite())
+                    .map(|r| r.mean_interval_size / narrowest),
+                best_there: choose(rows, &[s]),
+            }
+        })
+        .collect()
 }
 
 /// One run of one candidate: its summary and what its first steps showed.
@@ -177,10 +227,12 @@ pub fn measure(sets: &[(DataSource, Vec<CompareRun>)]) -> Result<LiveDefault> {
     }
     let sources: Vec<DataSource> = crate::distinct::first_appearance(rows.iter().map(|r| r.source));
     let chosen = choose(&rows, &sources);
+    let held_out = held_out(&rows, &sources);
     Ok(LiveDefault {
         rows,
         sources,
         chosen,
+        held_out,
     })
 }
 
@@ -265,5 +317,21 @@ mod tests {
         assert_eq!(choose(&ours, &[Simulated]), Some(Pid));
         // Nothing eligible: no choice.
         assert_eq!(choose(&rows[..2], &sources), None);
+        // Leave one data set out: chosen on the simulators alone (PID), it is
+        // not eligible on the authors' data; chosen on theirs alone
+        // (persistent PID, PID under-covers there), it is on ours.
+        let h = held_out(&rows, &sources);
+        assert_eq!(h.len(), 2);
+        assert_eq!((h[1].scored_on, h[1].chosen), (Authors, Some(Pid)));
+        assert!(!h[1].eligible_there);
+        assert_eq!(h[1].coverage_there, Some(0.7));
+        assert_eq!(h[1].best_there, Some(PersistentPid));
+        assert_eq!(
+            (h[0].scored_on, h[0].chosen),
+            (Simulated, Some(PersistentPid))
+        );
+        assert!(h[0].eligible_there);
+        assert_eq!(h[0].relative_size_there, Some(1.0 / 0.8));
+        assert!(held_out(&ours, &[Simulated]).is_empty());
     }
 }

@@ -71,6 +71,11 @@ pub struct DerivedBeta {
     pub held_out_trajectories: u64,
     /// Steps whose `U_t` entered the quantile (over every pooled network).
     pub held_out_steps: u64,
+    /// A 95 % percentile-bootstrap interval of `derived` over the held-out
+    /// trajectories (resampled with replacement; `None` with one trajectory).
+    pub interval: Option<(f64, f64)>,
+    /// Bootstrap resamples behind `interval`.
+    pub resamples: u64,
 }
 
 impl DerivedBeta {

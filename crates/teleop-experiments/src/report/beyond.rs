@@ -257,6 +257,47 @@ pub(super) fn live_default_table(l: &crate::live_default::LiveDefault) -> Option
         None => "No candidate meets the rule on every data set.".into(),
     };
     let sources: Vec<String> = l.sources.iter().map(ToString::to_string).collect();
+    let name = |m: Option<MethodKind>| m.map_or("nothing".to_string(), |m| m.to_string());
+    let held_out = l
+        .held_out
+        .iter()
+        .map(|h| {
+            let others: Vec<String> = l
+                .sources
+                .iter()
+                .filter(|&&s| s != h.scored_on)
+                .map(ToString::to_string)
+                .collect();
+            let score = match (h.coverage_there, h.relative_size_there) {
+                (Some(c), Some(r)) => format!(
+                    "; scored on {} it is {} there, coverage {c:.3}, {r:.2}x the narrowest eligible interval",
+                    h.scored_on,
+                    if h.eligible_there { "eligible" } else { "not eligible" }
+                ),
+                (Some(c), None) => format!(
+                    "; scored on {} it is not eligible there, coverage {c:.3}",
+                    h.scored_on
+                ),
+                _ => String::new(),
+            };
+            format!(
+                "chosen on {} alone the rule picks {}{score} (on {} alone it would pick {})",
+                others.join(" and "),
+                name(h.chosen),
+                h.scored_on,
+                name(h.best_there)
+            )
+        })
+        .collect::<Vec<_>>();
+    let held_out = if held_out.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " Leave one data set out, so the data a choice is scored on did not choose it: {}. The live server ships {}.",
+            held_out.join("; "),
+            teleop_session::LIVE_DEFAULT_METHOD
+        )
+    };
     Some(Table {
         caption: "The method a live session starts with (the web UI's default), from cold starts"
             .into(),
@@ -278,7 +319,7 @@ pub(super) fn live_default_table(l: &crate::live_default::LiveDefault) -> Option
             "Each run replayed without a warm start (a new user has no scores of their own), on {}. Eligible: every one of \
              the first {STARTUP_STEPS} steps of every run bounded, and pooled coverage at least {:.2} on each data set; \
              the eligible method with the smallest mean interval size, relative to the narrowest per data set, is \
-             chosen. {verdict}",
+             chosen. {verdict}{held_out}",
             sources.join(" and "),
             1.0 - conformal::DEFAULT_ALPHA - COVERAGE_SLACK,
         ),

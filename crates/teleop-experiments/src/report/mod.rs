@@ -310,8 +310,9 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
          learning rate and window on the nine published Alice/Bob runs, and its log-scores and scorecaster after seeing the \
          human-annotation scores, so its numbers on those runs and on H1-H4 are in-sample (the leave-one-scheme-out table scores \
          it held out). The live default is chosen by the rule of its table on cold starts of our runs and the authors' and scored \
-         on the same runs. The derived beta is the {} quantile of U_t on held-out trajectories of the training population, a \
-         level we set (the paper gives none), with no interval over those trajectories. The query policies' parameters were \
+         on the same runs; its table also chooses it leave one data set out (on the simulators alone, scored on the authors' \
+         data, and the reverse). The derived beta is the {} quantile of U_t on held-out trajectories of the training population, a \
+         level we set (the paper gives none; why, in the thresholds table's note), with a bootstrap interval over those trajectories in the thresholds table. The query policies' parameters were \
          fixed before any run on the authors' data.",
         crate::results::DERIVED_BETA_QUANTILE
     )));
@@ -673,6 +674,8 @@ mod tests {
                 quantile: 0.95,
                 held_out_trajectories: 8,
                 held_out_steps: 800,
+                interval: Some((0.01, 0.02)),
+                resamples: 1000,
             }],
             runs,
             runs_at_derived_beta: vec![derived],
@@ -684,6 +687,7 @@ mod tests {
                 rows: Vec::new(),
                 sources: Vec::new(),
                 chosen: None,
+                held_out: Vec::new(),
             },
             joystick_maps: Vec::new(),
             leave_one_scheme_out: None,

@@ -338,6 +338,9 @@ pub(super) fn thresholds_table(results: &Results) -> Option<Table> {
                     "{} steps ({} trajectories)",
                     b.held_out_steps, b.held_out_trajectories
                 ),
+                b.interval.map_or("- (one trajectory)".into(), |(lo, hi)| {
+                    format!("{lo:.4} to {hi:.4} ({} resamples)", b.resamples)
+                }),
                 users(&results.runs),
                 users(&results.runs_at_derived_beta),
             ]
@@ -351,6 +354,7 @@ pub(super) fn thresholds_table(results: &Results) -> Option<Table> {
             "Paper's beta",
             "Derived beta",
             "Held-out training-population data",
+            "Derived beta: 95 % bootstrap interval over the held-out trajectories",
             "Flagged at the paper's beta (Alice / Bob)",
             "Flagged at the derived beta (Alice / Bob)",
         ]
@@ -361,7 +365,10 @@ pub(super) fn thresholds_table(results: &Results) -> Option<Table> {
             "The derived beta is the {} quantile of U_t when the paper's ACQR calibrates our controllers on a fresh draw of the \
              setting's training population (never the target users); a pooled GridWorld network gets its own, from its own U_t. Our converged intervals are narrower than the authors', so at \
              the paper's beta the monitor can stay silent for an in-distribution user; every finding that depends on beta is judged \
-             at both.",
+             at both. The level is ours (the paper gives none): a monitor that flags about 1 step \
+             in 20 of an in-distribution user, the false-alarm rate of a test at the 5 % level. The interval resamples the held-out \
+             trajectories with replacement (the trajectory is the unit: steps within one are autocorrelated) and takes the 2.5 % and \
+             97.5 % quantiles of the derived beta; with a handful of trajectories it is wide, which is what it should say.",
             crate::results::DERIVED_BETA_QUANTILE
         ),
     })

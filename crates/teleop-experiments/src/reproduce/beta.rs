@@ -18,6 +18,8 @@
 
 use anyhow::{Result, bail};
 use conformal::MethodKind;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use teleop_model::AnyPredictor;
 use teleop_session::SessionSettings;
 use teleop_sim::{Counts, GenerateSpec, generate};
@@ -29,6 +31,50 @@ use crate::replay::{ReplayOptions, replay_pooled};
 use crate::reproduce::options::ReproduceOptions;
 use crate::reproduce::progress::Progress;
 use crate::results::{DERIVED_BETA_QUANTILE, DerivedBeta};
+
+/// Resamples of the derived beta's bootstrap over held-out trajectories.
+pub(crate) const BETA_BOOTSTRAP_RESAMPLES: usize = 1000;
+
+/// The derived beta of `u`: each network's `DERIVED_BETA_QUANTILE` of its
+/// `U_t` over the trajectories `pick` (indices into `u[network]`), then the
+/// median over networks.
+fn beta_of(u: &[Vec<Vec<f64>>], pick: &[usize]) -> Option<f64> {
+    let per_network: Vec<f64> = u
+        .iter()
+        .filter_map(|trajs| {
+            let v: Vec<f64> = pick
+                .iter()
+                .flat_map(|&k| trajs[k].iter().copied())
+                .collect();
+            quantile(&v, DERIVED_BETA_QUANTILE)
+        })
+        .collect();
+    median(&per_network)
+}
+
+/// A 95 % percentile-bootstrap interval of the derived beta: the held-out
+/// trajectories (the independent units: steps within one are autocorrelated)
+/// resampled with replacement, the same draw for every network. `u[n][k]` is
+/// network `n`'s `U_t` on trajectory `k`.
+pub(crate) fn bootstrap_interval(
+    u: &[Vec<Vec<f64>>],
+    resamples: usize,
+    seed: u64,
+) -> Option<(f64, f64)> {
+    let k = u.first()?.len();
+    if k < 2 {
+        return None;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut pick = vec![0; k];
+    let betas: Vec<f64> = (0..resamples)
+        .filter_map(|_| {
+            pick.iter_mut().for_each(|p| *p = rng.random_range(0..k));
+            beta_of(u, &pick)
+        })
+        .collect();
+    Some((quantile(&betas, 0.025)?, quantile(&betas, 0.975)?))
+}
 
 /// Replay options of `method` at `beta`.
 pub(crate) fn replay_opts(method: MethodKind, beta: f64) -> Result<ReplayOptions> {
@@ -73,8 +119,15 @@ pub(crate) fn derive(
     )?;
     // The trace holds each network's rows in turn, one per row of the data.
     let mut per_network = Vec::with_capacity(pool.len());
+    let mut by_trajectory = Vec::with_capacity(pool.len());
     for rows in outcome.trace.chunks(data.len().max(1)) {
         let u: Vec<f64> = rows.iter().map(|r| r.uncertainty).collect();
+        by_trajectory.push(
+            data.trajectories()
+                .into_iter()
+                .map(|range| u[range].to_vec())
+                .collect::<Vec<_>>(),
+        );
         let Some(beta) = quantile(&u, DERIVED_BETA_QUANTILE) else {
             bail!(
                 "{}: no finite U_t on the held-out training population",
@@ -89,6 +142,11 @@ pub(crate) fn derive(
     if per_network.len() < 2 {
         per_network.clear();
     }
+    let interval = bootstrap_interval(
+        &by_trajectory,
+        BETA_BOOTSTRAP_RESAMPLES,
+        SeedKey::BetaBootstrap(*setting).seed(opts.seed),
+    );
     progress.finish();
     Ok(DerivedBeta {
         env: setting.env,
@@ -99,6 +157,8 @@ pub(crate) fn derive(
         quantile: DERIVED_BETA_QUANTILE,
         held_out_trajectories: data.trajectories().len() as u64,
         held_out_steps: outcome.trace.len() as u64,
+        interval,
+        resamples: BETA_BOOTSTRAP_RESAMPLES as u64,
     })
 }
 
@@ -118,5 +178,34 @@ mod tests {
             second: 7,
         });
         assert_eq!((c.first, c.second), (2, 2));
+    }
+
+    #[test]
+    fn the_bootstrap_resamples_trajectories_and_is_seeded() {
+        // One network, ten trajectories whose U_t levels differ: the interval
+        // brackets the full-data beta and spreads with the trajectories.
+        let trajs: Vec<Vec<f64>> = (0..10)
+            .map(|k| {
+                (0..50)
+                    .map(|i| 0.01 * f64::from(k) + 0.0001 * f64::from(i))
+                    .collect()
+            })
+            .collect();
+        let u = vec![trajs];
+        let all: Vec<usize> = (0..10).collect();
+        let full = beta_of(&u, &all).unwrap();
+        let (lo, hi) = bootstrap_interval(&u, 400, 7).unwrap();
+        assert!(lo < full && full <= hi && lo < hi, "{lo} {full} {hi}");
+        assert_eq!(
+            bootstrap_interval(&u, 400, 7),
+            Some((lo, hi)),
+            "same seed, same interval"
+        );
+        assert_ne!(bootstrap_interval(&u, 400, 8), Some((lo, hi)));
+        // Identical trajectories: no spread to find.
+        let same = vec![vec![vec![0.5; 20]; 6]];
+        assert_eq!(bootstrap_interval(&same, 100, 1), Some((0.5, 0.5)));
+        // One trajectory: no interval.
+        assert_eq!(bootstrap_interval(&[vec![vec![0.1, 0.2]]], 100, 1), None);
     }
 }

@@ -113,6 +113,8 @@ pub(crate) enum SeedKey {
     SchemeData(SchemeKey),
     /// A fresh draw of a setting's training population, for its derived beta.
     HeldOut(Setting),
+    /// The bootstrap of the derived beta over its held-out trajectories.
+    BetaBootstrap(Setting),
 }
 
 impl SeedKey {
@@ -126,6 +128,7 @@ impl SeedKey {
             }
             SeedKey::Training(s) => 1000 + s.index(),
             SeedKey::HeldOut(s) => 2000 + s.index(),
+            SeedKey::BetaBootstrap(s) => 3000 + s.index(),
             SeedKey::SchemeData(k) => {
                 500 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
             }
