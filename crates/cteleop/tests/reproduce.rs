@@ -196,7 +196,25 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     // here, which CI guarantees), with a verdict and its numbers.
     let paper_data = paper_data.is_some();
     let findings = results["findings"].as_array().unwrap();
-    let ids = ["T1a", "T1b", "T2", "T3a", "T3b", "T3c", "T4a", "T4b", "T5"];
+    let ids = [
+        "T1a",
+        "T1a-wider",
+        "T1b",
+        "T2",
+        "T2-wider",
+        "T3a",
+        "T3b",
+        "T3a-red",
+        "T3b-red",
+        "T3c",
+        "T3c-red",
+        "T3c-red-order",
+        "T4a",
+        "T4b",
+        "T5",
+        "T5-wider",
+        "T5-trajectories",
+    ];
     let mut sources = vec!["simulated"];
     if paper_data {
         sources.push("authors");
@@ -218,9 +236,67 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
                 assert!(!detail.is_empty(), "{f}");
                 assert_eq!(verdict == "does_not_hold", detail.contains("FAILS "), "{f}");
                 assert_inequalities_are_true(detail);
-                assert!(f["claim"].as_str().unwrap().contains("Takeaway"), "{f}");
+                assert_inequalities_are_true(f["claim"].as_str().unwrap());
+                // The takeaway it reads, and whose reading it is: a reading at the derived
+                // beta is never the paper's.
+                let n = id[1..2].parse::<u64>().unwrap();
+                assert_eq!(f["takeaway"].as_u64(), Some(n), "{f}");
+                let scope = f["scope"].as_str().unwrap();
+                assert!(["paper", "ours"].contains(&scope), "{f}");
+                if f["beta"] == "derived" {
+                    assert_eq!(scope, "ours", "{f}");
+                }
             }
         }
+        // Every takeaway is judged in the paper's scope first, on every source.
+        for n in 1..=5 {
+            assert!(
+                findings
+                    .iter()
+                    .any(|f| f["source"] == *source && f["takeaway"] == n && f["scope"] == "paper"),
+                "takeaway {n} has no paper-scope claim on {source} data"
+            );
+        }
+    }
+    // The paper's sentences, quoted in the report before their verdicts.
+    let report_md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let takeaways = results["takeaways"].as_array().unwrap();
+    assert_eq!(takeaways.len(), 5);
+    for t in takeaways {
+        let quote = t["quote"].as_str().unwrap();
+        assert!(quote.len() > 40, "{t}");
+        assert!(
+            report_md.contains(&format!("The paper: \"{quote}\"")),
+            "{quote}"
+        );
+    }
+    assert!(
+        report_md.contains("In the paper's scope:") && report_md.contains("Ours (wider readings):")
+    );
+    assert!(report_md.contains("Where the paper disagrees with itself"));
+    if paper_data {
+        // GridWorld's Bob is the other training preference: named and left out of T2.
+        let t2 = findings
+            .iter()
+            .find(|f| f["source"] == "authors" && f["id"] == "T2")
+            .unwrap();
+        assert!(
+            t2["detail"]
+                .as_str()
+                .unwrap()
+                .contains("left out: gridworld/latent_prefs"),
+            "{t2}"
+        );
+        // The paper's own values to its own digits: "1.0", "<0.001".
+        assert!(
+            report_md.contains("1.000 (1.0)"),
+            "the ensemble's published coverage as printed"
+        );
+        assert!(report_md.contains("p <0.001"));
+        assert!(
+            report_md.contains("beta 1.0: 0.945 (<0.001) vs 0.0725 (0.1927)"),
+            "the paper's error-table cell to its own digits"
+        );
     }
     // Claims that depend on the monitor's threshold are judged at both on the simulators.
     for id in ["T2", "T3c", "T5"] {
@@ -247,23 +323,36 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
             .as_f64()
             .unwrap()
     };
-    let mut t1a = true;
+    // A difference within the 0.01 coverage tolerance is a tie.
+    let (mut below, mut above) = (0, 0);
     for env in ["gridworld", "goal", "cup"] {
         for context in ["latent_prefs", "control_prec"] {
-            t1a &= coverage(env, context, "alice", "qr-paper")
-                < coverage(env, context, "alice", "acqr-paper");
+            let d = coverage(env, context, "alice", "acqr-paper")
+                - coverage(env, context, "alice", "qr-paper");
+            below += usize::from(d > 0.01);
+            above += usize::from(d < -0.01);
         }
     }
+    let t1a = if above > 0 {
+        "does_not_hold"
+    } else if below > 0 {
+        "holds"
+    } else {
+        "cannot_be_judged"
+    };
     let verdict = |id: &str| {
         findings
             .iter()
             .find(|f| f["source"] == "simulated" && f["id"] == id)
             .unwrap()["verdict"]
-            == "holds"
+            .as_str()
+            .unwrap()
+            .to_string()
     };
-    assert_eq!(verdict("T1a"), t1a);
-    assert!(
+    assert_eq!(verdict("T1a-wider"), t1a);
+    assert_eq!(
         verdict("T1b"),
+        "holds",
         "ACQR near target in distribution on the quick run"
     );
     // No t-test's degrees of freedom exceed the user's distinct steps: pooled networks are
@@ -298,6 +387,27 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     for b in betas {
         let d = b["derived"].as_f64().unwrap();
         assert!(d.is_finite() && d > 0.0, "{b}");
+        // Its bootstrap interval over the held-out trajectories.
+        let i = b["interval"].as_array().unwrap();
+        let (lo, hi) = (i[0].as_f64().unwrap(), i[1].as_f64().unwrap());
+        assert!(lo.is_finite() && lo <= hi && lo > 0.0, "{b}");
+        assert_eq!(b["resamples"], 1000);
+    }
+    // The live default chosen leave one data set out, when there are two.
+    let held_out = results["live_default"]["held_out"].as_array().unwrap();
+    assert_eq!(held_out.len(), if paper_data { 2 } else { 0 });
+    // Beside every step-level test: the distinct-step moments it is about and the
+    // trajectory-level test (or why there is none), networks testable counted.
+    for r in runs.iter().chain(derived) {
+        let e = &r["error_test"];
+        if !e["student"].is_null() {
+            let m = e["moments"].as_array().unwrap();
+            assert!(m[0]["n"].as_u64().unwrap() >= 2, "{e}");
+            assert_eq!(e["student"]["n_networks"], e["n_networks"], "{e}");
+        }
+        if let Some(df) = e["trajectory"]["median"]["df"].as_f64() {
+            assert!(df < e["max_trajectories"].as_f64().unwrap(), "{e}");
+        }
     }
     // GridWorld rows pool several controllers: their step counts say so.
     let grid_steps = runs
@@ -363,7 +473,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
         "our labeling cost from --labels"
     );
     assert!(md.contains("Findings: the paper's five takeaways"));
-    assert!(md.contains("On our simulators"));
+    assert!(md.contains("(on our simulators"));
     // The paper's value stands beside ours: e.g. its ACQR goal coverage for Alice.
     assert!(md.contains("(0.919)"), "the paper's values are shown");
     assert!(md.contains("GridWorld rows pool"), "the pooling is stated");
