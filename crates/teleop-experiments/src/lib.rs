@@ -20,6 +20,7 @@ mod data_notes;
 mod distinct;
 mod error_test;
 mod fewer_labels;
+mod figure_claims;
 mod figures;
 mod findings;
 mod keys;
@@ -45,6 +46,7 @@ pub use fewer_labels::{
     BUDGETS, FewerLabels, FewerLabelsRow, LABEL_SEEDS, LabelTargets, PooledLabels, Spread,
     TARGET_POLICY,
 };
+pub use figure_claims::FigureClaim;
 pub use figures::{Figure, FigureGroup};
 pub use findings::{Evidence, SchemeEvidence, UserEvidence, findings};
 pub use keys::{Context, DataSource, Env, Goal, RunKey, SchemeKey, Who, setting_label};

@@ -317,6 +317,9 @@ pub struct Results {
     pub data_notes: crate::data_notes::DataNotes,
     /// The paper's findings, checked.
     pub findings: Vec<Finding>,
+    /// The paper's claims about its figures, judged on the authors' replayed
+    /// runs and human labels (empty without their data).
+    pub figure_claims: Vec<crate::figure_claims::FigureClaim>,
     /// Controllers pooled per setting, for the settings that pool more than one
     /// (GridWorld; see `replay_pooled`).
     pub pooled_nets: Vec<(String, u64)>,

@@ -6,6 +6,7 @@
 //! self-contained HTML page.
 
 mod beyond;
+mod figure_claims;
 mod labels;
 mod paper;
 
@@ -242,6 +243,7 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
         b.extend(paper::scheme_table(results, source, caption).map(Block::Table));
     }
     b.extend(paper::conformance_table(results).map(Block::Table));
+    b.extend(figure_claims::blocks(results));
     b.push(Block::H2("Beyond the paper".into()));
     b.push(Block::Para(format!(
         "Choices made after seeing data, disclosed: pid's defaults (and persistent-pid's, the same) were chosen by scanning its \
@@ -625,6 +627,7 @@ mod tests {
             fewer_labels: Default::default(),
             data_notes: Default::default(),
             findings: Vec::new(),
+            figure_claims: Vec::new(),
             pooled_nets: vec![("gridworld/latent_prefs".into(), 64)],
             figures: vec![Figure {
                 name: "goal_latent_prefs_alice_state".into(),
@@ -732,6 +735,7 @@ mod tests {
         assert!(md.contains("64 for gridworld/latent_prefs"));
         assert!(md.contains("Monitor thresholds"));
         assert!(md.contains("Not checked: the authors' data was not found"));
+        assert!(md.contains(&format!("## {}", figure_claims::TITLE)));
         assert!(!md.contains("NaN"));
         let page = html(&r).unwrap();
         assert!(page.contains("<svg></svg>") && page.contains("A caption."));

@@ -12,11 +12,12 @@ use teleop_data::Transitions;
 use super::joystick::{JoystickMapSummary, calibrated_lambda, has_joystick_map, joystick_map};
 use super::run_figures::{RunFigures, walls};
 use crate::error_test::ErrorTest;
+use crate::figure_claims::ReplayedRun;
 use crate::figures::{self, BetaLine};
 use crate::figures::{Figure, FigureGroup};
 use crate::keys::{Context, Env, setting_label};
 use crate::paper_data::{PublishedMethod, published_runs, read_published};
-use crate::replay::{TraceRow, replay};
+use crate::replay::replay;
 use crate::reproduce::progress::Progress;
 use crate::results::BetaSource;
 use crate::results::ConformanceRow;
@@ -26,6 +27,9 @@ pub(crate) struct Replayed {
     pub rows: Vec<ConformanceRow>,
     pub figures: Vec<Figure>,
     pub joystick_maps: Vec<JoystickMapSummary>,
+    /// Every ACQR and QR run's trace (with its map, if drawn), for the
+    /// figure claims.
+    pub runs: Vec<ReplayedRun>,
 }
 
 /// Every published run under `root`, replayed paper-exactly (and, for ACQR,
@@ -34,7 +38,7 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
     let runs = published_runs();
     progress.start("replay the authors' published runs", runs.len() as u64);
     let mut rows = Vec::new();
-    let mut traces: Vec<(String, PublishedMethod, Vec<TraceRow>)> = Vec::new();
+    let mut traces: Vec<ReplayedRun> = Vec::new();
     for run in &runs {
         let published = read_published(&root.join(&run.results))?;
         let data = run.load_data(root)?;
@@ -83,27 +87,48 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
             trajectory_coverage: r.trajectory_coverage.clone(),
         });
         if run.method != PublishedMethod::Ensemble {
-            traces.push((run.key().to_string(), run.method, outcome.trace));
+            // The GridWorld cells, for the claims about where on the map a
+            // step is (figs. 6 and 9).
+            let cells = if run.env == Env::GridWorld {
+                (0..data.len())
+                    .map(|i| (data.state(i)[0], data.state(i)[1]))
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            traces.push(ReplayedRun {
+                env: run.env,
+                context: run.context,
+                user: run.user,
+                method: run.method,
+                beta: run.beta,
+                model_dir: run.model_dir.clone(),
+                trace: outcome.trace,
+                cells,
+                joystick: None,
+            });
         }
         progress.advance(1, &run.label());
     }
     progress.finish();
     let mut figures = Vec::new();
     let mut joystick_maps = Vec::new();
+    // Each map with the index of the ACQR run it was drawn from.
+    let mut maps_of: Vec<(usize, JoystickMapSummary)> = Vec::new();
     for run in runs.iter().filter(|r| r.method == PublishedMethod::Acqr) {
         let key = run.key().to_string();
-        let trace_of = |m: PublishedMethod| {
-            traces
-                .iter()
-                .find(|(k, method, _)| *k == key && *method == m)
-                .map(|t| t.2.as_slice())
+        let index_of = |m: PublishedMethod| {
+            traces.iter().position(|t| {
+                (t.env, t.context, t.user, t.method) == (run.env, run.context, run.user, m)
+            })
         };
-        let (Some(acqr), Some(qr)) = (
-            trace_of(PublishedMethod::Acqr),
-            trace_of(PublishedMethod::Qr),
+        let (Some(acqr_at), Some(qr_at)) = (
+            index_of(PublishedMethod::Acqr),
+            index_of(PublishedMethod::Qr),
         ) else {
             continue;
         };
+        let (acqr, qr) = (&traces[acqr_at].trace, &traces[qr_at].trace);
         let data = run.load_data(root)?;
         let stem = format!("authors_{}", key.replace('/', "_"));
         if has_joystick_map(run.env, run.context, run.user)
@@ -124,6 +149,7 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
                 lambda,
             )?;
             figures.push(figure);
+            maps_of.push((acqr_at, summary.clone()));
             joystick_maps.push(summary);
         }
         figures.extend(
@@ -150,10 +176,14 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
         );
     }
     figures.extend(training_panels(root)?);
+    for (i, map) in maps_of {
+        traces[i].joystick = Some(map);
+    }
     Ok(Replayed {
         rows,
         figures,
         joystick_maps,
+        runs: traces,
     })
 }
 

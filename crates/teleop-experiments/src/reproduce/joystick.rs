@@ -31,6 +31,14 @@ pub struct JoystickMapSummary {
     pub most_uncertain_input: (f64, f64),
     /// The input with the smallest U.
     pub least_uncertain_input: (f64, f64),
+    /// The grid's inputs per axis (both axes alike), for the figure claims
+    /// (not written to results.json).
+    #[serde(skip)]
+    pub axis: Vec<f64>,
+    /// U per grid input, row-major over u1 then u0 (`u[j * n + i]` at
+    /// `(axis[i], axis[j])`; not written to results.json).
+    #[serde(skip)]
+    pub u: Vec<f64>,
 }
 
 /// Whether the report draws a map for this run: goal reaching and cup
@@ -137,6 +145,8 @@ pub(crate) fn joystick_map(
         u_range: (u[lo], u[hi]),
         most_uncertain_input: at(hi),
         least_uncertain_input: at(lo),
+        axis: axis.clone(),
+        u: u.clone(),
     };
     let svg = heatmaps_svg(
         &format!("{label}: joystick uncertainty map (lambda = {lambda:.3})"),

@@ -190,9 +190,11 @@ pub fn reproduce(
     };
     let mut conformance = Vec::new();
     let mut joystick_maps = sim.joystick_maps;
+    let mut figure_claims = Vec::new();
     if let Some(root) = &opts.paper_data {
         scheme_rows.extend(schemes::authors(root)?);
         let replayed = authors::conformance(root, progress)?;
+        figure_claims = crate::figure_claims::judge(&replayed.runs, &scheme_rows);
         conformance = replayed.rows;
         figures.extend(replayed.figures);
         joystick_maps.extend(replayed.joystick_maps);
@@ -270,6 +272,7 @@ pub fn reproduce(
         fewer_labels,
         data_notes,
         findings,
+        figure_claims,
         pooled_nets: SETTINGS
             .iter()
             .filter(|s| s.pooled_nets() > 1)
