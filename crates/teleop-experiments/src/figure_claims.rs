@@ -904,7 +904,7 @@ fn fig7_and_10(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                                 before > end,
                                 format!(
                                     "flagged fraction: {}; per tenth {}",
-                                    rel("first 90 %", before, "last 10 %", end),
+                                    rel("on the way", before, "at the grasp", end),
                                     list(&per)
                                 ),
                             )
@@ -979,8 +979,8 @@ fn fig7_and_10(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                 "Fig. 7 (right)",
                 "ACQR flags high uncertainty in the path towards the cup",
                 data.clone(),
-                "Pooled over Alice's trajectories by tenth of trajectory position: holds if the flagged fraction over the \
-                 first 90 % of the steps exceeds that over the last 10 % (the grasp)."
+                "Pooled over Alice's trajectories by tenth of trajectory position: holds if the flagged fraction on the way \
+                 (the first 90 % of the steps) exceeds that at the grasp (the last 10 %)."
                     .into(),
                 way,
             ));
