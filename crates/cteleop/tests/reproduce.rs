@@ -118,6 +118,43 @@ fn fewer_labels_are_judged(results: &serde_json::Value, md: &str, authors: bool)
     }
 }
 
+/// The paper's figure claims (issue 34, item 7): the section is in the
+/// report; with the authors' data every claim has the paper's words, a rule,
+/// one of the three verdicts and its numbers (every printed relation true).
+fn figure_claims_are_judged(results: &serde_json::Value, md: &str, authors: bool) {
+    assert!(md.contains("## The paper's figures, claim by claim"));
+    let claims = results["figure_claims"].as_array().unwrap();
+    if !authors {
+        assert!(claims.is_empty());
+        assert!(md.contains("claim by claim\n\nNot checked"));
+        return;
+    }
+    assert!(claims.len() > 20, "{} figure claims", claims.len());
+    for c in claims {
+        let verdict = c["verdict"].as_str().unwrap();
+        assert!(
+            ["holds", "does_not_hold", "cannot_be_judged"].contains(&verdict),
+            "{c}"
+        );
+        for field in ["quote", "rule", "detail", "data", "figure"] {
+            assert!(!c[field].as_str().unwrap().is_empty(), "{field}: {c}");
+        }
+        assert_inequalities_are_true(c["detail"].as_str().unwrap());
+        let id = c["id"].as_str().unwrap();
+        assert!(md.contains(&format!("\n{id} (")), "{id} not in the report");
+    }
+    // Claims the issue names, each judged.
+    for id in [
+        "fig1-cup",
+        "fig3-start-end",
+        "fig4-alice",
+        "fig6-tunnel",
+        "t3-h4",
+    ] {
+        assert!(claims.iter().any(|c| c["id"] == id), "{id}");
+    }
+}
+
 #[test]
 fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     let dir = tempfile::tempdir().unwrap();
@@ -324,6 +361,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     fewer_labels_are_judged(&results, &md, paper_data);
+    figure_claims_are_judged(&results, &md, paper_data);
     // Takeaway 4 on both ensembles of the authors' weights: the published
     // combination and a per-joint mixture of the same members.
     for id in ["T4a-mixture", "T4b-mixture"] {
