@@ -15,6 +15,7 @@
 //! step counts once). "The start" is the first tenth, "the end" the last,
 //! "the middle" the eight between.
 
+use crate::findings::vs;
 use std::f64::consts::FRAC_1_SQRT_2;
 use std::ops::Range;
 
@@ -283,30 +284,6 @@ fn pct(x: f64) -> String {
     format!("{:.1} %", 100.0 * x)
 }
 
-/// `a` against `b` with the relation that holds between them, as
-/// [`crate::findings::vs`] prints it (`up 0.122 > backward 0.119`), with
-/// the digits chosen so that the printed numbers, read back, compare as the
-/// values do: `vs` would print a tiny negative change against zero as
-/// `-0.000 < 0.000`, which reads as equal. Past 9 decimals, scientific.
-fn rel(la: &str, a: f64, lb: &str, b: f64) -> String {
-    let same = |x: &str, y: &str| x.parse::<f64>().ok() == y.parse::<f64>().ok();
-    let (x, y) = (3..=9)
-        .map(|d| (format!("{a:.d$}"), format!("{b:.d$}")))
-        .find(|(x, y)| same(x, y) == (a == b))
-        .unwrap_or_else(|| (format!("{a:e}"), format!("{b:e}")));
-    let op = if a < b {
-        "<"
-    } else if a > b {
-        ">"
-    } else {
-        "="
-    };
-    let side = |l: &str, v: String| {
-        if l.is_empty() { v } else { format!("{l} {v}") }
-    };
-    format!("{} {op} {}", side(la, x), side(lb, y))
-}
-
 /// Ten values as `a / b / ... / j` at 4 decimals (no relation printed).
 fn list(v: &[f64]) -> String {
     v.iter()
@@ -405,8 +382,8 @@ fn fig1(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                         up < back && left < back,
                         format!(
                             "mean U: {}; {}; right {right:.4}; grid median {} (U from {:.4} at ({:.2}, {:.2}) to {:.4} at ({:.2}, {:.2}))",
-                            rel("up", up, "backward", back),
-                            rel("left", left, "backward", back),
+                            vs("up", up, "backward", back),
+                            vs("left", left, "backward", back),
                             crate::order_stats::median(&m.u).map_or("-".into(), |x| format!("{x:.4}")),
                             m.u_range.0,
                             m.least_uncertain_input.0,
@@ -450,8 +427,8 @@ fn fig3(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     first > middle && last > middle,
                     format!(
                         "mean U_t: {}; {}; per tenth {}",
-                        rel("first tenth", first, "middle", middle),
-                        rel("last tenth", last, "middle", middle),
+                        vs("first tenth", first, "middle", middle),
+                        vs("last tenth", last, "middle", middle),
                         list(&all)
                     ),
                 ),
@@ -482,7 +459,7 @@ fn fig3(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     "trajectory {k}: alpha_t {first:.4} at step 0, peak {max:.4} at step {peak} ({} of its {} steps), {}",
                     pct(peak as f64 / a.len() as f64),
                     a.len(),
-                    rel("at its end", last, "peak", max)
+                    vs("at its end", last, "peak", max)
                 ));
             }
             if rows.is_empty() {
@@ -516,7 +493,7 @@ fn fig3(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     f > u,
                     format!(
                         "mean change of lambda_t over a step: {} ({} flagged, {} unflagged steps)",
-                        rel("flagged", f, "unflagged", u),
+                        vs("flagged", f, "unflagged", u),
                         at_flag.len(),
                         elsewhere.len()
                     ),
@@ -608,7 +585,7 @@ fn fig4(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                             .map(|&s| pct(s))
                             .collect::<Vec<_>>()
                             .join(" / "),
-                        rel("in the first tenth", share[0], "", MOSTLY)
+                        vs("in the first tenth", share[0], "", MOSTLY)
                     ),
                 )
             }
@@ -630,7 +607,7 @@ fn fig4(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                         .enumerate()
                         .filter(|(_, x)| **x < THROUGHOUT * overall)
                         .map(|(d, x)| {
-                            format!("tenth {}: {}", d + 1, rel("", *x, "", THROUGHOUT * overall))
+                            format!("tenth {}: {}", d + 1, vs("", *x, "", THROUGHOUT * overall))
                         })
                         .collect();
                     judged(
@@ -667,14 +644,14 @@ fn fig4(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                             failing.push(format!(
                                 "tenth {} lambda_t {}",
                                 d + 1,
-                                rel("Alice", la_t[d], "Bob", lb_t[d])
+                                vs("Alice", la_t[d], "Bob", lb_t[d])
                             ));
                         }
                         if aa_t[d] <= ab_t[d] {
                             failing.push(format!(
                                 "tenth {} alpha_t {}",
                                 d + 1,
-                                rel("Alice", aa_t[d], "Bob", ab_t[d])
+                                vs("Alice", aa_t[d], "Bob", ab_t[d])
                             ));
                         }
                     }
@@ -683,8 +660,8 @@ fn fig4(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                         format!(
                             "mean lambda_t {}, Alice lower in {lam_ok} of 10 tenths; mean alpha_t {}, Alice higher in {alp_ok} \
                              of 10 tenths{}",
-                            rel("Alice", overall(&la), "Bob", overall(&lb)),
-                            rel("Alice", overall(&aa), "Bob", overall(&ab)),
+                            vs("Alice", overall(&la), "Bob", overall(&lb)),
+                            vs("Alice", overall(&aa), "Bob", overall(&ab)),
                             if failing.is_empty() {
                                 String::new()
                             } else {
@@ -785,7 +762,7 @@ fn fig6(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                         out.len(),
                         pct(ft as f64 / tun.len().max(1) as f64),
                         tun.len(),
-                        rel("share on the approach", share, "", MOSTLY)
+                        vs("share on the approach", share, "", MOSTLY)
                     ),
                 )
             }
@@ -800,8 +777,8 @@ fn fig6(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     t < r.beta && t < a,
                     format!(
                         "mean U_t: {}; {}",
-                        rel("in the tunnel", t, "beta", r.beta),
-                        rel("in the tunnel", t, "on the approach", a)
+                        vs("in the tunnel", t, "beta", r.beta),
+                        vs("in the tunnel", t, "on the approach", a)
                     ),
                 ),
                 _ => Outcome::Open("no step in the tunnel, or none on the approach".into()),
@@ -829,9 +806,9 @@ fn fig6(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     a < 0.0 && t > 0.0,
                     format!(
                         "mean change of alpha_t per step: {} on the approach ({} steps), {} in the tunnel ({} steps)",
-                        rel("", a, "", 0.0),
+                        vs("", a, "", 0.0),
                         out.len(),
-                        rel("", t, "", 0.0),
+                        vs("", t, "", 0.0),
                         tun.len()
                     ),
                 ),
@@ -904,7 +881,7 @@ fn fig7_and_10(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                                 before > end,
                                 format!(
                                     "flagged fraction: {}; per tenth {}",
-                                    rel("on the way", before, "at the grasp", end),
+                                    vs("on the way", before, "at the grasp", end),
                                     list(&per)
                                 ),
                             )
@@ -917,7 +894,7 @@ fn fig7_and_10(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                                     format!(
                                         "tenth {}: {}",
                                         d + 1,
-                                        rel("", *x, "", THROUGHOUT * overall)
+                                        vs("", *x, "", THROUGHOUT * overall)
                                     )
                                 })
                                 .collect();
@@ -963,7 +940,7 @@ fn fig7_and_10(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                             if lowest == 9 {
                                 String::new()
                             } else {
-                                format!("; {}", rel("last tenth", per[9], "lowest", min))
+                                format!("; {}", vs("last tenth", per[9], "lowest", min))
                             }
                         ),
                     )
@@ -1052,8 +1029,8 @@ fn fig8(runs: &[ReplayedRun]) -> FigureClaim {
                             "QR misses {} of {} steps; ACQR covers {covered} of them, {}; mean U_t there {}",
                             missed.len(),
                             q.trace.len(),
-                            rel("a share", share, "", MOSTLY),
-                            rel("ACQR", ua, "QR", uq)
+                            vs("a share", share, "", MOSTLY),
+                            vs("ACQR", ua, "QR", uq)
                         ),
                     ),
                     _ => Outcome::Open("no finite U_t at the steps QR misses".into()),
@@ -1125,8 +1102,8 @@ fn fig9(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     format!(
                         "{flagged_steps} flagged steps, {at_branch} at the branching cell: {}; the branching step is \
                          flagged in {branch_flagged} of {with_branch} trajectories: {}",
-                        rel("share", share, "", MOSTLY),
-                        rel("share", traj_share, "", MOSTLY)
+                        vs("share", share, "", MOSTLY),
+                        vs("share", traj_share, "", MOSTLY)
                     ),
                 )
             }
@@ -1148,9 +1125,9 @@ fn fig9(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     format!(
                         "mean change of alpha_t over the branching step {} ({} trajectories); mean change per step after \
                          it {} ({} steps)",
-                        rel("", a, "", 0.0),
+                        vs("", a, "", 0.0),
                         at.len(),
-                        rel("", f, "", 0.0),
+                        vs("", f, "", 0.0),
                         after.len()
                     ),
                 ),
@@ -1172,7 +1149,7 @@ fn fig9(runs: &[ReplayedRun]) -> Vec<FigureClaim> {
                     a > 0.0,
                     format!(
                         "mean change of lambda_t over the branching step {} ({} trajectories)",
-                        rel("", a, "", 0.0),
+                        vs("", a, "", 0.0),
                         at.len()
                     ),
                 ),
@@ -1345,7 +1322,7 @@ fn takeaway3(rows: &[&SchemeResult]) -> Vec<FigureClaim> {
                     for (other, j) in [("H*", 0), ("H1", 1), ("H4", 4)] {
                         let x = agree(i, j);
                         ok &= pair > x;
-                        parts.push(rel("H2-H3", pair, &format!("{who}-{other}"), x));
+                        parts.push(vs("H2-H3", pair, &format!("{who}-{other}"), x));
                     }
                 }
                 judged(
@@ -1420,7 +1397,7 @@ fn takeaway3(rows: &[&SchemeResult]) -> Vec<FigureClaim> {
                     SchemeKey::ALL[1..]
                         .iter()
                         .zip(&c[1..])
-                        .map(|(s, x)| rel(paper_name(*s, Goal::Blue), *x, "", 0.10)),
+                        .map(|(s, x)| vs(paper_name(*s, Goal::Blue), *x, "", 0.10)),
                 );
                 judged(
                     hstar == 68.0 && c[1..].iter().all(|x| *x < 0.10),
@@ -1462,8 +1439,8 @@ fn takeaway3(rows: &[&SchemeResult]) -> Vec<FigureClaim> {
                             format!(
                                 "{}: {}, {}",
                                 paper_name(*s, goal),
-                                rel("ACQR", *a, "", 0.9),
-                                rel("ACQR", *a, "QR", *q)
+                                vs("ACQR", *a, "", 0.9),
+                                vs("ACQR", *a, "QR", *q)
                             )
                         })
                         .collect();
@@ -1485,7 +1462,7 @@ fn takeaway3(rows: &[&SchemeResult]) -> Vec<FigureClaim> {
                     let parts: Vec<String> = SchemeKey::ALL[1..]
                         .iter()
                         .zip(&f[1..])
-                        .map(|(s, x)| rel(paper_name(*s, goal), *x, base, f[0]))
+                        .map(|(s, x)| vs(paper_name(*s, goal), *x, base, f[0]))
                         .collect();
                     judged(
                         f[1..].iter().all(|x| *x > f[0]),
@@ -1562,7 +1539,7 @@ fn takeaway3(rows: &[&SchemeResult]) -> Vec<FigureClaim> {
                             SchemeKey::ALL
                                 .iter()
                                 .zip(&c)
-                                .map(|(s, x)| rel(paper_name(*s, goal), *x, "", 0.40))
+                                .map(|(s, x)| vs(paper_name(*s, goal), *x, "", 0.40))
                                 .collect::<Vec<_>>()
                                 .join(", ")
                         ),
@@ -1651,10 +1628,10 @@ mod tests {
 
     #[test]
     fn a_printed_relation_is_true_as_read_back() {
-        assert_eq!(rel("a", 0.5, "b", 0.25), "a 0.500 > b 0.250");
+        assert_eq!(vs("a", 0.5, "b", 0.25), "a 0.500 > b 0.250");
         // `-0.000 < 0.000` would read as equal.
-        assert_eq!(rel("", -1e-5, "", 0.0), "-0.00001 < 0.00000");
-        assert_eq!(rel("x", 1.0, "y", 1.0), "x 1.000 = y 1.000");
+        assert_eq!(vs("", -1e-5, "", 0.0), "-0.00001 < 0.00000");
+        assert_eq!(vs("x", 1.0, "y", 1.0), "x 1.000 = y 1.000");
         assert_eq!(spans(&[false, true, true, false, true]), "steps 1-2, 4");
         assert_eq!(spans(&[false]), "none");
     }

@@ -348,12 +348,14 @@ fn mark(part: Option<bool>, not: &str) -> String {
 /// `QR 0.994 > ACQR 0.890`. Values that print alike at 3 decimals but differ
 /// get more digits, so that a printed `<` or `>` is never false.
 pub(crate) fn vs(la: &str, a: f64, lb: &str, b: f64) -> String {
-    let digits = (3..=9)
-        .find(|&d| {
-            let (x, y) = (format!("{a:.d$}"), format!("{b:.d$}"));
-            (x == y) == (a == b)
-        })
-        .unwrap_or(9);
+    // Printed values that read back equal must be equal, and unequal ones
+    // must read back unequal (`-0.000 < 0.000` reads back as `0 < 0`); past
+    // 9 digits, scientific notation.
+    let reads_true = |x: &str, y: &str| {
+        let (px, py) = (x.parse::<f64>().ok(), y.parse::<f64>().ok());
+        (px == py) == (a == b)
+    };
+    let digits = (3..=9).find(|&d| reads_true(&format!("{a:.d$}"), &format!("{b:.d$}")));
     let op = if a < b {
         "<"
     } else if a > b {
@@ -362,11 +364,11 @@ pub(crate) fn vs(la: &str, a: f64, lb: &str, b: f64) -> String {
         "="
     };
     let side = |l: &str, v: f64| {
-        if l.is_empty() {
-            format!("{v:.digits$}")
-        } else {
-            format!("{l} {v:.digits$}")
-        }
+        let n = match digits {
+            Some(d) => format!("{v:.d$}"),
+            None => format!("{v:e}"),
+        };
+        if l.is_empty() { n } else { format!("{l} {n}") }
     };
     format!("{} {op} {}", side(la, a), side(lb, b))
 }
@@ -1500,6 +1502,8 @@ mod tests {
         // Alike at 3 decimals but not equal: more digits.
         assert_eq!(vs("a", 0.90001, "b", 0.9), "a 0.90001 > b 0.90000");
         assert_eq!(vs("", 0.0999, "", 0.1), "0.0999 < 0.1000");
+        // A tiny negative against zero never prints as `-0.000 < 0.000`.
+        assert_eq!(vs("", -1e-12, "", 0.0), "-1e-12 < 0e0");
     }
 
     #[test]
