@@ -545,7 +545,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
             "trajectory_coverage_authors",
         ]);
         assert!(md.contains("Leave one scheme out"));
-        assert!(md.contains("On the authors' data"));
+        assert!(md.contains("(on the authors' data"));
         // The web UI's default method is the one the cold-start measurement
         // picks on both data sets (its table is in the report).
         assert_eq!(
