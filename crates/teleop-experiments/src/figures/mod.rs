@@ -8,6 +8,7 @@ use crate::replay::TraceRow;
 
 mod figure;
 mod maps;
+mod simplify;
 mod timeline;
 pub use figure::{Figure, FigureGroup};
 pub use maps::{MapPanel, heatmaps_svg};
@@ -139,17 +140,18 @@ pub fn calibration_state_svg(
             let band = (hi - lo) * 0.04;
             chart
                 .draw_series(
-                    rows.iter()
-                        .enumerate()
-                        .filter(|(_, r)| r.flagged)
-                        .map(|(i, _)| {
+                    simplify::runs(rows.iter().map(|r| r.flagged))
+                        .into_iter()
+                        .filter(|run| run.2)
+                        .map(|(a, b, _)| {
                             Rectangle::new(
-                                [(i as f64, lo), (i as f64 + 1.0, lo + band)],
+                                [(a as f64, lo), (b as f64, lo + band)],
                                 ORANGE.mix(0.6).filled(),
                             )
                         }),
                 )
                 .map_err(err)?;
+            let columns = chart.plotting_area().dim_in_pixel().0 as usize;
             // Unbounded steps (infinite lambda or U) are drawn as gaps.
             let mut segment = Vec::new();
             for (x, y) in vals {
@@ -158,7 +160,7 @@ pub fn calibration_state_svg(
                 } else if !segment.is_empty() {
                     chart
                         .draw_series(LineSeries::new(
-                            std::mem::take(&mut segment),
+                            simplify::decimate(&std::mem::take(&mut segment), 0.0, n, columns),
                             color.stroke_width(2),
                         ))
                         .map_err(err)?;
@@ -166,7 +168,10 @@ pub fn calibration_state_svg(
             }
             if !segment.is_empty() {
                 chart
-                    .draw_series(LineSeries::new(segment, color.stroke_width(2)))
+                    .draw_series(LineSeries::new(
+                        simplify::decimate(&segment, 0.0, n, columns),
+                        color.stroke_width(2),
+                    ))
                     .map_err(err)?;
             }
             if name == "U_t" && !lines.is_empty() {
@@ -230,18 +235,17 @@ pub fn intervals_svg(
                     label: &str,
                     chart: &mut Chart<'_, '_>|
          -> Result<()> {
-            let finite: Vec<(usize, &&TraceRow)> = rows
+            let finite: Vec<(usize, f64, f64)> = rows
                 .iter()
                 .enumerate()
                 .filter(|(_, r)| r.lower[dim].is_finite() && r.upper[dim].is_finite())
+                .map(|(i, r)| (i, r.lower[dim], r.upper[dim]))
                 .collect();
+            let columns = chart.plotting_area().dim_in_pixel().0 as usize;
             chart
-                .draw_series(finite.iter().map(|(i, r)| {
-                    Rectangle::new(
-                        [(*i as f64, r.lower[dim]), (*i as f64 + 1.0, r.upper[dim])],
-                        color.mix(0.35).filled(),
-                    )
-                }))
+                .draw_series(simplify::band(&finite, n, columns).into_iter().map(
+                    |(a, b, lo, hi)| Rectangle::new([(a, lo), (b, hi)], color.mix(0.35).filled()),
+                ))
                 .map_err(err)?
                 .label(label)
                 .legend(move |(x, y)| {
@@ -251,12 +255,15 @@ pub fn intervals_svg(
         };
         band(calibrated, ORANGE, "calibrated (ACQR)", &mut chart)?;
         band(uncalibrated, PINK, "uncalibrated (QR)", &mut chart)?;
+        let truth: Vec<(f64, f64)> = calibrated
+            .iter()
+            .enumerate()
+            .map(|(i, r)| (i as f64 + 0.5, r.truth[dim]))
+            .collect();
+        let columns = chart.plotting_area().dim_in_pixel().0 as usize;
         chart
             .draw_series(LineSeries::new(
-                calibrated
-                    .iter()
-                    .enumerate()
-                    .map(|(i, r)| (i as f64 + 0.5, r.truth[dim])),
+                simplify::decimate(&truth, 0.0, n, columns),
                 BLACK.stroke_width(2),
             ))
             .map_err(err)?
@@ -308,30 +315,36 @@ pub fn path_svg(
             .draw()
             .map_err(err)?;
         draw_walls(&mut chart, walls.unwrap_or_default())?;
+        // A path may revisit a pixel: only consecutive repeats go.
+        let mut line = points.to_vec();
+        line.dedup_by_key(|p| chart.backend_coord(p));
         chart
-            .draw_series(LineSeries::new(
-                points.iter().copied(),
-                GREY.stroke_width(1),
-            ))
+            .draw_series(LineSeries::new(line, GREY.stroke_width(1)))
             .map_err(err)?;
+        let marks = |want: bool| -> Vec<(f64, f64)> {
+            let pts: Vec<(f64, f64)> = points
+                .iter()
+                .zip(flagged)
+                .filter(|(_, f)| **f == want)
+                .map(|(p, _)| *p)
+                .collect();
+            simplify::one_per_pixel(&pts, |p| chart.backend_coord(&p))
+        };
+        let (certain, uncertain) = (marks(false), marks(true));
         chart
             .draw_series(
-                points
-                    .iter()
-                    .zip(flagged)
-                    .filter(|(_, f)| !**f)
-                    .map(|(p, _)| Circle::new(*p, 3, BLUE.filled())),
+                certain
+                    .into_iter()
+                    .map(|p| Circle::new(p, 3, BLUE.filled())),
             )
             .map_err(err)?
             .label("certain")
             .legend(|(x, y)| Circle::new((x + 7, y), 4, BLUE.filled()));
         chart
             .draw_series(
-                points
-                    .iter()
-                    .zip(flagged)
-                    .filter(|(_, f)| **f)
-                    .map(|(p, _)| Circle::new(*p, 4, ORANGE.filled())),
+                uncertain
+                    .into_iter()
+                    .map(|p| Circle::new(p, 4, ORANGE.filled())),
             )
             .map_err(err)?
             .label("flagged: U > beta")

@@ -49,14 +49,18 @@ pub fn flag_timeline_svg(title: &str, rows: &[(String, Vec<bool>)]) -> Result<St
         for (k, (_, flags)) in rows.iter().enumerate() {
             let y = n - 1.0 - k as f64;
             chart
-                .draw_series(flags.iter().enumerate().map(|(t, &f)| {
-                    let color = if f {
-                        ORANGE.filled()
-                    } else {
-                        RGBColor(225, 225, 225).filled()
-                    };
-                    Rectangle::new([(t as f64, y + 0.15), (t as f64 + 1.0, y + 0.85)], color)
-                }))
+                .draw_series(
+                    super::simplify::runs(flags.iter().copied())
+                        .into_iter()
+                        .map(|(a, b, f)| {
+                            let color = if f {
+                                ORANGE.filled()
+                            } else {
+                                RGBColor(225, 225, 225).filled()
+                            };
+                            Rectangle::new([(a as f64, y + 0.15), (b as f64, y + 0.85)], color)
+                        }),
+                )
                 .map_err(err)?;
         }
         root.present().map_err(err)?;
@@ -91,9 +95,15 @@ pub fn rolling_coverage_svg(
             .map_err(err)?;
         for (k, (name, values)) in series.iter().enumerate() {
             let color = SERIES[k % SERIES.len()];
+            let line: Vec<(f64, f64)> = values
+                .iter()
+                .enumerate()
+                .map(|(t, v)| (t as f64, *v))
+                .collect();
+            let columns = chart.plotting_area().dim_in_pixel().0 as usize;
             chart
                 .draw_series(LineSeries::new(
-                    values.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+                    super::simplify::decimate(&line, 0.0, steps, columns),
                     color.stroke_width(2),
                 ))
                 .map_err(err)?
