@@ -78,8 +78,8 @@ pub(crate) fn train(
     // their intervals wide or input-independent, and the QR baseline's coverage a matter of
     // chance (0.004 to 0.997 across runs and seeds). Inputs are standardised (folded back into the first
     // layer), and the rate starts at 0.003 and drops by the authors' lr_gamma = 0.1 halfway
-    // (their configs name a step schedule that their loop never applied). Measurements: README,
-    // "Set up and run".
+    // (their configs name a step schedule that their loop never applied). Measurements:
+    // docs/reproduction.md, "Training converges".
     let options_on = |threads: usize| {
         TrainOptions::default()
             .epochs(epochs)
