@@ -4,6 +4,7 @@
 //! see `cteleop --help`.
 
 mod db;
+mod fit_annotator;
 mod generate;
 mod import;
 mod replay;
@@ -36,6 +37,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Write simulated demonstrations or target-user trajectories as a transitions CSV.
     Generate(generate::GenerateArgs),
+    /// Fit a model of a person's joystick labels (the authors' human annotations) against H*.
+    FitAnnotator(fit_annotator::FitAnnotatorArgs),
     /// Serve calibrated sessions over HTTP + WebSocket, persisted in SQLite.
     Serve(serve::ServeArgs),
     /// Convert a LeRobot dataset, a ROS 2 bag or a NumPy archive into a transitions CSV.
@@ -60,6 +63,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Reproduce(args) => reproduce::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Generate(args) => generate::run(args),
+        Command::FitAnnotator(args) => fit_annotator::run(args),
         Command::Train(args) => train::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Import(args) => import::run(args),

@@ -40,6 +40,7 @@ pub fn to_trajectory(
     id: &str,
 ) -> Trajectory {
     let mut traj = Trajectory::new(group, id);
+    labeller.start_trajectory();
     for w in path.windows(2) {
         let (q, next) = (&w[0], &w[1]);
         let d = arm.position(next) - arm.position(q);

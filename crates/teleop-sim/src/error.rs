@@ -56,6 +56,53 @@ pub enum Error {
         /// Remaining end-effector distance to the goal, metres.
         distance: f64,
     },
+    /// An annotation file lacks a column a label file needs, or has one too
+    /// many (`cteleop fit-annotator`: a label file has inputs `u0`, `u1`).
+    #[error("{path}: row {row}, column `{column}`: {reason}")]
+    AnnotationColumn {
+        /// The file.
+        path: PathBuf,
+        /// 1-based data row (0 = the header).
+        row: usize,
+        /// The column.
+        column: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// Too few rows of a label file match a step of its reference to fit a
+    /// model of the annotator.
+    #[error(
+        "{path}: {got} rows match a step of {reference} with a previous step (row {row} is the last), \
+         fitting needs at least {need}"
+    )]
+    TooFewSteps {
+        /// The label file.
+        path: PathBuf,
+        /// The reference (H*) file.
+        reference: PathBuf,
+        /// 1-based data row of the last row read (0 if none).
+        row: usize,
+        /// Usable steps found.
+        got: usize,
+        /// Steps needed.
+        need: usize,
+    },
+    /// A least-squares system of the annotator fit has no unique solution
+    /// (the reference inputs do not vary, or the data has too few steps).
+    #[error("annotator fit: the least-squares system for label axis {axis} is singular")]
+    SingularFit {
+        /// The label axis (0 = `u0`, 1 = `u1`).
+        axis: usize,
+    },
+    /// A fitted input scheme was named but no annotations were given.
+    #[error(
+        "input scheme `{name}` is fitted to the authors' annotations at run time: give their \
+         folder (`human_annotations/`, e.g. `cteleop generate --annotations DIR`)"
+    )]
+    AnnotationsRequired {
+        /// The scheme's name.
+        name: String,
+    },
     /// The transitions table rejected a row.
     #[error("transitions table: {source}")]
     Data {

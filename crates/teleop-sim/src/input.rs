@@ -7,9 +7,16 @@
 //!   authors' files (their controller reads u0, u1).
 //! - [`Scheme::H1`]: u = 10 (dx, -dz).
 //! - [`Scheme::Person`]: a simulated person, see [`Person`].
+//! - [`Scheme::Fitted`]: a person fitted to the authors' annotators, see
+//!   [`crate::annotator`]: `fitted:h1`..`fitted:h4`, or `fitted:new`, a new
+//!   person drawn from the spread across the real ones. Its labels depend on
+//!   its own previous label, so a [`Labeller`] starts each trajectory afresh
+//!   ([`Labeller::start_trajectory`]).
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
+
+use crate::annotator::{FittedPeople, FittedPerson, FittedWho};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -105,12 +112,36 @@ pub enum Scheme {
     H1,
     /// A simulated person.
     Person(Person),
+    /// A person fitted to the authors' annotators.
+    Fitted(FittedPerson),
 }
 
 impl Scheme {
-    /// Parses `hstar`, `h1`, or `h2`..`h4` (the [`Person::preset`]s).
+    /// Parses `hstar`, `h1`, or `h2`..`h4` (the [`Person::preset`]s). A
+    /// fitted name (`fitted:h3`) needs the annotations: see
+    /// [`Scheme::parse_with`].
     pub fn parse(name: &str) -> Result<Self> {
-        match name.to_ascii_lowercase().as_str() {
+        Self::parse_with(name, None, 0)
+    }
+
+    /// Parses a scheme name as [`Scheme::parse`] does, and also
+    /// `fitted:h1`..`fitted:h4` and `fitted:new` from `people` (the fits of
+    /// the authors' files); `seed` seeds a fitted person's clicks and the
+    /// draw of a new person.
+    pub fn parse_with(name: &str, people: Option<&FittedPeople>, seed: u64) -> Result<Self> {
+        let lower = name.to_ascii_lowercase();
+        if let Some(stem) = lower.strip_prefix("fitted:") {
+            let who = FittedWho::parse(stem).ok_or_else(|| Error::UnknownName {
+                what: "fitted input scheme",
+                value: name.to_string(),
+                expected: "fitted:h1, fitted:h2, fitted:h3, fitted:h4, fitted:new",
+            })?;
+            let people = people.ok_or_else(|| Error::AnnotationsRequired {
+                name: name.to_string(),
+            })?;
+            return Ok(Scheme::Fitted(people.person(who, seed)?));
+        }
+        match lower.as_str() {
             "hstar" | "h*" | "h0" => Ok(Scheme::HStar),
             "h1" => Ok(Scheme::H1),
             other => other
@@ -121,13 +152,14 @@ impl Scheme {
                 .ok_or_else(|| Error::UnknownName {
                     what: "input scheme",
                     value: name.to_string(),
-                    expected: "hstar, h1, h2, h3, h4",
+                    expected: "hstar, h1, h2, h3, h4, fitted:h1, fitted:h2, fitted:h3, fitted:h4, fitted:new",
                 }),
         }
     }
 
     /// Short name: `hstar`, `h1`, `h2` to `h4` for a [`Person::preset`],
-    /// `person` for any other person.
+    /// `person` for any other person, `fitted:h1`..`fitted:new` for a fitted
+    /// one.
     pub fn name(&self) -> &'static str {
         match self {
             Scheme::HStar => "hstar",
@@ -138,6 +170,7 @@ impl Scheme {
                 Some(4) => "h4",
                 _ => "person",
             },
+            Scheme::Fitted(p) => p.who.scheme_name(),
         }
     }
 
@@ -163,11 +196,20 @@ impl Scheme {
                     })?;
                 Some((ChaCha8Rng::seed_from_u64(p.seed), normal))
             }
+            Scheme::Fitted(p) => {
+                let normal = Normal::new(0.0, 1.0).map_err(|_| Error::InvalidParameter {
+                    name: "noise_std",
+                    value: 1.0,
+                    reason: "must be >= 0",
+                })?;
+                Some((ChaCha8Rng::seed_from_u64(p.seed), normal))
+            }
             _ => None,
         };
         Ok(Labeller {
             scheme: *self,
             noise,
+            previous: None,
         })
     }
 }
@@ -177,9 +219,17 @@ impl Scheme {
 pub struct Labeller {
     scheme: Scheme,
     noise: Option<(ChaCha8Rng, Normal<f64>)>,
+    /// The previous label of this trajectory (fitted people remember it).
+    previous: Option<[f64; 2]>,
 }
 
 impl Labeller {
+    /// Starts a new trajectory: a fitted person's next label is its first
+    /// (the stick at rest), not a continuation of the last trajectory's.
+    pub fn start_trajectory(&mut self) {
+        self.previous = None;
+    }
+
     /// The input for displacement `d` = FK(next) - FK(current), metres.
     pub fn label(&mut self, d: &Vector3<f64>) -> Vec<f64> {
         let u = d * 10.0;
@@ -200,6 +250,15 @@ impl Labeller {
                     }
                 }
                 out.to_vec()
+            }
+            Scheme::Fitted(p) => {
+                let reference = [u.x, u.y];
+                let label = match self.noise.as_mut() {
+                    Some((rng, _)) => p.model.sample(self.previous, reference, rng),
+                    None => reference,
+                };
+                self.previous = Some(label);
+                label.to_vec()
             }
         }
     }

@@ -12,7 +12,8 @@
 //!   [`Controller`] (joint steps <= 0.01 rad, limits kept); [`goal`] and
 //!   [`cup`] shape the motions of each task, preference and user.
 //! - [`Scheme`]: low-dimensional input schemes H*, H1 and simulated people
-//!   ([`Person`]), applied by a [`Labeller`].
+//!   ([`Person`], or [`annotator::FittedPerson`]s fitted to the authors'
+//!   annotators by [`annotator`]), applied by a [`Labeller`].
 //! - [`generate`]: a [`GenerateSpec`] ([`Env`], [`Context`], [`Who`],
 //!   [`Scheme`], seed, [`Counts`]) to a [`Dataset`] of [`Trajectory`]s, which
 //!   converts to a `teleop_data::Transitions` table and writes the
@@ -45,6 +46,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod annotator;
 mod arm_data;
 pub mod cup;
 mod dataset;

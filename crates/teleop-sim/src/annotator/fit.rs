@@ -1,0 +1,383 @@
+//! Maximum-likelihood fit of an [`AnnotatorModel`] to [`Annotations`], by
+//! expectation-maximisation, with the nested models compared by AIC.
+//!
+//! The likelihood is conditional on each trajectory's first label and on H*:
+//! a product over steps t >= 1 of
+//! `hold 1{u_t = u_{t-1}} + (1 - hold) c [(1 - lapse) N(u_t; m_t, sigma^2) + lapse N(u_t; m_t, tau^2)]`
+//! with m_t = rho . u_{t-1} + A x_t + b. For gridded labels (a click grid of
+//! step `quantum` was found) c = quantum^2, so every term is the probability
+//! of the observed click cell and a repeat's point mass is comparable with
+//! a click's density; for continuous labels c = 1 and there is no hold term.
+//! The grid itself (step, origin) and the start are read off the labels, not
+//! fitted by the likelihood, and are not counted as its parameters.
+//!
+//! EM alternates responsibilities (hold, click, lapse) with weighted least
+//! squares of each axis on (x_0, x_1, 1, u_{t-1}) and the weighted variances
+//! (an ECM: the weights use the current variances). sigma is floored at
+//! max(quantum / sqrt 12, 1e-6) (no label is known more finely than its
+//! click cell, or than the files' printed precision) and tau at sigma.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::labels::Annotations;
+use super::model::{AnnotatorModel, Terms};
+use crate::error::{Error, Result};
+
+/// The most EM iterations per fit.
+const MAX_ITERATIONS: usize = 2000;
+/// Relative change of the log-likelihood at which EM stops.
+const TOLERANCE: f64 = 1e-10;
+/// The smallest noise standard deviation for continuous labels.
+const MIN_STD: f64 = 1e-6;
+
+/// Summary of one axis's residuals u_t - m_t over the non-repeated steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResidualSummary {
+    /// Mean residual.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+    /// Median absolute residual.
+    pub median_abs: f64,
+    /// Largest absolute residual.
+    pub max_abs: f64,
+    /// Excess-free kurtosis (3 for Gaussian residuals).
+    pub kurtosis: f64,
+}
+
+/// One nested model of [`Terms::LADDER`], fitted.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LadderRow {
+    /// The free terms.
+    pub terms: Terms,
+    /// Maximised log-likelihood.
+    pub log_likelihood: f64,
+    /// Free parameters.
+    pub parameters: usize,
+    /// Akaike's criterion, 2 k - 2 log L.
+    pub aic: f64,
+}
+
+/// A fitted annotator: the model chosen by AIC and how well it fits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnnotatorFit {
+    /// The parameters.
+    pub model: AnnotatorModel,
+    /// The free terms of the chosen model.
+    pub terms: Terms,
+    /// Maximised conditional log-likelihood (log click-cell probabilities for
+    /// gridded labels, log densities for continuous ones).
+    pub log_likelihood: f64,
+    /// Free parameters.
+    pub parameters: usize,
+    /// Steps scored (each with a previous step).
+    pub steps: usize,
+    /// Akaike's criterion.
+    pub aic: f64,
+    /// The Bayesian criterion, k ln n - 2 log L.
+    pub bic: f64,
+    /// Share of steps whose label repeats the previous one exactly.
+    pub repeats: f64,
+    /// Residuals per label axis over the steps that are not exact repeats.
+    pub residuals: [ResidualSummary; 2],
+    /// Every nested model, for the comparison.
+    pub ladder: Vec<LadderRow>,
+}
+
+/// Fits every model of [`Terms::LADDER`] (the hold terms only to gridded
+/// labels) and keeps the one of lowest AIC.
+pub fn fit(data: &Annotations) -> Result<AnnotatorFit> {
+    let grid = click_grid(data);
+    let mut ladder = Vec::new();
+    let mut best: Option<(AnnotatorModel, LadderRow)> = None;
+    for terms in Terms::LADDER {
+        if terms.hold && grid.0 == 0.0 {
+            continue;
+        }
+        let (model, ll) = fit_terms(data, terms, grid)?;
+        let k = terms.parameters();
+        let row = LadderRow {
+            terms,
+            log_likelihood: ll,
+            parameters: k,
+            aic: 2.0 * k as f64 - 2.0 * ll,
+        };
+        ladder.push(row);
+        if best.as_ref().is_none_or(|(_, b)| row.aic < b.aic) {
+            best = Some((model, row));
+        }
+    }
+    let Some((model, row)) = best else {
+        return Err(Error::SingularFit { axis: 0 });
+    };
+    let n = data.steps.len();
+    let repeats =
+        data.steps.iter().filter(|s| s.label == s.previous).count() as f64 / n.max(1) as f64;
+    Ok(AnnotatorFit {
+        model,
+        terms: row.terms,
+        log_likelihood: row.log_likelihood,
+        parameters: row.parameters,
+        steps: n,
+        aic: row.aic,
+        bic: row.parameters as f64 * (n as f64).ln() - 2.0 * row.log_likelihood,
+        repeats,
+        residuals: [0, 1].map(|j| residuals(data, &model, j)),
+        ladder,
+    })
+}
+
+/// Fits the model with the given free terms (the click grid read off the
+/// labels); returns it and its maximised log-likelihood.
+pub fn fit_terms(
+    data: &Annotations,
+    terms: Terms,
+    grid: (f64, f64),
+) -> Result<(AnnotatorModel, f64)> {
+    let (quantum, grid_origin) = grid;
+    let hold_allowed = terms.hold && quantum > 0.0;
+    let floor = (quantum / 12f64.sqrt()).max(MIN_STD);
+    let cell = if quantum > 0.0 {
+        quantum * quantum
+    } else {
+        1.0
+    };
+    let n = data.steps.len();
+    let starts: Vec<[f64; 2]> = data.starts.clone();
+    let start = if starts.is_empty() {
+        [0.0; 2]
+    } else {
+        let k = starts.len() as f64;
+        [0, 1].map(|j| starts.iter().map(|s| s[j]).sum::<f64>() / k)
+    };
+    let mut m = AnnotatorModel {
+        quantum,
+        grid_origin,
+        start,
+        ..AnnotatorModel::IDENTITY
+    };
+    // Start: ordinary least squares, every step a click.
+    let ones = vec![1.0; n];
+    let zeros = vec![0.0; n];
+    for j in 0..2 {
+        solve_axis(data, &mut m, j, terms.persistence, &ones, &zeros, floor)?;
+    }
+    if hold_allowed {
+        let repeats = data.steps.iter().filter(|s| s.label == s.previous).count();
+        m.hold = (0.9 * repeats as f64 / n as f64).max(0.01);
+    }
+    if terms.lapse {
+        m.lapse = 0.1;
+        m.lapse_std = [5.0 * m.noise_std[0], 5.0 * m.noise_std[1]];
+    }
+    let mut previous_ll = f64::NEG_INFINITY;
+    let mut g_click = vec![0.0; n];
+    let mut g_lapse = vec![0.0; n];
+    let mut ll = f64::NEG_INFINITY;
+    for _ in 0..MAX_ITERATIONS {
+        // E step.
+        ll = 0.0;
+        let mut g_hold_sum = 0.0;
+        for (t, s) in data.steps.iter().enumerate() {
+            let mean = m.mean(s.previous, s.reference);
+            let r = [s.label[0] - mean[0], s.label[1] - mean[1]];
+            let repeat = s.label == s.previous;
+            let p_hold = if hold_allowed && repeat { m.hold } else { 0.0 };
+            let click = (1.0 - m.hold) * cell;
+            let p_click = click * (1.0 - m.lapse) * normal2(r, m.noise_std);
+            let p_lapse = if terms.lapse {
+                click * m.lapse * normal2(r, m.lapse_std)
+            } else {
+                0.0
+            };
+            let total = p_hold + p_click + p_lapse;
+            let total = if total > 0.0 {
+                total
+            } else {
+                f64::MIN_POSITIVE
+            };
+            ll += total.ln();
+            g_hold_sum += p_hold / total;
+            g_click[t] = p_click / total;
+            g_lapse[t] = p_lapse / total;
+        }
+        if (ll - previous_ll).abs() <= TOLERANCE * (1.0 + ll.abs()) {
+            break;
+        }
+        previous_ll = ll;
+        // M step.
+        if hold_allowed {
+            m.hold = (g_hold_sum / n as f64).clamp(1e-6, 1.0 - 1e-6);
+        }
+        if terms.lapse {
+            let clicks: f64 = g_click.iter().sum::<f64>() + g_lapse.iter().sum::<f64>();
+            m.lapse = (g_lapse.iter().sum::<f64>() / clicks.max(1e-12)).clamp(1e-6, 0.5);
+        }
+        for j in 0..2 {
+            solve_axis(
+                data,
+                &mut m,
+                j,
+                terms.persistence,
+                &g_click,
+                &g_lapse,
+                floor,
+            )?;
+        }
+    }
+    Ok((m, ll))
+}
+
+/// Weighted least squares of axis `j` (weights `click / sigma^2 + lapse /
+/// tau^2`), then the weighted variances of the two components.
+fn solve_axis(
+    data: &Annotations,
+    m: &mut AnnotatorModel,
+    j: usize,
+    persistence: bool,
+    click: &[f64],
+    lapse: &[f64],
+    floor: f64,
+) -> Result<()> {
+    let k = if persistence { 4 } else { 3 };
+    let (sc, sl) = (
+        m.noise_std[j].max(floor).powi(-2),
+        m.lapse_std[j].max(floor).powi(-2),
+    );
+    let mut xtx = DMatrix::<f64>::zeros(k, k);
+    let mut xty = DVector::<f64>::zeros(k);
+    for (t, s) in data.steps.iter().enumerate() {
+        let w = click[t] * sc + lapse[t] * sl;
+        if w <= 0.0 {
+            continue;
+        }
+        let z = [s.reference[0], s.reference[1], 1.0, s.previous[j]];
+        for a in 0..k {
+            xty[a] += w * z[a] * s.label[j];
+            for b in 0..k {
+                xtx[(a, b)] += w * z[a] * z[b];
+            }
+        }
+    }
+    // Scale-free rank check: a column that never varies (H* constant) leaves
+    // the system singular.
+    let beta = xtx
+        .clone()
+        .cholesky()
+        .map(|c| c.solve(&xty))
+        .ok_or(Error::SingularFit { axis: j })?;
+    if beta.iter().any(|v| !v.is_finite()) {
+        return Err(Error::SingularFit { axis: j });
+    }
+    m.gain[j] = [beta[0], beta[1]];
+    m.offset[j] = beta[2];
+    m.persistence[j] = if persistence { beta[3] } else { 0.0 };
+    let (mut wc, mut rc, mut wl, mut rl) = (0.0, 0.0, 0.0, 0.0);
+    for (t, s) in data.steps.iter().enumerate() {
+        let r = s.label[j] - m.mean(s.previous, s.reference)[j];
+        wc += click[t];
+        rc += click[t] * r * r;
+        wl += lapse[t];
+        rl += lapse[t] * r * r;
+    }
+    m.noise_std[j] = if wc > 0.0 { (rc / wc).sqrt() } else { 0.0 }.max(floor);
+    if wl > 0.0 {
+        m.lapse_std[j] = (rl / wl).sqrt().max(m.noise_std[j]);
+    }
+    Ok(())
+}
+
+/// Density of two independent normals with standard deviations `std`.
+fn normal2(r: [f64; 2], std: [f64; 2]) -> f64 {
+    let mut p = 1.0;
+    for j in 0..2 {
+        let z = r[j] / std[j];
+        p *= (-0.5 * z * z).exp() / (std[j] * (2.0 * std::f64::consts::PI).sqrt());
+    }
+    p
+}
+
+/// The joystick's click grid, read off the labels: `(quantum, origin)`, or
+/// `(0, 0)` for continuous labels.
+///
+/// The candidate step is the most common gap (to 1e-5) between consecutive
+/// distinct label values of an axis, among gaps of at least 1e-4 (the
+/// authors' people: 0.0006; the heuristic H1's gaps never recur). The labels
+/// are gridded when at least 80 % of those gaps are within 10 % of a
+/// multiple of it; the step is then the mean of the gaps within 10 % of it,
+/// and the origin the circular mean of the labels' positions in a cell.
+pub fn click_grid(data: &Annotations) -> (f64, f64) {
+    let mut gaps = Vec::new();
+    let mut values: Vec<f64> = Vec::new();
+    for j in 0..2 {
+        let mut v: Vec<f64> = data.labels().map(|u| u[j]).collect();
+        v.sort_by(f64::total_cmp);
+        v.dedup();
+        gaps.extend(v.windows(2).map(|w| w[1] - w[0]).filter(|g| *g >= 1e-4));
+        values.extend(v);
+    }
+    if gaps.len() < 5 {
+        return (0.0, 0.0);
+    }
+    let mut bins: Vec<(i64, usize)> = Vec::new();
+    for g in &gaps {
+        let b = (g * 1e5).round() as i64;
+        match bins.iter_mut().find(|(k, _)| *k == b) {
+            Some((_, c)) => *c += 1,
+            None => bins.push((b, 1)),
+        }
+    }
+    bins.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    let candidate = bins[0].0 as f64 * 1e-5;
+    let near = |g: f64, q: f64| {
+        let k = (g / q).round();
+        k >= 1.0 && (g - k * q).abs() <= 0.1 * q
+    };
+    let on_grid = gaps.iter().filter(|g| near(**g, candidate)).count();
+    if (on_grid as f64) < 0.8 * gaps.len() as f64 {
+        return (0.0, 0.0);
+    }
+    let close: Vec<f64> = gaps
+        .iter()
+        .copied()
+        .filter(|g| (g - candidate).abs() <= 0.1 * candidate)
+        .collect();
+    let quantum = close.iter().sum::<f64>() / close.len() as f64;
+    let (mut s, mut c) = (0.0, 0.0);
+    for v in &values {
+        let phase = 2.0 * std::f64::consts::PI * (v / quantum);
+        s += phase.sin();
+        c += phase.cos();
+    }
+    let origin = s.atan2(c) / (2.0 * std::f64::consts::PI) * quantum;
+    (quantum, origin)
+}
+
+fn residuals(data: &Annotations, m: &AnnotatorModel, j: usize) -> ResidualSummary {
+    let mut r: Vec<f64> = data
+        .steps
+        .iter()
+        .filter(|s| !(m.hold > 0.0 && s.label == s.previous))
+        .map(|s| s.label[j] - m.mean(s.previous, s.reference)[j])
+        .collect();
+    let n = r.len().max(1) as f64;
+    let mean = r.iter().sum::<f64>() / n;
+    let var = r.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    let m4 = r.iter().map(|x| (x - mean).powi(4)).sum::<f64>() / n;
+    let mut abs: Vec<f64> = r.iter_mut().map(|x| x.abs()).collect();
+    abs.sort_by(f64::total_cmp);
+    let median_abs = if abs.is_empty() {
+        0.0
+    } else if abs.len() % 2 == 1 {
+        abs[abs.len() / 2]
+    } else {
+        0.5 * (abs[abs.len() / 2 - 1] + abs[abs.len() / 2])
+    };
+    ResidualSummary {
+        mean,
+        std: var.sqrt(),
+        median_abs,
+        max_abs: abs.last().copied().unwrap_or(0.0),
+        kurtosis: if var > 0.0 { m4 / (var * var) } else { 0.0 },
+    }
+}
