@@ -97,7 +97,12 @@ fn describe(files: &[PathBuf], data: &Annotations, f: &AnnotatorFit, boot: &Boot
     }
     let _ = writeln!(
         s,
-        "\nnested models (maximum likelihood by EM; lowest AIC chosen):"
+        "reference step: mean |H*| {:.4} per step (a simulated person clicks once the arm has moved this far)",
+        m.reference_step
+    );
+    let _ = writeln!(
+        s,
+        "\nnested models (maximum likelihood by EM; lowest BIC chosen):"
     );
     let _ = writeln!(
         s,
@@ -112,11 +117,12 @@ fn describe(files: &[PathBuf], data: &Annotations, f: &AnnotatorFit, boot: &Boot
         };
         let _ = writeln!(
             s,
-            "  {:<14} {:>12.2} {:>4} {:>12.2}{mark}",
+            "  {:<14} {:>12.2} {:>4} {:>12.2} {:>12.2}{mark}",
             row.terms.name(),
             row.log_likelihood,
             row.parameters,
-            row.aic
+            row.aic,
+            row.bic
         );
     }
     let intervals = boot.intervals(0.95);

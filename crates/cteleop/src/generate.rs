@@ -4,6 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, Result, bail};
 use clap::Args;
+use teleop_experiments::locate_paper_data;
+use teleop_sim::annotator::FittedPeople;
 use teleop_sim::{Context, Counts, Env, GenerateSpec, Scheme, Who, generate, plot_svg};
 
 /// Arguments of `cteleop generate`.
@@ -18,9 +20,14 @@ pub(crate) struct GenerateArgs {
     /// Whose data: train, alice or bob.
     #[arg(long, default_value = "train")]
     who: String,
-    /// Input scheme: hstar, h1, or a simulated person h2, h3, h4 (7-DoF only).
+    /// Input scheme: hstar, h1, a simulated person h2, h3, h4, or a person fitted to the
+    /// authors' annotators, fitted:h1 to fitted:h4 or a new one, fitted:new (7-DoF only).
     #[arg(long, default_value = "hstar")]
     scheme: String,
+    /// The authors' `human_annotations/` folder, which the fitted:* schemes are fitted to
+    /// (default: `human_annotations/` in $CTELEOP_PAPER_DATA, else in ../shared/paper-data).
+    #[arg(long, value_name = "DIR")]
+    annotations: Option<PathBuf>,
     /// Seed of every random choice; the same seed gives the same bytes.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -48,7 +55,24 @@ pub(crate) fn run(args: GenerateArgs) -> Result<()> {
         Who::parse(&args.who)?,
         args.seed,
     );
-    spec.scheme = Scheme::parse(&args.scheme)?;
+    spec.scheme = if args.scheme.to_ascii_lowercase().starts_with("fitted:") {
+        let dir = match &args.annotations {
+            Some(dir) => dir.clone(),
+            None => locate_paper_data(None)?
+                .map(|p| p.dir.join("human_annotations"))
+                .with_context(|| {
+                    format!(
+                        "--scheme {}: the authors' data was not found: give --annotations DIR",
+                        args.scheme
+                    )
+                })?,
+        };
+        let people = FittedPeople::from_dir(&dir)
+            .with_context(|| format!("fitting the annotators in {}", dir.display()))?;
+        Scheme::parse_with(&args.scheme, Some(&people), args.seed)?
+    } else {
+        Scheme::parse(&args.scheme)?
+    };
     if args.first.is_some() || args.second.is_some() {
         let paper = spec.counts();
         spec.counts = Some(Counts {

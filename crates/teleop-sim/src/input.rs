@@ -11,7 +11,11 @@
 //!   [`crate::annotator`]: `fitted:h1`..`fitted:h4`, or `fitted:new`, a new
 //!   person drawn from the spread across the real ones. Its labels depend on
 //!   its own previous label, so a [`Labeller`] starts each trajectory afresh
-//!   ([`Labeller::start_trajectory`]).
+//!   ([`Labeller::start_trajectory`]); its dynamics are per step of the
+//!   authors' annotated trajectories (about 0.18 of H* per step, 20 to 30 of
+//!   our simulators' steps), so it clicks once the arm has moved
+//!   [`crate::annotator::AnnotatorModel::reference_step`] since its last
+//!   click, on that motion, and holds its label in between.
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -112,7 +116,8 @@ pub enum Scheme {
     H1,
     /// A simulated person.
     Person(Person),
-    /// A person fitted to the authors' annotators.
+    /// A person fitted to the authors' annotators (clicking once per
+    /// annotation step's worth of arm motion).
     Fitted(FittedPerson),
 }
 
@@ -210,6 +215,7 @@ impl Scheme {
             scheme: *self,
             noise,
             previous: None,
+            pending: ([0.0; 2], 0.0),
         })
     }
 }
@@ -221,6 +227,9 @@ pub struct Labeller {
     noise: Option<(ChaCha8Rng, Normal<f64>)>,
     /// The previous label of this trajectory (fitted people remember it).
     previous: Option<[f64; 2]>,
+    /// H*'s input summed since a fitted person's last click, and its path
+    /// length.
+    pending: ([f64; 2], f64),
 }
 
 impl Labeller {
@@ -228,6 +237,7 @@ impl Labeller {
     /// (the stick at rest), not a continuation of the last trajectory's.
     pub fn start_trajectory(&mut self) {
         self.previous = None;
+        self.pending = ([0.0; 2], 0.0);
     }
 
     /// The input for displacement `d` = FK(next) - FK(current), metres.
@@ -252,10 +262,25 @@ impl Labeller {
                 out.to_vec()
             }
             Scheme::Fitted(p) => {
-                let reference = [u.x, u.y];
-                let label = match self.noise.as_mut() {
-                    Some((rng, _)) => p.model.sample(self.previous, reference, rng),
-                    None => reference,
+                // The fitted dynamics are per step of the authors' annotated
+                // trajectories, each a longer motion than one of ours: the
+                // person clicks once the arm has moved that far (on the motion
+                // since the last click) and holds the stick in between.
+                let (sum, length) = &mut self.pending;
+                sum[0] += u.x;
+                sum[1] += u.y;
+                *length += u.x.hypot(u.y);
+                let click = self.previous.is_none() || *length >= p.model.reference_step;
+                let label = match (self.previous, click) {
+                    (Some(previous), false) => previous,
+                    _ => {
+                        let reference = *sum;
+                        self.pending = ([0.0; 2], 0.0);
+                        match self.noise.as_mut() {
+                            Some((rng, _)) => p.model.sample(self.previous, reference, rng),
+                            None => reference,
+                        }
+                    }
                 };
                 self.previous = Some(label);
                 label.to_vec()
@@ -320,5 +345,46 @@ mod tests {
         assert_eq!(Scheme::parse("H1").unwrap(), Scheme::H1);
         assert!(matches!(Scheme::parse("h3").unwrap(), Scheme::Person(_)));
         assert!(Scheme::parse("h9").is_err());
+    }
+
+    #[test]
+    fn fitted_schemes_parse_from_the_annotations_and_label_deterministically() {
+        let people = FittedPeople::from_dir(&crate::annotator::testing::fixture_dir()).unwrap();
+        assert!(matches!(
+            Scheme::parse("fitted:h3"),
+            Err(Error::AnnotationsRequired { .. })
+        ));
+        assert!(matches!(
+            Scheme::parse_with("fitted:h9", Some(&people), 0),
+            Err(Error::UnknownName { .. })
+        ));
+        let h3 = Scheme::parse_with("fitted:H3", Some(&people), 5).unwrap();
+        assert_eq!(h3.name(), "fitted:h3");
+        assert_eq!(h3.width(), 2);
+        let new = Scheme::parse_with("fitted:new", Some(&people), 5).unwrap();
+        assert_eq!(new.name(), "fitted:new");
+        let run = |scheme: Scheme| {
+            let mut l = scheme.labeller().unwrap();
+            let d = Vector3::new(0.01, 0.005, 0.0);
+            let mut out: Vec<Vec<f64>> = (0..20).map(|_| l.label(&d)).collect();
+            l.start_trajectory();
+            out.push(l.label(&d));
+            out
+        };
+        let a = run(h3);
+        assert_eq!(a, run(h3));
+        assert_ne!(
+            a,
+            run(Scheme::parse_with("fitted:h3", Some(&people), 6).unwrap())
+        );
+        // Fitted H4's stick starts far left at the first step of every trajectory.
+        let h4 = Scheme::parse_with("fitted:h4", Some(&people), 1).unwrap();
+        let b = run(h4);
+        assert!(
+            b[0][0] < -0.15 && b[20][0] < -0.15,
+            "{:?} {:?}",
+            b[0],
+            b[20]
+        );
     }
 }

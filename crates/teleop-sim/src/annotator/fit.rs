@@ -1,5 +1,5 @@
 //! Maximum-likelihood fit of an [`AnnotatorModel`] to [`Annotations`], by
-//! expectation-maximisation, with the nested models compared by AIC.
+//! expectation-maximisation, with the nested models compared by BIC.
 //!
 //! The likelihood is conditional on each trajectory's first label and on H*:
 //! a product over steps t >= 1 of
@@ -56,6 +56,8 @@ pub struct LadderRow {
     pub parameters: usize,
     /// Akaike's criterion, 2 k - 2 log L.
     pub aic: f64,
+    /// The Bayesian criterion, k ln n - 2 log L (the one that chooses).
+    pub bic: f64,
 }
 
 /// A fitted annotator: the model chosen by AIC and how well it fits.
@@ -85,7 +87,9 @@ pub struct AnnotatorFit {
 }
 
 /// Fits every model of [`Terms::LADDER`] (the hold terms only to gridded
-/// labels) and keeps the one of lowest AIC.
+/// labels) and keeps the one of lowest BIC (consistent: it picks the true
+/// terms as the steps grow, where AIC keeps spurious ones; on the authors'
+/// annotators both choose the full model).
 pub fn fit(data: &Annotations) -> Result<AnnotatorFit> {
     let grid = click_grid(data);
     let mut ladder = Vec::new();
@@ -101,9 +105,10 @@ pub fn fit(data: &Annotations) -> Result<AnnotatorFit> {
             log_likelihood: ll,
             parameters: k,
             aic: 2.0 * k as f64 - 2.0 * ll,
+            bic: k as f64 * (data.steps.len() as f64).ln() - 2.0 * ll,
         };
         ladder.push(row);
-        if best.as_ref().is_none_or(|(_, b)| row.aic < b.aic) {
+        if best.as_ref().is_none_or(|(_, b)| row.bic < b.bic) {
             best = Some((model, row));
         }
     }
@@ -120,7 +125,7 @@ pub fn fit(data: &Annotations) -> Result<AnnotatorFit> {
         parameters: row.parameters,
         steps: n,
         aic: row.aic,
-        bic: row.parameters as f64 * (n as f64).ln() - 2.0 * row.log_likelihood,
+        bic: row.bic,
         repeats,
         residuals: [0, 1].map(|j| residuals(data, &model, j)),
         ladder,
@@ -150,10 +155,17 @@ pub fn fit_terms(
         let k = starts.len() as f64;
         [0, 1].map(|j| starts.iter().map(|s| s[j]).sum::<f64>() / k)
     };
+    let reference_step = data
+        .steps
+        .iter()
+        .map(|s| s.reference[0].hypot(s.reference[1]))
+        .sum::<f64>()
+        / n.max(1) as f64;
     let mut m = AnnotatorModel {
         quantum,
         grid_origin,
         start,
+        reference_step,
         ..AnnotatorModel::IDENTITY
     };
     // Start: ordinary least squares, every step a click.
@@ -379,5 +391,134 @@ fn residuals(data: &Annotations, m: &AnnotatorModel, j: usize) -> ResidualSummar
         median_abs,
         max_abs: abs.last().copied().unwrap_or(0.0),
         kurtosis: if var > 0.0 { m4 / (var * var) } else { 0.0 },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::annotator::bootstrap::Bootstrap;
+    use crate::annotator::model::{N_PARAMETERS, PARAMETER_NAMES};
+    use crate::annotator::testing::{hstar_trajectories, simulate};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// A person shaped like the authors' H4 (drifting, sticky, clicking on
+    /// their grid), with every term switched on.
+    fn known() -> AnnotatorModel {
+        AnnotatorModel {
+            gain: [[0.04, 0.01], [-0.005, 0.035]],
+            offset: [0.001, -0.0008],
+            persistence: [0.9, 0.8],
+            noise_std: [0.004, 0.003],
+            hold: 0.2,
+            lapse: 0.15,
+            lapse_std: [0.03, 0.02],
+            quantum: 0.000595,
+            grid_origin: 0.0003,
+            start: [-0.18, 0.0],
+            reference_step: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_fit_recovers_known_parameters_within_their_bootstrap_intervals() {
+        // Eight passes of a known person over the authors' two H* trajectories.
+        // Fourteen 99 % intervals all cover the truth on about 87 % of data
+        // sets; this seed's is one of them (the next test checks the
+        // estimator's bias over twenty).
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let trajectories: Vec<Vec<[f64; 2]>> =
+            hstar_trajectories().into_iter().cycle().take(16).collect();
+        let truth = known();
+        let data = simulate(&truth, &trajectories, &mut rng);
+        let fitted = fit(&data).unwrap();
+        assert_eq!(fitted.terms, Terms::FULL, "{:?}", fitted.ladder);
+        let (q, _) = click_grid(&data);
+        assert!((q - truth.quantum).abs() < 0.02 * truth.quantum, "grid {q}");
+        let boot = Bootstrap::run(&data, &fitted, 100, 7).unwrap();
+        assert_eq!(boot.replicates.len(), 100);
+        let intervals = boot.intervals(0.99);
+        let want = truth.to_vector();
+        for i in 0..14 {
+            let (lo, hi) = intervals[i];
+            assert!(
+                lo <= want[i] && want[i] <= hi,
+                "{}: true {} outside [{lo}, {hi}] (fit {})",
+                PARAMETER_NAMES[i],
+                want[i],
+                fitted.model.to_vector()[i]
+            );
+        }
+        // The intervals are informative, not the whole line.
+        assert!(
+            intervals[10].1 - intervals[10].0 < 1.0,
+            "{:?}",
+            intervals[10]
+        );
+        assert!(intervals[6].1 - intervals[6].0 < 0.2, "{:?}", intervals[6]);
+    }
+
+    #[test]
+    fn the_fit_is_unbiased_over_data_sets() {
+        let truth = known();
+        let trajectories: Vec<Vec<[f64; 2]>> =
+            hstar_trajectories().into_iter().cycle().take(16).collect();
+        let mut mean = [0.0; N_PARAMETERS];
+        for seed in 0..20 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let v = fit(&simulate(&truth, &trajectories, &mut rng))
+                .unwrap()
+                .model
+                .to_vector();
+            for i in 0..N_PARAMETERS {
+                mean[i] += v[i] / 20.0;
+            }
+        }
+        // Gains, offsets and starts in input units; persistence, logs and
+        // logits unitless.
+        let tolerance = |i: usize| if (6..14).contains(&i) { 0.05 } else { 0.002 };
+        for (i, (m, t)) in mean.iter().zip(truth.to_vector()).enumerate() {
+            assert!(
+                (m - t).abs() < tolerance(i),
+                "{}: mean fit {m}, truth {t}",
+                PARAMETER_NAMES[i]
+            );
+        }
+    }
+
+    #[test]
+    fn every_added_term_is_supported_on_data_that_has_it_and_not_otherwise() {
+        // A memoryless, continuous, Gaussian person: the linear model wins.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let plain = AnnotatorModel {
+            gain: [[0.8, -0.3], [0.3, 0.8]],
+            noise_std: [0.01, 0.01],
+            ..AnnotatorModel::IDENTITY
+        };
+        let trajectories: Vec<Vec<[f64; 2]>> =
+            hstar_trajectories().into_iter().cycle().take(8).collect();
+        let data = simulate(&plain, &trajectories, &mut rng);
+        let f = fit(&data).unwrap();
+        assert_eq!(click_grid(&data), (0.0, 0.0));
+        assert_eq!(f.terms, Terms::LADDER[0], "{:?}", f.ladder);
+        assert_eq!(f.ladder.len(), 2, "no hold term without a click grid");
+        assert!(
+            (f.model.gain[0][0] - 0.8).abs() < 0.05,
+            "{:?}",
+            f.model.gain
+        );
+        assert!(
+            (f.model.gain[1][0] - 0.3).abs() < 0.05,
+            "{:?}",
+            f.model.gain
+        );
+    }
+
+    #[test]
+    fn constant_reference_inputs_are_a_typed_error_not_a_panic() {
+        let steps: Vec<([f64; 2], [f64; 2])> = (0..10).map(|_| ([0.0, 0.0], [0.1, 0.1])).collect();
+        let data = Annotations::from_trajectories(&[steps]);
+        assert!(matches!(fit(&data), Err(Error::SingularFit { .. })));
     }
 }

@@ -28,7 +28,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 /// Which terms of the model are free (the rest are fixed at zero).
 ///
-/// The fit compares the nested models [`Terms::LADDER`] by AIC.
+/// The fit compares the nested models [`Terms::LADDER`] by BIC.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Terms {
     /// Persistence rho on the previous label.
@@ -112,6 +112,12 @@ pub struct AnnotatorModel {
     pub grid_origin: f64,
     /// The mean first label of a trajectory (the stick at rest).
     pub start: [f64; 2],
+    /// The mean length |x_t| of H*'s input per step of the fitted data: the
+    /// arm's motion between two of the person's clicks. The authors'
+    /// annotated trajectories move about 0.18 per step, 20 to 30 of our
+    /// simulators' steps, so a [`crate::Labeller`] clicks once the arm has
+    /// moved this far (see [`crate::Scheme::Fitted`]); 0 = every step.
+    pub reference_step: f64,
 }
 
 impl AnnotatorModel {
@@ -127,6 +133,7 @@ impl AnnotatorModel {
         quantum: 0.0,
         grid_origin: 0.0,
         start: [0.0; 2],
+        reference_step: 0.0,
     };
 
     /// The mean of a click's label given the previous label and H*'s input.
@@ -207,9 +214,15 @@ impl AnnotatorModel {
         ]
     }
 
-    /// The inverse of [`AnnotatorModel::to_vector`], with the click grid
-    /// given; persistence is kept in [-0.99, 1] and tau >= sigma.
-    pub fn from_vector(v: &[f64; N_PARAMETERS], quantum: f64, grid_origin: f64) -> Self {
+    /// The inverse of [`AnnotatorModel::to_vector`], with the click grid and
+    /// the reference step given; persistence is kept in [-0.99, 1] and
+    /// tau >= sigma.
+    pub fn from_vector(
+        v: &[f64; N_PARAMETERS],
+        quantum: f64,
+        grid_origin: f64,
+        reference_step: f64,
+    ) -> Self {
         let sigmoid = |x: f64| 1.0 / (1.0 + (-x).exp());
         let noise_std = [v[8].exp(), v[9].exp()];
         AnnotatorModel {
@@ -223,6 +236,7 @@ impl AnnotatorModel {
             quantum,
             grid_origin,
             start: [v[14], v[15]],
+            reference_step,
         }
     }
 }
@@ -280,6 +294,7 @@ mod tests {
             quantum: 0.0006,
             grid_origin: 0.0003,
             start: [-0.18, 0.0],
+            reference_step: 0.18,
         }
     }
 
@@ -323,7 +338,7 @@ mod tests {
     #[test]
     fn vector_round_trips() {
         let m = person();
-        let back = AnnotatorModel::from_vector(&m.to_vector(), m.quantum, m.grid_origin);
+        let back = AnnotatorModel::from_vector(&m.to_vector(), m.quantum, m.grid_origin, 0.18);
         for (a, b) in m.to_vector().iter().zip(back.to_vector()) {
             assert!((a - b).abs() < 1e-9, "{a} vs {b}");
         }
