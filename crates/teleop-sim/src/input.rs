@@ -7,9 +7,20 @@
 //!   authors' files (their controller reads u0, u1).
 //! - [`Scheme::H1`]: u = 10 (dx, -dz).
 //! - [`Scheme::Person`]: a simulated person, see [`Person`].
+//! - [`Scheme::Fitted`]: a person fitted to the authors' annotators, see
+//!   [`crate::annotator`]: `fitted:h1`..`fitted:h4`, or `fitted:new`, a new
+//!   person drawn from the spread across the real ones. Its labels depend on
+//!   its own previous label, so a [`Labeller`] starts each trajectory afresh
+//!   ([`Labeller::start_trajectory`]); its dynamics are per step of the
+//!   authors' annotated trajectories (about 0.18 of H* per step, 20 to 30 of
+//!   our simulators' steps), so it clicks once the arm has moved
+//!   [`crate::annotator::AnnotatorModel::reference_step`] since its last
+//!   click, on that motion, and holds its label in between.
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
+
+use crate::annotator::{FittedPeople, FittedPerson, FittedWho};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -105,12 +116,37 @@ pub enum Scheme {
     H1,
     /// A simulated person.
     Person(Person),
+    /// A person fitted to the authors' annotators (clicking once per
+    /// annotation step's worth of arm motion).
+    Fitted(FittedPerson),
 }
 
 impl Scheme {
-    /// Parses `hstar`, `h1`, or `h2`..`h4` (the [`Person::preset`]s).
+    /// Parses `hstar`, `h1`, or `h2`..`h4` (the [`Person::preset`]s). A
+    /// fitted name (`fitted:h3`) needs the annotations: see
+    /// [`Scheme::parse_with`].
     pub fn parse(name: &str) -> Result<Self> {
-        match name.to_ascii_lowercase().as_str() {
+        Self::parse_with(name, None, 0)
+    }
+
+    /// Parses a scheme name as [`Scheme::parse`] does, and also
+    /// `fitted:h1`..`fitted:h4` and `fitted:new` from `people` (the fits of
+    /// the authors' files); `seed` seeds a fitted person's clicks and the
+    /// draw of a new person.
+    pub fn parse_with(name: &str, people: Option<&FittedPeople>, seed: u64) -> Result<Self> {
+        let lower = name.to_ascii_lowercase();
+        if let Some(stem) = lower.strip_prefix("fitted:") {
+            let who = FittedWho::parse(stem).ok_or_else(|| Error::UnknownName {
+                what: "fitted input scheme",
+                value: name.to_string(),
+                expected: "fitted:h1, fitted:h2, fitted:h3, fitted:h4, fitted:new",
+            })?;
+            let people = people.ok_or_else(|| Error::AnnotationsRequired {
+                name: name.to_string(),
+            })?;
+            return Ok(Scheme::Fitted(people.person(who, seed)?));
+        }
+        match lower.as_str() {
             "hstar" | "h*" | "h0" => Ok(Scheme::HStar),
             "h1" => Ok(Scheme::H1),
             other => other
@@ -121,13 +157,14 @@ impl Scheme {
                 .ok_or_else(|| Error::UnknownName {
                     what: "input scheme",
                     value: name.to_string(),
-                    expected: "hstar, h1, h2, h3, h4",
+                    expected: "hstar, h1, h2, h3, h4, fitted:h1, fitted:h2, fitted:h3, fitted:h4, fitted:new",
                 }),
         }
     }
 
     /// Short name: `hstar`, `h1`, `h2` to `h4` for a [`Person::preset`],
-    /// `person` for any other person.
+    /// `person` for any other person, `fitted:h1`..`fitted:new` for a fitted
+    /// one.
     pub fn name(&self) -> &'static str {
         match self {
             Scheme::HStar => "hstar",
@@ -138,6 +175,7 @@ impl Scheme {
                 Some(4) => "h4",
                 _ => "person",
             },
+            Scheme::Fitted(p) => p.who.scheme_name(),
         }
     }
 
@@ -163,11 +201,21 @@ impl Scheme {
                     })?;
                 Some((ChaCha8Rng::seed_from_u64(p.seed), normal))
             }
+            Scheme::Fitted(p) => {
+                let normal = Normal::new(0.0, 1.0).map_err(|_| Error::InvalidParameter {
+                    name: "noise_std",
+                    value: 1.0,
+                    reason: "must be >= 0",
+                })?;
+                Some((ChaCha8Rng::seed_from_u64(p.seed), normal))
+            }
             _ => None,
         };
         Ok(Labeller {
             scheme: *self,
             noise,
+            previous: None,
+            pending: ([0.0; 2], 0.0),
         })
     }
 }
@@ -177,9 +225,21 @@ impl Scheme {
 pub struct Labeller {
     scheme: Scheme,
     noise: Option<(ChaCha8Rng, Normal<f64>)>,
+    /// The previous label of this trajectory (fitted people remember it).
+    previous: Option<[f64; 2]>,
+    /// H*'s input summed since a fitted person's last click, and its path
+    /// length.
+    pending: ([f64; 2], f64),
 }
 
 impl Labeller {
+    /// Starts a new trajectory: a fitted person's next label is its first
+    /// (the stick at rest), not a continuation of the last trajectory's.
+    pub fn start_trajectory(&mut self) {
+        self.previous = None;
+        self.pending = ([0.0; 2], 0.0);
+    }
+
     /// The input for displacement `d` = FK(next) - FK(current), metres.
     pub fn label(&mut self, d: &Vector3<f64>) -> Vec<f64> {
         let u = d * 10.0;
@@ -200,6 +260,30 @@ impl Labeller {
                     }
                 }
                 out.to_vec()
+            }
+            Scheme::Fitted(p) => {
+                // The fitted dynamics are per step of the authors' annotated
+                // trajectories, each a longer motion than one of ours: the
+                // person clicks once the arm has moved that far (on the motion
+                // since the last click) and holds the stick in between.
+                let (sum, length) = &mut self.pending;
+                sum[0] += u.x;
+                sum[1] += u.y;
+                *length += u.x.hypot(u.y);
+                let click = self.previous.is_none() || *length >= p.model.reference_step;
+                let label = match (self.previous, click) {
+                    (Some(previous), false) => previous,
+                    _ => {
+                        let reference = *sum;
+                        self.pending = ([0.0; 2], 0.0);
+                        match self.noise.as_mut() {
+                            Some((rng, _)) => p.model.sample(self.previous, reference, rng),
+                            None => reference,
+                        }
+                    }
+                };
+                self.previous = Some(label);
+                label.to_vec()
             }
         }
     }
@@ -261,5 +345,46 @@ mod tests {
         assert_eq!(Scheme::parse("H1").unwrap(), Scheme::H1);
         assert!(matches!(Scheme::parse("h3").unwrap(), Scheme::Person(_)));
         assert!(Scheme::parse("h9").is_err());
+    }
+
+    #[test]
+    fn fitted_schemes_parse_from_the_annotations_and_label_deterministically() {
+        let people = FittedPeople::from_dir(&crate::annotator::testing::fixture_dir()).unwrap();
+        assert!(matches!(
+            Scheme::parse("fitted:h3"),
+            Err(Error::AnnotationsRequired { .. })
+        ));
+        assert!(matches!(
+            Scheme::parse_with("fitted:h9", Some(&people), 0),
+            Err(Error::UnknownName { .. })
+        ));
+        let h3 = Scheme::parse_with("fitted:H3", Some(&people), 5).unwrap();
+        assert_eq!(h3.name(), "fitted:h3");
+        assert_eq!(h3.width(), 2);
+        let new = Scheme::parse_with("fitted:new", Some(&people), 5).unwrap();
+        assert_eq!(new.name(), "fitted:new");
+        let run = |scheme: Scheme| {
+            let mut l = scheme.labeller().unwrap();
+            let d = Vector3::new(0.01, 0.005, 0.0);
+            let mut out: Vec<Vec<f64>> = (0..20).map(|_| l.label(&d)).collect();
+            l.start_trajectory();
+            out.push(l.label(&d));
+            out
+        };
+        let a = run(h3);
+        assert_eq!(a, run(h3));
+        assert_ne!(
+            a,
+            run(Scheme::parse_with("fitted:h3", Some(&people), 6).unwrap())
+        );
+        // Fitted H4's stick starts far left at the first step of every trajectory.
+        let h4 = Scheme::parse_with("fitted:h4", Some(&people), 1).unwrap();
+        let b = run(h4);
+        assert!(
+            b[0][0] < -0.15 && b[20][0] < -0.15,
+            "{:?} {:?}",
+            b[0],
+            b[20]
+        );
     }
 }
