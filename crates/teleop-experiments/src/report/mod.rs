@@ -7,6 +7,7 @@
 
 mod beyond;
 mod figure_claims;
+mod glance;
 mod labels;
 mod paper;
 
@@ -32,6 +33,17 @@ pub(crate) struct Table {
     note: String,
 }
 
+/// One row of the "At a glance" scorecard: a claim in the paper's scope and
+/// its verdict on each source (the authors' data, our simulators), with the
+/// row that decides it.
+pub(crate) struct ScoreRow {
+    id: &'static str,
+    claim: String,
+    /// The anchor of the takeaway's detail.
+    anchor: String,
+    cells: [Option<(Verdict, String)>; 2],
+}
+
 /// One piece of the report.
 enum Block<'a> {
     H2(String),
@@ -40,6 +52,30 @@ enum Block<'a> {
     Findings(Vec<&'a Finding>),
     Table(Table),
     Figure(&'a Figure),
+    Scorecard(Vec<ScoreRow>),
+}
+
+/// A scorecard cell: `holds: 0.527 < 0.926`, or `-` for a source not judged.
+fn score_cell(c: &Option<(Verdict, String)>) -> (Option<Verdict>, String) {
+    match c {
+        Some((v, row)) => (Some(*v), format!("{}: {row}", v.label().to_lowercase())),
+        None => (None, "-".into()),
+    }
+}
+
+/// The HTML id of a section heading: lower case, words joined by `-`.
+fn slug(h: &str) -> String {
+    let mut out = String::new();
+    for w in h
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .filter(|w| !w.is_empty())
+    {
+        if !out.is_empty() {
+            out.push('-');
+        }
+        out.push_str(&w.to_ascii_lowercase());
+    }
+    out
 }
 
 /// `Seed 0, quick run`.
@@ -208,7 +244,13 @@ fn data_notes_blocks(n: &crate::data_notes::DataNotes) -> Vec<Block<'static>> {
 
 fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
     use Context::{ControlPrecision, LatentPreferences};
-    let mut b = vec![
+    let [cov_a, ..] = PAPER_TABLES;
+    let mut b = glance::blocks(
+        results,
+        paper::coverage_table(results, LatentPreferences, Who::Alice, cov_a),
+    );
+    b.extend([
+        Block::H2("How the runs were made".into()),
         Block::Para(format!(
             "{}. Alpha 0.1, gamma 0.005; the paper's beta per setting and a beta derived from each controller's own \
              in-distribution data. Training rows: {}.",
@@ -235,7 +277,7 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
              human labels: a claim that does not hold there is one their own data do not support as the paper states it.",
             100.0 * LAMBDA_TOLERANCE
         )),
-    ];
+    ]);
     b.push(Block::Para(format!(
         "Where the paper disagrees with itself, on points that bear on a verdict: {}",
         crate::findings::PAPER_INCONSISTENCIES
@@ -428,6 +470,26 @@ fn markdown(results: &Results) -> Result<String> {
                     f.name, f.name, f.caption
                 );
             }
+            Block::Scorecard(rows) => {
+                let _ = writeln!(
+                    s,
+                    "| Claim, in the paper's scope | The authors' data | Our simulators |"
+                );
+                let _ = writeln!(s, "|---|---|---|");
+                for r in &rows {
+                    let [a, o] = &r.cells;
+                    let _ = writeln!(
+                        s,
+                        "| [{}](#{}) {} | {} | {} |",
+                        r.id,
+                        r.anchor,
+                        r.claim,
+                        score_cell(a).1,
+                        score_cell(o).1
+                    );
+                }
+                let _ = writeln!(s);
+            }
         }
     }
     Ok(s)
@@ -449,19 +511,79 @@ fn html(results: &Results) -> Result<String> {
          table{border-collapse:collapse;font-size:.85rem;margin:.5rem 0}td,th{border:1px solid #ccc;padding:.25rem .5rem;text-align:right}\
          th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}.note{color:#555;font-size:.85rem}\
          .ok{color:#1a7f37}.bad{color:#b42318}.open{color:#9a6700}figure{display:inline-block;margin:.5rem;vertical-align:top;max-width:740px}\
-         figcaption{font-size:.8rem;color:#444}svg{max-width:100%;height:auto}li{margin:.3rem 0}</style></head><body>\
+         figcaption{font-size:.8rem;color:#444}svg{max-width:100%;height:auto}li{margin:.3rem 0}\
+         summary{cursor:pointer}summary h2{display:inline-block;border:none;margin:1rem 0 .3rem}\
+         table.score td{text-align:left;max-width:30rem}</style></head><body>\
          <h1>Reproduction of &ldquo;Conformalized Teleoperation&rdquo;</h1>",
     );
-    for block in blocks(results)? {
+    let blocks = blocks(results)?;
+    // "At a glance" stays open; every later section folds under its heading,
+    // listed in a table of contents after the first screen.
+    let sections: Vec<String> = blocks
+        .iter()
+        .filter_map(|b| match b {
+            Block::H2(h) => Some(h.clone()),
+            _ => None,
+        })
+        .collect();
+    let mut open = false;
+    let mut seen_h2 = 0;
+    for block in blocks {
         match block {
             Block::H2(h) => {
-                let _ = write!(s, "<h2>{}</h2>", escape(&h));
+                seen_h2 += 1;
+                if open {
+                    s.push_str("</details>");
+                }
+                if seen_h2 == 1 {
+                    let _ = write!(s, "<h2 id=\"{}\">{}</h2>", slug(&h), escape(&h));
+                    open = false;
+                } else {
+                    if seen_h2 == 2 {
+                        s.push_str("<nav><h2>Contents</h2><ol>");
+                        for t in &sections[1..] {
+                            let _ =
+                                write!(s, "<li><a href=\"#{}\">{}</a></li>", slug(t), escape(t));
+                        }
+                        s.push_str("</ol></nav>");
+                    }
+                    let _ = write!(
+                        s,
+                        "<details id=\"{}\"><summary><h2>{}</h2></summary>",
+                        slug(&h),
+                        escape(&h)
+                    );
+                    open = true;
+                }
             }
             Block::H3(h) => {
-                let _ = write!(s, "<h3>{}</h3>", escape(&h));
+                let _ = write!(s, "<h3 id=\"{}\">{}</h3>", slug(&h), escape(&h));
             }
             Block::Para(p) => {
                 let _ = write!(s, "<p class=\"note\">{}</p>", escape(&p));
+            }
+            Block::Scorecard(rows) => {
+                s.push_str("<table class=\"score\"><tr><th>Claim, in the paper's scope</th><th>The authors' data</th><th>Our simulators</th></tr>");
+                for r in &rows {
+                    let _ = write!(
+                        s,
+                        "<tr><td><a href=\"#{}\">{}</a> {}</td>",
+                        r.anchor,
+                        r.id,
+                        escape(&r.claim)
+                    );
+                    for c in &r.cells {
+                        let (v, text) = score_cell(c);
+                        let class = match v {
+                            Some(Verdict::Holds) => "ok",
+                            Some(Verdict::DoesNotHold) => "bad",
+                            Some(Verdict::CannotBeJudged) | None => "open",
+                        };
+                        let _ = write!(s, "<td class=\"{class}\">{}</td>", escape(&text));
+                    }
+                    s.push_str("</tr>");
+                }
+                s.push_str("</table>");
             }
             Block::Findings(fs) => {
                 s.push_str("<ul>");
@@ -510,6 +632,9 @@ fn html(results: &Results) -> Result<String> {
                 );
             }
         }
+    }
+    if open {
+        s.push_str("</details>");
     }
     s.push_str("</body></html>\n");
     Ok(s)
@@ -798,6 +923,54 @@ mod tests {
             ]
         );
         assert_eq!(t.header.len(), 10);
+    }
+
+    #[test]
+    fn the_first_screen_is_the_scorecard_and_the_rest_folds() {
+        let mut r = results();
+        let f = |source, verdict, detail: &str| Finding {
+            id: "T3a",
+            takeaway: 3,
+            scope: Scope::Paper,
+            source,
+            beta: None,
+            claim: "QR covers under 10% on H1-H4".into(),
+            verdict,
+            detail: detail.into(),
+        };
+        r.findings = vec![
+            f(
+                DataSource::Authors,
+                Verdict::DoesNotHold,
+                "3 of 4 judged rows support it: FAILS h1: QR 0.457 > 0.100; h2: QR 0.029 < 0.100",
+            ),
+            f(
+                DataSource::Simulated,
+                Verdict::Holds,
+                "1 of 1 judged rows support it: h1: QR 0.050 < 0.100",
+            ),
+        ];
+        let md = markdown(&r).unwrap();
+        let first = md.lines().find(|l| l.starts_with("## ")).unwrap();
+        assert_eq!(first, "## At a glance");
+        assert!(
+            md.contains("| [T3a](#takeaway-3) QR covers under 10% on H1-H4 | does not hold: h1: QR 0.457 > 0.100 | holds: h1: QR 0.050 < 0.100 |"),
+            "{md}"
+        );
+        let page = html(&r).unwrap();
+        let glance = page
+            .find("<h2 id=\"at-a-glance\">At a glance</h2>")
+            .unwrap();
+        let nav = page.find("<nav><h2>Contents</h2>").unwrap();
+        let folded = page
+            .find("<details id=\"findings-the-paper-s-five-takeaways\">")
+            .unwrap();
+        assert!(glance < nav && nav < folded);
+        assert!(page.contains("<h3 id=\"takeaway-3\">Takeaway 3</h3>"));
+        assert_eq!(
+            page.matches("<details").count(),
+            page.matches("</details>").count()
+        );
     }
 
     #[test]
