@@ -68,7 +68,8 @@ pub fn policies() -> Vec<(QueryPolicy, Option<f64>)> {
     out
 }
 
-/// Mean and standard deviation over label seeds.
+/// Mean and standard deviation over seeds (label seeds here, simulated
+/// people in `crate::results::FittedPeopleResults`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Spread {
     /// Mean over seeds.

@@ -256,6 +256,103 @@ impl SchemeResult {
     }
 }
 
+/// Which fit a simulated person of [`FittedPeopleResults`] was drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FitKind {
+    /// A new person drawn from the other two real annotators' fits: the
+    /// held-out annotator's labels played no part (out of sample).
+    LeaveOneOut,
+    /// The annotator's own fit (in sample: fitted to the labels it predicts).
+    InSample,
+}
+
+impl FitKind {
+    /// Both, in report order.
+    pub const ALL: [FitKind; 2] = [FitKind::LeaveOneOut, FitKind::InSample];
+
+    /// How the report names it.
+    pub fn label(self) -> &'static str {
+        match self {
+            FitKind::LeaveOneOut => "leave one out",
+            FitKind::InSample => "own fit (in sample)",
+        }
+    }
+}
+
+/// One number the fitted people predict of a real annotator's replay.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FittedPrediction {
+    /// Mean and standard deviation over the simulated people.
+    pub predicted: crate::fewer_labels::Spread,
+    /// The real annotator's number (the authors' labels, same replay).
+    pub real: f64,
+    /// `predicted.mean - real`.
+    pub difference: f64,
+}
+
+impl FittedPrediction {
+    /// The prediction of `real` by the people's `values`.
+    pub fn of(values: &[f64], real: f64) -> Self {
+        let predicted = crate::fewer_labels::Spread::of(values);
+        Self {
+            predicted,
+            real,
+            difference: predicted.mean - real,
+        }
+    }
+
+    /// Whether the prediction misses the real number by more than `target`
+    /// (a NaN prediction, with no people to average, misses too).
+    pub fn misses(&self, target: f64) -> bool {
+        self.difference.is_nan() || self.difference.abs() > target
+    }
+}
+
+/// The fitted people's prediction of one annotator on one goal.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FittedRow {
+    /// Which fit the people were drawn from.
+    pub fit: FitKind,
+    /// The annotator predicted (H1 only in sample: it is a formula).
+    pub annotator: SchemeKey,
+    /// Goal.
+    pub goal: Goal,
+    /// The monitor's threshold (the paper's for the goal).
+    pub beta: f64,
+    /// The paper's QR coverage.
+    pub qr_coverage: FittedPrediction,
+    /// The paper's ACQR coverage.
+    pub acqr_coverage: FittedPrediction,
+    /// Fraction of steps ACQR's monitor flags at `beta`.
+    pub fraction_flagged: FittedPrediction,
+}
+
+/// Simulated people fitted to the authors' annotators (issue 31, item 3):
+/// the authors' H* trajectories relabelled by them and replayed with the
+/// authors' controller, each annotator predicted leave one out and from its
+/// own fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FittedPeopleResults {
+    /// Simulated people per row (each a seeded draw, the same people on
+    /// both goals).
+    pub people: u64,
+    /// The largest difference from the real number counted as a hit.
+    pub target: f64,
+    /// Leave-one-out rows (H2-H4), then in-sample rows (H1-H4), each on
+    /// both goals.
+    pub rows: Vec<FittedRow>,
+}
+
+impl FittedPeopleResults {
+    /// The row of `fit`, `annotator` and `goal`.
+    pub fn row(&self, fit: FitKind, annotator: SchemeKey, goal: Goal) -> Option<&FittedRow> {
+        self.rows
+            .iter()
+            .find(|r| (r.fit, r.annotator, r.goal) == (fit, annotator, goal))
+    }
+}
+
 /// One published run replayed paper-exactly.
 #[derive(Debug, Clone, Serialize)]
 pub struct ConformanceRow {
@@ -335,6 +432,9 @@ pub struct Results {
     pub live_default: crate::live_default::LiveDefault,
     /// The joystick uncertainty maps (paper fig. 1), ours and the authors'.
     pub joystick_maps: Vec<JoystickMapSummary>,
+    /// Simulated people fitted to the authors' annotators, validated
+    /// against them (authors' data).
+    pub fitted_people: Option<FittedPeopleResults>,
     /// persistent-pid left one scheme out on the human labels (authors' data).
     pub leave_one_scheme_out: Option<Loso>,
     /// Our labelling cost per person (from `labels`; empty: not measured).

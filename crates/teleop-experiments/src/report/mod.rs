@@ -7,6 +7,7 @@
 
 mod beyond;
 mod figure_claims;
+mod fitted;
 mod labels;
 mod paper;
 
@@ -353,6 +354,7 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
             .as_ref()
             .map(|l| Block::Table(beyond::loso_table(l))),
     );
+    b.extend(fitted::tables(results).into_iter().map(Block::Table));
     b.extend(beyond::pooled_networks_table(results).map(Block::Table));
     b.extend(
         beyond::comparison_table(
@@ -692,6 +694,7 @@ mod tests {
                 held_out: Vec::new(),
             },
             joystick_maps: Vec::new(),
+            fitted_people: None,
             leave_one_scheme_out: None,
             labeling_cost: Vec::new(),
             fewer_labels: Default::default(),

@@ -6,6 +6,8 @@
 //! 2. [`calibrate`]: each setting's target users with the paper's methods
 //!    (the coverage and prediction-error tables), with their figures;
 //! 3. [`schemes`]: coverage per input scheme, simulated and the authors' human labels;
+//!    [`fitted`]: people fitted to the authors' annotators, predicting them
+//!    leave one out;
 //! 4. [`authors`]: the authors' published runs, replayed;
 //! 5. the calibrator comparison ([`crate::compare`]) on both;
 //! 6. the paper's findings ([`crate::findings`]).
@@ -13,6 +15,7 @@
 mod authors;
 mod beta;
 mod calibrate;
+pub(crate) mod fitted;
 pub(crate) mod joystick;
 pub(crate) mod loso;
 pub(crate) mod options;
@@ -191,8 +194,12 @@ pub fn reproduce(
     let mut conformance = Vec::new();
     let mut joystick_maps = sim.joystick_maps;
     let mut figure_claims = Vec::new();
+    let mut fitted_people = None;
     if let Some(root) = &opts.paper_data {
         scheme_rows.extend(schemes::authors(root)?);
+        progress.start("fitted people, leave one annotator out", 1);
+        fitted_people = Some(fitted::fitted_people(root, &scheme_rows, opts.seed)?);
+        progress.finish();
         let replayed = authors::conformance(root, progress)?;
         figure_claims = crate::figure_claims::judge(&replayed.runs, &scheme_rows);
         conformance = replayed.rows;
@@ -267,6 +274,7 @@ pub fn reproduce(
         comparison_authors,
         live_default,
         joystick_maps,
+        fitted_people,
         leave_one_scheme_out,
         labeling_cost,
         fewer_labels,

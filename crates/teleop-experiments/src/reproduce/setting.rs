@@ -4,6 +4,7 @@ use teleop_model::ControllerConfig;
 use teleop_sim::Counts;
 
 use crate::keys::{Context, Env, SchemeKey, Who, setting_label};
+use crate::results::FitKind;
 
 /// One experiment setting: an environment under an uncertainty context, with
 /// the paper's threshold beta (section V).
@@ -115,6 +116,9 @@ pub(crate) enum SeedKey {
     HeldOut(Setting),
     /// The bootstrap of the derived beta over its held-out trajectories.
     BetaBootstrap(Setting),
+    /// The simulated people fitted to the authors' annotators that predict
+    /// an annotator (leave one out, or from its own fit).
+    FittedPeople(FitKind, SchemeKey),
 }
 
 impl SeedKey {
@@ -129,6 +133,10 @@ impl SeedKey {
             SeedKey::Training(s) => 1000 + s.index(),
             SeedKey::HeldOut(s) => 2000 + s.index(),
             SeedKey::BetaBootstrap(s) => 3000 + s.index(),
+            SeedKey::FittedPeople(fit, k) => {
+                let f = FitKind::ALL.iter().position(|x| *x == fit).unwrap_or(0) as u64;
+                4000 + 10 * f + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
+            }
             SeedKey::SchemeData(k) => {
                 500 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
             }
@@ -163,6 +171,9 @@ mod tests {
             keys.extend(s.users().iter().map(|&u| SeedKey::UserData(s, u)));
         }
         keys.extend(SchemeKey::ALL.map(SeedKey::SchemeData));
+        for fit in FitKind::ALL {
+            keys.extend(SchemeKey::ALL.map(|k| SeedKey::FittedPeople(fit, k)));
+        }
         let mut streams: Vec<u64> = keys.iter().map(|k| k.stream()).collect();
         streams.sort_unstable();
         let n = streams.len();

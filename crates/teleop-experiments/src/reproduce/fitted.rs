@@ -1,0 +1,207 @@
+//! Stage 3b (issue 31, item 3): are the people fitted to the authors'
+//! annotators as inconsistent as the real ones? Each real annotator (H2-H4)
+//! is predicted leave one out: new people drawn from the other two
+//! annotators' fits relabel the authors' H* trajectories, and the authors'
+//! published controller replays them exactly as the human labels are
+//! replayed (the paper's ACQR and QR at the paper's beta). The prediction is
+//! the mean over [`FITTED_PEOPLE`] seeded people, beside the annotator's real
+//! number. Each annotator's own fit (H1 too, a formula fitted like a person)
+//! gives the in-sample rows: how well the model can do at best.
+
+use std::path::Path;
+
+use anyhow::{Context as _, Result, anyhow};
+use conformal::MethodKind;
+use teleop_data::Transitions;
+use teleop_model::{AnyPredictor, QuantileController};
+use teleop_sim::annotator::{FittedPeople, FittedPerson, FittedWho};
+
+use super::beta::replay_opts;
+use super::setting::{SeedKey, split};
+use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
+use crate::keys::{DataSource, Goal, SchemeKey};
+use crate::replay::replay;
+use crate::results::{FitKind, FittedPeopleResults, FittedPrediction, FittedRow, SchemeResult};
+
+/// Simulated people behind each prediction: enough that the mean's standard
+/// error (the spread / sqrt(20), under 0.05 for a coverage) stays well inside
+/// the 0.10 target, few enough to keep the quick run's cost in seconds.
+pub const FITTED_PEOPLE: u64 = 20;
+
+/// A prediction within this of the real number is a hit (issue 31's target).
+pub const FITTED_TARGET: f64 = 0.10;
+
+/// The annotator `scheme` names, if it is one of the authors' (not H*).
+fn who(scheme: SchemeKey) -> Option<FittedWho> {
+    match scheme {
+        SchemeKey::HStar => None,
+        SchemeKey::H1 => Some(FittedWho::H1),
+        SchemeKey::H2 => Some(FittedWho::H2),
+        SchemeKey::H3 => Some(FittedWho::H3),
+        SchemeKey::H4 => Some(FittedWho::H4),
+    }
+}
+
+/// What one person's replay of one goal measured.
+struct Measured {
+    qr: f64,
+    acqr: f64,
+    flagged: f64,
+}
+
+/// Replays `data` (a relabelled trajectory) with the paper's ACQR and QR.
+fn measure(model: &AnyPredictor, data: &Transitions, goal: Goal) -> Result<Measured> {
+    let beta = human_beta(goal);
+    let run = |method| -> Result<conformal::RunSummary> {
+        Ok(replay(model, data, &replay_opts(method, beta)?)?
+            .report
+            .summary)
+    };
+    let acqr = run(MethodKind::AcqrPaper)?;
+    let qr = run(MethodKind::QrPaper)?;
+    Ok(Measured {
+        qr: qr.coverage,
+        acqr: acqr.coverage,
+        flagged: acqr.n_flagged as f64 / acqr.n_steps.max(1) as f64,
+    })
+}
+
+/// The real annotator's number from the authors' human-label replay.
+fn real(
+    schemes: &[SchemeResult],
+    scheme: SchemeKey,
+    goal: Goal,
+    method: MethodKind,
+) -> Result<&SchemeResult> {
+    schemes
+        .iter()
+        .find(|s| {
+            s.source == DataSource::Authors
+                && s.scheme == scheme
+                && s.goal == goal
+                && s.method == method
+        })
+        .ok_or_else(|| anyhow!("no replay of the authors' {scheme} labels ({goal:?}, {method})"))
+}
+
+/// Leave one out for H2-H4, then every annotator's own fit, on both goals.
+/// `schemes` must hold the authors' human-label replays
+/// (`schemes::authors`), whose numbers the predictions stand beside.
+pub(crate) fn fitted_people(
+    root: &Path,
+    schemes: &[SchemeResult],
+    seed: u64,
+) -> Result<FittedPeopleResults> {
+    let dir = root.join("human_annotations");
+    let people = FittedPeople::from_dir(&dir)
+        .with_context(|| format!("fitting the annotators in {}", dir.display()))?;
+    let model_path = root.join(HUMAN_MODEL);
+    let model = AnyPredictor::from(
+        QuantileController::load(&model_path)
+            .with_context(|| format!("loading {}", model_path.display()))?,
+    );
+    let mut references = Vec::new();
+    for goal in Goal::ALL {
+        let path = human_annotation(root, SchemeKey::HStar, goal);
+        let data =
+            Transitions::read_csv(&path).with_context(|| format!("reading {}", path.display()))?;
+        references.push((goal, data));
+    }
+    let mut rows = Vec::new();
+    for fit in FitKind::ALL {
+        for scheme in SchemeKey::ALL {
+            let Some(w) = who(scheme) else { continue };
+            // H1 is a formula, not a person: no spread of people to draw it from.
+            if fit == FitKind::LeaveOneOut && !FittedWho::PEOPLE.contains(&w) {
+                continue;
+            }
+            let base = SeedKey::FittedPeople(fit, scheme).seed(seed);
+            let persons = (0..FITTED_PEOPLE)
+                .map(|k| {
+                    let s = split(base, k);
+                    match fit {
+                        FitKind::LeaveOneOut => Ok(FittedPerson {
+                            who: FittedWho::New,
+                            model: people.draw_new(s, Some(w))?,
+                            seed: s,
+                        }),
+                        FitKind::InSample => people.person(w, s),
+                    }
+                })
+                .collect::<teleop_sim::Result<Vec<FittedPerson>>>()?;
+            for (goal, reference) in &references {
+                let goal = *goal;
+                let mut measured = Vec::new();
+                for p in &persons {
+                    measured.push(measure(&model, &p.relabel(reference)?, goal)?);
+                }
+                let of = |f: &dyn Fn(&Measured) -> f64, real: f64| {
+                    FittedPrediction::of(&measured.iter().map(f).collect::<Vec<_>>(), real)
+                };
+                let acqr = real(schemes, scheme, goal, MethodKind::AcqrPaper)?;
+                let qr = real(schemes, scheme, goal, MethodKind::QrPaper)?;
+                rows.push(FittedRow {
+                    fit,
+                    annotator: scheme,
+                    goal,
+                    beta: human_beta(goal),
+                    qr_coverage: of(&|m| m.qr, qr.coverage),
+                    acqr_coverage: of(&|m| m.acqr, acqr.coverage),
+                    fraction_flagged: of(&|m| m.flagged, acqr.fraction_flagged),
+                });
+            }
+        }
+    }
+    Ok(FittedPeopleResults {
+        people: FITTED_PEOPLE,
+        target: FITTED_TARGET,
+        rows,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The authors' annotations and goal-reaching controller, as copied into
+    /// `tests/fixtures/paper-data`.
+    fn root() -> std::path::PathBuf {
+        teleop_testkit::fixture("paper-data")
+    }
+
+    #[test]
+    fn every_annotator_is_predicted_beside_its_real_replay_and_the_seed_fixes_the_people() {
+        let root = root();
+        let schemes = crate::reproduce::schemes::authors(&root).unwrap();
+        let f = fitted_people(&root, &schemes, 0).unwrap();
+        assert_eq!(f.people, FITTED_PEOPLE);
+        // Leave one out: the three real people; in sample: H1 too; both goals.
+        assert_eq!(f.rows.len(), 2 * 3 + 2 * 4);
+        assert!(
+            f.row(FitKind::LeaveOneOut, SchemeKey::H1, Goal::Blue)
+                .is_none()
+        );
+        for r in &f.rows {
+            let acqr = real(&schemes, r.annotator, r.goal, MethodKind::AcqrPaper).unwrap();
+            let qr = real(&schemes, r.annotator, r.goal, MethodKind::QrPaper).unwrap();
+            assert_eq!(r.qr_coverage.real, qr.coverage);
+            assert_eq!(r.acqr_coverage.real, acqr.coverage);
+            assert_eq!(r.fraction_flagged.real, acqr.fraction_flagged);
+            for p in [&r.qr_coverage, &r.acqr_coverage, &r.fraction_flagged] {
+                assert!((0.0..=1.0).contains(&p.predicted.mean), "{r:?}");
+                assert!(p.predicted.sd >= 0.0, "{r:?}");
+                assert_eq!(p.difference, p.predicted.mean - p.real);
+            }
+        }
+        // People differ from one another: some spread on every
+        // leave-one-out row's ACQR coverage.
+        assert!(
+            f.rows
+                .iter()
+                .filter(|r| r.fit == FitKind::LeaveOneOut)
+                .all(|r| r.acqr_coverage.predicted.sd > 0.0)
+        );
+        assert_eq!(f, fitted_people(&root, &schemes, 0).unwrap());
+        assert_ne!(f, fitted_people(&root, &schemes, 1).unwrap());
+    }
+}
