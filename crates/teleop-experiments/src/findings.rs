@@ -6,7 +6,9 @@
 //!   the paper's beta. A setting the claim does not cover is named and left
 //!   out, with the reason (GridWorld's Bob for Takeaway 2).
 //! - **Ours** are the wider readings: every setting, the derived beta, a
-//!   stricter test, the ensemble combined correctly.
+//!   stricter test, the ensemble combined correctly, and Takeaway 3 on the
+//!   people fitted to the authors' annotators (`T3a-fitted`, `T3c-fitted`:
+//!   [`Evidence::fitted`]).
 //!
 //! A row of a claim either supports it, contradicts it, or cannot be judged
 //! (no flagged step, one distinct flagged step, nothing flagged at this
@@ -22,6 +24,7 @@ use crate::paper_data::PublishedMethod;
 use crate::paper_tables::paper_coverage_cell;
 use crate::results::{BetaSource, ConformanceRow, RunResult, SchemeResult};
 use crate::results::{Finding, Scope, Verdict};
+use crate::results::{FitKind, FittedPeopleResults};
 
 /// One of the paper's takeaways, in its own words.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -157,6 +160,11 @@ pub struct Evidence {
     /// The ensemble runs again with the members combined as a per-joint
     /// mixture (the authors' data: beside their published quirk).
     pub mixture: Vec<UserEvidence>,
+    /// `Some(n)` when `schemes` are the fitted people's predictions (each the
+    /// mean over n simulated people, [`Evidence::fitted`]): only Takeaway 3
+    /// is judged on them, as `T3a-fitted` and `T3c-fitted`, so that a claim
+    /// about real people is never read off simulated ones under its own id.
+    pub fitted_people: Option<u64>,
 }
 
 impl Evidence {
@@ -198,6 +206,7 @@ impl Evidence {
             users,
             schemes: scheme_evidence(schemes, DataSource::Simulated, &BetaSource::ALL),
             mixture: Vec::new(),
+            fitted_people: None,
         }
     }
 
@@ -246,6 +255,53 @@ impl Evidence {
             users,
             schemes: scheme_evidence(schemes, DataSource::Authors, &[BetaSource::Paper]),
             mixture,
+            fitted_people: None,
+        }
+    }
+
+    /// The fitted people as a source of input-scheme runs: each annotator
+    /// predicted leave one out where it can be (H2-H4), by its own fit
+    /// otherwise (H1, a formula with no spread of people to draw it from),
+    /// and H* as the authors' replay recorded it (it is the reference the
+    /// people relabel). The source is the authors' data: their trajectories,
+    /// their controller, people fitted to their labels.
+    pub fn fitted(fitted: &FittedPeopleResults, schemes: &[SchemeResult]) -> Self {
+        let mut out: Vec<SchemeEvidence> =
+            scheme_evidence(schemes, DataSource::Authors, &[BetaSource::Paper])
+                .into_iter()
+                .filter(|s| s.scheme.in_distribution())
+                .collect();
+        for goal in Goal::ALL {
+            for scheme in SchemeKey::ALL {
+                let Some(r) = fitted
+                    .row(FitKind::LeaveOneOut, scheme, goal)
+                    .or_else(|| fitted.row(FitKind::InSample, scheme, goal))
+                else {
+                    continue;
+                };
+                out.push(SchemeEvidence {
+                    scheme,
+                    goal,
+                    method: PublishedMethod::Acqr,
+                    coverage: r.acqr_coverage.predicted.mean,
+                    flagged: vec![(BetaSource::Paper, r.fraction_flagged.predicted.mean)],
+                });
+                out.push(SchemeEvidence {
+                    scheme,
+                    goal,
+                    method: PublishedMethod::Qr,
+                    coverage: r.qr_coverage.predicted.mean,
+                    flagged: Vec::new(),
+                });
+            }
+        }
+        Self {
+            source: DataSource::Authors,
+            betas: vec![BetaSource::Paper],
+            users: Vec::new(),
+            schemes: out,
+            mixture: Vec::new(),
+            fitted_people: Some(fitted.people),
         }
     }
 }
@@ -287,6 +343,10 @@ const TARGET: f64 = 0.9;
 pub fn findings(evidence: &[Evidence]) -> Vec<Finding> {
     let mut out = Vec::new();
     for e in evidence {
+        if let Some(people) = e.fitted_people {
+            out.extend(takeaway_3_fitted(e, people));
+            continue;
+        }
         out.extend(takeaway_1(e));
         for &b in &e.betas {
             out.extend(takeaway_2(e, b));
@@ -692,9 +752,14 @@ fn takeaway_3_coverage(e: &Evidence) -> Vec<Finding> {
                 Goal::Red => Some(0.40),
             };
             if let Some(limit) = limit {
+                let over = if q.coverage < limit {
+                    String::new()
+                } else {
+                    format!(" (over by {:.3})", q.coverage - limit)
+                };
                 low.push((
                     Some(q.coverage < limit),
-                    format!("{s}: {}", vs("QR", q.coverage, "", limit)),
+                    format!("{s}: {}{over}", vs("QR", q.coverage, "", limit)),
                 ));
             }
             if let Some(a) = scheme(e, s, goal, PublishedMethod::Acqr) {
@@ -794,7 +859,37 @@ fn takeaway_3_flags(e: &Evidence, beta: BetaSource) -> Vec<Finding> {
             None => " (a tie within the tolerance)",
             _ => "",
         };
-        (row, format!("{}{why}", text(v)))
+        // Which pairs break the order, and by how much: (lower, higher)
+        // as the claim has them.
+        let names = ["H*", "H1", "H2", "H3", "H4"];
+        let pairs = [
+            (0, 1),
+            (0, 2),
+            (0, 3),
+            (0, 4),
+            (1, 2),
+            (1, 3),
+            (1, 4),
+            (2, 4),
+            (3, 4),
+        ];
+        let fails: Vec<String> = pairs
+            .iter()
+            .filter(|&&(lo, hi)| below(v[lo], v[hi], t) == Some(false))
+            .map(|&(lo, hi)| {
+                format!(
+                    "{}, by {:.3}",
+                    vs(names[lo], v[lo], names[hi], v[hi]),
+                    v[lo] - v[hi]
+                )
+            })
+            .collect();
+        let fails = if fails.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", fails.join("; "))
+        };
+        (row, format!("{}{why}{fails}", text(v)))
     };
     // Each of H1-H4 flagged more than H*.
     let above_hstar = |v: [f64; 5]| -> Check {
@@ -850,6 +945,32 @@ fn takeaway_3_flags(e: &Evidence, beta: BetaSource) -> Vec<Finding> {
             &[],
         ),
     ]
+}
+
+/// Takeaway 3 on the fitted people ([`Evidence::fitted`]): T3a (QR under
+/// 10 % on H1-H4, blue goal) and T3c (the flags' order, blue goal) at the
+/// paper's beta, as readings of ours: the numbers are predictions, not
+/// people.
+fn takeaway_3_fitted(e: &Evidence, people: u64) -> Vec<Finding> {
+    let on = format!(
+        ", judged on the fitted people (H2-H4 each predicted leave one annotator out, H1 by its own fit, \
+         H* as recorded; each number the mean over {people} simulated people relabelling the authors' H* \
+         trajectory, replayed with the authors' controller)"
+    );
+    let found: Vec<Finding> = takeaway_3_coverage(e)
+        .into_iter()
+        .chain(takeaway_3_flags(e, BetaSource::Paper))
+        .collect();
+    [("T3a", "T3a-fitted"), ("T3c", "T3c-fitted")]
+        .into_iter()
+        .filter_map(|(from, id)| {
+            let mut f = found.iter().find(|f| f.id == from)?.clone();
+            f.id = id;
+            f.scope = Scope::Ours;
+            f.claim.push_str(&on);
+            Some(f)
+        })
+        .collect()
 }
 
 /// How the ensemble's members were combined for Takeaway 4.
@@ -1176,6 +1297,7 @@ mod tests {
             users,
             schemes,
             mixture: Vec::new(),
+            fitted_people: None,
         }
     }
 
@@ -1460,6 +1582,7 @@ mod tests {
             users: vec![],
             schemes: vec![],
             mixture: vec![],
+            fitted_people: None,
         };
         assert!(
             findings(&[empty])
@@ -1493,6 +1616,81 @@ mod tests {
                 .claim
                 .contains("per-joint Gaussian mixture")
         );
+    }
+
+    #[test]
+    fn the_fitted_people_are_judged_only_on_takeaway_3_under_their_own_ids() {
+        let mut e = good();
+        e.source = DataSource::Authors;
+        e.fitted_people = Some(20);
+        let f = findings(std::slice::from_ref(&e));
+        let ids: Vec<&str> = f.iter().map(|x| x.id).collect();
+        assert_eq!(ids, ["T3a-fitted", "T3c-fitted"]);
+        for x in &f {
+            assert_eq!(x.verdict, Verdict::Holds, "{x:?}");
+            assert_eq!(x.scope, Scope::Ours);
+            assert!(
+                x.claim.contains("mean over 20 simulated people"),
+                "{}",
+                x.claim
+            );
+        }
+        // H2 flagged above H4 by 0.05: T3c-fitted fails and says by how much.
+        for s in &mut e.schemes {
+            if (s.scheme, s.goal, s.method) == (SchemeKey::H2, Goal::Blue, PublishedMethod::Acqr) {
+                s.flagged = vec![(BetaSource::Paper, 0.95)];
+            }
+            if (s.scheme, s.goal, s.method) == (SchemeKey::H1, Goal::Blue, PublishedMethod::Qr) {
+                s.coverage = 0.3;
+            }
+        }
+        let f = findings(&[e]);
+        let c = by_id(&f, "T3c-fitted");
+        assert_eq!(c.verdict, Verdict::DoesNotHold);
+        assert!(
+            c.detail.contains("H2 0.950 > H4 0.900, by 0.050"),
+            "{}",
+            c.detail
+        );
+        let a = by_id(&f, "T3a-fitted");
+        assert_eq!(a.verdict, Verdict::DoesNotHold);
+        assert!(
+            a.detail
+                .contains("FAILS h1: QR 0.300 > 0.100 (over by 0.200)"),
+            "{}",
+            a.detail
+        );
+    }
+
+    #[test]
+    fn fitted_evidence_takes_leave_one_out_where_it_exists_and_hstar_as_recorded() {
+        use crate::results::{FittedPrediction, FittedRow};
+        let p = |x: f64| FittedPrediction::of(&[x, x], 0.5);
+        let row = |fit, annotator, x| FittedRow {
+            fit,
+            annotator,
+            goal: Goal::Blue,
+            beta: 0.2,
+            qr_coverage: p(x),
+            acqr_coverage: p(x),
+            fraction_flagged: p(x),
+        };
+        let fitted = FittedPeopleResults {
+            people: 2,
+            target: 0.1,
+            rows: vec![
+                row(FitKind::LeaveOneOut, SchemeKey::H2, 0.2),
+                row(FitKind::InSample, SchemeKey::H1, 0.3),
+                row(FitKind::InSample, SchemeKey::H2, 0.4),
+            ],
+        };
+        let e = Evidence::fitted(&fitted, &[]);
+        assert_eq!(e.fitted_people, Some(2));
+        let cov = |k| scheme(&e, k, Goal::Blue, PublishedMethod::Qr).map(|s| s.coverage);
+        assert_eq!(cov(SchemeKey::H2), Some(0.2));
+        assert_eq!(cov(SchemeKey::H1), Some(0.3));
+        assert_eq!(cov(SchemeKey::H3), None);
+        assert_eq!(cov(SchemeKey::HStar), None, "no recorded H* given");
     }
 
     #[test]

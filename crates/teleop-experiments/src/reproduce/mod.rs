@@ -256,6 +256,9 @@ pub fn reproduce(
     if opts.paper_data.is_some() {
         evidence.push(Evidence::authors(&conformance, &scheme_rows));
     }
+    if let Some(fitted) = &fitted_people {
+        evidence.push(Evidence::fitted(fitted, &scheme_rows));
+    }
     evidence.push(Evidence::simulated(
         &sim.runs,
         &sim.derived_runs,
