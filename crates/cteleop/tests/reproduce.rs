@@ -155,6 +155,101 @@ fn figure_claims_are_judged(results: &serde_json::Value, md: &str, authors: bool
     }
 }
 
+/// Issue 31, items 3 and 4: with the authors' data, each real annotator is
+/// predicted leave one out on both goals with finite numbers, the report has
+/// the table, and Takeaway 3 is judged on the fitted people.
+fn fitted_people_are_validated(results: &serde_json::Value, md: &str, authors: bool) {
+    let findings = results["findings"].as_array().unwrap();
+    let fitted_ids = ["T3a-fitted", "T3c-fitted"];
+    if !authors {
+        assert!(results["fitted_people"].is_null());
+        assert!(!md.contains("Fitted people, leave one annotator out"));
+        assert!(
+            !findings
+                .iter()
+                .any(|f| fitted_ids.contains(&f["id"].as_str().unwrap()))
+        );
+        return;
+    }
+    assert!(md.contains("### Fitted people, leave one annotator out"));
+    assert!(md.contains("### Fitted people, each annotator's own fit (in sample)"));
+    let f = &results["fitted_people"];
+    let people = f["people"].as_u64().unwrap();
+    assert!(people > 1, "{people} people");
+    let target = f["target"].as_f64().unwrap();
+    let rows = f["rows"].as_array().unwrap();
+    for (fit, annotators) in [
+        ("leave_one_out", &["h2", "h3", "h4"][..]),
+        ("in_sample", &["h1", "h2", "h3", "h4"][..]),
+    ] {
+        for a in annotators {
+            for goal in ["blue", "red"] {
+                let r = rows
+                    .iter()
+                    .find(|r| r["fit"] == fit && r["annotator"] == *a && r["goal"] == goal)
+                    .unwrap_or_else(|| panic!("no {fit} row for {a} {goal}"));
+                for k in ["qr_coverage", "acqr_coverage", "fraction_flagged"] {
+                    let p = &r[k];
+                    let mean = p["predicted"]["mean"].as_f64().unwrap();
+                    let sd = p["predicted"]["sd"].as_f64().unwrap();
+                    let real = p["real"].as_f64().unwrap();
+                    assert!(
+                        (0.0..=1.0).contains(&mean) && sd.is_finite(),
+                        "{fit} {a} {goal} {k}: {p}"
+                    );
+                    // The real number is the authors' human-label replay's.
+                    let method = if k == "qr_coverage" {
+                        "qr-paper"
+                    } else {
+                        "acqr-paper"
+                    };
+                    let s = results["schemes"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .find(|s| {
+                            s["source"] == "authors"
+                                && s["scheme"] == *a
+                                && s["goal"] == goal
+                                && s["method"] == method
+                        })
+                        .unwrap();
+                    let field = if k == "fraction_flagged" {
+                        k
+                    } else {
+                        "coverage"
+                    };
+                    assert_eq!(s[field].as_f64(), Some(real), "{fit} {a} {goal} {k}");
+                    // The table marks exactly the differences beyond the target.
+                    let d = p["difference"].as_f64().unwrap();
+                    let cell = format!("{d:+.3} (miss)");
+                    if (d.abs() > target) != md.contains(&cell) {
+                        panic!(
+                            "{fit} {a} {goal} {k}: {d} against target {target}, the report's mark disagrees"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(rows.len(), 3 * 2 + 4 * 2);
+    for id in fitted_ids {
+        let found: Vec<&serde_json::Value> = findings.iter().filter(|f| f["id"] == id).collect();
+        assert_eq!(found.len(), 1, "{id}");
+        let x = found[0];
+        assert_eq!(x["scope"], "ours", "{id}");
+        assert!(
+            ["holds", "does_not_hold", "cannot_be_judged"]
+                .contains(&x["verdict"].as_str().unwrap()),
+            "{id}: {x}"
+        );
+        assert!(
+            md.contains(&format!("**{id} (on the authors' data")),
+            "{id} not in the report"
+        );
+    }
+}
+
 #[test]
 fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     let dir = tempfile::tempdir().unwrap();
@@ -472,6 +567,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     fewer_labels_are_judged(&results, &md, paper_data);
     figure_claims_are_judged(&results, &md, paper_data);
+    fitted_people_are_validated(&results, &md, paper_data);
     // Takeaway 4 on both ensembles of the authors' weights: the published
     // combination and a per-joint mixture of the same members.
     for id in ["T4a-mixture", "T4b-mixture"] {
