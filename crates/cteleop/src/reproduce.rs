@@ -29,6 +29,10 @@ pub(crate) struct ReproduceArgs {
     /// Ignore the authors' data even when it is present.
     #[arg(long, conflicts_with = "paper_data")]
     no_paper_data: bool,
+    /// The authors' `human_annotations/` folder the fitted people (fitted:h1..fitted:h4)
+    /// are fitted to (default: the one in the authors' data; without either, no fitted people).
+    #[arg(long, value_name = "DIR")]
+    annotations: Option<PathBuf>,
     /// The web UI's labels folder (`cteleop serve --labels`): its per-query
     /// timings fill our column of the Labeling Cost table.
     #[arg(long, value_name = "DIR")]
@@ -74,6 +78,7 @@ pub(crate) fn run(args: ReproduceArgs) -> Result<()> {
         quick: args.quick,
         seed: args.seed,
         paper_data: found.map(|p| p.dir),
+        annotations: args.annotations.clone(),
         labels: args.labels.clone(),
     };
     eprintln!(

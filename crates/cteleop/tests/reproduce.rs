@@ -155,6 +155,83 @@ fn figure_claims_are_judged(results: &serde_json::Value, md: &str, authors: bool
     }
 }
 
+/// Issue 31, item 2: people fitted to each of the authors' annotators take
+/// the input-scheme experiment on our simulator beside our own H1-H4 (with
+/// or without the authors' data: the test names the annotations), shown in
+/// the simulated schemes table, and Takeaway 3 is judged on them at both
+/// betas.
+fn fitted_schemes_are_simulated(results: &serde_json::Value, md: &str) {
+    let schemes = results["schemes"].as_array().unwrap();
+    for a in ["h1", "h2", "h3", "h4"] {
+        for goal in ["blue", "red"] {
+            for fitted in [false, true] {
+                let rows: Vec<_> = schemes
+                    .iter()
+                    .filter(|s| {
+                        s["source"] == "simulated"
+                            && s["scheme"] == a
+                            && s["goal"] == goal
+                            && s["fitted"] == fitted
+                    })
+                    .collect();
+                assert_eq!(
+                    rows.len(),
+                    3,
+                    "{a} {goal} fitted {fitted}: one row per method"
+                );
+                for r in rows {
+                    let c = r["coverage"].as_f64().unwrap();
+                    assert!((0.0..=1.0).contains(&c), "{r}");
+                    assert!(r["fraction_flagged_at_derived_beta"].as_f64().is_some());
+                }
+            }
+        }
+    }
+    // Nobody is fitted to H*, and the authors' rows are the real labels.
+    assert!(
+        !schemes
+            .iter()
+            .any(|s| s["fitted"] == true && (s["scheme"] == "hstar" || s["source"] == "authors"))
+    );
+    // The simulated schemes table names the fitted rows by their scheme.
+    let table = md
+        .split("Coverage per input scheme: simulated people (goal reaching)")
+        .nth(1)
+        .and_then(|rest| rest.split("\n\n").find(|b| b.starts_with('|')))
+        .expect("the simulated schemes table");
+    for a in ["fitted:h1", "fitted:h2", "fitted:h3", "fitted:h4", "| h1 |"] {
+        assert!(table.contains(a), "{a} not in the simulated schemes table");
+    }
+    let findings = results["findings"].as_array().unwrap();
+    for (id, betas) in [
+        ("T3a-fitted", &[serde_json::Value::Null][..]),
+        ("T3c-fitted", &["paper".into(), "derived".into()][..]),
+    ] {
+        for beta in betas {
+            let found: Vec<_> = findings
+                .iter()
+                .filter(|f| f["id"] == id && f["source"] == "simulated" && f["beta"] == *beta)
+                .collect();
+            assert_eq!(found.len(), 1, "{id} at {beta} on our simulators");
+            let x = found[0];
+            assert_eq!(x["scope"], "ours", "{id}");
+            assert!(
+                ["holds", "does_not_hold", "cannot_be_judged"]
+                    .contains(&x["verdict"].as_str().unwrap()),
+                "{id}: {x}"
+            );
+            assert!(
+                x["claim"].as_str().unwrap().contains("fitted:h1"),
+                "{id}: {x}"
+            );
+        }
+        assert!(
+            md.contains(&format!("**{id} (on our simulators")),
+            "{id} on our simulators not in the report"
+        );
+    }
+}
+
 /// Issue 31, items 3 and 4: with the authors' data, each real annotator is
 /// predicted leave one out on both goals with finite numbers, the report has
 /// the table, and Takeaway 3 is judged on the fitted people.
@@ -165,9 +242,9 @@ fn fitted_people_are_validated(results: &serde_json::Value, md: &str, authors: b
         assert!(results["fitted_people"].is_null());
         assert!(!md.contains("Fitted people, leave one annotator out"));
         assert!(
-            !findings
-                .iter()
-                .any(|f| fitted_ids.contains(&f["id"].as_str().unwrap()))
+            !findings.iter().any(
+                |f| f["source"] == "authors" && fitted_ids.contains(&f["id"].as_str().unwrap())
+            )
         );
         return;
     }
@@ -234,7 +311,10 @@ fn fitted_people_are_validated(results: &serde_json::Value, md: &str, authors: b
     }
     assert_eq!(rows.len(), 3 * 2 + 4 * 2);
     for id in fitted_ids {
-        let found: Vec<&serde_json::Value> = findings.iter().filter(|f| f["id"] == id).collect();
+        let found: Vec<&serde_json::Value> = findings
+            .iter()
+            .filter(|f| f["id"] == id && f["source"] == "authors")
+            .collect();
         assert_eq!(found.len(), 1, "{id}");
         let x = found[0];
         assert_eq!(x["scope"], "ours", "{id}");
@@ -273,7 +353,12 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
             .arg(&labels);
         match &paper_data {
             Some(dir) => c.arg("--paper-data").arg(dir),
-            None => c.arg("--no-paper-data"),
+            // Without the authors' data, the fitted people come from the annotations copied
+            // into the fixtures.
+            None => c
+                .arg("--no-paper-data")
+                .arg("--annotations")
+                .arg(teleop_testkit::fixture("paper-data").join("human_annotations")),
         };
         c.stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
@@ -568,6 +653,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     fewer_labels_are_judged(&results, &md, paper_data);
     figure_claims_are_judged(&results, &md, paper_data);
     fitted_people_are_validated(&results, &md, paper_data);
+    fitted_schemes_are_simulated(&results, &md);
     // Takeaway 4 on both ensembles of the authors' weights: the published
     // combination and a per-joint mixture of the same members.
     for id in ["T4a-mixture", "T4b-mixture"] {

@@ -124,7 +124,7 @@ fn claim(
 pub(crate) fn judge(runs: &[ReplayedRun], schemes: &[SchemeResult]) -> Vec<FigureClaim> {
     let authors: Vec<&SchemeResult> = schemes
         .iter()
-        .filter(|s| s.source == crate::keys::DataSource::Authors)
+        .filter(|s| s.source == crate::keys::DataSource::Authors && !s.fitted)
         .collect();
     if runs.is_empty() && authors.is_empty() {
         return Vec::new();
@@ -1772,6 +1772,7 @@ mod tests {
         SchemeResult {
             source: crate::keys::DataSource::Authors,
             scheme: s,
+            fitted: false,
             goal: Goal::Blue,
             method: MethodKind::AcqrPaper,
             n_steps: flags.len() as u64,

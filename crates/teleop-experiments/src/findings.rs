@@ -204,7 +204,7 @@ impl Evidence {
             source: DataSource::Simulated,
             betas: BetaSource::ALL.to_vec(),
             users,
-            schemes: scheme_evidence(schemes, DataSource::Simulated, &BetaSource::ALL),
+            schemes: scheme_evidence(schemes, DataSource::Simulated, false, &BetaSource::ALL),
             mixture: Vec::new(),
             fitted_people: None,
         }
@@ -253,7 +253,7 @@ impl Evidence {
             source: DataSource::Authors,
             betas: vec![BetaSource::Paper],
             users,
-            schemes: scheme_evidence(schemes, DataSource::Authors, &[BetaSource::Paper]),
+            schemes: scheme_evidence(schemes, DataSource::Authors, false, &[BetaSource::Paper]),
             mixture,
             fitted_people: None,
         }
@@ -267,7 +267,7 @@ impl Evidence {
     /// their controller, people fitted to their labels.
     pub fn fitted(fitted: &FittedPeopleResults, schemes: &[SchemeResult]) -> Self {
         let mut out: Vec<SchemeEvidence> =
-            scheme_evidence(schemes, DataSource::Authors, &[BetaSource::Paper])
+            scheme_evidence(schemes, DataSource::Authors, false, &[BetaSource::Paper])
                 .into_iter()
                 .filter(|s| s.scheme.in_distribution())
                 .collect();
@@ -306,15 +306,46 @@ impl Evidence {
     }
 }
 
-/// The paper's ACQR and QR loops on the schemes of `source`.
+impl Evidence {
+    /// Our simulators with the people fitted to the authors' annotators
+    /// (`fitted:h1`..`fitted:h4`, one person each reaching both goals on our
+    /// goal-reaching controller) in place of our hand-set H1-H4, and our H*
+    /// (the in-distribution scheme, which nobody is fitted to). Judged only
+    /// on Takeaway 3, at both betas, as `T3a-fitted` and `T3c-fitted`.
+    pub fn simulated_fitted(schemes: &[SchemeResult]) -> Self {
+        let mut out: Vec<SchemeEvidence> =
+            scheme_evidence(schemes, DataSource::Simulated, false, &BetaSource::ALL)
+                .into_iter()
+                .filter(|s| s.scheme.in_distribution())
+                .collect();
+        out.extend(scheme_evidence(
+            schemes,
+            DataSource::Simulated,
+            true,
+            &BetaSource::ALL,
+        ));
+        Self {
+            source: DataSource::Simulated,
+            betas: BetaSource::ALL.to_vec(),
+            users: Vec::new(),
+            schemes: out,
+            mixture: Vec::new(),
+            fitted_people: Some(1),
+        }
+    }
+}
+
+/// The paper's ACQR and QR loops on the schemes of `source`, those of
+/// fitted people when `fitted` (else the others: ours, or the real labels).
 fn scheme_evidence(
     schemes: &[SchemeResult],
     source: DataSource,
+    fitted: bool,
     betas: &[BetaSource],
 ) -> Vec<SchemeEvidence> {
     schemes
         .iter()
-        .filter(|s| s.source == source)
+        .filter(|s| s.source == source && s.fitted == fitted)
         .filter_map(|s| {
             let method = match s.method {
                 conformal::MethodKind::AcqrPaper => PublishedMethod::Acqr,
@@ -947,28 +978,40 @@ fn takeaway_3_flags(e: &Evidence, beta: BetaSource) -> Vec<Finding> {
     ]
 }
 
-/// Takeaway 3 on the fitted people ([`Evidence::fitted`]): T3a (QR under
-/// 10 % on H1-H4, blue goal) and T3c (the flags' order, blue goal) at the
-/// paper's beta, as readings of ours: the numbers are predictions, not
-/// people.
+/// Takeaway 3 on the fitted people ([`Evidence::fitted`],
+/// [`Evidence::simulated_fitted`]): T3a (QR under 10 % on H1-H4, blue goal)
+/// and T3c (the flags' order, blue goal) at each of the evidence's betas, as
+/// readings of ours: the people are simulated, not the paper's.
 fn takeaway_3_fitted(e: &Evidence, people: u64) -> Vec<Finding> {
-    let on = format!(
-        ", judged on the fitted people (H2-H4 each predicted leave one annotator out, H1 by its own fit, \
-         H* as recorded; each number the mean over {people} simulated people relabelling the authors' H* \
-         trajectory, replayed with the authors' controller)"
-    );
-    let found: Vec<Finding> = takeaway_3_coverage(e)
-        .into_iter()
-        .chain(takeaway_3_flags(e, BetaSource::Paper))
-        .collect();
+    let on = match e.source {
+        DataSource::Authors => format!(
+            ", judged on the fitted people (H2-H4 each predicted leave one annotator out, H1 by its own fit, \
+             H* as recorded; each number the mean over {people} simulated people relabelling the authors' H* \
+             trajectory, replayed with the authors' controller)"
+        ),
+        DataSource::Simulated => ", judged on people fitted to the authors' annotators on our simulator \
+             (fitted:h1..fitted:h4, each annotator's own fit, one person per scheme reaching each goal once; \
+             H* our in-distribution heuristic; our goal-reaching controller)"
+            .to_string(),
+    };
+    let mut found: Vec<Finding> = takeaway_3_coverage(e);
+    for &b in &e.betas {
+        found.extend(takeaway_3_flags(e, b));
+    }
     [("T3a", "T3a-fitted"), ("T3c", "T3c-fitted")]
         .into_iter()
-        .filter_map(|(from, id)| {
-            let mut f = found.iter().find(|f| f.id == from)?.clone();
-            f.id = id;
-            f.scope = Scope::Ours;
-            f.claim.push_str(&on);
-            Some(f)
+        .flat_map(|(from, id)| {
+            found
+                .iter()
+                .filter(move |f| f.id == from)
+                .cloned()
+                .map(|mut f| {
+                    f.id = id;
+                    f.scope = Scope::Ours;
+                    f.claim.push_str(&on);
+                    f
+                })
+                .collect::<Vec<_>>()
         })
         .collect()
 }
@@ -1660,6 +1703,67 @@ mod tests {
             "{}",
             a.detail
         );
+    }
+
+    #[test]
+    fn simulated_fitted_people_are_judged_at_both_betas_on_their_own_rows_only() {
+        use conformal::MethodKind;
+        // Our hand-set H1-H4 break T3a and T3c; the fitted ones satisfy
+        // both at the paper's beta and flag nothing at the derived one.
+        let row = |scheme: SchemeKey, fitted: bool, method, coverage, flagged: f64, derived| {
+            SchemeResult {
+                source: DataSource::Simulated,
+                scheme,
+                fitted,
+                goal: Goal::Blue,
+                method,
+                n_steps: 10,
+                coverage,
+                fraction_flagged: flagged,
+                fraction_unbounded: 0.0,
+                beta: 0.2,
+                derived_beta: Some(0.5),
+                fraction_flagged_at_derived_beta: Some(derived),
+                uncertainty: Vec::new(),
+            }
+        };
+        let mut rows = Vec::new();
+        for (k, s) in SchemeKey::ALL.into_iter().enumerate() {
+            let k = k as f64;
+            rows.push(row(s, false, MethodKind::QrPaper, 0.8, 0.0, 0.0));
+            // Ours: H* 0.1, then H1 0.9 down to H4 0.3 (the order broken).
+            let ours = if k == 0.0 { 0.1 } else { 1.1 - 0.2 * k };
+            rows.push(row(s, false, MethodKind::AcqrPaper, 0.9, ours, 0.0));
+            if !s.in_distribution() {
+                rows.push(row(s, true, MethodKind::QrPaper, 0.05, 0.0, 0.0));
+                rows.push(row(s, true, MethodKind::AcqrPaper, 0.9, 0.1 + 0.2 * k, 0.0));
+            }
+        }
+        let e = Evidence::simulated_fitted(&rows);
+        assert_eq!(e.schemes.len(), 2 * 5);
+        let f = findings(&[e]);
+        let got: Vec<(&str, Option<BetaSource>, Verdict)> =
+            f.iter().map(|x| (x.id, x.beta, x.verdict)).collect();
+        assert_eq!(
+            got,
+            [
+                ("T3a-fitted", None, Verdict::Holds),
+                ("T3c-fitted", Some(BetaSource::Paper), Verdict::Holds),
+                (
+                    "T3c-fitted",
+                    Some(BetaSource::Derived),
+                    Verdict::CannotBeJudged
+                ),
+            ]
+        );
+        for x in &f {
+            assert_eq!((x.source, x.scope), (DataSource::Simulated, Scope::Ours));
+            assert!(x.claim.contains("fitted:h1..fitted:h4"), "{}", x.claim);
+        }
+        // The same rows as plain simulated evidence read our H1-H4 only.
+        let plain = findings(&[Evidence::simulated(&[], &[], &rows)]);
+        assert_eq!(by_id(&plain, "T3a").verdict, Verdict::DoesNotHold);
+        assert_eq!(by_id(&plain, "T3c").verdict, Verdict::DoesNotHold);
     }
 
     #[test]

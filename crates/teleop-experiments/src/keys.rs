@@ -68,6 +68,28 @@ impl SchemeKey {
         }
     }
 
+    /// The authors' annotator of this name, whom a person can be fitted to
+    /// (`None` for H*, the reference every annotator is fitted against).
+    pub fn fitted_who(self) -> Option<teleop_sim::annotator::FittedWho> {
+        use teleop_sim::annotator::FittedWho;
+        match self {
+            SchemeKey::HStar => None,
+            SchemeKey::H1 => Some(FittedWho::H1),
+            SchemeKey::H2 => Some(FittedWho::H2),
+            SchemeKey::H3 => Some(FittedWho::H3),
+            SchemeKey::H4 => Some(FittedWho::H4),
+        }
+    }
+
+    /// The name of the scheme, or of the person fitted to it when `fitted`
+    /// (`fitted:h3`, as `cteleop generate --scheme` takes it).
+    pub fn name_fitted(self, fitted: bool) -> &'static str {
+        match self.fitted_who() {
+            Some(w) if fitted => w.scheme_name(),
+            _ => self.name(),
+        }
+    }
+
     /// Whether the scheme is the training population's own (in distribution).
     pub fn in_distribution(self) -> bool {
         self == SchemeKey::HStar

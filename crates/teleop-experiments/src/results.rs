@@ -223,6 +223,12 @@ pub struct SchemeResult {
     pub source: DataSource,
     /// Input scheme.
     pub scheme: SchemeKey,
+    /// Whether the scheme's person is fitted to the authors' annotator of
+    /// that name (`fitted:h1`..`fitted:h4`, issue 31) rather than ours (the
+    /// simulator's hand-set H1-H4) or the annotator's own labels. Kept beside
+    /// `scheme` rather than folded into it, so that every H1-H4 claim reads
+    /// the same rows it always did and the fitted ones only where asked.
+    pub fitted: bool,
     /// Goal.
     pub goal: Goal,
     /// Calibration method.
@@ -247,6 +253,12 @@ pub struct SchemeResult {
 }
 
 impl SchemeResult {
+    /// The scheme's name as `cteleop generate --scheme` takes it: `h3`, or
+    /// `fitted:h3` for a fitted person.
+    pub fn scheme_name(&self) -> &'static str {
+        self.scheme.name_fitted(self.fitted)
+    }
+
     /// The fraction of steps flagged at `source`'s beta, if there is one.
     pub fn fraction_flagged_at(&self, source: BetaSource) -> Option<f64> {
         match source {

@@ -791,6 +791,7 @@ mod tests {
                 quick: true,
                 seed: 3,
                 paper_data: None,
+                annotations: None,
                 labels: None,
             },
             training_rows: vec![("goal/latent_prefs".into(), 1234)],

@@ -398,14 +398,17 @@ pub(super) fn scheme_table(results: &Results, source: DataSource, caption: &str)
     }
     header.push("unbounded (acqr)".into());
     let mut out = Vec::new();
-    for (scheme, goal) in first_appearance(rows.iter().map(|r| (r.scheme, r.goal))) {
+    for (scheme, fitted, goal) in
+        first_appearance(rows.iter().map(|r| (r.scheme, r.fitted, r.goal)))
+    {
         let of = |m: MethodKind| {
-            rows.iter()
-                .find(|r| r.scheme == scheme && r.goal == goal && r.method == m)
+            rows.iter().find(|r| {
+                r.scheme == scheme && r.fitted == fitted && r.goal == goal && r.method == m
+            })
         };
         let first = of(methods[0]);
         let mut row = vec![
-            scheme.to_string(),
+            scheme.name_fitted(fitted).to_string(),
             goal.label().to_string(),
             first.map_or("-".into(), |r| r.n_steps.to_string()),
             first.map_or("-".into(), |r| r.beta.to_string()),
@@ -427,13 +430,20 @@ pub(super) fn scheme_table(results: &Results, source: DataSource, caption: &str)
         row.push(of(MethodKind::Acqr).map_or("-".into(), |r| pct(r.fraction_unbounded)));
         out.push(row);
     }
+    let mut note = "acqr-paper: the published ACQR loop; acqr: our exact calibrator; qr-paper: the published QR loop (uncalibrated). One trajectory \
+               per goal, calibration reset per trajectory as in the paper; beta 0.2 to the blue goal and 0.4 to the red, as the paper's."
+        .to_string();
+    if rows.iter().any(|r| r.fitted) {
+        note.push_str(
+            " fitted:h1..fitted:h4: a person fitted to the authors' annotator of that name (its own fit, issue 31) in place of \
+             our hand-set one, on the same simulator and controller; Takeaway 3 is judged on them as T3a-fitted and T3c-fitted.",
+        );
+    }
     Some(Table {
         caption: caption.into(),
         header,
         rows: out,
-        note: "acqr-paper: the published ACQR loop; acqr: our exact calibrator; qr-paper: the published QR loop (uncalibrated). One trajectory \
-               per goal, calibration reset per trajectory as in the paper; beta 0.2 to the blue goal and 0.4 to the red, as the paper's."
-            .into(),
+        note,
     })
 }
 

@@ -31,17 +31,6 @@ pub const FITTED_PEOPLE: u64 = 20;
 /// A prediction within this of the real number is a hit (issue 31's target).
 pub const FITTED_TARGET: f64 = 0.10;
 
-/// The annotator `scheme` names, if it is one of the authors' (not H*).
-fn who(scheme: SchemeKey) -> Option<FittedWho> {
-    match scheme {
-        SchemeKey::HStar => None,
-        SchemeKey::H1 => Some(FittedWho::H1),
-        SchemeKey::H2 => Some(FittedWho::H2),
-        SchemeKey::H3 => Some(FittedWho::H3),
-        SchemeKey::H4 => Some(FittedWho::H4),
-    }
-}
-
 /// What one person's replay of one goal measured.
 struct Measured {
     qr: f64,
@@ -77,6 +66,7 @@ fn real(
         .iter()
         .find(|s| {
             s.source == DataSource::Authors
+                && !s.fitted
                 && s.scheme == scheme
                 && s.goal == goal
                 && s.method == method
@@ -87,14 +77,14 @@ fn real(
 /// Leave one out for H2-H4, then every annotator's own fit, on both goals.
 /// `schemes` must hold the authors' human-label replays
 /// (`schemes::authors`), whose numbers the predictions stand beside.
+/// `people` are the annotators' fits (normally those in `root`'s
+/// `human_annotations/`).
 pub(crate) fn fitted_people(
     root: &Path,
+    people: &FittedPeople,
     schemes: &[SchemeResult],
     seed: u64,
 ) -> Result<FittedPeopleResults> {
-    let dir = root.join("human_annotations");
-    let people = FittedPeople::from_dir(&dir)
-        .with_context(|| format!("fitting the annotators in {}", dir.display()))?;
     let model_path = root.join(HUMAN_MODEL);
     let model = AnyPredictor::from(
         QuantileController::load(&model_path)
@@ -110,7 +100,9 @@ pub(crate) fn fitted_people(
     let mut rows = Vec::new();
     for fit in FitKind::ALL {
         for scheme in SchemeKey::ALL {
-            let Some(w) = who(scheme) else { continue };
+            let Some(w) = scheme.fitted_who() else {
+                continue;
+            };
             // H1 is a formula, not a person: no spread of people to draw it from.
             if fit == FitKind::LeaveOneOut && !FittedWho::PEOPLE.contains(&w) {
                 continue;
@@ -173,7 +165,8 @@ mod tests {
     fn every_annotator_is_predicted_beside_its_real_replay_and_the_seed_fixes_the_people() {
         let root = root();
         let schemes = crate::reproduce::schemes::authors(&root).unwrap();
-        let f = fitted_people(&root, &schemes, 0).unwrap();
+        let people = FittedPeople::from_dir(&root.join("human_annotations")).unwrap();
+        let f = fitted_people(&root, &people, &schemes, 0).unwrap();
         assert_eq!(f.people, FITTED_PEOPLE);
         // Leave one out: the three real people; in sample: H1 too; both goals.
         assert_eq!(f.rows.len(), 2 * 3 + 2 * 4);
@@ -201,7 +194,7 @@ mod tests {
                 .filter(|r| r.fit == FitKind::LeaveOneOut)
                 .all(|r| r.acqr_coverage.predicted.sd > 0.0)
         );
-        assert_eq!(f, fitted_people(&root, &schemes, 0).unwrap());
-        assert_ne!(f, fitted_people(&root, &schemes, 1).unwrap());
+        assert_eq!(f, fitted_people(&root, &people, &schemes, 0).unwrap());
+        assert_ne!(f, fitted_people(&root, &people, &schemes, 1).unwrap());
     }
 }

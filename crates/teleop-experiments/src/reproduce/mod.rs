@@ -5,7 +5,9 @@
 //!    simulated training population;
 //! 2. [`calibrate`]: each setting's target users with the paper's methods
 //!    (the coverage and prediction-error tables), with their figures;
-//! 3. [`schemes`]: coverage per input scheme, simulated and the authors' human labels;
+//! 3. [`schemes`]: coverage per input scheme, simulated (our people and,
+//!    given the authors' annotations, people fitted to them) and the
+//!    authors' human labels;
 //!    [`fitted`]: people fitted to the authors' annotators, predicting them
 //!    leave one out;
 //! 4. [`authors`]: the authors' published runs, replayed;
@@ -35,6 +37,7 @@ use std::time::Instant;
 use teleop_model::AnyPredictor;
 
 use anyhow::{Context as _, Result};
+use teleop_sim::annotator::FittedPeople;
 use teleop_sim::{GenerateSpec, generate, render_svg};
 
 use crate::compare::{CompareRow, CompareRun, compare, compared_methods, paper_compare_runs};
@@ -183,8 +186,19 @@ pub fn reproduce(
         .iter()
         .find(|b| b.env == Env::Goal && b.context == Context::LatentPreferences)
         .map(|b| b.derived);
+    // Fitted once: the simulated input schemes and the leave-one-out
+    // validation on the authors' trajectories draw from the same fits.
+    let people = match opts.annotations_dir() {
+        Some(dir) => Some(
+            FittedPeople::from_dir(&dir)
+                .with_context(|| format!("fitting the annotators in {}", dir.display()))?,
+        ),
+        None => None,
+    };
     let mut scheme_rows = match (&sim.goal_model, goal_beta) {
-        (Some(model), Some(beta)) => schemes::simulated(model, beta, opts, progress)?,
+        (Some(model), Some(beta)) => {
+            schemes::simulated(model, beta, people.as_ref(), opts, progress)?
+        }
         _ => Vec::new(),
     };
     let data_notes = match &opts.paper_data {
@@ -197,9 +211,16 @@ pub fn reproduce(
     let mut fitted_people = None;
     if let Some(root) = &opts.paper_data {
         scheme_rows.extend(schemes::authors(root)?);
-        progress.start("fitted people, leave one annotator out", 1);
-        fitted_people = Some(fitted::fitted_people(root, &scheme_rows, opts.seed)?);
-        progress.finish();
+        if let Some(people) = &people {
+            progress.start("fitted people, leave one annotator out", 1);
+            fitted_people = Some(fitted::fitted_people(
+                root,
+                people,
+                &scheme_rows,
+                opts.seed,
+            )?);
+            progress.finish();
+        }
         let replayed = authors::conformance(root, progress)?;
         figure_claims = crate::figure_claims::judge(&replayed.runs, &scheme_rows);
         conformance = replayed.rows;
@@ -264,6 +285,9 @@ pub fn reproduce(
         &sim.derived_runs,
         &scheme_rows,
     ));
+    if people.is_some() {
+        evidence.push(Evidence::simulated_fitted(&scheme_rows));
+    }
     let findings = findings(&evidence);
     Ok(Results {
         options: opts.clone(),

@@ -9,10 +9,11 @@ use anyhow::{Context as _, Result};
 use conformal::MethodKind;
 use teleop_data::Transitions;
 use teleop_model::QuantileController;
-use teleop_sim::{Counts, GenerateSpec, generate};
+use teleop_sim::annotator::FittedPeople;
+use teleop_sim::{Counts, GenerateSpec, Scheme, generate};
 
 use super::beta::replay_opts;
-use super::setting::SeedKey;
+use super::setting::{SeedKey, split};
 use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
 use crate::distinct::first_appearance;
 use crate::figures;
@@ -24,9 +25,11 @@ use crate::reproduce::progress::Progress;
 use crate::results::BetaSource;
 use crate::results::SchemeResult;
 
+#[allow(clippy::too_many_arguments)]
 fn scheme_rows(
     source: DataSource,
     scheme: SchemeKey,
+    fitted: bool,
     goal: Goal,
     model: &AnyPredictor,
     data: &Transitions,
@@ -48,6 +51,7 @@ fn scheme_rows(
             Ok(SchemeResult {
                 source,
                 scheme,
+                fitted,
                 goal,
                 method,
                 n_steps: r.n_steps,
@@ -64,26 +68,39 @@ fn scheme_rows(
 }
 
 /// Simulated people following each scheme reach both goals once; our
-/// goal-reaching controller calibrates each trajectory afresh.
+/// goal-reaching controller calibrates each trajectory afresh. With
+/// `people` (the authors' annotators fitted, issue 31), a person fitted to
+/// each of H1-H4 does the same beside our hand-set ones, as rows marked
+/// `fitted`: Takeaway 3 on people as inconsistent as the real ones.
 pub(crate) fn simulated(
     model: &AnyPredictor,
     derived_beta: f64,
+    people: Option<&FittedPeople>,
     opts: &ReproduceOptions,
     progress: &mut dyn Progress,
 ) -> Result<Vec<SchemeResult>> {
-    let mut rows = Vec::new();
-    progress.start(
-        "input schemes (simulated people)",
-        SchemeKey::ALL.len() as u64,
-    );
+    let mut runs: Vec<(SchemeKey, bool, Scheme, u64)> = Vec::new();
     for scheme in SchemeKey::ALL {
-        let mut spec = GenerateSpec::new(
-            Env::Goal,
-            Context::LatentPreferences,
-            Who::Alice,
-            SeedKey::SchemeData(scheme).seed(opts.seed),
-        );
-        spec.scheme = scheme.scheme()?;
+        let seed = SeedKey::SchemeData(scheme).seed(opts.seed);
+        runs.push((scheme, false, scheme.scheme()?, seed));
+    }
+    if let Some(people) = people {
+        for scheme in SchemeKey::ALL {
+            let Some(who) = scheme.fitted_who() else {
+                continue;
+            };
+            let seed = SeedKey::FittedSchemeData(scheme).seed(opts.seed);
+            // The person's clicks take their own stream, apart from the
+            // trajectories' (the same seed would tie the two together).
+            let person = people.person(who, split(seed, 1))?;
+            runs.push((scheme, true, Scheme::Fitted(person), seed));
+        }
+    }
+    let mut rows = Vec::new();
+    progress.start("input schemes (simulated people)", runs.len() as u64);
+    for (scheme, fitted, labeller, seed) in runs {
+        let mut spec = GenerateSpec::new(Env::Goal, Context::LatentPreferences, Who::Alice, seed);
+        spec.scheme = labeller;
         spec.counts = Some(Counts {
             first: 1,
             second: 1,
@@ -94,6 +111,7 @@ pub(crate) fn simulated(
             rows.extend(scheme_rows(
                 DataSource::Simulated,
                 scheme,
+                fitted,
                 goal,
                 model,
                 &part,
@@ -101,7 +119,7 @@ pub(crate) fn simulated(
                 Some(derived_beta),
             )?);
         }
-        progress.advance(1, scheme.name());
+        progress.advance(1, scheme.name_fitted(fitted));
     }
     progress.finish();
     Ok(rows)
@@ -124,6 +142,7 @@ pub(crate) fn authors(root: &Path) -> Result<Vec<SchemeResult>> {
             rows.extend(scheme_rows(
                 DataSource::Authors,
                 scheme,
+                false,
                 goal,
                 &model,
                 &data,
@@ -147,7 +166,11 @@ pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
         }
         let methods = first_appearance(rows.iter().map(|r| r.method));
         for goal in Goal::ALL {
-            let groups = first_appearance(rows.iter().filter(|r| r.goal == goal).map(|r| r.scheme));
+            let groups = first_appearance(
+                rows.iter()
+                    .filter(|r| r.goal == goal)
+                    .map(|r| (r.scheme, r.fitted)),
+            );
             let series: Vec<(String, Vec<f64>)> = methods
                 .iter()
                 .map(|&m| {
@@ -155,14 +178,19 @@ pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
                         .iter()
                         .map(|&g| {
                             rows.iter()
-                                .find(|r| r.goal == goal && r.scheme == g && r.method == m)
+                                .find(|r| {
+                                    r.goal == goal && (r.scheme, r.fitted) == g && r.method == m
+                                })
                                 .map_or(0.0, |r| r.coverage)
                         })
                         .collect();
                     (m.name().to_string(), v)
                 })
                 .collect();
-            let names: Vec<String> = groups.iter().map(|g| g.name().to_string()).collect();
+            let names: Vec<String> = groups
+                .iter()
+                .map(|&(s, f)| s.name_fitted(f).to_string())
+                .collect();
             let label = goal.label();
             out.push(Figure {
                 group: FigureGroup::InputSchemes,
@@ -189,7 +217,7 @@ pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
                     .iter()
                     .map(|r| {
                         (
-                            r.scheme.to_string(),
+                            r.scheme_name().to_string(),
                             r.uncertainty.iter().map(|u| *u > beta).collect(),
                         )
                     })

@@ -112,6 +112,9 @@ pub(crate) enum SeedKey {
     Training(Setting),
     /// The simulated people of an input scheme.
     SchemeData(SchemeKey),
+    /// The trajectories (and, split off, the clicks) of the person fitted
+    /// to the authors' annotator of an input scheme, on our simulator.
+    FittedSchemeData(SchemeKey),
     /// A fresh draw of a setting's training population, for its derived beta.
     HeldOut(Setting),
     /// The bootstrap of the derived beta over its held-out trajectories.
@@ -139,6 +142,9 @@ impl SeedKey {
             }
             SeedKey::SchemeData(k) => {
                 500 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
+            }
+            SeedKey::FittedSchemeData(k) => {
+                600 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
             }
         }
     }
@@ -171,6 +177,7 @@ mod tests {
             keys.extend(s.users().iter().map(|&u| SeedKey::UserData(s, u)));
         }
         keys.extend(SchemeKey::ALL.map(SeedKey::SchemeData));
+        keys.extend(SchemeKey::ALL.map(SeedKey::FittedSchemeData));
         for fit in FitKind::ALL {
             keys.extend(SchemeKey::ALL.map(|k| SeedKey::FittedPeople(fit, k)));
         }
