@@ -654,6 +654,23 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     figure_claims_are_judged(&results, &md, paper_data);
     fitted_people_are_validated(&results, &md, paper_data);
     fitted_schemes_are_simulated(&results, &md);
+    // Issue 31: a residual figure per annotator in the fitted-people part of
+    // the report (the annotations are here with the authors' data, or named).
+    let fitted_at = md
+        .find("### Fitted people: each annotator's residuals under its own fit")
+        .expect("the residual figures' heading");
+    assert!(fitted_at < md.find("## Figures").unwrap());
+    for a in ["h1", "h2", "h3", "h4"] {
+        assert!(
+            md.contains(&format!("![residuals_{a}](figures/residuals_{a}.svg)")),
+            "{a}'s residual figure"
+        );
+        let svg = std::fs::read_to_string(out.join(format!("figures/residuals_{a}.svg"))).unwrap();
+        assert!(
+            svg.contains("residual (stick units)"),
+            "{a}: the axis label"
+        );
+    }
     // Takeaway 4 on both ensembles of the authors' weights: the published
     // combination and a per-joint mixture of the same members.
     for id in ["T4a-mixture", "T4b-mixture"] {

@@ -20,10 +20,14 @@ pub enum FigureGroup {
     TrajectoryCoverage,
     /// Coverage against the labels used, per query policy (issue 30).
     FewerLabels,
+    /// Each fitted annotator's residuals (issue 31): shown in the report's
+    /// fitted-people section beside its tables, not among the figures.
+    FittedPeople,
 }
 
 impl FigureGroup {
-    /// Every group, in report order.
+    /// Every group of the report's Figures section, in report order
+    /// ([`FigureGroup::FittedPeople`] sits with the fitted people's tables).
     pub const ALL: [FigureGroup; 7] = [
         FigureGroup::JoystickMap,
         FigureGroup::TrainingData,
@@ -55,6 +59,9 @@ impl FigureGroup {
             FigureGroup::TrajectoryCoverage => "Per-trajectory coverage (beyond the paper)",
             FigureGroup::FewerLabels => {
                 "Calibrating on a fraction of the labels (beyond the paper)"
+            }
+            FigureGroup::FittedPeople => {
+                "Fitted people: each annotator's residuals under its own fit"
             }
         }
     }

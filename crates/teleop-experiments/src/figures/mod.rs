@@ -13,7 +13,8 @@ mod timeline;
 pub use figure::{Figure, FigureGroup};
 pub use maps::{MapPanel, heatmaps_svg};
 pub use timeline::{
-    TradeoffSeries, flag_timeline_svg, labels_tradeoff_svg, rolling_coverage_svg, strip_svg,
+    TradeoffSeries, flag_timeline_svg, labels_tradeoff_svg, residuals_svg, rolling_coverage_svg,
+    strip_svg,
 };
 
 const BLUE: RGBColor = RGBColor(31, 119, 180);

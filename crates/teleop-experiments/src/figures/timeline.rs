@@ -261,3 +261,67 @@ pub fn labels_tradeoff_svg(title: &str, series: &[TradeoffSeries], target: f64) 
     }
     Ok(svg)
 }
+
+/// A fitted annotator's residuals (label minus the model's one-step mean),
+/// one panel per stick axis over the annotated steps, each step a dot
+/// coloured by the part of the model that most likely produced it: blue an
+/// ordinary click, red a lapse, grey a hold (the label repeated).
+pub fn residuals_svg(title: &str, steps: &[teleop_sim::annotator::StepResidual]) -> Result<String> {
+    use teleop_sim::annotator::StepKind;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 480)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let root = root.titled(title, ("sans-serif", 16)).map_err(err)?;
+        let panels = root.split_evenly((2, 1));
+        let n = steps.len().max(1) as f64;
+        let kinds = [
+            (StepKind::Click, BLUE, "click"),
+            (StepKind::Lapse, RED, "lapse"),
+            (StepKind::Hold, GREY, "hold (label repeated)"),
+        ];
+        for (axis, panel) in panels.iter().enumerate() {
+            let (lo, hi) = super::range(steps.iter().map(|s| s.residual[axis]));
+            let mut chart = ChartBuilder::on(panel)
+                .caption(format!("stick axis u{axis}"), ("sans-serif", 13))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(64)
+                .build_cartesian_2d(0.0..n, lo..hi)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .x_desc("step")
+                .y_desc("residual (stick units)")
+                .draw()
+                .map_err(err)?;
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(0.0, 0.0), (n, 0.0)],
+                    6,
+                    4,
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(err)?;
+            for (kind, color, name) in kinds {
+                chart
+                    .draw_series(
+                        steps
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, s)| s.kind == kind)
+                            .map(|(t, s)| {
+                                Circle::new((t as f64, s.residual[axis]), 2, color.filled())
+                            }),
+                    )
+                    .map_err(err)?
+                    .label(name)
+                    .legend(move |(x, y)| Circle::new((x + 7, y), 3, color.filled()));
+            }
+            legend(&mut chart, SeriesLabelPosition::UpperRight, 0.85)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}

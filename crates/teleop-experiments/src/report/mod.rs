@@ -397,6 +397,15 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
             .map(|l| Block::Table(beyond::loso_table(l))),
     );
     b.extend(fitted::tables(results).into_iter().map(Block::Table));
+    let residuals: Vec<&Figure> = results
+        .figures
+        .iter()
+        .filter(|f| f.group == FigureGroup::FittedPeople)
+        .collect();
+    if !residuals.is_empty() {
+        b.push(Block::H3(FigureGroup::FittedPeople.heading().into()));
+        b.extend(residuals.into_iter().map(Block::Figure));
+    }
     b.extend(beyond::pooled_networks_table(results).map(Block::Table));
     b.extend(
         beyond::comparison_table(

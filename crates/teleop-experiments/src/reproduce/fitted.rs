@@ -14,11 +14,12 @@ use anyhow::{Context as _, Result, anyhow};
 use conformal::MethodKind;
 use teleop_data::Transitions;
 use teleop_model::{AnyPredictor, QuantileController};
-use teleop_sim::annotator::{FittedPeople, FittedPerson, FittedWho};
+use teleop_sim::annotator::{FittedPeople, FittedPerson, FittedWho, StepKind, step_residuals};
 
 use super::beta::replay_opts;
 use super::setting::{SeedKey, split};
 use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
+use crate::figures::{self, Figure, FigureGroup};
 use crate::keys::{DataSource, Goal, SchemeKey};
 use crate::replay::replay;
 use crate::results::{FitKind, FittedPeopleResults, FittedPrediction, FittedRow, SchemeResult};
@@ -151,6 +152,43 @@ pub(crate) fn fitted_people(
     })
 }
 
+/// One figure per annotator (H1-H4) of its own fit's residuals over the
+/// steps it annotated in `dir`, the holds and lapses marked: where the
+/// log-likelihood says how well the model fits, this shows where it does not.
+pub(crate) fn residual_figures(dir: &Path, people: &FittedPeople) -> Result<Vec<Figure>> {
+    let mut out = Vec::new();
+    for who in FittedWho::ANNOTATORS {
+        let Some(fit) = people.fit(who) else { continue };
+        let data = FittedPeople::annotations(dir, who).with_context(|| {
+            format!("reading {}'s annotations in {}", who.stem(), dir.display())
+        })?;
+        let steps = step_residuals(&data, &fit.model);
+        let count = |k| steps.iter().filter(|s| s.kind == k).count();
+        let name = who.stem().to_uppercase();
+        out.push(Figure {
+            group: FigureGroup::FittedPeople,
+            name: format!("residuals_{}", who.stem()),
+            caption: format!(
+                "Residuals of {name}'s own fit: the label minus the fitted model's one-step mean rho u_prev + A H* + b, per stick \
+                 axis, over the {} steps {name} annotated (blue goal then red, in file order), stick units. Blue: a click \
+                 ({}); red: a lapse, the wide noise explaining it better ({}); grey: a hold, the label repeated ({}). \
+                 Log-likelihood {:.1}, BIC {:.1}, {} parameters. What to look at: the blue dots should scatter evenly about \
+                 zero with no trend and no long runs on one side (a trend is drift the model misses, runs are persistence \
+                 it underweights); the red ones should be the few far points; grey ones sit at minus the model's mean.",
+                steps.len(),
+                count(StepKind::Click),
+                count(StepKind::Lapse),
+                count(StepKind::Hold),
+                fit.log_likelihood,
+                fit.bic,
+                fit.parameters,
+            ),
+            svg: figures::residuals_svg(&format!("{name}: residuals of its own fit"), &steps)?,
+        });
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -195,6 +233,22 @@ mod tests {
                 .all(|r| r.acqr_coverage.predicted.sd > 0.0)
         );
         assert_eq!(f, fitted_people(&root, &people, &schemes, 0).unwrap());
+        // One residual figure per annotator, with the axes named.
+        let figs = residual_figures(&root.join("human_annotations"), &people).unwrap();
+        let names: Vec<&str> = figs.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "residuals_h1",
+                "residuals_h2",
+                "residuals_h3",
+                "residuals_h4"
+            ]
+        );
+        for f in &figs {
+            assert!(f.svg.contains("residual (stick units)") && f.svg.contains("step"));
+            assert!(f.caption.contains("What to look at"));
+        }
         assert_ne!(f, fitted_people(&root, &people, &schemes, 1).unwrap());
     }
 }

@@ -189,10 +189,12 @@ pub fn reproduce(
     // Fitted once: the simulated input schemes and the leave-one-out
     // validation on the authors' trajectories draw from the same fits.
     let people = match opts.annotations_dir() {
-        Some(dir) => Some(
-            FittedPeople::from_dir(&dir)
-                .with_context(|| format!("fitting the annotators in {}", dir.display()))?,
-        ),
+        Some(dir) => {
+            let people = FittedPeople::from_dir(&dir)
+                .with_context(|| format!("fitting the annotators in {}", dir.display()))?;
+            figures.extend(fitted::residual_figures(&dir, &people)?);
+            Some(people)
+        }
         None => None,
     };
     let mut scheme_rows = match (&sim.goal_model, goal_beta) {

@@ -19,7 +19,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::labels::Annotations;
+use super::labels::{AlignedStep, Annotations};
 use super::model::{AnnotatorModel, Terms};
 use crate::error::{Error, Result};
 
@@ -142,11 +142,7 @@ pub fn fit_terms(
     let (quantum, grid_origin) = grid;
     let hold_allowed = terms.hold && quantum > 0.0;
     let floor = (quantum / 12f64.sqrt()).max(MIN_STD);
-    let cell = if quantum > 0.0 {
-        quantum * quantum
-    } else {
-        1.0
-    };
+    let cell = cell_area(quantum);
     let n = data.steps.len();
     let starts: Vec<[f64; 2]> = data.starts.clone();
     let start = if starts.is_empty() {
@@ -191,17 +187,7 @@ pub fn fit_terms(
         ll = 0.0;
         let mut g_hold_sum = 0.0;
         for (t, s) in data.steps.iter().enumerate() {
-            let mean = m.mean(s.previous, s.reference);
-            let r = [s.label[0] - mean[0], s.label[1] - mean[1]];
-            let repeat = s.label == s.previous;
-            let p_hold = if hold_allowed && repeat { m.hold } else { 0.0 };
-            let click = (1.0 - m.hold) * cell;
-            let p_click = click * (1.0 - m.lapse) * normal2(r, m.noise_std);
-            let p_lapse = if terms.lapse {
-                click * m.lapse * normal2(r, m.lapse_std)
-            } else {
-                0.0
-            };
+            let [p_hold, p_click, p_lapse] = components(&m, s, cell, hold_allowed, terms.lapse);
             let total = p_hold + p_click + p_lapse;
             let total = if total > 0.0 {
                 total
@@ -300,6 +286,88 @@ fn solve_axis(
 }
 
 /// Density of two independent normals with standard deviations `std`.
+/// The area of one click cell on a grid of step `quantum` (1 for
+/// continuous labels): a click's likelihood is its cell's probability.
+fn cell_area(quantum: f64) -> f64 {
+    if quantum > 0.0 {
+        quantum * quantum
+    } else {
+        1.0
+    }
+}
+
+/// The likelihood of step `s` under each of the model's parts (hold,
+/// narrow click, lapse), `cell` the click cell's area: the E step's terms,
+/// shared with [`step_residuals`] so that a step is classed as it is fitted.
+fn components(
+    m: &AnnotatorModel,
+    s: &AlignedStep,
+    cell: f64,
+    hold_allowed: bool,
+    lapse_allowed: bool,
+) -> [f64; 3] {
+    let mean = m.mean(s.previous, s.reference);
+    let r = [s.label[0] - mean[0], s.label[1] - mean[1]];
+    let repeat = s.label == s.previous;
+    let p_hold = if hold_allowed && repeat { m.hold } else { 0.0 };
+    let click = (1.0 - m.hold) * cell;
+    let p_click = click * (1.0 - m.lapse) * normal2(r, m.noise_std);
+    let p_lapse = if lapse_allowed {
+        click * m.lapse * normal2(r, m.lapse_std)
+    } else {
+        0.0
+    };
+    [p_hold, p_click, p_lapse]
+}
+
+/// Which part of a fitted model most likely produced a step's label (the
+/// largest posterior responsibility, as EM weighs it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepKind {
+    /// The label repeats the previous one exactly and the hold explains it.
+    Hold,
+    /// An ordinary click: narrow noise (sigma) around the model's mean.
+    Click,
+    /// A lapse: the wide noise (tau) explains the label better.
+    Lapse,
+}
+
+/// One annotated step's residual under a fitted model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepResidual {
+    /// The label minus the model's one-step mean `rho u_prev + A H* + b`, per
+    /// axis, input (stick) units.
+    pub residual: [f64; 2],
+    /// Which part of the model most likely produced the label.
+    pub kind: StepKind,
+}
+
+/// Every step's residual under `m`, in the order of `data.steps`: what a
+/// residual plot shows (the summaries of [`AnnotatorFit::residuals`] leave
+/// out the steps the hold explains; here they are kept and marked, so a
+/// reader can see whether the holds and lapses are where the model says).
+pub fn step_residuals(data: &Annotations, m: &AnnotatorModel) -> Vec<StepResidual> {
+    let cell = cell_area(m.quantum);
+    data.steps
+        .iter()
+        .map(|s| {
+            let mean = m.mean(s.previous, s.reference);
+            let p = components(m, s, cell, m.hold > 0.0, m.lapse > 0.0);
+            let kind = if p[0] >= p[1] && p[0] >= p[2] && p[0] > 0.0 {
+                StepKind::Hold
+            } else if p[2] > p[1] {
+                StepKind::Lapse
+            } else {
+                StepKind::Click
+            };
+            StepResidual {
+                residual: [s.label[0] - mean[0], s.label[1] - mean[1]],
+                kind,
+            }
+        })
+        .collect()
+}
+
 fn normal2(r: [f64; 2], std: [f64; 2]) -> f64 {
     let mut p = 1.0;
     for j in 0..2 {
@@ -419,6 +487,48 @@ mod tests {
             start: [-0.18, 0.0],
             reference_step: 0.0,
         }
+    }
+
+    #[test]
+    fn step_residuals_mark_the_holds_as_repeats_and_the_lapses_as_wide() {
+        let m = known();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let passes: Vec<Vec<[f64; 2]>> = (0..4).flat_map(|_| hstar_trajectories()).collect();
+        let data = simulate(&m, &passes, &mut rng);
+        let r = step_residuals(&data, &m);
+        assert_eq!(r.len(), data.steps.len());
+        for (s, x) in data.steps.iter().zip(&r) {
+            let mean = m.mean(s.previous, s.reference);
+            assert_eq!(x.residual, [s.label[0] - mean[0], s.label[1] - mean[1]]);
+            if x.kind == StepKind::Hold {
+                assert_eq!(s.label, s.previous);
+            }
+        }
+        let share = |k| r.iter().filter(|x| x.kind == k).count() as f64 / r.len() as f64;
+        // The person holds on 20 % of steps; a click landing on its previous
+        // cell is rare on this fine grid.
+        assert!(
+            (0.12..0.28).contains(&share(StepKind::Hold)),
+            "{}",
+            share(StepKind::Hold)
+        );
+        assert!(share(StepKind::Lapse) > 0.0);
+        // A lapse's residual is wider than every ordinary click's median.
+        let size = |x: &StepResidual| {
+            (x.residual[0] / m.noise_std[0]).hypot(x.residual[1] / m.noise_std[1])
+        };
+        let mut clicks: Vec<f64> = r
+            .iter()
+            .filter(|x| x.kind == StepKind::Click)
+            .map(size)
+            .collect();
+        clicks.sort_by(f64::total_cmp);
+        let median = clicks[clicks.len() / 2];
+        assert!(
+            r.iter()
+                .filter(|x| x.kind == StepKind::Lapse)
+                .all(|x| size(x) > median)
+        );
     }
 
     #[test]

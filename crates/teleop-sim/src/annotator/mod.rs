@@ -9,7 +9,9 @@
 //!   terms are free.
 //! - [`fit`]: maximum likelihood by EM over the nested models of
 //!   [`Terms::LADDER`], the lowest BIC kept, with residual summaries
-//!   ([`AnnotatorFit`]); [`Bootstrap`] gives seeded percentile intervals.
+//!   ([`AnnotatorFit`]), and each step's residual marked hold, click or
+//!   lapse ([`step_residuals`]); [`Bootstrap`] gives seeded percentile
+//!   intervals.
 //! - [`FittedPeople`]: the fits of H1-H4 read from a `human_annotations/`
 //!   folder, and [`FittedPerson`]s drawn from them for
 //!   [`crate::Scheme::Fitted`] (one annotator, or a new person from the
@@ -22,7 +24,10 @@ mod model;
 mod people;
 
 pub use bootstrap::Bootstrap;
-pub use fit::{AnnotatorFit, LadderRow, ResidualSummary, click_grid, fit, fit_terms};
+pub use fit::{
+    AnnotatorFit, LadderRow, ResidualSummary, StepKind, StepResidual, click_grid, fit, fit_terms,
+    step_residuals,
+};
 pub use labels::{AlignedStep, Annotations, MIN_STEPS};
 pub use model::{AnnotatorModel, N_PARAMETERS, PARAMETER_NAMES, Terms, natural_scale};
 pub use people::{FittedPeople, FittedPerson, FittedWho, annotation_files};

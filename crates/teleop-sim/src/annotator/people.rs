@@ -147,13 +147,20 @@ impl FittedPeople {
     pub fn from_dir(dir: &Path) -> Result<Self> {
         let mut fits = Vec::new();
         for who in FittedWho::ANNOTATORS {
-            let mut data = Annotations::default();
-            for (labels, reference) in annotation_files(dir, who) {
-                data.extend(Annotations::read(&labels, &reference)?);
-            }
-            fits.push((who, fit(&data)?));
+            fits.push((who, fit(&Self::annotations(dir, who)?)?));
         }
         Ok(Self { fits })
+    }
+
+    /// Every step `who` annotated in `dir` (both goals), as
+    /// [`FittedPeople::from_dir`] fits them: for looking at a fit's
+    /// residuals against the labels it was fitted to.
+    pub fn annotations(dir: &Path, who: FittedWho) -> Result<Annotations> {
+        let mut data = Annotations::default();
+        for (labels, reference) in annotation_files(dir, who) {
+            data.extend(Annotations::read(&labels, &reference)?);
+        }
+        Ok(data)
     }
 
     /// The fit of `who` (`None` for [`FittedWho::New`] or a missing fit).
