@@ -208,18 +208,7 @@ fn fitted_schemes_are_simulated(results: &serde_json::Value, md: &str) {
         ("T3c-fitted", &["paper".into(), "derived".into()][..]),
     ] {
         for beta in betas {
-            let found: Vec<_> = findings
-                .iter()
-                .filter(|f| f["id"] == id && f["source"] == "simulated" && f["beta"] == *beta)
-                .collect();
-            assert_eq!(found.len(), 1, "{id} at {beta} on our simulators");
-            let x = found[0];
-            assert_eq!(x["scope"], "ours", "{id}");
-            assert!(
-                ["holds", "does_not_hold", "cannot_be_judged"]
-                    .contains(&x["verdict"].as_str().unwrap()),
-                "{id}: {x}"
-            );
+            let x = one_fitted_finding(findings, id, "simulated", Some(beta));
             assert!(
                 x["claim"].as_str().unwrap().contains("fitted:h1"),
                 "{id}: {x}"
@@ -230,6 +219,28 @@ fn fitted_schemes_are_simulated(results: &serde_json::Value, md: &str) {
             "{id} on our simulators not in the report"
         );
     }
+}
+
+/// The one finding `id` on `source` (at `beta`, when given): a reading of
+/// ours with one of the three verdicts.
+fn one_fitted_finding<'a>(
+    findings: &'a [serde_json::Value],
+    id: &str,
+    source: &str,
+    beta: Option<&serde_json::Value>,
+) -> &'a serde_json::Value {
+    let found: Vec<&serde_json::Value> = findings
+        .iter()
+        .filter(|f| f["id"] == id && f["source"] == source && beta.is_none_or(|b| f["beta"] == *b))
+        .collect();
+    assert_eq!(found.len(), 1, "{id} at {beta:?} on {source} data");
+    let x = found[0];
+    assert_eq!(x["scope"], "ours", "{id}");
+    assert!(
+        ["holds", "does_not_hold", "cannot_be_judged"].contains(&x["verdict"].as_str().unwrap()),
+        "{id}: {x}"
+    );
+    x
 }
 
 /// Issue 31, items 3 and 4: with the authors' data, each real annotator is
@@ -311,18 +322,7 @@ fn fitted_people_are_validated(results: &serde_json::Value, md: &str, authors: b
     }
     assert_eq!(rows.len(), 3 * 2 + 4 * 2);
     for id in fitted_ids {
-        let found: Vec<&serde_json::Value> = findings
-            .iter()
-            .filter(|f| f["id"] == id && f["source"] == "authors")
-            .collect();
-        assert_eq!(found.len(), 1, "{id}");
-        let x = found[0];
-        assert_eq!(x["scope"], "ours", "{id}");
-        assert!(
-            ["holds", "does_not_hold", "cannot_be_judged"]
-                .contains(&x["verdict"].as_str().unwrap()),
-            "{id}: {x}"
-        );
+        one_fitted_finding(findings, id, "authors", None);
         assert!(
             md.contains(&format!("**{id} (on the authors' data")),
             "{id} not in the report"

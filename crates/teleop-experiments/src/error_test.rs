@@ -138,18 +138,23 @@ pub struct Moments {
 }
 
 impl Moments {
+    /// The errors' mean and SD as [`crate::fewer_labels::Spread`] computes
+    /// them, the SD left undefined under two values.
     fn of(x: &[f64]) -> Self {
-        let n = x.len() as f64;
-        let mean = x.iter().sum::<f64>() / n;
-        let ss: f64 = x.iter().map(|v| (v - mean) * (v - mean)).sum();
+        let s = crate::fewer_labels::Spread::of(x);
         Self {
-            mean,
-            sd: if x.len() < 2 {
-                f64::NAN
-            } else {
-                (ss / (n - 1.0)).sqrt()
-            },
+            mean: s.mean,
+            sd: if x.len() < 2 { f64::NAN } else { s.sd },
             n: x.len() as u64,
+        }
+    }
+
+    /// The SD at 4 decimals, or `-` when it is undefined (one value).
+    pub fn sd_text(&self) -> String {
+        if self.sd.is_nan() {
+            "-".into()
+        } else {
+            format!("{:.4}", self.sd)
         }
     }
 }
@@ -433,6 +438,10 @@ mod tests {
         let [f, u] = t.moments.unwrap();
         assert_eq!((f.n, u.n), (12, 68));
         assert!(f.mean > u.mean && f.sd > 0.0);
+        // One value has no SD: printed as `-`, never NaN.
+        let one = Moments::of(&[0.5]);
+        assert!(one.sd.is_nan() && one.sd_text() == "-" && one.mean == 0.5);
+        assert_eq!(f.sd_text(), format!("{:.4}", f.sd));
         let row = ErrorTest::of(&[t]);
         assert_eq!(row.max_trajectories, 3);
         assert_eq!(row.why_no_trajectory_test(), None);

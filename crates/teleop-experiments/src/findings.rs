@@ -1120,7 +1120,7 @@ fn takeaway_4(e: &Evidence, users: &[UserEvidence], how: Combination) -> Vec<Fin
 
 /// `0.0137 (SD 0.0050, 153 steps)`.
 fn moments(m: &Moments) -> String {
-    format!("{:.4} (SD {:.4}, {} distinct steps)", m.mean, m.sd, m.n)
+    format!("{:.4} (SD {}, {} distinct steps)", m.mean, m.sd_text(), m.n)
 }
 
 /// One ACQR run's step-level row of Takeaway 5: both tests significant and

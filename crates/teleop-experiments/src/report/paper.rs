@@ -119,8 +119,13 @@ fn mean_std(mean: f64, std: f64, n: u64) -> String {
 fn distinct_moments(t: &ErrorTest) -> String {
     match &t.moments {
         Some([f, u]) => format!(
-            "{:.4} ({:.4}) {} vs {:.4} ({:.4}) {}",
-            f.mean, f.sd, f.n, u.mean, u.sd, u.n
+            "{:.4} ({}) {} vs {:.4} ({}) {}",
+            f.mean,
+            f.sd_text(),
+            f.n,
+            u.mean,
+            u.sd_text(),
+            u.n
         ),
         None => "-".into(),
     }
