@@ -225,6 +225,15 @@ pub enum Error {
         /// Why.
         reason: &'static str,
     },
+    /// A fine-tuning round did not lower the loss on its own rows, or left a non-finite
+    /// loss or weight: its weights are refused.
+    #[error("fine-tuning diverged: the loss went from {loss_before} to {loss_after}")]
+    Diverged {
+        /// The loss of the starting weights.
+        loss_before: f64,
+        /// The loss after the round (NaN, infinite or not lower).
+        loss_after: f64,
+    },
     /// A worker thread panicked during training (a bug).
     #[error("a training worker thread panicked")]
     WorkerPanicked,

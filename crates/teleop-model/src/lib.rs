@@ -86,8 +86,9 @@ pub use predictor::{
 };
 pub use standardize::InputStandardizer;
 pub use train::{
-    ChainShape, EpochReport, Objective, TrainOptions, Trained, Trainer, TrainingData,
-    ValidTrainOptions, forward_rows_fast, train_chain, train_controller,
+    ChainShape, EpochReport, FineTuned, Objective, REPLAY_SHARE_MAX, TrainOptions, Trained,
+    Trainer, TrainingData, ValidTrainOptions, fine_tune, forward_rows_fast, train_chain,
+    train_controller,
 };
 
 #[cfg(test)]

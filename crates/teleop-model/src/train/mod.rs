@@ -25,9 +25,11 @@
 //! and the standardised copy a trainer sees), `kernels` (register-blocked products over
 //! feature-major chunk buffers), `loss` (per-element losses and their output gradients),
 //! `chunk` (forward, loss and backward over one chunk of a batch) and `trainer` (Adam steps
-//! over chunks on worker threads, the epoch loop, [`train_controller`]). Training depends
+//! over chunks on worker threads, the epoch loop, [`train_controller`]) and `adapt` (a trained
+//! controller fine-tuned on one user's answers, [`fine_tune`]). Training depends
 //! on [`crate::standardize`], never the other way round.
 
+mod adapt;
 mod batch;
 mod chunk;
 mod data;
@@ -36,6 +38,7 @@ mod loss;
 mod options;
 mod trainer;
 
+pub use adapt::{FineTuned, REPLAY_SHARE_MAX, fine_tune};
 pub use batch::forward_rows_fast;
 pub(crate) use data::PreparedData;
 pub use data::TrainingData;
