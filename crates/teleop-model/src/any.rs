@@ -343,6 +343,13 @@ impl Predictor for AnyPredictor {
             AnyPredictor::Client(c) => c.predict_into(state, input, &mut (), out),
         }
     }
+
+    fn quantile_controller(&self) -> Option<&QuantileController> {
+        match self {
+            AnyPredictor::Paper(q) => Some(q),
+            _ => None,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -109,6 +109,14 @@ pub trait Predictor {
         scratch: &mut Self::Scratch,
         out: &mut QuantileOutput,
     ) -> Result<()>;
+
+    /// The quantile network behind this predictor, when it is one whose
+    /// weights we can fine-tune on a user's answers ([`crate::fine_tune`]):
+    /// the paper's controller. Other kinds (chain MLPs, ONNX graphs, the
+    /// ensemble, the client's predictions) say `None` and cannot adapt.
+    fn quantile_controller(&self) -> Option<&QuantileController> {
+        None
+    }
 }
 
 /// A shared or borrowed predictor predicts as the predictor itself.
@@ -133,6 +141,10 @@ macro_rules! forward_predictor {
                 out: &mut QuantileOutput,
             ) -> Result<()> {
                 (**self).predict_into(state, input, scratch, out)
+            }
+
+            fn quantile_controller(&self) -> Option<&QuantileController> {
+                (**self).quantile_controller()
             }
         }
     )*};
@@ -269,6 +281,10 @@ impl Predictor for QuantileController {
             }
         }
         Ok(())
+    }
+
+    fn quantile_controller(&self) -> Option<&QuantileController> {
+        Some(self)
     }
 }
 

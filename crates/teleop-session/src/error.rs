@@ -81,6 +81,29 @@ pub enum Error {
         /// Its probability of being asked.
         label_prob: f64,
     },
+    /// Adaptation asked of a controller whose weights we cannot fine-tune.
+    #[error(
+        "adapt needs the paper's quantile controller (its weights are fine-tuned on the answers); this controller is {kind}"
+    )]
+    NotAdaptable {
+        /// The controller's kind (`chain`, `onnx`, `ensemble`, `client`).
+        kind: &'static str,
+    },
+    /// A replay population for a session that does not adapt, or of the
+    /// wrong widths.
+    #[error("replay population: {reason}")]
+    ReplayPopulation {
+        /// What is wrong.
+        reason: String,
+    },
+    /// Stored adapted versions that do not fit this session.
+    #[error("adapted version {version}: {reason}")]
+    AdaptedVersion {
+        /// The version.
+        version: u32,
+        /// What is wrong.
+        reason: String,
+    },
     /// A query policy other than `always` with a method that needs every
     /// label (the published loops).
     #[error(

@@ -34,16 +34,18 @@
 //! ```
 #![deny(missing_docs)]
 
+mod adapt;
 mod error;
 mod policy;
 mod session;
 mod settings;
 
+pub use adapt::{Adaptation, AdaptationSummary, AdaptedVersion, RefusedRound};
 pub use error::{Error, Result};
 pub use policy::{BUDGET_GAIN, BUDGET_SHAPE, MAX_BUDGET_STEPS, QueryPolicy, label_draw};
 pub use session::{Decision, OwnedDecision, Replayed, Session, StepRecord, replay_step};
 pub use settings::{
-    DEFAULT_BETA, LIVE_DEFAULT_METHOD, SessionSettings, ValidSessionSettings, ranges,
+    AdaptSettings, DEFAULT_BETA, LIVE_DEFAULT_METHOD, SessionSettings, ValidSessionSettings, ranges,
 };
 
 #[cfg(test)]

@@ -5,6 +5,7 @@ use conformal::{
 };
 use teleop_model::{Predictor, PredictorDims, QuantileOutput};
 
+use crate::adapt::Adaptation;
 use crate::error::{Error, Result};
 use crate::settings::ValidSessionSettings;
 
@@ -232,6 +233,8 @@ pub struct Session<P: Predictor> {
     steps: u64,
     /// Steps the query policy asked, of `steps`.
     asked: u64,
+    /// How the controller learns its user, when the settings say it does.
+    adaptation: Option<Adaptation>,
 }
 
 impl<P: Predictor> Session<P> {
@@ -262,6 +265,10 @@ impl<P: Predictor> Session<P> {
                 model: dims.action,
             });
         }
+        let adaptation = match settings.adapt() {
+            Some(adapt) => Some(Adaptation::new(&predictor, adapt.clone())?),
+            None => None,
+        };
         let a = dims.action;
         let mut session = Self {
             monitor: settings.monitor(),
@@ -281,6 +288,7 @@ impl<P: Predictor> Session<P> {
             last: None,
             steps,
             asked: asked.min(steps),
+            adaptation,
         };
         // One prediction sizes the scratch buffers, so the first real decide
         // does not allocate either. A predictor that cannot predict here (a
@@ -296,6 +304,36 @@ impl<P: Predictor> Session<P> {
     /// The controller.
     pub fn predictor(&self) -> &P {
         &self.predictor
+    }
+
+    /// How the controller learns its user, if the settings say it does.
+    pub fn adaptation(&self) -> Option<&Adaptation> {
+        self.adaptation.as_ref()
+    }
+
+    /// The same, to restore stored versions or take the new ones.
+    pub fn adaptation_mut(&mut self) -> Option<&mut Adaptation> {
+        self.adaptation.as_mut()
+    }
+
+    /// The version of the controller deciding now: 0 for the one the session
+    /// was made with, `k` after the `k`-th adapted version took over.
+    pub fn controller_version(&self) -> u32 {
+        self.adaptation.as_ref().map_or(0, Adaptation::version)
+    }
+
+    /// Gives an adapting session the training population its rounds replay a
+    /// share of (rows of `state ++ input` and the action).
+    pub fn set_replay_population(
+        &mut self,
+        rows: std::sync::Arc<teleop_model::TrainingData>,
+    ) -> Result<()> {
+        match &mut self.adaptation {
+            Some(a) => a.set_replay_population(rows),
+            None => Err(Error::ReplayPopulation {
+                reason: "the session does not adapt (settings: adapt)".into(),
+            }),
+        }
     }
 
     /// The controller's buffers after the last prediction, for what a model
@@ -364,8 +402,21 @@ impl<P: Predictor> Session<P> {
     pub fn decide(&mut self, state: &[f64], input: &[f64]) -> Result<Decision<'_>> {
         check("state", state, self.dims.state)?;
         check("input", input, self.dims.input)?;
-        self.predictor
-            .predict_into(state, input, &mut self.scratch, &mut self.out)?;
+        // The step boundary: a finished adaptation round takes over here,
+        // never inside a step.
+        let adapted = match &mut self.adaptation {
+            Some(a) => {
+                a.boundary(self.steps);
+                a.predict_into(state, input, &mut self.out)
+            }
+            None => None,
+        };
+        match adapted {
+            Some(r) => r?,
+            None => self
+                .predictor
+                .predict_into(state, input, &mut self.scratch, &mut self.out)?,
+        }
         self.calibrate(state, input)
     }
 
@@ -487,6 +538,9 @@ impl<P: Predictor> Session<P> {
             .observe_labelled(intended_action, p.label_prob)?;
         self.truth.copy_from_slice(intended_action);
         self.end_step(Some(step), p);
+        if let Some(a) = &mut self.adaptation {
+            a.observe(&self.state, &self.input, &self.truth, self.steps - 1);
+        }
         Ok(step)
     }
 

@@ -35,6 +35,14 @@ pub mod ranges {
     pub const BETA_MAX: f64 = 1e6;
     /// Score window of the windowed methods: `[1, WINDOW_MAX]` scores.
     pub const WINDOW_MAX: usize = 10_000_000;
+    /// Answers between adaptation rounds: `[1, ADAPT_EVERY_MAX]`.
+    pub const ADAPT_EVERY_MAX: u64 = 10_000;
+    /// Epochs of one adaptation round: `[1, ADAPT_EPOCHS_MAX]`.
+    pub const ADAPT_EPOCHS_MAX: usize = 1000;
+    /// Rows per Adam step of an adaptation round: `[1, ADAPT_BATCH_MAX]`.
+    pub const ADAPT_BATCH_MAX: usize = 65_536;
+    /// Answers one adaptation round trains on: `[1, ADAPT_WINDOW_MAX]`.
+    pub const ADAPT_WINDOW_MAX: usize = 100_000;
 }
 
 /// Unchecked settings of a session; [`SessionSettings::check`] turns them
@@ -59,6 +67,106 @@ pub struct SessionSettings {
     /// fixes which steps are asked ([`crate::label_draw`]).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub label_seed: u64,
+    /// Whether, and how, the controller learns its user from the answers
+    /// ([`AdaptSettings`]; default off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adapt: Option<AdaptSettings>,
+}
+
+/// How the controller learns its user: after every `every` new answers a
+/// copy of it is fine-tuned on the answered steps (warm start, the training
+/// loss, a `replay_share` of the training population; [`teleop_model::fine_tune`])
+/// and takes over at a step boundary. `{"every": 20}` takes the rest as defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(default, deny_unknown_fields)]
+pub struct AdaptSettings {
+    /// A round starts after every `every` new answers (default 20; 1 to 10,000).
+    pub every: u64,
+    /// Passes over the round's rows (default 30; 1 to 1,000).
+    pub epochs: usize,
+    /// Adam's learning rate (default 0.003; above 0, at most 1).
+    pub lr: f64,
+    /// Rows per Adam step (default 64; 1 to 65,536).
+    pub batch_size: usize,
+    /// Share of each round's rows replayed from the training population, so
+    /// the controller does not forget what the user has not shown it yet
+    /// (default 0.5; 0 to 0.9; above 0 the session needs the population:
+    /// [`crate::Session::set_replay_population`]).
+    pub replay_share: f64,
+    /// The most recent answers a round trains on (default 2,000; 1 to
+    /// 100,000): it bounds a round's time however long the session runs.
+    pub window: usize,
+    /// Seed of the rounds: round `k` trains with a seed fixed by `seed` and `k`
+    /// (default 0).
+    pub seed: u64,
+    /// Whether the step after a round waits for it (default false: the round
+    /// runs on its own thread and takes over at the first step boundary after
+    /// it finishes). A replay waits, so the same answers and seed give the
+    /// same versions at the same steps every time.
+    pub wait: bool,
+}
+
+impl Default for AdaptSettings {
+    fn default() -> Self {
+        Self {
+            every: 20,
+            epochs: 30,
+            lr: 0.003,
+            batch_size: 64,
+            replay_share: 0.5,
+            window: 2000,
+            seed: 0,
+            wait: false,
+        }
+    }
+}
+
+impl AdaptSettings {
+    /// Checks every value against [`ranges`].
+    pub fn check(&self) -> Result<()> {
+        use ranges::*;
+        let out = |name, value, range| Err(Error::SettingOutOfRange { name, value, range });
+        if !(1..=ADAPT_EVERY_MAX).contains(&self.every) {
+            return out("adapt.every", self.every as f64, "1 to 10000 answers");
+        }
+        if !(1..=ADAPT_EPOCHS_MAX).contains(&self.epochs) {
+            return out("adapt.epochs", self.epochs as f64, "1 to 1000");
+        }
+        if !(self.lr > 0.0 && self.lr <= 1.0) {
+            return out("adapt.lr", self.lr, "above 0, at most 1");
+        }
+        if !(1..=ADAPT_BATCH_MAX).contains(&self.batch_size) {
+            return out("adapt.batch_size", self.batch_size as f64, "1 to 65536");
+        }
+        if !(0.0..=teleop_model::REPLAY_SHARE_MAX).contains(&self.replay_share) {
+            return out("adapt.replay_share", self.replay_share, "0 to 0.9");
+        }
+        if !(1..=ADAPT_WINDOW_MAX).contains(&self.window) {
+            return out("adapt.window", self.window as f64, "1 to 100000 answers");
+        }
+        Ok(())
+    }
+
+    /// The training options of round `round` (1-based) for a controller
+    /// trained at quantile level `alpha`: one worker thread (the control
+    /// loop keeps the other core), no input standardisation (the network
+    /// takes raw inputs), a seed mixed from `seed` and the round.
+    pub fn train_options(&self, alpha: f64, round: u32) -> Result<teleop_model::ValidTrainOptions> {
+        // SplitMix64's increment: rounds of one seed get well-spread seeds.
+        let seed = self
+            .seed
+            .wrapping_add(u64::from(round).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        Ok(teleop_model::TrainOptions::default()
+            .epochs(self.epochs)
+            .batch_size(self.batch_size)
+            .lr(self.lr)
+            .alpha(alpha)
+            .seed(seed)
+            .threads(1)
+            .standardize_inputs(false)
+            .check()?)
+    }
 }
 
 fn is_always(q: &QueryPolicy) -> bool {
@@ -76,6 +184,7 @@ impl Default for SessionSettings {
             beta: DEFAULT_BETA,
             query: QueryPolicy::Always,
             label_seed: 0,
+            adapt: None,
         }
     }
 }
@@ -110,6 +219,12 @@ impl SessionSettings {
         self
     }
 
+    /// Whether, and how, the controller learns its user.
+    pub fn adapt(mut self, adapt: Option<AdaptSettings>) -> Self {
+        self.adapt = adapt;
+        self
+    }
+
     /// Checks every value once, against the calibration core and against
     /// the session [`ranges`]. A policy that leaves steps unlabelled needs a
     /// method that learns from a fraction of the labels (not a published
@@ -125,11 +240,15 @@ impl SessionSettings {
                 method: method.name(),
             });
         }
+        if let Some(adapt) = &self.adapt {
+            adapt.check()?;
+        }
         Ok(ValidSessionSettings {
             method,
             monitor,
             query,
             label_seed: self.label_seed,
+            adapt: self.adapt,
         })
     }
 }
@@ -166,6 +285,7 @@ pub struct ValidSessionSettings {
     monitor: UncertaintyMonitor,
     query: QueryPolicy,
     label_seed: u64,
+    adapt: Option<AdaptSettings>,
 }
 
 impl TryFrom<SessionSettings> for ValidSessionSettings {
@@ -183,6 +303,7 @@ impl From<ValidSessionSettings> for SessionSettings {
             beta: v.monitor.beta(),
             query: v.query,
             label_seed: v.label_seed,
+            adapt: v.adapt,
         }
     }
 }
@@ -211,6 +332,16 @@ impl ValidSessionSettings {
     /// The seed of the query policy's draws.
     pub fn label_seed(&self) -> u64 {
         self.label_seed
+    }
+
+    /// How the controller learns its user, if it does.
+    pub fn adapt(&self) -> Option<&AdaptSettings> {
+        self.adapt.as_ref()
+    }
+
+    /// The same settings with adaptation on (`Some`) or off.
+    pub fn with_adapt(&self, adapt: Option<AdaptSettings>) -> Result<Self> {
+        SessionSettings::from(self.clone()).adapt(adapt).check()
     }
 
     /// The same settings asking by `query` with draws seeded by `label_seed`.
@@ -243,6 +374,7 @@ impl ValidSessionSettings {
             .beta(self.beta())
             .query(self.query)
             .label_seed(self.label_seed)
+            .adapt(self.adapt.clone())
             .check()
     }
 }
@@ -262,6 +394,24 @@ mod tests {
     }
 
     #[test]
+    fn adapt_settings_take_defaults_and_refuse_unknown_fields() {
+        let v: SessionSettings = serde_json::from_str(
+            r#"{"method":{"method":"acqr"},"beta":0.05,"adapt":{"every":10}}"#,
+        )
+        .unwrap();
+        assert_eq!(v.adapt.as_ref().unwrap().every, 10);
+        assert_eq!(v.adapt.as_ref().unwrap().epochs, 30);
+        let back: SessionSettings =
+            serde_json::from_str(&serde_json::to_string(&v.clone().check().unwrap()).unwrap())
+                .unwrap();
+        assert_eq!(back.check().unwrap(), v.check().unwrap());
+        let bad = serde_json::from_str::<SessionSettings>(
+            r#"{"method":{"method":"acqr"},"beta":0.05,"adapt":{"evry":10}}"#,
+        );
+        assert!(bad.unwrap_err().to_string().contains("evry"));
+    }
+
+    #[test]
     fn every_out_of_range_value_is_refused() {
         let acqr = MethodSpec::default();
         for s in [
@@ -274,6 +424,34 @@ mod tests {
             SessionSettings::new().beta(f64::NAN),
             SessionSettings::new().beta(-1.0),
             SessionSettings::new().beta(1e7),
+            SessionSettings::new().adapt(Some(AdaptSettings {
+                every: 0,
+                ..Default::default()
+            })),
+            SessionSettings::new().adapt(Some(AdaptSettings {
+                epochs: 0,
+                ..Default::default()
+            })),
+            SessionSettings::new().adapt(Some(AdaptSettings {
+                lr: f64::NAN,
+                ..Default::default()
+            })),
+            SessionSettings::new().adapt(Some(AdaptSettings {
+                lr: 2.0,
+                ..Default::default()
+            })),
+            SessionSettings::new().adapt(Some(AdaptSettings {
+                replay_share: 0.95,
+                ..Default::default()
+            })),
+            SessionSettings::new().adapt(Some(AdaptSettings {
+                window: 0,
+                ..Default::default()
+            })),
+            SessionSettings::new().adapt(Some(AdaptSettings {
+                batch_size: 0,
+                ..Default::default()
+            })),
         ] {
             assert!(s.clone().check().is_err(), "{s:?}");
         }

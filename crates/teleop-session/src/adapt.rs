@@ -1,0 +1,636 @@
+//! The controller learns its user ([`Adaptation`]): the session keeps the answered
+//! steps, fine-tunes a copy of the controller on them after every `every` new answers
+//! (off the control thread unless the settings say wait), and the copy takes over at
+//! a step boundary. The calibrator goes on across the swap.
+//!
+//! Why the guarantee survives the swap: adaptive conformal inference's long-run bound
+//! on the miscoverage (Gibbs and Candès 2021; the paper's eq. 9 with eq. 10) holds for
+//! any sequence of scores, so for any sequence of predictors, including one that
+//! changes with the answers. What a swap can cost is a transient: `lambda_t` was
+//! learnt for the old weights, so the first steps after a swap may be wider or
+//! narrower than needed until the update catches up.
+
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+use serde::{Deserialize, Serialize};
+use teleop_model::{
+    ControllerScratch, FineTuned, Predictor, PredictorDims, QuantileController, QuantileOutput,
+    TrainingData,
+};
+
+use crate::error::{Error, Result};
+use crate::settings::AdaptSettings;
+
+/// One adapted version of the controller: what it was trained on and when it
+/// took over. Version 0 is the controller the session was made with.
+#[derive(Debug, Clone)]
+pub struct AdaptedVersion {
+    /// Its number, from 1.
+    pub version: u32,
+    /// The answers the session had when its round started (it trained on the
+    /// most recent `window` of them).
+    pub answers: u64,
+    /// The step at which its round started (the step the last answer ended).
+    pub started_at: u64,
+    /// The first step it decided.
+    pub took_over_at: u64,
+    /// The round's loss before and after, on its own rows.
+    pub loss_before: f64,
+    /// See [`AdaptedVersion::loss_before`].
+    pub loss_after: f64,
+    /// The round's rows from the user and from the replay population.
+    pub user_rows: usize,
+    /// See [`AdaptedVersion::user_rows`].
+    pub replay_rows: usize,
+    /// The weights.
+    pub model: Arc<QuantileController>,
+}
+
+/// A round whose weights were refused (a diverged loss, no replay population):
+/// counted and reported, never served; the last good weights stay.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RefusedRound {
+    /// The round's number (the version it would have been).
+    pub round: u32,
+    /// The answers it would have trained on.
+    pub answers: u64,
+    /// The step at which it was refused.
+    pub at: u64,
+    /// Why.
+    pub reason: String,
+}
+
+/// What a session's adaptation has done, for the front ends' JSON and reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct AdaptationSummary {
+    /// The version deciding now (0: the controller the session was made with).
+    pub version: u32,
+    /// Answers kept so far.
+    pub answers: u64,
+    /// Per version in use or used, the step it took over.
+    pub took_over_at: Vec<u64>,
+    /// Whether a round is training now.
+    pub training: bool,
+    /// Rounds refused and why.
+    pub refused: Vec<RefusedRound>,
+}
+
+enum Job {
+    Running(JoinHandle<teleop_model::Result<FineTuned>>),
+    Done(teleop_model::Result<FineTuned>),
+}
+
+struct Round {
+    job: Job,
+    number: u32,
+    answers: u64,
+    started_at: u64,
+}
+
+/// A session's adaptation: the answered steps, the versions, the round training now.
+pub struct Adaptation {
+    settings: AdaptSettings,
+    /// The quantile level the controller was trained at (its loss's).
+    alpha: f64,
+    dims: PredictorDims,
+    replay: Option<Arc<TrainingData>>,
+    /// The kept answers, `state ++ input` and the intended action, as the network sees them.
+    x: Vec<f32>,
+    y: Vec<f32>,
+    answers: u64,
+    /// The version in use once one took over: its number, weights and buffers.
+    current: Option<(u32, Arc<QuantileController>, ControllerScratch)>,
+    base: Arc<QuantileController>,
+    round: Option<Round>,
+    /// A round came due while another was training: it starts when that one ends.
+    due: bool,
+    versions: Vec<AdaptedVersion>,
+    refused: Vec<RefusedRound>,
+    /// Versions not yet handed to [`Adaptation::take_new_versions`].
+    unsaved: usize,
+}
+
+impl std::fmt::Debug for Adaptation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Adaptation")
+            .field("settings", &self.settings)
+            .field("answers", &self.answers)
+            .field("version", &self.version())
+            .field("training", &self.round.is_some())
+            .field("refused", &self.refused)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Adaptation {
+    /// Adaptation of `predictor` as `settings` say: it must be the paper's
+    /// quantile controller ([`Predictor::quantile_controller`]).
+    pub fn new<P: Predictor>(predictor: &P, settings: AdaptSettings) -> Result<Self> {
+        settings.check()?;
+        let Some(base) = predictor.quantile_controller() else {
+            return Err(Error::NotAdaptable {
+                kind: match predictor.kind() {
+                    teleop_model::PredictorKind::Quantile => "a chain MLP or an ONNX graph",
+                    k => k.name(),
+                },
+            });
+        };
+        let dims = predictor.dims();
+        Ok(Self {
+            alpha: base.metadata().alpha.unwrap_or(0.1),
+            dims,
+            replay: None,
+            x: Vec::new(),
+            y: Vec::new(),
+            answers: 0,
+            current: None,
+            base: Arc::new(base.clone()),
+            round: None,
+            due: false,
+            versions: Vec::new(),
+            refused: Vec::new(),
+            unsaved: 0,
+            settings,
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &AdaptSettings {
+        &self.settings
+    }
+
+    /// Sets the training population a round replays a share of: rows of
+    /// `state ++ input` and the action, the controller's widths.
+    pub fn set_replay_population(&mut self, rows: Arc<TrainingData>) -> Result<()> {
+        if rows.in_dim() != self.dims.input_width() || rows.out_dim() != self.dims.action {
+            return Err(Error::ReplayPopulation {
+                reason: format!(
+                    "rows of {} inputs and {} actions; the controller takes {} and gives {}",
+                    rows.in_dim(),
+                    rows.out_dim(),
+                    self.dims.input_width(),
+                    self.dims.action
+                ),
+            });
+        }
+        self.replay = Some(rows);
+        Ok(())
+    }
+
+    /// Whether a round would be refused for want of a replay population.
+    pub fn needs_replay_population(&self) -> bool {
+        self.settings.replay_share > 0.0 && self.replay.is_none()
+    }
+
+    /// The version deciding now (0: the session's own controller).
+    pub fn version(&self) -> u32 {
+        self.current.as_ref().map_or(0, |(v, _, _)| *v)
+    }
+
+    /// Answers kept so far.
+    pub fn answers(&self) -> u64 {
+        self.answers
+    }
+
+    /// Every version that took over, in order.
+    pub fn versions(&self) -> &[AdaptedVersion] {
+        &self.versions
+    }
+
+    /// Rounds refused, in order.
+    pub fn refused(&self) -> &[RefusedRound] {
+        &self.refused
+    }
+
+    /// Whether a round is training now.
+    pub fn training(&self) -> bool {
+        self.round.is_some()
+    }
+
+    /// What adaptation has done.
+    pub fn summary(&self) -> AdaptationSummary {
+        AdaptationSummary {
+            version: self.version(),
+            answers: self.answers,
+            took_over_at: self.versions.iter().map(|v| v.took_over_at).collect(),
+            training: self.training(),
+            refused: self.refused.clone(),
+        }
+    }
+
+    /// The versions that took over since the last call (for a store to keep).
+    pub fn take_new_versions(&mut self) -> Vec<AdaptedVersion> {
+        let new = self.versions[self.versions.len() - self.unsaved..].to_vec();
+        self.unsaved = 0;
+        new
+    }
+
+    /// Restores what a stored session had: its answered steps, in order
+    /// (`state ++ input` and action per row), and the versions that took over,
+    /// the last deciding. A round that was training when the session stopped
+    /// starts again (the same answers and seed give the same weights).
+    pub fn restore(
+        &mut self,
+        answers: &TrainingData,
+        versions: Vec<AdaptedVersion>,
+        steps: u64,
+    ) -> Result<()> {
+        if answers.in_dim() != self.dims.input_width() || answers.out_dim() != self.dims.action {
+            return Err(Error::ReplayPopulation {
+                reason: "stored answers of other widths than the controller's".into(),
+            });
+        }
+        for (i, v) in versions.iter().enumerate() {
+            let problem = if v.version as usize != i + 1 {
+                Some(format!("is number {} in the list", i + 1))
+            } else if v.model.dims() != self.dims {
+                Some("its widths differ from the controller's".into())
+            } else if v.answers > answers.rows() as u64 || v.took_over_at > steps {
+                Some("it is later than the stored log".into())
+            } else {
+                None
+            };
+            if let Some(reason) = problem {
+                return Err(Error::AdaptedVersion {
+                    version: v.version,
+                    reason,
+                });
+            }
+        }
+        self.x = answers.x().to_vec();
+        self.y = answers.y().to_vec();
+        self.answers = answers.rows() as u64;
+        self.trim();
+        self.current = versions.last().map(|v| {
+            (
+                v.version,
+                Arc::clone(&v.model),
+                ControllerScratch::default(),
+            )
+        });
+        let done = versions.last().map_or(0, |v| v.answers);
+        self.versions = versions;
+        self.unsaved = 0;
+        // A round was due, or training, when the session stopped.
+        let every = self.settings.every;
+        if self.answers / every > done / every {
+            self.start_round(steps);
+        }
+        Ok(())
+    }
+
+    /// Predicts with the adapted weights, if a version took over; `None`
+    /// means the session's own controller decides.
+    pub(crate) fn predict_into(
+        &mut self,
+        state: &[f64],
+        input: &[f64],
+        out: &mut QuantileOutput,
+    ) -> Option<teleop_model::Result<()>> {
+        let (_, model, scratch) = self.current.as_mut()?;
+        Some(model.predict_into(state, input, scratch, out))
+    }
+
+    /// The step boundary before step `t` decides: a finished round takes over
+    /// (or is refused), and a round that came due meanwhile starts.
+    pub(crate) fn boundary(&mut self, t: u64) {
+        let finished = match &self.round {
+            Some(Round {
+                job: Job::Running(h),
+                ..
+            }) => h.is_finished(),
+            Some(Round {
+                job: Job::Done(_), ..
+            }) => true,
+            None => false,
+        };
+        if !finished {
+            return;
+        }
+        let Some(round) = self.round.take() else {
+            return;
+        };
+        let result = match round.job {
+            Job::Done(r) => r,
+            Job::Running(h) => h.join().unwrap_or(Err(teleop_model::Error::WorkerPanicked)),
+        };
+        match result {
+            Ok(tuned) => {
+                let model = Arc::new(tuned.model);
+                self.versions.push(AdaptedVersion {
+                    version: round.number,
+                    answers: round.answers,
+                    started_at: round.started_at,
+                    took_over_at: t,
+                    loss_before: tuned.loss_before,
+                    loss_after: tuned.loss_after,
+                    user_rows: tuned.user_rows,
+                    replay_rows: tuned.replay_rows,
+                    model: Arc::clone(&model),
+                });
+                self.unsaved += 1;
+                self.current = Some((round.number, model, ControllerScratch::default()));
+            }
+            Err(e) => self.refused.push(RefusedRound {
+                round: round.number,
+                answers: round.answers,
+                at: t,
+                reason: e.to_string(),
+            }),
+        }
+        if std::mem::take(&mut self.due) {
+            self.start_round(t);
+        }
+    }
+
+    /// Keeps an answered step (ended at step `t`) and starts a round when
+    /// `every` new answers have come.
+    pub(crate) fn observe(&mut self, state: &[f64], input: &[f64], action: &[f64], t: u64) {
+        // The session checked each value is a finite f32 before it got here.
+        self.x.extend(state.iter().chain(input).map(|&v| v as f32));
+        self.y.extend(action.iter().map(|&v| v as f32));
+        self.answers += 1;
+        self.trim();
+        if self.answers.is_multiple_of(self.settings.every) {
+            if self.round.is_some() {
+                self.due = true;
+            } else {
+                self.start_round(t);
+            }
+        }
+    }
+
+    /// Drops answers beyond the window (the oldest), in chunks so the copy is rare.
+    fn trim(&mut self) {
+        let (w, a) = (self.dims.input_width(), self.dims.action);
+        let kept = self.y.len() / a;
+        if kept > self.settings.window + self.settings.window / 4 {
+            let drop = kept - self.settings.window;
+            self.x.drain(..drop * w);
+            self.y.drain(..drop * a);
+        }
+    }
+
+    fn start_round(&mut self, t: u64) {
+        let number = self.versions.len() as u32 + self.refused.len() as u32 + 1;
+        let (w, a) = (self.dims.input_width(), self.dims.action);
+        let kept = (self.y.len() / a).min(self.settings.window);
+        let (x, y) = (
+            &self.x[self.x.len() - kept * w..],
+            &self.y[self.y.len() - kept * a..],
+        );
+        let refuse = |reason: String| RefusedRound {
+            round: number,
+            answers: self.answers,
+            at: t,
+            reason,
+        };
+        if self.needs_replay_population() {
+            let r = refuse("no replay population was given (replay_share is above 0)".into());
+            self.refused.push(r);
+            return;
+        }
+        let options = match self.settings.train_options(self.alpha, number) {
+            Ok(o) => o,
+            Err(e) => {
+                let r = refuse(e.to_string());
+                self.refused.push(r);
+                return;
+            }
+        };
+        let user = match TrainingData::from_f32(x, y, w, a) {
+            Ok(u) => u,
+            Err(e) => {
+                let r = refuse(e.to_string());
+                self.refused.push(r);
+                return;
+            }
+        };
+        let base = self
+            .current
+            .as_ref()
+            .map_or_else(|| Arc::clone(&self.base), |(_, c, _)| Arc::clone(c));
+        let replay = self.replay.clone();
+        let share = self.settings.replay_share;
+        let train =
+            move || teleop_model::fine_tune(&base, &user, replay.as_deref(), share, &options);
+        let job = if self.settings.wait {
+            Job::Done(train())
+        } else {
+            match std::thread::Builder::new()
+                .name("cteleop-adapt".into())
+                .spawn(train)
+            {
+                Ok(h) => Job::Running(h),
+                Err(e) => Job::Done(Err(teleop_model::Error::Io {
+                    path: "adaptation thread".into(),
+                    source: e,
+                })),
+            }
+        };
+        self.round = Some(Round {
+            job,
+            number,
+            answers: self.answers,
+            started_at: t,
+        });
+    }
+
+    /// Waits for the round training now, if any, and lets it take over before
+    /// step `t` (a replay's end, a test).
+    pub fn finish(&mut self, t: u64) {
+        if let Some(round) = &mut self.round {
+            let panicked = || Err(teleop_model::Error::WorkerPanicked);
+            round.job = match std::mem::replace(&mut round.job, Job::Done(panicked())) {
+                Job::Running(h) => Job::Done(h.join().unwrap_or_else(|_| panicked())),
+                done => done,
+            };
+        }
+        self.boundary(t);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Session, SessionSettings};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use teleop_model::{ControllerConfig, TrainOptions, train_controller};
+
+    /// `x` = state ++ input; the population's action is `+0.1 u` per joint, the
+    /// user's `-0.1 u` (the other goal), in a part of the state space of its own.
+    fn rows(sign: f64, n: usize, seed: u64) -> Vec<([f64; 7], [f64; 2], [f64; 7])> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                let mut s: [f64; 7] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                // The user drives where the population did not (the first joint
+                // above 0, the population's below).
+                s[0] = -sign * s[0].abs();
+                let u: [f64; 2] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+                let a = std::array::from_fn(|j| sign * 0.1 * u[j % 2]);
+                (s, u, a)
+            })
+            .collect()
+    }
+
+    fn data(rows: &[([f64; 7], [f64; 2], [f64; 7])]) -> TrainingData {
+        let x: Vec<f64> = rows
+            .iter()
+            .flat_map(|(s, u, _)| s.iter().chain(u))
+            .copied()
+            .collect();
+        let y: Vec<f64> = rows.iter().flat_map(|(_, _, a)| *a).collect();
+        TrainingData::from_f64(&x, &y, 9, 7).unwrap()
+    }
+
+    fn base() -> (QuantileController, Arc<TrainingData>) {
+        let population = data(&rows(1.0, 2000, 1));
+        let options = TrainOptions::default()
+            .epochs(30)
+            .batch_size(256)
+            .check()
+            .unwrap();
+        let net = train_controller(
+            ControllerConfig::PAPER_7DOF,
+            &population,
+            &options,
+            &mut |_| {},
+        )
+        .unwrap()
+        .model;
+        (net, Arc::new(population))
+    }
+
+    /// Runs `steps` answered steps of the user; returns the mean absolute error
+    /// of the point prediction over the last `tail` steps and the session.
+    fn run(
+        net: &QuantileController,
+        population: &Arc<TrainingData>,
+        adapt: Option<AdaptSettings>,
+        steps: usize,
+    ) -> (f64, Session<QuantileController>) {
+        let settings = SessionSettings::new().adapt(adapt).check().unwrap();
+        let mut session = Session::new(net.clone(), settings).unwrap();
+        if session.adaptation().is_some() {
+            session
+                .set_replay_population(Arc::clone(population))
+                .unwrap();
+        }
+        let user = rows(-1.0, steps, 7);
+        let tail = steps / 3;
+        let mut err = 0.0;
+        for (k, (s, u, a)) in user.iter().enumerate() {
+            let d = session.decide(s, u).unwrap();
+            if k >= steps - tail {
+                err += d
+                    .action
+                    .iter()
+                    .zip(a)
+                    .map(|(p, t)| (p - t).abs())
+                    .sum::<f64>()
+                    / 7.0;
+            }
+            session.feedback(a).unwrap();
+        }
+        (err / tail as f64, session)
+    }
+
+    #[test]
+    fn the_controller_learns_its_user_and_a_replay_gives_the_same_versions() {
+        let (net, population) = base();
+        let wait = AdaptSettings {
+            every: 20,
+            wait: true,
+            ..Default::default()
+        };
+        let (fixed, _) = run(&net, &population, None, 120);
+        let (adapted, session) = run(&net, &population, Some(wait.clone()), 120);
+        assert!(
+            adapted < 0.5 * fixed,
+            "last-third error {fixed} -> {adapted}"
+        );
+        let a = session.adaptation().unwrap();
+        // A round after every 20 answers; each takes over at the next step.
+        let at: Vec<u64> = a.versions().iter().map(|v| v.took_over_at).collect();
+        assert_eq!(at, [20, 40, 60, 80, 100]);
+        assert_eq!(a.version(), 5);
+        assert!(a.refused().is_empty());
+        assert!(a.versions().iter().all(|v| v.loss_after < v.loss_before));
+        // The same answers and seed: the same weights, bit for bit.
+        let (_, again) = run(&net, &population, Some(wait.clone()), 120);
+        let bytes = |s: &Session<QuantileController>| -> Vec<Vec<u8>> {
+            s.adaptation()
+                .unwrap()
+                .versions()
+                .iter()
+                .map(|v| teleop_model::io::to_safetensors_bytes(v.model.mlp(), v.model.metadata()))
+                .collect()
+        };
+        assert_eq!(bytes(&session), bytes(&again));
+        // Off the control thread the weights are the same; they take over at
+        // the first boundary after each round ends, never before it is due.
+        let (_, live) = run(
+            &net,
+            &population,
+            Some(AdaptSettings {
+                wait: false,
+                ..wait
+            }),
+            120,
+        );
+        let mut live = live;
+        live.adaptation_mut().unwrap().finish(120);
+        let lv = live.adaptation().unwrap().versions();
+        assert!(lv.iter().zip(&at).all(|(v, &t)| v.took_over_at >= t));
+        assert_eq!(bytes(&live)[..lv.len()], bytes(&session)[..lv.len()]);
+    }
+
+    #[test]
+    fn adaptation_refuses_what_it_cannot_do_and_keeps_the_last_good_weights() {
+        let (net, _) = base();
+        let settings = SessionSettings::new()
+            .adapt(Some(AdaptSettings {
+                every: 5,
+                wait: true,
+                ..Default::default()
+            }))
+            .check()
+            .unwrap();
+        // No replay population: each round is refused, counted, never served.
+        let mut session = Session::new(net.clone(), settings.clone()).unwrap();
+        assert!(session.adaptation().unwrap().needs_replay_population());
+        for (s, u, a) in rows(-1.0, 12, 3) {
+            session.decide(&s, &u).unwrap();
+            session.feedback(&a).unwrap();
+        }
+        session.decide(&[0.0; 7], &[0.0; 2]).unwrap();
+        let a = session.adaptation().unwrap();
+        assert_eq!(a.version(), 0);
+        assert_eq!(a.refused().len(), 2);
+        assert!(a.refused()[0].reason.contains("replay population"));
+        // Wrong widths, a controller we cannot fine-tune: typed errors.
+        let narrow = TrainingData::from_f64(&[0.0; 8], &[0.0; 7], 8, 7).unwrap();
+        assert!(matches!(
+            session.set_replay_population(Arc::new(narrow)),
+            Err(Error::ReplayPopulation { .. })
+        ));
+        let ensemble = teleop_model::GaussianEnsemble::init(
+            ControllerConfig::PAPER_7DOF,
+            2,
+            0,
+            Default::default(),
+        )
+        .unwrap();
+        assert!(matches!(
+            Session::new(ensemble, settings),
+            Err(Error::NotAdaptable { kind: "ensemble" })
+        ));
+        let plain = Session::new(net, SessionSettings::new().check().unwrap()).unwrap();
+        assert!(plain.adaptation().is_none());
+    }
+}
