@@ -16,6 +16,9 @@
 //!   controller and synthetic inputs of the same shapes.
 //! - [`calibration_step`], [`forward`], [`decision`], [`training`], [`replay_all`],
 //!   [`memory`]: one benchmark each (the `teleop-bench` binary runs them).
+//! - [`adaptation`]: one adaptation round of the 7-DoF controller (issue 32) and the
+//!   control steps beside rounds running on their own thread, against a session that
+//!   does not adapt, side by side in one run.
 //!
 //! ```
 //! use teleop_bench::{Workload, control_session, scores_held};
@@ -31,6 +34,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod adapt;
 mod control;
 mod memory;
 #[cfg(feature = "onnx")]
@@ -39,6 +43,7 @@ mod replay;
 mod timing;
 mod workloads;
 
+pub use adapt::{ControlBeside, StepTimes, adaptation, round_median};
 pub use control::{control_session, scores_held};
 pub use memory::{MemoryRow, memory, resident_kib};
 #[cfg(feature = "onnx")]

@@ -1,7 +1,7 @@
 //! `teleop-bench`: the Rust side of `bench/compare.sh`. Prints one JSON document on stdout.
 //!
 //! ```text
-//! teleop-bench [all|calib|forward|decision|train|replay|memory|onnx]... [--quick] [--reps N]
+//! teleop-bench [all|calib|forward|decision|train|replay|memory|onnx|adapt]... [--quick] [--reps N]
 //!              [--paper-data DIR] [--threads N]
 //! ```
 //!
@@ -27,8 +27,8 @@ struct Settings {
     paper_data: Option<PathBuf>,
 }
 
-const KINDS: [&str; 8] = [
-    "all", "calib", "forward", "decision", "train", "replay", "memory", "onnx",
+const KINDS: [&str; 9] = [
+    "all", "calib", "forward", "decision", "train", "replay", "memory", "onnx", "adapt",
 ];
 
 fn parse(args: impl Iterator<Item = String>) -> Result<Settings> {
@@ -123,6 +123,16 @@ fn run(s: &Settings) -> Result<serde_json::Value> {
                 });
             }
         }
+    }
+    if wants("adapt") {
+        let (answers, seconds): (&[usize], f64) = if s.quick {
+            (&[20, 2000], 3.0)
+        } else {
+            (&[20, 200, 2000], 10.0)
+        };
+        let (rounds, beside) = teleop_bench::adaptation(&workload, answers, s.reps, seconds)?;
+        records.extend(rounds);
+        extra.insert("adaptation_control_steps".into(), json!(beside));
     }
     if wants("onnx") {
         #[cfg(feature = "onnx")]

@@ -73,8 +73,8 @@ pub use replay::{
 };
 pub use report::{PAPER_TABLES, summary, write_report};
 pub use reproduce::{
-    JoystickMapSummary, Loso, LosoRow, NoProgress, PidSetting, Progress, ReproduceOptions,
-    reproduce,
+    AdaptationResults, AdaptedUser, ArmResult, JoystickMapSummary, Loso, LosoRow, NoProgress,
+    PidSetting, Progress, QueryArm, ReproduceOptions, reproduce,
 };
 pub use results::{
     BetaSource, ConformanceRow, DERIVED_BETA_QUANTILE, DerivedBeta, Finding, NetworkSummary,

@@ -453,6 +453,9 @@ pub struct Results {
     pub labeling_cost: Vec<teleop_data::PersonCost>,
     /// Calibrating on a fraction of the labels: every policy and budget.
     pub fewer_labels: crate::fewer_labels::FewerLabels,
+    /// The controller learning its user from the answers, four query arms at
+    /// one label budget (issue 32).
+    pub adaptation: crate::reproduce::AdaptationResults,
     /// Which of the authors' recordings are the same rows (empty without
     /// their data).
     pub data_notes: crate::data_notes::DataNotes,

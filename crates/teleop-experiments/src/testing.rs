@@ -67,6 +67,7 @@ pub(crate) fn run(
                 trajectory_coverage: vec![coverage, coverage],
             },
             n_crossed_quantiles: 0,
+            adaptation: None,
             query: "always".into(),
             labels: 100,
         },

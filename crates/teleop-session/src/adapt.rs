@@ -587,7 +587,21 @@ mod tests {
         live.adaptation_mut().unwrap().finish(120);
         let lv = live.adaptation().unwrap().versions();
         assert!(lv.iter().zip(&at).all(|(v, &t)| v.took_over_at >= t));
-        assert_eq!(bytes(&live)[..lv.len()], bytes(&session)[..lv.len()]);
+        // A round that started on the same answers (all rounds before it did too)
+        // made the same weights; one the machine delayed past the next answers
+        // started later, on more of them, and may differ. The first never waits.
+        let (live_bytes, inline_bytes) = (bytes(&live), bytes(&session));
+        let same_start = lv
+            .iter()
+            .zip(a.versions())
+            .take_while(|(l, i)| l.answers == i.answers)
+            .count();
+        assert!(
+            same_start >= 1,
+            "the first round started at {}",
+            lv[0].answers
+        );
+        assert_eq!(live_bytes[..same_start], inline_bytes[..same_start]);
     }
 
     #[test]

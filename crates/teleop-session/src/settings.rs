@@ -85,7 +85,12 @@ pub struct AdaptSettings {
     pub every: u64,
     /// Passes over the round's rows (default 30; 1 to 1,000).
     pub epochs: usize,
-    /// Adam's learning rate (default 0.003; above 0, at most 1).
+    /// Adam's learning rate (default 0.0005; above 0, at most 1). A sixth of the
+    /// rate the controllers are trained with: a round starts from weights that fit,
+    /// and on the quick reproduction's Bobs (`cteleop reproduce --quick`, the section
+    /// "The controller learns its user") 0.003 left the last third's prediction error
+    /// at 75 % (goal reaching) and 55 % (cup grasping) of the unadapted controller's,
+    /// 0.0005 at 52 % and 36 %.
     pub lr: f64,
     /// Rows per Adam step (default 64; 1 to 65,536).
     pub batch_size: usize,
@@ -112,7 +117,7 @@ impl Default for AdaptSettings {
         Self {
             every: 20,
             epochs: 30,
-            lr: 0.003,
+            lr: 0.0005,
             batch_size: 64,
             replay_share: 0.5,
             window: 2000,

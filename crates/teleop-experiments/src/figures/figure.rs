@@ -23,6 +23,9 @@ pub enum FigureGroup {
     /// Each fitted annotator's residuals (issue 31): shown in the report's
     /// fitted-people section beside its tables, not among the figures.
     FittedPeople,
+    /// The controller learning its user over a session (issue 32): shown in
+    /// the report's section of that name, not among the figures.
+    Adaptation,
 }
 
 impl FigureGroup {
@@ -63,6 +66,7 @@ impl FigureGroup {
             FigureGroup::FittedPeople => {
                 "Fitted people: each annotator's residuals under its own fit"
             }
+            FigureGroup::Adaptation => "The controller learns its user",
         }
     }
 }

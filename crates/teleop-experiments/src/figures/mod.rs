@@ -7,10 +7,12 @@ use plotters::prelude::*;
 use crate::replay::TraceRow;
 
 mod figure;
+mod learning;
 mod maps;
 mod simplify;
 mod timeline;
 pub use figure::{Figure, FigureGroup};
+pub use learning::{LearningPanel, LearningSeries, learning_svg};
 pub use maps::{MapPanel, heatmaps_svg};
 pub use timeline::{
     TradeoffSeries, flag_timeline_svg, labels_tradeoff_svg, residuals_svg, rolling_coverage_svg,

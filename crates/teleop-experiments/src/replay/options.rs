@@ -1,7 +1,10 @@
 //! What a replay is asked to do: its method, monitor and warm start.
 
+use std::sync::Arc;
+
 use anyhow::{Context, Result};
 use conformal::{CalibratorState, MethodKind};
+use teleop_model::TrainingData;
 use teleop_session::ValidSessionSettings;
 
 /// Settings of a replay.
@@ -18,6 +21,10 @@ pub struct ReplayOptions {
     /// A saved calibrator to continue from (a returning user); `warm_start`
     /// is then ignored.
     pub resume: Option<CalibratorState>,
+    /// With adaptation on in `settings` (`settings.adapt()`), the training
+    /// population each round replays a share of (`state ++ input` and the
+    /// action per row); needed unless the replay share is 0.
+    pub adapt_population: Option<Arc<TrainingData>>,
 }
 
 impl ReplayOptions {
@@ -28,6 +35,7 @@ impl ReplayOptions {
             ensemble_k: 1.0,
             warm_start: Vec::new(),
             resume: None,
+            adapt_population: None,
         }
     }
 

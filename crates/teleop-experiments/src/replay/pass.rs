@@ -9,7 +9,7 @@ use serde::Serialize;
 use teleop_data::Transitions;
 use teleop_model::AnyPredictor;
 use teleop_model::{CombineMode, GaussianEnsemble, Predictor, PredictorInfo, PredictorKind};
-use teleop_session::{Session, ValidSessionSettings};
+use teleop_session::{AdaptationSummary, Session, ValidSessionSettings};
 
 use crate::error_test::{StepErrors, StepTests};
 
@@ -49,6 +49,11 @@ pub struct ReplayReport {
     /// learned from. `coverage` is over every step all the same (the
     /// recording knows every intended action).
     pub labels: u64,
+    /// What the controller learned from the answers, when the settings
+    /// adapt it (`--adapt`; issue 32): the versions that took over, at which
+    /// steps, and the rounds refused. The last model's, when pooled.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<AdaptationSummary>,
 }
 
 /// A replay's report and its per-step trace.
@@ -320,6 +325,7 @@ fn replay_models(
         truth: Vec::with_capacity(dims.action),
     };
     let mut last: Option<(ValidMethodSpec, PredictorInfo, CalibratorState)> = None;
+    let mut adaptation = None;
     let mut per_model = Vec::with_capacity(models.len());
     let mut per_model_tests = Vec::with_capacity(models.len());
     for (k, model) in models.iter().enumerate() {
@@ -357,7 +363,19 @@ fn replay_models(
                 let settings = settings_for(net.kind(), opts)?;
                 let cal = calibrator(settings.method(), dims.action, opts)?;
                 let mut session = Session::resume(net, settings.clone(), cal, 0, 0)?;
+                match (settings.adapt(), &opts.adapt_population) {
+                    (Some(_), Some(rows)) => {
+                        session.set_replay_population(std::sync::Arc::clone(rows))?;
+                    }
+                    (Some(a), None) if a.replay_share > 0.0 => bail!(
+                        "adaptation with a replay share of {} needs the training population to \
+                         replay (--adapt-replay FILE), or a replay share of 0",
+                        a.replay_share
+                    ),
+                    _ => {}
+                }
                 pass.run(&mut session, None)?;
+                adaptation = session.adaptation().map(|a| a.summary());
                 (settings, model.info(), session.calibrator().state())
             }
         };
@@ -395,6 +413,7 @@ fn replay_models(
             n_crossed_quantiles: pass.crossed,
             query: opts.settings.query().to_string(),
             labels: pass.labels,
+            adaptation,
         },
         trace: pass.trace,
         state,

@@ -139,3 +139,53 @@ fn only_persistent_methods_resume_and_only_some_take_warm_starts() {
     wrong.resume = Some(first.state);
     assert!(replay(&model, &data, &wrong).is_err());
 }
+
+#[test]
+fn a_replay_that_adapts_learns_the_same_versions_every_time_and_says_so() {
+    let data = gridworld_alice();
+    let adapt = teleop_session::AdaptSettings {
+        every: 10,
+        epochs: 5,
+        replay_share: 0.0,
+        wait: true,
+        ..Default::default()
+    };
+    let settings = |adapt: Option<teleop_session::AdaptSettings>| {
+        SessionSettings::new()
+            .method("acqr".parse().unwrap())
+            .beta(1.5)
+            .adapt(adapt)
+            .check()
+            .unwrap()
+    };
+    let o = ReplayOptions::new(settings(Some(adapt.clone())));
+    let first = replay(&net(1), &data, &o).unwrap();
+    let again = replay(&net(1), &data, &o).unwrap();
+    let summary = first.report.adaptation.clone().expect("it adapted");
+    // Every step answered: a round every 10, each taken over or refused.
+    let rounds = first.report.summary.n_steps / 10;
+    assert!(summary.version >= 1, "{summary:?}");
+    assert_eq!(
+        (summary.took_over_at.len() + summary.refused.len()) as u64,
+        rounds,
+        "{summary:?}"
+    );
+    assert_eq!(first.report, again.report);
+    let (a, b) = (&first.trace, &again.trace);
+    assert!(
+        a.iter()
+            .zip(b)
+            .all(|(x, y)| x.mean == y.mean && x.lower == y.lower)
+    );
+    // Without adaptation the means differ from some step on, and the report says nothing.
+    let plain = replay(&net(1), &data, &ReplayOptions::new(settings(None))).unwrap();
+    assert!(plain.report.adaptation.is_none());
+    assert!(plain.trace.iter().zip(a).any(|(x, y)| x.mean != y.mean));
+    // A replay share with no population is refused with the session's typed error.
+    let wants_population = ReplayOptions::new(settings(Some(teleop_session::AdaptSettings {
+        replay_share: 0.5,
+        ..adapt
+    })));
+    let err = replay(&net(1), &data, &wants_population).unwrap_err();
+    assert!(format!("{err:#}").contains("population"), "{err:#}");
+}

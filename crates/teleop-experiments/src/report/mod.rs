@@ -5,6 +5,7 @@
 //! findings, tables, figures) rendered twice: as Markdown and as a
 //! self-contained HTML page.
 
+mod adaptation;
 mod beyond;
 mod figure_claims;
 mod fitted;
@@ -425,6 +426,7 @@ fn blocks(results: &Results) -> Result<Vec<Block<'_>>> {
     );
     b.extend(beyond::live_default_table(&results.live_default).map(Block::Table));
     b.extend(labels::blocks(results));
+    b.extend(adaptation::blocks(results));
     b.push(Block::H2("Figures".into()));
     for group in FigureGroup::ALL {
         let figs: Vec<&Figure> = results
@@ -833,6 +835,7 @@ mod tests {
             leave_one_scheme_out: None,
             labeling_cost: Vec::new(),
             fewer_labels: Default::default(),
+            adaptation: crate::reproduce::AdaptationResults::new(true),
             data_notes: Default::default(),
             takeaways: crate::findings::TAKEAWAYS.to_vec(),
             findings: Vec::new(),

@@ -12,8 +12,11 @@
 //!    leave one out;
 //! 4. [`authors`]: the authors' published runs, replayed;
 //! 5. the calibrator comparison ([`crate::compare`]) on both;
-//! 6. the paper's findings ([`crate::findings`]).
+//! 6. the paper's findings ([`crate::findings`]);
+//! 7. [`adapt`]: the controller learns its user (beyond the paper; run in
+//!    stage 2's loop, on each latent-preference setting's Bob).
 
+pub(crate) mod adapt;
 mod authors;
 mod beta;
 mod calibrate;
@@ -27,6 +30,7 @@ mod schemes;
 mod setting;
 mod train;
 
+pub use adapt::{AdaptationResults, AdaptedUser, ArmResult, QueryArm};
 pub use joystick::JoystickMapSummary;
 pub use loso::{Loso, LosoRow, PidSetting};
 pub use options::ReproduceOptions;
@@ -68,6 +72,8 @@ struct Simulated {
     joystick_maps: Vec<JoystickMapSummary>,
     /// The goal-reaching latent-preference controller, for the input schemes.
     goal_model: Option<AnyPredictor>,
+    /// The controller learning each latent-preference setting's Bob.
+    adaptation: AdaptationResults,
 }
 
 /// Stages 1 and 2: train and calibrate every setting.
@@ -81,6 +87,7 @@ fn simulate(opts: &ReproduceOptions, out: &Path, progress: &mut dyn Progress) ->
         compare_runs: Vec::new(),
         joystick_maps: Vec::new(),
         goal_model: None,
+        adaptation: AdaptationResults::new(opts.quick),
     };
     for setting in &SETTINGS {
         let mut spec = GenerateSpec::new(
@@ -113,6 +120,24 @@ fn simulate(opts: &ReproduceOptions, out: &Path, progress: &mut dyn Progress) ->
         sim.figures.extend(done.figures);
         sim.compare_runs.extend(done.compare_runs);
         sim.joystick_maps.extend(done.joystick_maps);
+        if setting.context == Context::LatentPreferences
+            && let Some(controller) = trained.controllers.first()
+        {
+            let setup = adapt::UserSetup {
+                controller,
+                ensemble: &trained.ensemble,
+                population: std::sync::Arc::new(train::training_data(
+                    &train_data,
+                    &setting.config(),
+                )?),
+                beta: setting.beta,
+                adapt: sim.adaptation.settings.clone(),
+            };
+            let seeds = sim.adaptation.seeds;
+            sim.adaptation
+                .users
+                .push(adapt::measure(setting, &setup, seeds, opts, progress)?);
+        }
         if setting.env == Env::Goal && setting.context == Context::LatentPreferences {
             sim.goal_model = trained
                 .controllers
@@ -181,6 +206,7 @@ pub fn reproduce(
     };
     let sim = simulate(opts, out, progress)?;
     let mut figures = sim.figures;
+    figures.extend(adapt::figures(&sim.adaptation)?);
     let goal_beta = sim
         .betas
         .iter()
@@ -307,6 +333,7 @@ pub fn reproduce(
         leave_one_scheme_out,
         labeling_cost,
         fewer_labels,
+        adaptation: sim.adaptation,
         data_notes,
         takeaways: crate::findings::TAKEAWAYS.to_vec(),
         findings,

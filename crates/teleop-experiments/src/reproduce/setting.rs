@@ -122,6 +122,10 @@ pub(crate) enum SeedKey {
     /// The simulated people fitted to the authors' annotators that predict
     /// an annotator (leave one out, or from its own fit).
     FittedPeople(FitKind, SchemeKey),
+    /// The `k`-th simulated user of a setting whose sessions the controller
+    /// learns from (`reproduce::adapt`), and that session's label and
+    /// adaptation draws.
+    AdaptUser(Setting, u64),
 }
 
 impl SeedKey {
@@ -146,6 +150,7 @@ impl SeedKey {
             SeedKey::FittedSchemeData(k) => {
                 600 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
             }
+            SeedKey::AdaptUser(s, k) => 5000 + 100 * s.index() + k.min(99),
         }
     }
 
@@ -175,6 +180,7 @@ mod tests {
             keys.push(SeedKey::Training(s));
             keys.push(SeedKey::HeldOut(s));
             keys.extend(s.users().iter().map(|&u| SeedKey::UserData(s, u)));
+            keys.extend((0..5).map(|k| SeedKey::AdaptUser(s, k)));
         }
         keys.extend(SchemeKey::ALL.map(SeedKey::SchemeData));
         keys.extend(SchemeKey::ALL.map(SeedKey::FittedSchemeData));

@@ -32,7 +32,7 @@ pub(crate) struct Trained {
 }
 
 /// The controller's inputs (`state ++ input`) and targets of every row.
-fn training_data(t: &Transitions, c: &ControllerConfig) -> Result<TrainingData> {
+pub(crate) fn training_data(t: &Transitions, c: &ControllerConfig) -> Result<TrainingData> {
     let (s, l, a) = (c.state_dim, c.input_dim, c.action_dim);
     let mut x = Vec::with_capacity(t.len() * (s + l));
     let mut y = Vec::with_capacity(t.len() * a);

@@ -9,6 +9,7 @@
 //! replay rows are fixed by the seed: the same answers and seed give the same bytes.
 
 use rand::SeedableRng;
+use rand::seq::SliceRandom;
 use rand::seq::index::sample;
 use rand_chacha::ChaCha8Rng;
 
@@ -47,9 +48,13 @@ pub struct FineTuned {
 /// batch size and learning rate are the options'; inputs are not standardised (the
 /// base network already takes raw inputs).
 ///
-/// A round that does not lower the loss on its own rows, or leaves a non-finite loss
-/// or weight, is refused with [`Error::Diverged`]: it has nothing to offer, and
-/// serving it could only hurt.
+/// The round keeps the weights of its best epoch (the lowest loss on all its rows,
+/// measured after each epoch), not its last: a warm-started Adam whose moments start
+/// at zero takes a few noisy steps away from weights that already fit most of the
+/// rows, and a round that then ends a little above where it began would throw away
+/// the epochs in between that did better. A round none of whose epochs lowers the
+/// loss on its own rows, or whose weights are not finite, is refused with
+/// [`Error::Diverged`]: it has nothing to offer, and serving it could only hurt.
 pub fn fine_tune(
     base: &QuantileController,
     user: &TrainingData,
@@ -114,22 +119,39 @@ pub fn fine_tune(
     )?;
     let all: Vec<usize> = (0..rows.rows()).collect();
     let loss_before = trainer.loss(&rows, &all)?;
-    trainer.fit(&rows, options, &mut rng, &mut |_| {})?;
-    let loss_after = trainer.loss(&rows, &all)?;
-    let finite_weights = trainer
-        .mlp()
-        .layers()
-        .iter()
-        .all(|l| l.weight().iter().chain(l.bias()).all(|v| v.is_finite()));
-    if !(loss_after.is_finite() && finite_weights && loss_after < loss_before) {
+    // The epoch loop of `Trainer::fit` (no validation split: every row is the
+    // user's or the population's), with the loss on all rows after each epoch.
+    let mut order = all.clone();
+    let mut best: Option<(f64, crate::network::Mlp)> = None;
+    let mut last_loss = loss_before;
+    for epoch in 0..options.epochs() {
+        let lr = options.lr_at_epoch(epoch);
+        order.shuffle(&mut rng);
+        for batch in order.chunks(options.batch_size()) {
+            trainer.step(&rows, batch, lr)?;
+        }
+        last_loss = trainer.loss(&rows, &all)?;
+        let finite_weights = trainer
+            .mlp()
+            .layers()
+            .iter()
+            .all(|l| l.weight().iter().chain(l.bias()).all(|v| v.is_finite()));
+        if !(last_loss.is_finite() && finite_weights) {
+            break;
+        }
+        if last_loss < best.as_ref().map_or(loss_before, |b| b.0) {
+            best = Some((last_loss, trainer.mlp().clone()));
+        }
+    }
+    let Some((loss_after, mlp)) = best else {
         return Err(Error::Diverged {
             loss_before,
-            loss_after,
+            loss_after: last_loss,
         });
-    }
+    };
     let mut metadata = base.metadata().clone();
     metadata.seed = Some(options.seed());
-    let model = QuantileController::try_new(trainer.into_mlp(), metadata)?;
+    let model = QuantileController::try_new(mlp, metadata)?;
     Ok(FineTuned {
         model,
         loss_before,

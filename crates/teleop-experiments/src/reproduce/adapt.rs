@@ -1,0 +1,735 @@
+//! Stage: the controller learns its user (issue 32, items 3 and 4).
+//!
+//! Each latent-preference setting's out-of-distribution user (Bob) drives
+//! the setting's first controller for one long session: every trajectory in
+//! order, the calibrator reset at each as in the paper, the answers kept
+//! across them. Four arms ask at the same label budget
+//! ([`LABEL_BUDGET`] of the steps):
+//!
+//! - (a) no adaptation, queries by our calibrated uncertainty (`budget:25,100`);
+//! - (b) the same queries, and the controller fine-tuned on the answers
+//!   ([`teleop_session::Adaptation`]);
+//! - (c) queries by the disagreement of the setting's 5-member ensemble
+//!   (EnsembleDAgger's rule: ask where the members' means spread most, here
+//!   above the running `1 - budget` quantile of the spread so far, never
+//!   beyond the budget), and adaptation;
+//! - (d) random queries (`random:0.25`), and adaptation.
+//!
+//! The method is exact ACQR (the paper's eq. 9 with eq. 10), which takes
+//! intermittent labels with their probabilities. Every step is scored (the
+//! recording knows every intended action): the prediction error
+//! `||mean - truth||_2` of the version deciding, whether `U_t > beta`
+//! flagged it, whether the calibrated interval covered the truth. Each seed
+//! draws a new Bob (a fresh simulated user, so seeds are independent units),
+//! new label draws and new adaptation seeds.
+
+use std::sync::Arc;
+
+use anyhow::{Context as _, Result};
+use conformal::{MethodKind, TTest, one_sample_ttest};
+use serde::Serialize;
+use teleop_data::Transitions;
+use teleop_model::{EnsembleScratch, GaussianEnsemble, QuantileController, TrainingData};
+use teleop_session::{AdaptSettings, QueryPolicy, Session, SessionSettings};
+use teleop_sim::{GenerateSpec, generate};
+
+use super::options::ReproduceOptions;
+use super::progress::Progress;
+use super::setting::{SeedKey, Setting};
+use crate::fewer_labels::Spread;
+use crate::figures::{Figure, FigureGroup, LearningPanel, LearningSeries, learning_svg};
+use crate::keys::{Context, Env, Who};
+
+/// Labels per step every arm may use: `budget:25,100`.
+pub const LABEL_BUDGET: f64 = 0.25;
+/// The budget policy's labels per [`BUDGET_STEPS`] steps.
+const BUDGET_LABELS: u32 = 25;
+const BUDGET_STEPS: u32 = 100;
+/// The miscoverage the calibrator targets (coverage 0.9).
+pub const ALPHA: f64 = 0.1;
+/// Bins of the step index the figures and `over_time` show.
+pub const BINS: usize = 10;
+/// Seeds (independent Bobs) of a full run and of a quick one.
+const FULL_SEEDS: u64 = 5;
+const QUICK_SEEDS: u64 = 3;
+
+/// Issue 32's targets for (b) on goal reaching and cup grasping.
+pub const ERROR_RATIO_TARGET: f64 = 0.5;
+/// The flagged rate (b) / (a) over the last third: at least halved.
+pub const FLAGGED_RATIO_TARGET: f64 = 0.5;
+/// Coverage over every step of (b) stays in this band.
+pub const COVERAGE_BAND: (f64, f64) = (0.85, 0.95);
+/// At most this share of the steps labelled.
+pub const LABEL_SHARE_MAX: f64 = 0.30;
+
+/// How an arm decides when to ask, and whether it adapts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QueryArm {
+    /// (a) our calibrated uncertainty (`budget:25,100`), no adaptation.
+    NoAdaptation,
+    /// (b) our calibrated uncertainty (`budget:25,100`), adaptation.
+    Uncertainty,
+    /// (c) the ensemble's disagreement, adaptation.
+    Disagreement,
+    /// (d) random (`random:0.25`), adaptation.
+    Random,
+}
+
+impl QueryArm {
+    /// Every arm, in the issue's order.
+    pub const ALL: [QueryArm; 4] = [
+        QueryArm::NoAdaptation,
+        QueryArm::Uncertainty,
+        QueryArm::Disagreement,
+        QueryArm::Random,
+    ];
+
+    /// How the report names the arm.
+    pub fn name(self) -> &'static str {
+        match self {
+            QueryArm::NoAdaptation => "(a) no adaptation",
+            QueryArm::Uncertainty => "(b) calibrated uncertainty + adaptation",
+            QueryArm::Disagreement => "(c) ensemble disagreement + adaptation",
+            QueryArm::Random => "(d) random + adaptation",
+        }
+    }
+
+    fn adapts(self) -> bool {
+        self != QueryArm::NoAdaptation
+    }
+
+    fn query(self) -> QueryPolicy {
+        match self {
+            QueryArm::NoAdaptation | QueryArm::Uncertainty => QueryPolicy::Budget {
+                labels: BUDGET_LABELS,
+                per_steps: BUDGET_STEPS,
+            },
+            // The session asks every step; the ensemble's gate decides.
+            QueryArm::Disagreement => QueryPolicy::Always,
+            QueryArm::Random => QueryPolicy::Random { p: LABEL_BUDGET },
+        }
+    }
+}
+
+/// What a window of steps measured, mean and SD over seeds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Window {
+    /// Mean `||mean - truth||_2` of the version deciding.
+    pub prediction_error: Spread,
+    /// Share of the steps flagged (`U_t > beta`).
+    pub flagged_rate: Spread,
+    /// Share of the steps whose calibrated interval covered the truth.
+    pub coverage: Spread,
+    /// Share of the steps labelled (in `over_time`: from the start to the
+    /// bin's end).
+    pub labels_used: Spread,
+}
+
+/// One bin of the step index.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TimeBin {
+    /// Start of the bin as a fraction of the session's steps.
+    pub from: f64,
+    /// Its end.
+    pub to: f64,
+    /// What its steps measured.
+    #[serde(flatten)]
+    pub measured: Window,
+}
+
+/// One arm on one user.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ArmResult {
+    /// The arm.
+    pub arm: QueryArm,
+    /// The issue's name for it.
+    pub name: &'static str,
+    /// Every step.
+    pub whole: Window,
+    /// The last third of the steps.
+    pub last_third: Window,
+    /// [`BINS`] bins of the step index.
+    pub over_time: Vec<TimeBin>,
+    /// Adapted versions that took over by the end, mean over seeds.
+    pub versions: Spread,
+    /// Rounds refused (their weights never served), over every seed.
+    pub refused_rounds: usize,
+    /// Per seed: the last third's mean prediction error (the unit of the
+    /// paired comparisons).
+    pub last_third_error_per_seed: Vec<f64>,
+}
+
+/// A paired comparison of (b) with another arm over seeds: the difference
+/// of the last third's mean prediction error, (b) minus the other.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairedComparison {
+    /// The other arm.
+    pub against: QueryArm,
+    /// Mean of the per-seed differences (negative: (b) lower).
+    pub mean_difference: f64,
+    /// One-sample t-test of the differences (df = seeds - 1), when there
+    /// are at least two seeds.
+    pub ttest: Option<TTest>,
+}
+
+/// Issue 32's target verdicts for one user, from the arms' means over seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AdaptationTargets {
+    /// Last third's mean prediction error, (b) / (a); target <= 0.5.
+    pub error_ratio: f64,
+    /// Last third's flagged rate, (b) / (a); target <= 0.5.
+    pub flagged_ratio: f64,
+    /// (b)'s coverage over every step; target in [0.85, 0.95].
+    pub coverage: f64,
+    /// (b)'s share of the steps labelled; target <= 0.30.
+    pub labels_used: f64,
+    /// (b) against (c) and (d).
+    pub paired: Vec<PairedComparison>,
+    /// What fell short and by how much (empty: every target met).
+    pub shortfalls: Vec<String>,
+}
+
+/// One user's four arms.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AdaptedUser {
+    /// `goal/latent_prefs`.
+    pub setting: String,
+    /// The user.
+    pub user: String,
+    /// The monitor's threshold beta (the paper's for the setting).
+    pub beta: f64,
+    /// Steps of a session, mean over seeds.
+    pub steps: Spread,
+    /// The arms, in [`QueryArm::ALL`]'s order.
+    pub arms: Vec<ArmResult>,
+    /// The issue's targets (goal reaching and cup grasping).
+    pub targets: Option<AdaptationTargets>,
+}
+
+/// The stage's results (`adaptation` in results.json).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AdaptationResults {
+    /// The calibration method.
+    pub method: &'static str,
+    /// Its target miscoverage.
+    pub alpha: f64,
+    /// Labels per step every arm may use.
+    pub label_budget: f64,
+    /// The adaptation rounds' settings (each seed its own `seed`).
+    pub settings: AdaptSettings,
+    /// Seeds: independent simulated users.
+    pub seeds: u64,
+    /// Per user.
+    pub users: Vec<AdaptedUser>,
+}
+
+impl AdaptationResults {
+    /// Empty, for a run's other users to be added to.
+    pub fn new(quick: bool) -> Self {
+        Self {
+            method: MethodKind::Acqr.name(),
+            alpha: ALPHA,
+            label_budget: LABEL_BUDGET,
+            settings: AdaptSettings {
+                wait: true,
+                ..AdaptSettings::default()
+            },
+            seeds: if quick { QUICK_SEEDS } else { FULL_SEEDS },
+            users: Vec::new(),
+        }
+    }
+}
+
+/// EnsembleDAgger's gate at a fixed budget: asks when the members' spread
+/// reaches the `1 - budget` quantile of the spreads seen so far, and never
+/// beyond `budget` labels per step.
+struct DisagreementGate {
+    seen: Vec<f64>,
+    sorted: Vec<f64>,
+    asked: u64,
+}
+
+impl DisagreementGate {
+    fn new() -> Self {
+        Self {
+            seen: Vec::new(),
+            sorted: Vec::new(),
+            asked: 0,
+        }
+    }
+
+    fn ask(&mut self, spread: f64) -> bool {
+        let t = self.seen.len() as f64;
+        let threshold = if self.seen.is_empty() {
+            f64::NEG_INFINITY
+        } else {
+            self.sorted.clone_from(&self.seen);
+            let k = (((1.0 - LABEL_BUDGET) * t).floor() as usize).min(self.seen.len() - 1);
+            *self.sorted.select_nth_unstable_by(k, f64::total_cmp).1
+        };
+        self.seen.push(spread);
+        let ask = spread >= threshold && (self.asked as f64) < LABEL_BUDGET * (t + 1.0);
+        self.asked += u64::from(ask);
+        ask
+    }
+}
+
+/// The members' disagreement at one input: the mean over action dimensions
+/// of the standard deviation of the members' means.
+fn disagreement(
+    ensemble: &GaussianEnsemble,
+    state: &[f64],
+    input: &[f64],
+    scratch: &mut EnsembleScratch,
+) -> Result<f64> {
+    ensemble.member_outputs_into(state, input, scratch)?;
+    let means = ensemble.scratch_means(scratch);
+    let m = ensemble.members().len();
+    let a = means.len() / m.max(1);
+    let mut total = 0.0;
+    for j in 0..a {
+        let col = (0..m).map(|k| f64::from(means[k * a + j]));
+        let mean = col.clone().sum::<f64>() / m as f64;
+        let var = col.map(|v| (v - mean) * (v - mean)).sum::<f64>() / m as f64;
+        total += var.sqrt();
+    }
+    Ok(total / a.max(1) as f64)
+}
+
+/// One session's per-step record.
+struct Trace {
+    error: Vec<f64>,
+    flagged: Vec<bool>,
+    covered: Vec<bool>,
+    labelled: Vec<bool>,
+    versions: u32,
+    refused: usize,
+}
+
+impl Trace {
+    fn window(&self, from: usize, to: usize, labels_from_start: bool) -> [f64; 4] {
+        let n = (to - from).max(1) as f64;
+        let share = |v: &[bool]| v.iter().filter(|b| **b).count() as f64;
+        let label_from = if labels_from_start { 0 } else { from };
+        [
+            self.error[from..to].iter().sum::<f64>() / n,
+            share(&self.flagged[from..to]) / n,
+            share(&self.covered[from..to]) / n,
+            share(&self.labelled[label_from..to]) / (to - label_from).max(1) as f64,
+        ]
+    }
+
+    fn last_third(&self) -> [f64; 4] {
+        let n = self.error.len();
+        self.window(2 * n / 3, n, false)
+    }
+}
+
+/// The models and data one user's sessions run on.
+pub(crate) struct UserSetup<'a> {
+    pub controller: &'a QuantileController,
+    pub ensemble: &'a GaussianEnsemble,
+    /// The training population, for each round's replay share.
+    pub population: Arc<TrainingData>,
+    pub beta: f64,
+    /// The rounds' settings (each session its own seed).
+    pub adapt: AdaptSettings,
+}
+
+/// One session of `arm` over `data`.
+fn session(arm: QueryArm, setup: &UserSetup, data: &Transitions, seed: u64) -> Result<Trace> {
+    let adapt = arm.adapts().then(|| AdaptSettings {
+        seed,
+        ..setup.adapt.clone()
+    });
+    let settings = SessionSettings::new()
+        .method(MethodKind::Acqr.spec().alpha(ALPHA))
+        .beta(setup.beta)
+        .query(arm.query())
+        .label_seed(seed)
+        .adapt(adapt)
+        .check()?;
+    let mut session = Session::new(setup.controller.clone(), settings)?;
+    if arm.adapts() {
+        session.set_replay_population(Arc::clone(&setup.population))?;
+    }
+    let dims = session.dims();
+    let (s, l, a) = (dims.state, dims.input, dims.action);
+    let mut gate = DisagreementGate::new();
+    let mut scratch = EnsembleScratch::default();
+    let n = data.len();
+    let mut trace = Trace {
+        error: Vec::with_capacity(n),
+        flagged: Vec::with_capacity(n),
+        covered: Vec::with_capacity(n),
+        labelled: Vec::with_capacity(n),
+        versions: 0,
+        refused: 0,
+    };
+    for range in data.trajectories() {
+        session.start_trajectory();
+        for i in range {
+            let row = || format!("{}: row {}", data.source().display(), i + 1);
+            let (state, input, truth) = (
+                &data.state(i)[..s],
+                &data.input(i)[..l],
+                &data.action(i)[..a],
+            );
+            let d = session.decide(state, input).with_context(row)?;
+            let error = d
+                .action
+                .iter()
+                .zip(truth)
+                .map(|(m, y)| (m - y) * (m - y))
+                .sum::<f64>()
+                .sqrt();
+            let (flagged, covered, asked) = (d.flagged, d.covers(truth), d.ask);
+            let ask = match arm {
+                QueryArm::Disagreement => {
+                    gate.ask(disagreement(setup.ensemble, state, input, &mut scratch)?)
+                }
+                _ => asked,
+            };
+            if ask {
+                session.feedback(truth).with_context(row)?;
+            } else {
+                session.skip().with_context(row)?;
+            }
+            trace.error.push(error);
+            trace.flagged.push(flagged);
+            trace.covered.push(covered);
+            trace.labelled.push(ask);
+        }
+    }
+    trace.versions = session
+        .adaptation()
+        .map_or(0, |x| x.versions().len() as u32);
+    trace.refused = session.adaptation().map_or(0, |x| x.refused().len());
+    Ok(trace)
+}
+
+fn window_of(rows: &[[f64; 4]]) -> Window {
+    let col = |k: usize| Spread::of(&rows.iter().map(|r| r[k]).collect::<Vec<_>>());
+    Window {
+        prediction_error: col(0),
+        flagged_rate: col(1),
+        coverage: col(2),
+        labels_used: col(3),
+    }
+}
+
+fn arm_result(arm: QueryArm, traces: &[Trace]) -> ArmResult {
+    let whole: Vec<[f64; 4]> = traces
+        .iter()
+        .map(|t| t.window(0, t.error.len(), true))
+        .collect();
+    let last: Vec<[f64; 4]> = traces.iter().map(Trace::last_third).collect();
+    let over_time = (0..BINS)
+        .map(|b| {
+            let rows: Vec<[f64; 4]> = traces
+                .iter()
+                .map(|t| {
+                    let n = t.error.len();
+                    t.window(
+                        b * n / BINS,
+                        ((b + 1) * n / BINS).max(b * n / BINS + 1).min(n),
+                        true,
+                    )
+                })
+                .collect();
+            TimeBin {
+                from: b as f64 / BINS as f64,
+                to: (b + 1) as f64 / BINS as f64,
+                measured: window_of(&rows),
+            }
+        })
+        .collect();
+    ArmResult {
+        arm,
+        name: arm.name(),
+        whole: window_of(&whole),
+        last_third: window_of(&last),
+        over_time,
+        versions: Spread::of(
+            &traces
+                .iter()
+                .map(|t| f64::from(t.versions))
+                .collect::<Vec<_>>(),
+        ),
+        refused_rounds: traces.iter().map(|t| t.refused).sum(),
+        last_third_error_per_seed: last.iter().map(|r| r[0]).collect(),
+    }
+}
+
+fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
+    let of = |arm: QueryArm| arms.iter().find(|r| r.arm == arm);
+    let (a, b) = (of(QueryArm::NoAdaptation)?, of(QueryArm::Uncertainty)?);
+    let error_ratio = b.last_third.prediction_error.mean / a.last_third.prediction_error.mean;
+    let flagged_ratio = b.last_third.flagged_rate.mean / a.last_third.flagged_rate.mean;
+    let coverage = b.whole.coverage.mean;
+    let labels_used = b.whole.labels_used.mean;
+    let mut shortfalls = Vec::new();
+    if !(error_ratio <= ERROR_RATIO_TARGET) {
+        shortfalls.push(format!(
+            "prediction error over the last third is {:.0} % of (a)'s, target <= {:.0} % (short by {:.0} points)",
+            100.0 * error_ratio,
+            100.0 * ERROR_RATIO_TARGET,
+            100.0 * (error_ratio - ERROR_RATIO_TARGET)
+        ));
+    }
+    if !(flagged_ratio <= FLAGGED_RATIO_TARGET) {
+        shortfalls.push(format!(
+            "flagged rate over the last third is {:.0} % of (a)'s ({:.3} against {:.3}), target <= {:.0} %",
+            100.0 * flagged_ratio,
+            b.last_third.flagged_rate.mean,
+            a.last_third.flagged_rate.mean,
+            100.0 * FLAGGED_RATIO_TARGET
+        ));
+    }
+    if !(coverage >= COVERAGE_BAND.0 && coverage <= COVERAGE_BAND.1) {
+        shortfalls.push(format!(
+            "coverage {coverage:.3} outside [{}, {}]",
+            COVERAGE_BAND.0, COVERAGE_BAND.1
+        ));
+    }
+    if !(labels_used <= LABEL_SHARE_MAX) {
+        shortfalls.push(format!(
+            "{:.1} % of the steps labelled, target <= {:.0} %",
+            100.0 * labels_used,
+            100.0 * LABEL_SHARE_MAX
+        ));
+    }
+    let mut paired = Vec::new();
+    for other in [QueryArm::Disagreement, QueryArm::Random] {
+        let Some(o) = of(other) else { continue };
+        let diffs: Vec<f64> = b
+            .last_third_error_per_seed
+            .iter()
+            .zip(&o.last_third_error_per_seed)
+            .map(|(x, y)| x - y)
+            .collect();
+        let mean_difference = diffs.iter().sum::<f64>() / diffs.len().max(1) as f64;
+        if !(mean_difference <= 0.0) {
+            shortfalls.push(format!(
+                "(b)'s last-third prediction error is above {}'s by {mean_difference:.4} on average",
+                other.name()
+            ));
+        }
+        paired.push(PairedComparison {
+            against: other,
+            mean_difference,
+            ttest: one_sample_ttest(&diffs).ok(),
+        });
+    }
+    Some(AdaptationTargets {
+        error_ratio,
+        flagged_ratio,
+        coverage,
+        labels_used,
+        paired,
+        shortfalls,
+    })
+}
+
+/// Runs the four arms on `setting`'s Bob over the run's seeds.
+pub(crate) fn measure(
+    setting: &Setting,
+    setup: &UserSetup,
+    seeds: u64,
+    opts: &ReproduceOptions,
+    progress: &mut dyn Progress,
+) -> Result<AdaptedUser> {
+    let user = Who::Bob;
+    progress.start(
+        &format!("the controller learns {} {user}", setting.label()),
+        seeds * QueryArm::ALL.len() as u64,
+    );
+    let mut traces: Vec<Vec<Trace>> = QueryArm::ALL.iter().map(|_| Vec::new()).collect();
+    let mut steps = Vec::new();
+    for k in 0..seeds {
+        let seed = SeedKey::AdaptUser(*setting, k).seed(opts.seed);
+        let mut spec = GenerateSpec::new(setting.env, setting.context, user, seed);
+        spec.counts = Some(setting.counts(spec.counts(), opts.quick));
+        let data = generate(&spec)?.to_transitions()?;
+        steps.push(data.len() as f64);
+        for (arm, out) in QueryArm::ALL.iter().zip(&mut traces) {
+            out.push(session(*arm, setup, &data, seed)?);
+            progress.advance(1, arm.name());
+        }
+    }
+    progress.finish();
+    let arms: Vec<ArmResult> = QueryArm::ALL
+        .iter()
+        .zip(&traces)
+        .map(|(arm, t)| arm_result(*arm, t))
+        .collect();
+    let targets = match (setting.env, setting.context) {
+        (Env::Goal | Env::Cup, Context::LatentPreferences) => targets(&arms),
+        _ => None,
+    };
+    Ok(AdaptedUser {
+        setting: setting.label(),
+        user: user.to_string(),
+        beta: setup.beta,
+        steps: Spread::of(&steps),
+        arms,
+        targets,
+    })
+}
+
+/// The unit of an action (and so of the prediction error) in `env`.
+fn action_unit(env: &str) -> &'static str {
+    if env.starts_with("gridworld") {
+        "cells per step"
+    } else {
+        "rad per step, the 7 joints' steps"
+    }
+}
+
+/// One figure per user: prediction error, flagged rate, coverage and labels
+/// used over the session, per arm.
+pub(crate) fn figures(r: &AdaptationResults) -> Result<Vec<Figure>> {
+    let mut out = Vec::new();
+    for u in &r.users {
+        let unit = action_unit(&u.setting);
+        let panels = vec![
+            LearningPanel {
+                y_desc: format!("prediction error ({unit})"),
+                target: None,
+                share: false,
+            },
+            LearningPanel {
+                y_desc: "share of steps flagged (U_t > beta)".into(),
+                target: None,
+                share: true,
+            },
+            LearningPanel {
+                y_desc: "coverage (share of steps covered)".into(),
+                target: Some(1.0 - r.alpha),
+                share: true,
+            },
+            LearningPanel {
+                y_desc: "share of steps labelled so far".into(),
+                target: Some(r.label_budget),
+                share: true,
+            },
+        ];
+        let series: Vec<LearningSeries> = u
+            .arms
+            .iter()
+            .map(|a| LearningSeries {
+                name: a.name.to_string(),
+                x: a.over_time.iter().map(|b| 0.5 * (b.from + b.to)).collect(),
+                y: [
+                    |w: &Window| w.prediction_error,
+                    |w: &Window| w.flagged_rate,
+                    |w: &Window| w.coverage,
+                    |w: &Window| w.labels_used,
+                ]
+                .iter()
+                .map(|f| {
+                    a.over_time
+                        .iter()
+                        .map(|b| {
+                            let s = f(&b.measured);
+                            (s.mean, s.sd)
+                        })
+                        .collect()
+                })
+                .collect(),
+            })
+            .collect();
+        out.push(Figure {
+            group: FigureGroup::Adaptation,
+            name: format!("adaptation_{}", u.setting.replace('/', "_")),
+            caption: format!(
+                "The controller learns {} {} ({} steps per session on average, mean and one SD over {} simulated users, {} bins \
+                 of the steps). What to look at: after the first answers, the adapting arms' prediction error (top left, {unit}) \
+                 falls below (a)'s grey line, and with it the share of steps flagged (top right); coverage (bottom left) stays \
+                 near the dashed 1 - alpha = {:.2}; every arm spends about the same labels (bottom right, dashed: the budget {:.2}).",
+                u.setting,
+                u.user,
+                u.steps.mean.round(),
+                r.seeds,
+                BINS,
+                1.0 - r.alpha,
+                r.label_budget
+            ),
+            svg: learning_svg(
+                &format!("The controller learns its user: {} {}", u.setting, u.user),
+                &panels,
+                &series,
+            )?,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_gate_keeps_to_its_budget_and_asks_where_the_spread_is_large() {
+        let mut gate = DisagreementGate::new();
+        let mut asked_large = 0;
+        let mut asked = 0;
+        for t in 0..4000u64 {
+            // Every fourth step spreads ten times more.
+            let large = t % 4 == 0;
+            let a = gate.ask(if large { 1.0 + (t % 7) as f64 } else { 0.1 });
+            asked += u64::from(a);
+            asked_large += u64::from(a && large);
+        }
+        assert!(asked as f64 <= LABEL_BUDGET * 4000.0 + 1.0, "{asked}");
+        assert!(asked >= 900, "{asked}");
+        assert!(
+            asked_large as f64 >= 0.95 * asked as f64,
+            "{asked_large} of {asked}"
+        );
+    }
+
+    fn trace(errors: &[f64]) -> Trace {
+        Trace {
+            error: errors.to_vec(),
+            flagged: errors.iter().map(|e| *e > 1.0).collect(),
+            covered: vec![true; errors.len()],
+            labelled: vec![false; errors.len()],
+            versions: 0,
+            refused: 0,
+        }
+    }
+
+    #[test]
+    fn the_targets_say_by_how_much_they_fall_short() {
+        let a = arm_result(
+            QueryArm::NoAdaptation,
+            &[trace(&[2.0; 30]), trace(&[2.0; 30])],
+        );
+        let b = arm_result(
+            QueryArm::Uncertainty,
+            &[trace(&[1.5; 30]), trace(&[1.5; 30])],
+        );
+        let t = targets(&[a, b]).expect("both arms");
+        assert!((t.error_ratio - 0.75).abs() < 1e-12);
+        assert_eq!(t.flagged_ratio, 1.0);
+        assert!(
+            t.shortfalls.iter().any(|s| s.contains("75 %")),
+            "{:?}",
+            t.shortfalls
+        );
+        assert!(t.shortfalls.iter().any(|s| s.contains("coverage 1.000")));
+    }
+
+    #[test]
+    fn the_last_third_and_the_bins_see_the_steps_they_say() {
+        let errors: Vec<f64> = (0..30).map(f64::from).collect();
+        let r = arm_result(QueryArm::Uncertainty, &[trace(&errors)]);
+        // Steps 20..30: mean 24.5.
+        assert_eq!(r.last_third.prediction_error.mean, 24.5);
+        assert_eq!(r.over_time.len(), BINS);
+        assert_eq!(r.over_time[0].measured.prediction_error.mean, 1.0);
+        assert_eq!(r.over_time[9].measured.prediction_error.mean, 28.0);
+    }
+}
