@@ -122,11 +122,12 @@ fn copy_into(
     let r = teleop_store::copy_to_postgres(from, labels, target)
         .with_context(|| format!("copying {} to {}", from.display(), target.target()))?;
     println!(
-        "copied {} sessions ({} steps, {} queries, {} snapshots) and {} label saves from {} to {}",
+        "copied {} sessions ({} steps, {} queries, {} snapshots, {} adapted versions) and {} label saves from {} to {}",
         r.sessions,
         r.steps,
         r.queries,
         r.snapshots,
+        r.adapted_versions,
         r.labels,
         from.display(),
         target.target()

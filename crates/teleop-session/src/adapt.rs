@@ -78,6 +78,23 @@ pub struct AdaptationSummary {
     pub refused: Vec<RefusedRound>,
 }
 
+/// What a store keeps of a session's adaptation, to restore it
+/// ([`Adaptation::restore`]).
+#[derive(Debug, Clone, Default)]
+pub struct StoredAdaptation {
+    /// Answers the session had in all.
+    pub answers: u64,
+    /// The most recent of them (at least the last `window`, or all), oldest
+    /// first: `state ++ input` per row, as `f32` (the cast the session makes).
+    pub x: Vec<f32>,
+    /// Their intended actions, as `f32`.
+    pub y: Vec<f32>,
+    /// The versions that took over, in order.
+    pub versions: Vec<AdaptedVersion>,
+    /// The rounds refused, in order.
+    pub refused: Vec<RefusedRound>,
+}
+
 enum Job {
     Running(JoinHandle<teleop_model::Result<FineTuned>>),
     Done(teleop_model::Result<FineTuned>),
@@ -228,41 +245,93 @@ impl Adaptation {
         new
     }
 
-    /// Restores what a stored session had: its answered steps, in order
-    /// (`state ++ input` and action per row), and the versions that took over,
-    /// the last deciding. A round that was training when the session stopped
-    /// starts again (the same answers and seed give the same weights).
-    pub fn restore(
-        &mut self,
-        answers: &TrainingData,
-        versions: Vec<AdaptedVersion>,
-        steps: u64,
-    ) -> Result<()> {
-        if answers.in_dim() != self.dims.input_width() || answers.out_dim() != self.dims.action {
-            return Err(Error::ReplayPopulation {
-                reason: "stored answers of other widths than the controller's".into(),
+    /// Restores what a stored session had ([`StoredAdaptation`]): its
+    /// answered steps, the versions that took over (the last deciding) and
+    /// the rounds refused, after `steps` steps. A round that was due or
+    /// training when the session stopped starts again (the same answers and
+    /// seed give the same weights). Refuses, changing nothing, what does not
+    /// fit this session: other widths, rounds not numbered 1, 2, ... in
+    /// order, a version or refusal later than the stored log.
+    pub fn restore(&mut self, stored: StoredAdaptation, steps: u64) -> Result<()> {
+        let StoredAdaptation {
+            answers,
+            x,
+            y,
+            versions,
+            refused,
+        } = stored;
+        let (w, a) = (self.dims.input_width(), self.dims.action);
+        let kept = y.len() / a;
+        if x.len() != kept * w || y.len() != kept * a || kept as u64 > answers {
+            return Err(Error::StoredAnswers {
+                reason: format!(
+                    "stored answers ({} inputs and {} actions for {answers} answers) do not fit the controller's widths ({w} and {a})",
+                    x.len(),
+                    y.len()
+                ),
             });
         }
-        for (i, v) in versions.iter().enumerate() {
-            let problem = if v.version as usize != i + 1 {
-                Some(format!("is number {} in the list", i + 1))
-            } else if v.model.dims() != self.dims {
-                Some("its widths differ from the controller's".into())
-            } else if v.answers > answers.rows() as u64 || v.took_over_at > steps {
-                Some("it is later than the stored log".into())
+        if kept < (answers as usize).min(self.settings.window) {
+            return Err(Error::StoredAnswers {
+                reason: format!(
+                    "{kept} stored answers of {answers}: a round trains on the last {}",
+                    self.settings.window
+                ),
+            });
+        }
+        // Every round has one number, versions and refusals together.
+        let mut numbers: Vec<u32> = versions
+            .iter()
+            .map(|v| v.version)
+            .chain(refused.iter().map(|r| r.round))
+            .collect();
+        numbers.sort_unstable();
+        if let Some((i, &n)) = numbers
+            .iter()
+            .enumerate()
+            .find(|&(i, &n)| n as usize != i + 1)
+        {
+            return Err(Error::AdaptedVersion {
+                version: n,
+                reason: format!(
+                    "rounds are numbered 1 to {}; this is number {}",
+                    numbers.len(),
+                    i + 1
+                ),
+            });
+        }
+        for pair in versions.windows(2) {
+            if pair[1].version < pair[0].version || pair[1].took_over_at < pair[0].took_over_at {
+                return Err(Error::AdaptedVersion {
+                    version: pair[1].version,
+                    reason: "the versions are not in the order they took over".into(),
+                });
+            }
+        }
+        for v in &versions {
+            let problem = if v.model.dims() != self.dims {
+                Some("its widths differ from the controller's")
+            } else if v.answers > answers || v.took_over_at > steps {
+                Some("it is later than the stored log")
             } else {
                 None
             };
             if let Some(reason) = problem {
                 return Err(Error::AdaptedVersion {
                     version: v.version,
-                    reason,
+                    reason: reason.into(),
                 });
             }
         }
-        self.x = answers.x().to_vec();
-        self.y = answers.y().to_vec();
-        self.answers = answers.rows() as u64;
+        if let Some(r) = refused.iter().find(|r| r.answers > answers || r.at > steps) {
+            return Err(Error::AdaptedVersion {
+                version: r.round,
+                reason: "the refused round is later than the stored log".into(),
+            });
+        }
+        self.x = x;
+        self.y = y;
+        self.answers = answers;
         self.trim();
         self.current = versions.last().map(|v| {
             (
@@ -271,15 +340,40 @@ impl Adaptation {
                 ControllerScratch::default(),
             )
         });
-        let done = versions.last().map_or(0, |v| v.answers);
+        // The answers the last round, taken over or refused, came due at.
+        let done = versions
+            .iter()
+            .map(|v| v.answers)
+            .chain(refused.iter().map(|r| r.answers))
+            .max()
+            .unwrap_or(0);
         self.versions = versions;
+        self.refused = refused;
         self.unsaved = 0;
+        self.round = None;
+        self.due = false;
         // A round was due, or training, when the session stopped.
         let every = self.settings.every;
         if self.answers / every > done / every {
             self.start_round(steps);
         }
         Ok(())
+    }
+
+    /// The versions that took over at step `n` and the rounds refused at it:
+    /// what a store writes with step `n` (each took over, or was refused, at
+    /// the step boundary before step `n` decided, or while its answer was
+    /// taken).
+    pub fn at_step(&self, n: u64) -> (&[AdaptedVersion], &[RefusedRound]) {
+        fn tail<T>(all: &[T], at: impl Fn(&T) -> u64, n: u64) -> &[T] {
+            let from = all.iter().rposition(|x| at(x) < n).map_or(0, |i| i + 1);
+            let to = all.iter().rposition(|x| at(x) <= n).map_or(0, |i| i + 1);
+            &all[from.min(to)..to]
+        }
+        (
+            tail(&self.versions, |v| v.took_over_at, n),
+            tail(&self.refused, |r| r.at, n),
+        )
     }
 
     /// Predicts with the adapted weights, if a version took over; `None`
@@ -588,6 +682,77 @@ mod tests {
         let lv = live.adaptation().unwrap().versions();
         assert!(lv.iter().zip(&at).all(|(v, &t)| v.took_over_at >= t));
         assert_eq!(bytes(&live)[..lv.len()], bytes(&session)[..lv.len()]);
+    }
+
+    #[test]
+    fn a_restore_that_does_not_fit_is_refused_and_changes_nothing() {
+        let (net, population) = base();
+        let wait = AdaptSettings {
+            every: 10,
+            epochs: 3,
+            wait: true,
+            ..Default::default()
+        };
+        let (_, session) = run(&net, &population, Some(wait.clone()), 35);
+        let a = session.adaptation().unwrap();
+        let rows = rows(-1.0, 35, 7);
+        let x: Vec<f32> = rows
+            .iter()
+            .flat_map(|(s, u, _)| s.iter().chain(u))
+            .map(|&v| v as f32)
+            .collect();
+        let y: Vec<f32> = rows
+            .iter()
+            .flat_map(|(_, _, a)| a)
+            .map(|&v| v as f32)
+            .collect();
+        let stored = StoredAdaptation {
+            answers: 35,
+            x,
+            y,
+            versions: a.versions().to_vec(),
+            refused: a.refused().to_vec(),
+        };
+        let settings = SessionSettings::new().adapt(Some(wait)).check().unwrap();
+        let mut fresh = Session::new(net.clone(), settings).unwrap();
+        fresh.set_replay_population(population).unwrap();
+        let fresh = fresh.adaptation_mut().unwrap();
+        let bad = [
+            // Version 2 missing.
+            StoredAdaptation {
+                versions: vec![a.versions()[0].clone(), a.versions()[2].clone()],
+                ..stored.clone()
+            },
+            // A version later than the log.
+            StoredAdaptation {
+                answers: 5,
+                x: stored.x[..5 * 9].to_vec(),
+                y: stored.y[..5 * 7].to_vec(),
+                ..stored.clone()
+            },
+            // Fewer answers than the window needs.
+            StoredAdaptation {
+                x: stored.x[..9].to_vec(),
+                y: stored.y[..7].to_vec(),
+                ..stored.clone()
+            },
+            // Ragged rows.
+            StoredAdaptation {
+                x: stored.x[1..].to_vec(),
+                ..stored.clone()
+            },
+        ];
+        for b in bad {
+            assert!(fresh.restore(b, 35).is_err());
+            assert_eq!((fresh.version(), fresh.answers()), (0, 0));
+        }
+        assert!(
+            fresh.restore(stored.clone(), 2).is_err(),
+            "versions after step 2"
+        );
+        fresh.restore(stored, 35).unwrap();
+        assert_eq!(fresh.version(), a.version());
+        assert_eq!(fresh.summary(), a.summary());
     }
 
     #[test]

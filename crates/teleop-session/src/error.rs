@@ -96,6 +96,12 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+    /// Stored answers that do not fit this session's controller or window.
+    #[error("stored answers: {reason}")]
+    StoredAnswers {
+        /// What is wrong.
+        reason: String,
+    },
     /// Stored adapted versions that do not fit this session.
     #[error("adapted version {version}: {reason}")]
     AdaptedVersion {

@@ -40,7 +40,7 @@ mod policy;
 mod session;
 mod settings;
 
-pub use adapt::{Adaptation, AdaptationSummary, AdaptedVersion, RefusedRound};
+pub use adapt::{Adaptation, AdaptationSummary, AdaptedVersion, RefusedRound, StoredAdaptation};
 pub use error::{Error, Result};
 pub use policy::{BUDGET_GAIN, BUDGET_SHAPE, MAX_BUDGET_STEPS, QueryPolicy, label_draw};
 pub use session::{Decision, OwnedDecision, Replayed, Session, StepRecord, replay_step};

@@ -30,6 +30,8 @@ pub struct CopyReport {
     pub queries: u64,
     /// Snapshots copied.
     pub snapshots: u64,
+    /// Adapted versions of the controller copied, and refused rounds.
+    pub adapted_versions: u64,
     /// Label saves copied (from the labels folder, when given).
     pub labels: u64,
 }
@@ -103,6 +105,7 @@ pub fn copy_to_postgres(from: &Path, labels: Option<&Path>, to: &mut Store) -> R
         steps: 0,
         queries: 0,
         snapshots: 0,
+        adapted_versions: 0,
         labels: 0,
     };
     for (old_id, user, model, hash, action_dim, settings_json, created_ms) in sessions {
@@ -205,6 +208,18 @@ pub fn copy_to_postgres(from: &Path, labels: Option<&Path>, to: &mut Store) -> R
             .map_err(&pg)?;
             report.snapshots += 1;
         }
+        // The adaptation, as it is: its steps were copied above.
+        let adapt = crate::sqlite::read_adaptation(&read, old_id, 0)?;
+        report.adapted_versions += adapt.versions.len() as u64;
+        crate::postgres::insert_adapt(
+            &mut tx,
+            new_id,
+            &crate::adapted::AdaptWrite {
+                versions: adapt.versions,
+                refused: adapt.refused,
+            },
+        )
+        .map_err(&pg)?;
         report.sessions += 1;
     }
     if let Some(dir) = labels {

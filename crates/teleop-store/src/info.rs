@@ -77,4 +77,7 @@ pub(crate) struct StepWrite<'a> {
     pub rec: &'a teleop_session::StepRecord<'a>,
     pub origin: &'a crate::query::StepOrigin,
     pub snapshot: Option<&'a str>,
+    /// The adapted versions that took over at this step and the rounds
+    /// refused at it (`crate::adapted`).
+    pub adapt: &'a crate::adapted::AdaptWrite,
 }

@@ -45,6 +45,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod adapted;
 #[cfg(feature = "postgres")]
 mod copy;
 mod db_lock;
@@ -80,7 +81,7 @@ pub use postgres::{DEFAULT_LEASE_TTL, PG_SCHEMA_VERSION};
 pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
-    ModelHandle, Readers, Session, SessionInfo, Store, check_compatible, check_user,
+    ModelHandle, Readers, Session, SessionInfo, Store, check_compatible, check_user, replay_rows,
 };
 pub use stored::{LocalSession, StoredSession};
 pub use url::{DB_ENV, DbUrl};

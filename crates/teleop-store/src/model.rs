@@ -5,7 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use teleop_model::{AnyPredictor, ClientPredictor, PredictorDims, Sidecar};
+use teleop_model::{
+    AnyPredictor, ClientPredictor, Predictor, PredictorDims, Sidecar, TrainingData,
+};
+use teleop_session::ValidSessionSettings;
 
 use crate::error::{Error, Result};
 use crate::file_problem::FileProblem;
@@ -24,6 +27,8 @@ pub struct ModelHandle {
     path: PathBuf,
     hash: u64,
     predictor: Arc<AnyPredictor>,
+    /// The training population an adapting session replays a share of.
+    replay: Option<Arc<TrainingData>>,
 }
 
 /// The prefix of a client predictor's name.
@@ -87,6 +92,7 @@ impl ModelHandle {
             hash,
             predictor: Arc::new(net),
             path,
+            replay: None,
         })
     }
 
@@ -103,6 +109,7 @@ impl ModelHandle {
             )),
             hash: 0,
             predictor: Arc::new(AnyPredictor::Client(predictor)),
+            replay: None,
         })
     }
 
@@ -160,10 +167,75 @@ impl ModelHandle {
         &self.predictor
     }
 
+    /// The same controller with the training population its adapting
+    /// sessions replay a share of (rows of `state ++ input` and the action,
+    /// the controller's widths; `teleop_session::AdaptSettings::replay_share`).
+    /// Not part of the controller's identity: a session's weights are its
+    /// own versions, stored with it.
+    pub fn with_replay_population(mut self, rows: Arc<TrainingData>) -> Result<Self> {
+        let dims = self.predictor.dims();
+        if rows.in_dim() != dims.input_width() || rows.out_dim() != dims.action {
+            return Err(teleop_session::Error::ReplayPopulation {
+                reason: format!(
+                    "rows of {} inputs and {} actions; the controller {} takes {} and gives {}",
+                    rows.in_dim(),
+                    rows.out_dim(),
+                    self.path.display(),
+                    dims.input_width(),
+                    dims.action
+                ),
+            }
+            .into());
+        }
+        self.replay = Some(rows);
+        Ok(self)
+    }
+
+    /// The training population adapting sessions replay, if one was given.
+    pub fn replay_population(&self) -> Option<&Arc<TrainingData>> {
+        self.replay.as_ref()
+    }
+
+    /// A new session on this controller with `settings`, given the replay
+    /// population when it adapts.
+    pub fn new_session(&self, settings: ValidSessionSettings) -> Result<Session> {
+        let mut session = Session::new(self.predictor.clone(), settings)?;
+        self.give_replay_population(&mut session)?;
+        Ok(session)
+    }
+
+    /// Gives an adapting `session` this controller's replay population, if
+    /// there is one.
+    pub(crate) fn give_replay_population(&self, session: &mut Session) -> Result<()> {
+        if let (Some(rows), Some(_)) = (&self.replay, session.adaptation()) {
+            session.set_replay_population(Arc::clone(rows))?;
+        }
+        Ok(())
+    }
+
     /// Whether the client computes the predictions (no controller file).
     pub fn is_client(&self) -> bool {
         matches!(*self.predictor, AnyPredictor::Client(_))
     }
+}
+
+/// The rows of a transitions table as a replay population for adapting
+/// sessions ([`ModelHandle::with_replay_population`]): `state ++ input` and
+/// the intended action of every row, as the controller takes them.
+pub fn replay_rows(t: &teleop_data::Transitions) -> Result<TrainingData> {
+    let d = t.dims();
+    let mut x = Vec::with_capacity(t.len() * (d.state + d.input));
+    let mut y = Vec::with_capacity(t.len() * d.action);
+    for i in 0..t.len() {
+        x.extend_from_slice(t.state(i));
+        x.extend_from_slice(t.input(i));
+        y.extend_from_slice(t.action(i));
+    }
+    TrainingData::from_f64(&x, &y, d.state + d.input, d.action).map_err(|e| {
+        Error::from(teleop_session::Error::ReplayPopulation {
+            reason: format!("{}: {e}", t.source().display()),
+        })
+    })
 }
 
 /// A live session of the server: the quantile controller shared by every

@@ -1,7 +1,7 @@
 //! The store's tables, their versions, and how an old file is brought up to
 //! date.
 //!
-//! Version 5 (this build writes it):
+//! Version 6 (this build writes it):
 //!
 //! - `sessions(id, user, model, model_hash, action_dim, settings, created_ms)`,
 //!   unique on `(user, model)`: one session per user and controller.
@@ -19,8 +19,18 @@
 //!   at step `n` ([`crate::query`]; `seconds` without a type too).
 //! - `snapshots(session, n, state)`: the calibrator's serde state (JSON)
 //!   after `n` steps, rewritten as [`crate::snapshot`] spaces them.
+//! - `adapted_versions(session, version, answers, started_at, took_over_at,
+//!   loss_before, loss_after, user_rows, replay_rows, weights)`: each version
+//!   of the controller an adapting session fine-tuned on its answers
+//!   (`teleop_session::AdaptedVersion`), written in the transaction of step
+//!   `took_over_at`, the first it decided; `weights` is the controller as a
+//!   safetensors file's bytes, the losses without a type (as the steps' reals).
+//! - `refused_rounds(session, round, answers, at, reason)`: the adaptation
+//!   rounds refused (`teleop_session::RefusedRound`), written with step `at`.
+//!   A round's number fixes its seed, so a resumed session needs both tables
+//!   to number its next round as the uninterrupted one did.
 //!
-//! Version 4 needed a label at every step (no `label_prob`, `asked`; `truth`
+//! Version 5 had no adaptation tables; version 4 needed a label at every step (no `label_prob`, `asked`; `truth`
 //! and `err` `NOT NULL`), version 3 declared the reals `REAL`, version 2 had
 //! no `steps.source` and no `queries`; each is migrated on open, in one
 //! transaction. A file is
@@ -34,13 +44,13 @@ use rusqlite::Connection;
 use crate::error::{Error, Result};
 
 /// The schema this build writes.
-pub(crate) const SCHEMA_VERSION: i64 = 5;
+pub(crate) const SCHEMA_VERSION: i64 = 6;
 
 /// The PostgreSQL schema's version (`crate::postgres`, behind the feature
 /// `postgres`; [`crate::migrate`] reports it either way): 1 the sessions'
 /// tables and leases, 2 wanted leases, 3 label mode's saves, 4 steps with
-/// no label (`label_prob`, `asked`).
-pub(crate) const PG_VERSION: i64 = 4;
+/// no label (`label_prob`, `asked`), 5 the adaptation tables.
+pub(crate) const PG_VERSION: i64 = 5;
 
 /// The oldest schema this build migrates.
 const OLDEST: i64 = 2;
@@ -94,7 +104,32 @@ macro_rules! queries_table {
     };
 }
 
-/// Version 5's tables. `alpha`, `lambda`, `uncertainty` and `seconds` have no
+/// The adaptation tables (version 6), created by the schema and by the
+/// migration from 5 alike.
+const ADAPT_TABLES: &str = "CREATE TABLE adapted_versions (
+    session INTEGER NOT NULL REFERENCES sessions(id),
+    version INTEGER NOT NULL,
+    answers INTEGER NOT NULL,
+    started_at INTEGER NOT NULL,
+    took_over_at INTEGER NOT NULL,
+    loss_before NOT NULL,
+    loss_after NOT NULL,
+    user_rows INTEGER NOT NULL,
+    replay_rows INTEGER NOT NULL,
+    weights BLOB NOT NULL,
+    PRIMARY KEY (session, version)
+) WITHOUT ROWID;
+CREATE TABLE refused_rounds (
+    session INTEGER NOT NULL REFERENCES sessions(id),
+    round INTEGER NOT NULL,
+    answers INTEGER NOT NULL,
+    at INTEGER NOT NULL,
+    reason TEXT NOT NULL,
+    PRIMARY KEY (session, round)
+) WITHOUT ROWID;
+";
+
+/// Version 6's tables. `alpha`, `lambda`, `uncertainty` and `seconds` have no
 /// declared type, hence BLOB affinity: SQLite stores a REAL as given. A
 /// column with REAL affinity stores a REAL that has no fractional part as an
 /// integer on disk and loses the sign of a zero: a `-0.0` lambda came back
@@ -178,6 +213,9 @@ ALTER TABLE steps_v5 RENAME TO steps;
 "
 );
 
+/// Version 5 to 6: the adaptation tables.
+const MIGRATE_5_TO_6: &str = ADAPT_TABLES;
+
 const SESSIONS: (&str, &[&str]) = (
     "sessions",
     &[
@@ -215,13 +253,40 @@ const STEPS_3: (&str, &[&str]) = ("steps", STEP_COLUMNS.split_at(STEP_COLUMNS.le
 const STEPS_5: (&str, &[&str]) = ("steps", STEP_COLUMNS);
 const QUERIES: (&str, &[&str]) = ("queries", &["session", "n", "answer", "seconds"]);
 const SNAPSHOTS: (&str, &[&str]) = ("snapshots", &["session", "n", "state"]);
+const ADAPTED_VERSIONS: (&str, &[&str]) = (
+    "adapted_versions",
+    &[
+        "session",
+        "version",
+        "answers",
+        "started_at",
+        "took_over_at",
+        "loss_before",
+        "loss_after",
+        "user_rows",
+        "replay_rows",
+        "weights",
+    ],
+);
+const REFUSED_ROUNDS: (&str, &[&str]) = (
+    "refused_rounds",
+    &["session", "round", "answers", "at", "reason"],
+);
 
 /// The tables of `version` (sorted by name) with their columns in order.
 fn tables_of(version: i64) -> &'static [(&'static str, &'static [&'static str])] {
     match version {
         2 => &[SESSIONS, SNAPSHOTS, STEPS_2],
         3 | 4 => &[QUERIES, SESSIONS, SNAPSHOTS, STEPS_3],
-        _ => &[QUERIES, SESSIONS, SNAPSHOTS, STEPS_5],
+        5 => &[QUERIES, SESSIONS, SNAPSHOTS, STEPS_5],
+        _ => &[
+            ADAPTED_VERSIONS,
+            QUERIES,
+            REFUSED_ROUNDS,
+            SESSIONS,
+            SNAPSHOTS,
+            STEPS_5,
+        ],
     }
 }
 
@@ -298,10 +363,11 @@ pub(crate) fn inspect(conn: &Connection, path: &Path) -> Result<Found> {
 /// as it was or fully up to date.
 pub(crate) fn bring_up_to_date(conn: &mut Connection, found: Found) -> Result<()> {
     let steps: &[&str] = match found {
-        Found::Empty => &[SCHEMA],
-        Found::Version(2) => &[MIGRATE_2_TO_3, MIGRATE_3_TO_5],
-        Found::Version(3) => &[MIGRATE_3_TO_5],
-        Found::Version(4) => &[MIGRATE_4_TO_5],
+        Found::Empty => &[SCHEMA, ADAPT_TABLES],
+        Found::Version(2) => &[MIGRATE_2_TO_3, MIGRATE_3_TO_5, MIGRATE_5_TO_6],
+        Found::Version(3) => &[MIGRATE_3_TO_5, MIGRATE_5_TO_6],
+        Found::Version(4) => &[MIGRATE_4_TO_5, MIGRATE_5_TO_6],
+        Found::Version(5) => &[MIGRATE_5_TO_6],
         Found::Version(_) => return Ok(()),
     };
     let tx = conn.transaction()?;
@@ -313,10 +379,25 @@ pub(crate) fn bring_up_to_date(conn: &mut Connection, found: Found) -> Result<()
     Ok(())
 }
 
-/// Turns a version 5 file whose every step was labelled back into what
+/// Turns a version 6 file back into what version 5 wrote (no adaptation
+/// tables), for the tests of the migration.
+#[cfg(test)]
+pub(crate) fn downgrade_to_5(conn: &Connection) {
+    conn.execute_batch(
+        "BEGIN;
+        DROP TABLE adapted_versions;
+        DROP TABLE refused_rounds;
+        PRAGMA user_version = 5;
+        COMMIT;",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+}
+
+/// Turns a version 6 file whose every step was labelled back into what
 /// version 4 wrote, for the tests of the migration.
 #[cfg(test)]
 pub(crate) fn downgrade_to_4(conn: &Connection) {
+    downgrade_to_5(conn);
     conn.execute_batch(
         "BEGIN;
         ALTER TABLE steps DROP COLUMN label_prob;
@@ -327,11 +408,12 @@ pub(crate) fn downgrade_to_4(conn: &Connection) {
     .unwrap_or_else(|e| panic!("{e}"));
 }
 
-/// Turns a version 5 file back into what version 3 wrote (its reals in
+/// Turns a version 6 file back into what version 3 wrote (its reals in
 /// `REAL` columns, losing the sign of their zeros as version 3 did), for the
 /// tests of the migration.
 #[cfg(test)]
 pub(crate) fn downgrade_to_3(conn: &Connection) {
+    downgrade_to_5(conn);
     conn.execute_batch(
         "BEGIN;
         ALTER TABLE steps RENAME TO steps_4;
@@ -424,6 +506,25 @@ mod tests {
         );
         // A column renamed: not ours.
         conn.execute_batch("ALTER TABLE snapshots RENAME COLUMN state TO blob")
+            .unwrap();
+        assert!(matches!(
+            inspect(&conn, path),
+            Err(Error::ForeignDatabase { .. })
+        ));
+    }
+
+    #[test]
+    fn a_version_5_file_gains_the_adaptation_tables() {
+        let mut conn = Connection::open_in_memory().unwrap();
+        let path = Path::new("old");
+        bring_up_to_date(&mut conn, Found::Empty).unwrap();
+        downgrade_to_5(&conn);
+        assert_eq!(inspect(&conn, path).unwrap(), Found::Version(5));
+        bring_up_to_date(&mut conn, Found::Version(5)).unwrap();
+        assert_eq!(inspect(&conn, path).unwrap(), Found::Version(6));
+        // A version 5 file that has one of the new tables is not ours.
+        downgrade_to_5(&conn);
+        conn.execute_batch("CREATE TABLE refused_rounds (x)")
             .unwrap();
         assert!(matches!(
             inspect(&conn, path),

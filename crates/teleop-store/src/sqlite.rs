@@ -24,6 +24,7 @@ use teleop_data::Transitions;
 use teleop_model::Predictor;
 use teleop_session::ValidSessionSettings;
 
+use crate::adapted::{AdaptRead, AdaptWrite, EncodedVersion, refused_of};
 use crate::db_lock::DbLock;
 use crate::error::{Error, Result};
 use crate::info::{Durability, SessionInfo, StepWrite, StoredModel, now_ms};
@@ -59,6 +60,97 @@ pub(crate) fn insert_step(conn: &Connection, id: i64, e: &EncodedStep) -> Result
         e.asked,
     ])?;
     Ok(())
+}
+
+/// Writes what session `id`'s adaptation did at a step (`crate::adapted`).
+pub(crate) fn insert_adapt(conn: &Connection, id: i64, adapt: &AdaptWrite) -> Result<()> {
+    for v in &adapt.versions {
+        insert_version(conn, id, v)?;
+    }
+    for r in &adapt.refused {
+        conn.prepare_cached(
+            "INSERT INTO refused_rounds (session, round, answers, at, reason) VALUES (?1, ?2, ?3, ?4, ?5)",
+        )?
+        .execute(params![
+            id,
+            i64::from(r.round),
+            r.answers as i64,
+            r.at as i64,
+            r.reason
+        ])?;
+    }
+    Ok(())
+}
+
+/// Inserts adapted version `v` of session `id`.
+pub(crate) fn insert_version(conn: &Connection, id: i64, v: &EncodedVersion) -> Result<()> {
+    conn.prepare_cached(
+        "INSERT INTO adapted_versions (session, version, answers, started_at, took_over_at, loss_before, loss_after, user_rows, replay_rows, weights) \
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+    )?
+    .execute(params![
+        id,
+        v.version,
+        v.answers,
+        v.started_at,
+        v.took_over_at,
+        v.loss_before,
+        v.loss_after,
+        v.user_rows,
+        v.replay_rows,
+        v.weights,
+    ])?;
+    Ok(())
+}
+
+/// Session `id`'s adaptation as `conn` holds it: its answered steps (the
+/// last `window`), versions and refused rounds.
+pub(crate) fn read_adaptation(conn: &Connection, id: i64, window: usize) -> Result<AdaptRead> {
+    let answers: i64 = conn.query_row(
+        "SELECT COUNT(*) FROM steps WHERE session = ?1 AND truth IS NOT NULL",
+        [id],
+        |r| r.get(0),
+    )?;
+    let recent = conn
+        .prepare(
+            "SELECT n, state, input, truth FROM steps WHERE session = ?1 AND truth IS NOT NULL ORDER BY n DESC LIMIT ?2",
+        )?
+        .query_map(params![id, i64::try_from(window).unwrap_or(i64::MAX)], |r| {
+            Ok((r.get::<_, i64>(0)? as u64, r.get(1)?, r.get(2)?, r.get(3)?))
+        })?
+        .collect::<rusqlite::Result<_>>()?;
+    let versions = conn
+        .prepare(
+            "SELECT version, answers, started_at, took_over_at, loss_before, loss_after, user_rows, replay_rows, weights \
+             FROM adapted_versions WHERE session = ?1 ORDER BY version",
+        )?
+        .query_map([id], |r| {
+            Ok(EncodedVersion {
+                version: r.get(0)?,
+                answers: r.get(1)?,
+                started_at: r.get(2)?,
+                took_over_at: r.get(3)?,
+                loss_before: r.get(4)?,
+                loss_after: r.get(5)?,
+                user_rows: r.get(6)?,
+                replay_rows: r.get(7)?,
+                weights: r.get(8)?,
+            })
+        })?
+        .collect::<rusqlite::Result<_>>()?;
+    let refused: Vec<(i64, i64, i64, String)> = conn
+        .prepare("SELECT round, answers, at, reason FROM refused_rounds WHERE session = ?1 ORDER BY round")?
+        .query_map([id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?
+        .collect::<rusqlite::Result<_>>()?;
+    Ok(AdaptRead {
+        answers: answers as u64,
+        recent,
+        versions,
+        refused: refused
+            .into_iter()
+            .map(|(round, answers, at, reason)| refused_of(id, round, answers, at, reason))
+            .collect::<Result<_>>()?,
+    })
 }
 
 /// How long a statement waits for another connection's lock.
@@ -302,6 +394,15 @@ impl Sqlite {
         Ok((n, asked as u64, calibrator))
     }
 
+    /// Session `id`'s adaptation: its answered steps (the last `window`),
+    /// versions and refused rounds (one read transaction).
+    pub(crate) fn adaptation(&mut self, id: i64, window: usize) -> Result<AdaptRead> {
+        let tx = self.conn.unchecked_transaction()?;
+        let read = read_adaptation(&tx, id, window)?;
+        tx.commit()?;
+        Ok(read)
+    }
+
     /// The step count and size of session `id`'s snapshot, if it has one.
     pub(crate) fn last_snapshot(&mut self, id: i64) -> Result<Option<(u64, u64)>> {
         let last: Option<(i64, i64)> = self
@@ -323,8 +424,10 @@ impl Sqlite {
             rec,
             origin,
             snapshot,
+            adapt,
         } = *step;
         let tx = self.conn.transaction()?;
+        insert_adapt(&tx, id, adapt)?;
         {
             insert_step(
                 &tx,

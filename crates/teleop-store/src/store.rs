@@ -26,7 +26,7 @@ use teleop_session::ValidSessionSettings;
 
 use crate::error::{Error, Result};
 pub use crate::info::{Durability, SessionInfo};
-pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, Session};
+pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, Session, replay_rows};
 #[cfg(feature = "postgres")]
 use crate::postgres::PgStore;
 use crate::query::{QueriesReply, StepOrigin};
@@ -63,6 +63,10 @@ pub fn check_compatible(
     } else if stored.query() != new.query() || stored.label_seed() != new.label_seed() {
         // Which steps were asked, and with what p_t, is part of the log.
         "query policy (query, label_seed)"
+    } else if !same_adaptation(stored, new) {
+        // The stored versions were trained with these settings, and the
+        // next round's rows and seed follow from them.
+        "adapt (every, epochs, lr, batch_size, replay_share, window, seed)"
     } else {
         return Ok(());
     };
@@ -70,6 +74,19 @@ pub fn check_compatible(
         user: user.to_owned(),
         field,
     })
+}
+
+/// Whether two settings adapt alike: both not at all, or with the same
+/// settings but for `wait` (which says when a round takes over, not what
+/// it trains).
+fn same_adaptation(a: &ValidSessionSettings, b: &ValidSessionSettings) -> bool {
+    let norm = |s: &ValidSessionSettings| {
+        s.adapt().map(|a| teleop_session::AdaptSettings {
+            wait: false,
+            ..a.clone()
+        })
+    };
+    norm(a) == norm(b)
 }
 
 // One engine per store; a store is held one per process (or per reader).
@@ -364,7 +381,7 @@ impl Store {
         let (info, new) = self.register(user, model, &settings)?;
         if new {
             self.claim(info.id)?;
-            return Ok((info.id, Session::new(model.predictor().clone(), settings)?));
+            return Ok((info.id, model.new_session(settings)?));
         }
         Ok((info.id, self.resume(info.id, model)?))
     }
@@ -387,13 +404,15 @@ impl Store {
         }
         let settings: ValidSessionSettings = serde_json::from_str(&row.settings)?;
         let (n, asked, calibrator) = engine!(self, e => e.replay(id, &settings, row.dim))?;
-        Ok(Session::resume(
-            model.predictor().clone(),
-            settings,
-            calibrator,
-            n,
-            asked,
-        )?)
+        let window = settings.adapt().map(|a| a.window);
+        let mut session =
+            Session::resume(model.predictor().clone(), settings, calibrator, n, asked)?;
+        if let Some(window) = window {
+            model.give_replay_population(&mut session)?;
+            let read = engine!(self, e => e.adaptation(id, window))?;
+            read.restore(id, &mut session)?;
+        }
+        Ok(session)
     }
 
     /// Commits the step just completed by `session.feedback` (one
@@ -453,11 +472,15 @@ impl Store {
         // is ignored); the log alone is authoritative without it.
         let snapshot = snapshot.filter(|s| s.steps() == rec.n + 1);
         let json = snapshot.and_then(Snapshot::json);
+        // The versions that took over at this step, and the rounds refused
+        // at it, are in the log exactly when the step is.
+        let adapt = crate::adapted::AdaptWrite::of(session, rec.n);
         let step = crate::info::StepWrite {
             id,
             rec: &rec,
             origin,
             snapshot: json,
+            adapt: &adapt,
         };
         engine!(self, e => e.write_step(&step))?;
         if let Some(s) = snapshot {

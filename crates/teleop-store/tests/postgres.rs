@@ -683,7 +683,7 @@ fn a_read_only_role_is_refused_at_open_and_an_older_schema_is_migrated() {
     let url = pg.url("teleop", Some(PASSWORD), "calib");
     let db: teleop_store::DbUrl = url.parse().unwrap();
     let created = teleop_store::migrate(&db).unwrap();
-    assert_eq!((created.from, created.to), (None, 4));
+    assert_eq!((created.from, created.to), (None, 5));
     pg.psql("postgres", "CREATE ROLE viewer LOGIN PASSWORD 'view-pw-9'")
         .unwrap();
     pg.psql(
@@ -720,19 +720,26 @@ fn a_read_only_role_is_refused_at_open_and_an_older_schema_is_migrated() {
         before,
         "a refused open changed nothing"
     );
-    // Version 3 (a label at every step), version 2 (no label mode's saves
-    // yet) and version 1 (nor wanted leases) are brought to 4, once.
-    let to_3 = "ALTER TABLE steps DROP COLUMN label_prob, DROP COLUMN asked, \
-                ALTER COLUMN truth SET NOT NULL, ALTER COLUMN err SET NOT NULL; \
-                UPDATE cteleop_schema SET version = 3";
-    pg.psql("calib", to_3).unwrap();
+    // Version 4 (no adaptation tables), version 3 (a label at every step),
+    // version 2 (no label mode's saves yet) and version 1 (nor wanted
+    // leases) are brought to 5, once.
+    let to_4 = "DROP TABLE adapted_versions, refused_rounds; UPDATE cteleop_schema SET version = 4";
+    pg.psql("calib", to_4).unwrap();
     let m = teleop_store::migrate(&db).unwrap();
-    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(3), 4));
+    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(4), 5));
+    let to_3 = format!(
+        "{to_4}; ALTER TABLE steps DROP COLUMN label_prob, DROP COLUMN asked, \
+         ALTER COLUMN truth SET NOT NULL, ALTER COLUMN err SET NOT NULL; \
+         UPDATE cteleop_schema SET version = 3"
+    );
+    pg.psql("calib", &to_3).unwrap();
+    let m = teleop_store::migrate(&db).unwrap();
+    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(3), 5));
     let to_2 =
         format!("{to_3}; DROP TABLE label_queries, labels; UPDATE cteleop_schema SET version = 2");
     pg.psql("calib", &to_2).unwrap();
     let m = teleop_store::migrate(&db).unwrap();
-    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(2), 4));
+    assert_eq!((m.engine, m.from, m.to), ("postgres", Some(2), 5));
     pg.psql("calib", &to_2).unwrap();
     pg.psql(
         "calib",
@@ -740,8 +747,8 @@ fn a_read_only_role_is_refused_at_open_and_an_older_schema_is_migrated() {
     )
     .unwrap();
     let m = teleop_store::migrate(&db).unwrap();
-    assert_eq!((m.from, m.to), (Some(1), 4));
-    assert_eq!(teleop_store::migrate(&db).unwrap().from, Some(4));
+    assert_eq!((m.from, m.to), (Some(1), 5));
+    assert_eq!(teleop_store::migrate(&db).unwrap().from, Some(5));
     // The migrated schema takes steps with no label, and resumes them.
     let dir = tempfile::tempdir().unwrap();
     let model = controller(dir.path(), 4);

@@ -40,6 +40,7 @@ use postgres::{Client, Config, NoTls};
 use teleop_model::Predictor;
 use teleop_session::ValidSessionSettings;
 
+use crate::adapted::{AdaptRead, AdaptWrite, EncodedVersion, refused_of};
 use crate::error::{Error, Result};
 use crate::info::{SessionInfo, StepWrite, StoredModel, now_ms};
 use crate::log::{EncodedStep, Logged, LoggedStep, replay_log, start_calibrator};
@@ -54,9 +55,10 @@ mod schema;
 mod tls;
 
 use schema::{
-    CREATE, LABEL_TABLES, MIGRATE_1_TO_2, MIGRATE_2_TO_3, MIGRATE_3_TO_4, SCHEMA_LOCK, TABLES,
+    ADAPT_TABLE_COUNT, ADAPT_TABLES, CREATE, LABEL_TABLES, MIGRATE_1_TO_2, MIGRATE_2_TO_3,
+    MIGRATE_3_TO_4, MIGRATE_4_TO_5, SCHEMA_LOCK, TABLES,
 };
-pub(crate) use schema::{INSERT_QUERY, INSERT_STEP};
+pub(crate) use schema::{INSERT_QUERY, INSERT_REFUSED, INSERT_STEP, INSERT_VERSION};
 
 /// The schema version this build reads and writes.
 pub const PG_SCHEMA_VERSION: i32 = crate::schema::PG_VERSION as i32;
@@ -87,6 +89,53 @@ pub(crate) fn insert_step(
             &e.source,
             &e.label_prob,
             &e.asked,
+        ],
+    )
+}
+
+/// Inserts what session `id`'s adaptation did at a step (`crate::adapted`).
+pub(crate) fn insert_adapt(
+    tx: &mut postgres::Transaction<'_>,
+    id: i64,
+    adapt: &AdaptWrite,
+) -> std::result::Result<(), postgres::Error> {
+    for v in &adapt.versions {
+        insert_version(tx, id, v)?;
+    }
+    for r in &adapt.refused {
+        tx.execute(
+            INSERT_REFUSED,
+            &[
+                &id,
+                &i64::from(r.round),
+                &(r.answers as i64),
+                &(r.at as i64),
+                &r.reason,
+            ],
+        )?;
+    }
+    Ok(())
+}
+
+/// Inserts adapted version `v` of session `id` ([`INSERT_VERSION`]).
+pub(crate) fn insert_version(
+    tx: &mut postgres::Transaction<'_>,
+    id: i64,
+    v: &EncodedVersion,
+) -> std::result::Result<u64, postgres::Error> {
+    tx.execute(
+        INSERT_VERSION,
+        &[
+            &id,
+            &v.version,
+            &v.answers,
+            &v.started_at,
+            &v.took_over_at,
+            &v.loss_before,
+            &v.loss_after,
+            &v.user_rows,
+            &v.replay_rows,
+            &v.weights,
         ],
     )
 }
@@ -363,6 +412,7 @@ impl PgStore {
         if found.is_empty() {
             tx.batch_execute(CREATE).map_err(pg)?;
             tx.batch_execute(LABEL_TABLES).map_err(pg)?;
+            tx.batch_execute(ADAPT_TABLES).map_err(pg)?;
             tx.execute(
                 "INSERT INTO cteleop_schema (version) VALUES ($1)",
                 &[&PG_SCHEMA_VERSION],
@@ -381,11 +431,15 @@ impl PgStore {
                 .query_opt("SELECT MAX(version) FROM cteleop_schema", &[])
                 .map_err(pg)?
                 .and_then(|r| r.get(0));
+            // Versions 1 to 4 had every table but the adaptation ones.
+            let old = TABLES.len() - ADAPT_TABLE_COUNT;
+            let has_old =
+                found.len() == old && found.iter().all(|t| TABLES[..old].contains(&t.as_str()));
             match version {
                 Some(PG_SCHEMA_VERSION) if found.len() == TABLES.len() => {
                     had = Some(i64::from(PG_SCHEMA_VERSION));
                 }
-                Some(v @ 1..=3) if found.len() == TABLES.len() => {
+                Some(v @ 1..=4) if has_old => {
                     if v == 1 {
                         tx.batch_execute(MIGRATE_1_TO_2).map_err(pg)?;
                     }
@@ -393,7 +447,11 @@ impl PgStore {
                         tx.batch_execute(LABEL_TABLES).map_err(pg)?;
                         tx.batch_execute(MIGRATE_2_TO_3).map_err(pg)?;
                     }
-                    tx.batch_execute(MIGRATE_3_TO_4).map_err(pg)?;
+                    if v <= 3 {
+                        tx.batch_execute(MIGRATE_3_TO_4).map_err(pg)?;
+                    }
+                    tx.batch_execute(ADAPT_TABLES).map_err(pg)?;
+                    tx.batch_execute(MIGRATE_4_TO_5).map_err(pg)?;
                     had = Some(i64::from(v));
                 }
                 Some(v) if v > PG_SCHEMA_VERSION => {
@@ -425,6 +483,8 @@ impl PgStore {
                     "leases",
                     "labels",
                     "label_queries",
+                    "adapted_versions",
+                    "refused_rounds",
                 ]
                 .as_slice()],
             )
@@ -609,6 +669,67 @@ impl PgStore {
         Ok((n, asked as u64, calibrator))
     }
 
+    /// Session `id`'s adaptation: its answered steps (the last `window`),
+    /// versions and refused rounds, in one read transaction.
+    pub(crate) fn adaptation(&mut self, id: i64, window: usize) -> Result<AdaptRead> {
+        let target = self.target.clone();
+        let pg = on(&target);
+        let mut tx = self.snapshot_read()?;
+        let answers: i64 = tx
+            .query_one(
+                "SELECT COUNT(*) FROM steps WHERE session = $1 AND truth IS NOT NULL",
+                &[&id],
+            )
+            .map_err(&pg)?
+            .get(0);
+        let recent = tx
+            .query(
+                "SELECT n, state, input, truth FROM steps WHERE session = $1 AND truth IS NOT NULL \
+                 ORDER BY n DESC LIMIT $2",
+                &[&id, &i64::try_from(window).unwrap_or(i64::MAX)],
+            )
+            .map_err(&pg)?
+            .iter()
+            .map(|r| (r.get::<_, i64>(0) as u64, r.get(1), r.get(2), r.get(3)))
+            .collect();
+        let versions = tx
+            .query(
+                "SELECT version, answers, started_at, took_over_at, loss_before, loss_after, \
+                 user_rows, replay_rows, weights FROM adapted_versions WHERE session = $1 ORDER BY version",
+                &[&id],
+            )
+            .map_err(&pg)?
+            .iter()
+            .map(|r| EncodedVersion {
+                version: r.get(0),
+                answers: r.get(1),
+                started_at: r.get(2),
+                took_over_at: r.get(3),
+                loss_before: r.get(4),
+                loss_after: r.get(5),
+                user_rows: r.get(6),
+                replay_rows: r.get(7),
+                weights: r.get(8),
+            })
+            .collect();
+        let refused = tx
+            .query(
+                "SELECT round, answers, at, reason FROM refused_rounds WHERE session = $1 ORDER BY round",
+                &[&id],
+            )
+            .map_err(&pg)?
+            .iter()
+            .map(|r| refused_of(id, r.get(0), r.get(1), r.get(2), r.get(3)))
+            .collect::<Result<_>>()?;
+        tx.commit().map_err(&pg)?;
+        Ok(AdaptRead {
+            answers: answers as u64,
+            recent,
+            versions,
+            refused,
+        })
+    }
+
     /// The step count and size of session `id`'s snapshot, if it has one.
     pub(crate) fn last_snapshot(&mut self, id: i64) -> Result<Option<(u64, u64)>> {
         self.connected()?;
@@ -633,6 +754,7 @@ impl PgStore {
             rec,
             origin,
             snapshot,
+            adapt,
         } = *step;
         let Some(&epoch) = self.leases.get(&id) else {
             return Err(Error::lease_lost(id));
@@ -667,6 +789,7 @@ impl PgStore {
             tx.execute(INSERT_QUERY, &[&id, &(rec.n as i64), &q.answer, &q.seconds])
                 .map_err(&pg)?;
         }
+        insert_adapt(&mut tx, id, adapt).map_err(&pg)?;
         if let Some(json) = snapshot {
             tx.execute(
                 "INSERT INTO snapshots (session, n, state) VALUES ($1, $2, $3) \

@@ -1,18 +1,26 @@
 //! The PostgreSQL schema: its tables, its versions and the migrations
 //! between them, and the rows every writer inserts.
 //!
-//! Version 4 (this build writes it) holds what SQLite's version 5 does
-//! (`crate::schema`): a step with no label has `truth` and `err` NULL, and
-//! each step its `label_prob` and `asked`.
+//! Version 5 (this build writes it) holds what SQLite's version 6 does
+//! (`crate::schema`): a step with no label has `truth` and `err` NULL, each
+//! step its `label_prob` and `asked`, and an adapting session its versions
+//! (`adapted_versions`, the weights as a safetensors file's bytes) and its
+//! refused rounds (`refused_rounds`), each written with its step.
 
-/// The tables of the schema (the first is its marker).
-pub(super) const TABLES: [&str; 5] = [
+/// The tables of the schema (the first is its marker); versions 1 to 4 had
+/// all but the last [`ADAPT_TABLE_COUNT`].
+pub(super) const TABLES: [&str; 7] = [
     "cteleop_schema",
     "sessions",
     "steps",
     "queries",
     "snapshots",
+    "adapted_versions",
+    "refused_rounds",
 ];
+
+/// The adaptation tables at the end of [`TABLES`] (version 5).
+pub(super) const ADAPT_TABLE_COUNT: usize = 2;
 
 /// Any number that names the schema's creation lock (pg_advisory_xact_lock).
 pub(super) const SCHEMA_LOCK: i64 = 0x6374_656c_656f_7001;
@@ -68,6 +76,44 @@ CREATE TABLE leases (
     wanted_at TIMESTAMPTZ
 );
 ";
+
+/// The adaptation tables (version 5), created with the schema and by the
+/// migration from 4 alike.
+pub(super) const ADAPT_TABLES: &str = "
+CREATE TABLE adapted_versions (
+    session BIGINT NOT NULL REFERENCES sessions(id),
+    version BIGINT NOT NULL,
+    answers BIGINT NOT NULL,
+    started_at BIGINT NOT NULL,
+    took_over_at BIGINT NOT NULL,
+    loss_before DOUBLE PRECISION NOT NULL,
+    loss_after DOUBLE PRECISION NOT NULL,
+    user_rows BIGINT NOT NULL,
+    replay_rows BIGINT NOT NULL,
+    weights BYTEA NOT NULL,
+    PRIMARY KEY (session, version)
+);
+CREATE TABLE refused_rounds (
+    session BIGINT NOT NULL REFERENCES sessions(id),
+    round BIGINT NOT NULL,
+    answers BIGINT NOT NULL,
+    at BIGINT NOT NULL,
+    reason TEXT NOT NULL,
+    PRIMARY KEY (session, round)
+);
+";
+
+/// Version 4 to 5: the adaptation tables.
+pub(super) const MIGRATE_4_TO_5: &str = "UPDATE cteleop_schema SET version = 5;";
+
+/// An adapted version's row.
+pub(crate) const INSERT_VERSION: &str = "INSERT INTO adapted_versions (session, version, answers, started_at, \
+     took_over_at, loss_before, loss_after, user_rows, replay_rows, weights) \
+     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)";
+
+/// A refused round's row.
+pub(crate) const INSERT_REFUSED: &str =
+    "INSERT INTO refused_rounds (session, round, answers, at, reason) VALUES ($1, $2, $3, $4, $5)";
 
 /// Label mode's saves (version 3): what the labels folder holds on SQLite.
 pub(super) const LABEL_TABLES: &str = "
