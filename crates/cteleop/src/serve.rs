@@ -100,6 +100,12 @@ pub(crate) struct ServeArgs {
     /// not read what it is sent) before it is closed.
     #[arg(long, default_value_t = 10.0)]
     send_timeout: f64,
+    /// Transitions CSV of the controllers' training population: a session
+    /// that adapts (its open request's "adapt") replays a share of it in
+    /// every round, so it does not forget what its user has not shown it
+    /// yet. Given to every controller of its widths.
+    #[arg(long, value_name = "FILE")]
+    adapt_replay: Option<PathBuf>,
 }
 
 fn seconds(name: &str, s: f64) -> Result<Duration> {
@@ -138,7 +144,18 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         .resolve(Some("cteleop.db"))?
         .context("--db: no store")?;
     let shown = db.to_string();
+    let adapt_replay = match &args.adapt_replay {
+        Some(path) => {
+            let t = teleop_data::Transitions::read_csv(path)
+                .with_context(|| format!("--adapt-replay {}", path.display()))?;
+            let rows = teleop_store::replay_rows(&t)
+                .with_context(|| format!("--adapt-replay {}", path.display()))?;
+            Some(std::sync::Arc::new(rows))
+        }
+        None => None,
+    };
     let config = ServeConfig {
+        adapt_replay,
         addr: args.addr,
         db,
         allow_remote: args.allow_remote,

@@ -98,6 +98,8 @@ fn store_code(e: &StoreError) -> (StatusCode, &'static str) {
             | SessionError::PolicyNeedsIntermittent { .. } => {
                 (S::UNPROCESSABLE_ENTITY, "invalid_query_policy")
             }
+            SessionError::NotAdaptable { .. } => (S::UNPROCESSABLE_ENTITY, "not_adaptable"),
+            SessionError::ReplayPopulation { .. } => (S::UNPROCESSABLE_ENTITY, "replay_population"),
             _ => (S::INTERNAL_SERVER_ERROR, "internal"),
         },
         StoreError::SessionNotFound { .. } => (S::NOT_FOUND, "not_found"),

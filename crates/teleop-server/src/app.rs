@@ -66,13 +66,16 @@ pub(crate) fn parse<T: serde::de::DeserializeOwned>(
 }
 
 pub(crate) fn reply_of(live: &Live) -> SessionReply {
-    reply_from(
-        live.id,
-        &live.user,
-        &live.model,
-        live.session.settings(),
-        live.session.steps(),
-    )
+    SessionReply {
+        adaptation: live.session.adaptation().map(|a| a.summary()),
+        ..reply_from(
+            live.id,
+            &live.user,
+            &live.model,
+            live.session.settings(),
+            live.session.steps(),
+        )
+    }
 }
 
 /// The reply describing session `id` of `user` with `model`.
@@ -96,6 +99,7 @@ pub(crate) fn reply_from(
         state_dim: dims.state,
         input_dim: dims.input,
         action_dim: dims.action,
+        adaptation: None,
     }
 }
 
@@ -135,7 +139,8 @@ pub(crate) fn requested_settings(
         .method(method)
         .beta(req.beta.unwrap_or(base.beta))
         .query(query)
-        .label_seed(req.label_seed.unwrap_or(base.label_seed));
+        .label_seed(req.label_seed.unwrap_or(base.label_seed))
+        .adapt(req.adapt.clone().or(base.adapt));
     Ok(settings.check()?)
 }
 
@@ -153,11 +158,46 @@ impl App {
     }
 
     pub(crate) fn open_model(&self, given: &str) -> Result<ModelHandle> {
-        Ok(ModelHandle::open(
-            &self.models,
-            given,
-            self.config.max_model_bytes,
-        )?)
+        let model = ModelHandle::open(&self.models, given, self.config.max_model_bytes)?;
+        Ok(self.with_replay(model))
+    }
+
+    /// `model` with the server's replay population, when it has one and
+    /// the controller can adapt and has its widths.
+    fn with_replay(&self, model: ModelHandle) -> ModelHandle {
+        let Some(rows) = &self.config.adapt_replay else {
+            return model;
+        };
+        let dims = model.predictor().dims();
+        let fits = model.predictor().quantile_controller().is_some()
+            && rows.in_dim() == dims.input_width()
+            && rows.out_dim() == dims.action;
+        if !fits {
+            return model;
+        }
+        match model.clone().with_replay_population(Arc::clone(rows)) {
+            Ok(m) => m,
+            Err(_) => model,
+        }
+    }
+
+    /// Refuses adapting `settings` that would replay a population `model`
+    /// was not given: every round would be refused.
+    fn check_replay(&self, model: &ModelHandle, settings: &ValidSessionSettings) -> Result<()> {
+        let wants = settings.adapt().is_some_and(|a| a.replay_share > 0.0);
+        let adaptable = model.predictor().quantile_controller().is_some();
+        if wants && adaptable && model.replay_population().is_none() {
+            let reason = match &self.config.adapt_replay {
+                None => "adapt.replay_share is above 0 and this server has no replay population: start it with --adapt-replay FILE, or ask replay_share 0".to_string(),
+                Some(rows) => format!(
+                    "adapt.replay_share is above 0 and the server's replay population ({} inputs, {} actions per row) does not fit this controller",
+                    rows.in_dim(),
+                    rows.out_dim()
+                ),
+            };
+            return Err(teleop_session::Error::ReplayPopulation { reason }.into());
+        }
+        Ok(())
     }
 
     /// The predictor an open request names: a controller file, or the
@@ -220,11 +260,11 @@ impl App {
         }
         let mut store = lock(&self.store)?;
         let info = store.info(id)?;
-        let model = ModelHandle::reopen(
+        let model = self.with_replay(ModelHandle::reopen(
             &self.models,
             &info.model.to_string_lossy(),
             self.config.max_model_bytes,
-        )?;
+        )?);
         let session = store.resume(id, &model)?;
         Ok(sessions.insert(Live {
             id,
@@ -249,6 +289,7 @@ impl App {
         let settings = requested_settings(req, stored_settings.as_ref())?
             .for_kind(model.predictor().kind())
             .map_err(Error::from)?;
+        self.check_replay(&model, &settings)?;
         if let Some(info) = &stored
             && let Some(live) = sessions.get(info.id)
             && !lock(&live)?.broken

@@ -22,6 +22,12 @@ pub const MIN_TOKEN_LEN: usize = 16;
 /// clients; each can be changed from the command line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServeConfig {
+    /// The training population adapting sessions replay a share of (rows of
+    /// `state ++ input` and the action; `cteleop serve --adapt-replay`;
+    /// default none): given to every session whose controller has its
+    /// widths. Without it a session asking `adapt` with a `replay_share`
+    /// above 0 is refused (`replay_population`).
+    pub adapt_replay: Option<std::sync::Arc<teleop_model::TrainingData>>,
     /// Address to bind (default `127.0.0.1:8787`; port 0 picks a free one).
     pub addr: SocketAddr,
     /// The store (default the SQLite file `cteleop.db`): a file, which one
@@ -97,6 +103,7 @@ pub struct ServeConfig {
 impl Default for ServeConfig {
     fn default() -> Self {
         Self {
+            adapt_replay: None,
             addr: SocketAddr::from(([127, 0, 0, 1], 8787)),
             db: DbUrl::Sqlite(PathBuf::from("cteleop.db")),
             allow_remote: false,

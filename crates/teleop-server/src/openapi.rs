@@ -52,6 +52,9 @@ use crate::protocol::{
         teleop_store::query::LoggedQuery,
         teleop_store::query::SourceCounts,
         teleop_session::SessionSettings,
+        teleop_session::AdaptSettings,
+        teleop_session::AdaptationSummary,
+        teleop_session::RefusedRound,
         teleop_session::Decision,
     )),
     tags(

@@ -62,6 +62,13 @@ pub struct OpenRequest {
     /// Seed of the query policy's draws (default 0); fixed for the session.
     #[serde(default)]
     pub label_seed: Option<u64>,
+    /// Whether, and how, the controller learns this user from the answers
+    /// (`{"every": 20}` takes the rest as defaults; unknown fields and
+    /// values out of range are refused). A `replay_share` above 0 (the
+    /// default 0.5) needs the server's `--adapt-replay` population. Fixed for
+    /// the session, like the method: omitted, a stored session keeps its own.
+    #[serde(default)]
+    pub adapt: Option<teleop_session::AdaptSettings>,
 }
 
 /// Where a session's predictions come from.
@@ -103,6 +110,11 @@ pub struct SessionReply {
     pub input_dim: usize,
     /// Action dimension `A`.
     pub action_dim: usize,
+    /// What the controller has learnt of its user, when the session adapts
+    /// (`settings.adapt`): the version deciding now, the answers kept, the
+    /// step each version took over, refused rounds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<teleop_session::AdaptationSummary>,
 }
 
 /// A message from the client: over the WebSocket tagged by `type`; over

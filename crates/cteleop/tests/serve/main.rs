@@ -8,6 +8,7 @@
 #[path = "../../../teleop-server/tests/support/mod.rs"]
 mod support;
 
+mod adapt;
 mod connections;
 mod crash;
 mod faults;

@@ -15,6 +15,7 @@ use teleop_server::ServeConfig;
 mod support;
 use support::{InProcess, Ws, in_process};
 
+mod adapt;
 mod api;
 mod predictors;
 mod store;
