@@ -154,7 +154,14 @@ class Session:
     `query` says which steps ask for the intended action: "always" (the paper), "random:P",
     "flagged", "uncertainty:PMIN,PMAX" or "budget:LABELS,STEPS", its draws seeded by
     `label_seed` (a stored session keeps both); a bad policy raises CalibrationError naming
-    it. A step not asked (`decision.ask` false) ends with feedback(None) or skip()."""
+    it. A step not asked (`decision.ask` false) ends with feedback(None) or skip().
+
+    `adapt` (True for the defaults, or a dict of every, epochs, lr, batch_size,
+    replay_share, window, seed, wait) makes the controller learn its user: after every
+    `every` answers a copy is fine-tuned on them and takes over at a step boundary.
+    `adapt_replay` is the transitions CSV of the controller's training population, of
+    which each round replays `replay_share` (needed when it is above 0, as by default).
+    A persisted session keeps its versions and reopens deciding with the same weights."""
     def __init__(
         self,
         controller: Union[Controller, Path, None] = None,
@@ -171,6 +178,8 @@ class Session:
         db: Optional[Union[str, Path]] = None,
         user: Optional[str] = None,
         db_password_file: Optional[Path] = None,
+        adapt: Union[bool, Dict[str, Any], None] = None,
+        adapt_replay: Optional[Union[str, Path]] = None,
         **params: Any,
     ) -> None: ...
     def decide(
@@ -205,4 +214,11 @@ class Session:
     def settings(self) -> str: ...
     @property
     def id(self) -> Optional[int]: ...
+    @property
+    def adaptation(self) -> Optional[str]:
+        """What the controller has learnt, as JSON (version, answers, took_over_at,
+        training, refused); None when the session does not adapt."""
+    @property
+    def controller_version(self) -> int:
+        """The version of the controller deciding now (0: the one given)."""
     def state(self) -> str: ...

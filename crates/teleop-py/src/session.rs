@@ -9,7 +9,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_model::{Predictor, PredictorDims};
-use teleop_session::{OwnedDecision, QueryPolicy, SessionSettings};
+use teleop_session::{AdaptSettings, OwnedDecision, QueryPolicy, SessionSettings};
 use teleop_store::query::{IntentSource, QueryAnswer, StepOrigin};
 use teleop_store::{Durability, LocalSession, ModelHandle, StoredSession};
 
@@ -89,7 +89,8 @@ impl Decision {
 /// once the person's intended action is known `feedback(intended)` calibrates.
 ///
 ///     Session(controller, method="acqr", alpha=None, gamma=None, beta=0.05,
-///             query="always", label_seed=0, db=None, user=None, **params)
+///             query="always", label_seed=0, db=None, user=None,
+///             adapt=None, adapt_replay=None, **params)
 ///     Session(None, action_dim=A, state_dim=0, input_dim=0, ...)   # your own predictions
 ///
 /// `controller` is a `Controller` or a controller file. With `None` and
@@ -110,6 +111,16 @@ impl Decision {
 /// `skip()`), and the calibrator learns from the asked ones weighted by
 /// 1 / p_t. Any policy but `"always"` needs a method that calibrates on a
 /// fraction of the labels (not a published loop).
+///
+/// `adapt` makes the controller learn its user from the answers: `True`
+/// (the defaults) or a dict of `every` (20), `epochs` (30), `lr` (0.003),
+/// `batch_size` (64), `replay_share` (0.5), `window` (2000), `seed` (0) and
+/// `wait` (False); after every `every` answers a copy of the controller is
+/// fine-tuned on them and takes over at a step boundary. `adapt_replay`
+/// names the transitions CSV of the controller's training population, of
+/// which each round replays `replay_share` (needed when it is above 0).
+/// A persisted session keeps its versions: reopened, it decides with the
+/// same weights. `adaptation` says what it has learnt.
 #[pyclass(module = "conformal_teleop")]
 pub struct Session {
     inner: Mutex<LocalSession>,
@@ -117,6 +128,27 @@ pub struct Session {
     action_dim: usize,
     /// The session's id in the database, when persisted.
     id: Option<i64>,
+}
+
+/// `adapt=` as settings: `None`/`False` off, `True` the defaults, or a dict
+/// (unknown keys refused), read through its JSON.
+fn adapt_settings(v: &Bound<'_, PyAny>) -> PyResult<Option<AdaptSettings>> {
+    if let Ok(on) = v.extract::<bool>() {
+        return Ok(on.then(AdaptSettings::default));
+    }
+    if !v.is_instance_of::<PyDict>() {
+        return Err(CalibrationError::new_err(
+            "adapt: True, False, None or a dict of adaptation settings",
+        ));
+    }
+    let json: String = v
+        .py()
+        .import("json")?
+        .call_method1("dumps", (v,))?
+        .extract()?;
+    serde_json::from_str(&json)
+        .map(Some)
+        .map_err(|e| raise(format!("adapt: {e}")))
 }
 
 /// The session, locked: an SQLite connection may move between threads but
@@ -132,7 +164,8 @@ impl Session {
     #[new]
     #[pyo3(signature = (controller = None, *, action_dim = None, state_dim = 0, input_dim = 0,
         method = "acqr", alpha = None, gamma = None, beta = 0.05, query = "always", label_seed = 0,
-        db = None, user = None, db_password_file = None, **params))]
+        db = None, user = None, db_password_file = None, adapt = None, adapt_replay = None,
+        **params))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         controller: Option<&Bound<'_, PyAny>>,
@@ -148,8 +181,11 @@ impl Session {
         db: Option<PathBuf>,
         user: Option<String>,
         db_password_file: Option<PathBuf>,
+        adapt: Option<&Bound<'_, PyAny>>,
+        adapt_replay: Option<PathBuf>,
         params: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
+        let adapt = adapt.map(adapt_settings).transpose()?.flatten();
         let policy: QueryPolicy = query
             .parse()
             .map_err(|e| raise(format!("query={query:?}: {e}")))?;
@@ -195,6 +231,32 @@ impl Session {
                 ModelHandle::load(&path).map_err(raise)?
             }
         };
+        let handle = match adapt_replay {
+            Some(file) => {
+                if adapt.is_none() {
+                    return Err(CalibrationError::new_err(
+                        "adapt_replay: the population of an adapting session; give adapt too",
+                    ));
+                }
+                let t = teleop_data::Transitions::read_csv(&file)
+                    .map_err(|e| raise(format!("adapt_replay: {e}")))?;
+                let rows = teleop_store::replay_rows(&t).map_err(raise)?;
+                handle
+                    .with_replay_population(std::sync::Arc::new(rows))
+                    .map_err(raise)?
+            }
+            None => handle,
+        };
+        if let Some(a) = &adapt
+            && a.replay_share > 0.0
+            && handle.replay_population().is_none()
+            && handle.predictor().quantile_controller().is_some()
+        {
+            return Err(CalibrationError::new_err(
+                "adapt: replay_share is above 0 (default 0.5): give adapt_replay, the transitions CSV \
+                 of the controller's training population, or adapt={\"replay_share\": 0}",
+            ));
+        }
         let client = handle.is_client();
         let action_dim = handle.predictor().dims().action;
         let settings = SessionSettings::new()
@@ -202,6 +264,7 @@ impl Session {
             .beta(beta)
             .query(policy)
             .label_seed(label_seed)
+            .adapt(adapt)
             .check()
             .and_then(|s| s.for_kind(handle.predictor().kind()))
             .map_err(raise)?;
@@ -218,8 +281,7 @@ impl Session {
             }
             (None, None) => Ok(Self {
                 inner: Mutex::new(LocalSession::Memory(
-                    teleop_store::Session::new(handle.predictor().clone(), settings)
-                        .map_err(raise)?,
+                    handle.new_session(settings).map_err(raise)?,
                 )),
                 client,
                 action_dim,
@@ -363,6 +425,24 @@ impl Session {
     #[getter]
     fn settings(&self) -> PyResult<String> {
         serde_json::to_string(locked(&self.inner)?.session().settings()).map_err(raise)
+    }
+
+    /// What the controller has learnt of its user, as JSON (`version`
+    /// deciding now, 0 for the controller given; `answers` kept;
+    /// `took_over_at`, the step each version took over; `training`;
+    /// `refused` rounds and why); `None` when the session does not adapt.
+    #[getter]
+    fn adaptation(&self) -> PyResult<Option<String>> {
+        match locked(&self.inner)?.session().adaptation() {
+            None => Ok(None),
+            Some(a) => serde_json::to_string(&a.summary()).map(Some).map_err(raise),
+        }
+    }
+
+    /// The version of the controller deciding now (0: the one given).
+    #[getter]
+    fn controller_version(&self) -> PyResult<u32> {
+        Ok(locked(&self.inner)?.session().controller_version())
     }
 
     /// The calibrator's state as JSON (what `Calibrator.from_state` resumes).
