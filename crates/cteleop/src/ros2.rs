@@ -10,7 +10,7 @@ use teleop_experiments::replay_settings;
 use teleop_model::Predictor;
 use teleop_ros2::node::{NodeSettings, run as run_node};
 use teleop_ros2::{Bridge, BridgeParams, FeedbackSource, Topics, urdf_joints, urdf_limits};
-use teleop_store::{Durability, LocalSession, ModelHandle, Session, StoredSession};
+use teleop_store::{Durability, LocalSession, ModelHandle, StoredSession};
 
 /// Drive a robot arm through ROS 2: Joy and JointState in, calibrated joint velocities out.
 #[derive(Debug, Args)]
@@ -112,6 +112,59 @@ pub(crate) struct Ros2Args {
     /// Stop after this many seconds (default: run until SIGINT or SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     run_for: Option<f64>,
+    /// The controller learns its user: after every --adapt-every answers a
+    /// copy is fine-tuned on them (off the control thread) and takes over at
+    /// a step boundary; a stored session keeps its versions (issue 32).
+    #[arg(long)]
+    adapt: bool,
+    /// Answers between adaptation rounds (1 to 10000).
+    #[arg(long, default_value_t = 20, requires = "adapt", value_name = "N")]
+    adapt_every: u64,
+    /// Transitions CSV of the controller's training population, of which
+    /// each round replays --adapt-replay-share (needed when it is above 0).
+    #[arg(long, requires = "adapt", value_name = "FILE")]
+    adapt_replay: Option<PathBuf>,
+    /// Share of each round's rows replayed from --adapt-replay (0 to 0.9).
+    #[arg(long, default_value_t = 0.5, requires = "adapt", value_name = "R")]
+    adapt_replay_share: f64,
+    /// Seed of the adaptation rounds.
+    #[arg(long, default_value_t = 0, requires = "adapt", value_name = "N")]
+    adapt_seed: u64,
+}
+
+/// The adaptation the arguments ask for, and the controller with its replay
+/// population: checked before the robot is touched.
+fn adaptation(
+    args: &Ros2Args,
+    model: ModelHandle,
+) -> Result<(Option<teleop_session::AdaptSettings>, ModelHandle)> {
+    if !args.adapt {
+        return Ok((None, model));
+    }
+    let adapt = teleop_session::AdaptSettings {
+        every: args.adapt_every,
+        replay_share: args.adapt_replay_share,
+        seed: args.adapt_seed,
+        ..Default::default()
+    };
+    adapt.check().context("--adapt")?;
+    let model = match &args.adapt_replay {
+        Some(path) => {
+            let t = teleop_data::Transitions::read_csv(path)
+                .with_context(|| format!("--adapt-replay {}", path.display()))?;
+            let rows = teleop_store::replay_rows(&t)
+                .with_context(|| format!("--adapt-replay {}", path.display()))?;
+            model
+                .with_replay_population(std::sync::Arc::new(rows))
+                .with_context(|| format!("--adapt-replay {}", path.display()))?
+        }
+        None if adapt.replay_share > 0.0 => bail!(
+            "--adapt: --adapt-replay-share is {} and no --adapt-replay population was given (or give --adapt-replay-share 0)",
+            adapt.replay_share
+        ),
+        None => model,
+    };
+    Ok((Some(adapt), model))
 }
 
 pub(crate) fn run(args: Ros2Args) -> Result<()> {
@@ -121,7 +174,10 @@ pub(crate) fn run(args: Ros2Args) -> Result<()> {
     let model = ModelHandle::load(&args.model)
         .with_context(|| format!("opening the controller {}", args.model.display()))?;
     let dims = model.predictor().dims();
-    let settings = settings.for_kind(model.predictor().kind())?;
+    let (adapt, model) = adaptation(&args, model)?;
+    let settings = settings
+        .with_adapt(adapt)?
+        .for_kind(model.predictor().kind())?;
     let defaults = BridgeParams::default();
     let urdf = match &args.urdf {
         Some(path) => Some((path, urdf_joints(path)?)),
@@ -187,7 +243,7 @@ pub(crate) fn run(args: Ros2Args) -> Result<()> {
             StoredSession::open(&db, Durability::Normal, &args.user, model, settings)
                 .with_context(|| format!("opening {}'s session in {db}", args.user))?,
         ),
-        None => LocalSession::Memory(Session::new(model.predictor().clone(), settings)?),
+        None => LocalSession::Memory(model.new_session(settings)?),
     };
     let bridge = Bridge::new(config, live)?;
     run_node(

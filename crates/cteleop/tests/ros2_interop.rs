@@ -440,6 +440,44 @@ fn query_and_label_seed_are_documented_and_a_bad_policy_is_a_one_line_error() {
     }
 }
 
+#[test]
+fn adapt_options_are_refused_by_name_before_anything_starts() {
+    // Issue 32: `--adapt` and its settings, checked before the robot is touched.
+    let model = fixtures().join("models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors");
+    let m = model.to_string_lossy().into_owned();
+    let help = Command::new(EXE)
+        .args(["ros2", "--help"])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let help = String::from_utf8_lossy(&help.stdout);
+    for needle in ["--adapt\n", "--adapt-every <N>", "--adapt-replay <FILE>"] {
+        assert!(help.contains(needle), "{needle} in\n{help}");
+    }
+    for (args, named) in [
+        (vec!["--adapt-every", "5"], "--adapt"),
+        (vec!["--adapt"], "--adapt-replay"),
+        (vec!["--adapt", "--adapt-every", "0"], "adapt.every"),
+        (
+            vec!["--adapt", "--adapt-replay-share", "0.95"],
+            "adapt.replay_share",
+        ),
+        (
+            vec!["--adapt", "--adapt-replay", "/nonexistent.csv"],
+            "--adapt-replay",
+        ),
+    ] {
+        let out = Command::new(EXE)
+            .args(["ros2", "--model", &m, "--run-for", "0.1"])
+            .args(&args)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(err.contains(named), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
 fn states_of(r: &Run) -> Vec<(f64, Vec<f64>)> {
     rows(&r.log, "states")
 }

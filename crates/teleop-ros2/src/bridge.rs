@@ -745,6 +745,50 @@ mod tests {
     }
 
     #[test]
+    fn an_adapting_bridge_learns_on_the_executed_motion_and_reports_its_version() {
+        // Issue 32: the answers are the executed motion; every 5 of them a
+        // fine-tuned copy takes over, and the diagnostics say which decides.
+        let adapt = teleop_session::AdaptSettings {
+            every: 5,
+            epochs: 3,
+            replay_share: 0.0,
+            wait: true,
+            ..Default::default()
+        };
+        let settings = pid_asking("always", 0).adapt(Some(adapt));
+        let live = session(ControllerConfig::PAPER_7DOF, settings);
+        let config = BridgeParams::default()
+            .check(7, 2)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let mut b = Bridge::new(config, live).unwrap_or_else(|e| panic!("{e}"));
+        let run = ticks(&mut b, 0, 23);
+        let s = b.live().session();
+        let a = s.adaptation().unwrap_or_else(|| panic!("adapts"));
+        // 22 steps ended with their label: rounds after answers 5, 10, 15, 20.
+        assert_eq!(a.answers(), 22);
+        assert_eq!(
+            a.versions().len() + a.refused().len(),
+            4,
+            "{:?}",
+            a.refused()
+        );
+        assert!(s.controller_version() > 0);
+        let diag = crate::status::diagnostics(&b, &run[22].0, 2.3, "ana");
+        let value = |k: &str| {
+            diag.status[0]
+                .values
+                .iter()
+                .find(|v| v.key == k)
+                .map(|v| v.value.clone())
+        };
+        assert_eq!(
+            value("controller version"),
+            Some(s.controller_version().to_string())
+        );
+        assert_eq!(value("answers kept"), Some("22".into()));
+    }
+
+    #[test]
     fn a_stored_bridge_logs_its_unlabelled_steps_and_resumes_asking_the_same() {
         use teleop_store::{DbUrl, Durability, ModelHandle, Store};
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));

@@ -135,7 +135,29 @@ pub fn diagnostics(bridge: &Bridge, tick: &Tick, now: f64, user: &str) -> Diagno
                 kv("last error", bridge.last_error().unwrap_or("").to_owned()),
                 kv("joystick age ms", ms(joy_age)),
                 kv("joint states age ms", ms(state_age)),
-            ],
+            ]
+            .into_iter()
+            .chain(adaptation(session))
+            .collect(),
         }],
     }
+}
+
+/// What an adapting session's controller has learnt (issue 32): the
+/// version deciding, the answers kept, the rounds refused; nothing when it
+/// does not adapt.
+fn adaptation(session: &teleop_store::Session) -> Vec<KeyValue> {
+    let Some(a) = session.adaptation() else {
+        return Vec::new();
+    };
+    let kv = |k: &str, v: String| KeyValue {
+        key: k.to_owned(),
+        value: v,
+    };
+    vec![
+        kv("controller version", a.version().to_string()),
+        kv("answers kept", a.answers().to_string()),
+        kv("adaptation rounds refused", a.refused().len().to_string()),
+        kv("adaptation training", a.training().to_string()),
+    ]
 }
