@@ -275,4 +275,28 @@ fn an_adapting_session_resumes_from_postgres_with_the_same_weights_and_numbers()
         .psql("calib", "SELECT COUNT(*) FROM adapted_versions")
         .unwrap();
     assert!(versions.trim().parse::<u64>().unwrap() >= 8, "{versions}");
+    // A lab's SQLite file copied into PostgreSQL brings its versions and
+    // refused rounds: the copy resumes deciding as the file did.
+    let model = controller(dir.path(), true);
+    let file = DbUrl::Sqlite(dir.path().join("lab.sqlite"));
+    let reference = stopped_and_resumed(&file, &model, "cy", &[]);
+    pg.psql("postgres", "CREATE DATABASE copied OWNER teleop")
+        .unwrap();
+    let copied: DbUrl = pg
+        .url("teleop", Some("adapt-pw"), "copied")
+        .parse()
+        .unwrap();
+    let mut target = Store::connect(&copied, Durability::Normal).unwrap();
+    let DbUrl::Sqlite(path) = &file else {
+        unreachable!()
+    };
+    let report = teleop_store::copy_to_postgres(path, None, &mut target).unwrap();
+    assert_eq!(report.adapted_versions, reference.versions.len() as u64);
+    let info = target.find("cy", model.path()).unwrap().expect("copied");
+    let session = target.resume(info.id, &model).unwrap();
+    let resumed = finish(&session, empty());
+    assert_eq!(
+        (resumed.versions, resumed.refused),
+        (reference.versions, reference.refused)
+    );
 }
