@@ -12,6 +12,13 @@
 //!   calibrator bit for bit by replaying the log; sessions export as
 //!   transitions CSV ([`Store::write_transitions`]). [`Session`] is a session
 //!   over a shared predictor ([`ModelHandle`]).
+//! - An adapting session's versions of its controller (issue 32): each is
+//!   written with the step it first decided, each refused round with the
+//!   step it was refused at, and a resume rebuilds the session's answers from
+//!   its labelled steps, so it decides with the same weights and numbers its
+//!   next round as the uninterrupted session would; [`ModelHandle`] carries
+//!   the training population a round replays
+//!   ([`ModelHandle::with_replay_population`], [`replay_rows`]).
 //! - The schema, its migrations (versions 2 to the current one) and the
 //!   refusal of a newer or foreign file, unchanged.
 //! - One writer per file ([`Error::DatabaseInUse`]), and the WAL kept under a
