@@ -3,6 +3,7 @@
 //! The binary only parses arguments and wires the library crates together;
 //! see `cteleop --help`.
 
+mod adapt_args;
 mod db;
 mod fit_annotator;
 mod generate;

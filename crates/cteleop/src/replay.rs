@@ -93,6 +93,8 @@ pub(crate) struct ReplayArgs {
     onnx_output: Option<OnnxOutput>,
     #[command(flatten)]
     recording: crate::import::RecordingArgs,
+    #[command(flatten)]
+    adapt: crate::adapt_args::AdaptArgs,
 }
 
 /// `--onnx-output`.
@@ -138,6 +140,14 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
     )?
     .with_query(args.query, args.label_seed)
     .context("--query")?;
+    // A replay waits for each round: the same seed gives the same versions.
+    let adapt = args.adapt.read(true)?;
+    let settings = match &adapt {
+        Some(a) => settings
+            .with_adapt(Some(a.settings.clone()))
+            .context("--adapt")?,
+        None => settings,
+    };
     let kind = settings.method().kind();
     if args.state.is_some() && !kind.is_persistent() {
         bail!("--state needs a persistent-* method, not {kind}");
@@ -188,6 +198,9 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
     }
     if let Some(g) = &args.group {
         data = data.filter_id("group", g)?;
+    }
+    if let Some(a) = &adapt {
+        opts.adapt_population = a.population(model.dims())?;
     }
     if let Some(path) = args.state.as_ref().filter(|p| p.exists()) {
         let text =
@@ -250,6 +263,23 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
         "  mean interval size  {:.6} (std {:.6})",
         m.mean_interval_size, m.std_interval_size
     );
+    if let Some(a) = &r.adaptation {
+        println!(
+            "  adaptation          {} versions from {} answers (taking over at steps {}), {} rounds refused",
+            a.took_over_at.len(),
+            a.answers,
+            if a.took_over_at.is_empty() {
+                "-".to_string()
+            } else {
+                a.took_over_at
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            },
+            a.refused.len()
+        );
+    }
     println!("  unbounded steps     {}", m.n_unbounded);
     println!("  flagged (U > {})  {}", r.beta, m.n_flagged);
     println!("  longest miss streak {}", m.longest_miss_streak);

@@ -112,24 +112,8 @@ pub(crate) struct Ros2Args {
     /// Stop after this many seconds (default: run until SIGINT or SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     run_for: Option<f64>,
-    /// The controller learns its user: after every --adapt-every answers a
-    /// copy is fine-tuned on them (off the control thread) and takes over at
-    /// a step boundary; a stored session keeps its versions (issue 32).
-    #[arg(long)]
-    adapt: bool,
-    /// Answers between adaptation rounds (1 to 10000).
-    #[arg(long, default_value_t = 20, requires = "adapt", value_name = "N")]
-    adapt_every: u64,
-    /// Transitions CSV of the controller's training population, of which
-    /// each round replays --adapt-replay-share (needed when it is above 0).
-    #[arg(long, requires = "adapt", value_name = "FILE")]
-    adapt_replay: Option<PathBuf>,
-    /// Share of each round's rows replayed from --adapt-replay (0 to 0.9).
-    #[arg(long, default_value_t = 0.5, requires = "adapt", value_name = "R")]
-    adapt_replay_share: f64,
-    /// Seed of the adaptation rounds.
-    #[arg(long, default_value_t = 0, requires = "adapt", value_name = "N")]
-    adapt_seed: u64,
+    #[command(flatten)]
+    adapt: crate::adapt_args::AdaptArgs,
 }
 
 /// The adaptation the arguments ask for, and the controller with its replay
@@ -138,33 +122,16 @@ fn adaptation(
     args: &Ros2Args,
     model: ModelHandle,
 ) -> Result<(Option<teleop_session::AdaptSettings>, ModelHandle)> {
-    if !args.adapt {
+    let Some(adapt) = args.adapt.read(false)? else {
         return Ok((None, model));
-    }
-    let adapt = teleop_session::AdaptSettings {
-        every: args.adapt_every,
-        replay_share: args.adapt_replay_share,
-        seed: args.adapt_seed,
-        ..Default::default()
     };
-    adapt.check().context("--adapt")?;
-    let model = match &args.adapt_replay {
-        Some(path) => {
-            let t = teleop_data::Transitions::read_csv(path)
-                .with_context(|| format!("--adapt-replay {}", path.display()))?;
-            let rows = teleop_store::replay_rows(&t)
-                .with_context(|| format!("--adapt-replay {}", path.display()))?;
-            model
-                .with_replay_population(std::sync::Arc::new(rows))
-                .with_context(|| format!("--adapt-replay {}", path.display()))?
-        }
-        None if adapt.replay_share > 0.0 => bail!(
-            "--adapt: --adapt-replay-share is {} and no --adapt-replay population was given (or give --adapt-replay-share 0)",
-            adapt.replay_share
-        ),
+    let model = match adapt.population(model.predictor().dims())? {
+        Some(rows) => model
+            .with_replay_population(rows)
+            .context("--adapt-replay")?,
         None => model,
     };
-    Ok((Some(adapt), model))
+    Ok((Some(adapt.settings), model))
 }
 
 pub(crate) fn run(args: Ros2Args) -> Result<()> {

@@ -687,3 +687,90 @@ fn replay_asks_a_fraction_of_the_steps_by_its_query_policy_and_label_seed() {
         assert!(!dir.path().join("bad.json").exists(), "nothing written");
     }
 }
+
+#[test]
+fn replay_adapt_learns_the_same_versions_every_time_and_refuses_what_it_cannot_do() {
+    let root = fixtures();
+    let data = root.join("gridworld/latent_prefs/calib_alice.csv");
+    let model = root.join("models/2d_nav_latent_prefs_acqr/epoch_final.safetensors");
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str], name: &str| -> (Output, PathBuf, PathBuf) {
+        let (json, trace) = (
+            dir.path().join(format!("{name}.json")),
+            dir.path().join(format!("{name}.csv")),
+        );
+        let mut args = vec!["--beta", "1.5", "--json", s(&json), "--trace", s(&trace)];
+        args.extend_from_slice(extra);
+        (replay(s(&model), s(&data), &args), json, trace)
+    };
+    // The recording is its own population here: a replay share of half of it.
+    let adapt = ["--adapt", "--adapt-every", "10", "--adapt-replay", s(&data)];
+    let (o, json, trace) = run(&adapt, "first");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("adaptation "), "{out}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let a = &report["adaptation"];
+    let versions = a["took_over_at"].as_array().unwrap().len();
+    let refused = a["refused"].as_array().unwrap().len();
+    let n = report["n_steps"].as_u64().unwrap() as usize;
+    assert!(versions >= 1, "{a}");
+    assert_eq!(versions + refused, n / 10, "a round every 10 answers: {a}");
+    // The same seed: the same versions, the same bytes.
+    let (o, json2, trace2) = run(&adapt, "again");
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(&json).unwrap(),
+        std::fs::read(&json2).unwrap()
+    );
+    assert_eq!(
+        std::fs::read(&trace).unwrap(),
+        std::fs::read(&trace2).unwrap()
+    );
+    // Without --adapt the report has no adaptation and the means differ.
+    let (o, plain, plain_trace) = run(&[], "plain");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let plain: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&plain).unwrap()).unwrap();
+    assert!(plain.get("adaptation").is_none());
+    assert_ne!(
+        std::fs::read(&plain_trace).unwrap(),
+        std::fs::read(&trace).unwrap()
+    );
+    // What it cannot do: one clear line, nothing written.
+    // A population of one state column, for a controller of two.
+    let wrong = dir.path().join("narrow.csv");
+    std::fs::write(&wrong, "traj,t,s0,u0,a0,a1\n0,0,0.1,0.2,0.3,0.4\n").unwrap();
+    for (extra, needle) in [
+        (vec!["--adapt"], "no --adapt-replay population"),
+        (
+            vec!["--adapt", "--adapt-every", "0", "--adapt-replay-share", "0"],
+            "adapt.every",
+        ),
+        (
+            vec![
+                "--adapt",
+                "--adapt-replay-share",
+                "0.95",
+                "--adapt-replay",
+                s(&data),
+            ],
+            "replay_share",
+        ),
+        (vec!["--adapt-every", "5"], "--adapt"),
+        (
+            vec!["--adapt", "--adapt-replay", s(&wrong)],
+            "replay population",
+        ),
+    ] {
+        let (o, json, trace) = run(&extra, "refused");
+        assert!(!o.status.success(), "{extra:?} was accepted");
+        let e = stderr(&o);
+        assert!(e.contains(needle), "{extra:?}: {e}");
+        assert!(
+            !json.exists() && !trace.exists(),
+            "{extra:?} wrote something"
+        );
+    }
+}

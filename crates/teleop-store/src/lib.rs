@@ -89,6 +89,7 @@ pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
     ModelHandle, Readers, Session, SessionInfo, Store, check_compatible, check_user, replay_rows,
+    replay_rows_for,
 };
 pub use stored::{LocalSession, StoredSession};
 pub use url::{DB_ENV, DbUrl};

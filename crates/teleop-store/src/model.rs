@@ -238,6 +238,43 @@ pub fn replay_rows(t: &teleop_data::Transitions) -> Result<TrainingData> {
     })
 }
 
+/// [`replay_rows`] for a controller of `dims`: the first `dims.state` state,
+/// `dims.input` input and `dims.action` action columns of every row, as a
+/// replay reads a recording with more columns than its controller takes (a
+/// simulator's extra state columns, say). Fewer columns than the controller
+/// takes is a [`teleop_session::Error::ReplayPopulation`] naming the file.
+pub fn replay_rows_for(
+    t: &teleop_data::Transitions,
+    dims: teleop_model::PredictorDims,
+) -> Result<TrainingData> {
+    let d = t.dims();
+    let refuse = |reason: String| {
+        Error::from(teleop_session::Error::ReplayPopulation {
+            reason: format!("{}: {reason}", t.source().display()),
+        })
+    };
+    for (what, have, need) in [
+        ("state", d.state, dims.state),
+        ("input", d.input, dims.input),
+        ("action", d.action, dims.action),
+    ] {
+        if have < need {
+            return Err(refuse(format!(
+                "the controller takes {need} {what} columns, the file has {have}"
+            )));
+        }
+    }
+    let (sd, id, ad) = (dims.state, dims.input, dims.action);
+    let mut x = Vec::with_capacity(t.len() * (sd + id));
+    let mut y = Vec::with_capacity(t.len() * ad);
+    for i in 0..t.len() {
+        x.extend_from_slice(&t.state(i)[..sd]);
+        x.extend_from_slice(&t.input(i)[..id]);
+        y.extend_from_slice(&t.action(i)[..ad]);
+    }
+    TrainingData::from_f64(&x, &y, sd + id, ad).map_err(|e| refuse(e.to_string()))
+}
+
 /// A live session of the server: the quantile controller shared by every
 /// session on the same file, or the client's own predictions.
 pub type Session = teleop_session::Session<Arc<AnyPredictor>>;
