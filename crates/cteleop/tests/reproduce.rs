@@ -33,6 +33,97 @@ fn assert_inequalities_are_true(text: &str) {
     }
 }
 
+/// Issue 32 on the quick run: every latent-preference Bob (and, with the
+/// authors' data, H2-H4) has the four arms over the seeds; the targets for
+/// goal and cup agree with the arms' numbers and the report states them;
+/// every arm keeps the label budget; each user has its figure.
+fn adaptation_is_measured(results: &serde_json::Value, md: &str, authors: bool) {
+    let a = &results["adaptation"];
+    let seeds = a["seeds"].as_u64().unwrap();
+    assert!(seeds >= 2, "a spread needs seeds");
+    assert!(md.contains("## The controller learns its user"));
+    let users = a["users"].as_array().unwrap();
+    let mut names: Vec<String> = users
+        .iter()
+        .map(|u| {
+            format!(
+                "{} {}",
+                u["setting"].as_str().unwrap(),
+                u["user"].as_str().unwrap()
+            )
+        })
+        .collect();
+    names.sort();
+    let mut want = vec![
+        "cup/latent_prefs bob".to_string(),
+        "goal/latent_prefs bob".to_string(),
+        "gridworld/latent_prefs bob".to_string(),
+    ];
+    if authors {
+        want.extend(["h2", "h3", "h4"].map(|h| format!("authors' goal reaching {h}")));
+        want.sort();
+    }
+    assert_eq!(names, want);
+    for u in users {
+        let arms = u["arms"].as_array().unwrap();
+        let arm = |k: &str| arms.iter().find(|x| x["arm"] == k).unwrap();
+        assert_eq!(arms.len(), 4);
+        for x in arms {
+            assert_eq!(x["over_time"].as_array().unwrap().len(), 10);
+            assert_eq!(
+                x["last_third_error_per_seed"].as_array().unwrap().len() as u64,
+                seeds
+            );
+            let used = x["whole"]["labels_used"]["mean"].as_f64().unwrap();
+            assert!(
+                used <= 0.30,
+                "{} {}: {used} of the steps labelled",
+                u["setting"],
+                x["arm"]
+            );
+        }
+        assert_eq!(arm("no_adaptation")["versions"]["mean"].as_f64(), Some(0.0));
+        // Stem of the user's figure, as the report links it.
+        let stem: String = format!(
+            "adaptation_{}_{}",
+            u["setting"].as_str().unwrap(),
+            u["user"].as_str().unwrap()
+        )
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+        assert!(md.contains(&format!("(figures/{stem}.svg)")), "{stem}");
+        let setting = u["setting"].as_str().unwrap();
+        if setting.starts_with("goal/") || setting.starts_with("cup/") {
+            let t = &u["targets"];
+            let ratio = arm("uncertainty")["last_third"]["prediction_error"]["mean"]
+                .as_f64()
+                .unwrap()
+                / arm("no_adaptation")["last_third"]["prediction_error"]["mean"]
+                    .as_f64()
+                    .unwrap();
+            assert!((t["error_ratio"].as_f64().unwrap() - ratio).abs() < 1e-12);
+            let shortfalls = t["shortfalls"].as_array().unwrap();
+            let says = |what: &str| {
+                shortfalls
+                    .iter()
+                    .any(|x| x.as_str().unwrap().contains(what))
+            };
+            assert_eq!(says("prediction error over the last third"), ratio > 0.5);
+            assert_eq!(
+                says("flagged rate over the last third"),
+                t["flagged_ratio"].as_f64().unwrap() > 0.5
+            );
+            assert!(
+                md.contains(&format!("| {setting} bob | {:.0} % |", 100.0 * ratio)),
+                "{setting}"
+            );
+        } else {
+            assert!(u["targets"].is_null());
+        }
+    }
+}
+
 /// Issue 30's targets on the quick run: the judgement in results.json agrees
 /// with its pooled numbers and the report states it; (c) and the budget hold;
 /// asking only on flags is shown failing (a).
@@ -651,6 +742,7 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
 
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     fewer_labels_are_judged(&results, &md, paper_data);
+    adaptation_is_measured(&results, &md, paper_data);
     figure_claims_are_judged(&results, &md, paper_data);
     fitted_people_are_validated(&results, &md, paper_data);
     fitted_schemes_are_simulated(&results, &md);

@@ -46,11 +46,15 @@ pub(super) fn blocks(results: &Results) -> Vec<Block<'_>> {
              training population so it does not forget) and takes over at the next step. Four arms at one label budget \
              ({:.0} % of the steps): (a) no adaptation, queries by our calibrated uncertainty (budget:25,100); (b) the same \
              queries and adaptation; (c) queries by the disagreement of the setting's 5-member ensemble (ask where the \
-             members' means spread above the running {:.0} % quantile of the spread so far, never beyond the budget: \
+             members' means spread above the {:.0} % quantile of the last 100 steps' spreads, never beyond the budget: \
              EnsembleDAgger's rule on our ensemble, which is not retrained) and adaptation; (d) random queries (random:{}) \
              and adaptation. The calibrator is exact ACQR at alpha = {}, reset at each trajectory as in the paper; every step \
              is scored, asked or not. Mean ± SD over {} seeds, each a new simulated Bob with its own label and training draws \
-             (the independent unit).",
+             (the independent unit). With the authors' data their annotators H2-H4 are users too: each session is the \
+             annotator's blue then red trajectory (134 steps in all) through the authors' goal-reaching controller at the \
+             paper's beta of each goal, the authors' 5-member ensemble asking in (c), and the H* labels of the same states as \
+             the replay population (the authors' training rows are not published). Their recordings are the same in every \
+             seed, so there the spread is the method's, not people's, and a session holds a round or two at most.",
             s.every,
             s.window,
             s.epochs,

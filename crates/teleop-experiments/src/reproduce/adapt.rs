@@ -11,7 +11,7 @@
 //!   ([`teleop_session::Adaptation`]);
 //! - (c) queries by the disagreement of the setting's 5-member ensemble
 //!   (EnsembleDAgger's rule: ask where the members' means spread most, here
-//!   above the running `1 - budget` quantile of the spread so far, never
+//!   above the `1 - budget` quantile of the last 100 steps' spreads, never
 //!   beyond the budget), and adaptation;
 //! - (d) random queries (`random:0.25`), and adaptation.
 //!
@@ -23,22 +23,26 @@
 //! draws a new Bob (a fresh simulated user, so seeds are independent units),
 //! new label draws and new adaptation seeds.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context as _, Result};
 use conformal::{MethodKind, TTest, one_sample_ttest};
 use serde::Serialize;
 use teleop_data::Transitions;
-use teleop_model::{EnsembleScratch, GaussianEnsemble, QuantileController, TrainingData};
+use teleop_model::{
+    EnsembleScratch, GaussianEnsemble, Predictor as _, QuantileController, TrainingData,
+};
 use teleop_session::{AdaptSettings, QueryPolicy, Session, SessionSettings};
 use teleop_sim::{GenerateSpec, generate};
 
 use super::options::ReproduceOptions;
 use super::progress::Progress;
 use super::setting::{SeedKey, Setting};
+use crate::compare::{HUMAN_MODEL, human_annotation, human_beta};
 use crate::fewer_labels::Spread;
 use crate::figures::{Figure, FigureGroup, LearningPanel, LearningSeries, learning_svg};
-use crate::keys::{Context, Env, Who};
+use crate::keys::{Context, Env, Goal, SchemeKey, Who};
 
 /// Labels per step every arm may use: `budget:25,100`.
 pub const LABEL_BUDGET: f64 = 0.25;
@@ -242,34 +246,43 @@ impl AdaptationResults {
 }
 
 /// EnsembleDAgger's gate at a fixed budget: asks when the members' spread
-/// reaches the `1 - budget` quantile of the spreads seen so far, and never
+/// reaches the `1 - budget` quantile of the spreads of the last
+/// [`BUDGET_STEPS`] steps (a window, as the budget policy's, so a spread that
+/// drifts over a session still ranks against its neighbours), and never
 /// beyond `budget` labels per step.
 struct DisagreementGate {
-    seen: Vec<f64>,
+    recent: std::collections::VecDeque<f64>,
     sorted: Vec<f64>,
+    steps: u64,
     asked: u64,
 }
 
 impl DisagreementGate {
     fn new() -> Self {
         Self {
-            seen: Vec::new(),
+            recent: std::collections::VecDeque::new(),
             sorted: Vec::new(),
+            steps: 0,
             asked: 0,
         }
     }
 
     fn ask(&mut self, spread: f64) -> bool {
-        let t = self.seen.len() as f64;
-        let threshold = if self.seen.is_empty() {
+        let threshold = if self.recent.is_empty() {
             f64::NEG_INFINITY
         } else {
-            self.sorted.clone_from(&self.seen);
-            let k = (((1.0 - LABEL_BUDGET) * t).floor() as usize).min(self.seen.len() - 1);
+            self.sorted.clear();
+            self.sorted.extend(self.recent.iter().copied());
+            let n = self.sorted.len();
+            let k = (((1.0 - LABEL_BUDGET) * n as f64).floor() as usize).min(n - 1);
             *self.sorted.select_nth_unstable_by(k, f64::total_cmp).1
         };
-        self.seen.push(spread);
-        let ask = spread >= threshold && (self.asked as f64) < LABEL_BUDGET * (t + 1.0);
+        if self.recent.len() == BUDGET_STEPS as usize {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(spread);
+        self.steps += 1;
+        let ask = spread >= threshold && (self.asked as f64) < LABEL_BUDGET * self.steps as f64;
         self.asked += u64::from(ask);
         ask
     }
@@ -337,8 +350,15 @@ pub(crate) struct UserSetup<'a> {
     pub adapt: AdaptSettings,
 }
 
-/// One session of `arm` over `data`.
-fn session(arm: QueryArm, setup: &UserSetup, data: &Transitions, seed: u64) -> Result<Trace> {
+/// One session of `arm` over `parts` in order, each recording with its own
+/// monitor threshold (one part for a simulated Bob; the authors' two goals for
+/// a human annotator).
+fn session(
+    arm: QueryArm,
+    setup: &UserSetup,
+    parts: &[(f64, &Transitions)],
+    seed: u64,
+) -> Result<Trace> {
     let adapt = arm.adapts().then(|| AdaptSettings {
         seed,
         ..setup.adapt.clone()
@@ -358,7 +378,7 @@ fn session(arm: QueryArm, setup: &UserSetup, data: &Transitions, seed: u64) -> R
     let (s, l, a) = (dims.state, dims.input, dims.action);
     let mut gate = DisagreementGate::new();
     let mut scratch = EnsembleScratch::default();
-    let n = data.len();
+    let n = parts.iter().map(|(_, d)| d.len()).sum();
     let mut trace = Trace {
         error: Vec::with_capacity(n),
         flagged: Vec::with_capacity(n),
@@ -367,39 +387,42 @@ fn session(arm: QueryArm, setup: &UserSetup, data: &Transitions, seed: u64) -> R
         versions: 0,
         refused: 0,
     };
-    for range in data.trajectories() {
-        session.start_trajectory();
-        for i in range {
-            let row = || format!("{}: row {}", data.source().display(), i + 1);
-            let (state, input, truth) = (
-                &data.state(i)[..s],
-                &data.input(i)[..l],
-                &data.action(i)[..a],
-            );
-            let d = session.decide(state, input).with_context(row)?;
-            let error = d
-                .action
-                .iter()
-                .zip(truth)
-                .map(|(m, y)| (m - y) * (m - y))
-                .sum::<f64>()
-                .sqrt();
-            let (flagged, covered, asked) = (d.flagged, d.covers(truth), d.ask);
-            let ask = match arm {
-                QueryArm::Disagreement => {
-                    gate.ask(disagreement(setup.ensemble, state, input, &mut scratch)?)
+    for &(beta, data) in parts {
+        session.set_beta(beta)?;
+        for range in data.trajectories() {
+            session.start_trajectory();
+            for i in range {
+                let row = || format!("{}: row {}", data.source().display(), i + 1);
+                let (state, input, truth) = (
+                    &data.state(i)[..s],
+                    &data.input(i)[..l],
+                    &data.action(i)[..a],
+                );
+                let d = session.decide(state, input).with_context(row)?;
+                let error = d
+                    .action
+                    .iter()
+                    .zip(truth)
+                    .map(|(m, y)| (m - y) * (m - y))
+                    .sum::<f64>()
+                    .sqrt();
+                let (flagged, covered, asked) = (d.flagged, d.covers(truth), d.ask);
+                let ask = match arm {
+                    QueryArm::Disagreement => {
+                        gate.ask(disagreement(setup.ensemble, state, input, &mut scratch)?)
+                    }
+                    _ => asked,
+                };
+                if ask {
+                    session.feedback(truth).with_context(row)?;
+                } else {
+                    session.skip().with_context(row)?;
                 }
-                _ => asked,
-            };
-            if ask {
-                session.feedback(truth).with_context(row)?;
-            } else {
-                session.skip().with_context(row)?;
+                trace.error.push(error);
+                trace.flagged.push(flagged);
+                trace.covered.push(covered);
+                trace.labelled.push(ask);
             }
-            trace.error.push(error);
-            trace.flagged.push(flagged);
-            trace.covered.push(covered);
-            trace.labelled.push(ask);
         }
     }
     trace.versions = session
@@ -541,20 +564,48 @@ pub(crate) fn measure(
     progress: &mut dyn Progress,
 ) -> Result<AdaptedUser> {
     let user = Who::Bob;
-    progress.start(
-        &format!("the controller learns {} {user}", setting.label()),
-        seeds * QueryArm::ALL.len() as u64,
-    );
-    let mut traces: Vec<Vec<Trace>> = QueryArm::ALL.iter().map(|_| Vec::new()).collect();
-    let mut steps = Vec::new();
+    let mut runs = Vec::new();
     for k in 0..seeds {
         let seed = SeedKey::AdaptUser(*setting, k).seed(opts.seed);
         let mut spec = GenerateSpec::new(setting.env, setting.context, user, seed);
         spec.counts = Some(setting.counts(spec.counts(), opts.quick));
-        let data = generate(&spec)?.to_transitions()?;
-        steps.push(data.len() as f64);
+        runs.push((seed, vec![(setup.beta, generate(&spec)?.to_transitions()?)]));
+    }
+    let targets = matches!(
+        (setting.env, setting.context),
+        (Env::Goal | Env::Cup, Context::LatentPreferences)
+    );
+    measure_on(
+        &setting.label(),
+        &user.to_string(),
+        setup,
+        &runs,
+        targets,
+        progress,
+    )
+}
+
+/// The four arms on one user: per seed, its seed and the recordings of its
+/// session with their thresholds.
+fn measure_on(
+    setting: &str,
+    user: &str,
+    setup: &UserSetup,
+    runs: &[(u64, Vec<(f64, Transitions)>)],
+    with_targets: bool,
+    progress: &mut dyn Progress,
+) -> Result<AdaptedUser> {
+    progress.start(
+        &format!("the controller learns {setting} {user}"),
+        (runs.len() * QueryArm::ALL.len()) as u64,
+    );
+    let mut traces: Vec<Vec<Trace>> = QueryArm::ALL.iter().map(|_| Vec::new()).collect();
+    let mut steps = Vec::new();
+    for (seed, parts) in runs {
+        let parts: Vec<(f64, &Transitions)> = parts.iter().map(|(b, d)| (*b, d)).collect();
+        steps.push(parts.iter().map(|(_, d)| d.len() as f64).sum());
         for (arm, out) in QueryArm::ALL.iter().zip(&mut traces) {
-            out.push(session(*arm, setup, &data, seed)?);
+            out.push(session(*arm, setup, &parts, *seed)?);
             progress.advance(1, arm.name());
         }
     }
@@ -564,18 +615,93 @@ pub(crate) fn measure(
         .zip(&traces)
         .map(|(arm, t)| arm_result(*arm, t))
         .collect();
-    let targets = match (setting.env, setting.context) {
-        (Env::Goal | Env::Cup, Context::LatentPreferences) => targets(&arms),
-        _ => None,
-    };
+    let targets = if with_targets { targets(&arms) } else { None };
     Ok(AdaptedUser {
-        setting: setting.label(),
+        setting: setting.to_string(),
         user: user.to_string(),
         beta: setup.beta,
         steps: Spread::of(&steps),
         arms,
         targets,
     })
+}
+
+/// The authors' human annotators H2-H4 as users of the authors' goal-reaching
+/// controller: each session is the annotator's blue then red trajectory, at
+/// the paper's threshold of each goal; the ensemble is the authors' 5-member
+/// one, and the replay population the H* labels of the same states (the
+/// in-distribution scheme the controller was trained on: the authors'
+/// training rows are not published). The recordings are the same in every
+/// seed; seeds draw the labels and the rounds' batches, so their spread is
+/// that of the method, not of people.
+pub(crate) fn authors(
+    root: &Path,
+    seeds: u64,
+    seed: u64,
+    progress: &mut dyn Progress,
+) -> Result<Vec<AdaptedUser>> {
+    let model_path = root.join(HUMAN_MODEL);
+    let controller = QuantileController::load(&model_path)
+        .with_context(|| format!("loading {}", model_path.display()))?;
+    let ensemble_dir = root.join("models/7dof_goal_latent_prefs_ensemble");
+    let members: Vec<PathBuf> = (0..teleop_model::DEFAULT_MEMBERS)
+        .map(|k| ensemble_dir.join(format!("remapping_{k}_epoch_final.safetensors")))
+        .collect();
+    let ensemble = GaussianEnsemble::load_members(&members)
+        .with_context(|| format!("loading the ensemble in {}", ensemble_dir.display()))?;
+    let read = |scheme: SchemeKey, goal: Goal| -> Result<Transitions> {
+        let path = human_annotation(root, scheme, goal);
+        Transitions::read_csv(&path).with_context(|| format!("reading {}", path.display()))
+    };
+    let hstar: Vec<Transitions> = Goal::ALL
+        .iter()
+        .map(|&g| read(SchemeKey::HStar, g))
+        .collect::<Result<_>>()?;
+    let dims = controller.dims();
+    let mut x = Vec::new();
+    let mut y = Vec::new();
+    for t in &hstar {
+        for i in 0..t.len() {
+            x.extend_from_slice(&t.state(i)[..dims.state]);
+            x.extend_from_slice(&t.input(i)[..dims.input]);
+            y.extend_from_slice(&t.action(i)[..dims.action]);
+        }
+    }
+    let population = Arc::new(TrainingData::from_f64(
+        &x,
+        &y,
+        dims.state + dims.input,
+        dims.action,
+    )?);
+    let setup = UserSetup {
+        controller: &controller,
+        ensemble: &ensemble,
+        population,
+        beta: human_beta(Goal::Blue),
+        adapt: AdaptSettings {
+            wait: true,
+            ..AdaptSettings::default()
+        },
+    };
+    let mut users = Vec::new();
+    for scheme in [SchemeKey::H2, SchemeKey::H3, SchemeKey::H4] {
+        let parts: Vec<(f64, Transitions)> = Goal::ALL
+            .iter()
+            .map(|&g| Ok((human_beta(g), read(scheme, g)?)))
+            .collect::<Result<_>>()?;
+        let runs: Vec<(u64, Vec<(f64, Transitions)>)> = (0..seeds)
+            .map(|k| (SeedKey::AdaptAnnotator(scheme, k).seed(seed), parts.clone()))
+            .collect();
+        users.push(measure_on(
+            "authors' goal reaching",
+            &scheme.to_string(),
+            &setup,
+            &runs,
+            false,
+            progress,
+        )?);
+    }
+    Ok(users)
 }
 
 /// The unit of an action (and so of the prediction error) in `env`.
@@ -642,7 +768,10 @@ pub(crate) fn figures(r: &AdaptationResults) -> Result<Vec<Figure>> {
             .collect();
         out.push(Figure {
             group: FigureGroup::Adaptation,
-            name: format!("adaptation_{}", u.setting.replace('/', "_")),
+            name: format!("adaptation_{}_{}", u.setting, u.user)
+                .chars()
+                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+                .collect(),
             caption: format!(
                 "The controller learns {} {} ({} steps per session on average, mean and one SD over {} simulated users, {} bins \
                  of the steps). What to look at: after the first answers, the adapting arms' prediction error (top left, {unit}) \

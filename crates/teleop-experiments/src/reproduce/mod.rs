@@ -204,7 +204,12 @@ pub fn reproduce(
         Some(dir) => labeling_cost(dir)?,
         None => Vec::new(),
     };
-    let sim = simulate(opts, out, progress)?;
+    let mut sim = simulate(opts, out, progress)?;
+    if let Some(root) = &opts.paper_data {
+        let seeds = sim.adaptation.seeds;
+        let annotators = adapt::authors(root, seeds, opts.seed, progress)?;
+        sim.adaptation.users.extend(annotators);
+    }
     let mut figures = sim.figures;
     figures.extend(adapt::figures(&sim.adaptation)?);
     let goal_beta = sim

@@ -126,6 +126,9 @@ pub(crate) enum SeedKey {
     /// learns from (`reproduce::adapt`), and that session's label and
     /// adaptation draws.
     AdaptUser(Setting, u64),
+    /// The `k`-th session of the authors' annotator of an input scheme as a
+    /// user the controller learns from: its label and adaptation draws.
+    AdaptAnnotator(SchemeKey, u64),
 }
 
 impl SeedKey {
@@ -151,6 +154,14 @@ impl SeedKey {
                 600 + SchemeKey::ALL.iter().position(|x| *x == k).unwrap_or(0) as u64
             }
             SeedKey::AdaptUser(s, k) => 5000 + 100 * s.index() + k.min(99),
+            SeedKey::AdaptAnnotator(scheme, k) => {
+                7000 + 100
+                    * SchemeKey::ALL
+                        .iter()
+                        .position(|x| *x == scheme)
+                        .unwrap_or(0) as u64
+                    + k.min(99)
+            }
         }
     }
 
@@ -184,6 +195,9 @@ mod tests {
         }
         keys.extend(SchemeKey::ALL.map(SeedKey::SchemeData));
         keys.extend(SchemeKey::ALL.map(SeedKey::FittedSchemeData));
+        for k in 0..5 {
+            keys.extend(SchemeKey::ALL.map(|s| SeedKey::AdaptAnnotator(s, k)));
+        }
         for fit in FitKind::ALL {
             keys.extend(SchemeKey::ALL.map(|k| SeedKey::FittedPeople(fit, k)));
         }
