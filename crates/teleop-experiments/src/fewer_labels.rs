@@ -626,7 +626,7 @@ pub fn figures(f: &FewerLabels) -> Result<Vec<Figure>> {
             group: FigureGroup::FewerLabels,
             name: format!("fewer_labels_{g}"),
             caption: format!(
-                "Coverage over every step against the fraction of steps labelled, {group} pooled, mean over {} label seeds. Look at how far each curve stays near the 0.9 line as labels fall: solid is budget:B,100 (asks where U_t is large), dashed random:P, crosses flagged (outside the guarantee) and {UNCERTAINTY_POLICY}.",
+                "Coverage over every step against the fraction of steps labelled, {group} pooled, mean over {} label seeds. What to look at: how far each curve stays near the 0.9 line as labels fall: solid is budget:B,100 (asks where U_t is large), dashed random:P, crosses flagged (outside the guarantee) and {UNCERTAINTY_POLICY}.",
                 f.label_seeds
             ),
             svg: labels_tradeoff_svg(&format!("Fewer labels: {group}"), &series, 0.9)?,

@@ -71,7 +71,9 @@ pub use replay::{
     ReplayOptions, ReplayOutcome, ReplayReport, TraceRow, load_options_from, load_replay_model,
     model_scores, needs_split, replay, replay_pooled, replay_settings, write_json, write_trace,
 };
-pub use report::{PAPER_TABLES, summary, write_report};
+pub use report::{
+    PAPER_TABLES, REPLAY_SECTIONS, ReplayAbout, summary, write_replay_report, write_report,
+};
 pub use reproduce::{
     JoystickMapSummary, Loso, LosoRow, NoProgress, PidSetting, Progress, ReproduceOptions,
     reproduce,

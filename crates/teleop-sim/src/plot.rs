@@ -63,13 +63,15 @@ pub fn render_svg(env: Env, context: Context, data: &Dataset, per_group: usize) 
                 let mut chart = ChartBuilder::on(&root)
                     .caption(format!("GridWorld, {}", context.name()), ("sans-serif", 20))
                     .margin(10)
-                    .x_label_area_size(30)
-                    .y_label_area_size(30)
+                    .x_label_area_size(40)
+                    .y_label_area_size(45)
                     .build_cartesian_2d(-0.5..(SIZE as f64 - 0.5), -0.5..(SIZE as f64 - 0.5))
                     .map_err(plot_err)?;
                 chart
                     .configure_mesh()
                     .disable_mesh()
+                    .x_desc("x (cell)")
+                    .y_desc("y (cell)")
                     .draw()
                     .map_err(plot_err)?;
                 let walls = (0..SIZE)
@@ -125,8 +127,8 @@ pub fn render_svg(env: Env, context: Context, data: &Dataset, per_group: usize) 
                     .map_err(plot_err)?;
                 chart
                     .configure_mesh()
-                    .x_desc("x")
-                    .y_desc("y")
+                    .x_desc("x (m)")
+                    .y_desc("y (m)")
                     .draw()
                     .map_err(plot_err)?;
                 for (g, t) in &picked {

@@ -23,11 +23,15 @@ pub enum FigureGroup {
     /// Each fitted annotator's residuals (issue 31): shown in the report's
     /// fitted-people section beside its tables, not among the figures.
     FittedPeople,
+    /// Alice against Bob, U_t against beta and the flagged path: the one
+    /// figure of the report's first screen ("At a glance", issue 33).
+    Glance,
 }
 
 impl FigureGroup {
     /// Every group of the report's Figures section, in report order
-    /// ([`FigureGroup::FittedPeople`] sits with the fitted people's tables).
+    /// ([`FigureGroup::FittedPeople`] sits with the fitted people's tables,
+    /// [`FigureGroup::Glance`] on the first screen).
     pub const ALL: [FigureGroup; 7] = [
         FigureGroup::JoystickMap,
         FigureGroup::TrainingData,
@@ -63,6 +67,7 @@ impl FigureGroup {
             FigureGroup::FittedPeople => {
                 "Fitted people: each annotator's residuals under its own fit"
             }
+            FigureGroup::Glance => "Alice against Bob: U_t against beta and the flagged path",
         }
     }
 }

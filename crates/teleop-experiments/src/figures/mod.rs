@@ -6,12 +6,17 @@ use plotters::prelude::*;
 
 use crate::replay::TraceRow;
 
+mod compact;
 mod figure;
 mod maps;
+mod pair;
+mod raster;
 mod simplify;
 mod timeline;
+pub(crate) use compact::compact_svg;
 pub use figure::{Figure, FigureGroup};
 pub use maps::{MapPanel, heatmaps_svg};
+pub use pair::{PairRow, pair_svg};
 pub use timeline::{
     TradeoffSeries, flag_timeline_svg, labels_tradeoff_svg, residuals_svg, rolling_coverage_svg,
     strip_svg,
@@ -110,7 +115,14 @@ pub fn calibration_state_svg(
             ("lambda_t", Box::new(|r: &TraceRow| r.lambda), ORANGE),
             ("U_t", Box::new(|r: &TraceRow| r.uncertainty), RED),
         ];
-        for (panel, (name, f, color)) in panels.iter().zip(series) {
+        // The panels' axes with their units: alpha_t is a probability,
+        // lambda_t scales the score, U_t is in the action's units (eq. 11).
+        let units = [
+            "alpha_t (probability)",
+            "lambda_t (score units)",
+            "U_t (action units)",
+        ];
+        for ((panel, (name, f, color)), desc) in panels.iter().zip(series).zip(units) {
             let vals: Vec<(f64, f64)> = rows
                 .iter()
                 .enumerate()
@@ -125,14 +137,15 @@ pub fn calibration_state_svg(
             }
             let mut chart = ChartBuilder::on(panel)
                 .margin(6)
-                .x_label_area_size(22)
+                .x_label_area_size(32)
                 .y_label_area_size(60)
                 .build_cartesian_2d(0.0..n, lo..hi)
                 .map_err(err)?;
             chart
                 .configure_mesh()
                 .disable_mesh()
-                .y_desc(name)
+                .x_desc("time (steps)")
+                .y_desc(desc)
                 .x_labels(8)
                 .y_labels(4)
                 .draw()
@@ -199,12 +212,15 @@ pub fn calibration_state_svg(
 }
 
 /// Calibrated (ACQR) and uncalibrated (QR) intervals of joint `dim` against
-/// the intended action over one trajectory (paper fig. 8).
+/// the intended action over one trajectory (paper fig. 8); `y_desc` names
+/// the action with its unit. With no `uncalibrated` rows only the
+/// calibrated band is drawn (a replay of one method).
 pub fn intervals_svg(
     title: &str,
     calibrated: &[&TraceRow],
     uncalibrated: &[&TraceRow],
     dim: usize,
+    y_desc: &str,
 ) -> Result<String> {
     let mut svg = String::new();
     {
@@ -227,8 +243,8 @@ pub fn intervals_svg(
         chart
             .configure_mesh()
             .disable_mesh()
-            .x_desc("step")
-            .y_desc(format!("action {dim}"))
+            .x_desc("time (steps)")
+            .y_desc(y_desc)
             .draw()
             .map_err(err)?;
         let band = |rows: &[&TraceRow],
@@ -254,8 +270,16 @@ pub fn intervals_svg(
                 });
             Ok(())
         };
-        band(calibrated, ORANGE, "calibrated (ACQR)", &mut chart)?;
-        band(uncalibrated, PINK, "uncalibrated (QR)", &mut chart)?;
+        // Alone (a replay of one method, whatever it is), the band is just "calibrated".
+        let name = if uncalibrated.is_empty() {
+            "calibrated interval"
+        } else {
+            "calibrated (ACQR)"
+        };
+        band(calibrated, ORANGE, name, &mut chart)?;
+        if !uncalibrated.is_empty() {
+            band(uncalibrated, PINK, "uncalibrated (QR)", &mut chart)?;
+        }
         let truth: Vec<(f64, f64)> = calibrated
             .iter()
             .enumerate()
@@ -455,7 +479,7 @@ pub fn bars_svg(
             .disable_mesh()
             .x_labels(n * 2 + 1)
             .x_label_formatter(&labels)
-            .y_desc("coverage")
+            .y_desc("coverage (fraction of steps)")
             .draw()
             .map_err(err)?;
         let colors = [PINK, ORANGE, BLUE, GREEN, RED];

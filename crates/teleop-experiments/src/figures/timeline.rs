@@ -30,7 +30,7 @@ pub fn flag_timeline_svg(title: &str, rows: &[(String, Vec<bool>)]) -> Result<St
         chart
             .configure_mesh()
             .disable_mesh()
-            .x_desc("step")
+            .x_desc("time (steps)")
             .y_labels(rows.len() * 2 + 1)
             .y_label_formatter(&move |y| {
                 let i = y.floor() as usize;
@@ -89,8 +89,8 @@ pub fn rolling_coverage_svg(
         chart
             .configure_mesh()
             .disable_mesh()
-            .x_desc("step")
-            .y_desc("rolling coverage")
+            .x_desc("time (steps)")
+            .y_desc("rolling coverage (fraction of steps)")
             .draw()
             .map_err(err)?;
         for (k, (name, values)) in series.iter().enumerate() {
@@ -142,7 +142,7 @@ pub fn strip_svg(title: &str, groups: &[(String, Vec<f64>)], target: f64) -> Res
             .disable_mesh()
             .x_labels(n * 2 + 1)
             .x_label_formatter(&labels)
-            .y_desc("coverage of a trajectory")
+            .y_desc("coverage (fraction of a trajectory's steps)")
             .draw()
             .map_err(err)?;
         for (g, (_, values)) in groups.iter().enumerate() {
@@ -219,7 +219,7 @@ pub fn labels_tradeoff_svg(title: &str, series: &[TradeoffSeries], target: f64) 
             .configure_mesh()
             .disable_mesh()
             .x_desc("fraction of steps labelled (labels / steps)")
-            .y_desc("coverage over every step")
+            .y_desc("coverage (fraction of every step)")
             .draw()
             .map_err(err)?;
         for s in series {
@@ -292,7 +292,7 @@ pub fn residuals_svg(title: &str, steps: &[teleop_sim::annotator::StepResidual])
             chart
                 .configure_mesh()
                 .disable_mesh()
-                .x_desc("step")
+                .x_desc("time (steps)")
                 .y_desc("residual (stick units)")
                 .draw()
                 .map_err(err)?;

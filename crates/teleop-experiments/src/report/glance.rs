@@ -1,9 +1,11 @@
 //! "At a glance": the report's first screen (issue 33, item 1). One row per
 //! claim the paper makes in its own scope, a column per data source, each
 //! cell the verdict with the one row that decides it and a link to the
-//! takeaway's detail; then the headline coverage table.
+//! takeaway's detail; then the headline coverage table beside the one
+//! figure (Alice against Bob: U_t against beta and the flagged path).
 
 use super::{Block, ScoreRow};
+use crate::figures::FigureGroup;
 use crate::keys::DataSource;
 use crate::results::{BetaSource, Finding, Results, Scope, Verdict};
 
@@ -74,8 +76,10 @@ pub(super) fn scorecard(results: &Results) -> Vec<ScoreRow> {
         .collect()
 }
 
-/// The first screen's blocks.
-pub(super) fn blocks(results: &Results, headline: super::Table) -> Vec<Block<'static>> {
+/// The first screen's blocks: the scorecard, then the headline table
+/// beside the figure of Alice against Bob (when the run drew it), compact
+/// enough that all three fit a 1440 x 900 window.
+pub(super) fn blocks<'a>(results: &'a Results, headline: super::Table) -> Vec<Block<'a>> {
     let mut b = vec![
         Block::H2("At a glance".into()),
         Block::Para(
@@ -87,7 +91,17 @@ pub(super) fn blocks(results: &Results, headline: super::Table) -> Vec<Block<'st
         ),
         Block::Scorecard(scorecard(results)),
     ];
-    b.push(Block::Table(headline));
+    match results
+        .figures
+        .iter()
+        .find(|f| f.group == FigureGroup::Glance)
+    {
+        Some(figure) => b.push(Block::Beside(
+            vec![Block::Table(headline)],
+            vec![Block::Figure(figure)],
+        )),
+        None => b.push(Block::Table(headline)),
+    }
     b
 }
 

@@ -11,6 +11,7 @@ mod fitted;
 mod glance;
 mod labels;
 mod paper;
+mod replay;
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -25,6 +26,7 @@ use crate::keys::{Context, DataSource, SchemeKey, Who};
 use crate::results::Results;
 use crate::results::{Finding, Scope, Verdict};
 pub use paper::PAPER_TABLES;
+pub use replay::{REPLAY_SECTIONS, ReplayAbout, write_replay_report};
 
 /// A table as header + rows of cells.
 pub(crate) struct Table {
@@ -54,6 +56,9 @@ enum Block<'a> {
     Table(Table),
     Figure(&'a Figure),
     Scorecard(Vec<ScoreRow>),
+    /// Two columns side by side in the HTML (one after the other in
+    /// Markdown): the first screen's table beside its figure.
+    Beside(Vec<Block<'a>>, Vec<Block<'a>>),
 }
 
 /// A scorecard cell: `holds: 0.527 < 0.926`, or `-` for a source not judged.
@@ -448,62 +453,71 @@ fn markdown(results: &Results) -> Result<String> {
         "# conformal-teleop: reproduction of \"Conformalized Teleoperation\"\n"
     );
     for block in blocks(results)? {
-        match block {
-            Block::H2(h) => {
-                let _ = writeln!(s, "## {h}\n");
-            }
-            Block::H3(h) => {
-                let _ = writeln!(s, "### {h}\n");
-            }
-            Block::Para(p) => {
-                let _ = writeln!(s, "{p}\n");
-            }
-            Block::Findings(fs) => {
-                for f in fs {
-                    let (verdict, claim, detail) = finding_line(f);
-                    let _ = writeln!(s, "- {} **{claim}**: {detail}", verdict.label());
-                }
-                let _ = writeln!(s);
-            }
-            Block::Table(t) => {
-                let _ = writeln!(s, "### {}\n", t.caption);
-                let _ = writeln!(s, "| {} |", t.header.join(" | "));
-                let _ = writeln!(s, "|{}", "---|".repeat(t.header.len()));
-                for r in &t.rows {
-                    let _ = writeln!(s, "| {} |", r.join(" | "));
-                }
-                let _ = writeln!(s, "\n{}\n", t.note);
-            }
-            Block::Figure(f) => {
-                let _ = writeln!(
-                    s,
-                    "![{}](figures/{}.svg)\n\n{}\n",
-                    f.name, f.name, f.caption
-                );
-            }
-            Block::Scorecard(rows) => {
-                let _ = writeln!(
-                    s,
-                    "| Claim, in the paper's scope | The authors' data | Our simulators |"
-                );
-                let _ = writeln!(s, "|---|---|---|");
-                for r in &rows {
-                    let [a, o] = &r.cells;
-                    let _ = writeln!(
-                        s,
-                        "| [{}](#{}) {} | {} | {} |",
-                        r.id,
-                        r.anchor,
-                        r.claim,
-                        score_cell(a).1,
-                        score_cell(o).1
-                    );
-                }
-                let _ = writeln!(s);
-            }
-        }
+        markdown_block(&mut s, block);
     }
     Ok(s)
+}
+
+fn markdown_block(s: &mut String, block: Block<'_>) {
+    match block {
+        Block::Beside(left, right) => {
+            for b in left.into_iter().chain(right) {
+                markdown_block(s, b);
+            }
+        }
+        Block::H2(h) => {
+            let _ = writeln!(s, "## {h}\n");
+        }
+        Block::H3(h) => {
+            let _ = writeln!(s, "### {h}\n");
+        }
+        Block::Para(p) => {
+            let _ = writeln!(s, "{p}\n");
+        }
+        Block::Findings(fs) => {
+            for f in fs {
+                let (verdict, claim, detail) = finding_line(f);
+                let _ = writeln!(s, "- {} **{claim}**: {detail}", verdict.label());
+            }
+            let _ = writeln!(s);
+        }
+        Block::Table(t) => {
+            let _ = writeln!(s, "### {}\n", t.caption);
+            let _ = writeln!(s, "| {} |", t.header.join(" | "));
+            let _ = writeln!(s, "|{}", "---|".repeat(t.header.len()));
+            for r in &t.rows {
+                let _ = writeln!(s, "| {} |", r.join(" | "));
+            }
+            let _ = writeln!(s, "\n{}\n", t.note);
+        }
+        Block::Figure(f) => {
+            let _ = writeln!(
+                s,
+                "![{}](figures/{}.svg)\n\n{}\n",
+                f.name, f.name, f.caption
+            );
+        }
+        Block::Scorecard(rows) => {
+            let _ = writeln!(
+                s,
+                "| Claim, in the paper's scope | The authors' data | Our simulators |"
+            );
+            let _ = writeln!(s, "|---|---|---|");
+            for r in &rows {
+                let [a, o] = &r.cells;
+                let _ = writeln!(
+                    s,
+                    "| [{}](#{}) {} | {} | {} |",
+                    r.id,
+                    r.anchor,
+                    r.claim,
+                    score_cell(a).1,
+                    score_cell(o).1
+                );
+            }
+            let _ = writeln!(s);
+        }
+    }
 }
 
 fn escape(s: &str) -> String {
@@ -513,23 +527,45 @@ fn escape(s: &str) -> String {
 }
 
 fn html(results: &Results) -> Result<String> {
-    let mut s = String::new();
-    s.push_str(
-        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>conformal-teleop reproduction</title>\
+    Ok(page(
+        "conformal-teleop reproduction",
+        "Reproduction of &ldquo;Conformalized Teleoperation&rdquo;",
+        blocks(results)?,
+        Later::Folded,
+    ))
+}
+
+/// How the sections after the first show on a [`page`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Later {
+    /// Folded under their headings (the reproduction's long report).
+    Folded,
+    /// Open, still foldable (a replay's short page).
+    Open,
+}
+
+/// A self-contained HTML page of `blocks` (`h1` is HTML already): the
+/// first section as it is, every later one under a foldable heading
+/// ([`Later`]), listed in a table of contents after the first section.
+fn page(title: &str, h1: &str, blocks: Vec<Block<'_>>, later: Later) -> String {
+    let mut s = format!(
+        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>\
          <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><style>\
-         body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:2rem auto;max-width:1150px;padding:0 1rem;color:#222}\
-         h1{font-size:1.6rem}h2{font-size:1.2rem;margin-top:2rem;border-bottom:1px solid #ddd;padding-bottom:.2rem}h3{font-size:1rem;margin-top:1.4rem}\
-         table{border-collapse:collapse;font-size:.85rem;margin:.5rem 0}td,th{border:1px solid #ccc;padding:.25rem .5rem;text-align:right}\
-         th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}.note{color:#555;font-size:.85rem}\
-         .ok{color:#1a7f37}.bad{color:#b42318}.open{color:#9a6700}figure{display:inline-block;margin:.5rem;vertical-align:top;max-width:740px}\
-         figcaption{font-size:.8rem;color:#444}svg{max-width:100%;height:auto}li{margin:.3rem 0}\
-         summary{cursor:pointer}summary h2{display:inline-block;border:none;margin:1rem 0 .3rem}\
-         table.score td{text-align:left;max-width:30rem}</style></head><body>\
-         <h1>Reproduction of &ldquo;Conformalized Teleoperation&rdquo;</h1>",
+         body{{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:.8rem auto;max-width:1400px;padding:0 1rem;color:#222}}\
+         h1{{font-size:1.4rem;margin:.3rem 0}}h2{{font-size:1.2rem;margin-top:2rem;border-bottom:1px solid #ddd;padding-bottom:.2rem}}h3{{font-size:1rem;margin-top:1.4rem}}\
+         table{{border-collapse:collapse;font-size:.85rem;margin:.5rem 0}}td,th{{border:1px solid #ccc;padding:.25rem .5rem;text-align:right}}\
+         th{{background:#f3f3f3}}td:first-child,th:first-child{{text-align:left}}.note{{color:#555;font-size:.85rem}}\
+         .ok{{color:#1a7f37}}.bad{{color:#b42318}}.open{{color:#9a6700}}figure{{display:inline-block;margin:.5rem;vertical-align:top;max-width:740px}}\
+         figcaption{{font-size:.8rem;color:#444}}svg{{max-width:100%;height:auto}}li{{margin:.3rem 0}}\
+         summary{{cursor:pointer}}summary h2{{display:inline-block;border:none;margin:1rem 0 .3rem}}\
+         table.score{{font-size:.75rem;margin:.3rem 0}}table.score td,table.score th{{text-align:left;padding:.1rem .35rem}}\
+         body>h2:first-of-type{{margin-top:.4rem}}body>h2:first-of-type+p.note{{font-size:.78rem;margin:.2rem 0}}\
+         .beside{{display:flex;gap:.8rem;align-items:flex-start}}.beside>div{{flex:1 1 0;min-width:0}}\
+         .beside figure{{margin:0}}.beside h3{{margin:.3rem 0;font-size:.85rem}}.beside table{{font-size:.72rem}}\
+         .beside td,.beside th{{padding:.1rem .3rem}}.beside .note{{font-size:.7rem}}</style></head><body>\
+         <h1>{h1}</h1>",
+        title = escape(title),
     );
-    let blocks = blocks(results)?;
-    // "At a glance" stays open; every later section folds under its heading,
-    // listed in a table of contents after the first screen.
     let sections: Vec<String> = blocks
         .iter()
         .filter_map(|b| match b {
@@ -560,95 +596,118 @@ fn html(results: &Results) -> Result<String> {
                     }
                     let _ = write!(
                         s,
-                        "<details id=\"{}\"><summary><h2>{}</h2></summary>",
+                        "<details id=\"{}\"{}><summary><h2>{}</h2></summary>",
                         slug(&h),
+                        if later == Later::Open { " open" } else { "" },
                         escape(&h)
                     );
                     open = true;
                 }
             }
-            Block::H3(h) => {
-                let _ = write!(s, "<h3 id=\"{}\">{}</h3>", slug(&h), escape(&h));
-            }
-            Block::Para(p) => {
-                let _ = write!(s, "<p class=\"note\">{}</p>", escape(&p));
-            }
-            Block::Scorecard(rows) => {
-                s.push_str("<table class=\"score\"><tr><th>Claim, in the paper's scope</th><th>The authors' data</th><th>Our simulators</th></tr>");
-                for r in &rows {
-                    let _ = write!(
-                        s,
-                        "<tr><td><a href=\"#{}\">{}</a> {}</td>",
-                        r.anchor,
-                        r.id,
-                        escape(&r.claim)
-                    );
-                    for c in &r.cells {
-                        let (v, text) = score_cell(c);
-                        let class = match v {
-                            Some(Verdict::Holds) => "ok",
-                            Some(Verdict::DoesNotHold) => "bad",
-                            Some(Verdict::CannotBeJudged) | None => "open",
-                        };
-                        let _ = write!(s, "<td class=\"{class}\">{}</td>", escape(&text));
-                    }
-                    s.push_str("</tr>");
-                }
-                s.push_str("</table>");
-            }
-            Block::Findings(fs) => {
-                s.push_str("<ul>");
-                for f in fs {
-                    let (verdict, claim, detail) = finding_line(f);
-                    let _ = write!(
-                        s,
-                        "<li><span class=\"{}\">{}</span> <b>{}</b>: {}</li>",
-                        match verdict {
-                            Verdict::Holds => "ok",
-                            Verdict::DoesNotHold => "bad",
-                            Verdict::CannotBeJudged => "open",
-                        },
-                        verdict.label().to_lowercase(),
-                        escape(&claim),
-                        escape(&detail)
-                    );
-                }
-                s.push_str("</ul>");
-            }
-            Block::Table(t) => {
-                let _ = write!(s, "<h3>{}</h3><table><tr>", escape(&t.caption));
-                for h in &t.header {
-                    let _ = write!(s, "<th>{}</th>", escape(h));
-                }
-                s.push_str("</tr>");
-                for r in &t.rows {
-                    s.push_str("<tr>");
-                    for c in r {
-                        let _ = write!(s, "<td>{}</td>", escape(c));
-                    }
-                    s.push_str("</tr>");
-                }
-                let _ = write!(s, "</table><p class=\"note\">{}</p>", escape(&t.note));
-            }
-            Block::Figure(f) => {
-                // The SVG is inlined: the report opens from disk with no network.
-                let svg = match f.svg.find("<svg") {
-                    Some(i) => &f.svg[i..],
-                    None => f.svg.as_str(),
-                };
-                let _ = write!(
-                    s,
-                    "<figure>{svg}<figcaption>{}</figcaption></figure>",
-                    escape(&f.caption)
-                );
-            }
+            other => html_block(&mut s, other),
         }
     }
     if open {
         s.push_str("</details>");
     }
     s.push_str("</body></html>\n");
-    Ok(s)
+    s
+}
+
+/// One block other than a section heading, as HTML.
+fn html_block(s: &mut String, block: Block<'_>) {
+    match block {
+        Block::H2(h) => {
+            let _ = write!(s, "<h2 id=\"{}\">{}</h2>", slug(&h), escape(&h));
+        }
+        Block::Beside(left, right) => {
+            s.push_str("<div class=\"beside\">");
+            for column in [left, right] {
+                s.push_str("<div>");
+                for b in column {
+                    html_block(s, b);
+                }
+                s.push_str("</div>");
+            }
+            s.push_str("</div>");
+        }
+        Block::H3(h) => {
+            let _ = write!(s, "<h3 id=\"{}\">{}</h3>", slug(&h), escape(&h));
+        }
+        Block::Para(p) => {
+            let _ = write!(s, "<p class=\"note\">{}</p>", escape(&p));
+        }
+        Block::Scorecard(rows) => {
+            s.push_str("<table class=\"score\"><tr><th>Claim, in the paper's scope</th><th>The authors' data</th><th>Our simulators</th></tr>");
+            for r in &rows {
+                let _ = write!(
+                    s,
+                    "<tr><td><a href=\"#{}\">{}</a> {}</td>",
+                    r.anchor,
+                    r.id,
+                    escape(&r.claim)
+                );
+                for c in &r.cells {
+                    let (v, text) = score_cell(c);
+                    let class = match v {
+                        Some(Verdict::Holds) => "ok",
+                        Some(Verdict::DoesNotHold) => "bad",
+                        Some(Verdict::CannotBeJudged) | None => "open",
+                    };
+                    let _ = write!(s, "<td class=\"{class}\">{}</td>", escape(&text));
+                }
+                s.push_str("</tr>");
+            }
+            s.push_str("</table>");
+        }
+        Block::Findings(fs) => {
+            s.push_str("<ul>");
+            for f in fs {
+                let (verdict, claim, detail) = finding_line(f);
+                let _ = write!(
+                    s,
+                    "<li><span class=\"{}\">{}</span> <b>{}</b>: {}</li>",
+                    match verdict {
+                        Verdict::Holds => "ok",
+                        Verdict::DoesNotHold => "bad",
+                        Verdict::CannotBeJudged => "open",
+                    },
+                    verdict.label().to_lowercase(),
+                    escape(&claim),
+                    escape(&detail)
+                );
+            }
+            s.push_str("</ul>");
+        }
+        Block::Table(t) => {
+            let _ = write!(s, "<h3>{}</h3><table><tr>", escape(&t.caption));
+            for h in &t.header {
+                let _ = write!(s, "<th>{}</th>", escape(h));
+            }
+            s.push_str("</tr>");
+            for r in &t.rows {
+                s.push_str("<tr>");
+                for c in r {
+                    let _ = write!(s, "<td>{}</td>", escape(c));
+                }
+                s.push_str("</tr>");
+            }
+            let _ = write!(s, "</table><p class=\"note\">{}</p>", escape(&t.note));
+        }
+        Block::Figure(f) => {
+            // The SVG is inlined: the report opens from disk with no network.
+            let svg = match f.svg.find("<svg") {
+                Some(i) => &f.svg[i..],
+                None => f.svg.as_str(),
+            };
+            let svg = crate::figures::compact_svg(svg);
+            let _ = write!(
+                s,
+                "<figure>{svg}<figcaption>{}</figcaption></figure>",
+                escape(&f.caption)
+            );
+        }
+    }
 }
 
 /// Writes the report files into `dir` (created if needed), each atomically.
@@ -660,7 +719,10 @@ pub fn write_report(results: &Results, dir: &Path) -> Result<()> {
             .with_context(|| format!("writing {}", path.display()))
     };
     for f in &results.figures {
-        write(&figs.join(format!("{}.svg", f.name)), &f.svg)?;
+        write(
+            &figs.join(format!("{}.svg", f.name)),
+            &crate::figures::compact_svg(&f.svg),
+        )?;
     }
     write(
         &dir.join("results.json"),
@@ -979,6 +1041,28 @@ mod tests {
             .find("<details id=\"findings-the-paper-s-five-takeaways\">")
             .unwrap();
         assert!(glance < nav && nav < folded);
+        assert!(
+            !page.contains("class=\"beside\""),
+            "no figure drawn, none beside"
+        );
+        // With the figure of Alice against Bob, it sits beside the headline table
+        // (issue 33, item 1), on the first screen and not again among the figures.
+        r.figures.push(Figure {
+            group: FigureGroup::Glance,
+            name: "glance_ours".into(),
+            caption: "Alice against Bob.".into(),
+            svg: "<svg id=\"pair\"></svg>".into(),
+        });
+        let page = html(&r).unwrap();
+        let beside = page.find("<div class=\"beside\"><div><h3>").unwrap();
+        let pair = page.find("<svg id=\"pair\">").unwrap();
+        assert!(glance < beside && beside < pair && pair < page.find("<nav>").unwrap());
+        assert_eq!(page.matches("<svg id=\"pair\">").count(), 1);
+        assert!(
+            markdown(&r)
+                .unwrap()
+                .contains("![glance_ours](figures/glance_ours.svg)")
+        );
         assert!(page.contains("<h3 id=\"takeaway-3\">Takeaway 3</h3>"));
         assert_eq!(
             page.matches("<details").count(),

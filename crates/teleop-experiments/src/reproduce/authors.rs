@@ -10,12 +10,12 @@ use conformal::MethodKind;
 use teleop_data::Transitions;
 
 use super::joystick::{JoystickMapSummary, calibrated_lambda, has_joystick_map, joystick_map};
-use super::run_figures::{RunFigures, walls};
+use super::run_figures::{GLANCE_SETTING, RunFigures, glance_figure, glance_row, walls};
 use crate::error_test::ErrorTest;
 use crate::figure_claims::ReplayedRun;
 use crate::figures::{self, BetaLine};
 use crate::figures::{Figure, FigureGroup};
-use crate::keys::{Context, Env, setting_label};
+use crate::keys::{Context, Env, Who, setting_label};
 use crate::paper_data::{PublishedMethod, published_runs, read_published};
 use crate::replay::replay;
 use crate::reproduce::progress::Progress;
@@ -115,6 +115,9 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
     let mut joystick_maps = Vec::new();
     // Each map with the index of the ACQR run it was drawn from.
     let mut maps_of: Vec<(usize, JoystickMapSummary)> = Vec::new();
+    // Alice's and Bob's rows of the first screen's figure, at their beta.
+    let mut glance = Vec::new();
+    let mut glance_beta = f64::NAN;
     for run in runs.iter().filter(|r| r.method == PublishedMethod::Acqr) {
         let key = run.key().to_string();
         let index_of = |m: PublishedMethod| {
@@ -131,6 +134,10 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
         let (acqr, qr) = (&traces[acqr_at].trace, &traces[qr_at].trace);
         let data = run.load_data(root)?;
         let stem = format!("authors_{}", key.replace('/', "_"));
+        if (run.env, run.context) == GLANCE_SETTING && matches!(run.user, Who::Alice | Who::Bob) {
+            glance.push(glance_row(run.user, run.env, &data, acqr)?);
+            glance_beta = run.beta;
+        }
         if has_joystick_map(run.env, run.context, run.user)
             && let (Some(net), Some(lambda)) = (
                 run.load_model(root)?.as_paper().cloned(),
@@ -175,6 +182,13 @@ pub(crate) fn conformance(root: &Path, progress: &mut dyn Progress) -> Result<Re
             .draw()?,
         );
     }
+    glance.sort_by(|a, b| a.name.cmp(&b.name));
+    figures.extend(glance_figure(
+        "the authors' data",
+        "authors",
+        &glance,
+        glance_beta,
+    )?);
     figures.extend(training_panels(root)?);
     for (i, map) in maps_of {
         traces[i].joystick = Some(map);
@@ -234,7 +248,7 @@ fn training_panels(root: &Path) -> Result<Vec<Figure>> {
             group: FigureGroup::TrainingData,
             name: format!("authors_dtrain_{}", label.replace('/', "_")),
             caption: format!(
-                "D_train of {label} from the authors' data ({} demonstrations of their train.csv{}). They published no 7-DoF training trajectories.",
+                "D_train of {label} from the authors' data ({} demonstrations of their train.csv{}). They published no 7-DoF training trajectories. What to look at: the paths the controller learns from, against which a user's path is in or out of distribution.",
                 paths.len(),
                 if context == Context::LatentPreferences {
                     "; blue above the obstacle, red below"

@@ -11,7 +11,7 @@ use teleop_sim::{GenerateSpec, generate};
 
 use super::beta::replay_opts;
 use super::joystick::{JoystickMapSummary, calibrated_lambda, has_joystick_map, joystick_map};
-use super::run_figures::RunFigures;
+use super::run_figures::{GLANCE_SETTING, RunFigures, glance_figure, glance_row};
 use super::setting::{SeedKey, Setting};
 use super::train::Trained;
 use crate::compare::CompareRun;
@@ -125,6 +125,8 @@ pub(crate) fn calibrate(
         &format!("calibrate {}", setting.label()),
         (setting.users().len() * (RUNS.len() + 1)) as u64,
     );
+    // Alice's and Bob's rows of the first screen's figure, at the paper's beta.
+    let mut glance = Vec::new();
     for &user in setting.users() {
         let mut spec = GenerateSpec::new(
             setting.env,
@@ -186,6 +188,11 @@ pub(crate) fn calibrate(
         )?);
         progress.advance(1, "acqr-paper at the derived beta");
         let stem = format!("{}_{user}", setting.label().replace('/', "_"));
+        if (setting.env, setting.context) == GLANCE_SETTING && matches!(user, Who::Alice | Who::Bob)
+        {
+            // The paper's ACQR at the paper's beta, the first network.
+            glance.push(glance_row(user, setting.env, &data, &traces[0])?);
+        }
         if has_joystick_map(setting.env, setting.context, user)
             && let (Some(net), Some(lambda)) =
                 (trained.controllers.first(), calibrated_lambda(&traces[0]))
@@ -231,5 +238,12 @@ pub(crate) fn calibrate(
         );
     }
     progress.finish();
+    glance.sort_by(|a, b| a.name.cmp(&b.name));
+    done.figures.extend(glance_figure(
+        "our simulators",
+        "ours",
+        &glance,
+        setting.beta,
+    )?);
     Ok(done)
 }

@@ -125,11 +125,11 @@ pub(crate) fn joystick_map(
         }
     }
     let mut panels = vec![MapPanel {
-        title: "U".into(),
+        title: "U (action units)".into(),
         values: u.clone(),
     }];
     panels.extend(widths.into_iter().enumerate().map(|(d, values)| MapPanel {
-        title: format!("joint {d} width"),
+        title: format!("joint {d} width (rad/s)"),
         values,
     }));
     // The first input of each trajectory: what the user pushed at (or near)
@@ -152,6 +152,7 @@ pub(crate) fn joystick_map(
         &format!("{label}: joystick uncertainty map (lambda = {lambda:.3})"),
         &axis,
         &axis,
+        ("u0 (stick units)", "u1 (stick units)"),
         &panels,
         4,
         &marks,
@@ -160,7 +161,8 @@ pub(crate) fn joystick_map(
         "Figure 1 counterpart, the joystick uncertainty map of {label}: at the start state of the user's first trajectory, U (eq. 11) and each joint's \
          calibrated interval width over a {GRID} x {GRID} grid of joystick inputs (u0 across, u1 up), at the median \
          lambda_t of ACQR on the user's data ({lambda:.3}); white dots: the user's first input of each trajectory. U runs \
-         from {:.4} at ({:.2}, {:.2}) to {:.4} at ({:.2}, {:.2}).",
+         from {:.4} at ({:.2}, {:.2}) to {:.4} at ({:.2}, {:.2}). What to look at: where the white dots fall, on the dark \
+         (certain) part of the U panel or the bright (uncertain) one; each panel has its own colour scale, its range in its title.",
         summary.u_range.0,
         summary.least_uncertain_input.0,
         summary.least_uncertain_input.1,

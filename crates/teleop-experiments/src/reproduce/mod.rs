@@ -23,6 +23,7 @@ pub(crate) mod loso;
 pub(crate) mod options;
 pub(crate) mod progress;
 mod run_figures;
+pub(crate) use run_figures::ROLLING_WINDOW;
 mod schemes;
 mod setting;
 mod train;
@@ -95,7 +96,7 @@ fn simulate(opts: &ReproduceOptions, out: &Path, progress: &mut dyn Progress) ->
             group: FigureGroup::TrainingData,
             name: format!("dtrain_{}", setting.label().replace('/', "_")),
             caption: format!(
-                "D_train of {} (paper figs. 3, 4 and 9, left): {DTRAIN_PER_GROUP} demonstrations of each preference of our simulated training population.",
+                "D_train of {} (paper figs. 3, 4 and 9, left): {DTRAIN_PER_GROUP} demonstrations of each preference of our simulated training population. What to look at: the paths the controller learns from; a user whose path leaves them (Bob) is out of distribution.",
                 setting.label()
             ),
             svg: render_svg(setting.env, setting.context, &population, DTRAIN_PER_GROUP)?,
@@ -149,7 +150,7 @@ fn trajectory_coverage_figure(
         group: FigureGroup::TrajectoryCoverage,
         name: format!("trajectory_coverage_{source}"),
         caption: format!(
-            "Coverage of each trajectory, per method, over {runs} (dots: trajectories; bar: median; dashed: the 0.9 target)."
+            "Coverage of each trajectory, per method, over {runs} (dots: trajectories; bar: median; dashed: the 0.9 target). What to look at: the spread below the line, trajectories whose user a method failed although its overall coverage meets the target."
         ),
         svg: crate::figures::strip_svg(&format!("Per-trajectory coverage: {runs}"), &groups, 0.9)?,
     }))
@@ -228,6 +229,14 @@ pub fn reproduce(
         conformance = replayed.rows;
         figures.extend(replayed.figures);
         joystick_maps.extend(replayed.joystick_maps);
+    }
+    // One figure on the first screen: the authors' Alice and Bob when their
+    // data was read, else ours.
+    if figures
+        .iter()
+        .any(|f| f.group == FigureGroup::Glance && f.name == "glance_authors")
+    {
+        figures.retain(|f| f.group != FigureGroup::Glance || f.name == "glance_authors");
     }
     figures.extend(schemes::figures(&scheme_rows)?);
     progress.start("compare calibrators (simulators)", 1);

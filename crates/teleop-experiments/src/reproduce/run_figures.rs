@@ -65,6 +65,15 @@ pub(crate) fn walls(context: Context) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// The y axis of an action: a 7-DoF action is a joint velocity, a
+/// GridWorld one a move in cells.
+pub(crate) fn action_desc(env: Env, joint: usize) -> String {
+    match env {
+        Env::GridWorld => format!("action {joint} (cells/step)"),
+        _ => format!("joint {joint} velocity (rad/s)"),
+    }
+}
+
 /// What to draw for one user run.
 pub(crate) struct RunFigures<'a> {
     /// `goal/latent_prefs alice` (ours) or `authors' goal/latent_prefs alice`.
@@ -136,7 +145,7 @@ impl RunFigures<'_> {
                 group: self.group,
                 name: format!("{stem}_state"),
                 caption: format!(
-                    "{label}: ACQR's alpha_t, lambda_t and U_t over the first trajectory; steps with U_t above the {flag_name} ({flag_beta:.4}) in the orange band."
+                    "{label}: ACQR's alpha_t, lambda_t and U_t over the first trajectory; steps with U_t above the {flag_name} ({flag_beta:.4}) in the orange band. What to look at: lambda_t rising after misses, and where U_t crosses the black line."
                 ),
                 svg: figures::calibration_state_svg(
                     &format!("{label}: calibration over time"),
@@ -148,20 +157,21 @@ impl RunFigures<'_> {
                 group: self.group,
                 name: format!("{stem}_intervals"),
                 caption: format!(
-                    "{label}: calibrated (ACQR) and uncalibrated (QR) intervals of action {joint} against the intended action (paper fig. 8)."
+                    "{label}: calibrated (ACQR) and uncalibrated (QR) intervals of action {joint} against the intended action (paper fig. 8). What to look at: where the black line leaves the pink (QR) band but stays in the orange (ACQR) one."
                 ),
                 svg: figures::intervals_svg(
                     &format!("{label}: intervals, action {joint}"),
                     &a,
                     &q,
                     joint,
+                    &action_desc(self.env, joint),
                 )?,
             },
             Figure {
                 group: self.group,
                 name: format!("{stem}_path"),
                 caption: format!(
-                    "{label}: the first trajectory ({}), flagged steps (U > {flag_name} {flag_beta:.4}) in orange.",
+                    "{label}: the first trajectory ({}), flagged steps (U > {flag_name} {flag_beta:.4}) in orange. What to look at: where on the path the monitor asks for help (green: the start).",
                     if self.env == Env::GridWorld {
                         "GridWorld cells; walls and obstacle in grey"
                     } else {
@@ -183,7 +193,7 @@ impl RunFigures<'_> {
                 group: self.group,
                 name: format!("{stem}_rolling"),
                 caption: format!(
-                    "{label}: coverage over the last {ROLLING_WINDOW} steps, step by step over the whole run (every trajectory in order; the first network when pooled). The guarantee is long-run; this is what the user lives through."
+                    "{label}: coverage over the last {ROLLING_WINDOW} steps, step by step over the whole run (every trajectory in order; the first network when pooled). The guarantee is long-run; this is what the user lives through. What to look at: dips below the dashed target and how long they last."
                 ),
                 svg: figures::rolling_coverage_svg(
                     &format!("{label}: rolling coverage ({ROLLING_WINDOW} steps)"),
@@ -194,4 +204,63 @@ impl RunFigures<'_> {
         }
         Ok(out)
     }
+}
+
+/// The setting of the first screen's figure: the paper's Alice against Bob
+/// on 7-DoF goal reaching with latent preferences (fig. 4, Takeaway 2).
+pub(crate) const GLANCE_SETTING: (Env, Context) = (Env::Goal, Context::LatentPreferences);
+
+/// One user's first trajectory at the paper's beta, for the first screen.
+pub(crate) fn glance_row(
+    user: crate::keys::Who,
+    env: Env,
+    data: &Transitions,
+    acqr: &[TraceRow],
+) -> Result<figures::PairRow> {
+    let rows = first_trajectory(acqr);
+    Ok(figures::PairRow {
+        name: match user {
+            crate::keys::Who::Alice => "Alice".into(),
+            crate::keys::Who::Bob => "Bob".into(),
+            other => other.to_string(),
+        },
+        uncertainty: rows.iter().map(|r| r.uncertainty).collect(),
+        flagged: rows.iter().map(|r| r.flagged).collect(),
+        path: (0..rows.len())
+            .map(|i| plane_point(env, data, i))
+            .collect::<Result<_>>()?,
+    })
+}
+
+/// The first screen's figure from the rows of [`glance_row`] (`source`:
+/// `the authors' data` or `our simulators`), or nothing unless both Alice
+/// and Bob ran.
+pub(crate) fn glance_figure(
+    source: &str,
+    stem: &str,
+    rows: &[figures::PairRow],
+    beta: f64,
+) -> Result<Option<Figure>> {
+    if rows.len() < 2 {
+        return Ok(None);
+    }
+    let (env, context) = GLANCE_SETTING;
+    let setting = format!("{env}/{context}");
+    Ok(Some(Figure {
+        group: FigureGroup::Glance,
+        name: format!("glance_{stem}"),
+        caption: format!(
+            "Alice against Bob on {setting}, {source}, the first trajectory of each at the paper's beta ({beta}, black \
+             line): U_t (red, action units) over time; flagged steps (U_t > beta) in orange, along the bottom and on the \
+             path (end effector from above, metres; green: the start). What to look at: Bob's indirect path is out of \
+             distribution, so more of his U_t lies above beta and more of his path is orange (Takeaway 2)."
+        ),
+        svg: figures::pair_svg(
+            &format!("Alice against Bob: {setting}, {source}"),
+            rows,
+            beta,
+            "x (m)",
+            "y (m)",
+        )?,
+    }))
 }

@@ -196,7 +196,7 @@ pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
                 group: FigureGroup::InputSchemes,
                 name: format!("schemes_{source}_{label}"),
                 caption: format!(
-                    "Coverage per input scheme, {label} goal, {source} data (target 0.9; paper figs. 5 and 11, right)."
+                    "Coverage per input scheme, {label} goal, {source} data (target 0.9, dashed; paper figs. 5 and 11, right). What to look at: which schemes each method keeps near the line; QR's bars fall as the scheme leaves the training data, ACQR's should not."
                 ),
                 svg: figures::bars_svg(
                     &format!("{source} input schemes, {label} goal"),
@@ -227,7 +227,7 @@ pub(crate) fn figures(schemes: &[SchemeResult]) -> Result<Vec<Figure>> {
                     name: format!("flags_{source}_{label}_{}", beta_stem(which)),
                     caption: format!(
                         "When ACQR's monitor flags, per input scheme, {label} goal, {source} data, at {which} {beta:.4} \
-                         (orange: U_t > beta; paper figs. 5 and 11, middle)."
+                         (orange: U_t > beta; paper figs. 5 and 11, middle). What to look at: more orange on the schemes further from the training data (H1-H4) than on H*."
                     ),
                     svg: figures::flag_timeline_svg(
                         &format!("{source} input schemes, {label} goal: flagged steps at {which}"),
