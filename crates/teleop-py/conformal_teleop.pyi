@@ -120,10 +120,13 @@ def replay(
     group: Optional[str] = None,
     query: str = "always",
     label_seed: int = 0,
+    report: Optional[Path] = None,
 ) -> Dict[str, Any]:
     """cteleop replay: the same dict as `cteleop replay --json`. `query` and `label_seed`
     are `--query POLICY --label-seed N`: a step not asked ends with no label, the dict's
-    `labels` counts the steps asked (of `n_steps`) and `query` names the policy."""
+    `labels` counts the steps asked (of `n_steps`) and `query` names the policy. `report`
+    is `--report DIR`: a self-contained HTML page of the replay written to
+    DIR/report.html, its path in the dict's `report_html`."""
 
 def published_runs(root: Optional[Path] = None) -> List[Dict[str, Any]]:
     """The authors' 27 published runs: replay's arguments for each, its label and results file."""

@@ -70,6 +70,11 @@ pub(crate) struct ReplayArgs {
     /// Write one CSV row per step here.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Write a self-contained HTML report of the replay into this folder
+    /// (DIR/report.html: the numbers, coverage over time, each action's interval, U_t
+    /// against beta, alpha_t and lambda_t).
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
     /// Per-user state of a persistent-* method: continued from this JSON file
     /// when it exists, and written back (atomically) after the replay, so the
     /// calibration carries over to the user's next session.
@@ -274,6 +279,20 @@ pub(crate) fn run(args: ReplayArgs) -> Result<()> {
     }
     if let Some(path) = &args.trace {
         write_trace(&outcome.trace, path)?;
+        println!("wrote {}", path.display());
+    }
+    if let Some(dir) = &args.report {
+        let about = teleop_experiments::ReplayAbout {
+            model: args
+                .models
+                .iter()
+                .map(|m| m.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            data: args.data.display().to_string(),
+            alpha: args.alpha,
+        };
+        let path = teleop_experiments::write_replay_report(&outcome, &about, dir)?;
         println!("wrote {}", path.display());
     }
     Ok(())

@@ -8,8 +8,9 @@ use conformal::MethodKind;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use teleop_experiments::{
-    ReplayOptions, load_options_from, load_replay_model, locate_paper_data, needs_split,
-    published_runs as runs, replay as run_replay, replay_settings,
+    ReplayAbout, ReplayOptions, load_options_from, load_replay_model, locate_paper_data,
+    needs_split, published_runs as runs, replay as run_replay, replay_settings,
+    write_replay_report,
 };
 use teleop_import::Mappings;
 use teleop_session::QueryPolicy;
@@ -48,9 +49,12 @@ fn model_files(model: &Bound<'_, PyAny>) -> PyResult<Vec<PathBuf>> {
 /// POLICY --label-seed N` (`"always"`, `"random:P"`, `"flagged"`,
 /// `"uncertainty:PMIN,PMAX"`, `"budget:LABELS,STEPS"`); a step not asked
 /// ends with no label, the report's `labels` counts those asked and
-/// `coverage` is over every step.
+/// `coverage` is over every step. `report`: a folder to write a
+/// self-contained HTML page of the replay into (`report/report.html`, as
+/// `cteleop replay --report DIR`); the dict then holds its path under
+/// `report_html`.
 #[pyfunction]
-#[pyo3(signature = (model, data, method = "acqr", paper_exact = false, beta = 0.05, alpha = 0.1, gamma = None, group = None, query = "always", label_seed = 0))]
+#[pyo3(signature = (model, data, method = "acqr", paper_exact = false, beta = 0.05, alpha = 0.1, gamma = None, group = None, query = "always", label_seed = 0, report = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn replay<'py>(
     py: Python<'py>,
@@ -64,6 +68,7 @@ pub fn replay<'py>(
     group: Option<String>,
     query: &str,
     label_seed: u64,
+    report: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let files = model_files(model)?;
     let kind: MethodKind = method.parse().map_err(raise)?;
@@ -86,10 +91,29 @@ pub fn replay<'py>(
             rows = rows.filter_id("group", g)?;
         }
         let outcome = run_replay(&model, &rows, &ReplayOptions::new(settings))?;
-        Ok(serde_json::to_string(&outcome.report)?)
+        let page = match &report {
+            Some(dir) => {
+                let about = ReplayAbout {
+                    model: files
+                        .iter()
+                        .map(|m| m.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    data: data.display().to_string(),
+                    alpha,
+                };
+                Some(write_replay_report(&outcome, &about, dir)?)
+            }
+            None => None,
+        };
+        Ok((serde_json::to_string(&outcome.report)?, page))
     });
-    let json = json.map_err(|e| raise_chain(&e))?;
-    py.import("json")?.call_method1("loads", (json,))
+    let (json, page) = json.map_err(|e| raise_chain(&e))?;
+    let out = py.import("json")?.call_method1("loads", (json,))?;
+    if let Some(page) = page {
+        out.set_item("report_html", page.display().to_string())?;
+    }
+    Ok(out)
 }
 
 /// The authors' 27 published runs under `root` (default: `CTELEOP_PAPER_DATA`

@@ -71,6 +71,20 @@ def test_replay_takes_the_clis_settings_and_reproduces_a_published_gridworld_run
         ct.replay(GRID / "epoch_final.safetensors", GRID_DATA.with_name("missing.csv"))
 
 
+def test_replay_writes_a_report_of_the_run_as_the_cli(tmp_path):
+    # report=DIR is `cteleop replay --report DIR` (issue 33, item 5): one self-contained page.
+    r = ct.replay(GRID / "epoch_final.safetensors", GRID_DATA, method="acqr", beta=0.05,
+                  report=tmp_path / "page")
+    page = tmp_path / "page" / "report.html"
+    assert r["report_html"] == str(page)
+    html = page.read_text()
+    for section in ["Summary", "Coverage over time", "Intervals per action dimension"]:
+        assert f">{section}</h2>" in html, section
+    assert f"{r['n_flagged']} of {r['n_steps']} at beta = 0.05" in html
+    assert "<script" not in html and 'src="http' not in html
+    assert "report_html" not in ct.replay(GRID / "epoch_final.safetensors", GRID_DATA)
+
+
 def test_replay_reads_every_recording_format_the_cli_reads(tmp_path):
     # The published GridWorld run as a NumPy archive (state, input, action and
     # an episode per trajectory) replays as its CSV does.
