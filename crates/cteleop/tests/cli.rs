@@ -687,3 +687,81 @@ fn replay_asks_a_fraction_of_the_steps_by_its_query_policy_and_label_seed() {
         assert!(!dir.path().join("bad.json").exists(), "nothing written");
     }
 }
+
+/// The report tests' checks of a page in headless Chromium (issue 33): a 1440 x 900
+/// screenshot that is not blank, saved to `shot`, and the first contentful paint within
+/// 2 s. Skipped without Chromium, failed under CI ([`teleop_testkit::chromium`]).
+pub(crate) fn page_shows_fast(page: &Path, shot: &Path) -> Option<PathBuf> {
+    let chromium = teleop_testkit::chromium("a report in headless Chromium")?;
+    teleop_testkit::retry(3, || teleop_testkit::screenshot(&chromium, page, shot)).unwrap();
+    let stats = teleop_testkit::png_stats(&std::fs::read(shot).unwrap()).unwrap();
+    assert_eq!((stats.width, stats.height), (1440, 900), "{stats:?}");
+    assert!(stats.colors > 50, "a blank screenshot: {stats:?}");
+    let fcp = teleop_testkit::retry(3, || teleop_testkit::first_paint_ms(&chromium, page)).unwrap();
+    eprintln!(
+        "{}: first contentful paint after {fcp:.0} ms",
+        page.display()
+    );
+    assert!(fcp <= 2000.0, "first contentful paint after {fcp} ms");
+    Some(chromium)
+}
+
+/// `cteleop replay --report DIR` (issue 33, item 5): a self-contained page of the run,
+/// every section and a figure per action dimension, shown in Chromium within 2 s. With
+/// the features `lerobot` and `onnx` (what CI builds), on a LeRobot dataset with the ONNX
+/// export of the authors' goal network; without them, on the CSV the dataset was made
+/// from with the network's safetensors.
+#[test]
+fn replay_writes_a_self_contained_report_of_the_run() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures");
+    let model = if cfg!(feature = "onnx") {
+        fixtures.join("onnx/goal_acqr.onnx")
+    } else {
+        fixtures.join("paper-data/models/7dof_goal_latent_prefs_acqr/epoch_final.safetensors")
+    };
+    let data = if cfg!(feature = "lerobot") {
+        fixtures.join("recordings/lerobot_v3.0")
+    } else {
+        fixtures.join("recordings/expected.csv")
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("my report");
+    let json = dir.path().join("run.json");
+    let o = replay(
+        s(&model),
+        s(&data),
+        &["--beta", "0.05", "--report", s(&folder), "--json", s(&json)],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let page = folder.join("report.html");
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains(&format!("wrote {}", page.display())),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert_eq!(teleop_testkit::fetches(&html), None, "self-contained");
+    assert!(html.len() < 3_000_000, "{} bytes", html.len());
+    for section in teleop_experiments::REPLAY_SECTIONS {
+        assert!(html.contains(&format!(">{section}</h2>")), "{section}");
+    }
+    let engine = run["predictor"]["engine"].as_str().unwrap();
+    if cfg!(feature = "onnx") {
+        assert_eq!(engine, "onnx-fast-path");
+    }
+    assert!(html.contains(engine), "the page names the engine {engine}");
+    let (steps, flagged) = (
+        run["n_steps"].as_u64().unwrap(),
+        run["n_flagged"].as_u64().unwrap(),
+    );
+    assert!(
+        html.contains(&format!("{flagged} of {steps} at beta = 0.05")),
+        "the flagged steps"
+    );
+    // Rolling and per-trajectory coverage, seven joints' intervals, the calibration state.
+    assert_eq!(html.matches("<figure>").count(), 2 + 7 + 1);
+    assert_eq!(html.matches("What to look at").count(), 10);
+    page_shows_fast(&page, &dir.path().join("replay.png"));
+}

@@ -330,6 +330,40 @@ fn fitted_people_are_validated(results: &serde_json::Value, md: &str, authors: b
     }
 }
 
+/// The report's first screen in headless Chromium (issue 33, items 1 and 2): a 1440 x 900
+/// screenshot (saved to `$CTELEOP_REPORT_SCREENSHOT` when set, as docs/report.png is
+/// made), the first contentful paint within 2 s, and the scorecard, the headline table
+/// and the figure of Alice against Bob all above the fold. Skipped without Chromium,
+/// failed under CI.
+fn first_screen(page: &std::path::Path) {
+    let Some(chromium) = teleop_testkit::chromium("the report's first screen") else {
+        return;
+    };
+    let shot = std::env::var_os("CTELEOP_REPORT_SCREENSHOT").map_or_else(
+        || page.with_file_name("report.png"),
+        std::path::PathBuf::from,
+    );
+    teleop_testkit::retry(3, || teleop_testkit::screenshot(&chromium, page, &shot)).unwrap();
+    let stats = teleop_testkit::png_stats(&std::fs::read(&shot).unwrap()).unwrap();
+    assert_eq!((stats.width, stats.height), (1440, 900), "{stats:?}");
+    assert!(stats.colors > 50, "a blank screenshot: {stats:?}");
+    let fcp = teleop_testkit::retry(3, || teleop_testkit::first_paint_ms(&chromium, page)).unwrap();
+    eprintln!(
+        "{}: first contentful paint after {fcp:.0} ms",
+        page.display()
+    );
+    assert!(fcp <= 2000.0, "first contentful paint after {fcp} ms");
+    for selector in ["table.score", ".beside table", ".beside figure"] {
+        let bottom =
+            teleop_testkit::retry(3, || teleop_testkit::bottom_px(&chromium, page, selector))
+                .unwrap();
+        assert!(
+            bottom <= 900.0,
+            "{selector} ends {bottom} px down, below the first screen"
+        );
+    }
+}
+
 #[test]
 fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
     let dir = tempfile::tempdir().unwrap();
@@ -717,10 +751,34 @@ fn quick_reproduction_writes_a_complete_report_and_checks_the_findings() {
 
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("<svg") && html.contains("</html>"));
-    // Self-contained: no scripts, stylesheets or images fetched from anywhere.
-    for needle in ["<script", "<link", "src=\"http", "href=\"http", "url(http"] {
-        assert!(!html.contains(needle), "report.html references `{needle}`");
-    }
+    // Self-contained: no scripts, stylesheets or images fetched from anywhere; the grid
+    // figures' PNGs are data URIs.
+    assert_eq!(teleop_testkit::fetches(&html), None, "report.html fetches");
+    assert!(
+        html.contains("href=\"data:image/png;base64,"),
+        "rasterised maps"
+    );
+    // Issue 33, items 1-3: at most 3 MB; the first screen holds the scorecard, the headline
+    // table and, beside it, Alice against Bob; every figure has a caption saying what to
+    // look at.
+    assert!(
+        html.len() <= 3_000_000,
+        "report.html is {} bytes",
+        html.len()
+    );
+    let glance = if paper_data {
+        "glance_authors"
+    } else {
+        "glance_ours"
+    };
+    assert!(md.contains(&format!("(figures/{glance}.svg)")), "{glance}");
+    let figures = md.matches("](figures/").count();
+    assert_eq!(
+        md.matches("What to look at").count(),
+        figures,
+        "a caption each"
+    );
+    first_screen(&out.join("report.html"));
     let figure = |name: &str| out.join("figures").join(format!("{name}.svg"));
     // The joystick uncertainty map (fig. 1) for goal reaching and cup grasping, ours and,
     // with the authors' data, theirs.
