@@ -75,7 +75,7 @@ pub fn replay<'py>(
     let policy: QueryPolicy = query
         .parse()
         .map_err(|e| raise(format!("query={query:?}: {e}")))?;
-    let json = py.allow_threads(|| -> anyhow::Result<String> {
+    let json = py.allow_threads(|| -> anyhow::Result<(String, Option<PathBuf>)> {
         let settings = replay_settings(kind, paper_exact, alpha, gamma, None, beta)?
             .with_query(policy, label_seed)
             .with_context(|| format!("query={query:?}"))?;
