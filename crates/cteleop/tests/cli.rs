@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod page;
+
 fn cteleop(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_cteleop"))
         .args(args)
@@ -688,24 +690,6 @@ fn replay_asks_a_fraction_of_the_steps_by_its_query_policy_and_label_seed() {
     }
 }
 
-/// The report tests' checks of a page in headless Chromium (issue 33): a 1440 x 900
-/// screenshot that is not blank, saved to `shot`, and the first contentful paint within
-/// 2 s. Skipped without Chromium, failed under CI ([`teleop_testkit::chromium`]).
-pub(crate) fn page_shows_fast(page: &Path, shot: &Path) -> Option<PathBuf> {
-    let chromium = teleop_testkit::chromium("a report in headless Chromium")?;
-    teleop_testkit::retry(3, || teleop_testkit::screenshot(&chromium, page, shot)).unwrap();
-    let stats = teleop_testkit::png_stats(&std::fs::read(shot).unwrap()).unwrap();
-    assert_eq!((stats.width, stats.height), (1440, 900), "{stats:?}");
-    assert!(stats.colors > 50, "a blank screenshot: {stats:?}");
-    let fcp = teleop_testkit::retry(3, || teleop_testkit::first_paint_ms(&chromium, page)).unwrap();
-    eprintln!(
-        "{}: first contentful paint after {fcp:.0} ms",
-        page.display()
-    );
-    assert!(fcp <= 2000.0, "first contentful paint after {fcp} ms");
-    Some(chromium)
-}
-
 /// `cteleop replay --report DIR` (issue 33, item 5): a self-contained page of the run,
 /// every section and a figure per action dimension, shown in Chromium within 2 s. With
 /// the features `lerobot` and `onnx` (what CI builds), on a LeRobot dataset with the ONNX
@@ -763,5 +747,5 @@ fn replay_writes_a_self_contained_report_of_the_run() {
     // Rolling and per-trajectory coverage, seven joints' intervals, the calibration state.
     assert_eq!(html.matches("<figure>").count(), 2 + 7 + 1);
     assert_eq!(html.matches("What to look at").count(), 10);
-    page_shows_fast(&page, &dir.path().join("replay.png"));
+    page::shows_fast(&page, &dir.path().join("replay.png"));
 }

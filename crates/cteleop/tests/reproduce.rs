@@ -5,6 +5,8 @@
 
 use std::process::Command;
 
+mod page;
+
 /// Every `a OP b` the text prints (OP one of `<`, `>`, `=`; `a` the word
 /// right before it, `b` the first number within two words after) is true as
 /// printed.
@@ -336,23 +338,13 @@ fn fitted_people_are_validated(results: &serde_json::Value, md: &str, authors: b
 /// and the figure of Alice against Bob all above the fold. Skipped without Chromium,
 /// failed under CI.
 fn first_screen(page: &std::path::Path) {
-    let Some(chromium) = teleop_testkit::chromium("the report's first screen") else {
-        return;
-    };
     let shot = std::env::var_os("CTELEOP_REPORT_SCREENSHOT").map_or_else(
         || page.with_file_name("report.png"),
         std::path::PathBuf::from,
     );
-    teleop_testkit::retry(3, || teleop_testkit::screenshot(&chromium, page, &shot)).unwrap();
-    let stats = teleop_testkit::png_stats(&std::fs::read(&shot).unwrap()).unwrap();
-    assert_eq!((stats.width, stats.height), (1440, 900), "{stats:?}");
-    assert!(stats.colors > 50, "a blank screenshot: {stats:?}");
-    let fcp = teleop_testkit::retry(3, || teleop_testkit::first_paint_ms(&chromium, page)).unwrap();
-    eprintln!(
-        "{}: first contentful paint after {fcp:.0} ms",
-        page.display()
-    );
-    assert!(fcp <= 2000.0, "first contentful paint after {fcp} ms");
+    let Some(chromium) = page::shows_fast(page, &shot) else {
+        return;
+    };
     for selector in ["table.score", ".beside table", ".beside figure"] {
         let bottom =
             teleop_testkit::retry(3, || teleop_testkit::bottom_px(&chromium, page, selector))

@@ -18,9 +18,7 @@ use std::path::{Path, PathBuf};
 mod page;
 mod postgres;
 
-pub use page::{
-    PngStats, bottom_px, chromium, fetches, first_paint_ms, png_stats, retry, screenshot,
-};
+pub use page::{PngStats, bottom_px, chromium, fetches, png_stats, retry, screenshot};
 pub use postgres::{PG_BIN_ENV, Postgres};
 
 /// The environment variable that points at a copy of the authors' data folder (the

@@ -1,6 +1,6 @@
 //! What the report tests ask of a page (issue 33): Chromium found by the
-//! [`need`](crate::need) rule, a 1440 x 900 screenshot and its check, the time to the
-//! first contentful paint, and that a page fetches nothing.
+//! [`need`](crate::need) rule, a 1440 x 900 screenshot and its check, where an element
+//! ends on the page, and that a page fetches nothing.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -59,7 +59,9 @@ pub fn screenshot(chromium: &Path, page: &Path, png: &Path) -> Result<(), String
 /// Runs `script` in a copy of `page` (written beside it, removed afterwards) in headless
 /// Chromium and returns what it passes to `done(value)`: the copy has the script appended
 /// after `</html>` (the parser puts it at the end of the body), `done` writes the value into
-/// the DOM, read back with `--dump-dom`.
+/// the DOM, read back with `--dump-dom`. For what the script can read at once (a layout);
+/// the dump does not wait for a paint, so the first paint is read over the DevTools
+/// protocol instead (`crates/cteleop/tests/page/mod.rs`).
 fn probe(chromium: &Path, page: &Path, script: &str) -> Result<String, String> {
     let html = std::fs::read_to_string(page).map_err(|e| format!("{}: {e}", page.display()))?;
     let probe = format!(
@@ -95,16 +97,6 @@ fn probe(chromium: &Path, page: &Path, script: &str) -> Result<String, String> {
 fn number(what: &str, text: &str) -> Result<f64, String> {
     text.parse::<f64>()
         .map_err(|e| format!("{what} {text:?}: {e}"))
-}
-
-/// The milliseconds from navigation start to the first contentful paint of `page` in
-/// headless Chromium at 1440 x 900, as the page's own `performance` entries record it.
-pub fn first_paint_ms(chromium: &Path, page: &Path) -> Result<f64, String> {
-    let script = "var e=performance.getEntriesByName('first-contentful-paint');\
-                  if(e.length){done(e[0].startTime);return;}\
-                  new PerformanceObserver(function(l){var f=l.getEntriesByName('first-contentful-paint');\
-                  if(f.length){done(f[0].startTime);}}).observe({type:'paint',buffered:true});";
-    number("first-contentful-paint", &probe(chromium, page, script)?)
 }
 
 /// The bottom edge, in CSS pixels from the top of the page, of the first element of
