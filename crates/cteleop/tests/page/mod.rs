@@ -13,10 +13,11 @@ use serde_json::json;
 mod harness;
 
 /// The milliseconds from navigation start to the first contentful paint of `page`, as
-/// the page's own `performance` entry records it: a fresh headless Chromium (profile in
-/// `profile`) navigates to the file and the entry is polled for, in real time.
-fn first_paint_ms(chromium: &Path, page: &Path, profile: &Path) -> f64 {
-    let (_chrome, mut cdp) = harness::browser(chromium, profile);
+/// the page's own `performance` entry records it: a fresh headless Chromium (its profile
+/// in a temporary folder) navigates to the file and the entry is polled for, in real time.
+fn first_paint_ms(chromium: &Path, page: &Path) -> f64 {
+    let profile = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let (_chrome, mut cdp) = harness::browser(chromium, profile.path());
     cdp.call(
         "Page.navigate",
         json!({"url": format!("file://{}", page.display())}),
@@ -49,7 +50,7 @@ pub(crate) fn shows_fast(page: &Path, shot: &Path) -> Option<std::path::PathBuf>
     let stats = teleop_testkit::png_stats(&png).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((stats.width, stats.height), (1440, 900), "{stats:?}");
     assert!(stats.colors > 50, "a blank screenshot: {stats:?}");
-    let fcp = first_paint_ms(&chromium, page, &shot.with_extension("cdp-profile"));
+    let fcp = first_paint_ms(&chromium, page);
     eprintln!(
         "{}: first contentful paint after {fcp:.0} ms",
         page.display()
