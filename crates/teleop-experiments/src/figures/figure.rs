@@ -26,11 +26,15 @@ pub enum FigureGroup {
     /// The controller learning its user over a session (issue 32): shown in
     /// the report's section of that name, not among the figures.
     Adaptation,
+    /// Alice against Bob, U_t against beta and the flagged path: the one
+    /// figure of the report's first screen ("At a glance", issue 33).
+    Glance,
 }
 
 impl FigureGroup {
     /// Every group of the report's Figures section, in report order
-    /// ([`FigureGroup::FittedPeople`] sits with the fitted people's tables).
+    /// ([`FigureGroup::FittedPeople`] sits with the fitted people's tables,
+    /// [`FigureGroup::Glance`] on the first screen).
     pub const ALL: [FigureGroup; 7] = [
         FigureGroup::JoystickMap,
         FigureGroup::TrainingData,
@@ -67,6 +71,7 @@ impl FigureGroup {
                 "Fitted people: each annotator's residuals under its own fit"
             }
             FigureGroup::Adaptation => "The controller learns its user",
+            FigureGroup::Glance => "Alice against Bob: U_t against beta and the flagged path",
         }
     }
 }
