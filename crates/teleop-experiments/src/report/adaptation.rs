@@ -186,7 +186,11 @@ fn user_table(u: &AdaptedUser) -> Table {
             u.setting,
             u.user,
             u.steps.mean.round(),
-            u.beta
+            u.betas
+                .iter()
+                .map(f64::to_string)
+                .collect::<Vec<_>>()
+                .join(" then ")
         ),
         header: [
             "Arm",

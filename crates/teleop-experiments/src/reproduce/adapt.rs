@@ -201,8 +201,9 @@ pub struct AdaptedUser {
     pub setting: String,
     /// The user.
     pub user: String,
-    /// The monitor's threshold beta (the paper's for the setting).
-    pub beta: f64,
+    /// The monitor's threshold beta of each recording of a session, in
+    /// order (the paper's for the setting; per goal for the annotators).
+    pub betas: Vec<f64>,
     /// Steps of a session, mean over seeds.
     pub steps: Spread,
     /// The arms, in [`QueryArm::ALL`]'s order.
@@ -493,7 +494,9 @@ fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
     let coverage = b.whole.coverage.mean;
     let labels_used = b.whole.labels_used.mean;
     let mut shortfalls = Vec::new();
-    if !(error_ratio <= ERROR_RATIO_TARGET) {
+    // A NaN (no steps, no error) falls short as well.
+    let above = |v: f64, limit: f64| v.is_nan() || v > limit;
+    if above(error_ratio, ERROR_RATIO_TARGET) {
         shortfalls.push(format!(
             "prediction error over the last third is {:.0} % of (a)'s, target <= {:.0} % (short by {:.0} points)",
             100.0 * error_ratio,
@@ -501,7 +504,7 @@ fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
             100.0 * (error_ratio - ERROR_RATIO_TARGET)
         ));
     }
-    if !(flagged_ratio <= FLAGGED_RATIO_TARGET) {
+    if above(flagged_ratio, FLAGGED_RATIO_TARGET) {
         shortfalls.push(format!(
             "flagged rate over the last third is {:.0} % of (a)'s ({:.3} against {:.3}), target <= {:.0} %",
             100.0 * flagged_ratio,
@@ -510,13 +513,13 @@ fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
             100.0 * FLAGGED_RATIO_TARGET
         ));
     }
-    if !(coverage >= COVERAGE_BAND.0 && coverage <= COVERAGE_BAND.1) {
+    if !(COVERAGE_BAND.0..=COVERAGE_BAND.1).contains(&coverage) {
         shortfalls.push(format!(
             "coverage {coverage:.3} outside [{}, {}]",
             COVERAGE_BAND.0, COVERAGE_BAND.1
         ));
     }
-    if !(labels_used <= LABEL_SHARE_MAX) {
+    if above(labels_used, LABEL_SHARE_MAX) {
         shortfalls.push(format!(
             "{:.1} % of the steps labelled, target <= {:.0} %",
             100.0 * labels_used,
@@ -533,7 +536,7 @@ fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
             .map(|(x, y)| x - y)
             .collect();
         let mean_difference = diffs.iter().sum::<f64>() / diffs.len().max(1) as f64;
-        if !(mean_difference <= 0.0) {
+        if above(mean_difference, 0.0) {
             shortfalls.push(format!(
                 "(b)'s last-third prediction error is above {}'s by {mean_difference:.4} on average",
                 other.name()
@@ -619,7 +622,10 @@ fn measure_on(
     Ok(AdaptedUser {
         setting: setting.to_string(),
         user: user.to_string(),
-        beta: setup.beta,
+        betas: runs
+            .first()
+            .map(|(_, parts)| parts.iter().map(|(b, _)| *b).collect())
+            .unwrap_or_default(),
         steps: Spread::of(&steps),
         arms,
         targets,
