@@ -40,7 +40,8 @@ pub(super) fn blocks(results: &Results) -> Vec<Block<'_>> {
         Block::Para(format!(
             "The robot asks for the intended action and, beyond a narrower or wider interval, learns the mapping itself from \
              the answers (as in the authors' follow-up, ConformalDAgger). Each latent-preference setting's out-of-distribution \
-             user, Bob, drives the setting's first controller for one session over all his trajectories in order; every {} \
+             user, Bob, drives the setting's first controller for one session over all his trajectories in order (as many as a \
+             quick run draws, in a full run too: only the seeds differ); every {} \
              answers a copy of the controller is fine-tuned on the most recent {} of them ({} epochs, Adam at {}, batches of \
              {}, the training loss, warm-started from the weights deciding, {:.0} % of each round's rows replayed from the \
              training population so it does not forget) and takes over at the next step. Four arms at one label budget \

@@ -153,7 +153,7 @@ pub struct ArmResult {
     pub whole: Window,
     /// The last third of the steps.
     pub last_third: Window,
-    /// [`BINS`] bins of the step index.
+    /// Ten bins of the step index (`reproduce::adapt::BINS`).
     pub over_time: Vec<TimeBin>,
     /// Adapted versions that took over by the end, mean over seeds.
     pub versions: Spread,
@@ -558,7 +558,8 @@ fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
     })
 }
 
-/// Runs the four arms on `setting`'s Bob over the run's seeds.
+/// Runs the four arms on `setting`'s Bob over the run's seeds (each a
+/// session of the quick run's size).
 pub(crate) fn measure(
     setting: &Setting,
     setup: &UserSetup,
@@ -571,7 +572,12 @@ pub(crate) fn measure(
     for k in 0..seeds {
         let seed = SeedKey::AdaptUser(*setting, k).seed(opts.seed);
         let mut spec = GenerateSpec::new(setting.env, setting.context, user, seed);
-        spec.counts = Some(setting.counts(spec.counts(), opts.quick));
+        // A session is the quick run's draw of Bob in both runs (goal reaching:
+        // a quarter of the paper's trajectories, still thousands of steps): a
+        // full-size goal session holds four times the rounds, and five seeds of
+        // them would add a quarter of an hour to the main job for no other
+        // reading. The full run differs in its seeds.
+        spec.counts = Some(setting.counts(spec.counts(), true));
         runs.push((seed, vec![(setup.beta, generate(&spec)?.to_transitions()?)]));
     }
     let targets = matches!(
