@@ -59,6 +59,9 @@ fn settings() -> ValidSessionSettings {
             // Fewer answers than the session has: the resume rebuilds the
             // last window only.
             window: 15,
+            // Six times the default rate: some rounds then end no lower than
+            // they began, and the test needs a refused round between versions.
+            lr: 0.003,
             wait: true,
             ..Default::default()
         }))
