@@ -47,7 +47,7 @@ pub(super) fn blocks(results: &Results) -> Vec<Block<'_>> {
              training population so it does not forget) and takes over at the next step. Four arms at one label budget \
              ({:.0} % of the steps): (a) no adaptation, queries by our calibrated uncertainty (budget:25,100); (b) the same \
              queries and adaptation; (c) queries by the disagreement of the setting's 5-member ensemble (ask where the \
-             members' means spread above the {:.0} % quantile of the last 100 steps' spreads, never beyond the budget: \
+             members' means spread above the {:.0} % quantile of the last 100 steps' spreads, catching up when 5 labels behind, never beyond the budget: \
              EnsembleDAgger's rule on our ensemble, which is not retrained) and adaptation; (d) random queries (random:{}) \
              and adaptation. The calibrator is exact ACQR at alpha = {}, reset at each trajectory as in the paper; every step \
              is scored, asked or not. Mean ± SD over {} seeds, each a new simulated Bob with its own label and training draws \

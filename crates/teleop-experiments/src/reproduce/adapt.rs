@@ -246,11 +246,15 @@ impl AdaptationResults {
     }
 }
 
+/// Labels the disagreement gate may fall behind its budget before it asks
+/// whatever the spread.
+const GATE_CATCH_UP: f64 = 5.0;
+
 /// EnsembleDAgger's gate at a fixed budget: asks when the members' spread
 /// reaches the `1 - budget` quantile of the spreads of the last
 /// [`BUDGET_STEPS`] steps (a window, as the budget policy's, so a spread that
-/// drifts over a session still ranks against its neighbours), and never
-/// beyond `budget` labels per step.
+/// drifts over a session still ranks against its neighbours), catching up
+/// when it falls behind, and never beyond `budget` labels per step.
 struct DisagreementGate {
     recent: std::collections::VecDeque<f64>,
     sorted: Vec<f64>,
@@ -283,7 +287,13 @@ impl DisagreementGate {
         }
         self.recent.push_back(spread);
         self.steps += 1;
-        let ask = spread >= threshold && (self.asked as f64) < LABEL_BUDGET * self.steps as f64;
+        // A spread that drifts down for longer than the window (one smooth
+        // trajectory) never ranks high: the gate then asks anyway once it is
+        // more than GATE_CATCH_UP labels behind the budget, so every arm
+        // spends the same labels.
+        let allowed = LABEL_BUDGET * self.steps as f64;
+        let behind = (self.asked as f64) < allowed - GATE_CATCH_UP;
+        let ask = (spread >= threshold || behind) && (self.asked as f64) < allowed;
         self.asked += u64::from(ask);
         ask
     }
@@ -810,6 +820,15 @@ pub(crate) fn figures(r: &AdaptationResults) -> Result<Vec<Figure>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_gate_spends_its_budget_on_a_spread_that_only_falls() {
+        let mut gate = DisagreementGate::new();
+        let asked = (0..400)
+            .filter(|t| gate.ask(1.0 / f64::from(t + 1)))
+            .count();
+        assert!((95..=100).contains(&asked), "{asked} of 400");
+    }
 
     #[test]
     fn the_gate_keeps_to_its_budget_and_asks_where_the_spread_is_large() {
