@@ -112,13 +112,7 @@ pub(crate) fn run(args: TrainArgs) -> Result<()> {
     });
     let paper_hidden = if wants_chain { 30 } else { args.hidden[0] };
     let config = ControllerConfig::try_new(s, l, paper_hidden, d.action)?;
-    let mut x = Vec::with_capacity(data.len() * (s + l));
-    let mut y = Vec::with_capacity(data.len() * d.action);
-    for i in 0..data.len() {
-        x.extend_from_slice(&data.state(i)[..s]);
-        x.extend_from_slice(&data.input(i)[..l]);
-        y.extend_from_slice(data.action(i));
-    }
+    let (x, y) = data.rows_for(s, l, d.action)?;
     let td = TrainingData::from_f64(&x, &y, s + l, d.action)?;
     let members = if args.ensemble {
         teleop_model::DEFAULT_MEMBERS

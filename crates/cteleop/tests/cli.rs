@@ -188,7 +188,7 @@ fn bad_inputs_fail_cleanly_and_write_nothing() {
         ),
         (
             vec!["--model", s(&model), "--data", s(&missing)],
-            "needs 2 state columns",
+            "missing column `s1`",
         ),
         (
             vec!["--model", s(&model), "--data", s(&empty)],

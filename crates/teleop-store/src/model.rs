@@ -224,18 +224,12 @@ impl ModelHandle {
 /// the intended action of every row, as the controller takes them.
 pub fn replay_rows(t: &teleop_data::Transitions) -> Result<TrainingData> {
     let d = t.dims();
-    let mut x = Vec::with_capacity(t.len() * (d.state + d.input));
-    let mut y = Vec::with_capacity(t.len() * d.action);
-    for i in 0..t.len() {
-        x.extend_from_slice(t.state(i));
-        x.extend_from_slice(t.input(i));
-        y.extend_from_slice(t.action(i));
-    }
-    TrainingData::from_f64(&x, &y, d.state + d.input, d.action).map_err(|e| {
-        Error::from(teleop_session::Error::ReplayPopulation {
-            reason: format!("{}: {e}", t.source().display()),
-        })
-    })
+    let dims = teleop_model::PredictorDims {
+        state: d.state,
+        input: d.input,
+        action: d.action,
+    };
+    replay_rows_for(t, dims)
 }
 
 /// [`replay_rows`] for a controller of `dims`: the first `dims.state` state,
@@ -247,32 +241,21 @@ pub fn replay_rows_for(
     t: &teleop_data::Transitions,
     dims: teleop_model::PredictorDims,
 ) -> Result<TrainingData> {
-    let d = t.dims();
     let refuse = |reason: String| {
         Error::from(teleop_session::Error::ReplayPopulation {
             reason: format!("{}: {reason}", t.source().display()),
         })
     };
-    for (what, have, need) in [
-        ("state", d.state, dims.state),
-        ("input", d.input, dims.input),
-        ("action", d.action, dims.action),
-    ] {
-        if have < need {
-            return Err(refuse(format!(
-                "the controller takes {need} {what} columns, the file has {have}"
-            )));
-        }
-    }
-    let (sd, id, ad) = (dims.state, dims.input, dims.action);
-    let mut x = Vec::with_capacity(t.len() * (sd + id));
-    let mut y = Vec::with_capacity(t.len() * ad);
-    for i in 0..t.len() {
-        x.extend_from_slice(&t.state(i)[..sd]);
-        x.extend_from_slice(&t.input(i)[..id]);
-        y.extend_from_slice(&t.action(i)[..ad]);
-    }
-    TrainingData::from_f64(&x, &y, sd + id, ad).map_err(|e| refuse(e.to_string()))
+    // The data error names the file and the first column missing.
+    let (x, y) = t
+        .rows_for(dims.state, dims.input, dims.action)
+        .map_err(|e| {
+            Error::from(teleop_session::Error::ReplayPopulation {
+                reason: format!("{e} (the controller takes more columns than the file has)"),
+            })
+        })?;
+    TrainingData::from_f64(&x, &y, dims.state + dims.input, dims.action)
+        .map_err(|e| refuse(e.to_string()))
 }
 
 /// A live session of the server: the quantile controller shared by every

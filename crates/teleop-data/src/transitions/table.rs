@@ -227,6 +227,48 @@ impl Transitions {
         out
     }
 
+    /// Whether the table holds at least `state` state, `input` input and
+    /// `action` action columns (a model's widths); if not,
+    /// [`Error::MissingColumn`] names the first one missing.
+    pub fn check_widths(&self, state: usize, input: usize, action: usize) -> Result<()> {
+        for (prefix, have, need) in [
+            ("s", self.dims.state, state),
+            ("u", self.dims.input, input),
+            ("a", self.dims.action, action),
+        ] {
+            if have < need {
+                return Err(Error::MissingColumn {
+                    path: self.source.clone(),
+                    column: format!("{prefix}{have}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Every row as a controller of `state`, `input` and `action` widths
+    /// learns from it: `state ++ input` (the first `state` and `input`
+    /// columns) and the first `action` columns of the intended action, each
+    /// flattened row by row. A recording may hold more columns than its
+    /// controller takes (a simulator's extra state columns, say); fewer is
+    /// [`Error::MissingColumn`] naming the first one missing.
+    pub fn rows_for(
+        &self,
+        state: usize,
+        input: usize,
+        action: usize,
+    ) -> Result<(Vec<f64>, Vec<f64>)> {
+        self.check_widths(state, input, action)?;
+        let mut x = Vec::with_capacity(self.len() * (state + input));
+        let mut y = Vec::with_capacity(self.len() * action);
+        for i in 0..self.len() {
+            x.extend_from_slice(&self.state(i)[..state]);
+            x.extend_from_slice(&self.input(i)[..input]);
+            y.extend_from_slice(&self.action(i)[..action]);
+        }
+        Ok((x, y))
+    }
+
     /// Keeps only the rows whose id column `column` equals `value`.
     ///
     /// Values compare as text, or as integers when both parse as integers,
@@ -279,6 +321,20 @@ mod tests {
     fn trajectories_split_on_t_restart_without_ids() {
         let t = read("t,s0,u0,a0\n0,1,1,1\n1,2,1,1\n0,1,1,1\n").unwrap();
         assert_eq!(t.trajectories(), vec![0..2, 2..3]);
+    }
+
+    #[test]
+    fn rows_for_cuts_each_family_and_names_a_missing_column() {
+        let t = read("t,s0,s1,u0,a0,a1\n0,1,2,3,4,5\n1,6,7,8,9,10\n").unwrap();
+        let (x, y) = t.rows_for(1, 1, 2).unwrap();
+        assert_eq!(x, [1.0, 3.0, 6.0, 8.0]);
+        assert_eq!(y, [4.0, 5.0, 9.0, 10.0]);
+        let (x, _) = t.rows_for(2, 1, 2).unwrap();
+        assert_eq!(x, [1.0, 2.0, 3.0, 6.0, 7.0, 8.0]);
+        match t.rows_for(2, 2, 2) {
+            Err(Error::MissingColumn { column, .. }) => assert_eq!(column, "u1"),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

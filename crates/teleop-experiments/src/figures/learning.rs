@@ -5,7 +5,7 @@
 use anyhow::Result;
 use plotters::prelude::*;
 
-use super::{BLUE, GREEN, GREY, ORANGE, RED, err, range};
+use super::{BLUE, GREEN, GREY, ORANGE, RED, err, legend, range};
 
 /// One arm's line in every panel: per bin, `(mean, sd)` of each panel's
 /// quantity, in the order of [`learning_svg`]'s `panels`.
@@ -115,13 +115,7 @@ pub fn learning_svg(
                     .map_err(err)?;
             }
             if p == 0 {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(GREY)
-                    .position(SeriesLabelPosition::UpperRight)
-                    .draw()
-                    .map_err(err)?;
+                legend(&mut chart, SeriesLabelPosition::UpperRight, 0.85)?;
             }
         }
         root.present().map_err(err)?;

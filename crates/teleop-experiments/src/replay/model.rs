@@ -50,20 +50,13 @@ pub fn needs_split(e: &anyhow::Error) -> bool {
 
 /// Checks that `data` has the columns the model needs.
 pub(crate) fn check_columns(data: &Transitions, dims: teleop_model::PredictorDims) -> Result<()> {
-    let d = data.dims();
-    for (what, have, need) in [
-        ("state", d.state, dims.state),
-        ("input", d.input, dims.input),
-        ("action", d.action, dims.action),
-    ] {
-        if have < need {
-            bail!(
-                "{}: the model needs {need} {what} columns, the file has {have}",
-                data.source().display()
-            );
-        }
-    }
-    Ok(())
+    data.check_widths(dims.state, dims.input, dims.action)
+        .with_context(|| {
+            format!(
+                "the model takes {} state, {} input and {} action columns",
+                dims.state, dims.input, dims.action
+            )
+        })
 }
 
 /// The nonconformity scores (`score`) of `model` on every row of `data`, in

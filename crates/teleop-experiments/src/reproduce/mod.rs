@@ -128,7 +128,7 @@ fn simulate(opts: &ReproduceOptions, out: &Path, progress: &mut dyn Progress) ->
                 controller,
                 ensemble: &trained.ensemble,
                 population: std::sync::Arc::new(train::training_data(
-                    &train_data,
+                    [&train_data],
                     &setting.config(),
                 )?),
                 beta: setting.beta,

@@ -31,15 +31,18 @@ pub(crate) struct Trained {
     pub ensemble: GaussianEnsemble,
 }
 
-/// The controller's inputs (`state ++ input`) and targets of every row.
-pub(crate) fn training_data(t: &Transitions, c: &ControllerConfig) -> Result<TrainingData> {
+/// The controller's inputs (`state ++ input`) and targets of every row of
+/// every table, in order.
+pub(crate) fn training_data<'a>(
+    tables: impl IntoIterator<Item = &'a Transitions>,
+    c: &ControllerConfig,
+) -> Result<TrainingData> {
     let (s, l, a) = (c.state_dim, c.input_dim, c.action_dim);
-    let mut x = Vec::with_capacity(t.len() * (s + l));
-    let mut y = Vec::with_capacity(t.len() * a);
-    for i in 0..t.len() {
-        x.extend_from_slice(&t.state(i)[..s]);
-        x.extend_from_slice(&t.input(i)[..l]);
-        y.extend_from_slice(&t.action(i)[..a]);
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    for t in tables {
+        let (tx, ty) = t.rows_for(s, l, a)?;
+        x.extend(tx);
+        y.extend(ty);
     }
     Ok(TrainingData::from_f64(&x, &y, s + l, a)?)
 }
@@ -58,7 +61,7 @@ pub(crate) fn train(
     progress: &mut dyn Progress,
 ) -> Result<Trained> {
     let config = setting.config();
-    let td = training_data(data, &config)?;
+    let td = training_data([data], &config)?;
     let (paper_epochs, batch) = setting.training();
     // The authors' epochs were sized for their datasets; ours differ in
     // size, so train for at least a fixed number of Adam steps.
