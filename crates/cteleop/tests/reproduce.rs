@@ -85,6 +85,14 @@ fn adaptation_is_measured(results: &serde_json::Value, md: &str, authors: bool) 
             );
         }
         assert_eq!(arm("no_adaptation")["versions"]["mean"].as_f64(), Some(0.0));
+        // Arm (b) once more at the session's default rounds, in its table.
+        let d = &u["at_session_defaults"];
+        assert_eq!(d["arm"], "uncertainty");
+        assert_eq!(
+            d["last_third_error_per_seed"].as_array().unwrap().len() as u64,
+            seeds
+        );
+        assert!(md.contains(&format!("| {} |", d["name"].as_str().unwrap())));
         // Stem of the user's figure, as the report links it.
         let stem: String = format!(
             "adaptation_{}_{}",

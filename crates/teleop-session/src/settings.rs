@@ -82,6 +82,10 @@ pub struct SessionSettings {
 #[serde(default, deny_unknown_fields)]
 pub struct AdaptSettings {
     /// A round starts after every `every` new answers (default 20; 1 to 10,000).
+    /// A user whose intent shifts within a session (a route the controller
+    /// cannot see) is followed more closely by a round every answer or two on a
+    /// short `window`: `cteleop reproduce` runs 2 and 100 and reports the
+    /// defaults beside them (section "The controller learns its user").
     pub every: u64,
     /// Passes over the round's rows (default 30; 1 to 1,000).
     pub epochs: usize,

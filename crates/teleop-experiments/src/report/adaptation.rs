@@ -41,10 +41,12 @@ pub(super) fn blocks(results: &Results) -> Vec<Block<'_>> {
             "The robot asks for the intended action and, beyond a narrower or wider interval, learns the mapping itself from \
              the answers (as in the authors' follow-up, ConformalDAgger). Each latent-preference setting's out-of-distribution \
              user, Bob, drives the setting's first controller for one session over all his trajectories in order (as many as a \
-             quick run draws, in a full run too: only the seeds differ); every {} \
-             answers a copy of the controller is fine-tuned on the most recent {} of them ({} epochs, Adam at {}, batches of \
+             quick run draws, in a full run too: only the seeds differ); {} a copy of the controller is fine-tuned on the \
+             most recent {} answers ({} epochs, Adam at {}, batches of \
              {}, the training loss, warm-started from the weights deciding, {:.0} % of each round's rows replayed from the \
-             training population so it does not forget) and takes over at the next step. Four arms at one label budget \
+             training population so it does not forget) and takes over at the next step. Bob's routes pass via points the \
+             controller cannot see, so his latest answers say most about where he heads next: the rounds follow him closely, \
+             and each user's table shows (b) once more at the session's default rounds. Four arms at one label budget \
              ({:.0} % of the steps): (a) no adaptation, queries by our calibrated uncertainty (budget:25,100); (b) the same \
              queries and adaptation; (c) queries by the disagreement of the setting's 5-member ensemble (ask where the \
              members' means spread above the {:.0} % quantile of the last 100 steps' spreads, catching up when 5 labels behind, never beyond the budget: \
@@ -56,7 +58,11 @@ pub(super) fn blocks(results: &Results) -> Vec<Block<'_>> {
              paper's beta of each goal, the authors' 5-member ensemble asking in (c), and the H* labels of the same states as \
              the replay population (the authors' training rows are not published). Their recordings are the same in every \
              seed, so there the spread is the method's, not people's, and a session holds a round or two at most.",
-            s.every,
+            if s.every == 1 {
+                "after every answer".to_string()
+            } else {
+                format!("after every {} answers", s.every)
+            },
             s.window,
             s.epochs,
             s.lr,
@@ -168,6 +174,7 @@ fn user_table(u: &AdaptedUser) -> Table {
     let rows = u
         .arms
         .iter()
+        .chain(std::iter::once(&u.at_session_defaults))
         .map(|a| {
             vec![
                 a.name.to_string(),

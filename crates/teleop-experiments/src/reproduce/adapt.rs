@@ -15,6 +15,10 @@
 //!   beyond the budget), and adaptation;
 //! - (d) random queries (`random:0.25`), and adaptation.
 //!
+//! The adapting arms run a round after every second answer on the latest 100
+//! ([`reproduction_settings`]); (b) runs once more at the session's default
+//! rounds (`at_session_defaults`), so the report shows what those give.
+//!
 //! The method is exact ACQR (the paper's eq. 9 with eq. 10), which takes
 //! intermittent labels with their probabilities. Every step is scored (the
 //! recording knows every intended action): the prediction error
@@ -30,9 +34,7 @@ use anyhow::{Context as _, Result};
 use conformal::{MethodKind, TTest, one_sample_ttest};
 use serde::Serialize;
 use teleop_data::Transitions;
-use teleop_model::{
-    EnsembleScratch, GaussianEnsemble, Predictor as _, QuantileController, TrainingData,
-};
+use teleop_model::{EnsembleScratch, GaussianEnsemble, QuantileController, TrainingData};
 use teleop_session::{AdaptSettings, QueryPolicy, Session, SessionSettings};
 use teleop_sim::{GenerateSpec, generate};
 
@@ -56,6 +58,35 @@ pub const BINS: usize = 10;
 /// Seeds (independent Bobs) of a full run and of a quick one.
 const FULL_SEEDS: u64 = 5;
 const QUICK_SEEDS: u64 = 3;
+
+/// The reproduction's rounds: one after every second answer ...
+pub const ROUND_EVERY: u64 = 2;
+/// ... on the most recent 100 answers.
+pub const ROUND_WINDOW: usize = 100;
+
+/// The rounds' settings of the reproduction's adapting arms: a round after
+/// every second answer ([`ROUND_EVERY`]) on the latest [`ROUND_WINDOW`], the
+/// rest the session's defaults, and each step after a round waits for it.
+///
+/// Why not the session's defaults (every 20 answers, the latest 2,000):
+/// a simulated Bob's route passes two or three random via points the
+/// controller cannot see, so what tells it where he heads next is mostly
+/// his latest answers, and a version 20 answers old (80 steps at a quarter
+/// of the steps labelled) lags him. Learning from his answers as they come,
+/// on a window short enough to follow him, lowers the last third's error
+/// further on every latent-preference Bob; the report measures (b) at the
+/// session's defaults beside it (`at_session_defaults`), so the difference
+/// is read, not assumed. Every second answer rather than every one: half
+/// the rounds, and so half the stage's time, for a little less learning
+/// (docs/reproduction.md has both readings).
+pub fn reproduction_settings() -> AdaptSettings {
+    AdaptSettings {
+        every: ROUND_EVERY,
+        window: ROUND_WINDOW,
+        wait: true,
+        ..AdaptSettings::default()
+    }
+}
 
 /// Issue 32's targets for (b) on goal reaching and cup grasping.
 pub const ERROR_RATIO_TARGET: f64 = 0.5;
@@ -210,6 +241,10 @@ pub struct AdaptedUser {
     pub arms: Vec<ArmResult>,
     /// The issue's targets (goal reaching and cup grasping).
     pub targets: Option<AdaptationTargets>,
+    /// Arm (b) once more with the session's default rounds
+    /// (`AdaptSettings::default()`: every 20 answers, the latest 2,000),
+    /// the same seeds and Bobs: what a session that leaves them alone reads.
+    pub at_session_defaults: ArmResult,
 }
 
 /// The stage's results (`adaptation` in results.json).
@@ -236,10 +271,7 @@ impl AdaptationResults {
             method: MethodKind::Acqr.name(),
             alpha: ALPHA,
             label_budget: LABEL_BUDGET,
-            settings: AdaptSettings {
-                wait: true,
-                ..AdaptSettings::default()
-            },
+            settings: reproduction_settings(),
             seeds: if quick { QUICK_SEEDS } else { FULL_SEEDS },
             users: Vec::new(),
         }
@@ -363,16 +395,17 @@ pub(crate) struct UserSetup<'a> {
 
 /// One session of `arm` over `parts` in order, each recording with its own
 /// monitor threshold (one part for a simulated Bob; the authors' two goals for
-/// a human annotator).
+/// a human annotator); an adapting arm's rounds follow `rounds`.
 fn session(
     arm: QueryArm,
     setup: &UserSetup,
+    rounds: &AdaptSettings,
     parts: &[(f64, &Transitions)],
     seed: u64,
 ) -> Result<Trace> {
     let adapt = arm.adapts().then(|| AdaptSettings {
         seed,
-        ..setup.adapt.clone()
+        ..rounds.clone()
     });
     let settings = SessionSettings::new()
         .method(MethodKind::Acqr.spec().alpha(ALPHA))
@@ -547,9 +580,11 @@ fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
             .collect();
         let mean_difference = diffs.iter().sum::<f64>() / diffs.len().max(1) as f64;
         if above(mean_difference, 0.0) {
+            let theirs = o.last_third.prediction_error.mean;
             shortfalls.push(format!(
-                "(b)'s last-third prediction error is above {}'s by {mean_difference:.4} on average",
-                other.name()
+                "(b)'s last-third prediction error is above {}'s by {mean_difference:.2e} on average ({:.2} % of theirs)",
+                other.name(),
+                100.0 * mean_difference / theirs
             ));
         }
         paired.push(PairedComparison {
@@ -616,17 +651,25 @@ fn measure_on(
 ) -> Result<AdaptedUser> {
     progress.start(
         &format!("the controller learns {setting} {user}"),
-        (runs.len() * QueryArm::ALL.len()) as u64,
+        (runs.len() * (QueryArm::ALL.len() + 1)) as u64,
     );
     let mut traces: Vec<Vec<Trace>> = QueryArm::ALL.iter().map(|_| Vec::new()).collect();
+    let mut at_defaults = Vec::new();
+    let defaults = AdaptSettings {
+        wait: true,
+        ..AdaptSettings::default()
+    };
     let mut steps = Vec::new();
     for (seed, parts) in runs {
         let parts: Vec<(f64, &Transitions)> = parts.iter().map(|(b, d)| (*b, d)).collect();
         steps.push(parts.iter().map(|(_, d)| d.len() as f64).sum());
         for (arm, out) in QueryArm::ALL.iter().zip(&mut traces) {
-            out.push(session(*arm, setup, &parts, *seed)?);
+            out.push(session(*arm, setup, &setup.adapt, &parts, *seed)?);
             progress.advance(1, arm.name());
         }
+        let b = QueryArm::Uncertainty;
+        at_defaults.push(session(b, setup, &defaults, &parts, *seed)?);
+        progress.advance(1, AT_SESSION_DEFAULTS);
     }
     progress.finish();
     let arms: Vec<ArmResult> = QueryArm::ALL
@@ -635,6 +678,10 @@ fn measure_on(
         .map(|(arm, t)| arm_result(*arm, t))
         .collect();
     let targets = if with_targets { targets(&arms) } else { None };
+    let at_session_defaults = ArmResult {
+        name: AT_SESSION_DEFAULTS,
+        ..arm_result(QueryArm::Uncertainty, &at_defaults)
+    };
     Ok(AdaptedUser {
         setting: setting.to_string(),
         user: user.to_string(),
@@ -645,8 +692,13 @@ fn measure_on(
         steps: Spread::of(&steps),
         arms,
         targets,
+        at_session_defaults,
     })
 }
+
+/// How the report names arm (b) at the session's default rounds.
+pub const AT_SESSION_DEFAULTS: &str =
+    "(b) at the session's default rounds (every 20 answers, the latest 2,000)";
 
 /// The authors' human annotators H2-H4 as users of the authors' goal-reaching
 /// controller: each session is the annotator's blue then red trajectory, at
@@ -679,31 +731,13 @@ pub(crate) fn authors(
         .iter()
         .map(|&g| read(SchemeKey::HStar, g))
         .collect::<Result<_>>()?;
-    let dims = controller.dims();
-    let mut x = Vec::new();
-    let mut y = Vec::new();
-    for t in &hstar {
-        for i in 0..t.len() {
-            x.extend_from_slice(&t.state(i)[..dims.state]);
-            x.extend_from_slice(&t.input(i)[..dims.input]);
-            y.extend_from_slice(&t.action(i)[..dims.action]);
-        }
-    }
-    let population = Arc::new(TrainingData::from_f64(
-        &x,
-        &y,
-        dims.state + dims.input,
-        dims.action,
-    )?);
+    let population = Arc::new(super::train::training_data(&hstar, controller.config())?);
     let setup = UserSetup {
         controller: &controller,
         ensemble: &ensemble,
         population,
         beta: human_beta(Goal::Blue),
-        adapt: AdaptSettings {
-            wait: true,
-            ..AdaptSettings::default()
-        },
+        adapt: reproduction_settings(),
     };
     let mut users = Vec::new();
     for scheme in [SchemeKey::H2, SchemeKey::H3, SchemeKey::H4] {
@@ -820,6 +854,26 @@ pub(crate) fn figures(r: &AdaptationResults) -> Result<Vec<Figure>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_defaults_row_names_the_session_defaults() {
+        let d = AdaptSettings::default();
+        assert!(AT_SESSION_DEFAULTS.contains(&format!("every {} answers", d.every)));
+        assert!(AT_SESSION_DEFAULTS.contains(&format!(
+            "latest {},{:03}",
+            d.window / 1000,
+            d.window % 1000
+        )));
+        let r = reproduction_settings();
+        assert_eq!(
+            (r.every, r.window, r.wait),
+            (ROUND_EVERY, ROUND_WINDOW, true)
+        );
+        assert_eq!(
+            r.lr, d.lr,
+            "the reproduction changes only when and on what a round trains"
+        );
+    }
 
     #[test]
     fn the_gate_spends_its_budget_on_a_spread_that_only_falls() {
