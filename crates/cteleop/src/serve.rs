@@ -103,7 +103,8 @@ pub(crate) struct ServeArgs {
     /// Transitions CSV of the controllers' training population: a session
     /// that adapts (its open request's "adapt") replays a share of it in
     /// every round, so it does not forget what its user has not shown it
-    /// yet. Given to every controller of its widths.
+    /// yet. Each controller replays its first state, input and action
+    /// columns (a simulator's population with an extra state column fits).
     #[arg(long, value_name = "FILE")]
     adapt_replay: Option<PathBuf>,
 }
@@ -148,9 +149,7 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         Some(path) => {
             let t = teleop_data::Transitions::read_csv(path)
                 .with_context(|| format!("--adapt-replay {}", path.display()))?;
-            let rows = teleop_store::replay_rows(&t)
-                .with_context(|| format!("--adapt-replay {}", path.display()))?;
-            Some(std::sync::Arc::new(rows))
+            Some(std::sync::Arc::new(t))
         }
         None => None,
     };

@@ -113,12 +113,13 @@ impl Decision {
 /// fraction of the labels (not a published loop).
 ///
 /// `adapt` makes the controller learn its user from the answers: `True`
-/// (the defaults) or a dict of `every` (20), `epochs` (30), `lr` (0.003),
+/// (the defaults) or a dict of `every` (20), `epochs` (30), `lr` (0.0005),
 /// `batch_size` (64), `replay_share` (0.5), `window` (2000), `seed` (0) and
 /// `wait` (False); after every `every` answers a copy of the controller is
 /// fine-tuned on them and takes over at a step boundary. `adapt_replay`
 /// names the transitions CSV of the controller's training population, of
-/// which each round replays `replay_share` (needed when it is above 0).
+/// which each round replays `replay_share` (needed when it is above 0; its
+/// first state, input and action columns, as many as the controller takes).
 /// A persisted session keeps its versions: reopened, it decides with the
 /// same weights. `adaptation` says what it has learnt.
 #[pyclass(module = "conformal_teleop")]
@@ -240,7 +241,10 @@ impl Session {
                 }
                 let t = teleop_data::Transitions::read_csv(&file)
                     .map_err(|e| raise(format!("adapt_replay: {e}")))?;
-                let rows = teleop_store::replay_rows(&t).map_err(raise)?;
+                // Its first columns, as many as the controller takes (as
+                // `cteleop replay`, `ros2` and `serve` read a population).
+                let rows =
+                    teleop_store::replay_rows_for(&t, handle.predictor().dims()).map_err(raise)?;
                 handle
                     .with_replay_population(std::sync::Arc::new(rows))
                     .map_err(raise)?

@@ -77,3 +77,33 @@ def test_bad_adaptation_settings_are_refused():
     with pytest.raises(ct.CalibrationError):
         ct.Session(GRID, adapt=ADAPT, adapt_replay=FIXTURES / "missing.csv")
     assert ct.Session(GRID, adapt={"replay_share": 0.0}).controller_version == 0
+
+
+def test_a_population_with_more_columns_replays_the_ones_the_controller_takes(tmp_path):
+    """A simulator's population may hold more state columns than the controller takes:
+    each round replays the first ones, and the decisions are those of the population cut
+    by hand; one with fewer columns names the one missing."""
+    with open(POPULATION, newline="") as f:
+        rows = list(csv.DictReader(f))
+    wide, narrow = tmp_path / "wide.csv", tmp_path / "narrow.csv"
+    for path, fields in [(wide, ["t", "s0", "s1", "s2", "u0", "a0", "a1"]),
+                         (narrow, ["t", "s0", "u0", "a0", "a1"])]:
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({**r, "s2": "0.5"})
+    same = tmp_path / "same.csv"
+    with open(same, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["t", "s0", "s1", "u0", "a0", "a1"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    drives = []
+    for population in [wide, same]:
+        out = []
+        drive(ct.Session(GRID, adapt=ADAPT, adapt_replay=population), user(30), out)
+        drives.append(out)
+    assert drives[0] == drives[1]
+    assert drives[0][-1][3] >= 1, "a round took over"
+    with pytest.raises(ct.CalibrationError, match="missing column `s1`"):
+        ct.Session(GRID, adapt=ADAPT, adapt_replay=narrow)

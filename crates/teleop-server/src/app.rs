@@ -1,12 +1,13 @@
 //! The server's state shared by every request ([`App`]) and what its
 //! handlers and its stream share: parsing a request, answering it.
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use axum::http::StatusCode;
 use serde::Serialize;
-use teleop_model::{Predictor, PredictorDims};
+use teleop_model::{Predictor, PredictorDims, TrainingData};
 use teleop_session::{Error as SessionError, SessionSettings, ValidSessionSettings};
 use tokio::sync::Semaphore;
 
@@ -35,6 +36,10 @@ pub(crate) struct App {
     /// One permit per open WebSocket (HTTP connections are capped by the
     /// accept loop; an upgraded connection leaves it).
     pub(crate) websockets: Arc<Semaphore>,
+    /// The replay population cut to each controller width seen so far
+    /// (`None`: the population has too few columns for it), so opening a
+    /// session copies no rows.
+    replay_rows: Mutex<HashMap<PredictorDims, Option<Arc<TrainingData>>>>,
 }
 
 pub(crate) fn to_json(v: &impl Serialize) -> std::result::Result<String, ApiError> {
@@ -150,6 +155,7 @@ impl App {
             sessions: Mutex::new(LiveSessions::new(config.max_sessions)),
             models: Folders::new("model", &config.models),
             websockets: Arc::new(Semaphore::new(config.max_connections)),
+            replay_rows: Mutex::new(HashMap::new()),
             readers: store.readers(),
             shared: store.is_shared(),
             store: Mutex::new(store),
@@ -162,23 +168,31 @@ impl App {
         Ok(self.with_replay(model))
     }
 
-    /// `model` with the server's replay population, when it has one and
-    /// the controller can adapt and has its widths.
+    /// `model` with the server's replay population, when it has one, the
+    /// controller can adapt and the population holds its columns.
     fn with_replay(&self, model: ModelHandle) -> ModelHandle {
-        let Some(rows) = &self.config.adapt_replay else {
+        if self.config.adapt_replay.is_none() || model.predictor().quantile_controller().is_none() {
             return model;
+        }
+        match self.replay_rows_for(model.predictor().dims()) {
+            Some(rows) => model.clone().with_replay_population(rows).unwrap_or(model),
+            None => model,
+        }
+    }
+
+    /// The replay population as a controller of `dims` takes it, cut once.
+    fn replay_rows_for(&self, dims: PredictorDims) -> Option<Arc<TrainingData>> {
+        let population = self.config.adapt_replay.as_ref()?;
+        let cut = || {
+            teleop_store::replay_rows_for(population, dims)
+                .ok()
+                .map(Arc::new)
         };
-        let dims = model.predictor().dims();
-        let fits = model.predictor().quantile_controller().is_some()
-            && rows.in_dim() == dims.input_width()
-            && rows.out_dim() == dims.action;
-        if !fits {
-            return model;
-        }
-        match model.clone().with_replay_population(Arc::clone(rows)) {
-            Ok(m) => m,
-            Err(_) => model,
-        }
+        // A poisoned cache (a panic elsewhere) only costs the copy.
+        let Ok(mut cache) = self.replay_rows.lock() else {
+            return cut();
+        };
+        cache.entry(dims).or_insert_with(cut).clone()
     }
 
     /// Refuses adapting `settings` that would replay a population `model`
@@ -189,11 +203,19 @@ impl App {
         if wants && adaptable && model.replay_population().is_none() {
             let reason = match &self.config.adapt_replay {
                 None => "adapt.replay_share is above 0 and this server has no replay population: start it with --adapt-replay FILE, or ask replay_share 0".to_string(),
-                Some(rows) => format!(
-                    "adapt.replay_share is above 0 and the server's replay population ({} inputs, {} actions per row) does not fit this controller",
-                    rows.in_dim(),
-                    rows.out_dim()
-                ),
+                Some(population) => {
+                    let (have, need) = (population.dims(), model.predictor().dims());
+                    format!(
+                        "adapt.replay_share is above 0 and the server's replay population {} ({} state, {} input, {} action columns) has fewer columns than this controller takes ({}, {}, {})",
+                        population.source().display(),
+                        have.state,
+                        have.input,
+                        have.action,
+                        need.state,
+                        need.input,
+                        need.action
+                    )
+                }
             };
             return Err(teleop_session::Error::ReplayPopulation { reason }.into());
         }

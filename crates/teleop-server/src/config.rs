@@ -22,12 +22,14 @@ pub const MIN_TOKEN_LEN: usize = 16;
 /// clients; each can be changed from the command line.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServeConfig {
-    /// The training population adapting sessions replay a share of (rows of
-    /// `state ++ input` and the action; `cteleop serve --adapt-replay`;
-    /// default none): given to every session whose controller has its
-    /// widths. Without it a session asking `adapt` with a `replay_share`
-    /// above 0 is refused (`replay_population`).
-    pub adapt_replay: Option<std::sync::Arc<teleop_model::TrainingData>>,
+    /// The training population adapting sessions replay a share of
+    /// (`cteleop serve --adapt-replay`; default none): each controller
+    /// replays its first state, input and action columns, as a replay reads
+    /// a recording (a simulator's population with an extra state column fits
+    /// its 7-state controller). Without it, or when it has fewer columns
+    /// than the controller takes, a session asking `adapt` with a
+    /// `replay_share` above 0 is refused (`replay_population`).
+    pub adapt_replay: Option<std::sync::Arc<teleop_data::Transitions>>,
     /// Address to bind (default `127.0.0.1:8787`; port 0 picks a free one).
     pub addr: SocketAddr,
     /// The store (default the SQLite file `cteleop.db`): a file, which one

@@ -18,7 +18,7 @@
 //!   its labelled steps, so it decides with the same weights and numbers its
 //!   next round as the uninterrupted session would; [`ModelHandle`] carries
 //!   the training population a round replays
-//!   ([`ModelHandle::with_replay_population`], [`replay_rows`]).
+//!   ([`ModelHandle::with_replay_population`], [`replay_rows_for`]).
 //! - The schema, its migrations (versions 2 to the current one) and the
 //!   refusal of a newer or foreign file, unchanged.
 //! - One writer per file ([`Error::DatabaseInUse`]), and the WAL kept under a
@@ -88,7 +88,7 @@ pub use postgres::{DEFAULT_LEASE_TTL, PG_SCHEMA_VERSION};
 pub use snapshot::{SNAPSHOT_BYTES_PER_STEP, Snapshot};
 pub use store::{
     CONTROLLER_EXTENSIONS, Checkpointer, DEFAULT_SNAPSHOT_EVERY, Durability, MAX_USER_LEN,
-    ModelHandle, Readers, Session, SessionInfo, Store, check_compatible, check_user, replay_rows,
+    ModelHandle, Readers, Session, SessionInfo, Store, check_compatible, check_user,
     replay_rows_for,
 };
 pub use stored::{LocalSession, StoredSession};

@@ -220,23 +220,13 @@ impl ModelHandle {
 }
 
 /// The rows of a transitions table as a replay population for adapting
-/// sessions ([`ModelHandle::with_replay_population`]): `state ++ input` and
-/// the intended action of every row, as the controller takes them.
-pub fn replay_rows(t: &teleop_data::Transitions) -> Result<TrainingData> {
-    let d = t.dims();
-    let dims = teleop_model::PredictorDims {
-        state: d.state,
-        input: d.input,
-        action: d.action,
-    };
-    replay_rows_for(t, dims)
-}
-
-/// [`replay_rows`] for a controller of `dims`: the first `dims.state` state,
-/// `dims.input` input and `dims.action` action columns of every row, as a
-/// replay reads a recording with more columns than its controller takes (a
-/// simulator's extra state columns, say). Fewer columns than the controller
-/// takes is a [`teleop_session::Error::ReplayPopulation`] naming the file.
+/// sessions of a controller of `dims` ([`ModelHandle::with_replay_population`]):
+/// `state ++ input` and the intended action of every row, the first
+/// `dims.state` state, `dims.input` input and `dims.action` action columns,
+/// as a replay reads a recording with more columns than its controller takes
+/// (a simulator's extra state columns, say). Fewer columns than the
+/// controller takes is a [`teleop_session::Error::ReplayPopulation`] naming
+/// the file and the first column missing.
 pub fn replay_rows_for(
     t: &teleop_data::Transitions,
     dims: teleop_model::PredictorDims,

@@ -26,7 +26,7 @@ use teleop_session::ValidSessionSettings;
 
 use crate::error::{Error, Result};
 pub use crate::info::{Durability, SessionInfo};
-pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, Session, replay_rows, replay_rows_for};
+pub use crate::model::{CONTROLLER_EXTENSIONS, ModelHandle, Session, replay_rows_for};
 #[cfg(feature = "postgres")]
 use crate::postgres::PgStore;
 use crate::query::{QueriesReply, StepOrigin};

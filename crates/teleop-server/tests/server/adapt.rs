@@ -8,6 +8,7 @@
 use std::sync::Arc;
 
 use serde_json::{Value, json};
+use teleop_data::{Transitions, TransitionsBuilder};
 use teleop_model::{QuantileController, TrainingData};
 use teleop_server::{ServeConfig, Session};
 use teleop_session::{AdaptSettings, SessionSettings};
@@ -23,6 +24,22 @@ fn population() -> Arc<TrainingData> {
         y.extend(a.iter().map(|v| -v));
     }
     Arc::new(TrainingData::from_f64(&x, &y, 9, 7).unwrap())
+}
+
+/// [`population`] as the server reads it from a file, with `extra` more
+/// state columns than the controller's 7 (negative: fewer), as a
+/// simulator's population has.
+fn population_table(extra: isize) -> Arc<Transitions> {
+    let width = (7 + extra) as usize;
+    let mut t = TransitionsBuilder::new(&[], width, 2, 7, 0);
+    for k in 0..100 {
+        let (s, u, a) = sample(500 + k);
+        let mut state = s.to_vec();
+        state.resize(width, 0.25);
+        let action: Vec<f64> = a.iter().map(|v| -v).collect();
+        t.push(&[], k, &state, &u, &action, &[]).unwrap();
+    }
+    Arc::new(t.build())
 }
 
 fn adapt() -> AdaptSettings {
@@ -44,7 +61,7 @@ fn an_adapting_session_decides_as_the_library_does_and_resumes_its_versions() {
     let dir = tempfile::tempdir().unwrap();
     let path = model(dir.path(), 6);
     let with_replay = || ServeConfig {
-        adapt_replay: Some(population()),
+        adapt_replay: Some(population_table(1)),
         ..config(dir.path())
     };
     let net = Arc::new(teleop_model::AnyPredictor::from(
@@ -174,6 +191,29 @@ fn hostile_adapt_requests_are_refused_with_a_typed_error_and_change_nothing() {
         (422, Some("not_adaptable")),
         "{e}"
     );
+    // A population with fewer columns than the controller takes.
+    let narrow = start(ServeConfig {
+        adapt_replay: Some(population_table(-1)),
+        db: teleop_server::DbUrl::Sqlite(dir.path().join("narrow.db")),
+        ..config(dir.path())
+    });
+    let (got, e) = http_json(
+        narrow.addr,
+        "POST",
+        "/v1/sessions",
+        json!({"user": "mallory", "model": path, "adapt": {"every": 5}}),
+    );
+    assert_eq!(
+        (got, e["code"].as_str()),
+        (422, Some("replay_population")),
+        "{e}"
+    );
+    assert!(
+        e.to_string().contains("6 state, 2 input, 7 action columns"),
+        "{e}"
+    );
+    assert_eq!(sessions(narrow.addr), json!([]), "nothing was stored");
+    drop(narrow);
     assert_eq!(sessions(server.addr), json!([]), "nothing was stored");
     // Without a replay share no population is needed.
     let (got, info) = open(json!({"every": 5, "replay_share": 0.0}));
