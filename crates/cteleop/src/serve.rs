@@ -149,6 +149,17 @@ pub(crate) fn run(args: ServeArgs) -> Result<()> {
         Some(path) => {
             let t = teleop_data::Transitions::read_csv(path)
                 .with_context(|| format!("--adapt-replay {}", path.display()))?;
+            // Every value a controller would replay, checked before serving:
+            // a session opened later can then be refused only for too few
+            // columns.
+            let d = t.dims();
+            let all = teleop_model::PredictorDims {
+                state: d.state,
+                input: d.input,
+                action: d.action,
+            };
+            teleop_store::replay_rows_for(&t, all)
+                .with_context(|| format!("--adapt-replay {}", path.display()))?;
             Some(std::sync::Arc::new(t))
         }
         None => None,

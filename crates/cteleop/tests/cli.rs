@@ -836,3 +836,42 @@ fn replay_writes_a_self_contained_report_of_the_run() {
     assert_eq!(html.matches("What to look at").count(), 10);
     page::shows_fast(&page, &dir.path().join("replay.png"));
 }
+
+#[test]
+fn serve_refuses_a_replay_population_it_could_not_replay_before_it_serves() {
+    let dir = tempfile::tempdir().unwrap();
+    // A value beyond f32 in row 2: the file reads, its rows could not train.
+    let wide = dir.path().join("beyond_f32.csv");
+    std::fs::write(
+        &wide,
+        "traj,t,s0,s1,u0,a0,a1\n0,0,0.1,0.2,0.3,0.4,0.5\n0,1,0.1,1e39,0.3,0.4,0.5\n",
+    )
+    .unwrap();
+    let db = dir.path().join("server.db");
+    // A server that starts would serve until killed: give it 20 s to refuse.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cteleop"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--db", s(&db)])
+        .args(["--adapt-replay", s(&wide)])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > std::time::Duration::from_secs(20) {
+            child.kill().unwrap();
+            panic!("serve started with a population it cannot replay");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(!o.status.success(), "served a population it cannot replay");
+    let e = stderr(&o);
+    assert!(
+        e.contains("--adapt-replay") && e.contains("beyond_f32.csv"),
+        "{e}"
+    );
+    assert!(e.contains("non-finite value"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!db.exists(), "nothing was written");
+}
