@@ -23,7 +23,8 @@
 //! - [`ScoreFunction`]: the multiplicative (eqs. 5-6) and additive scores.
 //! - [`ScoreStore`]: O(log n) insertion and rank queries over the scores.
 //! - [`UncertaintyMonitor`]: flags steps with `U = ||upper - lower||_2 > beta` (eq. 11).
-//! - [`RunMetrics`], [`student_ttest`], [`welch_ttest`], [`one_sample_ttest`]: what a run achieved.
+//! - [`RunMetrics`], [`student_ttest`], [`welch_ttest`], [`one_sample_ttest`],
+//!   [`one_sample_ttest_below`]: what a run achieved.
 //!
 //! All calibrators implement the small [`Calibrator`] trait: `interval`
 //! before the truth is known, `observe` after. [`MethodSpec`] names a method
@@ -109,7 +110,9 @@ pub use pid::{
 };
 pub use score::{DEFAULT_EPSILON, ScoreFunction};
 pub use split::{FixedKind, FixedLambda, FixedLambdaState, QrParams, QrValidParams};
-pub use stats::{TTest, one_sample_ttest, student_ttest, welch_ttest};
+pub use stats::{
+    OneSidedTTest, TTest, one_sample_ttest, one_sample_ttest_below, student_ttest, welch_ttest,
+};
 pub use store::ScoreStore;
 
 /// The README's example, compiled and run as a doc test.

@@ -111,6 +111,56 @@ pub fn one_sample_ttest(x: &[f64]) -> Result<TTest> {
     })
 }
 
+/// A one-sided t-test: its p-value is `P(T <= t)` under the null.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OneSidedTTest {
+    /// The t statistic of `mean(x) - bound`.
+    pub statistic: f64,
+    /// Degrees of freedom (`n - 1`).
+    pub df: f64,
+    /// One-sided p-value, `P(T_df <= statistic)`: small when the mean is
+    /// below the bound.
+    pub pvalue: f64,
+}
+
+/// One-sample t-test of `mean(x) >= bound` against `mean(x) < bound`
+/// (`df = n - 1`, as `scipy.stats.ttest_1samp(x, bound, alternative="less")`).
+///
+/// With `x` the per-unit differences of one arm's error minus another's and
+/// `bound` a margin above zero, it is the paired non-inferiority test: a
+/// small p shows the first arm's error is not higher than the other's by
+/// the margin or more, which a mean difference's sign alone cannot show.
+pub fn one_sample_ttest_below(x: &[f64], bound: f64) -> Result<OneSidedTTest> {
+    const WHAT: &str = "one-sided one-sample t-test";
+    if !bound.is_finite() {
+        return Err(Error::NonFinite {
+            what: "t-test bound",
+            index: 0,
+            value: bound,
+        });
+    }
+    let shifted: Vec<f64> = x.iter().map(|v| v - bound).collect();
+    // The two-sided test checks the sample and its variation once.
+    let two = one_sample_ttest(&shifted).map_err(|e| match e {
+        Error::NoVariation { .. } => Error::NoVariation { what: WHAT },
+        Error::NotEnoughData { needed, got, .. } => Error::NotEnoughData {
+            what: WHAT,
+            needed,
+            got,
+        },
+        other => other,
+    })?;
+    let pvalue = match StudentsT::new(0.0, 1.0, two.df) {
+        Ok(t) => t.cdf(two.statistic),
+        Err(_) => f64::NAN,
+    };
+    Ok(OneSidedTTest {
+        statistic: two.statistic,
+        df: two.df,
+        pvalue,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -159,6 +209,40 @@ mod tests {
             Err(Error::NotEnoughData { got: 1, .. })
         ));
         assert!(one_sample_ttest(&[0.2, f64::NAN]).is_err());
+    }
+
+    #[test]
+    fn one_sided_below_matches_the_closed_form() {
+        // [1, 2, 3] against the bound 4: t = (2 - 4) / sqrt(1/3) = -2 sqrt(3)
+        // on df 2, whose CDF is 1/2 + t / (2 sqrt(2 + t^2)).
+        let t = one_sample_ttest_below(&[1.0, 2.0, 3.0], 4.0).unwrap();
+        let want = -2.0 * 3f64.sqrt();
+        assert!((t.statistic - want).abs() < 1e-12);
+        assert_eq!(t.df, 2.0);
+        let cdf = 0.5 + want / (2.0 * (2.0 + want * want).sqrt());
+        assert!((t.pvalue - cdf).abs() < 1e-9, "{} vs {cdf}", t.pvalue);
+        // Above the bound the p-value is above one half: nothing shown.
+        assert!(
+            one_sample_ttest_below(&[1.0, 2.0, 3.0], 1.0)
+                .unwrap()
+                .pvalue
+                > 0.5
+        );
+        assert!(matches!(
+            one_sample_ttest_below(&[1.0], 4.0),
+            Err(Error::NotEnoughData { got: 1, .. })
+        ));
+        assert!(matches!(
+            one_sample_ttest_below(&[1.0, 1.0], 4.0),
+            Err(Error::NoVariation { .. })
+        ));
+        assert!(matches!(
+            one_sample_ttest_below(&[1.0, 2.0], f64::NAN),
+            Err(Error::NonFinite {
+                what: "t-test bound",
+                ..
+            })
+        ));
     }
 
     #[test]

@@ -128,6 +128,19 @@ fn adaptation_is_measured(results: &serde_json::Value, md: &str, authors: bool) 
                 md.contains(&format!("| {setting} bob | {:.0} % |", 100.0 * ratio)),
                 "{setting}"
             );
+            // Each paired comparison carries the non-inferiority test, its
+            // margin 5 % of the other arm's mean error.
+            for p in t["paired"].as_array().unwrap() {
+                let theirs = arm(p["against"].as_str().unwrap())["last_third"]["prediction_error"]
+                    ["mean"]
+                    .as_f64()
+                    .unwrap();
+                let n = &p["non_inferiority"];
+                let margin = n["margin"].as_f64().expect("a margin with 3 seeds");
+                assert!((margin - 0.05 * theirs).abs() < 1e-12, "{p}");
+                let pvalue = n["test"]["pvalue"].as_f64().unwrap();
+                assert_eq!(n["shown"].as_bool(), Some(pvalue < 0.05), "{p}");
+            }
         } else {
             assert!(u["targets"].is_null());
         }

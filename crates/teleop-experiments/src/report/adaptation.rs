@@ -8,7 +8,7 @@ use crate::fewer_labels::Spread;
 use crate::figures::FigureGroup;
 use crate::reproduce::adapt::{
     AdaptationTargets, AdaptedUser, COVERAGE_BAND, ERROR_RATIO_TARGET, FLAGGED_RATIO_TARGET,
-    LABEL_SHARE_MAX,
+    LABEL_SHARE_MAX, NON_INFERIORITY_LEVEL, NON_INFERIORITY_MARGIN,
 };
 use crate::results::Results;
 
@@ -132,26 +132,45 @@ fn targets_table(users: &[AdaptedUser]) -> Option<Table> {
         note: format!(
             "Targets: error ratio <= {ERROR_RATIO_TARGET}, flagged ratio <= {FLAGGED_RATIO_TARGET}, coverage over every step \
              in [{}, {}], at most {:.0} % of the steps labelled, and (b)'s last-third error no higher than (c)'s and (d)'s \
-             (mean of the per-seed differences; the one-sample t-test of the differences, df = seeds - 1, two-sided). Ratios \
-             are of the means over seeds.",
+             (the mean of the per-seed differences at most 0; beside it the one-sample t-test of the differences, df = seeds - 1, \
+             two-sided). A mean's sign over a few seeds cannot show \"at least as well\" when two arms are this close, so each \
+             difference also gets the paired non-inferiority test a reviewer would ask for: H0 that (b)'s error is higher by \
+             {:.0} % of the other arm's or more, one-sided t-test of the differences minus that margin (df = seeds - 1), \
+             non-inferior at p < {}. The target stays the issue's reading; the margin was set after a full run had read a \
+             tie. Ratios are of the means over seeds.",
             COVERAGE_BAND.0,
             COVERAGE_BAND.1,
-            100.0 * LABEL_SHARE_MAX
+            100.0 * LABEL_SHARE_MAX,
+            100.0 * NON_INFERIORITY_MARGIN,
+            NON_INFERIORITY_LEVEL,
         ),
     })
 }
 
 fn target_row(u: &AdaptedUser, t: &AdaptationTargets) -> Vec<String> {
     let paired = |k: usize| {
-        t.paired.get(k).map_or("-".into(), |p| match &p.ttest {
-            Some(tt) => format!(
-                "{:+.4} (t({:.0}) = {:.2}, p {})",
-                p.mean_difference,
-                tt.df,
-                tt.statistic,
-                format_p(tt.pvalue)
-            ),
-            None => format!("{:+.4}", p.mean_difference),
+        t.paired.get(k).map_or("-".into(), |p| {
+            let two_sided = match &p.ttest {
+                Some(tt) => format!(
+                    "{:+.2e} (t({:.0}) = {:.2}, p {})",
+                    p.mean_difference,
+                    tt.df,
+                    tt.statistic,
+                    format_p(tt.pvalue)
+                ),
+                None => format!("{:+.2e}", p.mean_difference),
+            };
+            match &p.non_inferiority {
+                Some(n) => format!(
+                    "{two_sided}; within {:.2e}: {} (t({:.0}) = {:.2}, p {})",
+                    n.margin,
+                    if n.shown { "non-inferior" } else { "not shown" },
+                    n.test.df,
+                    n.test.statistic,
+                    format_p(n.test.pvalue)
+                ),
+                None => two_sided,
+            }
         })
     };
     vec![
