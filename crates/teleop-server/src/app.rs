@@ -36,11 +36,15 @@ pub(crate) struct App {
     /// One permit per open WebSocket (HTTP connections are capped by the
     /// accept loop; an upgraded connection leaves it).
     pub(crate) websockets: Arc<Semaphore>,
-    /// The replay population cut to each controller width seen so far
-    /// (`None`: the population has too few columns for it), so opening a
-    /// session copies no rows.
-    replay_rows: Mutex<HashMap<PredictorDims, Option<Arc<TrainingData>>>>,
+    /// The replay population cut to each controller width seen so far, or
+    /// why it could not be (too few columns, a value no controller can
+    /// train on), so opening a session copies no rows and a refusal says
+    /// the cut's own reason.
+    replay_rows: Mutex<HashMap<PredictorDims, ReplayCut>>,
 }
+
+/// The replay population cut to one controller width, or why it could not be.
+type ReplayCut = std::result::Result<Arc<TrainingData>, String>;
 
 pub(crate) fn to_json(v: &impl Serialize) -> std::result::Result<String, ApiError> {
     serde_json::to_string(v).map_err(|e| ApiError::from(Error::from(e)))
@@ -175,24 +179,31 @@ impl App {
             return model;
         }
         match self.replay_rows_for(model.predictor().dims()) {
-            Some(rows) => model.clone().with_replay_population(rows).unwrap_or(model),
-            None => model,
+            Some(Ok(rows)) => model.clone().with_replay_population(rows).unwrap_or(model),
+            _ => model,
         }
     }
 
-    /// The replay population as a controller of `dims` takes it, cut once.
-    fn replay_rows_for(&self, dims: PredictorDims) -> Option<Arc<TrainingData>> {
+    /// The replay population as a controller of `dims` takes it, cut once
+    /// (`None`: the server has no population).
+    fn replay_rows_for(&self, dims: PredictorDims) -> Option<ReplayCut> {
         let population = self.config.adapt_replay.as_ref()?;
         let cut = || {
             teleop_store::replay_rows_for(population, dims)
-                .ok()
                 .map(Arc::new)
+                .map_err(|e| match e {
+                    // The cut's reason names the file already.
+                    teleop_store::Error::Session {
+                        source: teleop_session::Error::ReplayPopulation { reason },
+                    } => reason,
+                    other => other.to_string(),
+                })
         };
         // A poisoned cache (a panic elsewhere) only costs the copy.
         let Ok(mut cache) = self.replay_rows.lock() else {
-            return cut();
+            return Some(cut());
         };
-        cache.entry(dims).or_insert_with(cut).clone()
+        Some(cache.entry(dims).or_insert_with(cut).clone())
     }
 
     /// Refuses adapting `settings` that would replay a population `model`
@@ -205,8 +216,12 @@ impl App {
                 None => "adapt.replay_share is above 0 and this server has no replay population: start it with --adapt-replay FILE, or ask replay_share 0".to_string(),
                 Some(population) => {
                     let (have, need) = (population.dims(), model.predictor().dims());
+                    let why = match self.replay_rows_for(need) {
+                        Some(Err(reason)) => reason,
+                        _ => "the controller did not take its rows".into(),
+                    };
                     format!(
-                        "adapt.replay_share is above 0 and the server's replay population {} ({} state, {} input, {} action columns) has fewer columns than this controller takes ({}, {}, {})",
+                        "adapt.replay_share is above 0 and the server's replay population {} ({} state, {} input, {} action columns) cannot be replayed to this controller ({}, {}, {}): {why}",
                         population.source().display(),
                         have.state,
                         have.input,

@@ -27,8 +27,10 @@ pub struct ServeConfig {
     /// replays its first state, input and action columns, as a replay reads
     /// a recording (a simulator's population with an extra state column fits
     /// its 7-state controller). Without it, or when it has fewer columns
-    /// than the controller takes, a session asking `adapt` with a
-    /// `replay_share` above 0 is refused (`replay_population`).
+    /// than the controller takes or a value no controller can train on
+    /// (beyond f32), a session asking `adapt` with a `replay_share` above 0
+    /// is refused (`replay_population`, the message naming the file and the
+    /// first missing column or the row and column of the value).
     pub adapt_replay: Option<std::sync::Arc<teleop_data::Transitions>>,
     /// Address to bind (default `127.0.0.1:8787`; port 0 picks a free one).
     pub addr: SocketAddr,

@@ -214,6 +214,39 @@ fn hostile_adapt_requests_are_refused_with_a_typed_error_and_change_nothing() {
     );
     assert_eq!(sessions(narrow.addr), json!([]), "nothing was stored");
     drop(narrow);
+    // A library user's population whose values no controller can train on
+    // (beyond f32; `cteleop serve` refuses it at start-up): the refusal says
+    // so, not that columns are missing.
+    let mut huge = TransitionsBuilder::new(&[], 7, 2, 7, 0);
+    for k in 0..100 {
+        let (s, u, a) = sample(500 + k);
+        let mut state = s.to_vec();
+        if k == 42 {
+            state[3] = 1e39;
+        }
+        huge.push(&[], k, &state, &u, &a, &[]).unwrap();
+    }
+    let huge = start(ServeConfig {
+        adapt_replay: Some(Arc::new(huge.build())),
+        db: teleop_server::DbUrl::Sqlite(dir.path().join("huge.db")),
+        ..config(dir.path())
+    });
+    let (got, e) = http_json(
+        huge.addr,
+        "POST",
+        "/v1/sessions",
+        json!({"user": "mallory", "model": path, "adapt": {"every": 5}}),
+    );
+    assert_eq!(
+        (got, e["code"].as_str()),
+        (422, Some("replay_population")),
+        "{e}"
+    );
+    let message = e.to_string();
+    assert!(!message.contains("more columns"), "{e}");
+    assert!(message.contains("at row 42, column 3"), "{e}");
+    assert_eq!(sessions(huge.addr), json!([]), "nothing was stored");
+    drop(huge);
     assert_eq!(sessions(server.addr), json!([]), "nothing was stored");
     // Without a replay share no population is needed.
     let (got, info) = open(json!({"every": 5, "replay_share": 0.0}));
