@@ -191,29 +191,35 @@ fn hostile_adapt_requests_are_refused_with_a_typed_error_and_change_nothing() {
         (422, Some("not_adaptable")),
         "{e}"
     );
+    // A server whose population cannot be replayed to this controller
+    // refuses an adapting open with `replay_population` and stores nothing;
+    // the message it gives.
+    let refused_at_open = |population: Arc<Transitions>, db: &str| {
+        let other = start(ServeConfig {
+            adapt_replay: Some(population),
+            db: teleop_server::DbUrl::Sqlite(dir.path().join(db)),
+            ..config(dir.path())
+        });
+        let (got, e) = http_json(
+            other.addr,
+            "POST",
+            "/v1/sessions",
+            json!({"user": "mallory", "model": path, "adapt": {"every": 5}}),
+        );
+        assert_eq!(
+            (got, e["code"].as_str()),
+            (422, Some("replay_population")),
+            "{e}"
+        );
+        assert_eq!(sessions(other.addr), json!([]), "nothing was stored");
+        e.to_string()
+    };
     // A population with fewer columns than the controller takes.
-    let narrow = start(ServeConfig {
-        adapt_replay: Some(population_table(-1)),
-        db: teleop_server::DbUrl::Sqlite(dir.path().join("narrow.db")),
-        ..config(dir.path())
-    });
-    let (got, e) = http_json(
-        narrow.addr,
-        "POST",
-        "/v1/sessions",
-        json!({"user": "mallory", "model": path, "adapt": {"every": 5}}),
-    );
-    assert_eq!(
-        (got, e["code"].as_str()),
-        (422, Some("replay_population")),
-        "{e}"
-    );
+    let message = refused_at_open(population_table(-1), "narrow.db");
     assert!(
-        e.to_string().contains("6 state, 2 input, 7 action columns"),
-        "{e}"
+        message.contains("6 state, 2 input, 7 action columns"),
+        "{message}"
     );
-    assert_eq!(sessions(narrow.addr), json!([]), "nothing was stored");
-    drop(narrow);
     // A library user's population whose values no controller can train on
     // (beyond f32; `cteleop serve` refuses it at start-up): the refusal says
     // so, not that columns are missing.
@@ -226,27 +232,9 @@ fn hostile_adapt_requests_are_refused_with_a_typed_error_and_change_nothing() {
         }
         huge.push(&[], k, &state, &u, &a, &[]).unwrap();
     }
-    let huge = start(ServeConfig {
-        adapt_replay: Some(Arc::new(huge.build())),
-        db: teleop_server::DbUrl::Sqlite(dir.path().join("huge.db")),
-        ..config(dir.path())
-    });
-    let (got, e) = http_json(
-        huge.addr,
-        "POST",
-        "/v1/sessions",
-        json!({"user": "mallory", "model": path, "adapt": {"every": 5}}),
-    );
-    assert_eq!(
-        (got, e["code"].as_str()),
-        (422, Some("replay_population")),
-        "{e}"
-    );
-    let message = e.to_string();
-    assert!(!message.contains("more columns"), "{e}");
-    assert!(message.contains("at row 42, column 3"), "{e}");
-    assert_eq!(sessions(huge.addr), json!([]), "nothing was stored");
-    drop(huge);
+    let message = refused_at_open(Arc::new(huge.build()), "huge.db");
+    assert!(!message.contains("more columns"), "{message}");
+    assert!(message.contains("at row 42, column 3"), "{message}");
     assert_eq!(sessions(server.addr), json!([]), "nothing was stored");
     // Without a replay share no population is needed.
     let (got, info) = open(json!({"every": 5, "replay_share": 0.0}));
