@@ -43,8 +43,15 @@ pub struct AdaptedVersion {
     pub user_rows: usize,
     /// See [`AdaptedVersion::user_rows`].
     pub replay_rows: usize,
-    /// The weights.
-    pub model: Arc<QuantileController>,
+    /// The weights, while a store may still have to write them: a version
+    /// gives them up when one of a later step takes over, by when a store
+    /// has written it with the step it took over at (the step's commit comes
+    /// before the next step decides). So a long session holds the weights of
+    /// the version deciding, not one copy per round (12 KB each for the
+    /// paper's 7-DoF controller: a live session at a round every 20 answers
+    /// would otherwise grow by some 6 MB an hour), and a resumed one is
+    /// given only the last version's. `None` once given up.
+    pub model: Option<Arc<QuantileController>>,
 }
 
 /// A round whose weights were refused (a diverged loss, no replay population):
@@ -126,8 +133,6 @@ pub struct Adaptation {
     due: bool,
     versions: Vec<AdaptedVersion>,
     refused: Vec<RefusedRound>,
-    /// Versions not yet handed to [`Adaptation::take_new_versions`].
-    unsaved: usize,
 }
 
 impl std::fmt::Debug for Adaptation {
@@ -169,7 +174,6 @@ impl Adaptation {
             due: false,
             versions: Vec::new(),
             refused: Vec::new(),
-            unsaved: 0,
             settings,
         })
     }
@@ -238,13 +242,6 @@ impl Adaptation {
         }
     }
 
-    /// The versions that took over since the last call (for a store to keep).
-    pub fn take_new_versions(&mut self) -> Vec<AdaptedVersion> {
-        let new = self.versions[self.versions.len() - self.unsaved..].to_vec();
-        self.unsaved = 0;
-        new
-    }
-
     /// Restores what a stored session had ([`StoredAdaptation`]): its
     /// answered steps, the versions that took over (the last deciding) and
     /// the rounds refused, after `steps` steps. A round that was due or
@@ -308,8 +305,16 @@ impl Adaptation {
                 });
             }
         }
+        if let Some(last) = versions.last()
+            && last.model.is_none()
+        {
+            return Err(Error::AdaptedVersion {
+                version: last.version,
+                reason: "the last version, which decides, comes without its weights".into(),
+            });
+        }
         for v in &versions {
-            let problem = if v.model.dims() != self.dims {
+            let problem = if v.model.as_ref().is_some_and(|m| m.dims() != self.dims) {
                 Some("its widths differ from the controller's")
             } else if v.answers > answers || v.took_over_at > steps {
                 Some("it is later than the stored log")
@@ -333,12 +338,9 @@ impl Adaptation {
         self.y = y;
         self.answers = answers;
         self.trim();
-        self.current = versions.last().map(|v| {
-            (
-                v.version,
-                Arc::clone(&v.model),
-                ControllerScratch::default(),
-            )
+        self.current = versions.last().and_then(|v| {
+            let model = v.model.as_ref()?;
+            Some((v.version, Arc::clone(model), ControllerScratch::default()))
         });
         // The answers the last round, taken over or refused, came due at.
         let done = versions
@@ -349,7 +351,7 @@ impl Adaptation {
             .unwrap_or(0);
         self.versions = versions;
         self.refused = refused;
-        self.unsaved = 0;
+        self.give_up_weights_before(steps);
         self.round = None;
         self.due = false;
         // A round was due, or training, when the session stopped.
@@ -423,9 +425,9 @@ impl Adaptation {
                     loss_after: tuned.loss_after,
                     user_rows: tuned.user_rows,
                     replay_rows: tuned.replay_rows,
-                    model: Arc::clone(&model),
+                    model: Some(Arc::clone(&model)),
                 });
-                self.unsaved += 1;
+                self.give_up_weights_before(t);
                 self.current = Some((round.number, model, ControllerScratch::default()));
             }
             Err(e) => self.refused.push(RefusedRound {
@@ -437,6 +439,25 @@ impl Adaptation {
         }
         if std::mem::take(&mut self.due) {
             self.start_round(t);
+        }
+    }
+
+    /// Drops the weights of the versions that took over before step `t`,
+    /// but the last one's (it decides until the next takes over): a store
+    /// wrote each with the step it took over at, and nothing else reads
+    /// them. Versions that took over at one step all keep theirs until a
+    /// later step's does, as a store writes them together.
+    fn give_up_weights_before(&mut self, t: u64) {
+        let Some(keep) = self.versions.len().checked_sub(1) else {
+            return;
+        };
+        for v in self.versions[..keep].iter_mut().rev() {
+            if v.model.is_none() {
+                break;
+            }
+            if v.took_over_at < t {
+                v.model = None;
+            }
         }
     }
 
@@ -600,14 +621,30 @@ mod tests {
         (net, Arc::new(population))
     }
 
+    /// Appends to `seen` the weights of each version that took over since,
+    /// as a store would write them with the step it took over at.
+    fn capture(session: &Session<QuantileController>, seen: &mut Vec<Vec<u8>>) {
+        let Some(a) = session.adaptation() else {
+            return;
+        };
+        for v in &a.versions()[seen.len()..] {
+            let m = v.model.as_ref().expect("a new version holds its weights");
+            seen.push(teleop_model::io::to_safetensors_bytes(
+                m.mlp(),
+                m.metadata(),
+            ));
+        }
+    }
+
     /// Runs `steps` answered steps of the user; returns the mean absolute error
-    /// of the point prediction over the last `tail` steps and the session.
+    /// of the point prediction over the last `tail` steps, the session and
+    /// each version's weights as it took over.
     fn run(
         net: &QuantileController,
         population: &Arc<TrainingData>,
         adapt: Option<AdaptSettings>,
         steps: usize,
-    ) -> (f64, Session<QuantileController>) {
+    ) -> (f64, Session<QuantileController>, Vec<Vec<u8>>) {
         let settings = SessionSettings::new().adapt(adapt).check().unwrap();
         let mut session = Session::new(net.clone(), settings).unwrap();
         if session.adaptation().is_some() {
@@ -618,6 +655,7 @@ mod tests {
         let user = rows(-1.0, steps, 7);
         let tail = steps / 3;
         let mut err = 0.0;
+        let mut weights = Vec::new();
         for (k, (s, u, a)) in user.iter().enumerate() {
             let d = session.decide(s, u).unwrap();
             if k >= steps - tail {
@@ -630,8 +668,9 @@ mod tests {
                     / 7.0;
             }
             session.feedback(a).unwrap();
+            capture(&session, &mut weights);
         }
-        (err / tail as f64, session)
+        (err / tail as f64, session, weights)
     }
 
     #[test]
@@ -642,8 +681,8 @@ mod tests {
             wait: true,
             ..Default::default()
         };
-        let (fixed, _) = run(&net, &population, None, 120);
-        let (adapted, session) = run(&net, &population, Some(wait.clone()), 120);
+        let (fixed, _, _) = run(&net, &population, None, 120);
+        let (adapted, session, weights) = run(&net, &population, Some(wait.clone()), 120);
         assert!(
             adapted < 0.5 * fixed,
             "last-third error {fixed} -> {adapted}"
@@ -655,20 +694,16 @@ mod tests {
         assert_eq!(a.version(), 5);
         assert!(a.refused().is_empty());
         assert!(a.versions().iter().all(|v| v.loss_after < v.loss_before));
+        // Only the version deciding still holds its weights.
+        let held: Vec<bool> = a.versions().iter().map(|v| v.model.is_some()).collect();
+        assert_eq!(held, [false, false, false, false, true]);
         // The same answers and seed: the same weights, bit for bit.
-        let (_, again) = run(&net, &population, Some(wait.clone()), 120);
-        let bytes = |s: &Session<QuantileController>| -> Vec<Vec<u8>> {
-            s.adaptation()
-                .unwrap()
-                .versions()
-                .iter()
-                .map(|v| teleop_model::io::to_safetensors_bytes(v.model.mlp(), v.model.metadata()))
-                .collect()
-        };
-        assert_eq!(bytes(&session), bytes(&again));
+        let (_, _, again) = run(&net, &population, Some(wait.clone()), 120);
+        assert_eq!(weights.len(), 5);
+        assert_eq!(weights, again);
         // Off the control thread the weights are the same; they take over at
         // the first boundary after each round ends, never before it is due.
-        let (_, live) = run(
+        let (_, live, mut live_bytes) = run(
             &net,
             &population,
             Some(AdaptSettings {
@@ -679,12 +714,12 @@ mod tests {
         );
         let mut live = live;
         live.adaptation_mut().unwrap().finish(120);
+        capture(&live, &mut live_bytes);
         let lv = live.adaptation().unwrap().versions();
         assert!(lv.iter().zip(&at).all(|(v, &t)| v.took_over_at >= t));
         // A round that started on the same answers (all rounds before it did too)
         // made the same weights; one the machine delayed past the next answers
         // started later, on more of them, and may differ. The first never waits.
-        let (live_bytes, inline_bytes) = (bytes(&live), bytes(&session));
         let same_start = lv
             .iter()
             .zip(a.versions())
@@ -695,7 +730,7 @@ mod tests {
             "the first round started at {}",
             lv[0].answers
         );
-        assert_eq!(live_bytes[..same_start], inline_bytes[..same_start]);
+        assert_eq!(live_bytes[..same_start], weights[..same_start]);
     }
 
     #[test]
@@ -707,7 +742,7 @@ mod tests {
             wait: true,
             ..Default::default()
         };
-        let (_, session) = run(&net, &population, Some(wait.clone()), 35);
+        let (_, session, _) = run(&net, &population, Some(wait.clone()), 35);
         let a = session.adaptation().unwrap();
         let rows = rows(-1.0, 35, 7);
         let x: Vec<f32> = rows
@@ -753,6 +788,17 @@ mod tests {
             // Ragged rows.
             StoredAdaptation {
                 x: stored.x[1..].to_vec(),
+                ..stored.clone()
+            },
+            // The last version, which would decide, without its weights.
+            StoredAdaptation {
+                versions: {
+                    let mut v = stored.versions.clone();
+                    if let Some(last) = v.last_mut() {
+                        last.model = None;
+                    }
+                    v
+                },
                 ..stored.clone()
             },
         ];

@@ -8,8 +8,9 @@
 //! both are in the log exactly when that step is. On resume the session's
 //! answered steps are rebuilt from the logged steps with a label (their
 //! state, input and intended action, cast to `f32` as the session cast
-//! them), and the versions from their weights, a safetensors file's bytes
-//! ([`teleop_model::io::to_safetensors_bytes`]), so the resumed session
+//! them), and the last version from its weights, a safetensors file's bytes
+//! ([`teleop_model::io::to_safetensors_bytes`]; the earlier versions' stay
+//! in the store only, as a live session gives them up), so the resumed session
 //! decides with the same weights and trains its next round on the same
 //! rows with the same seed as the session that was never stopped.
 
@@ -37,8 +38,18 @@ pub(crate) struct EncodedVersion {
 }
 
 impl EncodedVersion {
-    pub(crate) fn of(v: &AdaptedVersion) -> Self {
-        Self {
+    /// The version as both engines bind it: a version is written with the
+    /// step it took over at, while the session still holds its weights.
+    pub(crate) fn of(v: &AdaptedVersion) -> Result<Self> {
+        let Some(model) = &v.model else {
+            return Err(teleop_session::Error::AdaptedVersion {
+                version: v.version,
+                reason: "its weights were given up before the step it took over at was written"
+                    .into(),
+            }
+            .into());
+        };
+        Ok(Self {
             version: i64::from(v.version),
             answers: v.answers as i64,
             started_at: v.started_at as i64,
@@ -47,22 +58,29 @@ impl EncodedVersion {
             loss_after: v.loss_after,
             user_rows: v.user_rows as i64,
             replay_rows: v.replay_rows as i64,
-            weights: to_safetensors_bytes(v.model.mlp(), v.model.metadata()),
-        }
+            weights: to_safetensors_bytes(model.mlp(), model.metadata()),
+        })
     }
 
-    /// The version again, its weights loaded (session `id`, for errors).
-    pub(crate) fn decode(self, id: i64) -> Result<AdaptedVersion> {
+    /// The version again (session `id`, for errors), its weights loaded when
+    /// `weights` (the last version's: it decides; an earlier one's are only
+    /// kept in the store, as the session gives them up).
+    pub(crate) fn decode(self, id: i64, weights: bool) -> Result<AdaptedVersion> {
         let bad = |reason| Error::CorruptLog {
             id,
             step: self.took_over_at.max(0) as u64,
             reason,
         };
-        let model = QuantileController::from_bytes(
-            &self.weights,
-            format!("adapted-version-{}.safetensors", self.version),
-        )
-        .map_err(|_| bad("an adapted version's weights do not load"))?;
+        let model = if weights {
+            let model = QuantileController::from_bytes(
+                &self.weights,
+                format!("adapted-version-{}.safetensors", self.version),
+            )
+            .map_err(|_| bad("an adapted version's weights do not load"))?;
+            Some(Arc::new(model))
+        } else {
+            None
+        };
         let count =
             |v: i64| u64::try_from(v).map_err(|_| bad("an adapted version's count is negative"));
         Ok(AdaptedVersion {
@@ -75,7 +93,7 @@ impl EncodedVersion {
             loss_after: self.loss_after,
             user_rows: count(self.user_rows)? as usize,
             replay_rows: count(self.replay_rows)? as usize,
-            model: Arc::new(model),
+            model,
         })
     }
 }
@@ -89,15 +107,18 @@ pub(crate) struct AdaptWrite {
 
 impl AdaptWrite {
     /// The versions that took over at step `n` and the rounds refused at it.
-    pub(crate) fn of(session: &Session, n: u64) -> Self {
+    pub(crate) fn of(session: &Session, n: u64) -> Result<Self> {
         let Some(a) = session.adaptation() else {
-            return Self::default();
+            return Ok(Self::default());
         };
         let (versions, refused) = a.at_step(n);
-        Self {
-            versions: versions.iter().map(EncodedVersion::of).collect(),
+        Ok(Self {
+            versions: versions
+                .iter()
+                .map(EncodedVersion::of)
+                .collect::<Result<_>>()?,
             refused: refused.to_vec(),
-        }
+        })
     }
 }
 
@@ -158,10 +179,12 @@ impl AdaptRead {
             x.extend(s.iter().chain(&u).map(|&v| v as f32));
             y.extend(t.iter().map(|&v| v as f32));
         }
+        let last = self.versions.len().saturating_sub(1);
         let versions = self
             .versions
             .into_iter()
-            .map(|v| v.decode(id))
+            .enumerate()
+            .map(|(k, v)| v.decode(id, k == last))
             .collect::<Result<_>>()?;
         a.restore(
             StoredAdaptation {

@@ -474,7 +474,7 @@ impl Store {
         let json = snapshot.and_then(Snapshot::json);
         // The versions that took over at this step, and the rounds refused
         // at it, are in the log exactly when the step is.
-        let adapt = crate::adapted::AdaptWrite::of(session, rec.n);
+        let adapt = crate::adapted::AdaptWrite::of(session, rec.n)?;
         let step = crate::info::StepWrite {
             id,
             rec: &rec,

@@ -102,11 +102,31 @@ fn step(session: &mut Session, k: u64, run: &mut Run) {
     } else {
         session.skip().unwrap();
     }
+    // A version's weights as it took over (a store writes them with this
+    // step; the session gives them up once a later one takes over).
+    let a = session.adaptation().unwrap();
+    for v in &a.versions()[run.versions.len()..] {
+        let m = v.model.as_ref().expect("a new version holds its weights");
+        run.versions.push((
+            v.took_over_at,
+            v.answers,
+            v.loss_before.to_bits(),
+            v.loss_after.to_bits(),
+            v.user_rows,
+            v.replay_rows,
+            teleop_model::io::to_safetensors_bytes(m.mlp(), m.metadata()),
+        ));
+    }
 }
 
-fn finish(session: &Session, mut run: Run) -> Run {
+/// A version's numbers without its weights.
+type Numbers = (u64, u64, u64, u64, usize, usize);
+
+/// The versions `session` holds (after a resume, what the store gave back):
+/// each one's numbers, and the weights of the last, the only ones it keeps.
+fn held(session: &Session) -> (Vec<Numbers>, Option<Vec<u8>>) {
     let a = session.adaptation().unwrap();
-    run.versions = a
+    let numbers = a
         .versions()
         .iter()
         .map(|v| {
@@ -117,10 +137,34 @@ fn finish(session: &Session, mut run: Run) -> Run {
                 v.loss_after.to_bits(),
                 v.user_rows,
                 v.replay_rows,
-                teleop_model::io::to_safetensors_bytes(v.model.mlp(), v.model.metadata()),
             )
         })
         .collect();
+    let kept: Vec<bool> = a.versions().iter().map(|v| v.model.is_some()).collect();
+    assert!(
+        kept.iter().rev().skip(1).all(|k| !k) && kept.last().copied().unwrap_or(true),
+        "only the last version keeps its weights: {kept:?}"
+    );
+    let last = a.versions().last().map(|v| {
+        let m = v.model.as_ref().expect("the last version decides");
+        teleop_model::io::to_safetensors_bytes(m.mlp(), m.metadata())
+    });
+    (numbers, last)
+}
+
+/// What `held` should read after `run`.
+fn expected(run: &Run) -> (Vec<Numbers>, Option<Vec<u8>>) {
+    let numbers = run
+        .versions
+        .iter()
+        .map(|v| (v.0, v.1, v.2, v.3, v.4, v.5))
+        .collect();
+    (numbers, run.versions.last().map(|v| v.6.clone()))
+}
+
+fn finish(session: &Session, mut run: Run) -> Run {
+    let a = session.adaptation().unwrap();
+    assert_eq!(held(session), expected(&run));
     run.refused = a
         .refused()
         .iter()
@@ -297,9 +341,13 @@ fn an_adapting_session_resumes_from_postgres_with_the_same_weights_and_numbers()
     assert_eq!(report.adapted_versions, reference.versions.len() as u64);
     let info = target.find("cy", model.path()).unwrap().expect("copied");
     let session = target.resume(info.id, &model).unwrap();
-    let resumed = finish(&session, empty());
-    assert_eq!(
-        (resumed.versions, resumed.refused),
-        (reference.versions, reference.refused)
-    );
+    assert_eq!(held(&session), expected(&reference));
+    let refused: Vec<_> = session
+        .adaptation()
+        .unwrap()
+        .refused()
+        .iter()
+        .map(|r| (r.round, r.answers, r.at))
+        .collect();
+    assert_eq!(refused, reference.refused);
 }
