@@ -1,6 +1,7 @@
 //! t-tests of prediction error at flagged vs unflagged steps: two-sample
 //! (one sample per step) and one-sample (per-unit differences, e.g. one per
-//! trajectory).
+//! trajectory); and the one-sided one-sample test a non-inferiority
+//! comparison takes ([`one_sample_ttest_below`]).
 
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, StudentsT};

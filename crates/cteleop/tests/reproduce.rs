@@ -136,10 +136,12 @@ fn adaptation_is_measured(results: &serde_json::Value, md: &str, authors: bool) 
                     .as_f64()
                     .unwrap();
                 let n = &p["non_inferiority"];
-                let margin = n["margin"].as_f64().expect("a margin with 3 seeds");
+                let margin = n["margin"]
+                    .as_f64()
+                    .expect("non_inferiority present (3 seeds that vary)");
                 assert!((margin - 0.05 * theirs).abs() < 1e-12, "{p}");
                 let pvalue = n["test"]["pvalue"].as_f64().unwrap();
-                assert_eq!(n["shown"].as_bool(), Some(pvalue < 0.05), "{p}");
+                assert_eq!(n["shown"].as_bool(), Some(pvalue < 0.025), "{p}");
             }
         } else {
             assert!(u["targets"].is_null());

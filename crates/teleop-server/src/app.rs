@@ -216,13 +216,16 @@ impl App {
                 None => "adapt.replay_share is above 0 and this server has no replay population: start it with --adapt-replay FILE, or ask replay_share 0".to_string(),
                 Some(population) => {
                     let (have, need) = (population.dims(), model.predictor().dims());
+                    // The cut's reason names the file.
                     let why = match self.replay_rows_for(need) {
                         Some(Err(reason)) => reason,
-                        _ => "the controller did not take its rows".into(),
+                        _ => format!(
+                            "{}: the controller did not take its rows",
+                            population.source().display()
+                        ),
                     };
                     format!(
-                        "adapt.replay_share is above 0 and the server's replay population {} ({} state, {} input, {} action columns) cannot be replayed to this controller ({}, {}, {}): {why}",
-                        population.source().display(),
+                        "adapt.replay_share is above 0 and the server's replay population ({} state, {} input, {} action columns) cannot be replayed to this controller ({}, {}, {}): {why}",
                         have.state,
                         have.input,
                         have.action,

@@ -134,14 +134,17 @@ fn targets_table(users: &[AdaptedUser]) -> Option<Table> {
              in [{}, {}], at most {:.0} % of the steps labelled, and (b)'s last-third error no higher than (c)'s and (d)'s \
              (the mean of the per-seed differences at most 0; beside it the one-sample t-test of the differences, df = seeds - 1, \
              two-sided). A mean's sign over a few seeds cannot show \"at least as well\" when two arms are this close, so each \
-             difference also gets the paired non-inferiority test a reviewer would ask for: H0 that (b)'s error is higher by \
-             {:.0} % of the other arm's or more, one-sided t-test of the differences minus that margin (df = seeds - 1), \
-             non-inferior at p < {}. The target stays the issue's reading; the margin was set after a full run had read a \
-             tie. Ratios are of the means over seeds.",
+             difference also gets the paired non-inferiority test a reviewer would ask for: H0 that (b)'s mean error is at \
+             least {} times the other arm's (a margin of {:.0} % of theirs, printed in the error's units), the one-sided \
+             one-sample t-test of the per-seed (b) - {} x other below 0 (df = seeds - 1), non-inferior at p < {} (the \
+             convention of non-inferiority trials). The target stays the issue's reading; the margin was set after a full run \
+             had read a tie. Ratios are of the means over seeds.",
             COVERAGE_BAND.0,
             COVERAGE_BAND.1,
             100.0 * LABEL_SHARE_MAX,
+            1.0 + NON_INFERIORITY_MARGIN,
             100.0 * NON_INFERIORITY_MARGIN,
+            1.0 + NON_INFERIORITY_MARGIN,
             NON_INFERIORITY_LEVEL,
         ),
     })

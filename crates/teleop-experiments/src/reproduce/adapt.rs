@@ -107,8 +107,10 @@ pub const LABEL_SHARE_MAX: f64 = 0.30;
 /// grasping (docs/reproduction.md says so); a tenth of the 50 % the error
 /// target asks of adaptation itself.
 pub const NON_INFERIORITY_MARGIN: f64 = 0.05;
-/// The one-sided level at which non-inferiority is shown.
-pub const NON_INFERIORITY_LEVEL: f64 = 0.05;
+/// The one-sided level at which non-inferiority is shown: 0.025, the
+/// convention of non-inferiority trials (a two-sided 95 % interval's upper
+/// end below the margin), not the laxer 0.05.
+pub const NON_INFERIORITY_LEVEL: f64 = 0.025;
 
 /// How an arm decides when to ask, and whether it adapts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -225,28 +227,40 @@ pub struct PairedComparison {
 }
 
 /// Whether (b)'s error is shown to be no higher than another arm's by the
-/// margin or more: the one-sided paired t-test of `H0: mean(b - other) >=
-/// margin` against `< margin` over seeds (df = seeds - 1).
+/// margin or more: with `m` = [`NON_INFERIORITY_MARGIN`], `H0: E[b] >= (1 +
+/// m) E[other]` against `<`, the one-sided one-sample t-test of the per-seed
+/// `b_i - (1 + m) other_i` below 0 (df = seeds - 1). The margin is a share
+/// of the other arm's error, itself measured on these seeds, so it is tested
+/// seed by seed rather than subtracted as a known number (which would leave
+/// its own spread out).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct NonInferiority {
-    /// The margin in the error's units: [`NON_INFERIORITY_MARGIN`] times the
-    /// other arm's mean last-third error.
+    /// The margin in the error's units, for the reader: [`NON_INFERIORITY_MARGIN`]
+    /// times the other arm's mean last-third error.
     pub margin: f64,
-    /// The test (`statistic` of the differences minus the margin).
+    /// The test of `b_i - (1 + m) other_i` below 0.
     pub test: OneSidedTTest,
     /// Whether its p-value is below [`NON_INFERIORITY_LEVEL`].
     pub shown: bool,
 }
 
 impl NonInferiority {
-    /// The test of per-seed differences `diffs` (b minus other) against a
-    /// margin of [`NON_INFERIORITY_MARGIN`] of `theirs`, the other arm's
-    /// mean error; `None` with fewer than two seeds or no variation.
-    pub fn of(diffs: &[f64], theirs: f64) -> Option<Self> {
-        let margin = NON_INFERIORITY_MARGIN * theirs;
-        let test = one_sample_ttest_below(diffs, margin).ok()?;
+    /// The test of (b)'s per-seed errors `ours` against the other arm's
+    /// `theirs`, paired by seed; `None` with fewer than two seeds, unequal
+    /// counts, no variation, or a value not finite.
+    pub fn of(ours: &[f64], theirs: &[f64]) -> Option<Self> {
+        if ours.len() != theirs.len() {
+            return None;
+        }
+        let shifted: Vec<f64> = ours
+            .iter()
+            .zip(theirs)
+            .map(|(b, o)| b - (1.0 + NON_INFERIORITY_MARGIN) * o)
+            .collect();
+        let test = one_sample_ttest_below(&shifted, 0.0).ok()?;
+        let mean_theirs = theirs.iter().sum::<f64>() / theirs.len() as f64;
         Some(Self {
-            margin,
+            margin: NON_INFERIORITY_MARGIN * mean_theirs,
             test,
             shown: test.pvalue < NON_INFERIORITY_LEVEL,
         })
@@ -625,15 +639,17 @@ fn targets(arms: &[ArmResult]) -> Option<AdaptationTargets> {
             .collect();
         let mean_difference = diffs.iter().sum::<f64>() / diffs.len().max(1) as f64;
         let theirs = o.last_third.prediction_error.mean;
-        let non_inferiority = NonInferiority::of(&diffs, theirs);
+        let non_inferiority =
+            NonInferiority::of(&b.last_third_error_per_seed, &o.last_third_error_per_seed);
         if above(mean_difference, 0.0) {
             let reviewer = match non_inferiority {
                 Some(n) => format!(
-                    "; non-inferiority within {:.0} % of theirs {} (one-sided paired t({:.0}) = {:.2}, p {})",
+                    "; non-inferiority within {:.0} % of theirs {} (one-sided t({:.0}) = {:.2} of (b) - {} x theirs per seed, p {})",
                     100.0 * NON_INFERIORITY_MARGIN,
                     if n.shown { "shown" } else { "not shown" },
                     n.test.df,
                     n.test.statistic,
+                    1.0 + NON_INFERIORITY_MARGIN,
                     format_p(n.test.pvalue)
                 ),
                 None => String::new(),
@@ -1027,6 +1043,19 @@ mod tests {
             "{:?}",
             t.shortfalls
         );
+        // The margin is a share of the other arm's error on the same seeds:
+        // tested seed by seed, its spread counted.
+        let (ours, theirs) = ([0.93, 1.12, 1.01, 0.97, 1.06], [0.9, 1.1, 1.0, 0.95, 1.05]);
+        let n = NonInferiority::of(&ours, &theirs).expect("five seeds that vary");
+        let shifted: Vec<f64> = ours.iter().zip(theirs).map(|(b, o)| b - 1.05 * o).collect();
+        let by_hand = one_sample_ttest(&shifted).unwrap();
+        assert!((n.test.statistic - by_hand.statistic).abs() < 1e-12);
+        assert!(
+            (n.test.pvalue - by_hand.pvalue / 2.0).abs() < 1e-12,
+            "t < 0: half the two-sided p"
+        );
+        assert!((n.margin - 0.05 * 1.0).abs() < 1e-12);
+        assert!(NonInferiority::of(&ours, &theirs[..4]).is_none());
     }
 
     #[test]

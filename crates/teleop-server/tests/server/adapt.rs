@@ -212,7 +212,10 @@ fn hostile_adapt_requests_are_refused_with_a_typed_error_and_change_nothing() {
             "{e}"
         );
         assert_eq!(sessions(other.addr), json!([]), "nothing was stored");
-        e.to_string()
+        // Named once: the table's source (an in-memory one here).
+        let message = e.to_string();
+        assert_eq!(message.matches("<memory>").count(), 1, "{message}");
+        message
     };
     // A population with fewer columns than the controller takes.
     let message = refused_at_open(population_table(-1), "narrow.db");
