@@ -47,10 +47,11 @@ pub struct AdaptedVersion {
     /// gives them up when one of a later step takes over, by when a store
     /// has written it with the step it took over at (the step's commit comes
     /// before the next step decides). So a long session holds the weights of
-    /// the version deciding, not one copy per round (12 KB each for the
-    /// paper's 7-DoF controller: a live session at a round every 20 answers
-    /// would otherwise grow by some 6 MB an hour), and a resumed one is
-    /// given only the last version's. `None` once given up.
+    /// the version deciding, not one copy per round (3,207 `f32`, 12.8 KB, for
+    /// the paper's 7-DoF controller: at 10 steps a second, a quarter of them
+    /// answered and a round every 20 answers, one copy per round would grow a
+    /// session by some 6 MB an hour), and a resumed one is given only the last
+    /// version's. `None` once given up.
     pub model: Option<Arc<QuantileController>>,
 }
 
