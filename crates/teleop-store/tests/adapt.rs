@@ -69,8 +69,22 @@ fn settings() -> ValidSessionSettings {
         .unwrap()
 }
 
-/// A version's took over at, answers, losses (bits), rows and weights.
-type Version = (u64, u64, u64, u64, usize, usize, Vec<u8>);
+/// A version's took over at, answers, losses (bits) and rows.
+type Numbers = (u64, u64, u64, u64, usize, usize);
+
+/// A version's numbers and weights.
+type Version = (Numbers, Vec<u8>);
+
+fn numbers(v: &teleop_session::AdaptedVersion) -> Numbers {
+    (
+        v.took_over_at,
+        v.answers,
+        v.loss_before.to_bits(),
+        v.loss_after.to_bits(),
+        v.user_rows,
+        v.replay_rows,
+    )
+}
 
 /// What a run decided, as bits: per step the action, the interval, `U`,
 /// the flag, whether it asked and the version deciding; and the versions
@@ -108,38 +122,17 @@ fn step(session: &mut Session, k: u64, run: &mut Run) {
     for v in &a.versions()[run.versions.len()..] {
         let m = v.model.as_ref().expect("a new version holds its weights");
         run.versions.push((
-            v.took_over_at,
-            v.answers,
-            v.loss_before.to_bits(),
-            v.loss_after.to_bits(),
-            v.user_rows,
-            v.replay_rows,
+            numbers(v),
             teleop_model::io::to_safetensors_bytes(m.mlp(), m.metadata()),
         ));
     }
 }
 
-/// A version's numbers without its weights.
-type Numbers = (u64, u64, u64, u64, usize, usize);
-
 /// The versions `session` holds (after a resume, what the store gave back):
 /// each one's numbers, and the weights of the last, the only ones it keeps.
 fn held(session: &Session) -> (Vec<Numbers>, Option<Vec<u8>>) {
     let a = session.adaptation().unwrap();
-    let numbers = a
-        .versions()
-        .iter()
-        .map(|v| {
-            (
-                v.took_over_at,
-                v.answers,
-                v.loss_before.to_bits(),
-                v.loss_after.to_bits(),
-                v.user_rows,
-                v.replay_rows,
-            )
-        })
-        .collect();
+    let all = a.versions().iter().map(numbers).collect();
     let kept: Vec<bool> = a.versions().iter().map(|v| v.model.is_some()).collect();
     assert!(
         kept.iter().rev().skip(1).all(|k| !k) && kept.last().copied().unwrap_or(true),
@@ -149,17 +142,13 @@ fn held(session: &Session) -> (Vec<Numbers>, Option<Vec<u8>>) {
         let m = v.model.as_ref().expect("the last version decides");
         teleop_model::io::to_safetensors_bytes(m.mlp(), m.metadata())
     });
-    (numbers, last)
+    (all, last)
 }
 
 /// What `held` should read after `run`.
 fn expected(run: &Run) -> (Vec<Numbers>, Option<Vec<u8>>) {
-    let numbers = run
-        .versions
-        .iter()
-        .map(|v| (v.0, v.1, v.2, v.3, v.4, v.5))
-        .collect();
-    (numbers, run.versions.last().map(|v| v.6.clone()))
+    let numbers = run.versions.iter().map(|v| v.0).collect();
+    (numbers, run.versions.last().map(|v| v.1.clone()))
 }
 
 fn finish(session: &Session, mut run: Run) -> Run {
@@ -221,8 +210,8 @@ fn stopped_and_resumed(db: &DbUrl, model: &ModelHandle, user: &str, stops: &[u64
 fn stops(reference: &Run) -> Vec<u64> {
     let mut s: Vec<u64> = vec![1, 17, 40];
     for v in &reference.versions {
-        s.push(v.0);
-        s.push(v.0 + 1);
+        s.push(v.0.0);
+        s.push(v.0.0 + 1);
     }
     s.extend(reference.refused.iter().map(|r| r.2 + 1));
     s.retain(|&k| k < STEPS);
@@ -242,7 +231,7 @@ fn check(db: &DbUrl, dir: &std::path::Path) {
             // uninterrupted one did, or its seeds differ.
             let refused_at = reference.refused.first().map(|r| r.2).unwrap_or(0);
             assert!(
-                reference.versions.iter().any(|v| v.0 > refused_at) && refused_at > 0,
+                reference.versions.iter().any(|v| v.0.0 > refused_at) && refused_at > 0,
                 "{:?}",
                 reference.refused
             );
